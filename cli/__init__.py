@@ -1,0 +1,1 @@
+"""The ``ncs`` command-line application."""

@@ -1,0 +1,1 @@
+"""Controller: sliding surface, RBFNN, adaptive laws, history stack and control laws."""

@@ -1,0 +1,1 @@
+"""The robot and its sensor side: kinematics, disturbances, references, error, triggers."""

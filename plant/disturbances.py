@@ -1,0 +1,94 @@
+"""Seeded perturbations of the kinematics (3).
+
+Matched ψ_m = [δv, δω] = [κ_v v, κ_ω ω] + multisines (a bias plus tones of seeded
+frequency and phase): a scale error of the actuators plus smooth functions of time, so the
+fixed-step integration stays deterministic.
+The unmatched skid μ of ψ_u = [μ sin θ, −μ cos θ, 0] is shaped by Assumption 1:
+μ = g·m(t)·(sin²θ_e + 0.1|x_e y_e|)·√(x_e² + χ) with |m| ≤ 1, so |μ| respects the bound
+whenever g ≤ 1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from scenario.config import DisturbanceConfig
+from scenario.seeding import DISTURBANCE, stream
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class Multisine:
+    """b + Σ_j a_j sin(2π f_j t + φ_j); |value − b| ≤ Σ_j a_j."""
+
+    bias: float
+    amplitudes: tuple[float, ...]
+    frequencies: tuple[float, ...]
+    phases: tuple[float, ...]
+
+    def __call__(self, t: float) -> float:
+        total = self.bias
+        for a, f, p in zip(self.amplitudes, self.frequencies, self.phases, strict=True):
+            total += a * math.sin(TWO_PI * f * t + p)
+        return total
+
+    @property
+    def peak(self) -> float:
+        """Upper bound of |value − bias|."""
+        return sum(abs(a) for a in self.amplitudes)
+
+
+def skid_bound(x_e: float, y_e: float, theta_e: float, chi: float) -> float:
+    """Assumption 1's bound (sin²θ_e + 0.1|x_e y_e|)·√(x_e² + χ) on |μ|."""
+    return (math.sin(theta_e) ** 2 + 0.1 * abs(x_e * y_e)) * math.sqrt(x_e * x_e + chi)
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """One realisation of the perturbations: δv(t), δω(t) and the skid μ(t, e)."""
+
+    dv: Multisine
+    dw: Multisine
+    dv_scale: float
+    dw_scale: float
+    skid_shape: Multisine
+    skid_gain: float
+    chi: float
+
+    def matched(self, t: float, v: float, w: float) -> tuple[float, float]:
+        """(δv, δω) at time ``t`` under the input (v, ω)."""
+        return self.dv_scale * v + self.dv(t), self.dw_scale * w + self.dw(t)
+
+    def skid(self, t: float, x_e: float, y_e: float, theta_e: float) -> float:
+        """μ at time ``t`` and posture error e."""
+        return self.skid_gain * self.skid_shape(t) * skid_bound(x_e, y_e, theta_e, self.chi)
+
+
+def _tones(config: DisturbanceConfig, bias: float, peak: float, seed: int, channel: int) -> Multisine:
+    rng = stream(seed, DISTURBANCE, channel)
+    n = config.n_tones
+    freqs = rng.uniform(config.f_min, config.f_max, size=n)
+    phases = rng.uniform(0.0, TWO_PI, size=n)
+    amps = [peak / n] * n
+    return Multisine(bias, tuple(amps), tuple(float(f) for f in freqs), tuple(float(p) for p in phases))
+
+
+def realise_disturbances(config: DisturbanceConfig, seed: int) -> Disturbances:
+    """Draw the perturbations for run seed ``seed``; each channel has its own stream."""
+    return Disturbances(
+        dv=_tones(config, config.dv_bias, config.dv_amplitude, seed, 0),
+        dw=_tones(config, config.dw_bias, config.dw_amplitude, seed, 1),
+        dv_scale=config.dv_scale,
+        dw_scale=config.dw_scale,
+        skid_shape=_tones(config, 0.0, 1.0, seed, 2),
+        skid_gain=config.skid_gain,
+        chi=config.chi,
+    )
+
+
+def no_disturbances() -> Disturbances:
+    """The unperturbed plant (1)."""
+    zero = Multisine(0.0, (), (), ())
+    return Disturbances(zero, zero, 0.0, 0.0, zero, 0.0, 1.0)

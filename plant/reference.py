@@ -1,0 +1,147 @@
+"""Reference trajectories of the virtual robot (4).
+
+Every reference is a planar curve p(t) = (x_r, y_r) driven with positive speed. From p,
+ṗ and p̈ follow θ_r = atan2(ẏ_r, ẋ_r), v_r = ‖ṗ‖, ω_r = (ẋÿ − ẏẍ)/v_r² and
+v̇_r = (ẋẍ + ẏÿ)/v_r. For the ellipse these are exactly the singularity-free forms of
+NOTES.md, without the 1/sin²(ϖt) of the paper's (33).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol
+
+from scenario.config import ReferenceConfig
+from scenario.errors import ConfigError
+
+
+class ReferenceSample(NamedTuple):
+    """The reference at one instant: posture q_r and inputs (v_r, ω_r) with v̇_r."""
+
+    x: float
+    y: float
+    theta: float
+    v: float
+    omega: float
+    v_dot: float
+
+
+class ReferenceTrajectory(Protocol):
+    """A reference trajectory: ``evaluate(t)`` and its velocity bounds."""
+
+    def evaluate(self, t: float) -> ReferenceSample: ...
+
+    @property
+    def v_max(self) -> float: ...
+
+    @property
+    def omega_max(self) -> float: ...
+
+
+def _from_curve(x: float, y: float, dx: float, dy: float, ddx: float, ddy: float) -> ReferenceSample:
+    speed_sq = dx * dx + dy * dy
+    speed = math.sqrt(speed_sq)
+    return ReferenceSample(
+        x, y, math.atan2(dy, dx), speed, (dx * ddy - dy * ddx) / speed_sq, (dx * ddx + dy * ddy) / speed
+    )
+
+
+@dataclass(frozen=True)
+class Ellipse:
+    """x_r = l1 cos ϖt, y_r = l2 sin ϖt (the paper's (32)–(33), ϖ = ``rate``)."""
+
+    rate: float = 0.5
+    l1: float = 0.5
+    l2: float = 0.8
+
+    def evaluate(self, t: float) -> ReferenceSample:
+        w = self.rate
+        c, s = math.cos(w * t), math.sin(w * t)
+        return _from_curve(self.l1 * c, self.l2 * s, -self.l1 * w * s, self.l2 * w * c,
+                           -self.l1 * w * w * c, -self.l2 * w * w * s)
+
+    @property
+    def v_max(self) -> float:
+        return self.rate * max(self.l1, self.l2)
+
+    @property
+    def omega_max(self) -> float:
+        return self.rate * max(self.l1, self.l2) / min(self.l1, self.l2)
+
+
+@dataclass(frozen=True)
+class Circle:
+    """x_r = R cos ϖt, y_r = R sin ϖt: constant v_r = ϖR and ω_r = ϖ."""
+
+    rate: float = 0.5
+    radius: float = 0.5
+
+    def evaluate(self, t: float) -> ReferenceSample:
+        return Ellipse(self.rate, self.radius, self.radius).evaluate(t)
+
+    @property
+    def v_max(self) -> float:
+        return self.rate * self.radius
+
+    @property
+    def omega_max(self) -> float:
+        return self.rate
+
+
+@dataclass(frozen=True)
+class FigureEight:
+    """x_r = a sin ϖt, y_r = b sin ϖt cos ϖt (a lemniscate of Gerono); v_r > 0 throughout."""
+
+    rate: float = 0.5
+    a: float = 0.5
+    b: float = 0.8
+
+    def evaluate(self, t: float) -> ReferenceSample:
+        w = self.rate
+        s, c = math.sin(w * t), math.cos(w * t)
+        s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
+        return _from_curve(self.a * s, 0.5 * self.b * s2, self.a * w * c, self.b * w * c2,
+                           -self.a * w * w * s, -2 * self.b * w * w * s2)
+
+    @property
+    def v_max(self) -> float:
+        # ẋ² + ẏ² peaks at ϖt = 0 where both cosines are one.
+        return self.rate * math.hypot(self.a, self.b)
+
+    @property
+    def omega_max(self) -> float:
+        return max(abs(self.evaluate(i * 2 * math.pi / self.rate / 4000).omega) for i in range(4000))
+
+
+@dataclass(frozen=True)
+class StraightLine:
+    """Constant speed along a fixed heading from the origin."""
+
+    speed: float = 0.3
+    heading: float = 0.0
+
+    def evaluate(self, t: float) -> ReferenceSample:
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return ReferenceSample(self.speed * t * c, self.speed * t * s, self.heading, self.speed, 0.0, 0.0)
+
+    @property
+    def v_max(self) -> float:
+        return self.speed
+
+    @property
+    def omega_max(self) -> float:
+        return 0.0
+
+
+def make_reference(config: ReferenceConfig) -> ReferenceTrajectory:
+    """Build the reference trajectory that ``config`` names."""
+    if config.kind == "ellipse":
+        return Ellipse(config.rate, config.l1, config.l2)
+    if config.kind == "circle":
+        return Circle(config.rate, config.l1)
+    if config.kind == "figure_eight":
+        return FigureEight(config.rate, config.l1, config.l2)
+    if config.kind == "line":
+        return StraightLine(config.speed, config.heading)
+    raise ConfigError(f"reference.kind: expected ellipse, circle, figure_eight or line, got {config.kind!r}")

@@ -1,0 +1,101 @@
+"""The robot with its sensor side, as a pure state machine.
+
+One object serves the in-process simulation and the plant process alike:
+
+- :meth:`RobotPlant.sample` at t_k computes e (5), ė̂ and λ, and asks the trigger;
+- :meth:`RobotPlant.apply` makes a received command the held input from now on;
+- :meth:`RobotPlant.advance` integrates (3) to a later instant with u held.
+
+A command that arrives between two samples is applied by advancing to its instant,
+applying it, then advancing to the next sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from plant.differentiator import DerivativeEstimator, DifferentiatorState, make_estimator
+from plant.disturbances import realise_disturbances
+from plant.error import posture_error, posture_from_error
+from plant.kinematics import PlantParams, State, integrate_zoh, saturate
+from plant.reference import ReferenceSample, make_reference
+from plant.triggers import ZERO_ERROR, Error, Trigger, lambda_function, make_trigger
+from scenario.config import ScenarioConfig
+from scenario.signals import SensorSample
+
+
+class PlantState(NamedTuple):
+    """Everything the plant side remembers.
+
+    ``k`` is the index of the next sample, ``t`` the current time, ``q`` the posture,
+    ``u`` the held input, ``held`` the last transmitted error ĕ.
+    """
+
+    k: int
+    t: float
+    q: State
+    u: tuple[float, float]
+    held: Error
+    estimator: DifferentiatorState | None
+
+
+class SampleOutcome(NamedTuple):
+    """The result of sampling at t_k."""
+
+    sample: SensorSample
+    transmit: bool
+    lam: float
+    reference: ReferenceSample
+
+
+@dataclass(frozen=True)
+class RobotPlant:
+    """The perturbed robot, its reference and its sensor side for one scenario and seed."""
+
+    config: ScenarioConfig
+    params: PlantParams
+    trigger: Trigger
+    estimator: DerivativeEstimator
+
+    @classmethod
+    def from_config(cls, config: ScenarioConfig, seed: int) -> RobotPlant:
+        params = PlantParams(make_reference(config.reference),
+                             realise_disturbances(config.disturbance, seed))
+        return cls(config, params, make_trigger(config.trigger), make_estimator(config.plant))
+
+    def sample_time(self, k: int) -> float:
+        """t_k = k·dt, computed from k so that no rounding accumulates."""
+        return k * self.config.dt
+
+    def initial_state(self) -> PlantState:
+        ref = self.params.reference.evaluate(0.0)
+        q0 = posture_from_error(self.config.plant.initial_error, ref.x, ref.y, ref.theta)
+        return PlantState(0, 0.0, (float(q0[0]), float(q0[1]), float(q0[2])), (0.0, 0.0),
+                          ZERO_ERROR, None)
+
+    def sample(self, state: PlantState) -> tuple[PlantState, SampleOutcome]:
+        """Sample at the current instant t_k; returns the state with k advanced."""
+        ref = self.params.reference.evaluate(state.t)
+        x, y, th = state.q
+        e = posture_error(x, y, th, ref.x, ref.y, ref.theta)
+        est_state, e_dot = self.estimator.update(state.estimator, e, self.config.dt)
+        trig = self.config.trigger
+        lam = lambda_function(e, state.held, trig.c1, trig.c2, trig.c3)
+        transmit = self.trigger.should_transmit(e, state.held)
+        sample = SensorSample(state.k, state.t, e, e_dot, state.estimator is not None,
+                              ref.v, ref.omega, ref.v_dot, state.u)
+        new_state = state._replace(k=state.k + 1, held=e if transmit else state.held,
+                                   estimator=est_state)
+        return new_state, SampleOutcome(sample, transmit, lam, ref)
+
+    def apply(self, state: PlantState, u: tuple[float, float]) -> PlantState:
+        """Hold ``u`` (saturated to the actuator limits) from the current instant on."""
+        limits = self.config.plant
+        return state._replace(u=saturate((float(u[0]), float(u[1])), limits.v_limit, limits.w_limit))
+
+    def advance(self, state: PlantState, t_end: float) -> PlantState:
+        """Integrate (3) from ``state.t`` to ``t_end`` with the held input."""
+        step = self.config.dt / self.config.plant.substeps
+        q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, step)
+        return state._replace(t=t_end, q=q)

@@ -1,0 +1,76 @@
+"""Event generators on the sensor side.
+
+Each trigger compares the current error e with the held sample ĕ (the last one
+transmitted) and says whether to transmit. The held sample starts at zero, so the first
+sample transmits whenever e(0) is away from the origin (the paper's Section V).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+from plant.error import wrap_angle
+from scenario.config import TriggerConfig
+from scenario.errors import ConfigError
+
+Error = tuple[float, float, float]
+ZERO_ERROR: Error = (0.0, 0.0, 0.0)
+
+
+def lambda_function(e: Error, held: Error, c1: float, c2: float, c3: float) -> float:
+    """λ = c1|x_e − x̆_e| + c2|y_e − y̆_e| + c3|θ_e − θ̆_e| of (18) (angle difference wrapped)."""
+    return (c1 * abs(e[0] - held[0]) + c2 * abs(e[1] - held[1])
+            + c3 * abs(wrap_angle(e[2] - held[2])))
+
+
+class Trigger(Protocol):
+    """An event generator: ``should_transmit(e, held) -> bool``."""
+
+    def should_transmit(self, e: Error, held: Error) -> bool: ...
+
+
+@dataclass(frozen=True)
+class LambdaTrigger:
+    """The paper's trigger: transmit when λ(t) > α, i.e. when (24) would be violated."""
+
+    c1: float = 2.1
+    c2: float = 1.0
+    c3: float = 1.1
+    alpha: float = 0.15
+
+    def should_transmit(self, e: Error, held: Error) -> bool:
+        return lambda_function(e, held, self.c1, self.c2, self.c3) > self.alpha
+
+
+@dataclass(frozen=True)
+class TimeTrigger:
+    """Time-triggered control: every sample transmits."""
+
+    def should_transmit(self, e: Error, held: Error) -> bool:
+        return True
+
+
+@dataclass(frozen=True)
+class RelativeThresholdTrigger:
+    """Classical relative threshold: transmit when ‖e − ĕ‖ > σ‖e‖ + ε₀."""
+
+    sigma: float = 0.2
+    eps0: float = 0.02
+
+    def should_transmit(self, e: Error, held: Error) -> bool:
+        gap = math.sqrt((e[0] - held[0]) ** 2 + (e[1] - held[1]) ** 2
+                        + wrap_angle(e[2] - held[2]) ** 2)
+        return gap > self.sigma * math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2) + self.eps0
+
+
+def make_trigger(config: TriggerConfig) -> Trigger:
+    """Build the trigger that ``config`` names."""
+    if config.kind == "lambda":
+        return LambdaTrigger(config.c1, config.c2, config.c3, config.alpha)
+    if config.kind == "time":
+        return TimeTrigger()
+    if config.kind == "relative":
+        return RelativeThresholdTrigger(config.rel_sigma, config.rel_eps0)
+    raise ConfigError(f"trigger.kind: expected lambda, time or relative, got {config.kind!r}")

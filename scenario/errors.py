@@ -1,0 +1,28 @@
+"""Error classes of the testbed.
+
+Each subclasses the matching builtin, so callers may catch either.
+"""
+
+from __future__ import annotations
+
+
+class TestbedError(Exception):
+    """Base class of every error the testbed raises on purpose."""
+
+    __test__ = False  # keep pytest from collecting it
+
+
+class ConfigError(TestbedError, ValueError):
+    """A configuration value is malformed, unknown or out of range."""
+
+
+class ConstraintViolation(ConfigError):
+    """A configuration breaks a design constraint of the paper (e.g. (19))."""
+
+
+class WireError(TestbedError, ValueError):
+    """A message on the wire is malformed, corrupted or of an unknown schema."""
+
+
+class ProcessFailure(TestbedError, RuntimeError):
+    """A process of a distributed run died, timed out or reported an error."""

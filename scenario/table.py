@@ -1,0 +1,56 @@
+"""Table I of the paper reproduced in simulation: with and without concurrent learning."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from scenario.config import ScenarioConfig
+from scenario.metrics import Metrics, compute_metrics
+from scenario.simulation import simulate
+
+#: The paper's Table I (hardware, Quanser QBot 2e).
+PAPER_TABLE_I = {
+    "smc": {"n_updates": 316, "iae_ss": 2.11, "iac_ss": 22.49},
+    "cl_smc": {"n_updates": 273, "iae_ss": 1.38, "iac_ss": 18.72},
+}
+TABLE_METRICS = ("n_updates", "iae_ss", "iac_ss")
+LAW_LABELS = {"smc": "Without concurrent learning", "cl_smc": "With concurrent learning"}
+
+
+@dataclass(frozen=True)
+class TableRow:
+    """One law over several seeds: the per-seed metrics and their mean and std."""
+
+    law: str
+    seeds: tuple[int, ...]
+    runs: tuple[Metrics, ...]
+
+    def values(self, metric: str) -> np.ndarray:
+        return np.array([getattr(m, metric) for m in self.runs], dtype=float)
+
+    def mean(self, metric: str) -> float:
+        return float(np.mean(self.values(metric)))
+
+    def std(self, metric: str) -> float:
+        """Sample standard deviation (ddof = 1; 0 for a single seed)."""
+        values = self.values(metric)
+        return float(np.std(values, ddof=1)) if values.size > 1 else 0.0
+
+
+def table_one(config: ScenarioConfig, seeds: list[int]) -> list[TableRow]:
+    """Run the λ-triggered scenario without and with concurrent learning over ``seeds``."""
+    rows = []
+    for law in ("smc", "cl_smc"):
+        law_config = dataclasses.replace(config, controller=dataclasses.replace(config.controller, law=law))
+        runs = tuple(compute_metrics(simulate(law_config, seed), law_config) for seed in seeds)
+        rows.append(TableRow(law, tuple(seeds), runs))
+    return rows
+
+
+def improvement_verdicts(rows: list[TableRow]) -> dict[str, bool]:
+    """Whether concurrent learning lowers the mean of each Table I metric."""
+    by_law = {row.law: row for row in rows}
+    return {m: by_law["cl_smc"].mean(m) < by_law["smc"].mean(m) for m in TABLE_METRICS}
