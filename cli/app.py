@@ -6,6 +6,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -22,6 +23,16 @@ from cli.scenario_options import (
     SetOption,
     TriggerOption,
     build_config,
+)
+from cli.zenoh_options import (
+    ClockOption,
+    ConnectOption,
+    ListenOption,
+    ModeOption,
+    RunIdOption,
+    ZenohConfigOption,
+    check_clock,
+    zenoh_options,
 )
 from scenario.errors import TestbedError
 
@@ -109,6 +120,207 @@ def table_command(
     console.print(table)
     for metric, better in verdicts.items():
         console.print(f"concurrent learning {'lowers' if better else 'does not lower'} {metric}")
+
+
+# -- processes ------------------------------------------------------------------------------
+OutOption = Annotated[Path, typer.Option("--out", help="Directory for traces and logs.")]
+
+
+@app.command()
+def plant(
+    run_id: RunIdOption,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    seed: SeedOption = 0,
+    clock: ClockOption = "lockstep",
+    out: OutOption = Path("."),
+    mode: ModeOption = None,
+    connect: ConnectOption = None,
+    listen: ListenOption = None,
+    zenoh_config: ZenohConfigOption = None,
+) -> None:
+    """Run the plant process (robot and sensor side) of run RUN_ID."""
+    from plant.process import run_plant
+
+    out.mkdir(parents=True, exist_ok=True)
+    run_plant(build_config(config, set_), seed, run_id, zenoh_options(mode, connect, listen, zenoh_config),
+              out, check_clock(clock))
+
+
+@app.command()
+def controller(
+    run_id: RunIdOption,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    clock: ClockOption = "lockstep",
+    out: OutOption = Path("."),
+    mode: ModeOption = None,
+    connect: ConnectOption = None,
+    listen: ListenOption = None,
+    zenoh_config: ZenohConfigOption = None,
+) -> None:
+    """Run the controller process of run RUN_ID."""
+    from controller.process import run_controller
+
+    out.mkdir(parents=True, exist_ok=True)
+    run_controller(build_config(config, set_), run_id, zenoh_options(mode, connect, listen, zenoh_config),
+                   out, check_clock(clock))
+
+
+@app.command()
+def relay(
+    run_id: RunIdOption,
+    clock: ClockOption = "lockstep",
+    delay: Annotated[float, typer.Option("--delay", help="One-way delay of every link in s.")] = 0.0,
+    mode: ModeOption = None,
+    connect: ConnectOption = None,
+    listen: ListenOption = None,
+    zenoh_config: ZenohConfigOption = None,
+) -> None:
+    """Run the relay (network emulator) of run RUN_ID."""
+    from network.relay import run_relay
+
+    run_relay(run_id, zenoh_options(mode, connect, listen, zenoh_config), check_clock(clock), delay)
+
+
+@app.command()
+def monitor(
+    run_id: RunIdOption,
+    mode: ModeOption = None,
+    connect: ConnectOption = None,
+    listen: ListenOption = None,
+    zenoh_config: ZenohConfigOption = None,
+) -> None:
+    """Run the passive monitor of run RUN_ID: count data-plane messages and bytes per key."""
+    from network.monitor import run_monitor
+
+    run_monitor(run_id, zenoh_options(mode, connect, listen, zenoh_config))
+
+
+def _run_once(scenario, seed: int, clock: str, out: Path, zopts, delay: float, quiet: bool) -> dict:
+    from cli.orchestrator import RunRequest, run_distributed
+
+    request = RunRequest(scenario, seed, check_clock(clock), out, zopts, delay)
+    if quiet or not console.is_terminal:
+        return run_distributed(request)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                  TextColumn("t = {task.fields[t]:.2f} s  events {task.fields[sent]}"),
+                  TimeElapsedColumn(), console=console, transient=True) as bar:
+        task = bar.add_task(f"{scenario.trigger.kind} / {clock}", total=scenario.n_samples, t=0.0, sent=0)
+
+        def progress(report: dict) -> None:
+            bar.update(task, completed=report.get("k", 0), t=report.get("k", 0) * scenario.dt,
+                       sent=report.get("sent", 0))
+
+        return run_distributed(request, progress)
+
+
+def _default_out(kind: str) -> Path:
+    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{kind}"
+
+
+def _run_payload(summary: dict) -> dict:
+    keys = ("run_id", "clock", "seed", "trigger", "law", "wall_s", "n_updates", "n_samples", "iae_ss",
+            "iac_ss", "min_inter_event_s", "in_ultimate_set", "final_w_norm", "final_rho", "links")
+    payload = {k: summary[k] for k in keys}
+    plant_report = summary["processes"]["plant"]
+    payload["latency_ms"] = plant_report.get("latency_ms")
+    if "tick_lateness_ms" in plant_report:
+        payload["tick_lateness_ms"] = plant_report["tick_lateness_ms"]
+    return payload
+
+
+def _links_table(title: str, runs: dict[str, dict]) -> Table:
+    table = Table(title=title)
+    for col in ("run", "direction", "counter", "sent", "delivered", "dropped", "bytes"):
+        table.add_column(col, justify="right" if col in ("sent", "delivered", "dropped", "bytes") else "left")
+    for name, summary in runs.items():
+        for direction, sides in summary["links"].items():
+            for who in ("relay", "monitor"):
+                c = sides[who]
+                table.add_row(name, direction, who, str(c["sent"]), str(c["delivered"]), str(c["dropped"]),
+                              str(c["bytes"]))
+    return table
+
+
+@app.command()
+def run(
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    seed: SeedOption = 0,
+    trigger: TriggerOption = None,
+    law: LawOption = None,
+    duration: DurationOption = None,
+    clock: ClockOption = "lockstep",
+    out: Annotated[Path | None, typer.Option("--out", help="Results directory.")] = None,
+    delay: Annotated[float, typer.Option("--delay", help="One-way delay of every link in s.")] = 0.0,
+    allow_violations: AllowOption = False,
+    as_json: JsonOption = False,
+    mode: ModeOption = None,
+    connect: ConnectOption = None,
+    listen: ListenOption = None,
+    zenoh_config: ZenohConfigOption = None,
+) -> None:
+    """Run plant, controller, relay and monitor as separate processes over Zenoh."""
+    scenario = build_config(config, set_, trigger, law, duration, allow_violations)
+    out = out or _default_out(scenario.trigger.kind)
+    summary = _run_once(scenario, seed, clock, out, zenoh_options(mode, connect, listen, zenoh_config),
+                        delay, as_json)
+    payload = {**_run_payload(summary), "out": str(out)}
+    if as_json:
+        print_json(payload)
+        return
+    console.print(_links_table(f"ncs run: {summary['run_id']} ({clock})", {scenario.trigger.kind: summary}))
+    console.print(f"N_up {summary['n_updates']} of {summary['n_samples']}, IAE_ss {summary['iae_ss']:.4g}, "
+                  f"IAC_ss {summary['iac_ss']:.4g}, wall {summary['wall_s']:.2f} s; results in {out}")
+
+
+@app.command()
+def compare(
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    seed: SeedOption = 0,
+    law: LawOption = None,
+    duration: DurationOption = None,
+    clock: ClockOption = "lockstep",
+    out: Annotated[Path | None, typer.Option("--out", help="Results directory.")] = None,
+    delay: Annotated[float, typer.Option("--delay", help="One-way delay of every link in s.")] = 0.0,
+    allow_violations: AllowOption = False,
+    as_json: JsonOption = False,
+    mode: ModeOption = None,
+    connect: ConnectOption = None,
+    listen: ListenOption = None,
+    zenoh_config: ZenohConfigOption = None,
+) -> None:
+    """Event- vs time-triggered, back to back, same seed and network: messages counted on the wire."""
+    out = out or _default_out("compare")
+    zopts = zenoh_options(mode, connect, listen, zenoh_config)
+    runs = {}
+    for kind in ("event", "time"):
+        scenario = build_config(config, set_, kind, law, duration, allow_violations)
+        runs[kind] = _run_once(scenario, seed, clock, out / kind, zopts, delay, as_json)
+    sent = {k: sum(runs[k]["links"][d]["monitor"]["sent"] for d in ("uplink", "downlink")) for k in runs}
+    reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else float("nan")
+    payload = {"event": _run_payload(runs["event"]), "time": _run_payload(runs["time"]),
+               "reduction": reduction, "out": str(out)}
+    from cli.results import write_json_atomic
+
+    write_json_atomic(out / "compare.json", payload)
+    if as_json:
+        print_json(payload)
+        return
+    console.print(_links_table("Messages on the wire (relay's and monitor's counts)", runs))
+    table = Table(title=f"Event- vs time-triggered ({clock}, seed {seed})")
+    for col in ("trigger", "N_up", "messages", "IAE_ss", "IAC_ss", "wall s"):
+        table.add_column(col, justify="right")
+    for kind, summary in runs.items():
+        table.add_row(kind, str(summary["n_updates"]), str(sent[kind]), f"{summary['iae_ss']:.4g}",
+                      f"{summary['iac_ss']:.4g}", f"{summary['wall_s']:.2f}")
+    console.print(table)
+    console.print(f"[bold]Event-triggered puts {100 * reduction:.2f} % fewer messages on the wire[/] "
+                  f"(the paper: 94.54 %). Results in {out}")
 
 
 def main() -> None:

@@ -11,7 +11,13 @@ TWO_PI = 2.0 * math.pi
 
 def wrap_angle(angle: float) -> float:
     """Wrap an angle to (−π, π]."""
-    return angle - TWO_PI * math.ceil((angle - math.pi) / TWO_PI)
+    wrapped = angle - TWO_PI * math.ceil((angle - math.pi) / TWO_PI)
+    # Within an ulp of an odd multiple of π the rounded quotient can put ceil one turn off.
+    if wrapped > math.pi:
+        wrapped -= TWO_PI
+    elif wrapped <= -math.pi:
+        wrapped += TWO_PI
+    return wrapped
 
 
 def posture_error(x: float, y: float, theta: float, x_r: float, y_r: float,

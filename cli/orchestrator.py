@@ -1,0 +1,236 @@
+"""``ncs run``: launch plant, controller, relay and monitor, run, collect, clean up.
+
+Children are started with :mod:`subprocess` (never a fork after a session is open), each
+with its own log file. The orchestrator waits until every child reports ready (which
+they do only once they see each other's liveliness tokens), publishes ``start``, then
+watches: if any child exits before it is done, the run fails at once naming it, and every
+other child is terminated. Nothing outlives the run, whatever ends it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cli.results import merge_trace, read_csv, write_json_atomic, write_trace
+from network.keys import RunKeys
+from network.session import ZenohOptions, free_port
+from network.wire import Control, Status, decode, encode
+from scenario.config import ScenarioConfig
+from scenario.errors import ProcessFailure
+from scenario.loading import config_to_dict, dumps_toml
+from scenario.metrics import compute_metrics
+
+ROLES = ("relay", "controller", "monitor", "plant")
+READY_TIMEOUT_S = 40.0
+REPORT_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """Everything ``ncs run`` needs."""
+
+    config: ScenarioConfig
+    seed: int
+    clock: str
+    out_dir: Path
+    zenoh: ZenohOptions
+    delay_s: float = 0.0
+    timeout_s: float = 600.0
+    wrappers: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    child_zenoh: dict[str, ZenohOptions] = field(default_factory=dict)
+
+
+def new_run_id() -> str:
+    return time.strftime("%Y%m%d-%H%M%S") + "-" + secrets.token_hex(3)
+
+
+def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOptions) -> list[str]:
+    cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", "cli.app", role, "--run-id", run_id,
+           *options.as_args()]
+    if role in ("plant", "controller"):
+        cmd += ["--config", str(request.out_dir / "config.toml"), "--out", str(request.out_dir)]
+    if role in ("plant", "controller", "relay"):
+        cmd += ["--clock", request.clock]
+    if role == "plant":
+        cmd += ["--seed", str(request.seed)]
+    if role == "relay":
+        cmd += ["--delay", repr(request.delay_s)]
+    return cmd
+
+
+class Orchestrator:
+    """One distributed run."""
+
+    def __init__(self, request: RunRequest, progress: Any = None) -> None:
+        self.request = request
+        self.progress = progress
+        self.run_id = new_run_id()
+        self.keys = RunKeys(self.run_id)
+        self.children: dict[str, subprocess.Popen] = {}
+        self.statuses: dict[str, Status] = {}
+        self.reports: dict[str, dict] = {}
+        self._inbox: list[bytes] = []
+
+    def _spawn(self, options: ZenohOptions) -> None:
+        logs = self.request.out_dir / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        root = Path(__file__).resolve().parent.parent
+        env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+        for role in ROLES:
+            child_options = self.request.child_zenoh.get(role, options)
+            with open(logs / f"{role}.log", "wb") as log:
+                self.children[role] = subprocess.Popen(
+                    _child_command(role, self.request, self.run_id, child_options),
+                    stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
+                    start_new_session=True)
+
+    def _dead_child(self) -> str | None:
+        for role, child in self.children.items():
+            code = child.poll()
+            if code is not None and not (code == 0 and role in self.reports):
+                how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
+                tail = self._log_tail(role)
+                return f"process '{role}' (pid {child.pid}) died: {how}" + (f"\n{tail}" if tail else "")
+        return None
+
+    def _log_tail(self, role: str, lines: int = 8) -> str:
+        path = self.request.out_dir / "logs" / f"{role}.log"
+        try:
+            text = path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return "\n".join(f"  {role}: {line}" for line in text[-lines:])
+
+    def _drain(self) -> None:
+        while self._inbox:
+            status = decode(self._inbox.pop(0), Status)
+            self.statuses[status.role] = status
+            if status.state == "done":
+                self.reports[status.role] = status.report
+            elif status.state == "failed":
+                raise ProcessFailure(f"process '{status.role}' failed: {status.detail}")
+            elif status.state == "running" and status.role == "plant" and self.progress is not None:
+                self.progress(status.report)
+
+    def _wait(self, condition, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while True:
+            self._drain()
+            if condition():
+                return
+            dead = self._dead_child()
+            if dead:
+                raise ProcessFailure(dead)
+            if time.monotonic() > deadline:
+                raise ProcessFailure(f"timed out after {timeout:.0f} s waiting for {what}")
+            time.sleep(0.01)
+
+    def terminate(self) -> None:
+        """Stop every child still running: SIGTERM, then SIGKILL after a grace period."""
+        for child in self.children.values():
+            if child.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(child.pid, signal.SIGTERM)
+        deadline = time.monotonic() + 2.0
+        for child in self.children.values():
+            remaining = max(0.0, deadline - time.monotonic())
+            try:
+                child.wait(timeout=remaining)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(child.pid, signal.SIGKILL)
+                child.wait()
+
+    def execute(self) -> dict[str, Any]:
+        """Run to completion and return the summary; raises ProcessFailure on any failure."""
+        import zenoh
+
+        request = self.request
+        request.out_dir.mkdir(parents=True, exist_ok=True)
+        (request.out_dir / "config.toml").write_text(dumps_toml(config_to_dict(request.config)))
+        own = request.zenoh
+        children_options = request.zenoh
+        if request.zenoh.config_file is None and not request.zenoh.connect and not request.zenoh.listen:
+            endpoint = f"tcp/127.0.0.1:{free_port()}"
+            own = ZenohOptions(request.zenoh.mode, (), (endpoint,))
+            children_options = ZenohOptions(request.zenoh.mode, (endpoint,), ())
+        with zenoh.open(own.build()) as session:
+            session.declare_subscriber(self.keys.all_status,
+                                       lambda sample: self._inbox.append(sample.payload.to_bytes()))
+            control = session.declare_publisher(self.keys.command,
+                                                congestion_control=zenoh.CongestionControl.BLOCK)
+            try:
+                self._spawn(children_options)
+                self._wait(lambda: all(self.statuses.get(r) is not None for r in ROLES),
+                           READY_TIMEOUT_S, "every process to be ready")
+                start_ns = time.time_ns() + (200_000_000 if request.clock == "realtime" else 0)
+                started = time.perf_counter()
+                control.put(encode(Control("start", start_ns)))
+                self._wait(lambda: "plant" in self.reports, request.timeout_s, "the plant to finish")
+                wall = time.perf_counter() - started
+                control.put(encode(Control("stop", 0)))
+                self._wait(lambda: all(r in self.reports for r in ROLES), REPORT_TIMEOUT_S,
+                           "the final reports")
+            finally:
+                with contextlib.suppress(Exception):
+                    control.put(encode(Control("stop", 0)))
+                self.terminate()
+        return self._summarise(wall)
+
+    def _summarise(self, wall: float) -> dict[str, Any]:
+        request = self.request
+        out = request.out_dir
+        trace = merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"),
+                            request.config)
+        write_trace(out / "trace.csv", trace)
+        metrics = compute_metrics(trace, request.config)
+        relay_links = self.reports["relay"]["links"]
+        monitor_keys = self.reports["monitor"]["keys"]
+        links = {}
+        for direction in ("uplink", "downlink"):
+            tx = monitor_keys.get(f"r0/{direction}/tx", {"messages": 0, "bytes": 0})
+            rx = monitor_keys.get(f"r0/{direction}/rx", {"messages": 0, "bytes": 0})
+            links[direction] = {
+                "relay": relay_links[direction],
+                "monitor": {"sent": tx["messages"], "delivered": rx["messages"],
+                            "dropped": tx["messages"] - rx["messages"], "bytes": tx["bytes"],
+                            "bytes_delivered": rx["bytes"]},
+            }
+        summary = {
+            "run_id": self.run_id,
+            "clock": request.clock,
+            "seed": request.seed,
+            "trigger": request.config.trigger.kind,
+            "law": request.config.controller.law,
+            "wall_s": wall,
+            **metrics.as_dict(),
+            "links": links,
+            "processes": self.reports,
+        }
+        write_json_atomic(out / "summary.json", summary)
+        return summary
+
+
+def run_distributed(request: RunRequest, progress: Any = None) -> dict[str, Any]:
+    """Run one distributed experiment; SIGINT/SIGTERM end it cleanly (children included)."""
+    orchestrator = Orchestrator(request, progress)
+
+    def _interrupt(signum: int, _frame: Any) -> None:
+        raise ProcessFailure(f"interrupted by signal {signum}")
+
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return orchestrator.execute()
+    finally:
+        orchestrator.terminate()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

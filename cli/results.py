@@ -1,0 +1,141 @@
+"""Run directories: traces written incrementally, summaries written atomically.
+
+A run directory holds ``config.toml`` (the resolved scenario), ``logs/<role>.log``,
+``plant_trace.csv`` and ``controller_log.csv`` (written while the run goes, flushed at
+least once a second), ``trace.csv`` (the merged trace) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.sliding import sliding_variable
+from scenario.config import ScenarioConfig
+from scenario.trace import Trace
+
+PLANT_COLUMNS = ("k", "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", "theta_e",
+                 "v", "omega", "lam", "transmit", "v_r", "omega_r")
+CONTROLLER_COLUMNS = ("meas_seq", "k", "t_sim", "t_deliver", "v", "omega", "w_norm", "rho")
+TRACE_COLUMNS = ("t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", "theta_e", "s1", "s2",
+                 "v", "omega", "lam", "transmit", "w_norm", "rho", "v_r", "omega_r")
+
+
+class IncrementalCsv:
+    """A CSV file written row by row and flushed to disk at least every ``flush_s`` seconds.
+
+    Floats are written with ``repr``, which round-trips every bit.
+    """
+
+    def __init__(self, path: Path, columns: Sequence[str], flush_s: float = 0.5) -> None:
+        self._file = open(path, "w", newline="")  # noqa: SIM115 - closed in close()
+        self._writer = csv.writer(self._file)
+        self._writer.writerow(columns)
+        self._flush_s = flush_s
+        self._last = time.monotonic()
+
+    def write(self, row: Sequence[Any]) -> None:
+        self._writer.writerow([repr(v) if isinstance(v, float) else v for v in row])
+        now = time.monotonic()
+        if now - self._last >= self._flush_s:
+            self.flush()
+            self._last = now
+
+    def flush(self) -> None:
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self.flush()
+            self._file.close()
+
+    def __enter__(self) -> IncrementalCsv:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """Columns of a CSV written by :class:`IncrementalCsv`; a torn last line is dropped."""
+    with open(path, newline="") as handle:
+        rows = list(csv.reader(handle))
+    header, body = rows[0], rows[1:]
+    body = [r for r in body if len(r) == len(header)]
+    out: dict[str, np.ndarray] = {}
+    for i, name in enumerate(header):
+        column = [r[i] for r in body]
+        if name == "transmit":
+            out[name] = np.array([c == "True" for c in column], dtype=bool)
+        else:
+            out[name] = np.array([float(c) for c in column], dtype=float)
+    return out
+
+
+def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+    """Write JSON to a temporary file in the same folder, then rename it over ``path``."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        json.dump(payload, handle, indent=2, sort_keys=True, default=_json_default)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
+
+
+def merge_trace(plant: dict[str, np.ndarray], controller: dict[str, np.ndarray],
+                config: ScenarioConfig, initial_w_norm: float = 0.0,
+                initial_rho: float | None = None) -> Trace:
+    """Join the plant's per-sample trace with the controller's per-event log.
+
+    ‖Ŵ‖ and ϱ̂ hold from the sample of the measurement that produced them (forward fill).
+    """
+    n = plant["t"].size
+    w_norm = np.full(n, initial_w_norm)
+    rho = np.full(n, config.controller.initial_rho if initial_rho is None else initial_rho)
+    if controller["k"].size:
+        ks = controller["k"].astype(int)
+        order = np.argsort(ks, kind="stable")
+        idx = np.searchsorted(ks[order], np.arange(n), side="right") - 1
+        have = idx >= 0
+        w_norm[have] = controller["w_norm"][order][idx[have]]
+        rho[have] = controller["rho"][order][idx[have]]
+    e = np.column_stack([plant["x_e"], plant["y_e"], plant["theta_e"]])
+    return Trace(
+        t=plant["t"],
+        q=np.column_stack([plant["x"], plant["y"], plant["theta"]]),
+        q_r=np.column_stack([plant["x_r"], plant["y_r"], plant["theta_r"]]),
+        e=e,
+        s=sliding_variable(e, plant["v_r"], config.surface),
+        u=np.column_stack([plant["v"], plant["omega"]]),
+        lam=plant["lam"],
+        transmit=plant["transmit"],
+        w_norm=w_norm,
+        rho=rho,
+        v_r=plant["v_r"],
+        omega_r=plant["omega_r"],
+    )
+
+
+def write_trace(path: Path, trace: Trace) -> None:
+    """The merged trace as CSV."""
+    with IncrementalCsv(path, TRACE_COLUMNS) as out:
+        for k in range(trace.t.size):
+            out.write([float(trace.t[k]), *map(float, trace.q[k]), *map(float, trace.q_r[k]),
+                       *map(float, trace.e[k]), *map(float, trace.s[k]), *map(float, trace.u[k]),
+                       float(trace.lam[k]), bool(trace.transmit[k]), float(trace.w_norm[k]),
+                       float(trace.rho[k]), float(trace.v_r[k]), float(trace.omega_r[k])])

@@ -1,0 +1,32 @@
+"""The Zenoh options every process command takes, as in zenoh-python's examples."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from network.session import ZenohOptions
+
+ModeOption = Annotated[str | None, typer.Option("--mode", help="Zenoh mode: peer, client or router.")]
+ConnectOption = Annotated[list[str] | None, typer.Option(
+    "--connect", help="Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).")]
+ListenOption = Annotated[list[str] | None, typer.Option(
+    "--listen", help="Endpoint to listen on (repeatable).")]
+ZenohConfigOption = Annotated[Path | None, typer.Option(
+    "--zenoh-config", help="Zenoh configuration file (JSON5); explicit options win over it.")]
+RunIdOption = Annotated[str, typer.Option("--run-id", help="Run id: the key prefix is ncs/<run-id>/.")]
+ClockOption = Annotated[str, typer.Option("--clock", help="lockstep (simulated time) or realtime.")]
+
+
+def zenoh_options(mode: str | None, connect: list[str] | None, listen: list[str] | None,
+                  zenoh_config: Path | None) -> ZenohOptions:
+    return ZenohOptions(mode, tuple(connect or ()), tuple(listen or ()),  # type: ignore[arg-type]
+                        str(zenoh_config) if zenoh_config else None)
+
+
+def check_clock(clock: str) -> str:
+    if clock not in ("lockstep", "realtime"):
+        raise typer.BadParameter(f"expected lockstep or realtime, got {clock!r}", param_hint="--clock")
+    return clock

@@ -1,0 +1,143 @@
+"""The key-expression space. Every key the testbed uses is built here.
+
+::
+
+    ncs/<run>/data/<robot>/uplink/tx      measurements, plant → relay
+    ncs/<run>/data/<robot>/uplink/rx      measurements, relay → controller
+    ncs/<run>/data/<robot>/downlink/tx    commands, controller → relay
+    ncs/<run>/data/<robot>/downlink/rx    commands, relay → plant
+    ncs/<run>/ctl/<robot>/advance         lockstep: plant asks the relay to advance
+    ncs/<run>/ctl/<robot>/grant           lockstep: relay grants the window
+    ncs/<run>/ctl/<robot>/ack             lockstep: controller has handled a measurement
+    ncs/<run>/ctl/status/<role>           each process's status and final report
+    ncs/<run>/ctl/command                 orchestrator → all: start, stop
+    ncs/<run>/alive/<role>                liveliness tokens
+
+The data plane (``ncs/<run>/data/**``) carries exactly the control transmissions, so
+counting it counts the network usage; everything needed to keep time and run the
+experiment lives on the control plane (``ncs/<run>/ctl/**``).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from scenario.errors import ConfigError
+
+PREFIX = "ncs"
+_CHUNK = re.compile(r"^[A-Za-z0-9_-]+$")
+ROLES = ("plant", "controller", "relay", "monitor", "orchestrator")
+DIRECTIONS = ("uplink", "downlink")
+SIDES = ("tx", "rx")
+
+
+def _chunk(name: str, value: str) -> str:
+    if not _CHUNK.match(value):
+        raise ConfigError(f"{name}: expected letters, digits, '-' or '_', got {value!r}")
+    return value
+
+
+def robot_name(robot: int) -> str:
+    """The key chunk of robot number ``robot``."""
+    if robot < 0:
+        raise ConfigError(f"robot: expected a non-negative integer, got {robot!r}")
+    return f"r{robot}"
+
+
+@dataclass(frozen=True)
+class RunKeys:
+    """Keys of one run."""
+
+    run_id: str
+
+    def __post_init__(self) -> None:
+        _chunk("run id", self.run_id)
+
+    @property
+    def root(self) -> str:
+        return f"{PREFIX}/{self.run_id}"
+
+    @property
+    def data_plane(self) -> str:
+        """Every data-plane key of the run."""
+        return f"{self.root}/data/**"
+
+    @property
+    def control_plane(self) -> str:
+        return f"{self.root}/ctl/**"
+
+    @property
+    def command(self) -> str:
+        return f"{self.root}/ctl/command"
+
+    def status(self, role: str) -> str:
+        return f"{self.root}/ctl/status/{_chunk('role', role)}"
+
+    @property
+    def all_status(self) -> str:
+        return f"{self.root}/ctl/status/*"
+
+    def alive(self, role: str) -> str:
+        return f"{self.root}/alive/{_chunk('role', role)}"
+
+    @property
+    def all_alive(self) -> str:
+        return f"{self.root}/alive/*"
+
+    def robot(self, robot: int) -> RobotKeys:
+        return RobotKeys(self, robot)
+
+
+@dataclass(frozen=True)
+class RobotKeys:
+    """Keys of one robot within a run."""
+
+    run: RunKeys
+    robot: int
+
+    @property
+    def name(self) -> str:
+        return robot_name(self.robot)
+
+    def data(self, direction: str, side: str) -> str:
+        if direction not in DIRECTIONS or side not in SIDES:
+            raise ConfigError(f"link: expected uplink|downlink and tx|rx, got {direction}/{side}")
+        return f"{self.run.root}/data/{self.name}/{direction}/{side}"
+
+    @property
+    def uplink_tx(self) -> str:
+        return self.data("uplink", "tx")
+
+    @property
+    def uplink_rx(self) -> str:
+        return self.data("uplink", "rx")
+
+    @property
+    def downlink_tx(self) -> str:
+        return self.data("downlink", "tx")
+
+    @property
+    def downlink_rx(self) -> str:
+        return self.data("downlink", "rx")
+
+    @property
+    def advance(self) -> str:
+        return f"{self.run.root}/ctl/{self.name}/advance"
+
+    @property
+    def grant(self) -> str:
+        return f"{self.run.root}/ctl/{self.name}/grant"
+
+    @property
+    def ack(self) -> str:
+        return f"{self.run.root}/ctl/{self.name}/ack"
+
+
+def parse_data_key(key: str) -> tuple[str, str, str, str]:
+    """Split a data-plane key into (run, robot, direction, side); raise if it is not one."""
+    parts = key.split("/")
+    if (len(parts) != 6 or parts[0] != PREFIX or parts[2] != "data"
+            or parts[4] not in DIRECTIONS or parts[5] not in SIDES):
+        raise ConfigError(f"expected a data-plane key ncs/<run>/data/<robot>/<direction>/<side>, got {key!r}")
+    return parts[1], parts[3], parts[4], parts[5]

@@ -1,0 +1,129 @@
+"""What every testbed process shares: its session, inbox, status, liveliness and shutdown.
+
+Callbacks never do work: they put ``(key, payload)`` on the process's own queue, and the
+main thread decodes and acts. A process exits when the orchestrator says stop, when its
+parent dies (the parent-pid watchdog), or on its own error, always closing its session.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from network.keys import RunKeys
+from network.session import ZenohOptions
+from network.wire import Control, Status, decode, encode
+from scenario.errors import ProcessFailure
+
+#: How long a process waits for its peers before it gives up.
+CONNECT_TIMEOUT_S = 30.0
+
+
+@dataclass
+class ProcessRuntime:
+    """A process's Zenoh session and plumbing; use as a context manager."""
+
+    role: str
+    keys: RunKeys
+    options: ZenohOptions
+    peers: tuple[str, ...] = ()
+    inbox: queue.Queue = field(default_factory=queue.Queue)
+
+    def __enter__(self) -> ProcessRuntime:
+        import zenoh
+
+        self._zenoh = zenoh
+        self._parent = os.getppid()
+        self.session = zenoh.open(self.options.build())
+        self._status = self.declare_publisher(self.keys.status(self.role))
+        self._subscribers = [self.session.declare_subscriber(self.keys.command, self._enqueue)]
+        self.started_at_ns: int | None = None
+        self.stopped = False
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        try:
+            if hasattr(self, "_token"):
+                self._token.undeclare()
+        finally:
+            self.session.close()
+
+    # -- plumbing -------------------------------------------------------------------
+    def _enqueue(self, sample: Any) -> None:
+        self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def declare_publisher(self, key: str) -> Any:
+        """A publisher that blocks rather than drops under congestion, sent at once."""
+        z = self._zenoh
+        return self.session.declare_publisher(key, congestion_control=z.CongestionControl.BLOCK,
+                                              reliability=z.Reliability.RELIABLE, express=True)
+
+    def subscribe(self, key: str) -> None:
+        """Route samples on ``key`` to the inbox."""
+        self._subscribers.append(self.session.declare_subscriber(key, self._enqueue))
+
+    def announce(self) -> None:
+        """Declare the liveliness token (after every subscriber), then wait for the peers'.
+
+        Declarations of one session travel in order, so once a peer's token is visible
+        here its subscribers are known too, and nothing published later is lost.
+        """
+        self._token = self.session.liveliness().declare_token(self.keys.alive(self.role))
+        deadline = time.monotonic() + CONNECT_TIMEOUT_S
+        wanted = {self.keys.alive(role) for role in self.peers}
+        while True:
+            seen = {str(reply.ok.key_expr) for reply in self.session.liveliness().get(self.keys.all_alive)
+                    if reply.ok is not None}
+            if wanted <= seen:
+                return
+            self.check_parent()
+            if time.monotonic() > deadline:
+                missing = sorted(r for r in self.peers if self.keys.alive(r) not in seen)
+                raise ProcessFailure(f"{self.role}: expected peers {', '.join(missing)} within "
+                                     f"{CONNECT_TIMEOUT_S:.0f} s, none came")
+            time.sleep(0.02)
+
+    def status(self, state: str, detail: str = "", report: dict | None = None) -> None:
+        self._status.put(encode(Status(self.role, state, os.getpid(), detail, report or {})))
+
+    def check_parent(self) -> None:
+        """Exit if the process that launched this one has died."""
+        if os.getppid() != self._parent:
+            raise ProcessFailure(f"{self.role}: parent process died")
+
+    def handle_control(self, payload: bytes) -> Control:
+        message = decode(payload, Control)
+        if message.action == "start":
+            self.started_at_ns = message.t0_wall_ns
+        elif message.action == "stop":
+            self.stopped = True
+        return message
+
+    def next_message(self, timeout: float) -> tuple[str, bytes] | None:
+        """The next inbox item, handling start/stop itself; None on timeout."""
+        try:
+            key, payload = self.inbox.get(timeout=timeout)
+        except queue.Empty:
+            self.check_parent()
+            return None
+        if key == self.keys.command:
+            self.handle_control(payload)
+        return key, payload
+
+    def wait_for_start(self) -> int:
+        """Block until the orchestrator's start; returns its wall-clock origin in ns."""
+        self.status("ready")
+        deadline = time.monotonic() + CONNECT_TIMEOUT_S
+        while self.started_at_ns is None:
+            if self.stopped:
+                raise ProcessFailure(f"{self.role}: stopped before start")
+            if time.monotonic() > deadline:
+                raise ProcessFailure(f"{self.role}: no start within {CONNECT_TIMEOUT_S:.0f} s")
+            item = self.next_message(0.05)
+            if item is not None and item[0] != self.keys.command:
+                self.inbox.put(item)  # data before start: keep it for the main loop
+                time.sleep(0.001)
+        return self.started_at_ns

@@ -1,0 +1,92 @@
+"""Zenoh session configuration shared by every process command.
+
+The default works on one machine out of the box: peer mode, multicast scouting off, and
+explicit ``tcp/127.0.0.1:PORT`` endpoints on free ports. ``--mode``, ``--connect``,
+``--listen`` and ``--zenoh-config FILE.json5`` take processes to other hosts or behind a
+router without code changes; explicit options win over the file.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from scenario.errors import ConfigError
+
+Mode = Literal["peer", "client", "router"]
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """What every process needs to open its session."""
+
+    mode: Mode | None = None
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    config_file: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode is not None and self.mode not in ("peer", "client", "router"):
+            raise ConfigError(f"--mode: expected peer, client or router, got {self.mode!r}")
+        for endpoint in (*self.connect, *self.listen):
+            if "/" not in endpoint:
+                raise ConfigError(f"endpoint: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447, got {endpoint!r}")
+        if self.config_file is not None and not Path(self.config_file).is_file():
+            raise ConfigError(f"--zenoh-config: expected an existing file, got {self.config_file!r}")
+
+    def as_args(self) -> list[str]:
+        """The command-line form, to pass the same options on to a child process."""
+        args: list[str] = []
+        if self.mode is not None:
+            args += ["--mode", self.mode]
+        for endpoint in self.connect:
+            args += ["--connect", endpoint]
+        for endpoint in self.listen:
+            args += ["--listen", endpoint]
+        if self.config_file is not None:
+            args += ["--zenoh-config", str(Path(self.config_file).resolve())]
+        return args
+
+    def with_connect(self, *endpoints: str) -> ZenohOptions:
+        """These options with extra connect endpoints, unless a file or endpoints are given."""
+        if self.config_file is not None or self.connect:
+            return self
+        return ZenohOptions(self.mode, tuple(endpoints), self.listen, self.config_file)
+
+    def build(self):  # -> zenoh.Config; imported lazily so the pure core never loads zenoh
+        """The zenoh.Config: the file if given, then the loopback defaults, then the options."""
+        import zenoh
+
+        if self.config_file is not None:
+            try:
+                conf = zenoh.Config.from_file(self.config_file)
+            except Exception as exc:
+                raise ConfigError(f"--zenoh-config {self.config_file}: {exc}") from exc
+        else:
+            conf = zenoh.Config()
+            conf.insert_json5("mode", json.dumps(self.mode or "peer"))
+            conf.insert_json5("scouting/multicast/enabled", "false")
+        if self.mode is not None:
+            conf.insert_json5("mode", json.dumps(self.mode))
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        return conf
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free a moment ago on ``host``."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        return int(sock.getsockname()[1])
+
+
+def open_session(options: ZenohOptions):
+    """Open a Zenoh session; use it as ``with open_session(opts) as session:``."""
+    import zenoh
+
+    return zenoh.open(options.build())

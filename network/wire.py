@@ -1,0 +1,207 @@
+"""The wire format: every message the testbed sends, and its encoding.
+
+A frame is ``msgpack([SCHEMA_VERSION, kind, field_1, …, field_n]) ‖ CRC-32(body)`` with
+the CRC as 4 big-endian bytes. :func:`decode` checks, in order, the length, the CRC (a
+flipped bit anywhere is rejected here), the msgpack structure, the schema version, the
+kind, the field count and each field's type and finiteness, and raises
+:class:`~scenario.errors.WireError` on the first failure. Nothing unvalidated reaches
+the control code.
+
+Data-plane kinds carry a sequence number per link, the simulated time of the sample
+(``t_sim``), the simulated time at which they take effect (``t_deliver``; the relay sets
+it) and the sender's wall clock in ns.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar, get_type_hints
+
+import msgpack
+
+from scenario.errors import WireError
+
+SCHEMA_VERSION = 1
+CRC_BYTES = 4
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Sensor sample at an event, plant → controller (data plane, uplink)."""
+
+    KIND: ClassVar[int] = 1
+    robot: int
+    seq: int
+    k: int
+    t_sim: float
+    t_deliver: float
+    t_wall_ns: int
+    e: Vec3
+    e_dot: Vec3
+    rate_valid: bool
+    v_r: float
+    omega_r: float
+    v_r_dot: float
+    u_applied: Vec2
+
+
+@dataclass(frozen=True)
+class Command:
+    """Control input, controller → plant (data plane, downlink).
+
+    ``meas_seq`` names the measurement it answers; ``meas_wall_ns`` is that
+    measurement's wall stamp, for the measurement-to-command latency.
+    """
+
+    KIND: ClassVar[int] = 2
+    robot: int
+    seq: int
+    meas_seq: int
+    k: int
+    t_sim: float
+    t_deliver: float
+    t_wall_ns: int
+    meas_wall_ns: int
+    u: Vec2
+
+
+@dataclass(frozen=True)
+class Advance:
+    """Lockstep: the plant has sent ``meas_sent`` measurements; deliver all before ``t_until``."""
+
+    KIND: ClassVar[int] = 10
+    robot: int
+    k: int
+    t_until: float
+    meas_sent: int
+
+
+@dataclass(frozen=True)
+class Grant:
+    """Lockstep: every command due before ``t_until`` is out (``cmds_delivered`` in all);
+    nothing else is due before ``horizon`` unless the plant transmits again."""
+
+    KIND: ClassVar[int] = 11
+    robot: int
+    t_until: float
+    horizon: float
+    cmds_delivered: int
+
+
+@dataclass(frozen=True)
+class Ack:
+    """Lockstep: the controller has handled measurement ``meas_seq`` and sent ``cmds_sent``."""
+
+    KIND: ClassVar[int] = 12
+    robot: int
+    meas_seq: int
+    cmds_sent: int
+
+
+@dataclass(frozen=True)
+class Status:
+    """A process's state (ready, running, done, failed) with an optional JSON-like report."""
+
+    KIND: ClassVar[int] = 20
+    role: str
+    state: str
+    pid: int
+    detail: str
+    report: dict
+
+
+@dataclass(frozen=True)
+class Control:
+    """Orchestrator → all: ``start`` (with the wall-clock origin) or ``stop``."""
+
+    KIND: ClassVar[int] = 21
+    action: str
+    t0_wall_ns: int
+
+
+MESSAGE_TYPES: tuple[type, ...] = (Measurement, Command, Advance, Grant, Ack, Status, Control)
+_BY_KIND = {cls.KIND: cls for cls in MESSAGE_TYPES}
+_FIELDS = {cls: [(f.name, get_type_hints(cls)[f.name]) for f in fields(cls)] for cls in MESSAGE_TYPES}
+
+
+def _check(cls: type, name: str, tp: Any, value: Any) -> Any:
+    where = f"{cls.__name__}.{name}"
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise WireError(f"{where}: expected bool, got {type(value).__name__}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise WireError(f"{where}: expected int, got {type(value).__name__}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise WireError(f"{where}: expected float, got {type(value).__name__}")
+        value = float(value)
+        if math.isnan(value):
+            raise WireError(f"{where}: expected a number, got NaN")
+        if math.isinf(value) and name != "horizon":
+            raise WireError(f"{where}: expected a finite number, got {value}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise WireError(f"{where}: expected str, got {type(value).__name__}")
+        return value
+    if tp is dict:
+        if not isinstance(value, dict):
+            raise WireError(f"{where}: expected map, got {type(value).__name__}")
+        return value
+    if tp in (Vec2, Vec3):
+        size = 2 if tp == Vec2 else 3
+        if not isinstance(value, list | tuple) or len(value) != size:
+            raise WireError(f"{where}: expected {size} numbers, got {value!r}")
+        return tuple(_check(cls, f"{name}[{i}]", float, v) for i, v in enumerate(value))
+    raise WireError(f"{where}: unsupported type {tp}")  # pragma: no cover
+
+
+def encode(message: Any) -> bytes:
+    """Encode a message as a checksummed frame."""
+    cls = type(message)
+    if cls not in _FIELDS:
+        raise WireError(f"expected one of {', '.join(c.__name__ for c in MESSAGE_TYPES)}, got {cls.__name__}")
+    values = []
+    for name, _ in _FIELDS[cls]:
+        value = getattr(message, name)
+        values.append(list(value) if isinstance(value, tuple) else value)
+    body = msgpack.packb([SCHEMA_VERSION, cls.KIND, *values], use_bin_type=True)
+    return body + zlib.crc32(body).to_bytes(CRC_BYTES, "big")
+
+
+def decode(frame: bytes, expected: type | tuple[type, ...] | None = None) -> Any:
+    """Decode and validate a frame; optionally require its kind to be ``expected``."""
+    if len(frame) <= CRC_BYTES:
+        raise WireError(f"expected a frame longer than {CRC_BYTES} bytes, got {len(frame)}")
+    body, crc = frame[:-CRC_BYTES], frame[-CRC_BYTES:]
+    if zlib.crc32(body).to_bytes(CRC_BYTES, "big") != crc:
+        raise WireError("checksum mismatch: frame corrupted")
+    try:
+        items = msgpack.unpackb(body, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise WireError(f"expected a msgpack array, got undecodable bytes ({exc})") from exc
+    if not isinstance(items, list) or len(items) < 2:
+        raise WireError(f"expected [version, kind, ...], got {type(items).__name__}")
+    version, kind = items[0], items[1]
+    if version != SCHEMA_VERSION:
+        raise WireError(f"expected schema version {SCHEMA_VERSION}, got {version!r}")
+    cls = _BY_KIND.get(kind) if isinstance(kind, int) and not isinstance(kind, bool) else None
+    if cls is None:
+        raise WireError(f"expected a known message kind, got {kind!r}")
+    if expected is not None:
+        allowed = expected if isinstance(expected, tuple) else (expected,)
+        if cls not in allowed:
+            raise WireError(f"expected {' or '.join(c.__name__ for c in allowed)}, got {cls.__name__}")
+    spec = _FIELDS[cls]
+    values = items[2:]
+    if len(values) != len(spec):
+        raise WireError(f"{cls.__name__}: expected {len(spec)} fields, got {len(values)}")
+    return cls(**{name: _check(cls, name, tp, v) for (name, tp), v in zip(spec, values, strict=True)})

@@ -1,0 +1,272 @@
+"""The plant process: the robot and its sensor side as a thin shell over Zenoh.
+
+Lockstep (simulated time). After sampling t_k the plant needs every command due in
+[t_k, t_{k+1}). It asks the relay with ``Advance`` only when it could be owed one: when it
+transmitted since the last grant, or when the relay's last ``horizon`` (the earliest
+delivery it holds) falls before t_{k+1}. Commands take effect at their own ``t_deliver``,
+between samples if need be.
+
+Realtime (wall clock). Samples fall on a 100 Hz (1/dt) grid of absolute deadlines from
+the start instant, so lateness never accumulates. Commands are applied at the instant
+they arrive, mapped to simulated time, and the tick jitter and measurement-to-command
+latency are measured.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cli.results import PLANT_COLUMNS, IncrementalCsv
+from network.keys import RunKeys
+from network.runtime import CONNECT_TIMEOUT_S, ProcessRuntime
+from network.session import ZenohOptions
+from network.wire import Advance, Command, Grant, Measurement, decode, encode
+from plant.robot import PlantState, RobotPlant, SampleOutcome
+from scenario.config import ScenarioConfig
+from scenario.errors import ProcessFailure, WireError
+
+PEERS = ("relay", "controller", "monitor")
+PROGRESS_EVERY_S = 0.25
+
+
+@dataclass
+class PlantCounters:
+    """What the plant counts itself (the monitor counts independently)."""
+
+    measurements_sent: int = 0
+    bytes_sent: int = 0
+    commands_received: int = 0
+    commands_applied: int = 0
+    commands_stale: int = 0
+    commands_rejected: int = 0
+    advances: int = 0
+
+
+def _stats(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"p50": None, "p99": None, "max": None, "mean": None, "n": 0}
+    arr = np.asarray(values)
+    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)),
+            "max": float(arr.max()), "mean": float(arr.mean()), "n": int(arr.size)}
+
+
+class PlantProcess:
+    """Runs one robot's plant side for a whole scenario."""
+
+    def __init__(self, config: ScenarioConfig, seed: int, robot: int, run: ProcessRuntime,
+                 out_dir: Path) -> None:
+        self.config = config
+        self.robot_id = robot
+        self.plant = RobotPlant.from_config(config, seed)
+        self.run = run
+        self.keys = run.keys.robot(robot)
+        self.out_dir = out_dir
+        self.counters = PlantCounters()
+        self.latencies_ms: list[float] = []
+        self.last_applied_meas = -1
+        self.cmds_seen = 0
+        self.pending: list[tuple[float, int, Command]] = []  # (t_deliver, seq, command)
+
+    # -- messages ----------------------------------------------------------------------
+    def _on_command(self, payload: bytes, arrival_ns: int) -> Command | None:
+        try:
+            command = decode(payload, Command)
+        except WireError:
+            self.counters.commands_rejected += 1
+            return None
+        if command.robot != self.robot_id:
+            self.counters.commands_rejected += 1
+            return None
+        self.counters.commands_received += 1
+        self.cmds_seen += 1
+        self.latencies_ms.append((arrival_ns - command.meas_wall_ns) / 1e6)
+        return command
+
+    def _apply(self, state: PlantState, command: Command) -> PlantState:
+        # Policy: a command answering an older measurement than one already applied is stale.
+        if command.meas_seq <= self.last_applied_meas:
+            self.counters.commands_stale += 1
+            return state
+        self.last_applied_meas = command.meas_seq
+        self.counters.commands_applied += 1
+        return self.plant.apply(state, command.u)
+
+    def _send(self, outcome: SampleOutcome, t_deliver: float) -> None:
+        s = outcome.sample
+        frame = encode(Measurement(self.robot_id, self.counters.measurements_sent, s.k, s.t, t_deliver,
+                                   time.time_ns(), s.e, s.e_dot, s.rate_valid, s.v_r, s.omega_r,
+                                   s.v_r_dot, s.u_applied))
+        self._meas_pub.put(frame)
+        self.counters.measurements_sent += 1
+        self.counters.bytes_sent += len(frame)
+
+    def _row(self, trace: IncrementalCsv, state: PlantState, outcome: SampleOutcome,
+             q: tuple[float, float, float]) -> None:
+        s, ref = outcome.sample, outcome.reference
+        trace.write([s.k, s.t, *q, ref.x, ref.y, ref.theta, *s.e, *state.u, outcome.lam,
+                     outcome.transmit, ref.v, ref.omega])
+
+    def _progress(self, k: int, last: float) -> float:
+        now = time.monotonic()
+        if now - last >= PROGRESS_EVERY_S:
+            self.run.status("running", report={"k": k, "n": self.config.n_samples,
+                                               "sent": self.counters.measurements_sent})
+            return now
+        return last
+
+    # -- lockstep ----------------------------------------------------------------------
+    def _await_grant(self, t_until: float) -> Grant:
+        deadline = time.monotonic() + CONNECT_TIMEOUT_S
+        grant: Grant | None = None
+        while grant is None or self.cmds_seen < grant.cmds_delivered:
+            item = self.run.next_message(0.5)
+            if self.run.stopped:
+                raise ProcessFailure("plant: stopped during the run")
+            if item is None:
+                if time.monotonic() > deadline:
+                    raise ProcessFailure(f"plant: no grant for t < {t_until} from the relay")
+                continue
+            key, payload = item
+            if key == self.keys.downlink_rx:
+                command = self._on_command(payload, time.time_ns())
+                if command is not None:
+                    heapq.heappush(self.pending, (command.t_deliver, command.seq, command))
+            elif key == self.keys.grant:
+                message = decode(payload, Grant)
+                if message.t_until == t_until:
+                    grant = message
+        return grant
+
+    def run_lockstep(self, trace: IncrementalCsv) -> None:
+        plant, n = self.plant, self.config.n_samples
+        state = plant.initial_state()
+        horizon = 0.0
+        owed = False
+        last_progress = time.monotonic()
+        for k in range(n):
+            q = state.q
+            state, outcome = plant.sample(state)
+            if outcome.transmit:
+                self._send(outcome, outcome.sample.t)
+                owed = True
+            t_next = plant.sample_time(k + 1)
+            if owed or horizon < t_next:
+                self._adv_pub.put(encode(Advance(self.robot_id, k, t_next, self.counters.measurements_sent)))
+                self.counters.advances += 1
+                grant = self._await_grant(t_next)
+                horizon, owed = grant.horizon, False
+            state = self._apply_due(state, t_next, trace, outcome, q, last=k + 1 == n)
+            last_progress = self._progress(k, last_progress)
+
+    def _apply_due(self, state: PlantState, t_next: float, trace: IncrementalCsv,
+                   outcome: SampleOutcome, q: tuple[float, float, float], last: bool) -> PlantState:
+        """Apply the commands due before ``t_next`` at their instants, log the row, advance.
+
+        After the last sample nothing is integrated: only commands due at t_N apply.
+        """
+        plant = self.plant
+        while self.pending and self.pending[0][0] < t_next:
+            if last and self.pending[0][0] > state.t:
+                break
+            t_deliver, _, command = heapq.heappop(self.pending)
+            if t_deliver > state.t:
+                state = plant.advance(state, t_deliver)
+            state = self._apply(state, command)
+        self._row(trace, state, outcome, q)
+        return state if last else plant.advance(state, t_next)
+
+    # -- realtime ----------------------------------------------------------------------
+    def run_realtime(self, trace: IncrementalCsv, t0_ns: int) -> dict:
+        plant, n, dt = self.plant, self.config.n_samples, self.config.dt
+        state = plant.initial_state()
+        lateness_ms: list[float] = []
+        last_progress = time.monotonic()
+        for k in range(n):
+            deadline_ns = t0_ns + round(k * dt * 1e9)
+            # Sleep most of the way, then spin the last stretch for a tight deadline.
+            while True:
+                remaining = (deadline_ns - time.time_ns()) / 1e9
+                if remaining <= 0:
+                    break
+                self._drain_realtime(min(remaining, 0.002) if remaining > 0.0015 else 0.0, t0_ns)
+            lateness_ms.append((time.time_ns() - deadline_ns) / 1e6)
+            t_k = plant.sample_time(k)
+            state = self._apply_arrived(state, t_k)
+            q = state.q
+            state, outcome = plant.sample(state)
+            if outcome.transmit:
+                self._send(outcome, outcome.sample.t)
+            self._row(trace, state, outcome, q)
+            if k + 1 < n:
+                # Commands that arrive during the interval are applied at their arrival time.
+                self._drain_realtime(0.0, t0_ns)
+            last_progress = self._progress(k, last_progress)
+        return {"tick_lateness_ms": _stats(lateness_ms)}
+
+    def _drain_realtime(self, timeout: float, t0_ns: int) -> None:
+        item = self.run.next_message(timeout) if timeout > 0 else self._poll()
+        while item is not None:
+            key, payload = item
+            if key == self.keys.downlink_rx:
+                arrival = time.time_ns()
+                command = self._on_command(payload, arrival)
+                if command is not None:
+                    t_arrival = (arrival - t0_ns) / 1e9
+                    heapq.heappush(self.pending, (t_arrival, command.seq, command))
+            if self.run.stopped:
+                raise ProcessFailure("plant: stopped during the run")
+            item = self._poll()
+
+    def _poll(self) -> tuple[str, bytes] | None:
+        try:
+            return self.run.inbox.get_nowait()
+        except Exception:
+            return None
+
+    def _apply_arrived(self, state: PlantState, t_k: float) -> PlantState:
+        """Integrate from the last sample to t_k, switching u at each arrival instant."""
+        while self.pending:
+            t_arrival, _, command = heapq.heappop(self.pending)
+            t_apply = min(max(t_arrival, state.t), t_k)
+            state = self.plant.advance(state, t_apply)
+            state = self._apply(state, command)
+        return self.plant.advance(state, t_k)
+
+    # -- entry ---------------------------------------------------------------------------
+    def execute(self, clock: str) -> dict:
+        run = self.run
+        self._meas_pub = run.declare_publisher(self.keys.uplink_tx)
+        self._adv_pub = run.declare_publisher(self.keys.advance)
+        run.subscribe(self.keys.downlink_rx)
+        run.subscribe(self.keys.grant)
+        run.announce()
+        t0_ns = run.wait_for_start()
+        started = time.perf_counter()
+        extra: dict = {}
+        with IncrementalCsv(self.out_dir / "plant_trace.csv", PLANT_COLUMNS) as trace:
+            if clock == "lockstep":
+                self.run_lockstep(trace)
+            else:
+                extra = self.run_realtime(trace, t0_ns)
+        report = {"clock": clock, "wall_s": time.perf_counter() - started,
+                  "counters": vars(self.counters), "latency_ms": _stats(self.latencies_ms), **extra}
+        return report
+
+
+def run_plant(config: ScenarioConfig, seed: int, run_id: str, options: ZenohOptions, out_dir: Path,
+              clock: str, robot: int = 0) -> dict:
+    """Entry point of ``ncs plant``."""
+    with ProcessRuntime("plant", RunKeys(run_id), options, peers=PEERS) as run:
+        process = PlantProcess(config, seed, robot, run, out_dir)
+        try:
+            report = process.execute(clock)
+        except ProcessFailure as exc:
+            run.status("failed", str(exc))
+            raise
+        run.status("done", report=report)
+        return report
