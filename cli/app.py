@@ -172,29 +172,37 @@ def relay(
     run_id: RunIdOption,
     clock: ClockOption = "lockstep",
     delay: Annotated[float, typer.Option("--delay", help="One-way delay of every link in s.")] = 0.0,
+    out: OutOption = Path("."),
     mode: ModeOption = None,
     connect: ConnectOption = None,
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
 ) -> None:
     """Run the relay (network emulator) of run RUN_ID."""
+    from cli.results import write_json_atomic
     from network.relay import run_relay
 
-    run_relay(run_id, zenoh_options(mode, connect, listen, zenoh_config), check_clock(clock), delay)
+    report = run_relay(run_id, zenoh_options(mode, connect, listen, zenoh_config), check_clock(clock), delay)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "relay_report.json", report)
 
 
 @app.command()
 def monitor(
     run_id: RunIdOption,
+    out: OutOption = Path("."),
     mode: ModeOption = None,
     connect: ConnectOption = None,
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
 ) -> None:
     """Run the passive monitor of run RUN_ID: count data-plane messages and bytes per key."""
+    from cli.results import write_json_atomic
     from network.monitor import run_monitor
 
-    run_monitor(run_id, zenoh_options(mode, connect, listen, zenoh_config))
+    report = run_monitor(run_id, zenoh_options(mode, connect, listen, zenoh_config))
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "monitor_report.json", report)
 
 
 def _run_once(scenario, seed: int, clock: str, out: Path, zopts, delay: float, quiet: bool) -> dict:

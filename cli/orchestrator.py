@@ -56,8 +56,9 @@ def new_run_id() -> str:
 def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOptions) -> list[str]:
     cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", "cli.app", role, "--run-id", run_id,
            *options.as_args()]
+    cmd += ["--out", str(request.out_dir)]
     if role in ("plant", "controller"):
-        cmd += ["--config", str(request.out_dir / "config.toml"), "--out", str(request.out_dir)]
+        cmd += ["--config", str(request.out_dir / "config.toml")]
     if role in ("plant", "controller", "relay"):
         cmd += ["--clock", request.clock]
     if role == "plant":

@@ -1,0 +1,162 @@
+"""Integration tests: plant, controller, relay and monitor as real processes over Zenoh."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cli.results import merge_trace, read_csv
+from scenario.loading import load_config
+from scenario.simulation import simulate
+
+pytestmark = pytest.mark.integration
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def ncs(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cli.app", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def run_json(*args: str, timeout: float = 180.0) -> dict:
+    result = ncs("run", "--json", *args, timeout=timeout)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return json.loads(result.stdout)
+
+
+def leftover_processes(run_dir: Path) -> list[str]:
+    """Processes whose command line names this run's directory (children of ncs run)."""
+    out = subprocess.run(["pgrep", "-af", str(run_dir)], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines() if "pgrep" not in line]
+
+
+def test_lockstep_ideal_link_reproduces_simulate(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    summary = run_json("--trigger", "event", "--seed", "3", "--out", str(out))
+    config = load_config(out / "config.toml")
+    distributed = merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"), config)
+    reference = simulate(config, 3)
+    assert distributed.t.shape == reference.t.shape
+    assert distributed.max_abs_difference(reference) <= 1e-12
+    assert summary["n_updates"] == int(np.count_nonzero(reference.transmit))
+
+
+def test_paper_scenario_counted_on_the_wire(tmp_path: Path) -> None:
+    result = ncs("compare", "--json", "--out", str(tmp_path / "cmp"), timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    payload = json.loads(result.stdout)
+    time_run, event_run = payload["time"], payload["event"]
+    for direction in ("uplink", "downlink"):
+        for counter in ("relay", "monitor"):
+            assert time_run["links"][direction][counter]["sent"] == 5001
+            assert time_run["links"][direction][counter]["delivered"] == 5001
+            assert event_run["links"][direction][counter]["sent"] == event_run["n_updates"]
+            assert event_run["links"][direction][counter]["dropped"] == 0
+        assert (event_run["links"][direction]["monitor"]["bytes"]
+                == event_run["links"][direction]["relay"]["bytes"])
+    assert time_run["n_updates"] == 5001
+    assert event_run["n_updates"] <= 0.06 * 5001
+    assert payload["reduction"] >= 0.94
+    assert (tmp_path / "cmp" / "compare.json").is_file()
+
+
+def test_realtime_run_reports_jitter_and_latency(tmp_path: Path) -> None:
+    summary = run_json("--clock", "realtime", "--duration", "10", "--out", str(tmp_path / "rt"))
+    assert summary["n_samples"] == 1001
+    lateness = summary["tick_lateness_ms"]
+    assert lateness["n"] == 1001
+    assert lateness["p50"] is not None and lateness["p99"] is not None
+    assert 0 <= lateness["p50"] <= lateness["p99"]
+    latency = summary["latency_ms"]
+    assert latency["n"] == summary["n_updates"] > 0
+    assert 0 < latency["p50"] < 1000
+    # The run took about its simulated duration in wall time, not less.
+    assert 10.0 <= summary["wall_s"] < 20.0
+    assert summary["links"]["uplink"]["monitor"]["sent"] == summary["n_updates"]
+
+
+ZENOH_ROUTER = """
+import sys, json, time, zenoh
+port = int(sys.argv[1])
+conf = zenoh.Config()
+conf.insert_json5("mode", '"router"')
+conf.insert_json5("scouting/multicast/enabled", "false")
+conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+counts = {}
+with zenoh.open(conf) as session:
+    def seen(sample):
+        key = str(sample.key_expr)
+        counts[key] = counts.get(key, 0) + 1
+    sub = session.declare_subscriber("ncs/*/data/**", seen)
+    print("ready", flush=True)
+    sys.stdin.readline()
+    print(json.dumps(counts), flush=True)
+"""
+
+
+def test_client_mode_through_a_router_with_an_outside_subscriber(tmp_path: Path) -> None:
+    from network.session import free_port
+
+    port = free_port()
+    router = subprocess.Popen([sys.executable, "-c", ZENOH_ROUTER, str(port)], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert router.stdout.readline().strip() == "ready"
+        config = tmp_path / "client.json5"
+        config.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+                                      "scouting": {"multicast": {"enabled": False}}}))
+        summary = run_json("--trigger", "event", "--duration", "10", "--zenoh-config", str(config),
+                           "--out", str(tmp_path / "client"))
+        router.stdin.write("\n")
+        router.stdin.flush()
+        counts = json.loads(router.stdout.readline())
+    finally:
+        router.kill()
+        router.wait()
+    by_suffix = {key.split("/data/", 1)[1]: n for key, n in counts.items()}
+    n = summary["n_updates"]
+    assert n > 0
+    assert by_suffix == {"r0/uplink/tx": n, "r0/uplink/rx": n, "r0/downlink/tx": n, "r0/downlink/rx": n}
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+@pytest.mark.parametrize("victim", ["plant", "controller", "relay", "monitor"])
+def test_killing_any_process_fails_fast_and_leaves_nothing(tmp_path: Path, victim: str, clock: str) -> None:
+    out = tmp_path / f"kill-{victim}"
+    cmd = [sys.executable, "-m", "cli.app", "run", "--json", "--trigger", "time", "--clock", clock,
+           "--duration", "30", "--out", str(out)]
+    parent = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # Wait until the run is under way: the plant has written trace rows.
+        trace = out / "plant_trace.csv"
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if trace.exists() and trace.stat().st_size > 2000:
+                break
+            assert parent.poll() is None, parent.communicate()
+            time.sleep(0.05)
+        else:
+            pytest.fail("the run never started")
+        pids = subprocess.run(["pgrep", "-f", f"cli.app {victim} .*{out}"], capture_output=True,
+                              text=True).stdout.split()
+        assert len(pids) == 1, pids
+        os.kill(int(pids[0]), signal.SIGKILL)
+        killed = time.monotonic()
+        _, stderr = parent.communicate(timeout=10)
+        elapsed = time.monotonic() - killed
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+    assert parent.returncode != 0
+    assert elapsed <= 5.0
+    assert f"process '{victim}'" in stderr
+    time.sleep(0.2)
+    assert leftover_processes(out) == []

@@ -1,0 +1,203 @@
+"""The in-process closed loop (scenario.simulation) and its metrics (scenario.metrics)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from controller.sliding import sliding_variable
+from scenario.config import ScenarioConfig, TriggerConfig
+from scenario.loading import load_config
+from scenario.metrics import (
+    compute_metrics,
+    inter_event_histogram,
+    inter_event_times,
+    integral_abs_control,
+    integral_abs_error,
+    steady_state_mask,
+    ultimate_set_excess,
+)
+from scenario.simulation import simulate
+from scenario.trace import Trace
+
+PAPER = ScenarioConfig()
+SHORT = load_config(overrides=["duration=5.0"])
+
+
+@pytest.fixture(scope="module")
+def event_run():
+    trace = simulate(PAPER, seed=0)
+    return trace, compute_metrics(trace, PAPER)
+
+
+@pytest.fixture(scope="module")
+def time_run():
+    config = dataclasses.replace(PAPER, trigger=TriggerConfig(kind="time"))
+    trace = simulate(config, seed=0)
+    return trace, compute_metrics(trace, config)
+
+
+def test_event_triggered_saves_at_least_94_percent(event_run):
+    trace, metrics = event_run
+    assert metrics.n_samples == 5001
+    assert metrics.n_updates <= 0.06 * 5001, metrics.n_updates
+    assert metrics.reduction >= 0.94
+    assert trace.transmit[0]  # the first sample always transmits (held error starts at zero)
+
+
+def test_time_triggered_updates_every_sample(time_run):
+    trace, metrics = time_run
+    assert metrics.n_updates == 5001
+    assert metrics.n_samples == 5001
+    assert trace.transmit.all()
+    np.testing.assert_allclose(metrics.min_inter_event_s, 0.01, rtol=1e-9, atol=0)
+    assert metrics.reduction == 0.0
+
+
+@pytest.mark.parametrize("run", ["event_run", "time_run"])
+def test_paper_scenario_ends_in_the_ultimate_set_with_bounded_estimates(run, request):
+    trace, metrics = request.getfixturevalue(run)
+    assert metrics.in_ultimate_set, metrics.ultimate_set_violation
+    assert metrics.ultimate_set_violation == 0.0
+    for value in (metrics.final_w_norm, metrics.final_rho, metrics.max_w_norm, metrics.max_rho):
+        assert math.isfinite(value) and 0.0 <= value < 100.0
+    assert np.all(np.isfinite(trace.q)) and np.all(np.isfinite(trace.u))
+    # the error decays from e(0) = [0.2, 0.2, 0.2π]
+    assert np.linalg.norm(trace.e[-500:], axis=1).max() < np.linalg.norm(trace.e[0])
+
+
+def test_trace_layout(event_run):
+    trace, _ = event_run
+    n = PAPER.n_samples
+    assert trace.t.shape == (n,) and trace.q.shape == (n, 3) and trace.e.shape == (n, 3)
+    assert trace.s.shape == (n, 2) and trace.u.shape == (n, 2) and trace.transmit.dtype == bool
+    np.testing.assert_allclose(trace.t, np.arange(n) * 0.01, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(trace.e[0], [0.2, 0.2, 0.2 * math.pi], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(trace.s, sliding_variable(trace.e, trace.v_r, PAPER.surface), rtol=0, atol=0)
+    # λ against the held sample exceeds α exactly at the events
+    np.testing.assert_array_equal(trace.transmit, trace.lam > PAPER.trigger.alpha)
+    # between events the input is held
+    changed = np.any(np.diff(trace.u, axis=0) != 0.0, axis=1)
+    assert not np.any(changed & ~trace.transmit[1:])
+    assert np.all(np.abs(trace.e[:, 2]) <= math.pi)
+
+
+def test_same_seed_is_bit_identical():
+    a, b = simulate(SHORT, seed=4), simulate(SHORT, seed=4)
+    arrays_a, arrays_b = a.arrays(), b.arrays()
+    assert set(arrays_a) == set(arrays_b) == {f.name for f in dataclasses.fields(Trace)}
+    for name, value in arrays_a.items():
+        assert np.array_equal(value, arrays_b[name]), name
+    assert a.max_abs_difference(b) == 0.0
+
+
+def test_different_seeds_differ():
+    a, b = simulate(SHORT, seed=4), simulate(SHORT, seed=5)
+    assert not np.array_equal(a.q, b.q)
+    assert not np.array_equal(a.e, b.e)
+    assert a.max_abs_difference(b) > 1e-6
+    # the reference and time base do not depend on the seed
+    assert np.array_equal(a.t, b.t) and np.array_equal(a.q_r, b.q_r)
+
+
+# --- metric definitions ---------------------------------------------------------------------
+
+def _hand_trapezoid(t: np.ndarray, y: np.ndarray, start: float) -> float:
+    total = 0.0
+    for k in range(len(t) - 1):
+        if t[k] >= start - 1e-9:
+            total += 0.5 * (y[k] + y[k + 1]) * (t[k + 1] - t[k])
+    return total
+
+
+def test_iae_and_iac_match_hand_computation():
+    trace = simulate(SHORT, seed=1)
+    norm_e = [math.sqrt(sum(x * x for x in row)) for row in trace.e]
+    iae = _hand_trapezoid(trace.t, norm_e, 2.5)
+    metrics = compute_metrics(trace, SHORT)
+    np.testing.assert_allclose(metrics.iae_ss, iae, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(integral_abs_error(trace), iae, rtol=1e-12, atol=0)
+    norm_u = [math.hypot(*row) for row in trace.u]
+    iac = sum(norm_u[k] * (trace.t[k + 1] - trace.t[k]) for k in range(len(trace.t) - 1)
+              if trace.t[k] >= 2.5 - 1e-9)
+    np.testing.assert_allclose(metrics.iac_ss, iac, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(integral_abs_control(trace), iac, rtol=1e-12, atol=0)
+    mask = steady_state_mask(trace)
+    assert mask.sum() == 251 and trace.t[mask][0] == pytest.approx(2.5, abs=1e-12)
+
+
+def _synthetic_trace(n: int = 11, dt: float = 1.0, transmit=None, e=None, u=None) -> Trace:
+    t = np.arange(n) * dt
+    zeros3, zeros = np.zeros((n, 3)), np.zeros(n)
+    e = np.column_stack([t, np.zeros(n), np.zeros(n)]) if e is None else e
+    u = np.column_stack([np.full(n, 3.0), np.full(n, 4.0)]) if u is None else u
+    transmit = np.zeros(n, dtype=bool) if transmit is None else np.asarray(transmit)
+    return Trace(t, zeros3, zeros3, e, np.zeros((n, 2)), u, zeros, transmit,
+                 np.linspace(0, 1, n), np.linspace(0, 2, n), zeros, zeros)
+
+
+def _synthetic_config(duration: float = 10.0) -> ScenarioConfig:
+    return load_config(overrides=["dt=1.0", f"duration={duration}"])
+
+
+def test_metrics_on_a_synthetic_trace():
+    transmit = np.zeros(11, dtype=bool)
+    transmit[[0, 3, 4, 10]] = True  # both end samples are events
+    trace = _synthetic_trace(transmit=transmit)
+    m = compute_metrics(trace, _synthetic_config())
+    assert m.n_updates == 4 and m.n_samples == 11
+    np.testing.assert_allclose(m.reduction, 1 - 4 / 11, rtol=1e-14, atol=0)
+    # ‖e‖ = t: ∫_5^10 t dt = 37.5, exact for the trapezoid rule
+    np.testing.assert_allclose(m.iae_ss, 37.5, rtol=1e-14, atol=0)
+    # ‖u‖ = 5 held over [5, 10]
+    np.testing.assert_allclose(m.iac_ss, 25.0, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(inter_event_times(trace), [3.0, 1.0, 6.0], rtol=0, atol=0)
+    np.testing.assert_allclose([m.min_inter_event_s, m.mean_inter_event_s], [1.0, 10 / 3], rtol=1e-14, atol=0)
+    np.testing.assert_allclose([m.final_w_norm, m.final_rho, m.max_w_norm, m.max_rho], [1, 2, 1, 2],
+                               rtol=0, atol=0)
+    assert not m.in_ultimate_set  # |x_e| = t ≫ α/k1
+
+
+def test_n_updates_counts_both_end_samples():
+    transmit = np.zeros(11, dtype=bool)
+    transmit[[0, 10]] = True
+    assert compute_metrics(_synthetic_trace(transmit=transmit), _synthetic_config()).n_updates == 2
+    every = compute_metrics(_synthetic_trace(transmit=np.ones(11, dtype=bool)), _synthetic_config())
+    assert every.n_updates == 11 == _synthetic_config().n_samples  # T/dt + 1
+
+
+def test_no_events_gives_nan_inter_event_times():
+    m = compute_metrics(_synthetic_trace(), _synthetic_config())
+    assert m.n_updates == 0
+    assert math.isnan(m.min_inter_event_s) and math.isnan(m.mean_inter_event_s)
+    counts, edges = inter_event_histogram(_synthetic_trace(), bins=5)
+    assert counts.sum() == 0 and edges.shape == (6,)
+
+
+@pytest.mark.parametrize("x_e, y_e, th_e, inside, excess", [
+    (0.1, 0.1, 0.1, True, 0.1 - 0.15 / 1.1),
+    (0.15, 0.15, 0.15 / 1.1, True, 0.0),
+    (0.2, 0.0, 0.0, False, 0.05),
+    (0.0, -0.25, 0.0, False, 0.1),
+    (0.0, 0.0, -0.3, False, 0.3 - 0.15 / 1.1),
+])
+def test_ultimate_set_of_proposition_1(x_e, y_e, th_e, inside, excess):
+    e = np.zeros((11, 3))
+    e[5:] = (x_e, y_e, th_e)        # second half only
+    e[:5] = (5.0, 5.0, 3.0)         # the transient does not count
+    trace = _synthetic_trace(e=e)
+    cfg = _synthetic_config()
+    np.testing.assert_allclose(ultimate_set_excess(trace, cfg), excess, rtol=0, atol=1e-12)
+    m = compute_metrics(trace, cfg)
+    assert m.in_ultimate_set == inside
+    np.testing.assert_allclose(m.ultimate_set_violation, max(excess, 0.0), rtol=0, atol=1e-12)
+
+
+def test_metrics_as_dict_has_reduction():
+    m = compute_metrics(_synthetic_trace(transmit=np.ones(11, dtype=bool)), _synthetic_config())
+    d = m.as_dict()
+    assert d["n_updates"] == 11 and d["reduction"] == 0.0
+    assert {"iae_ss", "iac_ss", "min_inter_event_s", "in_ultimate_set"} <= set(d)
