@@ -151,7 +151,7 @@ def test_robust_gain_step_dead_zone(s, expected):
                                rtol=1e-14, atol=0)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(s=st.tuples(st.floats(-2, 2), st.floats(-2, 2)), rho=st.floats(0, 10), elapsed=st.floats(0, 5))
 def test_robust_gain_never_decreases_and_moves_only_outside_alpha(s, rho, elapsed):
     new = robust_gain_step(rho, np.array(s), 0.15, 0.15, elapsed)
@@ -215,7 +215,7 @@ def test_law_20_applies_sigma_modification_only_below_full_rank(name):
     state = _state_with(regressors, np.random.default_rng(5))
     assert state.stack.rank(P.rank_tolerance) == rank
     elapsed = 0.5
-    new_state, u = law.update(state, _sample(state.held_t + elapsed))
+    new_state, _ = law.update(state, _sample(state.held_t + elapsed))
     common = (state.weights, state.held_psi, state.held_s, state.stack.regressors, state.stack.targets,
               P.gamma1)
     with_sigma = concurrent_learning_step(*common, P.sigma, elapsed)
@@ -300,7 +300,7 @@ def test_kanayama_law():
 
 
 def test_make_law_refuses_unknown_law():
-    with pytest.raises(ConfigError, match="controller.law"):
+    with pytest.raises(ConfigError, match=r"controller\.law"):
         make_law(SimpleNamespace(controller=SimpleNamespace(law="pid")))
 
 

@@ -183,7 +183,7 @@ def test_rank(rows, tol, rank):
     assert stack.rank(tol) == rank
 
 
-def test_gram_is_Z_Z_transpose():
+def test_gram_is_z_z_transpose():
     rng = np.random.default_rng(2)
     stack = _full_stack(rng)
     Z = stack.regressors.T

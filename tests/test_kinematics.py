@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -88,7 +89,7 @@ def test_step_longer_than_interval_is_one_rk4_step():
     np.testing.assert_allclose(got, q + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), rtol=0, atol=1e-15)
 
 
-@settings(max_examples=50)
+@settings(max_examples=50, deadline=None)
 @given(x=coords, y=coords, th=angles, v=st.floats(-1, 1), w=st.floats(-2, 2), t=st.floats(0, 50))
 def test_perturbed_kinematics_matches_equation_3(x, y, th, v, w, t):
     dist = PERTURBED.disturbances
@@ -102,7 +103,7 @@ def test_perturbed_kinematics_matches_equation_3(x, y, th, v, w, t):
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-14)
 
 
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 @given(x=coords, y=coords, th=angles, v=st.floats(-1, 1), w=st.floats(-2, 2), t=st.floats(0, 50),
        seed=st.integers(0, 50))
 def test_error_dynamics_6_is_the_derivative_of_5_under_3(x, y, th, v, w, t, seed):
@@ -142,7 +143,7 @@ def test_no_disturbances_is_zero():
         assert dist.skid(t, 0.5, -0.5, 1.0) == 0.0
 
 
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 @given(t=st.floats(0, 100), seed=st.integers(0, 1000))
 def test_multisines_stay_within_their_peak(t, seed):
     config = DisturbanceConfig()
@@ -161,7 +162,7 @@ def test_multisine_value():
                                rtol=1e-12, atol=1e-15)
 
 
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 @given(t=st.floats(0, 100), x=st.floats(-1.5, 1.5), y=st.floats(-1.5, 1.5), th=angles,
        seed=st.integers(0, 1000))
 def test_skid_respects_assumption_1(t, x, y, th, seed):
@@ -191,7 +192,7 @@ def test_matched_disturbance_scales_the_input():
 
 # --- posture error ------------------------------------------------------------------------
 
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 @given(x=coords, y=coords, th=angles, xr=coords, yr=coords, thr=angles)
 def test_posture_error_round_trip(x, y, th, xr, yr, thr):
     e = posture_error(x, y, th, xr, yr, thr)

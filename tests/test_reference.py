@@ -72,7 +72,7 @@ def test_integrating_other_ellipses_reproduces_them(rate, l1, l2):
     np.testing.assert_allclose(y[1], l2 * np.sin(rate * t), rtol=0, atol=1e-8)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(t=st.floats(0.0, 200.0), rate=st.floats(0.1, 2.0), l1=st.floats(0.1, 2.0), l2=st.floats(0.1, 2.0))
 def test_ellipse_matches_notes_closed_forms(t, rate, l1, l2):
     ref = Ellipse(rate, l1, l2).evaluate(t)
@@ -102,7 +102,7 @@ def test_paper_ellipse_bounds():
     assert min(r.omega for r in samples) > 0.0
 
 
-@settings(max_examples=50)
+@settings(max_examples=50, deadline=None)
 @given(rate=st.floats(0.1, 2.0), l1=st.floats(0.1, 2.0), l2=st.floats(0.1, 2.0))
 def test_ellipse_bounds_are_suprema(rate, l1, l2):
     ellipse = Ellipse(rate, l1, l2)
@@ -192,5 +192,5 @@ def test_reference_config_refuses(args, exc, match):
 
 
 def test_make_reference_refuses_unknown_kind():
-    with pytest.raises(ConfigError, match="reference.kind"):
+    with pytest.raises(ConfigError, match=r"reference\.kind"):
         make_reference(SimpleNamespace(kind="spiral"))

@@ -13,10 +13,10 @@ from scenario.config import ScenarioConfig, TriggerConfig
 from scenario.loading import load_config
 from scenario.metrics import (
     compute_metrics,
-    inter_event_histogram,
-    inter_event_times,
     integral_abs_control,
     integral_abs_error,
+    inter_event_histogram,
+    inter_event_times,
     steady_state_mask,
     ultimate_set_excess,
 )

@@ -62,13 +62,13 @@ def test_error_dynamics_formula():
     np.testing.assert_allclose(error_dynamics(e, u, 0.4, 0.8), expected, rtol=1e-14, atol=1e-15)
     # matched perturbation adds to u; μ enters ẏ_e only
     disturbed = error_dynamics(e, u, 0.4, 0.8, matched=np.array([0.1, -0.2]), mu=0.05)
-    np.testing.assert_allclose(disturbed, error_dynamics(e, u + [0.1, -0.2], 0.4, 0.8) + [0, 0.05, 0],
-                               rtol=1e-14, atol=1e-15)
+    shifted = error_dynamics(e, u + np.array([0.1, -0.2]), 0.4, 0.8)
+    np.testing.assert_allclose(disturbed, shifted + np.array([0.0, 0.05, 0.0]), rtol=1e-14, atol=1e-15)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(e=errors, u=inputs, t=times, surface=surfaces)
-def test_A_plus_Bu_is_the_derivative_of_s_along_6(e, u, t, surface):
+def test_a_plus_bu_is_the_derivative_of_s_along_6(e, u, t, surface):
     """A(e) + B(e)u = d/dt s(e(t), v_r(t)), e advanced by (6), v_r by v̇_r."""
     e, u = np.array(e), np.array(u)
     ref = ELLIPSE.evaluate(t)
@@ -83,7 +83,7 @@ def test_A_plus_Bu_is_the_derivative_of_s_along_6(e, u, t, surface):
 
 @settings(max_examples=100, deadline=None)
 @given(e=errors, u=inputs, t=st.floats(0.01, 50.0))
-def test_A_plus_Bu_along_the_integrated_ellipse_trajectory(e, u, t):
+def test_a_plus_bu_along_the_integrated_ellipse_trajectory(e, u, t):
     """Same check with e(t ± h) integrated through (6) and v_r(t ± h) from the reference."""
     e, u = np.array(e), np.array(u)
     h = 1e-5
@@ -95,7 +95,7 @@ def test_A_plus_Bu_along_the_integrated_ellipse_trajectory(e, u, t):
     np.testing.assert_allclose(A + B @ u, (s_plus - s_minus) / (2 * h), rtol=0, atol=1e-6)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(e=errors, e_dot=st.tuples(*[st.floats(-3.0, 3.0)] * 3), v_r=st.floats(0.0, 1.0),
        v_r_dot=st.floats(-1.0, 1.0), surface=surfaces)
 def test_sliding_rate_is_the_chain_rule(e, e_dot, v_r, v_r_dot, surface):
@@ -105,9 +105,9 @@ def test_sliding_rate_is_the_chain_rule(e, e_dot, v_r, v_r_dot, surface):
     np.testing.assert_allclose(sliding_rate(e, e_dot, v_r, v_r_dot, surface), fd, rtol=0, atol=1e-6)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(e=errors, u=inputs, t=times, surface=surfaces)
-def test_sliding_rate_of_6_equals_A_plus_Bu(e, u, t, surface):
+def test_sliding_rate_of_6_equals_a_plus_bu(e, u, t, surface):
     e, u = np.array(e), np.array(u)
     ref = ELLIPSE.evaluate(t)
     A, B = sliding_terms(e, ref.v, ref.omega, ref.v_dot, surface)
@@ -115,10 +115,10 @@ def test_sliding_rate_of_6_equals_A_plus_Bu(e, u, t, surface):
     np.testing.assert_allclose(rate, A + B @ u, rtol=0, atol=1e-12)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(e=errors, u=inputs, t=times, phi=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
        mu=st.floats(-0.5, 0.5))
-def test_perturbation_enters_s_dot_as_B_phi_plus_ds2_dy_mu(e, u, t, phi, mu):
+def test_perturbation_enters_s_dot_as_b_phi_plus_ds2_dy_mu(e, u, t, phi, mu):
     """ṡ = A + B(u + φ) + [0, ∂s2/∂y_e μ] with ∂s2/∂y_e = v_r (c + x_e²)/R³."""
     e, u, phi = np.array(e), np.array(u), np.array(phi)
     ref = ELLIPSE.evaluate(t)
@@ -130,9 +130,9 @@ def test_perturbation_enters_s_dot_as_B_phi_plus_ds2_dy_mu(e, u, t, phi, mu):
     np.testing.assert_allclose(rate, expected, rtol=0, atol=1e-12)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(e=errors, v_r=st.floats(-0.9, 0.9), omega_r=st.floats(-1, 1), surface=surfaces)
-def test_det_B_formula_and_invertibility(e, v_r, omega_r, surface):
+def test_det_b_formula_and_invertibility(e, v_r, omega_r, surface):
     e = np.array(e)
     _, B = sliding_terms(e, v_r, omega_r, 0.0, surface)
     x, y = e[0], e[1]

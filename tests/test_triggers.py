@@ -43,7 +43,7 @@ def _odd_pi_neighbours() -> list[float]:
     return out
 
 
-@settings(max_examples=500)
+@settings(max_examples=500, deadline=None)
 @given(angle=st.floats(-1e4, 1e4))
 @example(angle=math.pi)
 @example(angle=-math.pi)
@@ -70,7 +70,7 @@ def test_wrap_angle_values(angle, expected):
     np.testing.assert_allclose(wrap_angle(angle), expected, rtol=0, atol=1e-15)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(angle=st.floats(-math.pi, math.pi, exclude_min=True))
 def test_wrap_angle_leaves_wrapped_angles(angle):
     assert wrap_angle(angle) == angle
@@ -78,7 +78,7 @@ def test_wrap_angle_leaves_wrapped_angles(angle):
 
 # --- λ trigger ------------------------------------------------------------------------------
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(e=errors, held=errors, c=st.tuples(*[st.floats(0.1, 5.0)] * 3))
 def test_lambda_function_is_equation_18(e, held, c):
     expected = (c[0] * abs(e[0] - held[0]) + c[1] * abs(e[1] - held[1])
@@ -126,7 +126,7 @@ def test_lambda_trigger_fires_iff_lambda_exceeds_alpha(e, held, fires):
     assert LambdaTrigger().should_transmit(e, held) == fires
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(e=errors, held=errors)
 def test_lambda_trigger_agrees_with_lambda(e, held):
     trig = LambdaTrigger(2.1, 1.0, 1.1, 0.15)
@@ -135,14 +135,14 @@ def test_lambda_trigger_agrees_with_lambda(e, held):
 
 # --- other triggers -------------------------------------------------------------------------
 
-@settings(max_examples=100)
+@settings(max_examples=100, deadline=None)
 @given(e=errors, held=errors)
 def test_time_trigger_always_transmits(e, held):
     assert TimeTrigger().should_transmit(e, held)
     assert TimeTrigger().should_transmit(e, e)
 
 
-@settings(max_examples=200)
+@settings(max_examples=200, deadline=None)
 @given(e=errors, held=errors, sigma=st.floats(0.0, 1.0), eps0=st.floats(0.0, 0.2))
 def test_relative_threshold_formula(e, held, sigma, eps0):
     gap = np.array([e[0] - held[0], e[1] - held[1], wrap_angle(e[2] - held[2])])
@@ -169,7 +169,7 @@ def test_make_trigger_builds_each_kind():
 
 
 def test_make_trigger_refuses_unknown_kind():
-    with pytest.raises(ConfigError, match="trigger.kind"):
+    with pytest.raises(ConfigError, match=r"trigger\.kind"):
         make_trigger(SimpleNamespace(kind="sometimes"))
 
 

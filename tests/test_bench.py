@@ -1,0 +1,70 @@
+"""Speed benchmarks (skipped in the normal suite; run with ``--benchmark-only``).
+
+    .venv/bin/python -m pytest tests/test_bench.py --benchmark-only
+
+Targets: a 50-s in-process event-triggered run ≤ 0.3 s; distributed lockstep runs
+≤ 1.5 s (event) and ≤ 4 s (time). The distributed runs are also printed as ratios to
+the in-process run measured in the same session.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from scenario.config import ScenarioConfig
+from scenario.simulation import simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ScenarioConfig()
+TIME_TRIGGERED = dataclasses.replace(PAPER, trigger=dataclasses.replace(PAPER.trigger, kind="time"))
+_measured: dict[str, float] = {}
+
+
+def test_bench_in_process_event_triggered(benchmark) -> None:
+    trace = benchmark.pedantic(simulate, args=(PAPER, 0), rounds=5, iterations=1, warmup_rounds=1)
+    _measured["in_process_event"] = benchmark.stats.stats.min
+    assert trace.t.size == 5001
+
+
+def test_bench_in_process_time_triggered(benchmark) -> None:
+    trace = benchmark.pedantic(simulate, args=(TIME_TRIGGERED, 0), rounds=3, iterations=1)
+    _measured["in_process_time"] = benchmark.stats.stats.min
+    assert trace.transmit.all()
+
+
+def _time_in_process() -> float:
+    import time
+
+    started = time.perf_counter()
+    simulate(PAPER, 0)
+    return time.perf_counter() - started
+
+
+def _distributed_wall(trigger: str, out: Path) -> float:
+    """The run's own wall time from start to the plant's end (excludes process start-up)."""
+    result = subprocess.run([sys.executable, "-m", "cli.app", "run", "--json", "--trigger", trigger,
+                             "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)["wall_s"]
+
+
+@pytest.mark.parametrize("trigger", ["event", "time"])
+def test_bench_distributed_lockstep(benchmark, tmp_path: Path, trigger: str) -> None:
+    walls: list[float] = []
+
+    def once() -> None:
+        walls.append(_distributed_wall(trigger, tmp_path / f"run{len(walls)}"))
+
+    benchmark.pedantic(once, rounds=3, iterations=1)
+    best = min(walls)
+    base = _measured.get("in_process_event") or _time_in_process()
+    print(f"\n{trigger}-triggered lockstep 50 s: run wall {best:.3f} s (best of 3), "
+          f"in-process event run {base:.3f} s, ratio {best / base:.1f}x")
+    benchmark.extra_info["run_wall_s"] = best
+    benchmark.extra_info["ratio_to_in_process"] = best / base
