@@ -53,10 +53,16 @@ def _random_problem(rng, r, p, features=True):
 
 # --- (20): concurrent learning --------------------------------------------------------------
 
+
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), r=st.integers(1, 6), p=st.integers(0, 8),
-       gamma1=st.floats(0.1, 2.0), sigma_mod=st.sampled_from([0.0, 0.01, 0.5]),
-       elapsed=st.floats(0.0, 5.0))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    r=st.integers(1, 6),
+    p=st.integers(0, 8),
+    gamma1=st.floats(0.1, 2.0),
+    sigma_mod=st.sampled_from([0.0, 0.01, 0.5]),
+    elapsed=st.floats(0.0, 5.0),
+)
 def test_concurrent_learning_step_is_the_exact_solution(seed, r, p, gamma1, sigma_mod, elapsed):
     rng = np.random.default_rng(seed)
     W, psi, s, regressors, targets = _random_problem(rng, r, p)
@@ -79,8 +85,13 @@ def test_concurrent_learning_step_paper_sizes_long_interval():
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), p=st.integers(0, 8), d1=st.floats(0.0, 3.0), d2=st.floats(0.0, 3.0),
-       sigma_mod=st.sampled_from([0.0, 0.01]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    p=st.integers(0, 8),
+    d1=st.floats(0.0, 3.0),
+    d2=st.floats(0.0, 3.0),
+    sigma_mod=st.sampled_from([0.0, 0.01]),
+)
 def test_concurrent_learning_step_composes_over_time(seed, p, d1, d2, sigma_mod):
     rng = np.random.default_rng(seed)
     W, psi, s, regressors, targets = _random_problem(rng, 5, p)
@@ -96,14 +107,18 @@ def test_sigma_modification_alone_decays_exponentially(sigma, elapsed):
     W = np.random.default_rng(0).normal(size=(5, 2))
     empty = HistoryStack.empty(5, 10)
     args = (np.zeros(5), np.array([0.3, -0.2]), empty.regressors, empty.targets, 0.8)
-    np.testing.assert_allclose(concurrent_learning_step(W, *args, sigma, elapsed),
-                               math.exp(-sigma * elapsed) * W, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(
+        concurrent_learning_step(W, *args, sigma, elapsed),
+        math.exp(-sigma * elapsed) * W,
+        rtol=1e-13,
+        atol=1e-15,
+    )
     np.testing.assert_allclose(concurrent_learning_step(W, *args, 0.0, elapsed), W, rtol=0, atol=0)
 
 
 @pytest.mark.parametrize("sigma, elapsed", [(0.01, 0.3), (0.2, 4.0)])
 def test_sigma_modification_on_vs_off_with_a_gradient_term(sigma, elapsed):
-    """Empty stack: W' = G − σW gives e^{−σΔ}W + (1 − e^{−σΔ})/σ·G; σ = 0 gives W + ΔG, i.e. (15)."""
+    """Empty stack: W' = G − σW gives e^{−σΔ}W + (1 − e^{−σΔ})/σ·G; σ = 0 gives (15)."""
     rng = np.random.default_rng(3)
     W, psi, s = rng.normal(size=(5, 2)), rng.uniform(0, 1, 5), rng.normal(size=2)
     empty = np.zeros((0, 5)), np.zeros((0, 2))
@@ -114,8 +129,9 @@ def test_sigma_modification_on_vs_off_with_a_gradient_term(sigma, elapsed):
     np.testing.assert_allclose(on, decay * W + (1 - decay) / sigma * G, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(off, W + elapsed * G, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(off, gradient_step(W, psi, s, 0.8, elapsed), rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(on - off, (decay - 1) * W + ((1 - decay) / sigma - elapsed) * G,
-                               rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(
+        on - off, (decay - 1) * W + ((1 - decay) / sigma - elapsed) * G, rtol=1e-9, atol=1e-14
+    )
 
 
 def test_full_rank_stack_converges_to_the_least_squares_weights():
@@ -124,35 +140,44 @@ def test_full_rank_stack_converges_to_the_least_squares_weights():
     regressors = rng.uniform(0, 1, (8, 5))
     W_true = rng.normal(size=(5, 2))
     targets = regressors @ W_true
-    got = concurrent_learning_step(np.zeros((5, 2)), np.zeros(5), np.zeros(2), regressors, targets,
-                                   0.8, 0.0, 1e5)
+    got = concurrent_learning_step(
+        np.zeros((5, 2)), np.zeros(5), np.zeros(2), regressors, targets, 0.8, 0.0, 1e5
+    )
     np.testing.assert_allclose(got, W_true, rtol=1e-8, atol=1e-9)
 
 
 # --- (15) and (26) --------------------------------------------------------------------------
 
+
 def test_gradient_step_formula():
     W = np.arange(10.0).reshape(5, 2)
     psi, s = np.array([1.0, 0.5, 0.0, -0.5, 2.0]), np.array([0.2, -0.4])
-    np.testing.assert_allclose(gradient_step(W, psi, s, 0.8, 0.25), W + 0.2 * np.outer(psi, s),
-                               rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(
+        gradient_step(W, psi, s, 0.8, 0.25), W + 0.2 * np.outer(psi, s), rtol=1e-14, atol=1e-15
+    )
     np.testing.assert_array_equal(gradient_step(W, psi, s, 0.8, 0.0), W)
 
 
-@pytest.mark.parametrize("s, expected", [
-    ((0.0, 0.0), 1.0),
-    ((0.09, 0.12), 1.0),              # ‖s‖ = 0.15 = α: inside the dead zone
-    ((0.1, -0.05), 1.0),
-    ((0.3, 0.4), 1.0 + 2.0 * 0.15 * 0.5),
-    ((-0.6, 0.8), 1.0 + 2.0 * 0.15 * 1.0),
-])
+@pytest.mark.parametrize(
+    "s, expected",
+    [
+        ((0.0, 0.0), 1.0),
+        ((0.09, 0.12), 1.0),  # ‖s‖ = 0.15 = α: inside the dead zone
+        ((0.1, -0.05), 1.0),
+        ((0.3, 0.4), 1.0 + 2.0 * 0.15 * 0.5),
+        ((-0.6, 0.8), 1.0 + 2.0 * 0.15 * 1.0),
+    ],
+)
 def test_robust_gain_step_dead_zone(s, expected):
-    np.testing.assert_allclose(robust_gain_step(1.0, np.array(s), 0.15, 0.15, 2.0), expected,
-                               rtol=1e-14, atol=0)
+    np.testing.assert_allclose(
+        robust_gain_step(1.0, np.array(s), 0.15, 0.15, 2.0), expected, rtol=1e-14, atol=0
+    )
 
 
 @settings(max_examples=200, deadline=None)
-@given(s=st.tuples(st.floats(-2, 2), st.floats(-2, 2)), rho=st.floats(0, 10), elapsed=st.floats(0, 5))
+@given(
+    s=st.tuples(st.floats(-2, 2), st.floats(-2, 2)), rho=st.floats(0, 10), elapsed=st.floats(0, 5)
+)
 def test_robust_gain_never_decreases_and_moves_only_outside_alpha(s, rho, elapsed):
     new = robust_gain_step(rho, np.array(s), 0.15, 0.15, elapsed)
     norm = math.hypot(*s)
@@ -164,6 +189,7 @@ def test_robust_gain_never_decreases_and_moves_only_outside_alpha(s, rho, elapse
 
 
 # --- RBFNN ------------------------------------------------------------------------------------
+
 
 def test_rbf_features():
     net = RBFNetwork()
@@ -179,25 +205,40 @@ def test_rbf_features():
 
 # --- the law (17) with (20): the rank switch ---------------------------------------------------
 
+
 def _sample(t: float, rate_valid: bool = False, **kw) -> SensorSample:
-    fields = {"k": round(t / 0.01), "t": t, "e": (0.12, -0.05, 0.2), "e_dot": (0.01, -0.02, 0.03),
-              "rate_valid": rate_valid, "v_r": 0.35, "omega_r": 0.6, "v_r_dot": 0.05,
-              "u_applied": (0.3, 0.5)}
+    fields = {
+        "k": round(t / 0.01),
+        "t": t,
+        "e": (0.12, -0.05, 0.2),
+        "e_dot": (0.01, -0.02, 0.03),
+        "rate_valid": rate_valid,
+        "v_r": 0.35,
+        "omega_r": 0.6,
+        "v_r_dot": 0.05,
+        "u_applied": (0.3, 0.5),
+    }
     fields.update(kw)
     return SensorSample(**fields)
 
 
 def _state_with(regressors: np.ndarray, rng: np.random.Generator) -> ControllerState:
     stack = HistoryStack(regressors, rng.normal(size=(regressors.shape[0], 2)), capacity=10)
-    return ControllerState(rng.normal(size=(5, 2)), 0.2, stack, held_psi=rng.uniform(0, 1, 5),
-                           held_s=np.array([0.4, -0.3]), held_t=1.0)
+    return ControllerState(
+        rng.normal(size=(5, 2)),
+        0.2,
+        stack,
+        held_psi=rng.uniform(0, 1, 5),
+        held_s=np.array([0.4, -0.3]),
+        held_t=1.0,
+    )
 
 
 def _rank_cases():
     rng = np.random.default_rng(21)
     full = rng.uniform(0, 1, (7, 5))
     deficient = rng.uniform(0, 1, (5, 5))
-    deficient[4] = deficient[0] + deficient[1]      # p = r rows but rank r − 1
+    deficient[4] = deficient[0] + deficient[1]  # p = r rows but rank r − 1
     return {
         "empty": (np.zeros((0, 5)), 0),
         "rank3": (rng.uniform(0, 1, (3, 5)), 3),
@@ -216,16 +257,26 @@ def test_law_20_applies_sigma_modification_only_below_full_rank(name):
     assert state.stack.rank(P.rank_tolerance) == rank
     elapsed = 0.5
     new_state, _ = law.update(state, _sample(state.held_t + elapsed))
-    common = (state.weights, state.held_psi, state.held_s, state.stack.regressors, state.stack.targets,
-              P.gamma1)
+    common = (
+        state.weights,
+        state.held_psi,
+        state.held_s,
+        state.stack.regressors,
+        state.stack.targets,
+        P.gamma1,
+    )
     with_sigma = concurrent_learning_step(*common, P.sigma, elapsed)
     without = concurrent_learning_step(*common, 0.0, elapsed)
     assert np.max(np.abs(with_sigma - without)) > 1e-5  # the two branches are distinguishable
     expected = with_sigma if rank < P.n_neurons else without
     np.testing.assert_allclose(new_state.weights, expected, rtol=1e-13, atol=1e-15)
     # ϱ̂ by (26) with the held s̆, and the held data replaced by this sample's
-    np.testing.assert_allclose(new_state.rho, robust_gain_step(0.2, state.held_s, P.gamma, 0.15, elapsed),
-                               rtol=1e-14, atol=0)
+    np.testing.assert_allclose(
+        new_state.rho,
+        robust_gain_step(0.2, state.held_s, P.gamma, 0.15, elapsed),
+        rtol=1e-14,
+        atol=0,
+    )
     assert new_state.stack is state.stack  # rate_valid False: nothing recorded
     assert new_state.held_t == state.held_t + elapsed
 
@@ -239,15 +290,19 @@ def test_law_control_is_equation_17():
     s = sliding_variable(e, sample.v_r, CONFIG.surface)
     psi = RBFNetwork().features(network_input(e, sample.v_r, sample.omega_r))
     A, B = sliding_terms(e, sample.v_r, sample.omega_r, sample.v_r_dot, CONFIG.surface)
-    expected = -np.linalg.solve(B, A + new_state.weights.T @ psi
-                                + (new_state.rho + P.K) * np.tanh(s / P.epsilon))
+    expected = -np.linalg.solve(
+        B, A + new_state.weights.T @ psi + (new_state.rho + P.K) * np.tanh(s / P.epsilon)
+    )
     np.testing.assert_allclose(u, expected, rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(new_state.held_psi, psi, rtol=1e-15, atol=0)
     np.testing.assert_allclose(new_state.held_s, s, rtol=1e-15, atol=0)
     # and u makes ṡ = −Ŵᵀψ − (ϱ̂ + K) tanh(s/ε) for the nominal model
-    np.testing.assert_allclose(A + B @ u, -(new_state.weights.T @ psi
-                                            + (new_state.rho + P.K) * np.tanh(s / P.epsilon)),
-                               rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(
+        A + B @ u,
+        -(new_state.weights.T @ psi + (new_state.rho + P.K) * np.tanh(s / P.epsilon)),
+        rtol=1e-12,
+        atol=1e-13,
+    )
 
 
 def test_first_update_does_not_adapt():
@@ -269,11 +324,18 @@ def test_law_records_phi_targets_when_the_rate_is_valid():
     e = np.array(sample.e)
     A, B = sliding_terms(e, sample.v_r, sample.omega_r, sample.v_r_dot, CONFIG.surface)
     s_dot = sliding_rate(e, np.array(sample.e_dot), sample.v_r, sample.v_r_dot, CONFIG.surface)
-    np.testing.assert_allclose(new_state.stack.targets[0], s_dot - A - B @ np.array(sample.u_applied),
-                               rtol=1e-13, atol=1e-15)
-    np.testing.assert_allclose(new_state.stack.regressors[0],
-                               RBFNetwork().features(network_input(e, sample.v_r, sample.omega_r)),
-                               rtol=1e-15, atol=0)
+    np.testing.assert_allclose(
+        new_state.stack.targets[0],
+        s_dot - A - B @ np.array(sample.u_applied),
+        rtol=1e-13,
+        atol=1e-15,
+    )
+    np.testing.assert_allclose(
+        new_state.stack.regressors[0],
+        RBFNetwork().features(network_input(e, sample.v_r, sample.omega_r)),
+        rtol=1e-15,
+        atol=0,
+    )
 
 
 def test_smc_law_uses_the_gradient_law_15():
@@ -282,9 +344,12 @@ def test_smc_law_uses_the_gradient_law_15():
     assert isinstance(law, NeuroAdaptiveSMC) and not law.concurrent
     state = _state_with(np.random.default_rng(3).uniform(0, 1, (6, 5)), np.random.default_rng(4))
     new_state, _ = law.update(state, _sample(1.4, rate_valid=True))
-    np.testing.assert_allclose(new_state.weights,
-                               gradient_step(state.weights, state.held_psi, state.held_s, P.gamma1, 0.4),
-                               rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(
+        new_state.weights,
+        gradient_step(state.weights, state.held_psi, state.held_s, P.gamma1, 0.4),
+        rtol=1e-13,
+        atol=1e-15,
+    )
     assert new_state.stack is state.stack  # (15) keeps no history
 
 
@@ -293,9 +358,12 @@ def test_kanayama_law():
     sample = _sample(2.0)
     _, u = law.update(law.initial_state(), sample)
     x, y, th = sample.e
-    np.testing.assert_allclose(u, [0.35 * math.cos(th) + x, 0.6 + 0.35 * (4 * y + 4 * math.sin(th))],
-                               rtol=1e-14, atol=0)
-    config = dataclasses.replace(CONFIG, controller=dataclasses.replace(P, law="kanayama", kanayama_kx=2.0))
+    np.testing.assert_allclose(
+        u, [0.35 * math.cos(th) + x, 0.6 + 0.35 * (4 * y + 4 * math.sin(th))], rtol=1e-14, atol=0
+    )
+    config = dataclasses.replace(
+        CONFIG, controller=dataclasses.replace(P, law="kanayama", kanayama_kx=2.0)
+    )
     assert make_law(config) == KanayamaController(2.0, 4.0, 4.0)
 
 
@@ -304,13 +372,16 @@ def test_make_law_refuses_unknown_law():
         make_law(SimpleNamespace(controller=SimpleNamespace(law="pid")))
 
 
-@pytest.mark.parametrize("args, exc, match", [
-    ({"law": "pid"}, ConfigError, "controller.law"),
-    ({"K": 0.0}, ConfigError, "controller.K"),
-    ({"sigma": -0.1}, ConfigError, "controller.sigma"),
-    ({"history_capacity": 3}, ConfigError, "controller.history_capacity"),
-    ({"rbf_centres": ()}, ConfigError, "controller.rbf_centres"),
-])
+@pytest.mark.parametrize(
+    "args, exc, match",
+    [
+        ({"law": "pid"}, ConfigError, "controller.law"),
+        ({"K": 0.0}, ConfigError, "controller.K"),
+        ({"sigma": -0.1}, ConfigError, "controller.sigma"),
+        ({"history_capacity": 3}, ConfigError, "controller.history_capacity"),
+        ({"rbf_centres": ()}, ConfigError, "controller.rbf_centres"),
+    ],
+)
 def test_controller_config_refuses(args, exc, match):
     with pytest.raises(exc, match=match):
         ControllerConfig(**args)

@@ -33,16 +33,20 @@ def test_simulate_json_matches_a_direct_run():
     metrics = compute_metrics(simulate(config, 0), config)
     assert payload["n_updates"] == metrics.n_updates
     assert payload["in_ultimate_set"] == metrics.in_ultimate_set
-    np.testing.assert_allclose([payload["iae_ss"], payload["iac_ss"], payload["min_inter_event_s"]],
-                               [metrics.iae_ss, metrics.iac_ss, metrics.min_inter_event_s],
-                               rtol=1e-12, atol=0)
+    np.testing.assert_allclose(
+        [payload["iae_ss"], payload["iac_ss"], payload["min_inter_event_s"]],
+        [metrics.iae_ss, metrics.iac_ss, metrics.min_inter_event_s],
+        rtol=1e-12,
+        atol=0,
+    )
     assert payload["n_samples"] == 501
     assert payload["seed"] == 0 and payload["trigger"] == "lambda" and payload["law"] == "cl_smc"
 
 
 def test_simulate_flags_reach_the_config():
-    result = _invoke("simulate", "--json", "--duration", "5", "--trigger", "time", "--law", "smc",
-                     "--seed", "3")
+    result = _invoke(
+        "simulate", "--json", "--duration", "5", "--trigger", "time", "--law", "smc", "--seed", "3"
+    )
     assert result.exit_code == 0, result.output
     payload = json.loads(result.stdout)
     assert payload["n_updates"] == 501  # every sample, both ends
@@ -53,8 +57,16 @@ def test_simulate_flags_reach_the_config():
 
 
 def test_simulate_set_override_reaches_the_config():
-    result = _invoke("simulate", "--json", "--duration", "5", "--set", "trigger.alpha=0.3",
-                     "--set", "trigger.c1=2.2")
+    result = _invoke(
+        "simulate",
+        "--json",
+        "--duration",
+        "5",
+        "--set",
+        "trigger.alpha=0.3",
+        "--set",
+        "trigger.c1=2.2",
+    )
     assert result.exit_code == 0, result.output
     config = load_config(overrides=["trigger.alpha=0.3", "trigger.c1=2.2", "duration=5.0"])
     metrics = compute_metrics(simulate(config, 0), config)
@@ -70,8 +82,9 @@ def test_simulate_refuses_a_config_violating_19():
 
 
 def test_simulate_allow_violations_runs_anyway():
-    result = _invoke("simulate", "--json", "--duration", "1", "--set", "trigger.c1=1.0",
-                     "--allow-violations")
+    result = _invoke(
+        "simulate", "--json", "--duration", "1", "--set", "trigger.c1=1.0", "--allow-violations"
+    )
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout)["n_samples"] == 101
 
@@ -96,12 +109,16 @@ def test_table_json_rows():
             values = np.array([getattr(m, metric) for m in runs], dtype=float)
             assert set(row[metric]) == {"mean", "std", "paper"}
             np.testing.assert_allclose(row[metric]["mean"], values.mean(), rtol=1e-12, atol=0)
-            np.testing.assert_allclose(row[metric]["std"], values.std(ddof=1), rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(
+                row[metric]["std"], values.std(ddof=1), rtol=1e-12, atol=1e-15
+            )
             assert row[metric]["paper"] == PAPER_TABLE_I[law][metric]
     assert set(payload["concurrent_learning_improves"]) == set(TABLE_METRICS)
 
 
-@pytest.mark.parametrize("args", [["simulate", "--duration", "1"], ["table", "--seeds", "1", "--duration", "1"]])
+@pytest.mark.parametrize(
+    "args", [["simulate", "--duration", "1"], ["table", "--seeds", "1", "--duration", "1"]]
+)
 def test_human_readable_output(args):
     result = _invoke(*args)
     assert result.exit_code == 0, result.output

@@ -38,10 +38,13 @@ def test_defaults_are_the_papers():
     s, trig, ctrl = cfg.surface, cfg.trigger, cfg.controller
     np.testing.assert_allclose([s.k1, s.k2, s.c], [1.0, 1.0, 0.1], rtol=0, atol=0)
     assert trig.kind == "lambda"
-    np.testing.assert_allclose([trig.c1, trig.c2, trig.c3, trig.alpha], [2.1, 1.0, 1.1, 0.15], rtol=0, atol=0)
+    np.testing.assert_allclose(
+        [trig.c1, trig.c2, trig.c3, trig.alpha], [2.1, 1.0, 1.1, 0.15], rtol=0, atol=0
+    )
     assert ctrl.law == "cl_smc"
-    np.testing.assert_allclose([ctrl.K, ctrl.gamma1, ctrl.sigma, ctrl.gamma], [2.5, 0.8, 0.01, 0.15],
-                               rtol=0, atol=0)
+    np.testing.assert_allclose(
+        [ctrl.K, ctrl.gamma1, ctrl.sigma, ctrl.gamma], [2.5, 0.8, 0.01, 0.15], rtol=0, atol=0
+    )
     assert ctrl.n_neurons == 5
     np.testing.assert_allclose(ctrl.rbf_centres, [-2.0, -1.0, 0.0, 1.0, 2.0], rtol=0, atol=0)
     np.testing.assert_allclose(ctrl.rbf_variance, 1.0, rtol=0, atol=0)
@@ -63,58 +66,83 @@ def test_error_classes():
         load_config(overrides=["bogus=1"])
 
 
-@pytest.mark.parametrize("args, exc, match", [
-    # unknown keys name the dotted key
-    (["bogus=1"], ConfigError, r"unknown key bogus"),
-    (["trigger.c9=1.0"], ConfigError, r"unknown key trigger\.c9"),
-    (["controller.adaptation.rate=1.0"], ConfigError, r"unknown key controller\.adaptation"),
-    # wrong types name the key
-    (['dt="fast"'], ConfigError, r"^dt: expected float"),
-    (["controller.history_capacity=2.5"], ConfigError, r"controller\.history_capacity: expected int"),
-    (["disturbance.n_tones=true"], ConfigError, r"disturbance\.n_tones: expected int"),
-    (['allow_violations="yes"'], ConfigError, r"allow_violations: expected bool"),
-    (["trigger=3"], ConfigError, r"trigger: expected a table"),
-    (["plant.initial_error=[0.1, 0.2]"], ConfigError, r"plant\.initial_error: expected 3 values"),
-    (['controller.rbf_centres=[1.0, "a"]'], ConfigError, r"controller\.rbf_centres\[1\]: expected float"),
-    (['plant.v_limit="fast"'], ConfigError, r"plant\.v_limit: expected float"),
-    (["reference.kind=spiral"], ConfigError, r"reference\.kind: expected one of"),
-    (["trigger.kind=sometimes"], ConfigError, r"trigger\.kind"),
-    # range checks
-    (["trigger.alpha=0.0"], ConfigError, r"trigger\.alpha"),
-    (["disturbance.dv_scale=1.0"], ConfigError, r"disturbance\.dv_scale"),
-    # malformed overrides
-    (["nonsense"], ConfigError, r"expected key=value"),
-    (["=3"], ConfigError, r"expected a key"),
-    (["dt=0.01", "dt.x=1"], ConfigError, r"dt is not a table"),
-    # (19) with the paper's L = 2.75
-    (["trigger.c1=1.0"], ConstraintViolation, r"\(19\) expected trigger\.c1 >= 2\.1"),
-    (["trigger.c3=1.05"], ConstraintViolation, r"\(19\) expected trigger\.c3 >= 1\.1"),
-    (["trigger.c2=0.9"], ConstraintViolation, r"\(19\) expected trigger\.c2 >= 1"),
-    (["lipschitz_L=142.0"], ConstraintViolation, r"\(19\).*L = 142"),
-    # k2 > v_M/π (Theorem 1) and k2 > v_M (det B ≠ 0)
-    (["surface.k2=0.1"], ConstraintViolation, r"k2 > v_M/π = 0\.1273"),
-    (["surface.k2=0.3"], ConstraintViolation, r"k2 > v_M = 0\.4 so that det B"),
-    # Assumption 3: v_M > √χ
-    (["disturbance.chi=0.25"], ConstraintViolation, r"Assumption 3 expected v_M = 0\.4 > √χ = 0\.5"),
-    (["disturbance.chi=0.16"], ConstraintViolation, r"Assumption 3"),
-    # Assumption 1: skid_gain ≤ 1
-    (["disturbance.skid_gain=1.5"], ConstraintViolation, r"skid_gain <= 1"),
-    # a whole number of dt steps
-    (["duration=5.005"], ConfigError, r"duration: expected a whole number of dt"),
-    (["dt=0.03"], ConfigError, r"duration: expected a whole number of dt = 0\.03"),
-    (["dt=0.003", "duration=1.0001"], ConfigError, r"whole number"),
-    (["duration=0.0"], ConfigError, r"duration: expected a finite value > 0"),
-    (["dt=-0.01"], ConfigError, r"dt: expected a finite value > 0"),
-])
+@pytest.mark.parametrize(
+    "args, exc, match",
+    [
+        # unknown keys name the dotted key
+        (["bogus=1"], ConfigError, r"unknown key bogus"),
+        (["trigger.c9=1.0"], ConfigError, r"unknown key trigger\.c9"),
+        (["controller.adaptation.rate=1.0"], ConfigError, r"unknown key controller\.adaptation"),
+        # wrong types name the key
+        (['dt="fast"'], ConfigError, r"^dt: expected float"),
+        (
+            ["controller.history_capacity=2.5"],
+            ConfigError,
+            r"controller\.history_capacity: expected int",
+        ),
+        (["disturbance.n_tones=true"], ConfigError, r"disturbance\.n_tones: expected int"),
+        (['allow_violations="yes"'], ConfigError, r"allow_violations: expected bool"),
+        (["trigger=3"], ConfigError, r"trigger: expected a table"),
+        (
+            ["plant.initial_error=[0.1, 0.2]"],
+            ConfigError,
+            r"plant\.initial_error: expected 3 values",
+        ),
+        (
+            ['controller.rbf_centres=[1.0, "a"]'],
+            ConfigError,
+            r"controller\.rbf_centres\[1\]: expected float",
+        ),
+        (['plant.v_limit="fast"'], ConfigError, r"plant\.v_limit: expected float"),
+        (["reference.kind=spiral"], ConfigError, r"reference\.kind: expected one of"),
+        (["trigger.kind=sometimes"], ConfigError, r"trigger\.kind"),
+        # range checks
+        (["trigger.alpha=0.0"], ConfigError, r"trigger\.alpha"),
+        (["disturbance.dv_scale=1.0"], ConfigError, r"disturbance\.dv_scale"),
+        # malformed overrides
+        (["nonsense"], ConfigError, r"expected key=value"),
+        (["=3"], ConfigError, r"expected a key"),
+        (["dt=0.01", "dt.x=1"], ConfigError, r"dt is not a table"),
+        # (19) with the paper's L = 2.75
+        (["trigger.c1=1.0"], ConstraintViolation, r"\(19\) expected trigger\.c1 >= 2\.1"),
+        (["trigger.c3=1.05"], ConstraintViolation, r"\(19\) expected trigger\.c3 >= 1\.1"),
+        (["trigger.c2=0.9"], ConstraintViolation, r"\(19\) expected trigger\.c2 >= 1"),
+        (["lipschitz_L=142.0"], ConstraintViolation, r"\(19\).*L = 142"),
+        # k2 > v_M/π (Theorem 1) and k2 > v_M (det B ≠ 0)
+        (["surface.k2=0.1"], ConstraintViolation, r"k2 > v_M/π = 0\.1273"),
+        (["surface.k2=0.3"], ConstraintViolation, r"k2 > v_M = 0\.4 so that det B"),
+        # Assumption 3: v_M > √χ
+        (
+            ["disturbance.chi=0.25"],
+            ConstraintViolation,
+            r"Assumption 3 expected v_M = 0\.4 > √χ = 0\.5",
+        ),
+        (["disturbance.chi=0.16"], ConstraintViolation, r"Assumption 3"),
+        # Assumption 1: skid_gain ≤ 1
+        (["disturbance.skid_gain=1.5"], ConstraintViolation, r"skid_gain <= 1"),
+        # a whole number of dt steps
+        (["duration=5.005"], ConfigError, r"duration: expected a whole number of dt"),
+        (["dt=0.03"], ConfigError, r"duration: expected a whole number of dt = 0\.03"),
+        (["dt=0.003", "duration=1.0001"], ConfigError, r"whole number"),
+        (["duration=0.0"], ConfigError, r"duration: expected a finite value > 0"),
+        (["dt=-0.01"], ConfigError, r"dt: expected a finite value > 0"),
+    ],
+)
 def test_load_config_refuses(args, exc, match):
     with pytest.raises(exc, match=match):
         load_config(overrides=args)
 
 
-@pytest.mark.parametrize("overrides", [
-    ["trigger.c1=1.0"], ["surface.k2=0.1"], ["disturbance.chi=0.25"], ["disturbance.skid_gain=1.5"],
-    ["lipschitz_L=142.0"],
-])
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["trigger.c1=1.0"],
+        ["surface.k2=0.1"],
+        ["disturbance.chi=0.25"],
+        ["disturbance.skid_gain=1.5"],
+        ["lipschitz_L=142.0"],
+    ],
+)
 def test_allow_violations_lets_a_violating_config_load(overrides):
     cfg = load_config(overrides=[*overrides, "allow_violations=true"])
     assert cfg.allow_violations
@@ -131,7 +159,10 @@ def test_constraints_are_checked_on_direct_construction_too():
     with pytest.raises(ConstraintViolation, match=r"\(19\)"):
         dataclasses.replace(cfg, trigger=dataclasses.replace(cfg.trigger, c1=2.0))
     # the paper's own c1 = 2.1 = 1 + 2.75·0.4 passes despite rounding
-    assert check_design_constraints(dataclasses.replace(cfg, trigger=TriggerConfig(c1=1 + 2.75 * 0.4))) == []
+    assert (
+        check_design_constraints(dataclasses.replace(cfg, trigger=TriggerConfig(c1=1 + 2.75 * 0.4)))
+        == []
+    )
 
 
 def test_whole_number_of_steps_accepted():
@@ -143,10 +174,10 @@ def test_whole_number_of_steps_accepted():
 def test_load_from_toml_file_with_overrides(tmp_path):
     path = tmp_path / "scenario.toml"
     path.write_text(
-        'duration = 20\n'
-        '[trigger]\nalpha = 0.2\nc1 = 2.5\n'
+        "duration = 20\n"
+        "[trigger]\nalpha = 0.2\nc1 = 2.5\n"
         '[controller]\nlaw = "smc"\nrbf_centres = [-1.0, 0.0, 1.0]\nhistory_capacity = 6\n'
-        '[plant]\nv_limit = 1\n'
+        "[plant]\nv_limit = 1\n"
     )
     cfg = load_config(path)
     assert cfg.duration == 20.0 and cfg.n_samples == 2001
@@ -158,18 +189,22 @@ def test_load_from_toml_file_with_overrides(tmp_path):
     assert cfg.plant.v_limit == 1.0 and isinstance(cfg.plant.v_limit, float)
     assert cfg.surface == SurfaceConfig() and cfg.reference == ReferenceConfig()
     # --set style overrides are applied after the file
-    cfg2 = load_config(path, overrides=["trigger.alpha=0.25", "controller.law=cl_smc",
-                                        'reference.kind="circle"'])
+    cfg2 = load_config(
+        path, overrides=["trigger.alpha=0.25", "controller.law=cl_smc", 'reference.kind="circle"']
+    )
     assert cfg2.trigger.alpha == 0.25 and cfg2.trigger.c1 == 2.5
     assert cfg2.controller.law == "cl_smc"  # a bare word is read as a string
     assert cfg2.reference.kind == "circle"
 
 
-@pytest.mark.parametrize("text, match", [
-    ("[trigger]\nalpha = \n", r"invalid TOML"),
-    ("[trigger]\ngain = 2.0\n", r"unknown key trigger\.gain"),
-    ("[surface]\nk1 = \"one\"\n", r"surface\.k1: expected float"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("[trigger]\nalpha = \n", r"invalid TOML"),
+        ("[trigger]\ngain = 2.0\n", r"unknown key trigger\.gain"),
+        ('[surface]\nk1 = "one"\n', r"surface\.k1: expected float"),
+    ],
+)
 def test_load_from_bad_toml_file(tmp_path, text, match):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -182,15 +217,18 @@ def test_load_missing_file(tmp_path):
         load_config(tmp_path / "nope.toml")
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("a.b=1", ("a.b", 1)),
-    ("a.b = 0.5", ("a.b", 0.5)),
-    ("x=true", ("x", True)),
-    ("x=[1, 2]", ("x", [1, 2])),
-    ('x="word"', ("x", "word")),
-    ("x=word", ("x", "word")),
-    ("x=a=b", ("x", "a=b")),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("a.b=1", ("a.b", 1)),
+        ("a.b = 0.5", ("a.b", 0.5)),
+        ("x=true", ("x", True)),
+        ("x=[1, 2]", ("x", [1, 2])),
+        ('x="word"', ("x", "word")),
+        ("x=word", ("x", "word")),
+        ("x=a=b", ("x", "a=b")),
+    ],
+)
 def test_parse_override(text, expected):
     assert parse_override(text) == expected
 
@@ -206,12 +244,21 @@ def _variants() -> list[ScenarioConfig]:
     base = ScenarioConfig()
     return [
         base,
-        dataclasses.replace(base, duration=12.5, plant=PlantConfig(v_limit=0.5, w_limit=1.2, substeps=4,
-                                                                    derivative_estimator="levant")),
-        dataclasses.replace(base, trigger=TriggerConfig(kind="relative", c1=1.0), allow_violations=True),
-        dataclasses.replace(base, reference=ReferenceConfig(kind="circle", l1=0.7, heading=-0.3),
-                            controller=ControllerConfig(law="smc", rbf_centres=(-1.5, 0.0, 1.5),
-                                                        history_capacity=4, rank_tolerance=1e-9)),
+        dataclasses.replace(
+            base,
+            duration=12.5,
+            plant=PlantConfig(v_limit=0.5, w_limit=1.2, substeps=4, derivative_estimator="levant"),
+        ),
+        dataclasses.replace(
+            base, trigger=TriggerConfig(kind="relative", c1=1.0), allow_violations=True
+        ),
+        dataclasses.replace(
+            base,
+            reference=ReferenceConfig(kind="circle", l1=0.7, heading=-0.3),
+            controller=ControllerConfig(
+                law="smc", rbf_centres=(-1.5, 0.0, 1.5), history_capacity=4, rank_tolerance=1e-9
+            ),
+        ),
         dataclasses.replace(base, disturbance=DisturbanceConfig(dv_scale=0.1, n_tones=5, chi=0.01)),
     ]
 

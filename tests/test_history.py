@@ -27,8 +27,12 @@ def _full_stack(rng: np.random.Generator, r: int = 5, capacity: int = 6) -> Hist
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), capacity=st.integers(5, 12), novelty=st.floats(0.0, 0.05),
-       r=st.integers(2, 6))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    capacity=st.integers(5, 12),
+    novelty=st.floats(0.0, 0.05),
+    r=st.integers(2, 6),
+)
 def test_recording_never_lowers_sigma_min(seed, capacity, novelty, r):
     capacity = max(capacity, r)
     rng = np.random.default_rng(seed)
@@ -36,8 +40,14 @@ def test_recording_never_lowers_sigma_min(seed, capacity, novelty, r):
     previous = stack.sigma_min
     for _ in range(150):
         # a mix of spread-out points and near-repeats of the last offer
-        psi = rng.uniform(0.0, 1.0, r) if rng.random() < 0.7 else np.abs(
-            (stack.last if stack.last is not None else np.ones(r)) + rng.normal(scale=0.01, size=r))
+        psi = (
+            rng.uniform(0.0, 1.0, r)
+            if rng.random() < 0.7
+            else np.abs(
+                (stack.last if stack.last is not None else np.ones(r))
+                + rng.normal(scale=0.01, size=r)
+            )
+        )
         stack = stack.record(psi, rng.normal(size=2))
         assert stack.size <= capacity
         assert stack.regressors.shape == (stack.size, r)
@@ -55,8 +65,10 @@ def test_recording_rbf_features_of_a_trajectory_raises_sigma_min():
     history = [stack.sigma_min]
     for t in np.linspace(0.0, 20.0, 400):
         e = np.array([0.8 * np.cos(t), 0.6 * np.sin(1.3 * t), 1.5 * np.sin(0.7 * t)])
-        stack = stack.record(net.features(network_input(e, 0.4 * np.cos(t), 0.8 * np.sin(t))),
-                             np.array([np.sin(t), np.cos(t)]))
+        stack = stack.record(
+            net.features(network_input(e, 0.4 * np.cos(t), 0.8 * np.sin(t))),
+            np.array([np.sin(t), np.cos(t)]),
+        )
         history.append(stack.sigma_min)
     assert np.all(np.diff(history) >= -1e-12)
     assert stack.size == 10
@@ -65,8 +77,12 @@ def test_recording_rbf_features_of_a_trajectory_raises_sigma_min():
 
 def test_appends_while_there_is_room():
     stack = HistoryStack.empty(3, 4, novelty=0.0)
-    points = [np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]),
-              np.array([1.0, 1.0, 0.0])]
+    points = [
+        np.array([1.0, 0.0, 0.0]),
+        np.array([0.0, 1.0, 0.0]),
+        np.array([0.0, 0.0, 1.0]),
+        np.array([1.0, 1.0, 0.0]),
+    ]
     for i, psi in enumerate(points):
         stack = stack.record(psi, np.array([i, -i]))
         assert stack.size == i + 1
@@ -133,11 +149,14 @@ def test_full_stack_replaces_only_to_raise_sigma_min():
     np.testing.assert_array_equal(stack.regressors, [[1.0, 0.0], [0.0, 0.5]])
 
 
-@pytest.mark.parametrize("step, recorded", [
-    (0.0, False),          # exact repeat
-    (0.05, False),         # ‖Δ‖²/‖ψ‖ = 0.0025/‖ψ‖ < 0.02
-    (0.5, True),           # 0.25/‖ψ‖ ≥ 0.02
-])
+@pytest.mark.parametrize(
+    "step, recorded",
+    [
+        (0.0, False),  # exact repeat
+        (0.05, False),  # ‖Δ‖²/‖ψ‖ = 0.0025/‖ψ‖ < 0.02
+        (0.5, True),  # 0.25/‖ψ‖ ≥ 0.02
+    ],
+)
 def test_novelty_filter_skips_near_duplicates(step, recorded):
     stack = HistoryStack.empty(3, 10, novelty=0.02)
     first = np.array([1.0, 0.5, 0.2])
@@ -170,14 +189,17 @@ def test_novelty_is_measured_from_the_last_offer_recorded():
     assert stack.record(a, np.zeros(2)).size == 3
 
 
-@pytest.mark.parametrize("rows, tol, rank", [
-    (np.zeros((0, 3)), 1e-6, 0),
-    (np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]), 1e-6, 1),
-    (np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]]), 1e-6, 2),
-    (np.eye(3), 1e-6, 3),
-    (np.diag([1.0, 1.0, 1e-8]), 1e-6, 2),
-    (np.diag([1.0, 1.0, 1e-8]), 1e-9, 3),
-])
+@pytest.mark.parametrize(
+    "rows, tol, rank",
+    [
+        (np.zeros((0, 3)), 1e-6, 0),
+        (np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]), 1e-6, 1),
+        (np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]]), 1e-6, 2),
+        (np.eye(3), 1e-6, 3),
+        (np.diag([1.0, 1.0, 1e-8]), 1e-6, 2),
+        (np.diag([1.0, 1.0, 1e-8]), 1e-9, 3),
+    ],
+)
 def test_rank(rows, tol, rank):
     stack = HistoryStack(rows, np.zeros((rows.shape[0], 2)), capacity=5)
     assert stack.rank(tol) == rank

@@ -32,9 +32,11 @@ coords = st.floats(-3.0, 3.0)
 
 def _circle(q0, v, w, t):
     x0, y0, th0 = q0
-    return (x0 + (v / w) * (math.sin(th0 + w * t) - math.sin(th0)),
-            y0 - (v / w) * (math.cos(th0 + w * t) - math.cos(th0)),
-            th0 + w * t)
+    return (
+        x0 + (v / w) * (math.sin(th0 + w * t) - math.sin(th0)),
+        y0 - (v / w) * (math.cos(th0 + w * t) - math.cos(th0)),
+        th0 + w * t,
+    )
 
 
 def test_constant_input_traces_the_exact_circle_paper_values():
@@ -45,9 +47,15 @@ def test_constant_input_traces_the_exact_circle_paper_values():
 
 
 @settings(max_examples=40, deadline=None)
-@given(x0=coords, y0=coords, th0=angles, v=st.floats(-1.0, 1.0),
-       w=st.one_of(st.floats(0.1, 2.0), st.floats(-2.0, -0.1)), t0=st.floats(0.0, 10.0),
-       span=st.floats(0.01, 4.0))
+@given(
+    x0=coords,
+    y0=coords,
+    th0=angles,
+    v=st.floats(-1.0, 1.0),
+    w=st.one_of(st.floats(0.1, 2.0), st.floats(-2.0, -0.1)),
+    t0=st.floats(0.0, 10.0),
+    span=st.floats(0.01, 4.0),
+)
 def test_constant_input_traces_the_exact_circle(x0, y0, th0, v, w, t0, span):
     q = integrate_zoh((x0, y0, th0), (v, w), t0, t0 + span, UNPERTURBED, step=2e-3)
     np.testing.assert_allclose(q, _circle((x0, y0, th0), v, w, span), rtol=0, atol=1e-10)
@@ -55,8 +63,9 @@ def test_constant_input_traces_the_exact_circle(x0, y0, th0, v, w, t0, span):
 
 def test_zero_turn_rate_is_a_straight_line():
     q = integrate_zoh((1.0, 2.0, 0.3), (0.5, 0.0), 0.0, 4.0, UNPERTURBED, step=0.01)
-    np.testing.assert_allclose(q, (1.0 + 2.0 * math.cos(0.3), 2.0 + 2.0 * math.sin(0.3), 0.3),
-                               rtol=0, atol=1e-13)
+    np.testing.assert_allclose(
+        q, (1.0 + 2.0 * math.cos(0.3), 2.0 + 2.0 * math.sin(0.3), 0.3), rtol=0, atol=1e-13
+    )
 
 
 @pytest.mark.parametrize("t1", [1.0, 0.999, 0.5])
@@ -96,16 +105,26 @@ def test_perturbed_kinematics_matches_equation_3(x, y, th, v, w, t):
     dv, dw = dist.matched(t, v, w)
     ref = PERTURBED.reference.evaluate(t)
     mu = dist.skid(t, *posture_error(x, y, th, ref.x, ref.y, ref.theta))
-    expected = [(v + dv) * math.cos(th) + mu * math.sin(th), (v + dv) * math.sin(th) - mu * math.cos(th),
-                w + dw]
+    expected = [
+        (v + dv) * math.cos(th) + mu * math.sin(th),
+        (v + dv) * math.sin(th) - mu * math.cos(th),
+        w + dw,
+    ]
     got = perturbed_kinematics(t, np.array([x, y, th]), np.array([v, w]), PERTURBED)
     assert got.shape == (3,)
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-14)
 
 
 @settings(max_examples=100, deadline=None)
-@given(x=coords, y=coords, th=angles, v=st.floats(-1, 1), w=st.floats(-2, 2), t=st.floats(0, 50),
-       seed=st.integers(0, 50))
+@given(
+    x=coords,
+    y=coords,
+    th=angles,
+    v=st.floats(-1, 1),
+    w=st.floats(-2, 2),
+    t=st.floats(0, 50),
+    seed=st.integers(0, 50),
+)
 def test_error_dynamics_6_is_the_derivative_of_5_under_3(x, y, th, v, w, t, seed):
     """d/dt posture_error(q(t), q_r(t)) = (6) with δv, δω and μ of the realised perturbations."""
     params = PlantParams(Ellipse(), realise_disturbances(DisturbanceConfig(), seed))
@@ -119,22 +138,32 @@ def test_error_dynamics_6_is_the_derivative_of_5_under_3(x, y, th, v, w, t, seed
     fd = (e_plus - e_minus) / (2 * h)
     fd[2] = wrap_angle(e_plus[2] - e_minus[2]) / (2 * h)
     dist = params.disturbances
-    expected = error_dynamics(e, np.array([v, w]), ref.v, ref.omega,
-                              matched=np.array(dist.matched(t, v, w)), mu=dist.skid(t, *e))
+    expected = error_dynamics(
+        e,
+        np.array([v, w]),
+        ref.v,
+        ref.omega,
+        matched=np.array(dist.matched(t, v, w)),
+        mu=dist.skid(t, *e),
+    )
     np.testing.assert_allclose(fd, expected, rtol=0, atol=1e-6)
 
 
-@pytest.mark.parametrize("u, v_limit, w_limit, expected", [
-    ((0.5, 1.0), None, None, (0.5, 1.0)),
-    ((0.5, 1.0), 0.4, None, (0.4, 1.0)),
-    ((-0.5, -1.0), 0.4, 0.8, (-0.4, -0.8)),
-    ((0.1, 2.0), 0.4, 0.8, (0.1, 0.8)),
-])
+@pytest.mark.parametrize(
+    "u, v_limit, w_limit, expected",
+    [
+        ((0.5, 1.0), None, None, (0.5, 1.0)),
+        ((0.5, 1.0), 0.4, None, (0.4, 1.0)),
+        ((-0.5, -1.0), 0.4, 0.8, (-0.4, -0.8)),
+        ((0.1, 2.0), 0.4, 0.8, (0.1, 0.8)),
+    ],
+)
 def test_saturate(u, v_limit, w_limit, expected):
     np.testing.assert_allclose(saturate(u, v_limit, w_limit), expected, rtol=0, atol=0)
 
 
 # --- perturbations -------------------------------------------------------------------------
+
 
 def test_no_disturbances_is_zero():
     dist = no_disturbances()
@@ -148,9 +177,11 @@ def test_no_disturbances_is_zero():
 def test_multisines_stay_within_their_peak(t, seed):
     config = DisturbanceConfig()
     dist = realise_disturbances(config, seed)
-    for sine, bias, peak in ((dist.dv, config.dv_bias, config.dv_amplitude),
-                             (dist.dw, config.dw_bias, config.dw_amplitude),
-                             (dist.skid_shape, 0.0, 1.0)):
+    for sine, bias, peak in (
+        (dist.dv, config.dv_bias, config.dv_amplitude),
+        (dist.dw, config.dw_bias, config.dw_amplitude),
+        (dist.skid_shape, 0.0, 1.0),
+    ):
         np.testing.assert_allclose(sine.peak, peak, rtol=1e-12, atol=1e-15)
         assert abs(sine(t) - bias) <= peak + 1e-12
         assert all(config.f_min <= f <= config.f_max for f in sine.frequencies)
@@ -158,13 +189,19 @@ def test_multisines_stay_within_their_peak(t, seed):
 
 def test_multisine_value():
     sine = Multisine(0.5, (0.2, 0.1), (1.0, 0.25), (0.0, math.pi / 2))
-    np.testing.assert_allclose(sine(0.25), 0.5 + 0.2 * 1.0 + 0.1 * math.cos(2 * math.pi * 0.0625),
-                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        sine(0.25), 0.5 + 0.2 * 1.0 + 0.1 * math.cos(2 * math.pi * 0.0625), rtol=1e-12, atol=1e-15
+    )
 
 
 @settings(max_examples=100, deadline=None)
-@given(t=st.floats(0, 100), x=st.floats(-1.5, 1.5), y=st.floats(-1.5, 1.5), th=angles,
-       seed=st.integers(0, 1000))
+@given(
+    t=st.floats(0, 100),
+    x=st.floats(-1.5, 1.5),
+    y=st.floats(-1.5, 1.5),
+    th=angles,
+    seed=st.integers(0, 1000),
+)
 def test_skid_respects_assumption_1(t, x, y, th, seed):
     config = DisturbanceConfig()
     dist = realise_disturbances(config, seed)
@@ -186,18 +223,22 @@ def test_disturbances_are_seeded():
 def test_matched_disturbance_scales_the_input():
     dist = realise_disturbances(DisturbanceConfig(dv_scale=-0.2, dw_scale=0.1), 0)
     dv, dw = dist.matched(2.0, 0.5, -1.0)
-    np.testing.assert_allclose([dv, dw], [-0.1 + dist.dv(2.0), -0.1 + dist.dw(2.0)],
-                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        [dv, dw], [-0.1 + dist.dv(2.0), -0.1 + dist.dw(2.0)], rtol=1e-12, atol=1e-15
+    )
 
 
 # --- posture error ------------------------------------------------------------------------
+
 
 @settings(max_examples=100, deadline=None)
 @given(x=coords, y=coords, th=angles, xr=coords, yr=coords, thr=angles)
 def test_posture_error_round_trip(x, y, th, xr, yr, thr):
     e = posture_error(x, y, th, xr, yr, thr)
     assert -math.pi < e[2] <= math.pi
-    np.testing.assert_allclose(np.hypot(e[0], e[1]), np.hypot(xr - x, yr - y), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        np.hypot(e[0], e[1]), np.hypot(xr - x, yr - y), rtol=1e-12, atol=1e-12
+    )
     q = posture_from_error(e, xr, yr, thr)
     np.testing.assert_allclose(q[:2], [x, y], rtol=0, atol=1e-12)
     np.testing.assert_allclose(wrap_angle(q[2] - th), 0.0, rtol=0, atol=1e-12)
@@ -226,12 +267,15 @@ def test_plant_apply_saturates_and_advance_integrates():
     state = plant.apply(plant.initial_state(), (1.0, -2.0))
     assert state.u == (0.3, -0.5)
     moved = plant.advance(state, 0.01)
-    expected = integrate_zoh(state.q, (0.3, -0.5), 0.0, 0.01, plant.params, 0.01 / config.plant.substeps)
+    expected = integrate_zoh(
+        state.q, (0.3, -0.5), 0.0, 0.01, plant.params, 0.01 / config.plant.substeps
+    )
     assert moved.t == 0.01
     np.testing.assert_allclose(moved.q, expected, rtol=0, atol=0)
 
 
 # --- derivative estimators -------------------------------------------------------------------
+
 
 def test_backward_difference_is_exact_on_ramps_and_unwraps():
     est = BackwardDifference()
@@ -254,10 +298,11 @@ def test_levant_differentiator_tracks_a_smooth_rate():
     assert np.max(np.abs(errors)) < 0.01
 
 
-@pytest.mark.parametrize("kind, cls", [("levant", LevantDifferentiator), ("backward", BackwardDifference)])
+@pytest.mark.parametrize(
+    "kind, cls", [("levant", LevantDifferentiator), ("backward", BackwardDifference)]
+)
 def test_make_estimator(kind, cls):
     est = make_estimator(PlantConfig(derivative_estimator=kind, levant_lipschitz=3.0))
     assert isinstance(est, cls)
     if kind == "levant":
         assert est.lipschitz == 3.0
-

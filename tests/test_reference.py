@@ -32,8 +32,15 @@ def _integrate_unicycle(reference, theta0: float, t_end: float, t_eval: np.ndarr
         ref = reference.evaluate(t)
         return [ref.v * math.cos(q[2]), ref.v * math.sin(q[2]), ref.omega]
 
-    sol = solve_ivp(rhs, (0.0, t_end), [start.x, start.y, theta0], method="DOP853",
-                    t_eval=t_eval, rtol=1e-11, atol=1e-12)
+    sol = solve_ivp(
+        rhs,
+        (0.0, t_end),
+        [start.x, start.y, theta0],
+        method="DOP853",
+        t_eval=t_eval,
+        rtol=1e-11,
+        atol=1e-12,
+    )
     assert sol.success, sol.message
     return sol.y
 
@@ -42,13 +49,18 @@ def _notes_closed_forms(rate: float, l1: float, l2: float, t: float) -> tuple[fl
     """v_r, ω_r and v̇_r of NOTES.md for the ellipse."""
     s, c = math.sin(rate * t), math.cos(rate * t)
     q = l1 * l1 * s * s + l2 * l2 * c * c
-    return (rate * math.sqrt(q), rate * l1 * l2 / q,
-            rate * rate * (l1 * l1 - l2 * l2) * s * c / math.sqrt(q))
+    return (
+        rate * math.sqrt(q),
+        rate * l1 * l2 / q,
+        rate * rate * (l1 * l1 - l2 * l2) * s * c / math.sqrt(q),
+    )
 
 
 def test_ellipse_starts_heading_plus_y_at_l1_zero():
     ref = PAPER_ELLIPSE.evaluate(0.0)
-    np.testing.assert_allclose([ref.x, ref.y, ref.theta], [0.5, 0.0, math.pi / 2], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        [ref.x, ref.y, ref.theta], [0.5, 0.0, math.pi / 2], rtol=0, atol=1e-15
+    )
 
 
 def test_integrating_the_ellipse_inputs_reproduces_the_ellipse():
@@ -73,13 +85,21 @@ def test_integrating_other_ellipses_reproduces_them(rate, l1, l2):
 
 
 @settings(max_examples=200, deadline=None)
-@given(t=st.floats(0.0, 200.0), rate=st.floats(0.1, 2.0), l1=st.floats(0.1, 2.0), l2=st.floats(0.1, 2.0))
+@given(
+    t=st.floats(0.0, 200.0),
+    rate=st.floats(0.1, 2.0),
+    l1=st.floats(0.1, 2.0),
+    l2=st.floats(0.1, 2.0),
+)
 def test_ellipse_matches_notes_closed_forms(t, rate, l1, l2):
     ref = Ellipse(rate, l1, l2).evaluate(t)
     v, omega, v_dot = _notes_closed_forms(rate, l1, l2, t)
-    np.testing.assert_allclose([ref.v, ref.omega, ref.v_dot], [v, omega, v_dot], rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose([ref.x, ref.y], [l1 * math.cos(rate * t), l2 * math.sin(rate * t)],
-                               rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        [ref.v, ref.omega, ref.v_dot], [v, omega, v_dot], rtol=1e-10, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        [ref.x, ref.y], [l1 * math.cos(rate * t), l2 * math.sin(rate * t)], rtol=1e-12, atol=1e-12
+    )
     heading = math.atan2(l2 * rate * math.cos(rate * t), -l1 * rate * math.sin(rate * t))
     np.testing.assert_allclose(ref.theta, heading, rtol=0, atol=1e-12)
 
@@ -110,14 +130,18 @@ def test_ellipse_bounds_are_suprema(rate, l1, l2):
     assert max(r.v for r in samples) <= ellipse.v_max * (1 + 1e-12)
     assert max(abs(r.omega) for r in samples) <= ellipse.omega_max * (1 + 1e-12)
     np.testing.assert_allclose(max(r.v for r in samples), ellipse.v_max, rtol=1e-6, atol=0)
-    np.testing.assert_allclose(max(abs(r.omega) for r in samples), ellipse.omega_max, rtol=1e-5, atol=0)
+    np.testing.assert_allclose(
+        max(abs(r.omega) for r in samples), ellipse.omega_max, rtol=1e-5, atol=0
+    )
 
 
 def test_circle_has_constant_speed_and_turn_rate():
     circle = Circle(rate=0.4, radius=0.75)
     for t in np.linspace(0.0, 30.0, 61):
         ref = circle.evaluate(t)
-        np.testing.assert_allclose([ref.v, ref.omega, ref.v_dot], [0.3, 0.4, 0.0], rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(
+            [ref.v, ref.omega, ref.v_dot], [0.3, 0.4, 0.0], rtol=1e-12, atol=1e-14
+        )
         np.testing.assert_allclose(math.hypot(ref.x, ref.y), 0.75, rtol=1e-12, atol=0)
     np.testing.assert_allclose([circle.v_max, circle.omega_max], [0.3, 0.4], rtol=1e-12, atol=0)
 
@@ -143,31 +167,45 @@ def test_integrating_the_figure_eight_inputs_reproduces_it():
 def test_straight_line():
     line = StraightLine(speed=0.3, heading=0.7)
     ref = line.evaluate(10.0)
-    np.testing.assert_allclose([ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.v_dot],
-                               [3.0 * math.cos(0.7), 3.0 * math.sin(0.7), 0.7, 0.3, 0.0, 0.0],
-                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        [ref.x, ref.y, ref.theta, ref.v, ref.omega, ref.v_dot],
+        [3.0 * math.cos(0.7), 3.0 * math.sin(0.7), 0.7, 0.3, 0.0, 0.0],
+        rtol=1e-12,
+        atol=1e-15,
+    )
     assert line.v_max == 0.3
     assert line.omega_max == 0.0
 
 
-@pytest.mark.parametrize("reference", [PAPER_ELLIPSE, Circle(0.5, 0.6), FigureEight(0.5, 0.5, 0.8),
-                                       StraightLine(0.3, 1.1)], ids=["ellipse", "circle", "fig8", "line"])
+@pytest.mark.parametrize(
+    "reference",
+    [PAPER_ELLIPSE, Circle(0.5, 0.6), FigureEight(0.5, 0.5, 0.8), StraightLine(0.3, 1.1)],
+    ids=["ellipse", "circle", "fig8", "line"],
+)
 @pytest.mark.parametrize("t", [0.3, 2.0, 7.7, 13.1])
 def test_sample_is_self_consistent(reference, t):
     """Position, heading, speed and their rates agree with central finite differences."""
     h = 1e-5
     ref, ahead, behind = reference.evaluate(t), reference.evaluate(t + h), reference.evaluate(t - h)
     velocity = [(ahead.x - behind.x) / (2 * h), (ahead.y - behind.y) / (2 * h)]
-    np.testing.assert_allclose(velocity, [ref.v * math.cos(ref.theta), ref.v * math.sin(ref.theta)],
-                               rtol=0, atol=1e-8)
+    np.testing.assert_allclose(
+        velocity, [ref.v * math.cos(ref.theta), ref.v * math.sin(ref.theta)], rtol=0, atol=1e-8
+    )
     d_theta = math.remainder(ahead.theta - behind.theta, 2 * math.pi) / (2 * h)
     np.testing.assert_allclose(d_theta, ref.omega, rtol=0, atol=1e-7)
     np.testing.assert_allclose((ahead.v - behind.v) / (2 * h), ref.v_dot, rtol=0, atol=1e-7)
     assert ref.v > 0.0
 
 
-@pytest.mark.parametrize("kind, cls", [("ellipse", Ellipse), ("circle", Circle),
-                                       ("figure_eight", FigureEight), ("line", StraightLine)])
+@pytest.mark.parametrize(
+    "kind, cls",
+    [
+        ("ellipse", Ellipse),
+        ("circle", Circle),
+        ("figure_eight", FigureEight),
+        ("line", StraightLine),
+    ],
+)
 def test_make_reference_builds_each_kind(kind, cls):
     config = ReferenceConfig(kind=kind, rate=0.4, l1=0.6, l2=0.9, speed=0.2, heading=0.5)
     reference = make_reference(config)
@@ -180,12 +218,15 @@ def test_make_reference_builds_each_kind(kind, cls):
         assert reference == Ellipse(0.4, 0.6, 0.9)
 
 
-@pytest.mark.parametrize("args, exc, match", [
-    ({"kind": "spiral"}, ConfigError, "reference.kind"),
-    ({"rate": 0.0}, ConfigError, "reference.rate"),
-    ({"l2": -1.0}, ConfigError, "reference.l2"),
-    ({"heading": math.inf}, ConfigError, "reference.heading"),
-])
+@pytest.mark.parametrize(
+    "args, exc, match",
+    [
+        ({"kind": "spiral"}, ConfigError, "reference.kind"),
+        ({"rate": 0.0}, ConfigError, "reference.rate"),
+        ({"l2": -1.0}, ConfigError, "reference.l2"),
+        ({"heading": math.inf}, ConfigError, "reference.heading"),
+    ],
+)
 def test_reference_config_refuses(args, exc, match):
     with pytest.raises(exc, match=match):
         ReferenceConfig(**args)

@@ -76,7 +76,9 @@ def test_trace_layout(event_run):
     assert trace.s.shape == (n, 2) and trace.u.shape == (n, 2) and trace.transmit.dtype == bool
     np.testing.assert_allclose(trace.t, np.arange(n) * 0.01, rtol=0, atol=1e-12)
     np.testing.assert_allclose(trace.e[0], [0.2, 0.2, 0.2 * math.pi], rtol=0, atol=1e-14)
-    np.testing.assert_allclose(trace.s, sliding_variable(trace.e, trace.v_r, PAPER.surface), rtol=0, atol=0)
+    np.testing.assert_allclose(
+        trace.s, sliding_variable(trace.e, trace.v_r, PAPER.surface), rtol=0, atol=0
+    )
     # λ against the held sample exceeds α exactly at the events
     np.testing.assert_array_equal(trace.transmit, trace.lam > PAPER.trigger.alpha)
     # between events the input is held
@@ -105,6 +107,7 @@ def test_different_seeds_differ():
 
 # --- metric definitions ---------------------------------------------------------------------
 
+
 def _hand_trapezoid(t: np.ndarray, y: np.ndarray, start: float) -> float:
     total = 0.0
     for k in range(len(t) - 1):
@@ -121,8 +124,11 @@ def test_iae_and_iac_match_hand_computation():
     np.testing.assert_allclose(metrics.iae_ss, iae, rtol=1e-12, atol=0)
     np.testing.assert_allclose(integral_abs_error(trace), iae, rtol=1e-12, atol=0)
     norm_u = [math.hypot(*row) for row in trace.u]
-    iac = sum(norm_u[k] * (trace.t[k + 1] - trace.t[k]) for k in range(len(trace.t) - 1)
-              if trace.t[k] >= 2.5 - 1e-9)
+    iac = sum(
+        norm_u[k] * (trace.t[k + 1] - trace.t[k])
+        for k in range(len(trace.t) - 1)
+        if trace.t[k] >= 2.5 - 1e-9
+    )
     np.testing.assert_allclose(metrics.iac_ss, iac, rtol=1e-12, atol=0)
     np.testing.assert_allclose(integral_abs_control(trace), iac, rtol=1e-12, atol=0)
     mask = steady_state_mask(trace)
@@ -135,8 +141,20 @@ def _synthetic_trace(n: int = 11, dt: float = 1.0, transmit=None, e=None, u=None
     e = np.column_stack([t, np.zeros(n), np.zeros(n)]) if e is None else e
     u = np.column_stack([np.full(n, 3.0), np.full(n, 4.0)]) if u is None else u
     transmit = np.zeros(n, dtype=bool) if transmit is None else np.asarray(transmit)
-    return Trace(t, zeros3, zeros3, e, np.zeros((n, 2)), u, zeros, transmit,
-                 np.linspace(0, 1, n), np.linspace(0, 2, n), zeros, zeros)
+    return Trace(
+        t,
+        zeros3,
+        zeros3,
+        e,
+        np.zeros((n, 2)),
+        u,
+        zeros,
+        transmit,
+        np.linspace(0, 1, n),
+        np.linspace(0, 2, n),
+        zeros,
+        zeros,
+    )
 
 
 def _synthetic_config(duration: float = 10.0) -> ScenarioConfig:
@@ -155,9 +173,12 @@ def test_metrics_on_a_synthetic_trace():
     # ‖u‖ = 5 held over [5, 10]
     np.testing.assert_allclose(m.iac_ss, 25.0, rtol=1e-14, atol=0)
     np.testing.assert_allclose(inter_event_times(trace), [3.0, 1.0, 6.0], rtol=0, atol=0)
-    np.testing.assert_allclose([m.min_inter_event_s, m.mean_inter_event_s], [1.0, 10 / 3], rtol=1e-14, atol=0)
-    np.testing.assert_allclose([m.final_w_norm, m.final_rho, m.max_w_norm, m.max_rho], [1, 2, 1, 2],
-                               rtol=0, atol=0)
+    np.testing.assert_allclose(
+        [m.min_inter_event_s, m.mean_inter_event_s], [1.0, 10 / 3], rtol=1e-14, atol=0
+    )
+    np.testing.assert_allclose(
+        [m.final_w_norm, m.final_rho, m.max_w_norm, m.max_rho], [1, 2, 1, 2], rtol=0, atol=0
+    )
     assert not m.in_ultimate_set  # |x_e| = t ≫ α/k1
 
 
@@ -177,17 +198,20 @@ def test_no_events_gives_nan_inter_event_times():
     assert counts.sum() == 0 and edges.shape == (6,)
 
 
-@pytest.mark.parametrize("x_e, y_e, th_e, inside, excess", [
-    (0.1, 0.1, 0.1, True, 0.1 - 0.15 / 1.1),
-    (0.15, 0.15, 0.15 / 1.1, True, 0.0),
-    (0.2, 0.0, 0.0, False, 0.05),
-    (0.0, -0.25, 0.0, False, 0.1),
-    (0.0, 0.0, -0.3, False, 0.3 - 0.15 / 1.1),
-])
+@pytest.mark.parametrize(
+    "x_e, y_e, th_e, inside, excess",
+    [
+        (0.1, 0.1, 0.1, True, 0.1 - 0.15 / 1.1),
+        (0.15, 0.15, 0.15 / 1.1, True, 0.0),
+        (0.2, 0.0, 0.0, False, 0.05),
+        (0.0, -0.25, 0.0, False, 0.1),
+        (0.0, 0.0, -0.3, False, 0.3 - 0.15 / 1.1),
+    ],
+)
 def test_ultimate_set_of_proposition_1(x_e, y_e, th_e, inside, excess):
     e = np.zeros((11, 3))
-    e[5:] = (x_e, y_e, th_e)        # second half only
-    e[:5] = (5.0, 5.0, 3.0)         # the transient does not count
+    e[5:] = (x_e, y_e, th_e)  # second half only
+    e[:5] = (5.0, 5.0, 3.0)  # the transient does not count
     trace = _synthetic_trace(e=e)
     cfg = _synthetic_config()
     np.testing.assert_allclose(ultimate_set_excess(trace, cfg), excess, rtol=0, atol=1e-12)

@@ -16,7 +16,9 @@ PAPER = SurfaceConfig()
 ELLIPSE = Ellipse()
 H = 1e-6
 
-surfaces = st.builds(SurfaceConfig, k1=st.floats(0.2, 3.0), k2=st.floats(0.2, 3.0), c=st.floats(0.02, 1.0))
+surfaces = st.builds(
+    SurfaceConfig, k1=st.floats(0.2, 3.0), k2=st.floats(0.2, 3.0), c=st.floats(0.02, 1.0)
+)
 errors = st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi))
 inputs = st.tuples(st.floats(-2.0, 2.0), st.floats(-3.0, 3.0))
 times = st.floats(0.0, 50.0)
@@ -39,11 +41,14 @@ def _rk4_error_step(e: np.ndarray, u: np.ndarray, t: float, h: float) -> np.ndar
 def test_sliding_variable_formula():
     e = np.array([0.3, -0.4, 0.5])
     R = math.sqrt(0.1 + 0.09 + 0.16)
-    np.testing.assert_allclose(sliding_variable(e, 0.4, PAPER), [0.3, 0.5 - 0.4 * 0.4 / R],
-                               rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(
+        sliding_variable(e, 0.4, PAPER), [0.3, 0.5 - 0.4 * 0.4 / R], rtol=1e-14, atol=1e-15
+    )
     custom = SurfaceConfig(k1=2.0, k2=3.0, c=0.5)
     R = math.sqrt(0.5 + 0.25)
-    np.testing.assert_allclose(sliding_variable(e, 0.4, custom), [0.6, 1.5 - 0.16 / R], rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(
+        sliding_variable(e, 0.4, custom), [0.6, 1.5 - 0.16 / R], rtol=1e-14, atol=1e-15
+    )
 
 
 def test_sliding_variable_broadcasts():
@@ -63,7 +68,9 @@ def test_error_dynamics_formula():
     # matched perturbation adds to u; μ enters ẏ_e only
     disturbed = error_dynamics(e, u, 0.4, 0.8, matched=np.array([0.1, -0.2]), mu=0.05)
     shifted = error_dynamics(e, u + np.array([0.1, -0.2]), 0.4, 0.8)
-    np.testing.assert_allclose(disturbed, shifted + np.array([0.0, 0.05, 0.0]), rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(
+        disturbed, shifted + np.array([0.0, 0.05, 0.0]), rtol=1e-14, atol=1e-15
+    )
 
 
 @settings(max_examples=200, deadline=None)
@@ -96,12 +103,19 @@ def test_a_plus_bu_along_the_integrated_ellipse_trajectory(e, u, t):
 
 
 @settings(max_examples=200, deadline=None)
-@given(e=errors, e_dot=st.tuples(*[st.floats(-3.0, 3.0)] * 3), v_r=st.floats(0.0, 1.0),
-       v_r_dot=st.floats(-1.0, 1.0), surface=surfaces)
+@given(
+    e=errors,
+    e_dot=st.tuples(*[st.floats(-3.0, 3.0)] * 3),
+    v_r=st.floats(0.0, 1.0),
+    v_r_dot=st.floats(-1.0, 1.0),
+    surface=surfaces,
+)
 def test_sliding_rate_is_the_chain_rule(e, e_dot, v_r, v_r_dot, surface):
     e, e_dot = np.array(e), np.array(e_dot)
-    fd = (sliding_variable(e + H * e_dot, v_r + H * v_r_dot, surface)
-          - sliding_variable(e - H * e_dot, v_r - H * v_r_dot, surface)) / (2 * H)
+    fd = (
+        sliding_variable(e + H * e_dot, v_r + H * v_r_dot, surface)
+        - sliding_variable(e - H * e_dot, v_r - H * v_r_dot, surface)
+    ) / (2 * H)
     np.testing.assert_allclose(sliding_rate(e, e_dot, v_r, v_r_dot, surface), fd, rtol=0, atol=1e-6)
 
 
@@ -116,8 +130,13 @@ def test_sliding_rate_of_6_equals_a_plus_bu(e, u, t, surface):
 
 
 @settings(max_examples=200, deadline=None)
-@given(e=errors, u=inputs, t=times, phi=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
-       mu=st.floats(-0.5, 0.5))
+@given(
+    e=errors,
+    u=inputs,
+    t=times,
+    phi=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
+    mu=st.floats(-0.5, 0.5),
+)
 def test_perturbation_enters_s_dot_as_b_phi_plus_ds2_dy_mu(e, u, t, phi, mu):
     """ṡ = A + B(u + φ) + [0, ∂s2/∂y_e μ] with ∂s2/∂y_e = v_r (c + x_e²)/R³."""
     e, u, phi = np.array(e), np.array(u), np.array(phi)
@@ -126,7 +145,7 @@ def test_perturbation_enters_s_dot_as_b_phi_plus_ds2_dy_mu(e, u, t, phi, mu):
     e_dot = error_dynamics(e, u, ref.v, ref.omega, matched=phi, mu=mu)
     rate = sliding_rate(e, e_dot, ref.v, ref.v_dot, PAPER)
     R2 = PAPER.c + e[0] ** 2 + e[1] ** 2
-    expected = A + B @ (u + phi) + np.array([0.0, ref.v * (PAPER.c + e[0] ** 2) / R2 ** 1.5 * mu])
+    expected = A + B @ (u + phi) + np.array([0.0, ref.v * (PAPER.c + e[0] ** 2) / R2**1.5 * mu])
     np.testing.assert_allclose(rate, expected, rtol=0, atol=1e-12)
 
 
@@ -137,7 +156,7 @@ def test_det_b_formula_and_invertibility(e, v_r, omega_r, surface):
     _, B = sliding_terms(e, v_r, omega_r, 0.0, surface)
     x, y = e[0], e[1]
     R2 = surface.c + x * x + y * y
-    det = surface.k1 * (surface.k2 + v_r * x * (surface.c + x * x) / R2 ** 1.5)
+    det = surface.k1 * (surface.k2 + v_r * x * (surface.c + x * x) / R2**1.5)
     np.testing.assert_allclose(np.linalg.det(B), det, rtol=1e-9, atol=1e-12)
     if surface.k2 > abs(v_r):
         # |v_r x (c + x²)/R³| < |v_r|, so det B ≥ k1 (k2 − |v_r|) > 0
@@ -151,7 +170,10 @@ def test_sliding_terms_hand_values():
     R2 = c + 0.09 + 0.16
     R = math.sqrt(R2)
     A, B = sliding_terms(e, v_r, omega_r, v_r_dot, PAPER)
-    A2 = (R2 * -0.4 * 0.1 + (c + 0.09) * 0.16 * math.sin(0.5) - 0.16 * 0.3 * -0.4 * math.cos(0.5)) / R ** 3 + 0.8
+    A2 = (
+        R2 * -0.4 * 0.1 + (c + 0.09) * 0.16 * math.sin(0.5) - 0.16 * 0.3 * -0.4 * math.cos(0.5)
+    ) / R**3 + 0.8
     np.testing.assert_allclose(A, [0.4 * math.cos(0.5), A2], rtol=1e-14, atol=1e-15)
-    np.testing.assert_allclose(B, [[-1.0, -0.4], [0.4 * 0.3 * -0.4 / R ** 3, -0.4 * 0.3 / R - 1.0]],
-                               rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(
+        B, [[-1.0, -0.4], [0.4 * 0.3 * -0.4 / R**3, -0.4 * 0.3 / R - 1.0]], rtol=1e-14, atol=1e-15
+    )

@@ -29,6 +29,7 @@ errors = st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0), st.floats(-math.p
 
 # --- wrap_angle -----------------------------------------------------------------------------
 
+
 def _odd_pi_neighbours() -> list[float]:
     """Floats within a few ulps of odd multiples of π, where the wrap is decided."""
     out = []
@@ -62,10 +63,19 @@ def test_wrap_angle_range_at_the_boundary(angle):
     assert -math.pi < wrap_angle(angle) <= math.pi
 
 
-@pytest.mark.parametrize("angle, expected", [
-    (0.0, 0.0), (math.pi, math.pi), (-math.pi, math.pi), (2 * math.pi, 0.0), (-0.5, -0.5),
-    (math.pi + 0.5, -math.pi + 0.5), (-math.pi - 0.5, math.pi - 0.5), (7.0, 7.0 - 2 * math.pi),
-])
+@pytest.mark.parametrize(
+    "angle, expected",
+    [
+        (0.0, 0.0),
+        (math.pi, math.pi),
+        (-math.pi, math.pi),
+        (2 * math.pi, 0.0),
+        (-0.5, -0.5),
+        (math.pi + 0.5, -math.pi + 0.5),
+        (-math.pi - 0.5, math.pi - 0.5),
+        (7.0, 7.0 - 2 * math.pi),
+    ],
+)
 def test_wrap_angle_values(angle, expected):
     np.testing.assert_allclose(wrap_angle(angle), expected, rtol=0, atol=1e-15)
 
@@ -78,18 +88,24 @@ def test_wrap_angle_leaves_wrapped_angles(angle):
 
 # --- λ trigger ------------------------------------------------------------------------------
 
+
 @settings(max_examples=200, deadline=None)
 @given(e=errors, held=errors, c=st.tuples(*[st.floats(0.1, 5.0)] * 3))
 def test_lambda_function_is_equation_18(e, held, c):
-    expected = (c[0] * abs(e[0] - held[0]) + c[1] * abs(e[1] - held[1])
-                + c[2] * abs(wrap_angle(e[2] - held[2])))
+    expected = (
+        c[0] * abs(e[0] - held[0])
+        + c[1] * abs(e[1] - held[1])
+        + c[2] * abs(wrap_angle(e[2] - held[2]))
+    )
     np.testing.assert_allclose(lambda_function(e, held, *c), expected, rtol=1e-14, atol=0)
 
 
 def test_lambda_wraps_the_angle_difference():
     lam = lambda_function((0.0, 0.0, math.pi - 0.01), (0.0, 0.0, -math.pi + 0.01), 2.1, 1.0, 1.1)
     np.testing.assert_allclose(lam, 1.1 * 0.02, rtol=1e-9, atol=0)
-    assert not LambdaTrigger().should_transmit((0.0, 0.0, math.pi - 0.01), (0.0, 0.0, -math.pi + 0.01))
+    assert not LambdaTrigger().should_transmit(
+        (0.0, 0.0, math.pi - 0.01), (0.0, 0.0, -math.pi + 0.01)
+    )
 
 
 def test_lambda_trigger_fires_on_the_first_sample():
@@ -110,16 +126,19 @@ def test_lambda_trigger_fires_on_the_first_sample():
     assert again.lam == 0.0
 
 
-@pytest.mark.parametrize("e, held, fires", [
-    ((0.0, 0.15, 0.0), ZERO_ERROR, False),                     # λ = α exactly: strict inequality
-    ((0.0, 0.1501, 0.0), ZERO_ERROR, True),
-    ((0.15 / 2.1 * 0.999, 0.0, 0.0), ZERO_ERROR, False),
-    ((0.15 / 2.1 * 1.001, 0.0, 0.0), ZERO_ERROR, True),
-    ((0.5, 0.5, 0.5), (0.47, 0.53, 0.53), False),             # λ = 0.063 + 0.03 + 0.033 = 0.126
-    ((0.5, 0.5, 0.5), (0.45, 0.55, 0.5), True),               # λ = 0.105 + 0.05 = 0.155
-    ((0.5, 0.5, 0.5), (0.5, 0.5, 0.5 - 0.15 / 1.1 * 1.01), True),
-    ((0.5, 0.5, 0.5), (0.5, 0.5, 0.5 - 0.15 / 1.1 * 0.99), False),
-])
+@pytest.mark.parametrize(
+    "e, held, fires",
+    [
+        ((0.0, 0.15, 0.0), ZERO_ERROR, False),  # λ = α exactly: strict inequality
+        ((0.0, 0.1501, 0.0), ZERO_ERROR, True),
+        ((0.15 / 2.1 * 0.999, 0.0, 0.0), ZERO_ERROR, False),
+        ((0.15 / 2.1 * 1.001, 0.0, 0.0), ZERO_ERROR, True),
+        ((0.5, 0.5, 0.5), (0.47, 0.53, 0.53), False),  # λ = 0.063 + 0.03 + 0.033 = 0.126
+        ((0.5, 0.5, 0.5), (0.45, 0.55, 0.5), True),  # λ = 0.105 + 0.05 = 0.155
+        ((0.5, 0.5, 0.5), (0.5, 0.5, 0.5 - 0.15 / 1.1 * 1.01), True),
+        ((0.5, 0.5, 0.5), (0.5, 0.5, 0.5 - 0.15 / 1.1 * 0.99), False),
+    ],
+)
 def test_lambda_trigger_fires_iff_lambda_exceeds_alpha(e, held, fires):
     lam = lambda_function(e, held, 2.1, 1.0, 1.1)
     assert (lam > 0.15) == fires
@@ -134,6 +153,7 @@ def test_lambda_trigger_agrees_with_lambda(e, held):
 
 
 # --- other triggers -------------------------------------------------------------------------
+
 
 @settings(max_examples=100, deadline=None)
 @given(e=errors, held=errors)
@@ -150,12 +170,15 @@ def test_relative_threshold_formula(e, held, sigma, eps0):
     assert RelativeThresholdTrigger(sigma, eps0).should_transmit(e, held) == expected
 
 
-@pytest.mark.parametrize("e, held, fires", [
-    ((0.3, 0.4, 0.0), (0.3, 0.4, 0.0), False),       # no gap
-    ((0.3, 0.4, 0.0), (0.3, 0.4 - 0.11, 0.0), False),  # 0.11 < 0.2·0.5 + 0.02 = 0.12
-    ((0.3, 0.4, 0.0), (0.3, 0.4 - 0.13, 0.0), True),   # 0.13 > 0.12
-    ((0.0, 0.0, 0.0), (0.0, 0.0, 0.03), True),          # 0.03 > 0.02 at e = 0
-])
+@pytest.mark.parametrize(
+    "e, held, fires",
+    [
+        ((0.3, 0.4, 0.0), (0.3, 0.4, 0.0), False),  # no gap
+        ((0.3, 0.4, 0.0), (0.3, 0.4 - 0.11, 0.0), False),  # 0.11 < 0.2·0.5 + 0.02 = 0.12
+        ((0.3, 0.4, 0.0), (0.3, 0.4 - 0.13, 0.0), True),  # 0.13 > 0.12
+        ((0.0, 0.0, 0.0), (0.0, 0.0, 0.03), True),  # 0.03 > 0.02 at e = 0
+    ],
+)
 def test_relative_threshold_values(e, held, fires):
     assert RelativeThresholdTrigger(0.2, 0.02).should_transmit(e, held) == fires
 
@@ -164,8 +187,9 @@ def test_make_trigger_builds_each_kind():
     config = TriggerConfig(c1=3.0, c2=2.0, c3=1.5, alpha=0.1, rel_sigma=0.3, rel_eps0=0.05)
     assert make_trigger(config) == LambdaTrigger(3.0, 2.0, 1.5, 0.1)
     assert make_trigger(TriggerConfig(kind="time")) == TimeTrigger()
-    assert make_trigger(TriggerConfig(kind="relative", rel_sigma=0.3, rel_eps0=0.05)) == \
-        RelativeThresholdTrigger(0.3, 0.05)
+    assert make_trigger(
+        TriggerConfig(kind="relative", rel_sigma=0.3, rel_eps0=0.05)
+    ) == RelativeThresholdTrigger(0.3, 0.05)
 
 
 def test_make_trigger_refuses_unknown_kind():
