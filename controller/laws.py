@@ -8,6 +8,7 @@ plant side) and its sampled data.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -58,8 +59,9 @@ class NeuroAdaptiveSMC:
     alpha: float
     concurrent: bool = True
 
-    @property
+    @cached_property
     def network(self) -> RBFNetwork:
+        """Built once: ``update`` runs at every event."""
         return RBFNetwork(self.params.rbf_centres, self.params.rbf_variance)
 
     def initial_state(self) -> ControllerState:

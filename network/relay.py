@@ -135,19 +135,20 @@ class RelayProcess:
                 self._forward_realtime(direction, message, delay)
 
     # -- sending --------------------------------------------------------------------------
-    def _deliver(self, direction: str, message: Any, t_deliver: float) -> None:
+    def _stamp(self, direction: str, message: Any, t_deliver: float) -> tuple[Any, bytes]:
+        """The rx-side frame of ``message`` due at ``t_deliver``, counted as delivered."""
         frame = encode(type(message)(**{**vars(message), "t_deliver": t_deliver}))
-        (self._up_pub if direction == "uplink" else self._down_pub).put(frame)
         counters = self.counters[direction]
         counters.delivered += 1
         counters.bytes_delivered += len(frame)
+        return (self._up_pub if direction == "uplink" else self._down_pub), frame
+
+    def _deliver(self, direction: str, message: Any, t_deliver: float) -> None:
+        publisher, frame = self._stamp(direction, message, t_deliver)
+        publisher.put(frame)
 
     def _forward_realtime(self, direction: str, message: Any, delay: float) -> None:
-        frame = encode(type(message)(**{**vars(message), "t_deliver": message.t_sim + delay}))
-        publisher = self._up_pub if direction == "uplink" else self._down_pub
-        counters = self.counters[direction]
-        counters.delivered += 1
-        counters.bytes_delivered += len(frame)
+        publisher, frame = self._stamp(direction, message, message.t_sim + delay)
         if delay <= 0.0:
             publisher.put(frame)
         else:
@@ -165,20 +166,20 @@ class RelayProcess:
             elif time.monotonic() > deadline:
                 raise ProcessFailure(f"relay: waited {CONNECT_TIMEOUT_S:.0f} s for {what}")
 
-    def _commands_in(self) -> int:
-        down = self.counters["downlink"]
-        return down.offered + down.rejected
+    def _received(self, direction: str) -> int:
+        """Frames received on ``direction``'s tx side, valid or not."""
+        counters = self.counters[direction]
+        return counters.offered + counters.rejected
 
     def _advance(self, request: Advance) -> None:
-        up = self.counters["uplink"]
-        self._pump_until(lambda: up.offered + up.rejected >= request.meas_sent,
+        self._pump_until(lambda: self._received("uplink") >= request.meas_sent,
                          f"measurement {request.meas_sent - 1}")
         while self.heap and self.heap[0][0] < request.t_until:
             t_deliver, _, direction, message = heapq.heappop(self.heap)
             self._deliver(direction, message, t_deliver)
             if direction == "uplink":
                 seq = message.seq
-                self._pump_until(lambda s=seq: s in self.acks and self._commands_in() >= self.acks[s],
+                self._pump_until(lambda s=seq: s in self.acks and self._received("downlink") >= self.acks[s],
                                  f"the controller's answer to measurement {seq}")
                 self.acks.pop(seq)
             else:

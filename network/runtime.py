@@ -103,9 +103,9 @@ class ProcessRuntime:
         return message
 
     def next_message(self, timeout: float) -> tuple[str, bytes] | None:
-        """The next inbox item, handling start/stop itself; None on timeout."""
+        """The next inbox item, handling start/stop itself; None on timeout (0: don't wait)."""
         try:
-            key, payload = self.inbox.get(timeout=timeout)
+            key, payload = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
         except queue.Empty:
             self.check_parent()
             return None

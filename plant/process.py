@@ -209,7 +209,7 @@ class PlantProcess:
         return {"tick_lateness_ms": _stats(lateness_ms)}
 
     def _drain_realtime(self, timeout: float, t0_ns: int) -> None:
-        item = self.run.next_message(timeout) if timeout > 0 else self._poll()
+        item = self.run.next_message(timeout)
         while item is not None:
             key, payload = item
             if key == self.keys.downlink_rx:
@@ -220,13 +220,7 @@ class PlantProcess:
                     heapq.heappush(self.pending, (t_arrival, command.seq, command))
             if self.run.stopped:
                 raise ProcessFailure("plant: stopped during the run")
-            item = self._poll()
-
-    def _poll(self) -> tuple[str, bytes] | None:
-        try:
-            return self.run.inbox.get_nowait()
-        except Exception:
-            return None
+            item = self.run.next_message(0.0)
 
     def _apply_arrived(self, state: PlantState, t_k: float) -> PlantState:
         """Integrate from the last sample to t_k, switching u at each arrival instant."""
