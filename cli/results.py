@@ -20,7 +20,7 @@ import numpy as np
 
 from controller.sliding import sliding_variable
 from scenario.config import ScenarioConfig
-from scenario.trace import Trace
+from scenario.trace import Trace, forward_fill
 
 PLANT_COLUMNS = ("k", "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", "theta_e",
                  "v", "omega", "lam", "transmit", "v_r", "omega_r")
@@ -105,15 +105,9 @@ def merge_trace(plant: dict[str, np.ndarray], controller: dict[str, np.ndarray],
     ‖Ŵ‖ and ϱ̂ hold from the sample of the measurement that produced them (forward fill).
     """
     n = plant["t"].size
-    w_norm = np.full(n, initial_w_norm)
-    rho = np.full(n, config.controller.initial_rho if initial_rho is None else initial_rho)
-    if controller["k"].size:
-        ks = controller["k"].astype(int)
-        order = np.argsort(ks, kind="stable")
-        idx = np.searchsorted(ks[order], np.arange(n), side="right") - 1
-        have = idx >= 0
-        w_norm[have] = controller["w_norm"][order][idx[have]]
-        rho[have] = controller["rho"][order][idx[have]]
+    w_norm = forward_fill(n, controller["k"], controller["w_norm"], initial_w_norm)
+    rho = forward_fill(n, controller["k"], controller["rho"],
+                       config.controller.initial_rho if initial_rho is None else initial_rho)
     e = np.column_stack([plant["x_e"], plant["y_e"], plant["theta_e"]])
     return Trace(
         t=plant["t"],

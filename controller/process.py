@@ -1,22 +1,34 @@
 """The controller process: the control law as a thin shell over Zenoh.
 
-It reacts to measurements only. Policy for stale input: a measurement whose sequence
-number is not newer than the last one used is dropped (a duplicate or overtaken
-message). In lockstep every handled measurement is acknowledged on the control plane,
-with the number of commands sent so far, so the relay knows when it may advance time.
+It reacts to measurements only, in Zenoh's callback: decoding, one law update (about
+0.1 ms) and one put, never a wait, so the loop's critical path has no thread hop here.
+Rows for ``controller_log.csv`` go to the main thread, which writes them.
+
+Policy for stale input: a measurement whose sequence number is not newer than the last
+one used is dropped (a duplicate or an overtaken message); so is one that fails
+validation (e.g. a corrupted frame). In lockstep every measurement delivered is
+answered: by its ``Command``, or by an ``Ack`` on the control plane when no command is
+sent, so the relay knows when it may advance time.
+
+Age of information: for every measurement used, its age at use, in simulated time
+(``t_deliver − t_sim``) and in wall-clock time (arrival − the plant's stamp).
 """
 
 from __future__ import annotations
 
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from cli.results import CONTROLLER_COLUMNS, IncrementalCsv
 from controller.laws import make_law
 from network.keys import RunKeys
 from network.runtime import ProcessRuntime
 from network.session import ZenohOptions
+from network.stats import summary_stats
 from network.wire import Ack, Command, Measurement, decode, encode
 from scenario.config import ScenarioConfig
 from scenario.errors import ProcessFailure, WireError
@@ -32,60 +44,101 @@ class ControllerCounters:
     measurements_rejected: int = 0
     commands_sent: int = 0
     bytes_sent: int = 0
+    acks_sent: int = 0
+
+
+class ControllerProcess:
+    """One robot's controller."""
+
+    def __init__(self, config: ScenarioConfig, run: ProcessRuntime, clock: str, robot: int = 0) -> None:
+        self.law = make_law(config)
+        self.state = self.law.initial_state()
+        self.run = run
+        self.clock = clock
+        self.robot = robot
+        self.keys = run.keys.robot(robot)
+        self.counters = ControllerCounters()
+        self.last_seq = -1
+        self.aoi_sim_ms: list[float] = []
+        self.aoi_wall_ms: list[float] = []
+        self.rows: deque[list[Any]] = deque()
+        self.lock = threading.Lock()
+        self.failure: BaseException | None = None
+
+    def on_measurement(self, key: str, payload: bytes) -> None:
+        with self.lock:
+            try:
+                self._handle(payload)
+            except BaseException as exc:  # handed to the main thread, which fails the run
+                self.failure = exc
+
+    def _handle(self, payload: bytes) -> None:
+        counters = self.counters
+        try:
+            meas = decode(payload, Measurement)
+            if meas.robot != self.robot:
+                raise WireError(f"expected robot {self.robot}, got {meas.robot}")
+        except WireError:
+            counters.measurements_rejected += 1
+            return self._ack(-1)
+        counters.measurements_received += 1
+        if meas.seq <= self.last_seq:
+            counters.measurements_stale += 1
+            return self._ack(meas.seq)
+        self.last_seq = meas.seq
+        self.aoi_wall_ms.append((time.time_ns() - meas.t_wall_ns) / 1e6)
+        self.aoi_sim_ms.append((meas.t_deliver - meas.t_sim) * 1e3)
+        sample = SensorSample(meas.k, meas.t_sim, meas.e, meas.e_dot, meas.rate_valid,
+                              meas.v_r, meas.omega_r, meas.v_r_dot, meas.u_applied)
+        self.state, u = self.law.update(self.state, sample)
+        frame = encode(Command(self.robot, counters.commands_sent, meas.seq, meas.k, meas.t_deliver,
+                               meas.t_deliver, time.time_ns(), meas.t_wall_ns, (float(u[0]), float(u[1]))))
+        self._cmd_pub.put(frame)
+        counters.commands_sent += 1
+        counters.bytes_sent += len(frame)
+        self.rows.append([meas.seq, meas.k, meas.t_sim, meas.t_deliver, float(u[0]), float(u[1]),
+                          self.state.weight_norm, float(self.state.rho)])
+
+    def _ack(self, meas_seq: int) -> None:
+        if self.clock == "lockstep":
+            self._ack_pub.put(encode(Ack(self.robot, meas_seq, self.counters.commands_sent)))
+            self.counters.acks_sent += 1
+
+    def execute(self, out_dir: Path) -> dict:
+        run = self.run
+        self._cmd_pub = run.declare_publisher(self.keys.downlink_tx)
+        self._ack_pub = run.declare_publisher(self.keys.ack)
+        run.subscribe(self.keys.uplink_rx, self.on_measurement)
+        run.announce()
+        run.wait_for_start()
+        with IncrementalCsv(out_dir / "controller_log.csv", CONTROLLER_COLUMNS) as log:
+            while True:
+                stopped = run.stopped
+                run.next_message(0.05)
+                with self.lock:
+                    if self.failure is not None:
+                        raise ProcessFailure(f"controller: {self.failure}") from self.failure
+                    rows = list(self.rows)
+                    self.rows.clear()
+                for row in rows:
+                    log.write(row)
+                if stopped:
+                    break
+        with self.lock:
+            return {"counters": vars(self.counters), "final_w_norm": self.state.weight_norm,
+                    "final_rho": float(self.state.rho),
+                    "aoi_ms": {"sim": summary_stats(self.aoi_sim_ms), "wall": summary_stats(self.aoi_wall_ms)}}
 
 
 def run_controller(config: ScenarioConfig, run_id: str, options: ZenohOptions, out_dir: Path,
                    clock: str, robot: int = 0) -> dict:
     """Entry point of ``ncs controller``: serve until the orchestrator says stop."""
-    law = make_law(config)
-    state = law.initial_state()
-    counters = ControllerCounters()
-    last_seq = -1
-    aoi_ms: list[float] = []
     with ProcessRuntime("controller", RunKeys(run_id), options, peers=PEERS) as run:
-        keys = run.keys.robot(robot)
-        cmd_pub = run.declare_publisher(keys.downlink_tx)
-        ack_pub = run.declare_publisher(keys.ack)
-        run.subscribe(keys.uplink_rx)
-        run.announce()
+        process = ControllerProcess(config, run, clock, robot)
         try:
-            run.wait_for_start()
-            with IncrementalCsv(out_dir / "controller_log.csv", CONTROLLER_COLUMNS) as log:
-                while not run.stopped:
-                    item = run.next_message(0.2)
-                    if item is None or item[0] != keys.uplink_rx:
-                        continue
-                    try:
-                        meas = decode(item[1], Measurement)
-                    except WireError:
-                        counters.measurements_rejected += 1
-                        continue
-                    if meas.robot != robot:
-                        counters.measurements_rejected += 1
-                        continue
-                    counters.measurements_received += 1
-                    aoi_ms.append((time.time_ns() - meas.t_wall_ns) / 1e6)
-                    if meas.seq > last_seq:
-                        last_seq = meas.seq
-                        sample = SensorSample(meas.k, meas.t_sim, meas.e, meas.e_dot, meas.rate_valid,
-                                              meas.v_r, meas.omega_r, meas.v_r_dot, meas.u_applied)
-                        state, u = law.update(state, sample)
-                        frame = encode(Command(robot, counters.commands_sent, meas.seq, meas.k,
-                                               meas.t_deliver, meas.t_deliver, time.time_ns(),
-                                               meas.t_wall_ns, (float(u[0]), float(u[1]))))
-                        cmd_pub.put(frame)
-                        counters.commands_sent += 1
-                        counters.bytes_sent += len(frame)
-                        log.write([meas.seq, meas.k, meas.t_sim, meas.t_deliver, float(u[0]), float(u[1]),
-                                   state.weight_norm, float(state.rho)])
-                    else:
-                        counters.measurements_stale += 1
-                    if clock == "lockstep":
-                        ack_pub.put(encode(Ack(robot, meas.seq, counters.commands_sent)))
+            report = process.execute(out_dir)
         except ProcessFailure as exc:
             run.status("failed", str(exc))
             raise
-        report = {"counters": vars(counters), "final_w_norm": state.weight_norm,
-                  "final_rho": float(state.rho)}
         run.status("done", report=report)
         return report

@@ -1,66 +1,50 @@
-"""Link-emulation models, at the message level.
+"""Link-emulation models, at the message level (interim: ideal and fixed delay).
 
-A model decides the fate of the i-th message offered to a link: dropped (and why) or
-delivered after a delay, possibly more than once. Fates are pure functions of the
-model, its seed and the message index, so event- and time-triggered runs that offer
-different messages still face the same network realisation message by message.
+A model decides the fate of each message offered to it: dropped (and why) or delivered
+after a delay, possibly more than once.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import NamedTuple, Protocol
+from typing import NamedTuple
 
 from scenario.errors import ConfigError
 
 
 class Fate(NamedTuple):
-    """What happens to one message: delivery delays in s (empty when dropped)."""
+    """What happens to the ``index``-th message on a link: delays in s (empty when dropped)."""
 
+    index: int
     delays: tuple[float, ...]
     cause: str = ""
+    corrupt_bits: tuple[int, ...] = ()
+    queue_delay: float = 0.0
+    duplicated: bool = False
+    reordered: bool = False
 
     @property
     def delivered(self) -> bool:
         return bool(self.delays)
 
 
-class LinkModel(Protocol):
-    """``fate(index, t_send, size) -> Fate`` for the index-th message on the link."""
-
-    def fate(self, index: int, t_send: float, size: int) -> Fate: ...
-
-    def describe(self) -> str: ...
-
-
-@dataclass(frozen=True)
-class IdealLink:
-    """Delivers everything at once."""
-
-    def fate(self, index: int, t_send: float, size: int) -> Fate:
-        return Fate((0.0,))
-
-    def describe(self) -> str:
-        return "ideal (no delay, no loss)"
-
-
-@dataclass(frozen=True)
 class FixedDelayLink:
-    """Delivers everything after ``delay`` seconds."""
+    """Delivers everything after ``delay`` seconds (0: an ideal link)."""
 
-    delay: float
+    def __init__(self, delay: float = 0.0) -> None:
+        if not delay >= 0:
+            raise ConfigError(f"delay: expected >= 0 s, got {delay!r}")
+        self.delay = delay
+        self._index = 0
 
-    def __post_init__(self) -> None:
-        if not self.delay >= 0:
-            raise ConfigError(f"delay: expected >= 0 s, got {self.delay!r}")
-
-    def fate(self, index: int, t_send: float, size: int) -> Fate:
-        return Fate((self.delay,))
+    def offer(self, t_send: float, size: int) -> Fate:
+        fate = Fate(self._index, (self.delay,))
+        self._index += 1
+        return fate
 
     def describe(self) -> str:
-        return f"fixed delay {self.delay * 1e3:g} ms"
+        return "ideal (no delay, no loss)" if self.delay == 0 else f"fixed delay {self.delay * 1e3:g} ms"
 
 
-def make_link(delay_s: float = 0.0) -> LinkModel:
+def make_link(delay_s: float = 0.0) -> FixedDelayLink:
     """The link model for the given options (ideal at zero delay)."""
-    return IdealLink() if delay_s == 0.0 else FixedDelayLink(delay_s)
+    return FixedDelayLink(delay_s)

@@ -1,11 +1,15 @@
 """The passive monitor: counts every data-plane message and byte per key, trusting no one.
 
-It subscribes to ``ncs/<run>/data/**`` and never publishes on the data plane.
+It subscribes to ``ncs/<run>/data/**`` and never publishes on the data plane. Counting
+happens in Zenoh's callback (two dictionary updates, no wait), because the monitor sees
+every data-plane message and on two cores its CPU share slows the loop it watches.
 """
 
 from __future__ import annotations
 
+import threading
 import time
+from typing import Any
 
 from network.keys import RunKeys, parse_data_key
 from network.runtime import ProcessRuntime
@@ -16,36 +20,54 @@ PEERS = ("plant", "controller", "relay")
 DRAIN_S = 0.2
 
 
-def run_monitor(run_id: str, options: ZenohOptions) -> dict:
-    """Entry point of ``ncs monitor``: count until the orchestrator says stop."""
-    counts: dict[str, dict[str, int]] = {}
-    with ProcessRuntime("monitor", RunKeys(run_id), options, peers=PEERS) as run:
-        run.subscribe(run.keys.data_plane)
-        run.announce()
-        try:
-            run.wait_for_start()
-            quiet_since = None
-            # After stop, keep counting until the inbox has been quiet for a while: the
-            # stop may overtake data from other publishers.
-            while quiet_since is None or time.monotonic() - quiet_since < DRAIN_S:
-                item = run.next_message(0.05)
-                if run.stopped and quiet_since is None:
-                    quiet_since = time.monotonic()
-                if item is None or item[0] == run.keys.command:
-                    continue
-                if quiet_since is not None:
-                    quiet_since = time.monotonic()
-                key, payload = item
+class DataPlaneCounter:
+    """Messages and bytes per key expression, updated from Zenoh's callbacks."""
+
+    def __init__(self) -> None:
+        self.messages: dict[str, int] = {}
+        self.bytes: dict[str, int] = {}
+        self.last_ns = time.monotonic_ns()
+        self._lock = threading.Lock()
+
+    def on_sample(self, sample: Any) -> None:
+        key = str(sample.key_expr)
+        size = len(sample.payload)
+        with self._lock:
+            self.messages[key] = self.messages.get(key, 0) + 1
+            self.bytes[key] = self.bytes.get(key, 0) + size
+            self.last_ns = time.monotonic_ns()
+
+    def report(self) -> dict[str, dict[str, int]]:
+        """``{"r0/uplink/tx": {"messages": n, "bytes": b}, …}``; keys outside the data plane are skipped."""
+        counts: dict[str, dict[str, int]] = {}
+        with self._lock:
+            for key, n in self.messages.items():
                 try:
                     _, robot, direction, side = parse_data_key(key)
                 except ConfigError:
                     continue
                 entry = counts.setdefault(f"{robot}/{direction}/{side}", {"messages": 0, "bytes": 0})
-                entry["messages"] += 1
-                entry["bytes"] += len(payload)
+                entry["messages"] += n
+                entry["bytes"] += self.bytes[key]
+        return counts
+
+
+def run_monitor(run_id: str, options: ZenohOptions) -> dict:
+    """Entry point of ``ncs monitor``: count until the orchestrator says stop."""
+    counter = DataPlaneCounter()
+    with ProcessRuntime("monitor", RunKeys(run_id), options, peers=PEERS) as run:
+        run._subscribers.append(run.session.declare_subscriber(run.keys.data_plane, counter.on_sample))
+        run.announce()
+        try:
+            run.wait_for_start()
+            while not run.stopped:
+                run.next_message(0.1)
+            # The stop may overtake data from other publishers: count on until quiet.
+            while (time.monotonic_ns() - counter.last_ns) / 1e9 < DRAIN_S:
+                time.sleep(0.05)
         except ProcessFailure as exc:
             run.status("failed", str(exc))
             raise
-        report = {"keys": counts}
+        report = {"keys": counter.report()}
         run.status("done", report=report)
         return report

@@ -1,52 +1,54 @@
 """The relay process: the testbed's network, between the tx and rx sides of every link.
 
-Lockstep. The relay is the time authority for deliveries. It keeps every message in
-flight in a heap ordered by delivery time. On ``Advance(t_until)`` it first waits until it
-holds every measurement the plant has sent, then delivers, in time order, everything
-due before ``t_until``: a measurement goes to the controller and the relay waits for the
-controller's ``Ack`` (and the commands it announces), which may add deliveries to the
-heap; a command goes to the plant. Then it sends ``Grant(t_until, horizon)``, with
-``horizon`` the earliest delivery still held. No message is ever dropped for timing.
+Lockstep. The relay is the time authority for deliveries. Messages are offered to a
+:class:`~network.lockstep.LockstepNetwork`, the same event queue the in-process
+simulation uses. On ``Advance(t_until)`` the relay first waits until it holds every
+measurement the plant has sent, then delivers, in time order, everything due before
+``t_until``: after a measurement it waits for the controller's answer (its ``Command``,
+or an ``Ack`` when it sends none), which may add deliveries; a command goes to the
+plant. Then it sends ``Grant(t_until, horizon)``, with ``horizon`` the earliest event it
+still holds. Nothing is ever dropped for timing. The relay does this work in Zenoh's
+callbacks, under one lock, and never waits there: a wait is simply a return until the
+next message comes, which saves a thread hop per message on the loop's critical path.
 
-Realtime. Each message is held for its real delay by a scheduler thread and then
-forwarded.
+Realtime. Each message meets its fate on arrival, in wall-clock seconds since the start,
+and every copy is held for its real delay by a scheduler thread, then forwarded.
+
+Corruption. A corrupted copy is forwarded with its bits flipped; the receiver's CRC
+check rejects it (see :mod:`network.wire`).
 """
 
 from __future__ import annotations
 
 import heapq
 import itertools
+import math
 import threading
 import time
-from dataclasses import dataclass, field
+from collections import deque
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from network.keys import RunKeys
-from network.links import LinkModel, make_link
+from network.links import Fate, make_link
+from network.lockstep import DIRECTIONS, Link, LinkCounters, LockstepNetwork
 from network.runtime import CONNECT_TIMEOUT_S, ProcessRuntime
 from network.session import ZenohOptions
 from network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
 from scenario.errors import ProcessFailure, WireError
 
 PEERS = ("plant", "controller", "monitor")
+KINDS = {"uplink": Measurement, "downlink": Command}
 
 
-@dataclass
-class LinkCounters:
-    """Per-link counts, as the relay sees them."""
-
-    offered: int = 0
-    delivered: int = 0
-    dropped: int = 0
-    rejected: int = 0
-    bytes_offered: int = 0
-    bytes_delivered: int = 0
-    drops_by_cause: dict[str, int] = field(default_factory=dict)
-
-    def report(self) -> dict[str, Any]:
-        return {"sent": self.offered, "delivered": self.delivered, "dropped": self.dropped,
-                "rejected": self.rejected, "bytes": self.bytes_offered,
-                "bytes_delivered": self.bytes_delivered, "drops_by_cause": dict(self.drops_by_cause)}
+def flip_bits(frame: bytes, bits: tuple[int, ...]) -> bytes:
+    """``frame`` with the given bit positions inverted (bit 0 is the MSB of byte 0)."""
+    if not bits:
+        return frame
+    out = bytearray(frame)
+    for bit in bits:
+        out[bit // 8] ^= 0x80 >> (bit % 8)
+    return bytes(out)
 
 
 class Scheduler(threading.Thread):
@@ -54,14 +56,14 @@ class Scheduler(threading.Thread):
 
     def __init__(self) -> None:
         super().__init__(daemon=True, name="relay-scheduler")
-        self._heap: list[tuple[int, int, Any, bytes]] = []
+        self._heap: list[tuple[int, int, Callable[[], None]]] = []
         self._order = itertools.count()
         self._cv = threading.Condition()
         self._closed = False
 
-    def schedule(self, due_ns: int, publisher: Any, frame: bytes) -> None:
+    def schedule(self, due_ns: int, action: Callable[[], None]) -> None:
         with self._cv:
-            heapq.heappush(self._heap, (due_ns, next(self._order), publisher, frame))
+            heapq.heappush(self._heap, (due_ns, next(self._order), action))
             self._cv.notify()
 
     def close(self) -> None:
@@ -75,117 +77,141 @@ class Scheduler(threading.Thread):
                 while not self._closed and (not self._heap or self._heap[0][0] > time.time_ns()):
                     timeout = None if not self._heap else max(0.0, (self._heap[0][0] - time.time_ns()) / 1e9)
                     self._cv.wait(timeout)
-                if self._closed and not self._heap:
+                if self._closed and (not self._heap or self._heap[0][0] > time.time_ns()):
                     return
-                if self._closed and self._heap[0][0] > time.time_ns():
-                    return
-                _, _, publisher, frame = heapq.heappop(self._heap)
-            publisher.put(frame)
+                _, _, action = heapq.heappop(self._heap)
+            action()
 
 
 class RelayProcess:
     """Forwards one robot's uplink and downlink through their link models."""
 
-    def __init__(self, run: ProcessRuntime, uplink: LinkModel, downlink: LinkModel, clock: str,
-                 robot: int = 0) -> None:
+    def __init__(self, run: ProcessRuntime, links: Mapping[str, Link], clock: str, robot: int = 0) -> None:
         self.run = run
         self.clock = clock
         self.robot = robot
         self.keys = run.keys.robot(robot)
-        self.models = {"uplink": uplink, "downlink": downlink}
-        self.counters = {"uplink": LinkCounters(), "downlink": LinkCounters()}
-        self.heap: list[tuple[float, int, str, Any]] = []
-        self._order = itertools.count()
-        self.acks: dict[int, int] = {}
-        self.advances: list[Advance] = []
+        self.links = dict(links)
+        self.network = LockstepNetwork(self.links)
+        # Realtime fates; in lockstep the network keeps them.
+        self.fates: dict[str, list[Fate]] = self.network.fates
+        self.received = dict.fromkeys(DIRECTIONS, 0)
+        self.advances: deque[Advance] = deque()
+        self.awaiting_answer = False
+        self.safe_until = -math.inf
         self.cmds_delivered = 0
         self.scheduler = Scheduler() if clock == "realtime" else None
+        self.lock = threading.Lock()
+        self.failure: BaseException | None = None
+        self.blocked_since: float | None = None
+        self.blocked_on = ""
 
-    # -- receiving ------------------------------------------------------------------------
+    @property
+    def counters(self) -> dict[str, LinkCounters]:
+        return self.network.counters
+
+    # -- receiving (Zenoh's threads) ------------------------------------------------------
+    def on_message(self, key: str, payload: bytes) -> None:
+        with self.lock:
+            try:
+                self.dispatch(key, payload)
+            except BaseException as exc:  # handed to the main thread, which fails the run
+                self.failure = exc
+
     def dispatch(self, key: str, payload: bytes) -> None:
-        if key == self.keys.uplink_tx:
-            self._offer("uplink", payload, Measurement)
-        elif key == self.keys.downlink_tx:
-            self._offer("downlink", payload, Command)
-        elif key == self.keys.ack:
-            ack = decode(payload, Ack)
-            self.acks[ack.meas_seq] = ack.cmds_sent
-        elif key == self.keys.advance:
+        keys = self.keys
+        if key == keys.uplink_tx:
+            self._receive("uplink", payload)
+        elif key == keys.downlink_tx:
+            self._receive("downlink", payload)
+            self.awaiting_answer = False
+        elif key == keys.ack:
+            decode(payload, Ack)
+            self.awaiting_answer = False
+        elif key == keys.advance:
             self.advances.append(decode(payload, Advance))
+        if self.scheduler is None:
+            self._serve()
 
-    def _offer(self, direction: str, payload: bytes, kind: type) -> None:
-        counters = self.counters[direction]
+    def _receive(self, direction: str, payload: bytes) -> None:
+        self.received[direction] += 1
         try:
-            message = decode(payload, kind)
+            message = decode(payload, KINDS[direction])
         except WireError:
-            counters.rejected += 1
+            self.counters[direction].rejected += 1
             return
-        index = counters.offered
-        counters.offered += 1
-        counters.bytes_offered += len(payload)
-        fate = self.models[direction].fate(index, message.t_sim, len(payload))
-        if not fate.delivered:
-            counters.dropped += 1
-            counters.drops_by_cause[fate.cause] = counters.drops_by_cause.get(fate.cause, 0) + 1
-            return
-        for delay in fate.delays:
-            if self.scheduler is None:
-                heapq.heappush(self.heap, (message.t_sim + delay, next(self._order), direction, message))
-            else:
-                self._forward_realtime(direction, message, delay)
+        if self.scheduler is None:
+            self.network.offer(direction, message.t_sim, message, len(payload))
+            if direction == "uplink":
+                # The plant sampled t_k, so nothing can still come before it: every event up
+                # to t_k may go now, without waiting for the Advance that follows.
+                self.safe_until = max(self.safe_until, message.t_sim)
+        else:
+            self._forward_realtime(direction, message, len(payload))
 
     # -- sending --------------------------------------------------------------------------
-    def _stamp(self, direction: str, message: Any, t_deliver: float) -> tuple[Any, bytes]:
-        """The rx-side frame of ``message`` due at ``t_deliver``, counted as delivered."""
+    def _frame(self, direction: str, message: Any, t_deliver: float, fate: Fate) -> tuple[Any, bytes]:
+        """The rx-side frame of ``message`` due at ``t_deliver``, corrupted if its fate says so."""
         frame = encode(type(message)(**{**vars(message), "t_deliver": t_deliver}))
+        publisher = self._up_pub if direction == "uplink" else self._down_pub
+        return publisher, flip_bits(frame, fate.corrupt_bits)
+
+    def _forward_realtime(self, direction: str, message: Any, size: int) -> None:
+        t_send = (time.time_ns() - self.t0_ns) / 1e9
+        fate = self.links[direction].offer(t_send, size)
+        self.fates[direction].append(fate)
         counters = self.counters[direction]
-        counters.delivered += 1
-        counters.bytes_delivered += len(frame)
-        return (self._up_pub if direction == "uplink" else self._down_pub), frame
+        counters.count_offer(size, fate)
+        for delay in fate.delays:
+            publisher, frame = self._frame(direction, message, message.t_sim + delay, fate)
 
-    def _deliver(self, direction: str, message: Any, t_deliver: float) -> None:
-        publisher, frame = self._stamp(direction, message, t_deliver)
-        publisher.put(frame)
+            def deliver(publisher: Any = publisher, frame: bytes = frame, seq: int = message.seq) -> None:
+                publisher.put(frame)
+                with self.lock:
+                    counters.count_delivery(seq, len(frame))
 
-    def _forward_realtime(self, direction: str, message: Any, delay: float) -> None:
-        publisher, frame = self._stamp(direction, message, message.t_sim + delay)
-        if delay <= 0.0:
-            publisher.put(frame)
-        else:
-            self.scheduler.schedule(time.time_ns() + round(delay * 1e9), publisher, frame)
+            if delay <= 0.0:
+                publisher.put(frame)
+                counters.count_delivery(message.seq, len(frame))
+            else:
+                self.scheduler.schedule(time.time_ns() + round(delay * 1e9), deliver)
 
     # -- lockstep -------------------------------------------------------------------------
-    def _pump_until(self, condition, what: str) -> None:
-        deadline = time.monotonic() + CONNECT_TIMEOUT_S
-        while not condition():
-            item = self.run.next_message(0.5)
-            if self.run.stopped:
-                raise ProcessFailure(f"relay: stopped while waiting for {what}")
-            if item is not None:
-                self.dispatch(*item)
-            elif time.monotonic() > deadline:
-                raise ProcessFailure(f"relay: waited {CONNECT_TIMEOUT_S:.0f} s for {what}")
-
-    def _received(self, direction: str) -> int:
-        """Frames received on ``direction``'s tx side, valid or not."""
-        counters = self.counters[direction]
-        return counters.offered + counters.rejected
-
-    def _advance(self, request: Advance) -> None:
-        self._pump_until(lambda: self._received("uplink") >= request.meas_sent,
-                         f"measurement {request.meas_sent - 1}")
-        while self.heap and self.heap[0][0] < request.t_until:
-            t_deliver, _, direction, message = heapq.heappop(self.heap)
-            self._deliver(direction, message, t_deliver)
-            if direction == "uplink":
-                seq = message.seq
-                self._pump_until(lambda s=seq: s in self.acks and self._received("downlink") >= self.acks[s],
-                                 f"the controller's answer to measurement {seq}")
-                self.acks.pop(seq)
+    def _serve(self) -> None:
+        """Serve pending advances as far as the messages received so far allow."""
+        network = self.network
+        while True:
+            if self.awaiting_answer:
+                return self._block("the controller's answer")
+            request = self.advances[0] if self.advances else None
+            if request is None or self.received["uplink"] < request.meas_sent:
+                # Early work: events at or before the last sampling instant are final.
+                delivery = network.next_delivery(math.nextafter(self.safe_until, math.inf))
+                if delivery is None:
+                    if request is None:
+                        break
+                    return self._block(f"measurement {request.meas_sent - 1}")
+            else:
+                delivery = network.next_delivery(request.t_until)
+            if delivery is None:
+                self._grant_pub.put(encode(Grant(self.robot, request.t_until, network.horizon,
+                                                 self.cmds_delivered)))
+                self.advances.popleft()
+                continue
+            self.blocked_since = None
+            publisher, frame = self._frame(delivery.direction, delivery.message, delivery.t_deliver,
+                                           delivery.fate)
+            publisher.put(frame)
+            if delivery.direction == "uplink":
+                self.awaiting_answer = True
             else:
                 self.cmds_delivered += 1
-        horizon = self.heap[0][0] if self.heap else float("inf")
-        self._grant_pub.put(encode(Grant(self.robot, request.t_until, horizon, self.cmds_delivered)))
+        self.blocked_since = None
+
+    def _block(self, what: str) -> None:
+        if self.blocked_since is None:
+            self.blocked_since = time.monotonic()
+        self.blocked_on = what
 
     # -- entry ----------------------------------------------------------------------------
     def execute(self) -> dict:
@@ -193,29 +219,32 @@ class RelayProcess:
         self._up_pub = run.declare_publisher(self.keys.uplink_rx)
         self._down_pub = run.declare_publisher(self.keys.downlink_rx)
         self._grant_pub = run.declare_publisher(self.keys.grant)
+        self.t0_ns = time.time_ns()
         for key in (self.keys.uplink_tx, self.keys.downlink_tx, self.keys.ack, self.keys.advance):
-            run.subscribe(key)
+            run.subscribe(key, self.on_message)
         run.announce()
         if self.scheduler is not None:
             self.scheduler.start()
-        run.wait_for_start()
+        self.t0_ns = run.wait_for_start()
         while not run.stopped:
-            item = run.next_message(0.2)
-            if item is not None:
-                self.dispatch(*item)
-            while self.advances:
-                self._advance(self.advances.pop(0))
+            run.next_message(0.1)
+            with self.lock:
+                if self.failure is not None:
+                    raise ProcessFailure(f"relay: {self.failure}") from self.failure
+                if self.blocked_since is not None and time.monotonic() - self.blocked_since > CONNECT_TIMEOUT_S:
+                    raise ProcessFailure(f"relay: waited {CONNECT_TIMEOUT_S:.0f} s for {self.blocked_on}")
         if self.scheduler is not None:
             self.scheduler.close()
             self.scheduler.join(timeout=2.0)
-        return {"links": {d: c.report() for d, c in self.counters.items()},
-                "models": {d: m.describe() for d, m in self.models.items()}}
+        with self.lock:
+            return {"links": self.network.report(),
+                    "models": {d: m.describe() for d, m in self.links.items()}}
 
 
 def run_relay(run_id: str, options: ZenohOptions, clock: str, delay_s: float = 0.0, robot: int = 0) -> dict:
     """Entry point of ``ncs relay``."""
     with ProcessRuntime("relay", RunKeys(run_id), options, peers=PEERS) as run:
-        process = RelayProcess(run, make_link(delay_s), make_link(delay_s), clock, robot)
+        process = RelayProcess(run, {d: make_link(delay_s) for d in DIRECTIONS}, clock, robot)
         try:
             report = process.execute()
         except ProcessFailure as exc:

@@ -61,9 +61,18 @@ class ProcessRuntime:
         return self.session.declare_publisher(key, congestion_control=z.CongestionControl.BLOCK,
                                               reliability=z.Reliability.RELIABLE, express=True)
 
-    def subscribe(self, key: str) -> None:
-        """Route samples on ``key`` to the inbox."""
-        self._subscribers.append(self.session.declare_subscriber(key, self._enqueue))
+    def subscribe(self, key: str, handler: Any = None) -> None:
+        """Route samples on ``key`` to the inbox, or to ``handler(key, payload)`` at once.
+
+        A handler runs on Zenoh's thread and must never wait: it saves the hop to the
+        main thread where that hop is on the critical path of the lockstep loop.
+        """
+        if handler is None:
+            callback = self._enqueue
+        else:
+            def callback(sample: Any) -> None:
+                handler(str(sample.key_expr), sample.payload.to_bytes())
+        self._subscribers.append(self.session.declare_subscriber(key, callback))
 
     def announce(self) -> None:
         """Declare the liveliness token (after every subscriber), then wait for the peers'.

@@ -19,12 +19,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from cli.results import PLANT_COLUMNS, IncrementalCsv
 from network.keys import RunKeys
 from network.runtime import CONNECT_TIMEOUT_S, ProcessRuntime
 from network.session import ZenohOptions
+from network.stats import summary_stats
 from network.wire import Advance, Command, Grant, Measurement, decode, encode
 from plant.robot import PlantState, RobotPlant, SampleOutcome
 from scenario.config import ScenarioConfig
@@ -47,14 +46,6 @@ class PlantCounters:
     advances: int = 0
 
 
-def _stats(values: list[float]) -> dict[str, float | None]:
-    if not values:
-        return {"p50": None, "p99": None, "max": None, "mean": None, "n": 0}
-    arr = np.asarray(values)
-    return {"p50": float(np.percentile(arr, 50)), "p99": float(np.percentile(arr, 99)),
-            "max": float(arr.max()), "mean": float(arr.mean()), "n": int(arr.size)}
-
-
 class PlantProcess:
     """Runs one robot's plant side for a whole scenario."""
 
@@ -68,12 +59,15 @@ class PlantProcess:
         self.out_dir = out_dir
         self.counters = PlantCounters()
         self.latencies_ms: list[float] = []
+        self.aoi_sim_ms: list[float] = []
         self.last_applied_meas = -1
         self.cmds_seen = 0
         self.pending: list[tuple[float, int, Command]] = []  # (t_deliver, seq, command)
 
     # -- messages ----------------------------------------------------------------------
     def _on_command(self, payload: bytes, arrival_ns: int) -> Command | None:
+        # Every frame counts towards the relay's grant, valid or not.
+        self.cmds_seen += 1
         try:
             command = decode(payload, Command)
         except WireError:
@@ -83,7 +77,6 @@ class PlantProcess:
             self.counters.commands_rejected += 1
             return None
         self.counters.commands_received += 1
-        self.cmds_seen += 1
         self.latencies_ms.append((arrival_ns - command.meas_wall_ns) / 1e6)
         return command
 
@@ -94,6 +87,7 @@ class PlantProcess:
             return state
         self.last_applied_meas = command.meas_seq
         self.counters.commands_applied += 1
+        self.aoi_sim_ms.append((state.t - self.plant.sample_time(command.k)) * 1e3)
         return self.plant.apply(state, command.u)
 
     def _send(self, outcome: SampleOutcome, t_deliver: float) -> None:
@@ -206,7 +200,7 @@ class PlantProcess:
                 # Commands that arrive during the interval are applied at their arrival time.
                 self._drain_realtime(0.0, t0_ns)
             last_progress = self._progress(k, last_progress)
-        return {"tick_lateness_ms": _stats(lateness_ms)}
+        return {"tick_lateness_ms": summary_stats(lateness_ms)}
 
     def _drain_realtime(self, timeout: float, t0_ns: int) -> None:
         item = self.run.next_message(timeout)
@@ -248,7 +242,8 @@ class PlantProcess:
             else:
                 extra = self.run_realtime(trace, t0_ns)
         report = {"clock": clock, "wall_s": time.perf_counter() - started,
-                  "counters": vars(self.counters), "latency_ms": _stats(self.latencies_ms), **extra}
+                  "counters": vars(self.counters), "latency_ms": summary_stats(self.latencies_ms),
+                  "aoi_ms": {"sim": summary_stats(self.aoi_sim_ms)}, **extra}
         return report
 
 

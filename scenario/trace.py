@@ -56,3 +56,19 @@ class Trace:
             if mine.size:
                 worst = max(worst, float(np.max(np.abs(mine.astype(float) - theirs.astype(float)))))
         return worst
+
+
+def forward_fill(n: int, ks: np.ndarray, values: np.ndarray, initial: float) -> np.ndarray:
+    """Per-sample series from per-event values: ``values[j]`` holds from sample ``ks[j]`` on.
+
+    Events are taken in sample order (stably, so the later of two events at one sample
+    wins). Shapes: ``ks`` and ``values`` (M,), result (n,).
+    """
+    out = np.full(n, initial, dtype=float)
+    if ks.size:
+        ks = ks.astype(int)
+        order = np.argsort(ks, kind="stable")
+        idx = np.searchsorted(ks[order], np.arange(n), side="right") - 1
+        have = idx >= 0
+        out[have] = values[order][idx[have]]
+    return out
