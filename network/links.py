@@ -1,24 +1,82 @@
-"""Link-emulation models, at the message level.
+"""Link emulation at the message level: netem-like, composable, seeded, in simulated time.
 
-A model decides the fate of the i-th message offered to a link: dropped (and why) or
-delivered after a delay, possibly more than once. Fates are pure functions of the
-model, its seed and the message index, so event- and time-triggered runs that offer
-different messages still face the same network realisation message by message.
+A :class:`LinkEmulator` decides the :class:`Fate` of each message offered to one direction of
+one robot's link: dropped (and why) or delivered after some delays, once or twice, possibly with
+a flipped bit. The caller passes ``t_send`` in seconds (simulated time, or wall-clock seconds
+since start in realtime mode); the models hold no clock.
+
+Order of composition (like a netem qdisc, top to bottom):
+
+1. **outage**: t_send inside an outage window → dropped, cause ``"outage"``;
+2. **loss**: Bernoulli, then the Gilbert–Elliott chain → dropped, cause ``"loss"``;
+3. **corruption**: one bit of the frame marked for flipping (``corrupt_bits``);
+4. **duplication**: a second copy (same corruption, own jitter);
+5. **rate / queue**: FIFO at ``rate`` bit/s (own, or the shared channel's); each copy takes
+   (size + overhead)·8/rate s; a message is tail-dropped (cause ``"queue"``) when
+   ``queue_limit`` messages are already waiting; ``queue_delay`` is the time from t_send until
+   the first copy's last bit leaves (waiting + serialisation);
+6. **delay + jitter**: each copy then takes max(0, delay + jitter draw) more;
+7. **reorder / preserve_order**: a reordered message skips step 6 (netem's reorder); with
+   ``preserve_order`` a copy never departs before the previously delivered one.
+
+Common random numbers. Every random component (loss, Gilbert–Elliott, corruption, duplication,
+jitter, reorder) has its own stream per (seed, link), and the i-th message consumes a fixed
+number of uniforms from each whether or not it matters (a lost message still draws its jitter),
+so the random part of message i's fate depends only on (seed, link, i): never on message times,
+sizes, configuration of other components, or how many other links and messages exist. Event- and
+time-triggered runs thus face the same network realisation message by message. The chains (the
+Gilbert–Elliott state and the AR(1) jitter correlation) advance once per message index, so they
+are index-determined too. What cannot be index-determined is documented as time-dependent: the
+outage windows, the rate-limit queue and the shared channel, and the preserve_order clamp,
+depend on t_send (and sizes); offers must come in non-decreasing t_send per link and channel.
+
+:class:`IdealLink`, :class:`FixedDelayLink` and :func:`make_link` remain for the relay of
+``main``, which calls ``fate(index, t_send, size)``; new code uses :func:`make_links`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import NamedTuple, Protocol
+import collections
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple, Protocol
 
-from scenario.errors import ConfigError
+import numpy as np
+from scipy.special import ndtr, ndtri
+
+from network.netconfig import ChannelConfig, LinkConfig, NetworkConfig
+from network.units import format_duration, format_fraction, format_rate
+from scenario.errors import ConfigError, NetworkEmulationError
+from scenario.seeding import NETWORK, stream
 
 
 class Fate(NamedTuple):
-    """What happens to one message: delivery delays in s (empty when dropped)."""
+    """What happens to the ``index``-th message offered to a link.
 
+    Attributes
+    ----------
+    index : int
+        Position of the message among the link's offers, from 0.
+    delays : tuple of float
+        Seconds after t_send, one per delivered copy (two if duplicated); empty if dropped.
+    cause : str
+        ``""`` delivered, else ``"loss"``, ``"queue"`` or ``"outage"``.
+    corrupt_bits : tuple of int
+        Bit positions (< size·8, bit 0 = most significant bit of byte 0) to flip in every copy.
+    queue_delay : float
+        Seconds spent in the rate limiter by the first copy (waiting + serialisation).
+    duplicated, reordered : bool
+        Whether a second copy is delivered; whether the message skipped delay and jitter.
+    """
+
+    index: int
     delays: tuple[float, ...]
     cause: str = ""
+    corrupt_bits: tuple[int, ...] = ()
+    queue_delay: float = 0.0
+    duplicated: bool = False
+    reordered: bool = False
 
     @property
     def delivered(self) -> bool:
@@ -26,41 +84,473 @@ class Fate(NamedTuple):
 
 
 class LinkModel(Protocol):
-    """``fate(index, t_send, size) -> Fate`` for the index-th message on the link."""
+    """``offer(t_send, size) -> Fate`` for the next message on the link, in offer order."""
 
-    def fate(self, index: int, t_send: float, size: int) -> Fate: ...
+    def offer(self, t_send: float, size: int) -> Fate: ...
 
     def describe(self) -> str: ...
 
 
-@dataclass(frozen=True)
+def flip_bits(frame: bytes, bits: Iterable[int]) -> bytes:
+    """``frame`` with each bit position in ``bits`` flipped (bit 0 is the MSB of byte 0)."""
+    out = bytearray(frame)
+    for bit in bits:
+        out[bit // 8] ^= 0x80 >> (bit % 8)
+    return bytes(out)
+
+
+# -- the random part ------------------------------------------------------------------------------
+#: Stream components and how many uniforms each message takes from them (fixed, for CRN).
+LOSS, GILBERT_ELLIOTT, CORRUPTION, DUPLICATION, JITTER, REORDER, JITTER_START = range(7)
+DRAWS_PER_MESSAGE = {LOSS: 1, GILBERT_ELLIOTT: 2, CORRUPTION: 2, DUPLICATION: 1, JITTER: 4, REORDER: 1}
+#: Messages per block of draws; each block has its own stream, so a block is a pure function of its key.
+BLOCK = 4096
+
+#: netem's pareto table: X ~ Pareto(x_m = 1, α = 3), shifted and scaled to mean 0.
+PARETO_SHAPE = 3.0
+PARETO_SHIFT = 1.5
+PARETO_SCALE = 4.0 / 3.0
+#: netem's paretonormal, read as a mixture: this share of draws is normal, the rest pareto.
+PARETONORMAL_NORMAL_WEIGHT = 0.75
+
+
+def pareto_quantile(u: np.ndarray) -> np.ndarray:
+    """Standardised jitter of netem's pareto at probability ``u`` (mean 0, support ≥ −2/3)."""
+    return PARETO_SCALE * ((1.0 - u) ** (-1.0 / PARETO_SHAPE) - PARETO_SHIFT)
+
+
+def pareto_cdf(x: np.ndarray) -> np.ndarray:
+    """CDF of :func:`pareto_quantile`'s distribution at standardised jitter ``x``."""
+    pareto = np.asarray(x) / PARETO_SCALE + PARETO_SHIFT
+    return np.where(pareto < 1.0, 0.0, 1.0 - np.maximum(pareto, 1.0) ** -PARETO_SHAPE)
+
+
+def standard_jitter(distribution: str, value_u: np.ndarray, select_u: np.ndarray) -> np.ndarray:
+    """Jitter in units of the configured jitter, from uniforms: quantile of ``value_u``.
+
+    ``select_u`` picks the mixture component of ``paretonormal``; other shapes ignore it.
+    """
+    if distribution == "uniform":
+        return 2.0 * value_u - 1.0
+    if distribution == "normal":
+        return ndtri(value_u)
+    if distribution == "pareto":
+        return pareto_quantile(value_u)
+    return np.where(select_u < PARETONORMAL_NORMAL_WEIGHT, ndtri(value_u), pareto_quantile(value_u))
+
+
+def jitter_cdf(distribution: str, x: np.ndarray) -> np.ndarray:
+    """CDF of :func:`standard_jitter` at ``x`` (the reference for goodness-of-fit tests)."""
+    if distribution == "uniform":
+        return np.clip((np.asarray(x) + 1.0) / 2.0, 0.0, 1.0)
+    if distribution == "normal":
+        return ndtr(x)
+    if distribution == "pareto":
+        return pareto_cdf(x)
+    return PARETONORMAL_NORMAL_WEIGHT * ndtr(x) + (1 - PARETONORMAL_NORMAL_WEIGHT) * pareto_cdf(x)
+
+
+class _Block(NamedTuple):
+    """One block of per-message draws, as Python lists for fast scalar access."""
+
+    loss: list[float]
+    ge_move: list[float]
+    ge_loss: list[float]
+    corrupt: list[float]
+    corrupt_position: list[float]
+    duplicate: list[float]
+    jitter: list[float]
+    jitter_copy: list[float]
+    reorder: list[float]
+
+
+class LinkDraws:
+    """The random part of a link's fates, by message index, in blocks of :data:`BLOCK`.
+
+    Block ``b`` of component ``c`` comes from ``stream(seed, NETWORK, len(link), *link, c, b)``,
+    so it does not depend on anything else. Only the jitter's AR(1) carries from block to block,
+    which is why blocks must be asked for in order (as offers are).
+    """
+
+    def __init__(self, config: LinkConfig, seed: int, link: tuple[int, ...]) -> None:
+        self.config = config
+        self.seed = seed
+        self.link = tuple(int(part) for part in link)
+        self._blocks: dict[int, _Block] = {}
+        start = stream(seed, NETWORK, len(self.link), *self.link, JITTER_START)
+        self._latent = float(start.standard_normal())  # z_{-1}, so that z_0 is stationary too
+
+    def _uniforms(self, component: int, block: int) -> np.ndarray:
+        generator = stream(self.seed, NETWORK, len(self.link), *self.link, component, block)
+        return generator.random((BLOCK, DRAWS_PER_MESSAGE[component]))
+
+    def block(self, number: int) -> _Block:
+        """Draws for messages ``number·BLOCK`` … ``(number + 1)·BLOCK − 1``."""
+        if number in self._blocks:
+            return self._blocks[number]
+        if self._blocks and number != max(self._blocks) + 1:
+            raise NetworkEmulationError(f"link {self.link}: draw blocks must be taken in order, asked for {number}")
+        config = self.config
+        ge = self._uniforms(GILBERT_ELLIOTT, number)
+        corruption = self._uniforms(CORRUPTION, number)
+        jitter = self._uniforms(JITTER, number)
+        primary = jitter[:, 0]
+        if config.correlation > 0:
+            primary = ndtr(self._correlate(ndtri(primary)))
+        scale = config.jitter
+        drawn = _Block(
+            loss=self._uniforms(LOSS, number)[:, 0].tolist(),
+            ge_move=ge[:, 0].tolist(), ge_loss=ge[:, 1].tolist(),
+            corrupt=corruption[:, 0].tolist(), corrupt_position=corruption[:, 1].tolist(),
+            duplicate=self._uniforms(DUPLICATION, number)[:, 0].tolist(),
+            jitter=(scale * standard_jitter(config.distribution, primary, jitter[:, 1])).tolist(),
+            jitter_copy=(scale * standard_jitter(config.distribution, jitter[:, 2], jitter[:, 3])).tolist(),
+            reorder=self._uniforms(REORDER, number)[:, 0].tolist(),
+        )
+        self._blocks = {number: drawn}  # offers move forward: older blocks are done with
+        return drawn
+
+    def _correlate(self, innovations: np.ndarray) -> np.ndarray:
+        """z_i = ρ z_{i−1} + √(1 − ρ²) ε_i over the block, carrying z across blocks."""
+        rho = self.config.correlation
+        gain = math.sqrt(1.0 - rho * rho)
+        latent = np.empty_like(innovations)
+        previous = self._latent
+        for i, innovation in enumerate(innovations.tolist()):
+            previous = rho * previous + gain * innovation
+            latent[i] = previous
+        self._latent = previous
+        return latent
+
+
+# -- the time-dependent part ----------------------------------------------------------------------
+class RateLimiter:
+    """A FIFO server of ``rate`` bit/s with tail drop when ``queue_limit`` messages wait (0: never).
+
+    Entries are (start, finish) of accepted messages still in the system at the last arrival.
+    """
+
+    def __init__(self, rate: float, overhead: int, queue_limit: int, name: str) -> None:
+        self.rate = rate
+        self.overhead = overhead
+        self.queue_limit = queue_limit
+        self.name = name
+        self._in_system: collections.deque[tuple[float, float]] = collections.deque()
+        self._busy_until = -math.inf
+        self._last_arrival = -math.inf
+
+    def admit(self, t_arrival: float, size: int, copies: int) -> tuple[float, ...] | None:
+        """Finish times (s) of each copy of a ``size``-byte message, or None if tail-dropped."""
+        if t_arrival < self._last_arrival:
+            raise NetworkEmulationError(f"{self.name}: offers must come in non-decreasing t_send, got "
+                                        f"{t_arrival!r} after {self._last_arrival!r}")
+        self._last_arrival = t_arrival
+        in_system = self._in_system
+        while in_system and in_system[0][1] <= t_arrival:
+            in_system.popleft()
+        waiting = len(in_system) - (1 if in_system and in_system[0][0] <= t_arrival else 0)
+        if self.queue_limit and waiting >= self.queue_limit:
+            return None
+        start = max(t_arrival, self._busy_until)
+        service = (size + self.overhead) * 8.0 / self.rate
+        finishes = tuple(start + service * (k + 1) for k in range(copies))
+        self._busy_until = finishes[-1]
+        in_system.append((start, finishes[-1]))
+        return finishes
+
+
+class SharedChannel:
+    """One shared medium (a :class:`~network.netconfig.ChannelConfig`): all its links' messages in one FIFO."""
+
+    def __init__(self, config: ChannelConfig) -> None:
+        self.config = config
+        self.limiter = RateLimiter(config.rate, config.overhead, config.queue_limit, f"channel {config.name}")
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    def describe(self) -> str:
+        limit = f" limit {self.config.queue_limit}" if self.config.queue_limit else ""
+        return f"channel {self.name} rate {format_rate(self.config.rate)} overhead {self.config.overhead}B{limit}"
+
+
+def _in_outage(config: LinkConfig, t_send: float) -> bool:
+    period = config.outage_period
+    for start, end in config.outages:
+        if period > 0:
+            if t_send >= start and (t_send - start) % period < end - start:
+                return True
+        elif start <= t_send < end:
+            return True
+    return False
+
+
+class LinkEmulator:
+    """The deterministic emulator of one direction of one robot's link.
+
+    Parameters
+    ----------
+    config : LinkConfig
+        The model.
+    seed : int
+        Run seed (≥ 0).
+    link : tuple of int
+        Names the link's random streams, e.g. (robot, direction); distinct links need distinct ids.
+    channel : SharedChannel, optional
+        The channel ``config.channel`` names, shared with the other links on it.
+    """
+
+    def __init__(self, config: LinkConfig, seed: int, link: tuple[int, ...],
+                 channel: SharedChannel | None = None) -> None:
+        if bool(config.channel) != (channel is not None) or (channel is not None and channel.name != config.channel):
+            raise ConfigError(f"channel: link names {config.channel or 'no channel'!r} but was given "
+                              f"{channel.name if channel else 'none'!r}")
+        self.config = config
+        self.link = tuple(link)
+        self.channel = channel
+        self.draws = LinkDraws(config, seed, self.link)
+        if channel is not None:
+            self.limiter: RateLimiter | None = channel.limiter
+        elif config.rate > 0:
+            self.limiter = RateLimiter(config.rate, config.overhead, config.queue_limit, f"link {self.link}")
+        else:
+            self.limiter = None
+        self._count = 0
+        self._bad = False  # Gilbert–Elliott state of the next message; the chain starts in good
+        self._last_t_send = -math.inf
+        self._last_departure = -math.inf
+
+    @property
+    def offered(self) -> int:
+        """How many messages have been offered."""
+        return self._count
+
+    def offer(self, t_send: float, size: int) -> Fate:
+        """The fate of the next message, sent at ``t_send`` s, ``size`` bytes long."""
+        if not t_send >= self._last_t_send:
+            raise NetworkEmulationError(f"link {self.link}: offers must come in non-decreasing t_send, got "
+                                        f"{t_send!r} after {self._last_t_send!r}")
+        if size < 0:
+            raise NetworkEmulationError(f"link {self.link}: size: expected >= 0 bytes, got {size!r}")
+        self._last_t_send = t_send
+        index = self._count
+        self._count += 1
+        block = self.draws.block(index // BLOCK)
+        row = index % BLOCK
+        config = self.config
+        # The chain moves for every message, dropped or not, so that its path is index-determined.
+        bad = self._bad
+        ge_lost = block.ge_loss[row] < (config.ge_loss_bad if bad else config.ge_loss_good)
+        self._bad = block.ge_move[row] >= config.ge_r if bad else block.ge_move[row] < config.ge_p
+
+        if config.outages and _in_outage(config, t_send):
+            return Fate(index, (), "outage")
+        if block.loss[row] < config.loss or ge_lost:
+            return Fate(index, (), "loss")
+        corrupt_bits: tuple[int, ...] = ()
+        if block.corrupt[row] < config.corrupt and size > 0:
+            corrupt_bits = (min(int(block.corrupt_position[row] * size * 8), size * 8 - 1),)
+        duplicated = block.duplicate[row] < config.duplicate
+        copies = 2 if duplicated else 1
+        if self.limiter is not None:
+            finishes = self.limiter.admit(t_send, size, copies)
+            if finishes is None:
+                return Fate(index, (), "queue")
+            queued = tuple(finish - t_send for finish in finishes)
+        else:
+            queued = (0.0,) * copies
+        reordered = block.reorder[row] < config.reorder
+        if reordered:
+            delays = queued
+        else:
+            jitters = (block.jitter[row], block.jitter_copy[row])
+            delays = tuple(q + max(0.0, config.delay + jitter) for q, jitter in zip(queued, jitters, strict=False))
+        if config.preserve_order:
+            ordered = []
+            for delay in delays:
+                departure = max(t_send + delay, self._last_departure)
+                self._last_departure = departure
+                ordered.append(departure - t_send)
+            delays = tuple(ordered)
+        return Fate(index, delays, "", corrupt_bits, queued[0], duplicated, reordered)
+
+    def describe(self) -> str:
+        """The effective model on one line, in familiar units."""
+        return describe_link(self.config, self.channel)
+
+
+def describe_link(config: LinkConfig, channel: SharedChannel | None = None) -> str:
+    """One line naming each active part of ``config`` in netem-like words and familiar units."""
+    if config.is_ideal:
+        return "ideal (no delay, no loss)"
+    parts = []
+    if config.delay or config.jitter:
+        delay = f"delay {format_duration(config.delay)}"
+        if config.jitter:
+            delay += f" ± {format_duration(config.jitter)} {config.distribution}"
+            if config.correlation:
+                delay += f" corr {format_fraction(config.correlation)}"
+        parts.append(delay)
+    if config.loss:
+        parts.append(f"loss {format_fraction(config.loss)}")
+    if config.has_gilbert_elliott:
+        parts.append(f"gemodel p {format_fraction(config.ge_p)} r {format_fraction(config.ge_r)} "
+                     f"1-h {format_fraction(config.ge_loss_bad)} 1-k {format_fraction(config.ge_loss_good)}")
+    if config.outages:
+        windows = ", ".join(f"[{format_duration(a)}, {format_duration(b)})" for a, b in config.outages)
+        every = f" every {format_duration(config.outage_period)}" if config.outage_period else ""
+        parts.append(f"outages {windows}{every}")
+    for name in ("duplicate", "reorder", "corrupt"):
+        if getattr(config, name):
+            parts.append(f"{name} {format_fraction(getattr(config, name))}")
+    if config.preserve_order:
+        parts.append("in order")
+    if config.rate:
+        limit = f" limit {config.queue_limit}" if config.queue_limit else ""
+        parts.append(f"rate {format_rate(config.rate)} overhead {config.overhead}B{limit}")
+    if channel is not None:
+        parts.append(f"on {channel.describe()}")
+    return ", ".join(parts)
+
+
+def make_channels(network: NetworkConfig) -> dict[str, SharedChannel]:
+    """One :class:`SharedChannel` per channel of ``network``; share the dict among all robots."""
+    return {config.name: SharedChannel(config) for config in network.channels}
+
+
+#: Link-id component per direction, after the robot number.
+DIRECTION_IDS = {"uplink": 0, "downlink": 1}
+
+
+def make_links(network: NetworkConfig, seed: int, robot: int,
+               channels: Mapping[str, SharedChannel] | None = None) -> dict[str, LinkEmulator]:
+    """``{"uplink": …, "downlink": …}`` emulators of robot ``robot``, link ids (robot, direction).
+
+    ``channels`` (from :func:`make_channels`) must be the same mapping for every robot of a run
+    so that their links really share the channel; by default the channels are made here.
+    """
+    if channels is None:
+        channels = make_channels(network)
+    links = {}
+    for direction, config in network.links.items():
+        channel = channels[config.channel] if config.channel else None
+        links[direction] = LinkEmulator(config, seed, (robot, DIRECTION_IDS[direction]), channel)
+    return links
+
+
+# -- record and replay ----------------------------------------------------------------------------
+@dataclass
+class FateLog:
+    """Offered sizes and fates of one link, as plain JSON-able records (floats survive JSON exactly).
+
+    A record is ``{"index", "size", "delays", "cause", "corrupt_bits", "queue_delay",
+    "duplicated", "reordered"}``; Python's ``json`` writes floats by ``repr``, which reads back
+    to the same float.
+    """
+
+    records: list[dict[str, Any]] = field(default_factory=list)
+
+    @staticmethod
+    def to_record(fate: Fate, size: int) -> dict[str, Any]:
+        """The plain-data record of ``fate`` for a ``size``-byte message."""
+        return {"index": fate.index, "size": size, "delays": list(fate.delays), "cause": fate.cause,
+                "corrupt_bits": list(fate.corrupt_bits), "queue_delay": fate.queue_delay,
+                "duplicated": fate.duplicated, "reordered": fate.reordered}
+
+    @staticmethod
+    def from_record(record: Mapping[str, Any]) -> tuple[Fate, int]:
+        """The fate and size of a record written by :meth:`to_record`."""
+        try:
+            fate = Fate(int(record["index"]), tuple(float(d) for d in record["delays"]), str(record["cause"]),
+                        tuple(int(b) for b in record["corrupt_bits"]), float(record["queue_delay"]),
+                        bool(record["duplicated"]), bool(record["reordered"]))
+            return fate, int(record["size"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise NetworkEmulationError(f"fate record: expected the keys of FateLog.to_record, got {record!r}") from exc
+
+    def append(self, fate: Fate, size: int) -> None:
+        self.records.append(self.to_record(fate, size))
+
+    def entries(self) -> list[tuple[Fate, int]]:
+        """Every (fate, size), in order."""
+        return [self.from_record(record) for record in self.records]
+
+
+class RecordingLink:
+    """Wraps a link model and logs each offer's fate in :attr:`log`."""
+
+    def __init__(self, model: LinkModel, log: FateLog | None = None) -> None:
+        self.model = model
+        self.log = log if log is not None else FateLog()
+
+    def offer(self, t_send: float, size: int) -> Fate:
+        fate = self.model.offer(t_send, size)
+        self.log.append(fate, size)
+        return fate
+
+    def describe(self) -> str:
+        return f"{self.model.describe()} (recording)"
+
+
+class ReplayLink:
+    """Gives back recorded fates in order; refuses an offer the log does not match."""
+
+    def __init__(self, log: FateLog | Sequence[Mapping[str, Any]]) -> None:
+        records = log.records if isinstance(log, FateLog) else list(log)
+        self._entries = [FateLog.from_record(record) for record in records]
+        self._count = 0
+
+    def offer(self, t_send: float, size: int) -> Fate:
+        index = self._count
+        if index >= len(self._entries):
+            raise NetworkEmulationError(f"replay: the log holds {len(self._entries)} fates, offered message {index}")
+        fate, recorded_size = self._entries[index]
+        if fate.index != index:
+            raise NetworkEmulationError(f"replay: record {index} is for message {fate.index}")
+        if size != recorded_size:
+            raise NetworkEmulationError(f"replay: message {index} is {size} bytes, the log recorded {recorded_size}")
+        self._count += 1
+        return fate
+
+    def describe(self) -> str:
+        return f"replay of {len(self._entries)} recorded fates"
+
+
+# -- the models main's relay uses until the emulator is integrated ---------------------------------
 class IdealLink:
     """Delivers everything at once."""
 
+    def __init__(self) -> None:
+        self._count = 0
+
     def fate(self, index: int, t_send: float, size: int) -> Fate:
-        return Fate((0.0,))
+        return Fate(index, (0.0,))
+
+    def offer(self, t_send: float, size: int) -> Fate:
+        self._count += 1
+        return self.fate(self._count - 1, t_send, size)
 
     def describe(self) -> str:
         return "ideal (no delay, no loss)"
 
 
-@dataclass(frozen=True)
-class FixedDelayLink:
+class FixedDelayLink(IdealLink):
     """Delivers everything after ``delay`` seconds."""
 
-    delay: float
-
-    def __post_init__(self) -> None:
-        if not self.delay >= 0:
-            raise ConfigError(f"delay: expected >= 0 s, got {self.delay!r}")
+    def __init__(self, delay: float) -> None:
+        if not (delay >= 0 and math.isfinite(delay)):
+            raise ConfigError(f"delay: expected a finite value >= 0 s, got {delay!r}")
+        super().__init__()
+        self.delay = delay
 
     def fate(self, index: int, t_send: float, size: int) -> Fate:
-        return Fate((self.delay,))
+        return Fate(index, (self.delay,))
 
     def describe(self) -> str:
-        return f"fixed delay {self.delay * 1e3:g} ms"
+        return f"fixed delay {format_duration(self.delay)}"
 
 
-def make_link(delay_s: float = 0.0) -> LinkModel:
-    """The link model for the given options (ideal at zero delay)."""
+def make_link(delay_s: float = 0.0) -> IdealLink:
+    """The legacy model for a fixed one-way delay (ideal at zero delay), as main's relay builds it."""
     return IdealLink() if delay_s == 0.0 else FixedDelayLink(delay_s)

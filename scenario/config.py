@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+from network.netconfig import NetworkConfig
 from scenario.errors import ConfigError, ConstraintViolation
 
 ReferenceKind = Literal["ellipse", "circle", "figure_eight", "line"]
@@ -221,7 +222,11 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class ScenarioConfig:
-    """One closed-loop scenario: the paper's Section V unless overridden."""
+    """One closed-loop scenario: the paper's Section V unless overridden.
+
+    ``network`` is the emulated network between plant and controller (ideal by default); see
+    :mod:`network.netconfig`.
+    """
 
     dt: float = 0.01
     duration: float = 50.0
@@ -231,6 +236,7 @@ class ScenarioConfig:
     surface: SurfaceConfig = field(default_factory=SurfaceConfig)
     trigger: TriggerConfig = field(default_factory=TriggerConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
     lipschitz_L: float = PAPER_LIPSCHITZ_L
     allow_violations: bool = False
 

@@ -24,5 +24,9 @@ class WireError(TestbedError, ValueError):
     """A message on the wire is malformed, corrupted or of an unknown schema."""
 
 
+class NetworkEmulationError(TestbedError, ValueError):
+    """A link emulator was used out of order (t_send going back) or a replayed log does not match."""
+
+
 class ProcessFailure(TestbedError, RuntimeError):
     """A process of a distributed run died, timed out or reported an error."""

@@ -3,6 +3,11 @@
 Unknown keys and wrong types are refused with a :class:`~scenario.errors.ConfigError`
 naming the dotted key. The resolved configuration can be written back as TOML, so that a
 run directory records exactly what ran.
+
+The ``[network]`` section has its own reading (profiles, keys shared by both directions, unit
+strings such as ``"20ms"``): see :func:`network.netconfig.network_from_dict` and
+:func:`network.netconfig.apply_network_override`. It is written back fully resolved, every
+link value explicit, so a run directory's config.toml does not depend on what a profile says.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
+from network.netconfig import NetworkConfig, apply_network_override, network_from_dict
 from scenario.config import ScenarioConfig
 from scenario.errors import ConfigError
 
@@ -26,6 +32,8 @@ def _type_name(tp: Any) -> str:
 
 def _coerce(key: str, value: Any, tp: Any) -> Any:
     """Check ``value`` against the annotation ``tp``; return it in the field's form."""
+    if tp is NetworkConfig:
+        return network_from_dict(value, prefix=f"{key}.")
     origin = get_origin(tp)
     if origin is typing.Literal:
         allowed = get_args(tp)
@@ -93,18 +101,17 @@ def build_dataclass(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any
         raise ConfigError(f"{prefix or cls.__name__}: {exc}") from exc
 
 
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value):
+        return config_to_dict(value)
+    if isinstance(value, tuple | list):
+        return [_plain(item) for item in value]
+    return value
+
+
 def config_to_dict(config: Any) -> dict[str, Any]:
-    """The nested plain-data form of a config dataclass (tuples become lists)."""
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(config):
-        value = getattr(config, f.name)
-        if dataclasses.is_dataclass(value):
-            out[f.name] = config_to_dict(value)
-        elif isinstance(value, tuple):
-            out[f.name] = list(value)
-        else:
-            out[f.name] = value
-    return out
+    """The nested plain-data form of a config dataclass (tuples become lists, nested ones too)."""
+    return {f.name: _plain(getattr(config, f.name)) for f in dataclasses.fields(config)}
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -128,6 +135,12 @@ def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str,
         key, value = parse_override(text)
         node = merged
         parts = key.split(".")
+        if parts[0] == "network" and len(parts) > 1:
+            section = merged.setdefault("network", {})
+            if not isinstance(section, dict):
+                raise ConfigError(f"override {key}: network is not a table")
+            apply_network_override(section, parts[1:], value)
+            continue
         for part in parts[:-1]:
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
@@ -178,16 +191,28 @@ def _toml_value(value: Any) -> str:
     raise ConfigError(f"cannot write {type(value).__name__} to TOML")
 
 
+def _is_table_array(value: Any) -> bool:
+    return isinstance(value, list | tuple) and bool(value) and all(isinstance(v, Mapping) for v in value)
+
+
 def dumps_toml(data: Mapping[str, Any], _prefix: str = "") -> str:
-    """Write nested plain data as TOML; ``None`` values are omitted (they are defaults)."""
+    """Write nested plain data as TOML; ``None`` values are omitted (they are defaults).
+
+    A non-empty list of tables becomes an array of tables (``[[name]]``).
+    """
     scalars = [f"{k} = {_toml_value(v)}" for k, v in data.items()
-               if v is not None and not isinstance(v, Mapping)]
+               if v is not None and not isinstance(v, Mapping) and not _is_table_array(v)]
     lines = list(scalars)
     for k, v in data.items():
+        name = f"{_prefix}{k}"
         if isinstance(v, Mapping):
-            name = f"{_prefix}{k}"
+            tables = [(f"[{name}]", v)]
+        elif _is_table_array(v):
+            tables = [(f"[[{name}]]", t) for t in v]
+        else:
+            continue
+        for header, table in tables:
             lines.append("")
-            lines.append(f"[{name}]")
-            body = dumps_toml(v, _prefix=f"{name}.")
-            lines.extend(body.splitlines())
+            lines.append(header)
+            lines.extend(dumps_toml(table, _prefix=f"{name}.").splitlines())
     return "\n".join(lines).strip() + "\n"
