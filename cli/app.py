@@ -16,9 +16,15 @@ from rich.table import Table
 from cli.scenario_options import (
     AllowOption,
     ConfigOption,
+    DistributionOption,
     DurationOption,
+    JitterOption,
     JsonOption,
     LawOption,
+    LossOption,
+    NetDelayOption,
+    ProfileOption,
+    RateOption,
     SeedOption,
     SetOption,
     TriggerOption,
@@ -64,12 +70,19 @@ def simulate(
     duration: DurationOption = None,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
+    profile: ProfileOption = None,
+    delay: NetDelayOption = None,
+    jitter: JitterOption = None,
+    distribution: DistributionOption = None,
+    loss: LossOption = None,
+    rate: RateOption = None,
 ) -> None:
     """Run the closed loop in one process with no network (the reference run)."""
     from scenario.metrics import compute_metrics
     from scenario.simulation import simulate as run_simulation
 
-    scenario = build_config(config, set_, trigger, law, duration, allow_violations)
+    scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
+                            jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     started = time.perf_counter()
     trace = run_simulation(scenario, seed)
     wall = time.perf_counter() - started
@@ -263,7 +276,12 @@ def run(
     duration: DurationOption = None,
     clock: ClockOption = "lockstep",
     out: Annotated[Path | None, typer.Option("--out", help="Results directory.")] = None,
-    delay: Annotated[float, typer.Option("--delay", help="One-way delay of every link in s.")] = 0.0,
+    profile: ProfileOption = None,
+    delay: NetDelayOption = None,
+    jitter: JitterOption = None,
+    distribution: DistributionOption = None,
+    loss: LossOption = None,
+    rate: RateOption = None,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
     mode: ModeOption = None,
@@ -272,10 +290,12 @@ def run(
     zenoh_config: ZenohConfigOption = None,
 ) -> None:
     """Run plant, controller, relay and monitor as separate processes over Zenoh."""
-    scenario = build_config(config, set_, trigger, law, duration, allow_violations)
+    scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
+                            jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     out = out or _default_out(scenario.trigger.kind)
+    # The network travels in config.toml; the relay's own --delay stays 0 until it reads it.
     summary = _run_once(scenario, seed, clock, out, zenoh_options(mode, connect, listen, zenoh_config),
-                        delay, as_json)
+                        0.0, as_json)
     payload = {**_run_payload(summary), "out": str(out)}
     if as_json:
         print_json(payload)
@@ -294,7 +314,12 @@ def compare(
     duration: DurationOption = None,
     clock: ClockOption = "lockstep",
     out: Annotated[Path | None, typer.Option("--out", help="Results directory.")] = None,
-    delay: Annotated[float, typer.Option("--delay", help="One-way delay of every link in s.")] = 0.0,
+    profile: ProfileOption = None,
+    delay: NetDelayOption = None,
+    jitter: JitterOption = None,
+    distribution: DistributionOption = None,
+    loss: LossOption = None,
+    rate: RateOption = None,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
     mode: ModeOption = None,
@@ -307,8 +332,10 @@ def compare(
     zopts = zenoh_options(mode, connect, listen, zenoh_config)
     runs = {}
     for kind in ("event", "time"):
-        scenario = build_config(config, set_, kind, law, duration, allow_violations)
-        runs[kind] = _run_once(scenario, seed, clock, out / kind, zopts, delay, as_json)
+        scenario = build_config(config, set_, kind, law, duration, allow_violations, profile=profile, delay=delay,
+                                jitter=jitter, distribution=distribution, loss=loss, rate=rate)
+        # The network travels in config.toml; the relay's own --delay stays 0 until it reads it.
+        runs[kind] = _run_once(scenario, seed, clock, out / kind, zopts, 0.0, as_json)
     sent = {k: sum(runs[k]["links"][d]["monitor"]["sent"] for d in ("uplink", "downlink")) for k in runs}
     reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else float("nan")
     payload = {"event": _run_payload(runs["event"]), "time": _run_payload(runs["time"]),
