@@ -65,9 +65,10 @@ class LinkConfig:
         ρ in [0, 1): lag-1 correlation of the latent standard normals z_i = ρ z_{i−1} +
         √(1 − ρ²) ε_i of successive messages' jitter (a Gaussian-copula AR(1)). Each jitter is the
         configured distribution's quantile of Φ(z_i), so the marginal stays exactly the configured
-        one; for ``normal`` ρ is the Pearson correlation of successive jitters, for the others
-        their Spearman correlation is (6/π)·asin(ρ/2). (netem's own correlation is not this, and
-        is known to distort the marginal.)
+        one; for ``normal`` ρ is the Pearson correlation of successive jitters, for ``uniform`` and
+        ``pareto`` their Spearman correlation is (6/π)·asin(ρ/2); ``paretonormal`` picks its
+        component independently per message, which weakens it. Duplicate copies draw independent
+        jitter. (netem's own correlation is not this, and is known to distort the marginal.)
     loss : float
         Independent (Bernoulli) loss probability per message.
     ge_p, ge_r, ge_loss_bad, ge_loss_good : float
@@ -306,6 +307,13 @@ def _link(base: LinkConfig, values: Mapping[str, Any], prefix: str) -> LinkConfi
         raise ConfigError(f"{prefix}{exc}") from exc
 
 
+def _channel(data: Mapping[str, Any], prefix: str) -> ChannelConfig:
+    values = _parsed(data, CHANNEL_PARSERS, prefix)
+    missing = [key for key in ("name", "rate") if key not in values]
+    _require(not missing, f"{prefix}{missing[0] if missing else ''}: expected a value (a channel needs name and rate)")
+    return ChannelConfig(**values)
+
+
 def network_from_dict(data: Mapping[str, Any], prefix: str = "network.") -> NetworkConfig:
     """Resolve a plain ``[network]`` section (see the module docstring for the order)."""
     _require(isinstance(data, Mapping), f"{prefix.rstrip('.')}: expected a table, got {data!r}")
@@ -327,8 +335,7 @@ def network_from_dict(data: Mapping[str, Any], prefix: str = "network.") -> Netw
         raw = data["channels"]
         _require(isinstance(raw, list | tuple) and all(isinstance(c, Mapping) for c in raw),
                  f"{prefix}channels: expected an array of tables, got {raw!r}")
-        channels = tuple(ChannelConfig(**_parsed(c, CHANNEL_PARSERS, f"{prefix}channels[{i}]."))
-                         for i, c in enumerate(raw))
+        channels = tuple(_channel(c, f"{prefix}channels[{i}].") for i, c in enumerate(raw))
     return NetworkConfig(profile=profile, channels=channels, **links)
 
 

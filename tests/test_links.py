@@ -1,0 +1,423 @@
+"""Link emulation (network.links): statistics of every model, common random numbers, replay.
+
+Every statistical test uses a fixed seed and at least 10,000 messages, and compares against
+a bound that a wrong model would break (3σ for proportions, KS p > 0.01, 2-5 % for rates).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from network.links import (
+    BLOCK,
+    Fate,
+    FateLog,
+    FixedDelayLink,
+    IdealLink,
+    LinkEmulator,
+    RecordingLink,
+    ReplayLink,
+    flip_bits,
+    make_channels,
+    make_link,
+    make_links,
+)
+from network.netconfig import ChannelConfig, LinkConfig, NetworkConfig
+from network.wire import Measurement, decode, encode
+from scenario.errors import ConfigError, NetworkEmulationError, WireError
+
+N = 20_000
+SEED = 7
+
+
+def offer_all(link: LinkEmulator, n: int = N, dt: float = 0.01, size: int = 100) -> list[Fate]:
+    return [link.offer(i * dt, size) for i in range(n)]
+
+
+def within_3_sigma(count: int, n: int, p: float) -> None:
+    sigma = np.sqrt(n * p * (1 - p))
+    assert abs(count - n * p) <= 3 * sigma, f"{count} of {n}, expected {n * p:.1f} ± {3 * sigma:.1f}"
+
+
+# -- loss -----------------------------------------------------------------------------------------
+def test_bernoulli_loss_rate_within_3_sigma():
+    fates = offer_all(LinkEmulator(LinkConfig(loss=0.05), SEED, (0, 0)))
+    lost = sum(f.cause == "loss" for f in fates)
+    within_3_sigma(lost, N, 0.05)
+    assert all(f.delays == () for f in fates if f.cause) and all(f.delays == (0.0,) for f in fates if not f.cause)
+
+
+def _loss_runs(lost: np.ndarray) -> np.ndarray:
+    """Lengths of the runs of consecutive losses."""
+    padded = np.concatenate(([0], lost.astype(int), [0]))
+    edges = np.flatnonzero(np.diff(padded))
+    return edges[1::2] - edges[0::2]
+
+
+def test_gilbert_elliott_stationary_loss_matches_theory():
+    """General 4-parameter chain: π_B = p/(p + r), loss = π_G(1 − k) + π_B(1 − h).
+
+    The chain moves G → B with p and B → G with r once per message, so its stationary law solves
+    π_B = π_G p + π_B (1 − r), i.e. π_B = p/(p + r); a message in state S is lost with that state's
+    probability, so the long-run loss is π_G(1 − k) + π_B(1 − h).
+    """
+    p, r, loss_bad, loss_good = 0.05, 0.2, 0.7, 0.02
+    config = LinkConfig(ge_p=p, ge_r=r, ge_loss_bad=loss_bad, ge_loss_good=loss_good)
+    n = 100_000
+    fates = offer_all(LinkEmulator(config, SEED, (0, 0)), n)
+    lost = np.mean([f.cause == "loss" for f in fates])
+    theory = r / (p + r) * loss_good + p / (p + r) * loss_bad
+    np.testing.assert_allclose(config.ge_stationary_loss, theory, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(lost, theory, rtol=0.05, atol=0)
+
+
+def test_simple_gilbert_mean_burst_is_one_over_r():
+    """1 − h = 1, 1 − k = 0: losses are exactly the bad state, which lasts Geometric(r): mean 1/r."""
+    p, r = 0.05, 0.25
+    n = 100_000
+    fates = offer_all(LinkEmulator(LinkConfig(ge_p=p, ge_r=r), SEED, (0, 0)), n)
+    lost = np.array([f.cause == "loss" for f in fates])
+    runs = _loss_runs(lost)
+    np.testing.assert_allclose(runs.mean(), 1 / r, rtol=0.05, atol=0)
+    np.testing.assert_allclose(lost.mean(), p / (p + r), rtol=0.05, atol=0)
+    # Bursty, unlike Bernoulli loss of the same rate, whose mean run is 1/(1 − loss) ≈ 1.2.
+    assert runs.mean() > 3
+
+
+# -- delay distributions --------------------------------------------------------------------------
+DELAY, JITTER = 0.1, 0.01
+
+
+def reference_cdf(distribution: str):
+    """The configured delay's CDF, written from netem's definitions (not from network.links)."""
+    normal = stats.norm(loc=DELAY, scale=JITTER)
+    # netem's pareto: delay + jitter·(4/3)(X − 1.5), X ~ Pareto(1, 3) = (delay − 2 jitter) + (4 jitter/3)·X.
+    pareto = stats.pareto(b=3.0, loc=DELAY - 2 * JITTER, scale=4 * JITTER / 3)
+    return {
+        "uniform": stats.uniform(loc=DELAY - JITTER, scale=2 * JITTER).cdf,
+        "normal": normal.cdf,
+        "pareto": pareto.cdf,
+        "paretonormal": lambda x: 0.75 * normal.cdf(x) + 0.25 * pareto.cdf(x),
+    }[distribution]
+
+
+def delays_of(config: LinkConfig, n: int = N, seed: int = SEED) -> np.ndarray:
+    return np.array([f.delays[0] for f in offer_all(LinkEmulator(config, seed, (0, 0)), n)])
+
+
+@pytest.mark.parametrize("distribution", ["uniform", "normal", "pareto", "paretonormal"])
+def test_delay_distribution_passes_ks(distribution):
+    delays = delays_of(LinkConfig(delay=DELAY, jitter=JITTER, distribution=distribution))
+    result = stats.kstest(delays, reference_cdf(distribution))
+    assert result.pvalue > 0.01, result
+    np.testing.assert_allclose(delays.mean(), DELAY, rtol=0, atol=5 * JITTER / np.sqrt(N) * 3)
+
+
+@pytest.mark.parametrize("drawn, reference", [("normal", "uniform"), ("paretonormal", "normal"),
+                                              ("pareto", "paretonormal")])
+def test_ks_tells_the_distributions_apart(drawn, reference):
+    delays = delays_of(LinkConfig(delay=DELAY, jitter=JITTER, distribution=drawn))
+    assert stats.kstest(delays, reference_cdf(reference)).pvalue < 0.01
+
+
+def test_delays_are_clipped_at_zero():
+    delays = delays_of(LinkConfig(delay=0.001, jitter=0.01, distribution="normal"))
+    assert delays.min() == 0.0
+    np.testing.assert_allclose(np.mean(delays == 0.0), stats.norm.cdf(-0.1), rtol=0, atol=0.02)
+
+
+@pytest.mark.parametrize("distribution", ["uniform", "normal", "pareto", "paretonormal"])
+def test_correlation_keeps_the_marginal_and_correlates_successive_jitter(distribution):
+    rho = 0.6
+    n = 100_000
+    delays = delays_of(LinkConfig(delay=DELAY, jitter=JITTER, distribution=distribution, correlation=rho), n)
+    thinned = delays[::50]  # ρ^50 ≈ 1e-11: nearly independent, so KS applies
+    assert stats.kstest(thinned, reference_cdf(distribution)).pvalue > 0.01
+    lag1 = stats.spearmanr(delays[:-1], delays[1:]).statistic
+    if distribution == "paretonormal":
+        # The mixture's component is drawn independently per message, which weakens the rank correlation.
+        assert 0.3 < lag1 < 6 / np.pi * np.arcsin(rho / 2)
+    else:  # a monotone map of the Gaussian AR(1): Spearman's ρ_S = (6/π)·asin(ρ/2)
+        np.testing.assert_allclose(lag1, 6 / np.pi * np.arcsin(rho / 2), rtol=0, atol=0.01)
+    if distribution == "normal":
+        np.testing.assert_allclose(np.corrcoef(delays[:-1], delays[1:])[0, 1], rho, rtol=0, atol=0.01)
+    independent = delays_of(LinkConfig(delay=DELAY, jitter=JITTER, distribution=distribution), n)
+    np.testing.assert_allclose(stats.spearmanr(independent[:-1], independent[1:]).statistic, 0.0, atol=0.01)
+
+
+# -- rate and queue -------------------------------------------------------------------------------
+def _departures(fates: list[Fate], times: np.ndarray) -> np.ndarray:
+    return np.array([t + f.queue_delay for f, t in zip(fates, times, strict=True) if f.delivered])
+
+
+def test_throughput_is_the_rate_above_it_and_tail_drop_starts():
+    rate, size = 64e3, 100  # 12.5 ms per message
+    link = LinkEmulator(LinkConfig(rate=rate, queue_limit=20), SEED, (0, 0))
+    times = np.arange(N) * 0.01  # 80 kbit/s offered, 1.25 × the rate
+    fates = [link.offer(t, size) for t in times]
+    departures = _departures(fates, times)
+    throughput = (len(departures) - 1) * size * 8 / (departures[-1] - departures[0])
+    np.testing.assert_allclose(throughput, rate, rtol=0.02, atol=0)
+    drops = sum(f.cause == "queue" for f in fates)
+    np.testing.assert_allclose(drops / N, 1 - 64 / 80, rtol=0, atol=0.01)
+    waits = np.array([f.queue_delay for f in fates if f.delivered])
+    assert waits.max() <= 21 * 0.0125 + 1e-9  # never more than the queue plus the one in service
+
+
+def test_no_queue_drops_below_the_rate_and_throughput_is_the_offered_load():
+    rate, size = 64e3, 100
+    generator = np.random.default_rng(SEED)
+    times = np.cumsum(generator.exponential(0.025, N))  # Poisson, 32 kbit/s: load 0.5
+    link = LinkEmulator(LinkConfig(rate=rate, overhead=0, queue_limit=20), SEED, (0, 0))
+    fates = [link.offer(t, size) for t in times]
+    assert not any(f.cause for f in fates)
+    np.testing.assert_allclose(N * size * 8 / times[-1], rate / 2, rtol=0.03, atol=0)
+    assert min(f.queue_delay for f in fates) == pytest.approx(0.0125, abs=1e-12)  # serialisation alone
+
+
+def test_overhead_counts_towards_the_rate():
+    link = LinkEmulator(LinkConfig(rate=8e3, overhead=25), SEED, (0, 0))
+    np.testing.assert_allclose(link.offer(0.0, 75).queue_delay, 0.1, rtol=1e-12, atol=0)  # 100 B at 1 kB/s
+
+
+def test_shared_channel_gives_both_links_the_channel_rate_together():
+    rate, size = 100e3, 125  # 10 ms per message on the channel
+    network = NetworkConfig(uplink=LinkConfig(channel="air"), channels=(ChannelConfig("air", rate, queue_limit=30),))
+    channels = make_channels(network)
+    robots = [make_links(network, SEED, robot, channels)["uplink"] for robot in (0, 1)]
+    assert robots[0].limiter is robots[1].limiter
+    generator = np.random.default_rng(SEED)
+    # Each robot offers 80 kbit/s as a Poisson stream (160 kbit/s together), merged in time order.
+    times = [np.cumsum(generator.exponential(0.0125, N)) for _ in robots]
+    arrivals = sorted((t, robot) for robot in (0, 1) for t in times[robot])
+    fates: list[list[Fate]] = [[], []]
+    for t, robot in arrivals:
+        fates[robot].append(robots[robot].offer(t, size))
+    departures = np.sort(np.concatenate([_departures(fates[robot], times[robot]) for robot in (0, 1)]))
+    throughput = (len(departures) - 1) * size * 8 / (departures[-1] - departures[0])
+    np.testing.assert_allclose(throughput, rate, rtol=0.02, atol=0)
+    shares = [sum(f.delivered for f in robot_fates) for robot_fates in fates]
+    np.testing.assert_allclose(shares[0] / sum(shares), 0.5, rtol=0, atol=0.02)
+    alone = LinkEmulator(LinkConfig(rate=rate, queue_limit=30), SEED, (0, 0))
+    assert not any(alone.offer(t, size).cause for t in times[0])  # one robot alone fits in the channel
+
+
+def test_offers_must_not_go_back_in_time():
+    link = LinkEmulator(LinkConfig(delay=0.01), SEED, (0, 0))
+    link.offer(1.0, 10)
+    with pytest.raises(NetworkEmulationError, match=r"non-decreasing t_send, got 0.5 after 1.0"):
+        link.offer(0.5, 10)
+    network = NetworkConfig(uplink=LinkConfig(channel="air"), downlink=LinkConfig(channel="air"),
+                            channels=(ChannelConfig("air", 1e6),))
+    links = make_links(network, SEED, 0)
+    links["uplink"].offer(2.0, 10)
+    with pytest.raises(NetworkEmulationError, match=r"channel air: offers must come in non-decreasing t_send"):
+        links["downlink"].offer(1.0, 10)
+
+
+# -- duplication, reordering, corruption ----------------------------------------------------------
+def test_duplicate_fraction_within_3_sigma_and_copies_get_their_own_jitter():
+    fates = offer_all(LinkEmulator(LinkConfig(duplicate=0.1, delay=DELAY, jitter=JITTER), SEED, (0, 0)))
+    duplicated = [f for f in fates if f.duplicated]
+    within_3_sigma(len(duplicated), N, 0.1)
+    assert all(len(f.delays) == 2 for f in duplicated) and all(len(f.delays) == 1 for f in fates if not f.duplicated)
+    copies = np.array([f.delays[1] for f in duplicated])
+    assert stats.kstest(copies, reference_cdf("uniform")).pvalue > 0.01
+    assert not any(f.delays[0] == f.delays[1] for f in duplicated)
+
+
+def test_reorder_fraction_within_3_sigma_and_reordered_skip_the_delay():
+    fates = offer_all(LinkEmulator(LinkConfig(reorder=0.1, delay=0.05), SEED, (0, 0)))
+    reordered = [f for f in fates if f.reordered]
+    within_3_sigma(len(reordered), N, 0.1)
+    assert all(f.delays == (0.0,) for f in reordered)
+    assert all(f.delays == (0.05,) for f in fates if not f.reordered)
+
+
+def test_preserve_order_never_lets_a_message_overtake():
+    config = LinkConfig(delay=0.05, jitter=0.04, distribution="normal")
+    times = np.arange(N) * 0.005
+    unordered = np.array([f.delays[0] for f in offer_all(LinkEmulator(config, SEED, (0, 0)), dt=0.005)]) + times
+    ordered_fates = offer_all(LinkEmulator(LinkConfig(delay=0.05, jitter=0.04, distribution="normal",
+                                                      preserve_order=True), SEED, (0, 0)), dt=0.005)
+    ordered = np.array([f.delays[0] for f in ordered_fates]) + times
+    assert np.any(np.diff(unordered) < 0)  # without it, jitter reorders
+    assert np.all(np.diff(ordered) >= 0)
+    np.testing.assert_array_equal(ordered, np.maximum.accumulate(unordered))
+
+
+def test_corruption_fraction_and_bit_positions():
+    size = 142
+    fates = offer_all(LinkEmulator(LinkConfig(corrupt=0.05, duplicate=0.2), SEED, (0, 0)), size=size)
+    corrupted = [f for f in fates if f.corrupt_bits]
+    within_3_sigma(len(corrupted), N, 0.05)
+    positions = np.array([bit for f in corrupted for bit in f.corrupt_bits])
+    assert all(len(f.corrupt_bits) == 1 for f in corrupted)
+    assert positions.min() >= 0 and positions.max() < size * 8
+    # Spread uniformly over the frame's bits (KS on the continuous-ised positions).
+    assert stats.kstest((positions + 0.5) / (size * 8), "uniform").pvalue > 0.01
+
+
+def test_a_corrupted_frame_fails_the_receivers_crc():
+    message = Measurement(0, 1, 2, 0.02, 0.0, 0, (0.1, 0.2, 0.3), (0.0, 0.0, 0.0), True, 0.4, 0.5, 0.0, (0.1, 0.2))
+    frame = encode(message)
+    link = LinkEmulator(LinkConfig(corrupt=1.0), SEED, (0, 0))
+    for i in range(200):
+        fate = link.offer(i * 0.01, len(frame))
+        corrupted = flip_bits(frame, fate.corrupt_bits)
+        assert corrupted != frame and len(corrupted) == len(frame)
+        with pytest.raises(WireError):
+            decode(corrupted, Measurement)
+    assert decode(flip_bits(frame, ()), Measurement) == message
+
+
+def test_flip_bits_counts_from_the_most_significant_bit():
+    assert flip_bits(b"\x00\x00", [0]) == b"\x80\x00"
+    assert flip_bits(b"\x00\x00", [15]) == b"\x00\x01"
+    assert flip_bits(b"\xff", [0, 7]) == b"\x7e"
+
+
+# -- outages --------------------------------------------------------------------------------------
+def test_outage_windows_drop_everything_inside_and_nothing_outside():
+    config = LinkConfig(outages=((1.0, 2.0), (3.5, 3.75)), outage_period=5.0)
+    fates = offer_all(LinkEmulator(config, SEED, (0, 0)), dt=0.001)  # 20 s
+    ms = np.arange(N)
+    phase = ms % 5000
+    inside = (phase >= 1000) & (phase < 2000) | (phase >= 3500) & (phase < 3750)
+    causes = np.array([f.cause for f in fates])
+    np.testing.assert_array_equal(causes == "outage", inside)
+    assert set(causes[~inside]) == {""}
+    assert inside.sum() == 4 * 1250
+
+
+def test_outage_without_period_happens_once():
+    fates = offer_all(LinkEmulator(LinkConfig(outages=((1.0, 2.0),)), SEED, (0, 0)), dt=0.001)
+    down = np.flatnonzero([f.cause == "outage" for f in fates])
+    assert down[0] == 1000 and down[-1] == 1999 and len(down) == 1000
+
+
+# -- common random numbers and determinism --------------------------------------------------------
+CRN_CONFIG = LinkConfig(delay=0.02, jitter=0.005, distribution="paretonormal", correlation=0.3, loss=0.05,
+                        ge_p=0.02, ge_r=0.3, ge_loss_bad=0.8, duplicate=0.05, reorder=0.05, corrupt=0.05)
+
+
+def random_part(fate: Fate) -> tuple:
+    return fate.index, fate.delays, fate.cause, bool(fate.corrupt_bits), fate.duplicated, fate.reordered
+
+
+def test_same_index_same_network_whatever_the_times_sizes_and_counts():
+    time_triggered = LinkEmulator(CRN_CONFIG, SEED, (0, 0))
+    event_triggered = LinkEmulator(CRN_CONFIG, SEED, (0, 0))
+    a = [time_triggered.offer(i * 0.01, 142) for i in range(N)]
+    generator = np.random.default_rng(1)
+    times = np.cumsum(generator.exponential(0.3, 6_000))
+    sizes = generator.integers(20, 300, 6_000)
+    b = [event_triggered.offer(t, int(s)) for t, s in zip(times, sizes, strict=True)]
+    assert [random_part(f) for f in a[:6_000]] == [random_part(f) for f in b]
+    assert len(b) > BLOCK  # crosses a block boundary
+
+
+def test_other_components_do_not_shift_the_draws():
+    base = offer_all(LinkEmulator(CRN_CONFIG, SEED, (0, 0)), 12_000)
+    lossier = offer_all(LinkEmulator(dataclasses.replace(CRN_CONFIG, loss=0.3), SEED, (0, 0)), 12_000)
+    both = [(x, y) for x, y in zip(base, lossier, strict=True) if x.delivered and y.delivered]
+    assert len(both) > 5_000
+    assert all(x == y for x, y in both)
+    assert sum(not y.delivered for y in lossier) > sum(not x.delivered for x in base)
+
+
+def test_different_link_ids_and_seeds_differ():
+    reference = [f.delays for f in offer_all(LinkEmulator(CRN_CONFIG, SEED, (0, 0)), 2_000)]
+    for seed, link in ((SEED, (0, 1)), (SEED, (1, 0)), (SEED + 1, (0, 0)), (SEED, (0, 0, 0))):
+        other = [f.delays for f in offer_all(LinkEmulator(CRN_CONFIG, seed, link), 2_000)]
+        assert sum(x == y for x, y in zip(reference, other, strict=True)) < 200, (seed, link)
+
+
+def test_make_links_gives_robots_and_directions_their_own_streams():
+    network = NetworkConfig(uplink=CRN_CONFIG, downlink=CRN_CONFIG)
+    links = {robot: make_links(network, SEED, robot) for robot in (0, 1)}
+    fates = {(robot, d): [f.delays for f in offer_all(link, 1_000)] for robot in links for d, link in
+             links[robot].items()}
+    values = list(fates.values())
+    assert all(values[i] != values[j] for i in range(4) for j in range(i))
+    assert links[1]["downlink"].link == (1, 1)
+
+
+def test_same_seed_twice_gives_identical_fates():
+    config = dataclasses.replace(CRN_CONFIG, rate=64e3, queue_limit=5, outages=((10.0, 12.0),), outage_period=50.0)
+    first = offer_all(LinkEmulator(config, SEED, (3, 1)), dt=0.01, size=100)
+    second = offer_all(LinkEmulator(config, SEED, (3, 1)), dt=0.01, size=100)
+    assert first == second
+    assert {f.cause for f in first} == {"", "loss", "queue", "outage"}
+
+
+def test_offering_ten_thousand_messages_is_fast():
+    link = LinkEmulator(dataclasses.replace(CRN_CONFIG, rate=1e6, queue_limit=50), SEED, (0, 0))
+    started = time.perf_counter()
+    offer_all(link, 10_000)
+    assert time.perf_counter() - started < 0.5
+
+
+# -- record and replay ----------------------------------------------------------------------------
+def test_replay_reproduces_a_recorded_log_exactly_through_json():
+    config = dataclasses.replace(CRN_CONFIG, rate=64e3, queue_limit=5)
+    recorder = RecordingLink(LinkEmulator(config, SEED, (0, 0)))
+    sizes = np.random.default_rng(2).integers(10, 200, 5_000)
+    recorded = [recorder.offer(i * 0.01, int(s)) for i, s in enumerate(sizes)]
+    text = json.dumps(recorder.log.records)
+    replay = ReplayLink(json.loads(text))
+    assert [replay.offer(i * 0.01, int(s)) for i, s in enumerate(sizes)] == recorded
+    assert "5000" in replay.describe()
+    with pytest.raises(NetworkEmulationError, match="holds 5000 fates, offered message 5000"):
+        replay.offer(100.0, 10)
+
+
+def test_replay_refuses_mismatches():
+    log = FateLog()
+    log.append(Fate(0, (0.01,)), 100)
+    log.append(Fate(1, (), "loss"), 50)
+    with pytest.raises(NetworkEmulationError, match="message 0 is 99 bytes, the log recorded 100"):
+        ReplayLink(log).offer(0.0, 99)
+    swapped = ReplayLink(list(reversed(log.records)))
+    with pytest.raises(NetworkEmulationError, match="record 0 is for message 1"):
+        swapped.offer(0.0, 50)
+    with pytest.raises(NetworkEmulationError, match="fate record: expected the keys"):
+        ReplayLink([{"index": 0}])
+    assert log.entries() == [(Fate(0, (0.01,)), 100), (Fate(1, (), "loss"), 50)]
+
+
+def test_fate_records_are_plain_and_exact():
+    fate = Fate(3, (0.1 + 0.2, 1 / 3), "", (17,), 2 / 7, True, False)
+    record = FateLog.to_record(fate, 142)
+    assert json.loads(json.dumps(record)) == record
+    assert FateLog.from_record(json.loads(json.dumps(record))) == (fate, 142)
+
+
+# -- describe and the legacy models ---------------------------------------------------------------
+def test_describe_names_the_model_in_familiar_units():
+    assert LinkEmulator(LinkConfig(), SEED, (0, 0)).describe() == "ideal (no delay, no loss)"
+    text = LinkEmulator(LinkConfig(delay=0.02, jitter=0.005, distribution="normal", loss=0.02, rate=64e3,
+                                   outages=((1.0, 2.0),), outage_period=60.0), SEED, (0, 0)).describe()
+    assert text == ("delay 20ms ± 5ms normal, loss 2%, outages [1s, 2s) every 60s, rate 64kbit overhead 0B")
+
+
+def test_emulator_checks_its_channel():
+    with pytest.raises(ConfigError, match="link names 'air' but was given 'none'"):
+        LinkEmulator(LinkConfig(channel="air"), SEED, (0, 0))
+
+
+def test_legacy_models_keep_mains_relay_working():
+    assert isinstance(make_link(0.0), IdealLink) and make_link(0.0).fate(4, 1.0, 10) == Fate(4, (0.0,))
+    fixed = make_link(0.05)
+    assert isinstance(fixed, FixedDelayLink)
+    assert fixed.fate(2, 0.0, 10).delays == (0.05,) and fixed.fate(2, 0.0, 10).delivered
+    assert [fixed.offer(0.0, 1).index for _ in range(3)] == [0, 1, 2]
+    assert fixed.describe() == "fixed delay 50ms"
+    with pytest.raises(ConfigError, match="delay: expected a finite value >= 0 s"):
+        FixedDelayLink(-1.0)
