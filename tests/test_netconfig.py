@@ -206,3 +206,23 @@ def test_network_round_trips_through_dumps_toml(network, tmp_path):
 def test_network_from_dict_refuses_a_non_table():
     with pytest.raises(ConfigError, match="network: expected a table"):
         network_from_dict(3)  # type: ignore[arg-type]
+
+
+def test_cli_network_flags_become_overrides():
+    import typer
+
+    from cli.scenario_options import build_config, network_overrides
+
+    cfg = build_config(None, ["network.jitter=1ms"], profile="satellite", delay="20ms", loss="5%", rate="64kbit",
+                       distribution="pareto")
+    satellite = load_profile("satellite")
+    expect = {"jitter": 0.001, "delay": 0.02, "loss": 0.05, "rate": 64e3, "distribution": "pareto"}
+    assert cfg.network.uplink == dataclasses.replace(satellite.uplink, **expect)
+    assert cfg.network.downlink == dataclasses.replace(satellite.downlink, **expect)
+    assert build_config(None, None) == ScenarioConfig()
+    assert network_overrides(delay="0.05") == ["network.delay=0.05"]
+    for kwargs, hint in (({"delay": "abc"}, "--delay"), ({"distribution": "cauchy"}, "--distribution"),
+                         ({"rate": "fast"}, "--rate"), ({"loss": "200%"}, "--loss")):
+        with pytest.raises(typer.BadParameter) as caught:
+            network_overrides(**kwargs)
+        assert caught.value.param_hint == hint
