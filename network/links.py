@@ -12,12 +12,13 @@ Order of composition (like a netem qdisc, top to bottom):
 3. **corruption**: one bit of the frame marked for flipping (``corrupt_bits``);
 4. **duplication**: a second copy (same corruption, own jitter);
 5. **rate / queue**: FIFO at ``rate`` bit/s (own, or the shared channel's); each copy takes
-   (size + overhead)·8/rate s; a message is tail-dropped (cause ``"queue"``) when
-   ``queue_limit`` messages are already waiting; ``queue_delay`` is the time from t_send until
-   the first copy's last bit leaves (waiting + serialisation);
+   (size + overhead)·8/rate s; a message (with its copy: the pair takes one queue slot) is
+   tail-dropped (cause ``"queue"``) when ``queue_limit`` messages are already waiting;
+   ``queue_delay`` is the time from t_send until the first copy's last bit leaves (waiting +
+   serialisation);
 6. **delay + jitter**: each copy then takes max(0, delay + jitter draw) more;
-7. **reorder / preserve_order**: a reordered message skips step 6 (netem's reorder); with
-   ``preserve_order`` a copy never departs before the previously delivered one.
+7. **reorder / preserve_order**: a reordered message (both copies) skips step 6 (netem's
+   reorder); with ``preserve_order`` a copy never departs before the previously delivered one.
 
 Common random numbers. Every random component (loss, Gilbert–Elliott, corruption, duplication,
 jitter, reorder) has its own stream per (seed, link), and the i-th message consumes a fixed
