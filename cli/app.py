@@ -64,18 +64,18 @@ def simulate(
     duration: DurationOption = None,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Write a run directory (config.toml, trace.csv, summary.json).")] = None,
 ) -> None:
     """Run the closed loop in one process with no network (the reference run)."""
-    from scenario.metrics import compute_metrics
-    from scenario.simulation import simulate as run_simulation
+    from cli.progress import simulation_progress
+    from cli.rundir import simulate_to_dir
 
     scenario = build_config(config, set_, trigger, law, duration, allow_violations)
-    started = time.perf_counter()
-    trace = run_simulation(scenario, seed)
-    wall = time.perf_counter() - started
-    metrics = compute_metrics(trace, scenario)
-    payload = {**metrics.as_dict(), "seed": seed, "wall_s": wall,
-               "trigger": scenario.trigger.kind, "law": scenario.controller.law}
+    with simulation_progress(scenario, console, enabled=not as_json) as progress:
+        _, payload = simulate_to_dir(scenario, seed, out, progress)
+    if out is not None:
+        payload["out"] = str(out)
     if as_json:
         print_json(payload)
         return
@@ -95,6 +95,8 @@ def table_command(
     duration: DurationOption = None,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Also write table.csv, table.md and table_runs.csv (per seed) here.")] = None,
 ) -> None:
     """Reproduce Table I in simulation: N_up, IAE_ss, IAC_ss with and without concurrent learning."""
     from scenario.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
@@ -102,6 +104,10 @@ def table_command(
     scenario = build_config(config, set_, "event", None, duration, allow_violations)
     rows = table_one(scenario, list(range(seeds)))
     verdicts = improvement_verdicts(rows)
+    if out is not None:
+        from cli.table_export import write_table_files
+
+        write_table_files(out, rows)
     if as_json:
         print_json({
             "seeds": seeds,
@@ -329,6 +335,13 @@ def compare(
     console.print(table)
     console.print(f"[bold]Event-triggered puts {100 * reduction:.2f} % fewer messages on the wire[/] "
                   f"(the paper: 94.54 %). Results in {out}")
+
+
+# -- results, figures and experiments: their commands live in their own modules ----------------
+from cli import inspect_commands, plot_commands, sweep_commands  # noqa: E402 - registers on app above
+
+for _module in (inspect_commands, plot_commands, sweep_commands):
+    _module.register(app)
 
 
 def main() -> None:

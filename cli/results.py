@@ -2,7 +2,7 @@
 
 A run directory holds ``config.toml`` (the resolved scenario), ``logs/<role>.log``,
 ``plant_trace.csv`` and ``controller_log.csv`` (written while the run goes, flushed at
-least once a second), ``trace.csv`` (the merged trace) and ``summary.json``.
+least every 0.5 s), ``trace.csv`` (the merged trace) and ``summary.json``.
 """
 
 from __future__ import annotations
@@ -66,9 +66,16 @@ class IncrementalCsv:
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
-    """Columns of a CSV written by :class:`IncrementalCsv`; a torn last line is dropped."""
+    """Columns of a CSV written by :class:`IncrementalCsv`; a torn last line is dropped.
+
+    A process killed mid-write can leave a last line cut anywhere, even inside its last
+    number (which would still parse), so a last line without its newline is never trusted.
+    """
     with open(path, newline="") as handle:
-        rows = list(csv.reader(handle))
+        text = handle.read()
+    lines = text.split("\n")
+    complete = lines[:-1]  # whatever follows the last newline is torn or empty
+    rows = list(csv.reader(complete))
     header, body = rows[0], rows[1:]
     body = [r for r in body if len(r) == len(header)]
     out: dict[str, np.ndarray] = {}
@@ -131,11 +138,17 @@ def merge_trace(plant: dict[str, np.ndarray], controller: dict[str, np.ndarray],
     )
 
 
+def trace_row(trace: Trace, k: int, s_k: np.ndarray | None = None) -> list[Any]:
+    """Row ``k`` of ``trace`` in :data:`TRACE_COLUMNS` order; ``s_k`` replaces ``trace.s[k]`` when given."""
+    s_row = trace.s[k] if s_k is None else s_k
+    return [float(trace.t[k]), *map(float, trace.q[k]), *map(float, trace.q_r[k]),
+            *map(float, trace.e[k]), *map(float, s_row), *map(float, trace.u[k]),
+            float(trace.lam[k]), bool(trace.transmit[k]), float(trace.w_norm[k]),
+            float(trace.rho[k]), float(trace.v_r[k]), float(trace.omega_r[k])]
+
+
 def write_trace(path: Path, trace: Trace) -> None:
     """The merged trace as CSV."""
     with IncrementalCsv(path, TRACE_COLUMNS) as out:
         for k in range(trace.t.size):
-            out.write([float(trace.t[k]), *map(float, trace.q[k]), *map(float, trace.q_r[k]),
-                       *map(float, trace.e[k]), *map(float, trace.s[k]), *map(float, trace.u[k]),
-                       float(trace.lam[k]), bool(trace.transmit[k]), float(trace.w_norm[k]),
-                       float(trace.rho[k]), float(trace.v_r[k]), float(trace.omega_r[k])])
+            out.write(trace_row(trace, k))

@@ -15,7 +15,8 @@ SetOption = Annotated[list[str] | None, typer.Option(
     "--set", help="Override a key, e.g. --set controller.epsilon=0.3 (repeatable).")]
 SeedOption = Annotated[int, typer.Option("--seed", help="Disturbance (and network) seed.")]
 TriggerOption = Annotated[str | None, typer.Option(
-    "--trigger", help="event (the λ trigger), time, relative; overrides trigger.kind.")]
+    "--trigger", help="event (the λ trigger), time, relative, periodic (every trigger.period samples); "
+    "overrides trigger.kind.")]
 LawOption = Annotated[str | None, typer.Option(
     "--law", help="cl_smc, smc or kanayama; overrides controller.law.")]
 DurationOption = Annotated[float | None, typer.Option("--duration", help="Simulated seconds.")]
@@ -23,7 +24,8 @@ AllowOption = Annotated[bool, typer.Option(
     "--allow-violations", help="Run even if the paper's design constraints are violated.")]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
 
-TRIGGER_ALIASES = {"event": "lambda", "lambda": "lambda", "time": "time", "relative": "relative"}
+TRIGGER_ALIASES = {"event": "lambda", "lambda": "lambda", "time": "time", "relative": "relative",
+                   "periodic": "periodic"}
 
 
 def scenario_overrides(trigger: str | None, law: str | None, duration: float | None,

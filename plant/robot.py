@@ -20,7 +20,7 @@ from plant.disturbances import realise_disturbances
 from plant.error import posture_error, posture_from_error
 from plant.kinematics import PlantParams, State, integrate_zoh, saturate
 from plant.reference import ReferenceSample, make_reference
-from plant.triggers import ZERO_ERROR, Error, Trigger, lambda_function, make_trigger
+from plant.triggers import ZERO_ERROR, Error, PeriodicTrigger, Trigger, decide, lambda_function, make_trigger
 from scenario.config import ScenarioConfig
 from scenario.signals import SensorSample
 
@@ -55,7 +55,7 @@ class RobotPlant:
 
     config: ScenarioConfig
     params: PlantParams
-    trigger: Trigger
+    trigger: Trigger | PeriodicTrigger
     estimator: DerivativeEstimator
 
     @classmethod
@@ -82,7 +82,7 @@ class RobotPlant:
         est_state, e_dot = self.estimator.update(state.estimator, e, self.config.dt)
         trig = self.config.trigger
         lam = lambda_function(e, state.held, trig.c1, trig.c2, trig.c3)
-        transmit = self.trigger.should_transmit(e, state.held)
+        transmit = decide(self.trigger, state.k, e, state.held)
         sample = SensorSample(state.k, state.t, e, e_dot, state.estimator is not None,
                               ref.v, ref.omega, ref.v_dot, state.u)
         new_state = state._replace(k=state.k + 1, held=e if transmit else state.held,

@@ -65,7 +65,32 @@ class RelativeThresholdTrigger:
         return gap > self.sigma * math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2) + self.eps0
 
 
-def make_trigger(config: TriggerConfig) -> Trigger:
+@dataclass(frozen=True)
+class PeriodicTrigger:
+    """Time-triggered control at a longer period: transmit at every ``period``-th sample.
+
+    It decides from the sample index k alone (k ≡ 0 mod ``period``), so it needs k, which
+    the error-based triggers do not: :func:`decide` passes it.
+    """
+
+    period: int = 1
+
+    def __post_init__(self) -> None:
+        if isinstance(self.period, bool) or not isinstance(self.period, int) or self.period < 1:
+            raise ConfigError(f"trigger.period: expected an int >= 1, got {self.period!r}")
+
+    def should_transmit_at(self, k: int, e: Error, held: Error) -> bool:
+        return k % self.period == 0
+
+
+def decide(trigger: Trigger | PeriodicTrigger, k: int, e: Error, held: Error) -> bool:
+    """Ask ``trigger`` whether sample ``k`` transmits; only index-based triggers see k."""
+    if isinstance(trigger, PeriodicTrigger):
+        return trigger.should_transmit_at(k, e, held)
+    return trigger.should_transmit(e, held)
+
+
+def make_trigger(config: TriggerConfig) -> Trigger | PeriodicTrigger:
     """Build the trigger that ``config`` names."""
     if config.kind == "lambda":
         return LambdaTrigger(config.c1, config.c2, config.c3, config.alpha)
@@ -73,4 +98,6 @@ def make_trigger(config: TriggerConfig) -> Trigger:
         return TimeTrigger()
     if config.kind == "relative":
         return RelativeThresholdTrigger(config.rel_sigma, config.rel_eps0)
-    raise ConfigError(f"trigger.kind: expected lambda, time or relative, got {config.kind!r}")
+    if config.kind == "periodic":
+        return PeriodicTrigger(config.period)
+    raise ConfigError(f"trigger.kind: expected lambda, time, relative or periodic, got {config.kind!r}")

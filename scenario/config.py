@@ -15,7 +15,7 @@ from typing import Literal
 from scenario.errors import ConfigError, ConstraintViolation
 
 ReferenceKind = Literal["ellipse", "circle", "figure_eight", "line"]
-TriggerKind = Literal["lambda", "time", "relative"]
+TriggerKind = Literal["lambda", "time", "relative", "periodic"]
 LawKind = Literal["cl_smc", "smc", "kanayama"]
 EstimatorKind = Literal["levant", "backward"]
 
@@ -158,6 +158,8 @@ class TriggerConfig:
 
     ``lambda``: (18) with (24), transmit when λ > α. ``time``: every sample.
     ``relative``: transmit when ‖e − ĕ‖ > ``rel_sigma``‖e‖ + ``rel_eps0``.
+    ``periodic``: transmit at every ``period``-th sample (k ≡ 0 mod ``period``), the
+    time-triggered baseline at a longer period; ``period = 1`` is ``time``.
     """
 
     kind: TriggerKind = "lambda"
@@ -167,9 +169,12 @@ class TriggerConfig:
     alpha: float = 0.15
     rel_sigma: float = 0.2
     rel_eps0: float = 0.02
+    period: int = 1
 
     def __post_init__(self) -> None:
-        _one_of("trigger.kind", self.kind, ("lambda", "time", "relative"))
+        _one_of("trigger.kind", self.kind, ("lambda", "time", "relative", "periodic"))
+        _require(not isinstance(self.period, bool) and isinstance(self.period, int) and self.period >= 1,
+                 f"trigger.period: expected an int >= 1 (samples), got {self.period!r}")
         for name in ("c1", "c2", "c3", "alpha"):
             _positive(f"trigger.{name}", getattr(self, name))
         _non_negative("trigger.rel_sigma", self.rel_sigma)

@@ -6,6 +6,8 @@ the controller at once (an ideal link), and its command is held from t_k on.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from controller.laws import make_law
@@ -14,9 +16,21 @@ from plant.robot import RobotPlant
 from scenario.config import ScenarioConfig
 from scenario.trace import Trace
 
+#: Called after each sample k with the trace buffers filled up to row k (``s`` is filled only at the end).
+SampleObserver = Callable[[int, Trace], None]
 
-def simulate(config: ScenarioConfig, seed: int = 0) -> Trace:
-    """Run the closed loop of ``config`` for one disturbance seed, with no network."""
+
+def simulate(config: ScenarioConfig, seed: int = 0, observer: SampleObserver | None = None) -> Trace:
+    """Run the closed loop of ``config`` for one disturbance seed, with no network.
+
+    Parameters
+    ----------
+    config, seed
+        The scenario and its disturbance seed.
+    observer
+        Optional; sees every sample as it is produced, so that a caller can write the trace
+        incrementally or report progress without the core knowing about files or terminals.
+    """
     plant = RobotPlant.from_config(config, seed)
     law = make_law(config)
     n = config.n_samples
@@ -31,6 +45,8 @@ def simulate(config: ScenarioConfig, seed: int = 0) -> Trace:
     rho = np.empty(n)
     v_r = np.empty(n)
     omega_r = np.empty(n)
+    s = np.empty((n, 2))
+    buffers = Trace(t, q, q_r, e, s, u, lam, transmit, w_norm, rho, v_r, omega_r)
 
     state = plant.initial_state()
     ctrl = law.initial_state()
@@ -53,7 +69,9 @@ def simulate(config: ScenarioConfig, seed: int = 0) -> Trace:
         rho[k] = ctrl.rho
         v_r[k] = ref.v
         omega_r[k] = ref.omega
+        if observer is not None:
+            observer(k, buffers)
         if k + 1 < n:
             state = plant.advance(state, plant.sample_time(k + 1))
-    s = sliding_variable(e, v_r, config.surface)
-    return Trace(t, q, q_r, e, s, u, lam, transmit, w_norm, rho, v_r, omega_r)
+    s[:] = sliding_variable(e, v_r, config.surface)
+    return buffers

@@ -1,0 +1,232 @@
+"""What goes into each figure, computed without matplotlib.
+
+The drawing code in :mod:`cli.plots` only draws the :class:`Series` of the :class:`Panel`
+objects made here, so a test can check what a figure shows against ``trace.csv``
+without rendering anything.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from scenario.errors import ConfigError
+
+SeriesStyle = Literal["line", "step", "stem", "scatter", "hline", "dashed"]
+Columns = dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class Series:
+    """One plotted curve: ``y`` against ``x``, drawn as ``style``."""
+
+    label: str
+    x: np.ndarray
+    y: np.ndarray
+    style: SeriesStyle = "line"
+    group: str = ""
+    point_labels: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.x.shape != self.y.shape:
+            raise ConfigError(f"series {self.label!r}: expected x and y of one shape, "
+                              f"got {self.x.shape} and {self.y.shape}")
+        if self.point_labels and len(self.point_labels) != self.x.size:
+            raise ConfigError(f"series {self.label!r}: expected {self.x.size} point labels, "
+                              f"got {len(self.point_labels)}")
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One axes of a figure."""
+
+    key: str
+    title: str
+    xlabel: str
+    ylabel: str
+    series: tuple[Series, ...]
+    equal_aspect: bool = False
+    log_y: bool = False
+    note: str = ""
+
+    def find(self, label: str) -> Series:
+        """The series called ``label``."""
+        for series in self.series:
+            if series.label == label:
+                return series
+        raise KeyError(f"panel {self.key}: expected a series {label!r}, got {[s.label for s in self.series]}")
+
+
+@dataclass(frozen=True)
+class RunData:
+    """One run's trace columns with what the figures need besides: its name and α."""
+
+    name: str
+    columns: Columns
+    alpha: float
+    extras: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def event_times(self) -> np.ndarray:
+        return self.columns["t"][self.columns["transmit"]]
+
+
+def inter_event_series(columns: Columns) -> tuple[np.ndarray, np.ndarray]:
+    """(t of each transmission after the first, Δt since the previous one) in s."""
+    times = columns["t"][columns["transmit"]]
+    return times[1:], np.diff(times)
+
+
+def cumulative_updates(columns: Columns) -> np.ndarray:
+    """Number of control updates up to and including each sample."""
+    return np.cumsum(columns["transmit"].astype(int))
+
+
+def _prefix(run: RunData, overlay: bool) -> str:
+    return f"{run.name}: " if overlay else ""
+
+
+def fig4_panels(runs: list[RunData]) -> list[Panel]:
+    """The eight panels (a)–(h) of the paper's Fig. 4 for one run or an overlay of several.
+
+    Parameters
+    ----------
+    runs
+        One run, or several (event- and time-triggered) to overlay on the same axes.
+    """
+    if not runs:
+        raise ConfigError("fig4: expected at least one run, got none")
+    overlay = len(runs) > 1
+    panels: dict[str, list[Series]] = {k: [] for k in "abcdefgh"}
+    for run in runs:
+        c, p, g = run.columns, _prefix(run, overlay), run.name
+        t = c["t"]
+        panels["a"] += [Series(f"{p}x_e", t, c["x_e"], group=g), Series(f"{p}y_e", t, c["y_e"], group=g),
+                        Series(f"{p}θ_e", t, c["theta_e"], group=g)]
+        panels["b"] += [Series(f"{p}s1", t, c["s1"], group=g), Series(f"{p}s2", t, c["s2"], group=g)]
+        panels["c"] += [Series(f"{p}robot", c["x"], c["y"], group=g)]
+        panels["d"] += [Series(f"{p}‖Ŵ‖", t, c["w_norm"], group=g), Series(f"{p}ϱ̂", t, c["rho"], group=g)]
+        panels["e"] += [Series(f"{p}v", t, c["v"], "step", group=g), Series(f"{p}ω", t, c["omega"], "step", group=g)]
+        panels["f"] += [Series(f"{p}λ", t, c["lam"], group=g)]
+        gap_t, gaps = inter_event_series(c)
+        panels["g"] += [Series(f"{p}Δt", gap_t, gaps, "stem", group=g)]
+        panels["h"] += [Series(f"{p}N_up", t, cumulative_updates(c).astype(float), "step", group=g)]
+    first = runs[0]
+    panels["c"].append(Series("reference", first.columns["x_r"], first.columns["y_r"], "dashed"))
+    t_all = np.concatenate([r.columns["t"] for r in runs])
+    span = np.array([t_all.min(), t_all.max()])
+    alphas = sorted({r.alpha for r in runs})
+    for alpha in alphas:
+        panels["f"].append(Series(f"α = {alpha:g}", span, np.full(2, alpha), "hline"))
+    totals = {r.name: int(np.count_nonzero(r.columns["transmit"])) for r in runs}
+    note = ", ".join(f"{name}: {n}" for name, n in totals.items())
+    return [
+        Panel("a", "(a) tracking error", "t [s]", "error [m], [rad]", tuple(panels["a"])),
+        Panel("b", "(b) sliding variables", "t [s]", "s", tuple(panels["b"])),
+        Panel("c", "(c) trajectory", "x [m]", "y [m]", tuple(panels["c"]), equal_aspect=True),
+        Panel("d", "(d) NN weight norm and robust gain", "t [s]", "‖Ŵ‖, ϱ̂", tuple(panels["d"])),
+        Panel("e", "(e) control effort", "t [s]", "v [m/s], ω [rad/s]", tuple(panels["e"])),
+        Panel("f", "(f) trigger function λ(t)", "t [s]", "λ", tuple(panels["f"])),
+        Panel("g", "(g) inter-event times", "t [s]", "Δt [s]", tuple(panels["g"])),
+        Panel("h", "(h) cumulative control updates", "t [s]", "N_up", tuple(panels["h"]), note=note),
+    ]
+
+
+def update_reduction(event_columns: Columns, time_columns: Columns) -> float:
+    """1 − N_up(event)/N_up(time), the share of control updates event triggering saves."""
+    n_event = int(np.count_nonzero(event_columns["transmit"]))
+    n_time = int(np.count_nonzero(time_columns["transmit"]))
+    if n_time == 0:
+        raise ConfigError("reduction: expected a time-triggered run with updates, got none")
+    return 1.0 - n_event / n_time
+
+
+def steady_state(columns: Columns) -> np.ndarray:
+    """Mask of the second half [T/2, T], where the paper measures IAE_ss and IAC_ss."""
+    t = columns["t"]
+    return t >= 0.5 * t[-1] - 1e-9
+
+
+def amplitude_spectrum(signal: np.ndarray, dt: float, remove_mean: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Single-sided amplitude spectrum of a uniformly sampled signal.
+
+    A sinusoid a·sin(2πft) whose frequency falls on a bin shows as amplitude a at f.
+
+    Parameters
+    ----------
+    signal
+        Samples, spaced ``dt`` apart.
+    dt
+        Sample interval in s.
+    remove_mean
+        Drop the mean first: the DC level of v (the reference speed) would dwarf the
+        chattering that the spectrum is there to show.
+
+    Returns
+    -------
+    Frequencies in Hz (0 … Nyquist) and amplitudes in the signal's unit.
+    """
+    x = np.asarray(signal, dtype=float)
+    if x.ndim != 1 or x.size < 2:
+        raise ConfigError(f"spectrum: expected a 1-D signal of at least 2 samples, got shape {x.shape}")
+    if remove_mean:
+        x = x - x.mean()
+    n = x.size
+    amplitude = np.abs(np.fft.rfft(x)) / n
+    # Fold the negative frequencies onto the positive ones; DC and (for even n) Nyquist have no mirror.
+    amplitude[1:(n + 1) // 2] *= 2.0
+    return np.fft.rfftfreq(n, dt), amplitude
+
+
+def fig5_panels(runs: list[RunData], dt: float) -> list[Panel]:
+    """Fig. 5: ϱ̂ with and without concurrent learning, and the amplitude spectra of v and ω.
+
+    Spectra are taken over the steady state (the second half), where chattering lives.
+    """
+    rho, spec_v, spec_w = [], [], []
+    for run in runs:
+        c = run.columns
+        rho.append(Series(f"{run.name}: ϱ̂", c["t"], c["rho"], group=run.name))
+        mask = steady_state(c)
+        f, a_v = amplitude_spectrum(c["v"][mask], dt)
+        _, a_w = amplitude_spectrum(c["omega"][mask], dt)
+        # DC was removed; leaving the zero bin out keeps a log axis finite.
+        spec_v.append(Series(f"{run.name}: |V(f)|", f[1:], a_v[1:], group=run.name))
+        spec_w.append(Series(f"{run.name}: |Ω(f)|", f[1:], a_w[1:], group=run.name))
+    return [
+        Panel("rho", "(a) robust gain estimate ϱ̂", "t [s]", "ϱ̂", tuple(rho)),
+        Panel("v", "(b) amplitude spectrum of v (steady state, mean removed)", "f [Hz]", "|V(f)| [m/s]",
+              tuple(spec_v), log_y=True),
+        Panel("omega", "(c) amplitude spectrum of ω (steady state, mean removed)", "f [Hz]", "|Ω(f)| [rad/s]",
+              tuple(spec_w), log_y=True),
+    ]
+
+
+def pareto_front(cost_a: np.ndarray, cost_b: np.ndarray) -> np.ndarray:
+    """Mask of the points no other point beats in both costs (lower is better in both)."""
+    a = np.asarray(cost_a, dtype=float)
+    b = np.asarray(cost_b, dtype=float)
+    if a.shape != b.shape:
+        raise ConfigError(f"pareto: expected two costs of one shape, got {a.shape} and {b.shape}")
+    front = np.ones(a.size, dtype=bool)
+    for i in range(a.size):
+        dominated = (a <= a[i]) & (b <= b[i]) & ((a < a[i]) | (b < b[i]))
+        front[i] = not np.any(dominated)
+    return front
+
+
+def pareto_panel(labels: list[str], n_updates: np.ndarray, iae: np.ndarray) -> Panel:
+    """Transmissions against IAE_ss for every sweep point, the Pareto front as its own series."""
+    front = pareto_front(n_updates, iae)
+    order = np.argsort(n_updates[front], kind="stable")
+    series = (
+        Series("sweep points", np.asarray(n_updates, float), np.asarray(iae, float), "scatter",
+               point_labels=tuple(labels)),
+        Series("Pareto front", np.asarray(n_updates, float)[front][order], np.asarray(iae, float)[front][order],
+               "line"),
+    )
+    text = "; ".join(label for label, on in zip(labels, front, strict=True) if on)
+    return Panel("pareto", "Transmissions against tracking error", "N_up (control updates)", "IAE_ss",
+                 series, note=f"front: {text}")

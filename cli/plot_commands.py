@@ -1,0 +1,153 @@
+"""``ncs plot`` (Fig. 4 of a run or compare directory, Pareto figure of a sweep) and ``ncs plot-fig5``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import numpy as np
+import typer
+from rich.console import Console
+
+from cli.figure_data import Panel, RunData, fig4_panels, fig5_panels, pareto_panel, update_reduction
+from cli.rundir import COMPARE_SIDES, RunDirError, directory_kind, load_config_of, load_trace_columns
+from cli.scenario_options import (
+    AllowOption,
+    ConfigOption,
+    DurationOption,
+    JsonOption,
+    SeedOption,
+    SetOption,
+    TriggerOption,
+    build_config,
+)
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+console = Console()
+FormatOption = Annotated[str, typer.Option("--format", help="Comma-separated: png, svg.")]
+FigOutOption = Annotated[Path | None, typer.Option("--out", help="Directory for the figure files.")]
+TRIGGER_NAMES = {"lambda": "event-triggered", "time": "time-triggered", "periodic": "periodic",
+                 "relative": "relative threshold"}
+
+
+def _print_json(payload: dict[str, Any]) -> None:
+    from cli.app import print_json
+
+    print_json(payload)
+
+
+def run_data(path: Path, name: str | None = None) -> RunData:
+    """A run directory's trace and α (from its ``config.toml``)."""
+    config = load_config_of(path)
+    return RunData(name or TRIGGER_NAMES.get(config.trigger.kind, config.trigger.kind), load_trace_columns(path),
+                   config.trigger.alpha)
+
+
+def fig4_for(path: Path) -> tuple[list[Panel], str]:
+    """Panels and title of Fig. 4 for a run directory, or the overlay of a compare directory's two runs."""
+    kind = directory_kind(path)
+    if kind == "compare":
+        runs = [run_data(path / side, name) for side, name in zip(COMPARE_SIDES, ("event", "time"), strict=True)]
+        reduction = update_reduction(runs[0].columns, runs[1].columns)
+        title = (f"Fig. 4, event- vs time-triggered ({path.name}): "
+                 f"{100 * reduction:.2f} % fewer control updates with event triggering")
+        panels = fig4_panels(runs)
+        h = panels[-1]
+        panels[-1] = Panel(h.key, h.title, h.xlabel, h.ylabel, h.series,
+                           note=f"{h.note}\nreduction {100 * reduction:.2f} %")
+        return panels, title
+    if kind == "run":
+        run = run_data(path)
+        n_up = int(np.count_nonzero(run.columns["transmit"]))
+        return fig4_panels([run]), f"Fig. 4, {run.name} ({path.name}): N_up = {n_up}"
+    raise RunDirError(f"expected a run or compare directory, got {path}")
+
+
+def sweep_figure_panel(path: Path) -> Panel:
+    """The Pareto panel of a finished sweep directory (means over seeds per point)."""
+    from cli.rundir import SWEEP_SUMMARY, read_json
+
+    points = read_json(path / SWEEP_SUMMARY)["points"]
+    return pareto_panel([p["label"] for p in points], np.array([p["n_updates"] for p in points], dtype=float),
+                        np.array([p["iae_ss"] for p in points], dtype=float))
+
+
+def plot_directory(path: Path, out: Path, formats: tuple[str, ...]) -> tuple[Figure, list[Path]]:
+    """Draw and save the figure a directory calls for; return the (closed) figure and the files."""
+    from cli.plots import draw_panels, save_figure
+
+    if directory_kind(path) == "sweep":
+        fig = draw_panels([sweep_figure_panel(path)], f"Sweep {path.name}: Pareto front", ncols=1,
+                          panel_size=(7.5, 5.0))
+        return fig, save_figure(fig, out, "pareto", formats)
+    panels, title = fig4_for(path)
+    fig = draw_panels(panels, title)
+    return fig, save_figure(fig, out, "fig4", formats)
+
+
+def plot(
+    run: Annotated[Path, typer.Argument(help="A run, compare or sweep directory.")],
+    out: FigOutOption = None,
+    formats: FormatOption = "png,svg",
+    as_json: JsonOption = False,
+) -> None:
+    """Fig. 4 (eight panels) of a run, event vs time overlaid for a compare run, or a sweep's Pareto front."""
+    from cli.plots import parse_formats
+
+    _, files = plot_directory(run, out or run, parse_formats(formats))
+    if as_json:
+        _print_json({"run": str(run), "files": [str(f) for f in files]})
+        return
+    for file in files:
+        console.print(f"wrote {file}")
+
+
+def fig5_runs(config_file: Path | None, sets: list[str] | None, trigger: str | None, duration: float | None,
+              allow_violations: bool, seed: int) -> tuple[list[RunData], float]:
+    """Simulate with concurrent learning (cl_smc) and without (smc); return both runs and dt."""
+    from scenario.simulation import simulate
+
+    runs = []
+    dt = 0.0
+    for law, name in (("cl_smc", "with CL"), ("smc", "without CL")):
+        config = build_config(config_file, sets, trigger or "event", law, duration, allow_violations)
+        trace = simulate(config, seed)
+        columns = {"t": trace.t, "rho": trace.rho, "v": trace.u[:, 0], "omega": trace.u[:, 1],
+                   "transmit": trace.transmit}
+        runs.append(RunData(name, columns, config.trigger.alpha))
+        dt = config.dt
+    return runs, dt
+
+
+def plot_fig5(
+    seed: SeedOption = 0,
+    duration: DurationOption = None,
+    out: Annotated[Path, typer.Option("--out", help="Directory for fig5.png / fig5.svg.")] = Path("."),
+    formats: FormatOption = "png,svg",
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    trigger: TriggerOption = None,
+    allow_violations: AllowOption = False,
+    as_json: JsonOption = False,
+) -> None:
+    """Fig. 5: ϱ̂ with and without concurrent learning, and the amplitude spectra of v and ω."""
+    from cli.plots import draw_panels, parse_formats, save_figure
+
+    runs, dt = fig5_runs(config, set_, trigger, duration, allow_violations, seed)
+    fig = draw_panels(fig5_panels(runs, dt), f"Fig. 5: concurrent learning against plain gradient (seed {seed})",
+                      ncols=1, panel_size=(8.0, 2.8))
+    files = save_figure(fig, out, "fig5", parse_formats(formats))
+    if as_json:
+        _print_json({"files": [str(f) for f in files], "seed": seed,
+                     "final_rho": {r.name: float(r.columns["rho"][-1]) for r in runs}})
+        return
+    for file in files:
+        console.print(f"wrote {file}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``plot`` and ``plot-fig5`` to ``app``."""
+    app.command("plot")(plot)
+    app.command("plot-fig5")(plot_fig5)

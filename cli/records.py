@@ -1,0 +1,40 @@
+"""Lists of flat records written as CSV (exact) and Markdown (rounded for reading)."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+#: Significant digits of floats in Markdown tables.
+MD_DIGITS = 4
+
+
+def write_records_csv(path: Path, columns: Sequence[str], records: Sequence[dict[str, Any]]) -> None:
+    """One row per record; floats as ``repr``, which round-trips every bit."""
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(columns), extrasaction="ignore")
+        writer.writeheader()
+        for record in records:
+            writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in record.items()})
+
+
+def format_cell(value: Any, digits: int = MD_DIGITS) -> str:
+    """A value for a human: floats to ``digits`` significant digits, None as a dash."""
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def records_markdown(columns: Sequence[str], records: Sequence[dict[str, Any]], numeric: Sequence[str] = ()) -> str:
+    """A Markdown table of ``records``; the ``numeric`` columns are right-aligned."""
+    lines = ["| " + " | ".join(columns) + " |",
+             "|" + "".join("---:|" if c in numeric else "---|" for c in columns)]
+    for record in records:
+        lines.append("| " + " | ".join(format_cell(record.get(c)) for c in columns) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,318 @@
+"""Parameter sweeps: the Cartesian product of scenario parameters, run in parallel, resumable.
+
+Each run's id is a content hash of what it runs (the fully resolved configuration, the
+seed and the backend), so the same point always lands in the same directory under the
+sweep directory. A run whose directory already holds a complete ``summary.json`` (written
+last, atomically) is not run again: an interrupted sweep restarted with the same
+arguments runs only what is missing.
+
+Worker processes are started with the ``spawn`` context, never forked: a forked child
+would inherit Zenoh's threads and locks in whatever state they were.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import contextlib
+import hashlib
+import itertools
+import json
+import multiprocessing
+import os
+import subprocess
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from cli.figure_data import pareto_front
+from cli.rundir import SUMMARY, is_complete_run, read_json, simulate_to_dir
+from cli.scenario_options import TRIGGER_ALIASES, build_config
+from scenario.config import ScenarioConfig
+from scenario.errors import ConfigError, ProcessFailure
+from scenario.loading import config_to_dict, parse_override
+
+#: Short names for the parameters swept most. The ``network.*`` keys belong to the link models.
+ALIASES = {
+    "alpha": "trigger.alpha",
+    "epsilon": "controller.epsilon",
+    "K": "controller.K",
+    "period": "trigger.period",
+    "law": "controller.law",
+    "gamma": "controller.gamma",
+    "loss": "network.loss",
+    "delay": "network.delay",
+    "jitter": "network.jitter",
+}
+BACKENDS = ("simulate", "distributed")
+SWEEP_TRIGGERS = {"event": ("event",), "time": ("time",), "both": ("event", "time")}
+RUN_METRICS = ("n_updates", "iae_ss", "iac_ss", "wall_s")
+
+R = TypeVar("R")
+
+
+class SweepError(ConfigError):
+    """A sweep specification is malformed."""
+
+
+@dataclass(frozen=True)
+class SweepAxis:
+    """One swept parameter: its dotted key and the values, as typed and as parsed."""
+
+    key: str
+    texts: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        if not self.key or not self.texts:
+            raise SweepError(f"sweep axis: expected KEY=v1,v2,…, got key {self.key!r} and values {self.texts!r}")
+
+    @property
+    def values(self) -> tuple[Any, ...]:
+        return tuple(parse_override(f"{self.key}={text}")[1] for text in self.texts)
+
+
+def parse_axis(text: str) -> SweepAxis:
+    """``alpha=0.05,0.1`` → the axis ``trigger.alpha`` with values 0.05 and 0.1."""
+    if "=" not in text:
+        raise SweepError(f"sweep parameter: expected KEY=v1,v2,…, got {text!r}")
+    name, raw = (part.strip() for part in text.split("=", 1))
+    texts = tuple(v.strip() for v in raw.split(",") if v.strip())
+    if not texts:
+        raise SweepError(f"sweep parameter {name}: expected at least one value, got {raw!r}")
+    return SweepAxis(ALIASES.get(name, name), texts)
+
+
+def run_id_of(config: ScenarioConfig, seed: int, backend: str) -> str:
+    """A short content hash of what a run runs: canonical JSON of the resolved config, seed and backend."""
+    canonical = json.dumps({"config": config_to_dict(config), "seed": seed, "backend": backend},
+                           sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()[:12]
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One run of a sweep."""
+
+    params: tuple[tuple[str, Any], ...]
+    trigger: str
+    seed: int
+    backend: str
+    config: ScenarioConfig
+    run_id: str
+
+    @property
+    def label(self) -> str:
+        """The parameters and trigger, e.g. ``trigger.alpha=0.1 event``."""
+        return " ".join([*(f"{k}={v}" for k, v in self.params), self.trigger])
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What a sweep runs: axes, triggers, seeds, backend and the base scenario."""
+
+    axes: tuple[SweepAxis, ...]
+    triggers: tuple[str, ...]
+    seeds: tuple[int, ...]
+    backend: str = "simulate"
+    config_file: Path | None = None
+    sets: tuple[str, ...] = ()
+    duration: float | None = None
+    allow_violations: bool = False
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise SweepError(f"--backend: expected one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if not self.seeds:
+            raise SweepError("--seeds: expected at least one seed, got none")
+        bad = [t for t in self.triggers if t not in TRIGGER_ALIASES]
+        if bad or not self.triggers:
+            raise SweepError(f"--trigger: expected event, time or both, got {self.triggers!r}")
+
+    def points(self) -> list[SweepPoint]:
+        """Every run: the Cartesian product of the axes, then triggers, then seeds."""
+        out = []
+        for combo in itertools.product(*(axis.texts for axis in self.axes)):
+            sets = [*self.sets, *(f"{axis.key}={text}" for axis, text in zip(self.axes, combo, strict=True))]
+            params = tuple((axis.key, parse_override(f"{axis.key}={text}")[1])
+                           for axis, text in zip(self.axes, combo, strict=True))
+            for trigger in self.triggers:
+                config = build_config(self.config_file, sets, trigger, None, self.duration, self.allow_violations)
+                for seed in self.seeds:
+                    out.append(SweepPoint(params, trigger, seed, self.backend, config,
+                                          run_id_of(config, seed, self.backend)))
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"axes": [{"key": a.key, "values": list(a.values)} for a in self.axes],
+                "triggers": list(self.triggers), "seeds": list(self.seeds), "backend": self.backend,
+                "config_file": str(self.config_file) if self.config_file else None, "sets": list(self.sets),
+                "duration": self.duration, "allow_violations": self.allow_violations}
+
+    def default_dir(self, root: Path = Path("runs")) -> Path:
+        """``runs/sweep-<hash>``: the same command resumes in the same place."""
+        digest = hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()[:10]
+        return root / f"sweep-{digest}"
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"0,1,2"``, ``"0-4"`` (inclusive) or ``"5"`` (seeds 0 … 4)."""
+    try:
+        if "-" in text.strip("-") and "," not in text:
+            first, last = (int(p) for p in text.split("-", 1))
+            return tuple(range(first, last + 1))
+        if "," in text:
+            return tuple(int(p) for p in text.split(",") if p.strip())
+        return tuple(range(int(text)))
+    except ValueError as exc:
+        raise SweepError(f"--seeds: expected N, A-B or a,b,c, got {text!r}") from exc
+
+
+def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path) -> dict[str, Any]:
+    """Run one point into ``run_dir`` and return its summary (a top-level function, so spawn can pickle it)."""
+    if backend == "simulate":
+        return simulate_to_dir(config, seed, run_dir)[1]
+    from cli.rundir import write_config
+
+    write_config(run_dir, config)
+    root = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    done = subprocess.run([sys.executable, "-m", "cli.app", "run", "--config", str(run_dir / "config.toml"),
+                           "--seed", str(seed), "--out", str(run_dir), "--json"],
+                          capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL, check=False)
+    if done.returncode != 0:
+        raise ProcessFailure(f"run {run_dir.name}: expected exit code 0, got {done.returncode}: "
+                             f"{done.stderr.strip()[-500:]}")
+    return read_json(run_dir / SUMMARY)
+
+
+@contextlib.contextmanager
+def worker_pool(jobs: int) -> Iterator[concurrent.futures.ProcessPoolExecutor | None]:
+    """Spawned worker processes for up to ``jobs`` tasks at once; None (run here) for one job."""
+    if jobs <= 1:
+        yield None
+        return
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        yield pool
+
+
+def parallel_map(fn: Callable[..., R], arg_tuples: Sequence[tuple[Any, ...]],
+                 pool: concurrent.futures.Executor | None,
+                 on_done: Callable[[int, R], None] | None = None) -> list[R]:
+    """``fn(*args)`` for each tuple, in ``pool``, or in this process when ``pool`` is None.
+
+    Without a pool errors surface with their own traceback, and nothing is started for a
+    single task.
+    """
+    results: list[Any] = [None] * len(arg_tuples)
+    if pool is None:
+        for i, args in enumerate(arg_tuples):
+            results[i] = fn(*args)
+            if on_done is not None:
+                on_done(i, results[i])
+        return results
+    futures = {pool.submit(fn, *args): i for i, args in enumerate(arg_tuples)}
+    try:
+        for future in concurrent.futures.as_completed(futures):
+            i = futures[future]
+            results[i] = future.result()
+            if on_done is not None:
+                on_done(i, results[i])
+    except BaseException:
+        for future in futures:
+            future.cancel()
+        raise
+    return results
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep ran and found."""
+
+    spec: SweepSpec
+    directory: Path
+    points: tuple[SweepPoint, ...]
+    summaries: tuple[dict[str, Any], ...]
+    ran: tuple[str, ...]
+    skipped: tuple[str, ...]
+
+    def run_rows(self) -> list[dict[str, Any]]:
+        """One row per run."""
+        rows = []
+        for point, summary in zip(self.points, self.summaries, strict=True):
+            rows.append({"run_id": point.run_id, **dict(point.params), "trigger": point.trigger, "seed": point.seed,
+                         **{m: summary.get(m) for m in RUN_METRICS},
+                         "status": "ran" if point.run_id in self.ran else "skipped"})
+        return rows
+
+    def point_rows(self) -> list[dict[str, Any]]:
+        """One row per parameter combination and trigger: means over the seeds, and the Pareto flag."""
+        groups: dict[str, list[int]] = {}
+        for i, point in enumerate(self.points):
+            groups.setdefault(point.label, []).append(i)
+        rows = []
+        for label, members in groups.items():
+            first = self.points[members[0]]
+            row: dict[str, Any] = {"label": label, **dict(first.params), "trigger": first.trigger,
+                                   "n_seeds": len(members)}
+            for metric in ("n_updates", "iae_ss", "iac_ss"):
+                row[metric] = float(np.mean([self.summaries[i][metric] for i in members]))
+            rows.append(row)
+        if rows:
+            front = pareto_front(np.array([r["n_updates"] for r in rows]), np.array([r["iae_ss"] for r in rows]))
+            for row, on in zip(rows, front, strict=True):
+                row["pareto"] = bool(on)
+        return rows
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**self.spec.as_dict(), "directory": str(self.directory), "runs": self.run_rows(),
+                "points": self.point_rows(), "ran": list(self.ran), "skipped": list(self.skipped)}
+
+
+def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
+              progress: Callable[[int], None] | None = None) -> SweepResult:
+    """Run every point of ``spec`` not already finished under ``directory``.
+
+    Parameters
+    ----------
+    spec
+        What to run.
+    directory
+        The sweep directory; each run goes into ``directory/<run id>``.
+    jobs
+        Worker processes at most.
+    progress
+        Optional; told the number of finished runs (skipped ones count as finished).
+    """
+    from cli.results import write_json_atomic
+    from cli.rundir import SWEEP_SPEC
+
+    points = spec.points()
+    ids = [p.run_id for p in points]
+    if len(set(ids)) != len(ids):
+        raise SweepError("sweep: expected distinct runs, got the same configuration twice "
+                         "(a repeated value, or a parameter that changes nothing)")
+    directory.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(directory / SWEEP_SPEC, spec.as_dict())
+    pending = [p for p in points if not is_complete_run(directory / p.run_id)]
+    pending_ids = {p.run_id for p in pending}
+    skipped = tuple(p.run_id for p in points if p.run_id not in pending_ids)
+    finished = len(skipped)
+    if progress is not None:
+        progress(finished)
+
+    def done(_i: int, _summary: dict[str, Any]) -> None:
+        nonlocal finished
+        finished += 1
+        if progress is not None:
+            progress(finished)
+
+    with worker_pool(min(jobs, len(pending))) as pool:
+        parallel_map(execute_point, [(p.config, p.seed, p.backend, directory / p.run_id) for p in pending], pool,
+                     done)
+    summaries = tuple(read_json(directory / p.run_id / SUMMARY) for p in points)
+    return SweepResult(spec, directory, tuple(points), summaries, tuple(p.run_id for p in pending), skipped)
+

@@ -1,0 +1,171 @@
+"""``ncs sweep`` (any parameters, in parallel, resumable) and ``ncs baseline`` (equal-performance period)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cli.records import format_cell, records_markdown, write_records_csv
+from cli.scenario_options import AllowOption, ConfigOption, DurationOption, JsonOption, LawOption, SeedOption, SetOption
+from cli.sweep import BACKENDS, SWEEP_TRIGGERS, SweepError, SweepResult, SweepSpec, parse_axis, parse_seeds, run_sweep
+
+console = Console()
+POINT_METRICS = ("n_seeds", "n_updates", "iae_ss", "iac_ss", "pareto")
+RUN_COLUMNS_TAIL = ("trigger", "seed", "n_updates", "iae_ss", "iac_ss", "wall_s", "status")
+JobsOption = Annotated[int, typer.Option("--jobs", help="Worker processes (default: the number of cores).")]
+
+
+def _print_json(payload: dict[str, Any]) -> None:
+    from cli.app import print_json
+
+    print_json(payload)
+
+
+def point_columns(points: list[dict[str, Any]]) -> list[str]:
+    """Parameter columns (in the order swept), then trigger and the metrics."""
+    fixed = {"label", "trigger", *POINT_METRICS}
+    params = [k for k in (points[0] if points else {}) if k not in fixed]
+    return [*params, "trigger", *POINT_METRICS]
+
+
+def points_table(points: list[dict[str, Any]], title: str) -> Table:
+    """The sweep's points as a rich table, Pareto-optimal ones in bold."""
+    table = Table(title=title)
+    columns = point_columns(points)
+    for col in columns:
+        table.add_column(col, justify="right" if col in POINT_METRICS else "left")
+    for point in points:
+        style = "bold" if point.get("pareto") else None
+        table.add_row(*(format_cell(point.get(c)) for c in columns), style=style)
+    return table
+
+
+def write_sweep_outputs(result: SweepResult, plot: bool, formats: tuple[str, ...]) -> list[Path]:
+    """``sweep.csv`` and ``sweep.md`` (one row per point), ``sweep_runs.csv`` (per run), ``sweep.json`` last."""
+    from cli.results import write_json_atomic
+    from cli.rundir import SWEEP_SUMMARY
+
+    directory = result.directory
+    points = result.point_rows()
+    columns = point_columns(points)
+    runs = result.run_rows()
+    run_columns = [*[c for c in columns if c not in ("trigger", *POINT_METRICS)], "run_id", *RUN_COLUMNS_TAIL]
+    write_records_csv(directory / "sweep.csv", columns, points)
+    (directory / "sweep.md").write_text(records_markdown(columns, points, numeric=POINT_METRICS))
+    write_records_csv(directory / "sweep_runs.csv", run_columns, runs)
+    write_json_atomic(directory / SWEEP_SUMMARY, result.as_dict())
+    files = [directory / n for n in ("sweep.csv", "sweep.md", "sweep_runs.csv", SWEEP_SUMMARY)]
+    if plot:
+        from cli.plot_commands import plot_directory
+
+        files += plot_directory(directory, directory, formats)[1]
+    return files
+
+
+def sweep(
+    params: Annotated[list[str], typer.Argument(
+        help="KEY=v1,v2,… per swept parameter: a dotted scenario key (trigger.alpha=0.05,0.1) or an alias "
+             "(alpha, epsilon, K, period, law, gamma, loss, delay, jitter).")],
+    trigger: Annotated[str, typer.Option("--trigger", help="event, time or both.")] = "event",
+    seeds: Annotated[str, typer.Option("--seeds", help="N (seeds 0 … N−1), A-B or a,b,c.")] = "1",
+    jobs: JobsOption = 0,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Sweep directory (default runs/sweep-<hash of the arguments>, so a rerun resumes).")] = None,
+    backend: Annotated[str, typer.Option("--backend", help="simulate (in-process) or distributed (ncs run).")]
+    = "simulate",
+    plot: Annotated[bool, typer.Option("--plot", help="Also draw the Pareto figure (pareto.png, .svg).")] = False,
+    formats: Annotated[str, typer.Option("--format", help="Figure formats with --plot: png, svg.")] = "png,svg",
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    duration: DurationOption = None,
+    allow_violations: AllowOption = False,
+    as_json: JsonOption = False,
+) -> None:
+    """Run the Cartesian product of parameter values (× triggers × seeds) in parallel; finished runs are kept."""
+    from cli.plots import parse_formats
+    from cli.progress import count_progress
+
+    if trigger not in SWEEP_TRIGGERS:
+        raise SweepError(f"--trigger: expected one of {', '.join(SWEEP_TRIGGERS)}, got {trigger!r}")
+    if backend not in BACKENDS:
+        raise SweepError(f"--backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    figure_formats = parse_formats(formats)
+    spec = SweepSpec(tuple(parse_axis(p) for p in params), SWEEP_TRIGGERS[trigger], parse_seeds(seeds), backend,
+                     config, tuple(set_ or ()), duration, allow_violations)
+    directory = out or spec.default_dir()
+    total = len(spec.points())
+    with count_progress(f"sweep {directory.name}", total, console, enabled=not as_json) as progress:
+        result = run_sweep(spec, directory, jobs if jobs > 0 else (os.cpu_count() or 1), progress)
+    files = write_sweep_outputs(result, plot, figure_formats)
+    if as_json:
+        _print_json({**result.as_dict(), "files": [str(f) for f in files]})
+        return
+    console.print(points_table(result.point_rows(), f"sweep {directory} (means over {len(spec.seeds)} seed(s); "
+                                                     "bold: Pareto front of N_up and IAE_ss)"))
+    console.print(f"ran {len(result.ran)}, kept {len(result.skipped)} finished run(s); results in {directory}")
+
+
+def baseline(
+    seed: SeedOption = 0,
+    duration: DurationOption = None,
+    law: LawOption = None,
+    max_period: Annotated[int, typer.Option("--max-period", help="Longest period scanned, in samples.")] = 500,
+    patience: Annotated[int, typer.Option(
+        "--patience", help="Stop after this many consecutive periods worse than event triggering.")] = 10,
+    jobs: JobsOption = 0,
+    out: Annotated[Path | None, typer.Option("--out", help="Write baseline.json and baseline.csv here.")] = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    allow_violations: AllowOption = False,
+    as_json: JsonOption = False,
+) -> None:
+    """Find the longest periodic sampling that tracks as well as event triggering (IAE_ss no worse)."""
+    from cli.baseline import find_baseline
+    from cli.progress import count_progress
+    from cli.scenario_options import build_config
+
+    scenario = build_config(config, set_, "event", law, duration, allow_violations)
+    with count_progress("periods scanned", max_period, console, enabled=not as_json) as progress:
+        result = find_baseline(scenario, seed, jobs if jobs > 0 else (os.cpu_count() or 1), max_period, patience,
+                               progress)
+    payload = result.as_dict()
+    if out is not None:
+        from cli.results import write_json_atomic
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_records_csv(out / "baseline.csv", ("period", "n_updates", "iae_ss", "iac_ss", "no_worse"),
+                          payload["curve"])
+        write_json_atomic(out / "baseline.json", payload)
+        payload["out"] = str(out)
+    if as_json:
+        _print_json(payload)
+        return
+    table = Table(title=f"Periodic sampling against event triggering (IAE_ss {result.event['iae_ss']:.4g}, "
+                        f"N_up {result.event['n_updates']})")
+    for col in ("period", "period s", "N_up", "IAE_ss", "IAC_ss", "no worse"):
+        table.add_column(col, justify="right")
+    for p in result.curve:
+        table.add_row(str(p.period), f"{p.period * result.dt:.3g}", str(p.n_updates), f"{p.iae_ss:.4g}",
+                      f"{p.iac_ss:.4g}", "yes" if p.no_worse else "no", style="bold" if p == result.best else None)
+    console.print(table)
+    best = result.best
+    console.print(f"event triggering: {100 * result.reduction_vs_dt:.2f} % fewer updates than sampling every dt")
+    if best is None:
+        console.print("no scanned period tracks as well as event triggering")
+    else:
+        console.print(f"longest period no worse: {best.period} samples ({best.period * result.dt:.3g} s, "
+                      f"N_up {best.n_updates}); event triggering saves {100 * result.reduction_vs_baseline:.2f} % "
+                      "against it")
+    if result.stopped_by == "max_period":
+        console.print(f"the scan stopped at --max-period {max_period}: a longer period may still qualify")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``sweep`` and ``baseline`` to ``app``."""
+    app.command("sweep")(sweep)
+    app.command("baseline")(baseline)
