@@ -14,6 +14,9 @@ import numpy as np
 
 from scenario.errors import ConfigError
 
+#: Mathtext, because a combining hat (ϱ̂) renders as a different letter in the default font.
+RHO_HAT = r"$\hat{\varrho}$"
+
 SeriesStyle = Literal["line", "step", "stem", "scatter", "hline", "dashed"]
 Columns = dict[str, np.ndarray]
 
@@ -49,7 +52,9 @@ class Panel:
     series: tuple[Series, ...]
     equal_aspect: bool = False
     log_y: bool = False
+    log_x: bool = False
     note: str = ""
+    integer_y: bool = False
 
     def find(self, label: str) -> Series:
         """The series called ``label``."""
@@ -107,7 +112,7 @@ def fig4_panels(runs: list[RunData]) -> list[Panel]:
                         Series(f"{p}θ_e", t, c["theta_e"], group=g)]
         panels["b"] += [Series(f"{p}s1", t, c["s1"], group=g), Series(f"{p}s2", t, c["s2"], group=g)]
         panels["c"] += [Series(f"{p}robot", c["x"], c["y"], group=g)]
-        panels["d"] += [Series(f"{p}‖Ŵ‖", t, c["w_norm"], group=g), Series(f"{p}ϱ̂", t, c["rho"], group=g)]
+        panels["d"] += [Series(f"{p}‖Ŵ‖", t, c["w_norm"], group=g), Series(f"{p}{RHO_HAT}", t, c["rho"], group=g)]
         panels["e"] += [Series(f"{p}v", t, c["v"], "step", group=g), Series(f"{p}ω", t, c["omega"], "step", group=g)]
         panels["f"] += [Series(f"{p}λ", t, c["lam"], group=g)]
         gap_t, gaps = inter_event_series(c)
@@ -126,11 +131,12 @@ def fig4_panels(runs: list[RunData]) -> list[Panel]:
         Panel("a", "(a) tracking error", "t [s]", "error [m], [rad]", tuple(panels["a"])),
         Panel("b", "(b) sliding variables", "t [s]", "s", tuple(panels["b"])),
         Panel("c", "(c) trajectory", "x [m]", "y [m]", tuple(panels["c"]), equal_aspect=True),
-        Panel("d", "(d) NN weight norm and robust gain", "t [s]", "‖Ŵ‖, ϱ̂", tuple(panels["d"])),
+        Panel("d", "(d) NN weight norm and robust gain", "t [s]", f"‖Ŵ‖, {RHO_HAT}", tuple(panels["d"])),
         Panel("e", "(e) control effort", "t [s]", "v [m/s], ω [rad/s]", tuple(panels["e"])),
         Panel("f", "(f) trigger function λ(t)", "t [s]", "λ", tuple(panels["f"])),
         Panel("g", "(g) inter-event times", "t [s]", "Δt [s]", tuple(panels["g"])),
-        Panel("h", "(h) cumulative control updates", "t [s]", "N_up", tuple(panels["h"]), note=note),
+        Panel("h", "(h) cumulative control updates", "t [s]", "N_up", tuple(panels["h"]), note=note,
+              integer_y=True),
     ]
 
 
@@ -188,7 +194,7 @@ def fig5_panels(runs: list[RunData], dt: float) -> list[Panel]:
     rho, spec_v, spec_w = [], [], []
     for run in runs:
         c = run.columns
-        rho.append(Series(f"{run.name}: ϱ̂", c["t"], c["rho"], group=run.name))
+        rho.append(Series(f"{run.name}: {RHO_HAT}", c["t"], c["rho"], group=run.name))
         mask = steady_state(c)
         f, a_v = amplitude_spectrum(c["v"][mask], dt)
         _, a_w = amplitude_spectrum(c["omega"][mask], dt)
@@ -196,7 +202,7 @@ def fig5_panels(runs: list[RunData], dt: float) -> list[Panel]:
         spec_v.append(Series(f"{run.name}: |V(f)|", f[1:], a_v[1:], group=run.name))
         spec_w.append(Series(f"{run.name}: |Ω(f)|", f[1:], a_w[1:], group=run.name))
     return [
-        Panel("rho", "(a) robust gain estimate ϱ̂", "t [s]", "ϱ̂", tuple(rho)),
+        Panel("rho", f"(a) robust gain estimate {RHO_HAT}", "t [s]", RHO_HAT, tuple(rho)),
         Panel("v", "(b) amplitude spectrum of v (steady state, mean removed)", "f [Hz]", "|V(f)| [m/s]",
               tuple(spec_v), log_y=True),
         Panel("omega", "(c) amplitude spectrum of ω (steady state, mean removed)", "f [Hz]", "|Ω(f)| [rad/s]",
@@ -218,15 +224,25 @@ def pareto_front(cost_a: np.ndarray, cost_b: np.ndarray) -> np.ndarray:
 
 
 def pareto_panel(labels: list[str], n_updates: np.ndarray, iae: np.ndarray) -> Panel:
-    """Transmissions against IAE_ss for every sweep point, the Pareto front as its own series."""
-    front = pareto_front(n_updates, iae)
-    order = np.argsort(n_updates[front], kind="stable")
+    """Transmissions against IAE_ss for every sweep point, the Pareto front as its own series.
+
+    Points that coincide to 4 significant digits (a parameter that barely changes a
+    time-triggered run) share one marker and one joined label, so that labels do not print
+    over each other.
+    """
+    x = np.asarray(n_updates, dtype=float)
+    y = np.asarray(iae, dtype=float)
+    front = pareto_front(x, y)
+    order = np.argsort(x[front], kind="stable")
+    merged: dict[tuple[str, str], list[int]] = {}
+    for i, (xi, yi) in enumerate(zip(x, y, strict=True)):
+        merged.setdefault((f"{xi:.4g}", f"{yi:.4g}"), []).append(i)
+    joined = tuple(" / ".join(labels[i] for i in members) for members in merged.values())
+    xs = np.array([x[members[0]] for members in merged.values()])
+    ys = np.array([y[members[0]] for members in merged.values()])
     series = (
-        Series("sweep points", np.asarray(n_updates, float), np.asarray(iae, float), "scatter",
-               point_labels=tuple(labels)),
-        Series("Pareto front", np.asarray(n_updates, float)[front][order], np.asarray(iae, float)[front][order],
-               "line"),
+        Series("sweep points", xs, ys, "scatter", point_labels=joined),
+        Series("Pareto front", x[front][order], y[front][order], "step"),
     )
-    text = "; ".join(label for label, on in zip(labels, front, strict=True) if on)
-    return Panel("pareto", "Transmissions against tracking error", "N_up (control updates)", "IAE_ss",
-                 series, note=f"front: {text}")
+    return Panel("pareto", "Transmissions against tracking error (lower left is better)",
+                 "N_up (control updates, log scale)", "IAE_ss", series, log_x=True)

@@ -135,9 +135,14 @@ def ls(
         return
     table = Table(title=f"runs in {directory}")
     for key, header in LS_COLUMNS.items():
-        table.add_column(header, justify="right" if key in ("n_updates", "iae_ss", "iac_ss", "wall_s") else "left")
+        # Fold rather than cut: an id or date cut to "…" is useless.
+        table.add_column(header, justify="right" if key in ("n_updates", "iae_ss", "iac_ss", "wall_s") else "left",
+                         overflow="fold")
     for entry in entries:
         table.add_row(*(format_cell(entry.get(k)) for k in LS_COLUMNS))
+    if not console.is_terminal:
+        # A pipe or file has no width to respect; 80 columns would fold every id.
+        console.width = max(console.width, 160)
     console.print(table)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -55,8 +56,7 @@ def fig4_for(path: Path) -> tuple[list[Panel], str]:
                  f"{100 * reduction:.2f} % fewer control updates with event triggering")
         panels = fig4_panels(runs)
         h = panels[-1]
-        panels[-1] = Panel(h.key, h.title, h.xlabel, h.ylabel, h.series,
-                           note=f"{h.note}\nreduction {100 * reduction:.2f} %")
+        panels[-1] = dataclasses.replace(h, note=f"{h.note}\nreduction {100 * reduction:.2f} %")
         return panels, title
     if kind == "run":
         run = run_data(path)
@@ -65,12 +65,19 @@ def fig4_for(path: Path) -> tuple[list[Panel], str]:
     raise RunDirError(f"expected a run or compare directory, got {path}")
 
 
+def short_label(point: dict[str, Any]) -> str:
+    """``alpha=0.1 event`` for a point of ``trigger.alpha=0.1``: the last part of each key is enough on a plot."""
+    fixed = {"label", "trigger", "n_seeds", "n_updates", "iae_ss", "iac_ss", "pareto"}
+    params = [f"{key.rsplit('.', 1)[-1]}={value}" for key, value in point.items() if key not in fixed]
+    return " ".join([*params, point["trigger"]])
+
+
 def sweep_figure_panel(path: Path) -> Panel:
     """The Pareto panel of a finished sweep directory (means over seeds per point)."""
     from cli.rundir import SWEEP_SUMMARY, read_json
 
     points = read_json(path / SWEEP_SUMMARY)["points"]
-    return pareto_panel([p["label"] for p in points], np.array([p["n_updates"] for p in points], dtype=float),
+    return pareto_panel([short_label(p) for p in points], np.array([p["n_updates"] for p in points], dtype=float),
                         np.array([p["iae_ss"] for p in points], dtype=float))
 
 

@@ -74,14 +74,25 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
     for series in panel.series:
         slot = index_in_group.get(series.group, 0)
         index_in_group[series.group] = slot + 1
-        linestyle = GROUP_LINESTYLES[groups.index(series.group) % len(GROUP_LINESTYLES)] if series.group else "-"
-        color = f"C{slot % 10}" if len(groups) <= 1 else f"C{(slot + 3 * groups.index(series.group)) % 10}"
+        # Series shared by all runs (reference, threshold) have no group and draw in their own style.
+        group_index = groups.index(series.group) if series.group in groups else 0
+        linestyle = GROUP_LINESTYLES[group_index % len(GROUP_LINESTYLES)]
+        color = f"C{(slot + 3 * group_index) % 10}"
         _draw_series(ax, series, color, linestyle)
     ax.set_title(panel.title, fontsize=10)
     ax.set_xlabel(panel.xlabel)
     ax.set_ylabel(panel.ylabel)
     if panel.log_y:
         ax.set_yscale("log")
+    if panel.log_x:
+        ax.set_xscale("log")
+    if any(series.point_labels for series in panel.series):
+        # Room for the point labels inside the axes, where constrained layout keeps them.
+        ax.margins(x=0.25, y=0.12)
+    if panel.integer_y:
+        from matplotlib.ticker import MaxNLocator
+
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     if panel.equal_aspect:
         ax.set_aspect("equal", adjustable="datalim")
     if panel.note:

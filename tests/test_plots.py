@@ -1,0 +1,129 @@
+"""What the figures show: panel data against trace.csv, spectra, Pareto fronts, and the drawn lines."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cli.app import app
+from cli.figure_data import RHO_HAT, RunData, amplitude_spectrum, fig4_panels, fig5_panels, pareto_front
+from cli.plot_commands import fig4_for, fig5_runs, plot_directory
+from cli.results import read_csv
+from scenario.loading import load_config
+from scenario.simulation import simulate
+from tests.cli_helpers import ROOT, RUNNER
+from tests.cli_helpers import invoke_ok as _invoke
+
+
+@pytest.fixture(scope="module")
+def compare_dir(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("cmp")
+    for side in ("event", "time"):
+        _invoke("simulate", "--json", "--duration", "2", "--trigger", side, "--out", root / side)
+    return root
+
+
+def test_fig4_panels_hold_the_trace_columns(compare_dir):
+    columns = read_csv(compare_dir / "event" / "trace.csv")
+    panels = {p.key: p for p in fig4_panels([RunData("event", columns, 0.15)])}
+    assert list(panels) == list("abcdefgh")
+    pairs = {("a", "x_e"): "x_e", ("a", "y_e"): "y_e", ("a", "θ_e"): "theta_e", ("b", "s1"): "s1",
+             ("b", "s2"): "s2", ("d", "‖Ŵ‖"): "w_norm", ("d", RHO_HAT): "rho", ("e", "v"): "v", ("e", "ω"): "omega",
+             ("f", "λ"): "lam"}
+    for (key, label), column in pairs.items():
+        series = panels[key].find(label)
+        np.testing.assert_allclose(series.x, columns["t"], rtol=0, atol=0)
+        np.testing.assert_allclose(series.y, columns[column], rtol=0, atol=0, err_msg=label)
+    np.testing.assert_allclose(panels["c"].find("robot").y, columns["y"], rtol=0, atol=0)
+    np.testing.assert_allclose(panels["c"].find("reference").x, columns["x_r"], rtol=0, atol=0)
+    np.testing.assert_allclose(panels["f"].find("α = 0.15").y, [0.15, 0.15], rtol=0, atol=0)
+    events = columns["t"][columns["transmit"]]
+    gaps = panels["g"].find("Δt")
+    np.testing.assert_allclose(gaps.x, events[1:], rtol=0, atol=0)
+    np.testing.assert_allclose(gaps.y, np.diff(events), rtol=0, atol=1e-15)
+    updates = panels["h"].find("N_up").y
+    assert updates[-1] == np.count_nonzero(columns["transmit"])
+    np.testing.assert_array_equal(np.diff(updates) > 0, columns["transmit"][1:])
+
+
+def test_plot_draws_the_trace_and_writes_png_and_svg(compare_dir, tmp_path):
+    run = compare_dir / "event"
+    fig, files = plot_directory(run, tmp_path, ("png", "svg"))
+    assert [f.name for f in files] == ["fig4.png", "fig4.svg"]
+    assert files[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert b"<svg" in files[1].read_bytes()[:500]
+    columns = read_csv(run / "trace.csv")
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(axes) == 8
+    lines = {line.get_label(): line for line in axes[0].get_lines()}
+    np.testing.assert_allclose(lines["x_e"].get_xdata(), columns["t"], rtol=0, atol=0)
+    np.testing.assert_allclose(lines["θ_e"].get_ydata(), columns["theta_e"], rtol=0, atol=0)
+    assert axes[0].get_xlabel() == "t [s]" and axes[0].get_ylabel()
+    assert all(ax.get_xlabel() and ax.get_ylabel() for ax in axes)
+    trajectory = {line.get_label(): line for line in axes[2].get_lines()}
+    np.testing.assert_allclose(trajectory["robot"].get_xdata(), columns["x"], rtol=0, atol=0)
+
+
+def test_plot_of_a_compare_directory_overlays_both_and_states_the_reduction(compare_dir, tmp_path):
+    panels, title = fig4_for(compare_dir)
+    event = read_csv(compare_dir / "event" / "trace.csv")
+    n_event = int(np.count_nonzero(event["transmit"]))
+    reduction = 1 - n_event / 201
+    assert f"{100 * reduction:.2f} % fewer control updates" in title
+    h = panels[-1]
+    assert h.find("event: N_up").y[-1] == n_event and h.find("time: N_up").y[-1] == 201
+    assert f"reduction {100 * reduction:.2f} %" in h.note
+    payload = json.loads(_invoke("plot", compare_dir, "--out", tmp_path, "--format", "png", "--json").stdout)
+    assert payload["files"] == [str(tmp_path / "fig4.png")]
+
+
+def test_amplitude_spectrum_recovers_a_sinusoid():
+    dt = 0.01
+    t = np.arange(1000) * dt
+    f, amplitude = amplitude_spectrum(0.3 * np.sin(2 * np.pi * 5.0 * t) + 0.1 * np.cos(2 * np.pi * 12.0 * t) + 2.0,
+                                      dt)
+    np.testing.assert_allclose(f[[50, 120]], [5.0, 12.0], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(amplitude[[50, 120]], [0.3, 0.1], rtol=1e-9, atol=0)
+    assert amplitude[0] < 1e-12  # mean removed
+    others = np.delete(amplitude, [50, 120])
+    assert others.max() < 1e-12
+
+
+def test_pareto_front_keeps_only_undominated_points():
+    n_up = np.array([10.0, 20.0, 15.0, 100.0, 100.0])
+    iae = np.array([0.5, 0.3, 0.6, 0.2, 0.25])
+    np.testing.assert_array_equal(pareto_front(n_up, iae), [True, True, False, True, False])
+
+
+def test_fig5_panels_hold_rho_and_steady_state_spectra(tmp_path):
+    runs, dt = fig5_runs(None, None, None, 2.0, False, 1)
+    assert [r.name for r in runs] == ["with CL", "without CL"]
+    for law, run in zip(("cl_smc", "smc"), runs, strict=True):
+        config = load_config(overrides=[f'controller.law="{law}"', "duration=2.0"])
+        np.testing.assert_allclose(run.columns["rho"], simulate(config, 1).rho, rtol=0, atol=0)
+    panels = {p.key: p for p in fig5_panels(runs, dt)}
+    steady = runs[0].columns["v"][runs[0].columns["t"] >= 1.0 - 1e-9]
+    f, a = amplitude_spectrum(steady, dt)
+    np.testing.assert_allclose(panels["v"].find("with CL: |V(f)|").y, a[1:], rtol=0, atol=0)
+    np.testing.assert_allclose(panels["v"].find("with CL: |V(f)|").x, f[1:], rtol=0, atol=0)
+    payload = json.loads(_invoke("plot-fig5", "--duration", "2", "--out", tmp_path, "--format", "png,svg",
+                                 "--json").stdout)
+    assert sorted(Path(p).name for p in payload["files"]) == ["fig5.png", "fig5.svg"]
+
+
+def test_plot_refuses_an_unknown_format(compare_dir, tmp_path):
+    result = RUNNER.invoke(app, ["plot", str(compare_dir), "--out", str(tmp_path), "--format", "gif"])
+    assert result.exit_code != 0
+    assert "expected a comma-separated subset of png, svg" in str(result.exception)
+
+
+def test_the_core_and_the_cli_do_not_import_matplotlib():
+    code = ("import sys, cli.app, scenario.simulation, scenario.table, cli.sweep, cli.figure_data, cli.baseline; "
+            "sys.exit('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr or "matplotlib was imported"

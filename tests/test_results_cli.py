@@ -1,0 +1,143 @@
+"""Run directories of ``ncs simulate --out``, ``ncs show``, ``ncs ls``, ``ncs table --out`` and a killed run."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cli.app import app
+from cli.results import read_csv
+from scenario.loading import config_to_dict, load_config
+from scenario.metrics import compute_metrics
+from scenario.simulation import simulate
+from scenario.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS
+from tests.cli_helpers import ROOT, RUNNER
+from tests.cli_helpers import invoke_ok as _invoke
+
+
+def _simulate_dir(out: Path, *args: str) -> dict:
+    return json.loads(_invoke("simulate", "--json", "--out", out, *args).stdout)
+
+
+def test_simulate_out_writes_a_run_directory_equal_to_the_in_memory_run(tmp_path):
+    out = tmp_path / "sim"
+    payload = _simulate_dir(out, "--duration", "2", "--seed", "4")
+    assert sorted(p.name for p in out.iterdir()) == ["config.toml", "summary.json", "trace.csv"]
+    config = load_config(overrides=["duration=2.0"])
+    assert config_to_dict(load_config(out / "config.toml")) == config_to_dict(config)
+    trace = simulate(config, 4)
+    columns = read_csv(out / "trace.csv")
+    expected = {"t": trace.t, "x": trace.q[:, 0], "theta_r": trace.q_r[:, 2], "x_e": trace.e[:, 0],
+                "s1": trace.s[:, 0], "s2": trace.s[:, 1], "v": trace.u[:, 0], "omega": trace.u[:, 1],
+                "lam": trace.lam, "w_norm": trace.w_norm, "rho": trace.rho, "omega_r": trace.omega_r}
+    for name, values in expected.items():
+        # repr floats round-trip: the file holds the run's own bits.
+        np.testing.assert_allclose(columns[name], values, rtol=0, atol=0, err_msg=name)
+    np.testing.assert_array_equal(columns["transmit"], trace.transmit)
+    summary = json.loads((out / "summary.json").read_text())
+    metrics = compute_metrics(trace, config)
+    assert summary["kind"] == "simulate" and summary["seed"] == 4 and summary["trigger"] == "lambda"
+    assert summary["n_updates"] == metrics.n_updates == payload["n_updates"]
+    np.testing.assert_allclose([summary["iae_ss"], summary["iac_ss"]], [metrics.iae_ss, metrics.iac_ss],
+                               rtol=0, atol=0)
+    assert payload["out"] == str(out)
+
+
+def test_show_json_is_the_summary_and_ls_lists_every_kind(tmp_path):
+    _simulate_dir(tmp_path / "one", "--duration", "1")
+    _simulate_dir(tmp_path / "cmp" / "event", "--duration", "1", "--trigger", "event")
+    _simulate_dir(tmp_path / "cmp" / "time", "--duration", "1", "--trigger", "time")
+    (tmp_path / "not-a-run").mkdir()
+    summary = json.loads((tmp_path / "one" / "summary.json").read_text())
+    shown = json.loads(_invoke("show", tmp_path / "one", "--json").stdout)
+    assert {k: shown[k] for k in summary} == summary
+    compare = json.loads(_invoke("show", tmp_path / "cmp", "--json").stdout)
+    assert compare["kind"] == "compare"
+    assert compare["time"]["n_updates"] == 101
+    np.testing.assert_allclose(compare["update_reduction"], 1 - compare["event"]["n_updates"] / 101,
+                               rtol=1e-15, atol=0)
+    listing = json.loads(_invoke("ls", tmp_path, "--json").stdout)["runs"]
+    by_id = {entry["id"]: entry for entry in listing}
+    assert set(by_id) == {"one", "cmp/event", "cmp/time"}
+    assert by_id["cmp/time"]["kind"] == "compare/time" and by_id["cmp/time"]["trigger"] == "time"
+    assert by_id["one"]["n_updates"] == summary["n_updates"]
+    assert by_id["one"]["iae_ss"] == summary["iae_ss"] and by_id["one"]["clock"] == "in-process"
+    human = _invoke("ls", tmp_path).output
+    assert "cmp/time" in human and "N_up" in human
+    assert "iae_ss" in _invoke("show", tmp_path / "one").output
+
+
+def test_show_refuses_a_directory_that_is_no_run(tmp_path):
+    result = RUNNER.invoke(app, ["show", str(tmp_path)])
+    assert result.exit_code != 0
+    assert "expected a run, compare or sweep directory" in str(result.exception)
+
+
+def test_table_out_files_equal_the_per_seed_runs(tmp_path):
+    payload = json.loads(_invoke("table", "--seeds", "3", "--duration", "2", "--out", tmp_path, "--json").stdout)
+    with open(tmp_path / "table_runs.csv", newline="") as handle:
+        runs = list(csv.DictReader(handle))
+    with open(tmp_path / "table.csv", newline="") as handle:
+        table = {(r["law"], r["metric"]): r for r in csv.DictReader(handle)}
+    markdown = (tmp_path / "table.md").read_text()
+    for law in ("smc", "cl_smc"):
+        config = load_config(overrides=[f'controller.law="{law}"', "duration=2.0"])
+        direct = [compute_metrics(simulate(config, seed), config) for seed in range(3)]
+        law_runs = [r for r in runs if r["law"] == law]
+        assert [int(r["seed"]) for r in law_runs] == [0, 1, 2]
+        md_row = next(line for line in markdown.splitlines() if line.startswith(f"| {LAW_LABELS[law]} |"))
+        md_cells = [c.strip() for c in md_row.strip("|").split("|")][1:]
+        for metric, cell in zip(TABLE_METRICS, md_cells, strict=True):
+            values = np.array([getattr(m, metric) for m in direct], dtype=float)
+            np.testing.assert_allclose([float(r[metric]) for r in law_runs], values, rtol=0, atol=0)
+            row = table[(law, metric)]
+            np.testing.assert_allclose(float(row["mean"]), values.mean(), rtol=1e-15, atol=0)
+            np.testing.assert_allclose(float(row["std"]), values.std(ddof=1), rtol=1e-12, atol=1e-15)
+            assert float(row["paper"]) == PAPER_TABLE_I[law][metric]
+            np.testing.assert_allclose(float(row["mean"]), payload["rows"][law][metric]["mean"], rtol=0, atol=0)
+            mean_md, std_md, paper_md = re.fullmatch(r"(\S+) ± (\S+) \[(\S+)\]", cell).groups()
+            # The Markdown shows 4 significant digits of the mean and 2 of the std.
+            np.testing.assert_allclose(float(mean_md), float(row["mean"]), rtol=5e-4, atol=0)
+            np.testing.assert_allclose(float(std_md), float(row["std"]), rtol=5e-2, atol=1e-12)
+            assert float(paper_md) == PAPER_TABLE_I[law][metric]
+
+
+@pytest.mark.integration
+def test_a_simulation_killed_with_sigkill_leaves_a_readable_trace(tmp_path):
+    out = tmp_path / "killed"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    child = subprocess.Popen([sys.executable, "-m", "cli.app", "simulate", "--out", str(out), "--duration", "5000",
+                              "--json"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
+                             start_new_session=True)
+    trace = out / "trace.csv"
+    deadline = time.monotonic() + 60.0
+    try:
+        while True:
+            if trace.is_file() and trace.read_bytes().count(b"\n") > 600:
+                break
+            assert child.poll() is None, child.stderr.read().decode()
+            assert time.monotonic() < deadline, "the trace never reached 600 rows"
+            time.sleep(0.05)  # polling only: correctness does not depend on this interval
+    finally:
+        os.killpg(child.pid, signal.SIGKILL)
+        child.wait()
+    assert child.returncode == -signal.SIGKILL
+    assert not (out / "summary.json").exists()
+    raw = trace.read_bytes()
+    complete_lines = raw.count(b"\n") - 1  # less the header
+    columns = read_csv(trace)
+    n = columns["t"].size
+    assert n == complete_lines >= 600
+    np.testing.assert_allclose(columns["t"], np.arange(n) * 0.01, rtol=0, atol=1e-12)
+    assert np.all(np.diff(columns["t"]) > 0)
+    assert all(np.all(np.isfinite(v)) for k, v in columns.items() if k != "transmit")

@@ -1,0 +1,159 @@
+"""Sweeps (content-hashed, resumable, parallel), the periodic trigger and the equal-performance baseline."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cli.app import app
+from cli.baseline import find_baseline, metrics_of, with_trigger
+from cli.sweep import SweepError, parse_axis, parse_seeds, run_id_of
+from plant.triggers import PeriodicTrigger
+from scenario.errors import ConfigError
+from scenario.loading import load_config
+from scenario.metrics import compute_metrics
+from scenario.simulation import simulate
+
+RUNNER = CliRunner()
+
+
+def _sweep(*args: object) -> dict:
+    result = RUNNER.invoke(app, ["sweep", *map(str, args), "--json"])
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+def test_axes_take_dotted_keys_and_aliases():
+    assert parse_axis("alpha=0.05,0.1").key == "trigger.alpha"
+    assert parse_axis("alpha=0.05,0.1").values == (0.05, 0.1)
+    assert parse_axis("epsilon=0.3").key == "controller.epsilon"
+    assert parse_axis("K=2,3").key == "controller.K"
+    assert parse_axis("loss=0.1").key == "network.loss"
+    assert parse_axis("delay=0.01").key == "network.delay" and parse_axis("jitter=0").key == "network.jitter"
+    assert parse_axis("law=smc,cl_smc").values == ("smc", "cl_smc")
+    assert parse_axis("surface.k2=1.5").key == "surface.k2"
+    assert parse_seeds("3") == (0, 1, 2) and parse_seeds("2-4") == (2, 3, 4) and parse_seeds("5,7") == (5, 7)
+    with pytest.raises(SweepError, match="expected KEY=v1,v2"):
+        parse_axis("alpha")
+    with pytest.raises(SweepError, match="expected N, A-B or a,b,c"):
+        parse_seeds("x")
+
+
+def test_run_ids_are_content_hashes_of_config_seed_and_backend():
+    a = load_config(overrides=["duration=2.0"])
+    b = load_config(overrides=["duration=2.0", "trigger.alpha=0.15"])  # the default, spelt out
+    c = load_config(overrides=["duration=2.0", "trigger.alpha=0.2"])
+    assert run_id_of(a, 0, "simulate") == run_id_of(b, 0, "simulate")
+    assert len({run_id_of(a, 0, "simulate"), run_id_of(c, 0, "simulate"), run_id_of(a, 1, "simulate"),
+                run_id_of(a, 0, "distributed")}) == 4
+
+
+def test_sweep_writes_runs_tables_and_json_that_agree(tmp_path):
+    out = tmp_path / "sw"
+    payload = _sweep("alpha=0.1,0.2", "--seeds", "2", "--duration", "2", "--jobs", "1", "--out", out)
+    assert len(payload["runs"]) == 4 and len(payload["ran"]) == 4 and payload["skipped"] == []
+    for row in payload["runs"]:
+        config = load_config(overrides=[f"trigger.alpha={row['trigger.alpha']}", "duration=2.0"])
+        metrics = compute_metrics(simulate(config, row["seed"]), config)
+        assert row["n_updates"] == metrics.n_updates
+        np.testing.assert_allclose([row["iae_ss"], row["iac_ss"]], [metrics.iae_ss, metrics.iac_ss], rtol=0, atol=0)
+        summary = json.loads((out / row["run_id"] / "summary.json").read_text())
+        assert summary["iae_ss"] == row["iae_ss"]
+    with open(out / "sweep.csv", newline="") as handle:
+        csv_rows = list(csv.DictReader(handle))
+    md_lines = [[c.strip() for c in line.strip("|").split("|")] for line in (out / "sweep.md").read_text().splitlines()]
+    md_rows = [dict(zip(md_lines[0], cells, strict=True)) for cells in md_lines[2:]]
+    assert len(csv_rows) == len(md_rows) == len(payload["points"]) == 2
+    for point, csv_row, md_row in zip(payload["points"], csv_rows, md_rows, strict=True):
+        seeds = [r for r in payload["runs"] if r["trigger.alpha"] == point["trigger.alpha"]]
+        np.testing.assert_allclose(float(csv_row["iae_ss"]), np.mean([r["iae_ss"] for r in seeds]), rtol=1e-15, atol=0)
+        np.testing.assert_allclose(float(csv_row["iae_ss"]), point["iae_ss"], rtol=0, atol=0)
+        assert md_row["trigger.alpha"] == csv_row["trigger.alpha"]
+        for metric in ("n_updates", "iae_ss", "iac_ss"):
+            # The Markdown shows 4 significant digits.
+            np.testing.assert_allclose(float(md_row[metric]), float(csv_row[metric]), rtol=5e-4, atol=0)
+    shown = json.loads(RUNNER.invoke(app, ["show", str(out), "--json"]).stdout)
+    assert shown["kind"] == "sweep" and shown["points"] == payload["points"]
+
+
+def test_a_restarted_sweep_reruns_only_the_unfinished_run(tmp_path):
+    out = tmp_path / "sw"
+    first = _sweep("epsilon=0.4,0.5,0.6", "--duration", "1", "--jobs", "1", "--out", out)
+    victim = first["runs"][1]["run_id"]
+    (out / victim / "summary.json").unlink()  # as if killed before its summary was written
+    kept = {r["run_id"]: (out / r["run_id"] / "summary.json").stat().st_mtime_ns
+            for r in first["runs"] if r["run_id"] != victim}
+    second = _sweep("epsilon=0.4,0.5,0.6", "--duration", "1", "--jobs", "1", "--out", out)
+    assert second["ran"] == [victim]
+    assert sorted(second["skipped"]) == sorted(kept)
+    for run_id, mtime in kept.items():
+        assert (out / run_id / "summary.json").stat().st_mtime_ns == mtime
+    assert [r["iae_ss"] for r in second["runs"]] == [r["iae_ss"] for r in first["runs"]]
+
+
+def test_sweep_in_spawned_workers_with_both_triggers_and_a_pareto_figure(tmp_path):
+    out = tmp_path / "sw"
+    payload = _sweep("alpha=0.1,0.3", "--trigger", "both", "--duration", "1", "--jobs", "2", "--out", out,
+                     "--plot", "--format", "png")
+    assert sorted({r["trigger"] for r in payload["runs"]}) == ["event", "time"]
+    assert all(r["n_updates"] == 101 for r in payload["runs"] if r["trigger"] == "time")
+    assert (out / "pareto.png").read_bytes()[:4] == b"\x89PNG"
+    points = payload["points"]
+    best_iae = min(p["iae_ss"] for p in points)
+    fewest = min(p["n_updates"] for p in points)
+    # The point with the fewest updates and the one with the lowest error are always on the front.
+    assert any(p["pareto"] and p["n_updates"] == fewest for p in points)
+    assert any(p["pareto"] and p["iae_ss"] == best_iae for p in points)
+
+
+def test_periodic_trigger_with_period_one_is_the_time_trigger_bit_for_bit():
+    time_config = load_config(overrides=['trigger.kind="time"', "duration=2.0"])
+    periodic = load_config(overrides=['trigger.kind="periodic"', "trigger.period=1", "duration=2.0"])
+    assert simulate(time_config, 3).max_abs_difference(simulate(periodic, 3)) == 0.0
+
+
+def test_periodic_trigger_transmits_at_multiples_of_its_period():
+    config = load_config(overrides=['trigger.kind="periodic"', "trigger.period=7", "duration=2.0"])
+    trace = simulate(config, 0)
+    np.testing.assert_array_equal(np.flatnonzero(trace.transmit), np.arange(0, 201, 7))
+    with pytest.raises(ConfigError, match=r"trigger\.period: expected an int >= 1"):
+        load_config(overrides=["trigger.period=0"])
+    with pytest.raises(ConfigError, match=r"trigger\.period"):
+        PeriodicTrigger(0)
+
+
+def test_baseline_scans_periods_and_keeps_the_longest_no_worse_one():
+    # A coarse threshold makes event triggering track worse than sampling every dt, so a baseline exists.
+    config = load_config(overrides=["duration=2.0", "trigger.alpha=0.6"])
+    result = find_baseline(config, 0, jobs=1, max_period=8, patience=3)
+    event = metrics_of(with_trigger(config, "lambda"), 0)
+    assert result.event["n_updates"] == event["n_updates"]
+    periods = [p.period for p in result.curve]
+    assert periods == list(range(1, len(periods) + 1))
+    for point in result.curve:
+        direct = metrics_of(with_trigger(config, "periodic", point.period), 0)
+        assert point.n_updates == direct["n_updates"] == len(range(0, 201, point.period))
+        assert point.no_worse == (direct["iae_ss"] <= event["iae_ss"])
+    good = [p.period for p in result.curve if p.no_worse]
+    assert result.best is not None and result.best.period == max(good)
+    np.testing.assert_allclose(result.reduction_vs_baseline, 1 - event["n_updates"] / result.best.n_updates,
+                               rtol=1e-15, atol=0)
+    np.testing.assert_allclose(result.reduction_vs_dt, 1 - event["n_updates"] / 201, rtol=1e-15, atol=0)
+
+
+def test_baseline_command_json_and_files(tmp_path: Path):
+    result = RUNNER.invoke(app, ["baseline", "--duration", "1", "--max-period", "4", "--jobs", "1", "--out",
+                                 str(tmp_path), "--json"])
+    assert result.exit_code == 0, result.output
+    payload = json.loads(result.stdout)
+    with open(tmp_path / "baseline.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [int(r["period"]) for r in rows] == [p["period"] for p in payload["curve"]]
+    np.testing.assert_allclose([float(r["iae_ss"]) for r in rows], [p["iae_ss"] for p in payload["curve"]],
+                               rtol=0, atol=0)
+    assert payload["stopped_by"] in ("max_period", "patience")
