@@ -226,9 +226,9 @@ def pareto_front(cost_a: np.ndarray, cost_b: np.ndarray) -> np.ndarray:
 def pareto_panel(labels: list[str], n_updates: np.ndarray, iae: np.ndarray) -> Panel:
     """Transmissions against IAE_ss for every sweep point, the Pareto front as its own series.
 
-    Points that coincide to 4 significant digits (a parameter that barely changes a
-    time-triggered run) share one marker and one joined label, so that labels do not print
-    over each other.
+    Points that agree to 2 significant digits (a parameter that barely changes a
+    time-triggered run) would print their labels over each other, so they share one label
+    (``first … last`` for more than two).
     """
     x = np.asarray(n_updates, dtype=float)
     y = np.asarray(iae, dtype=float)
@@ -236,12 +236,13 @@ def pareto_panel(labels: list[str], n_updates: np.ndarray, iae: np.ndarray) -> P
     order = np.argsort(x[front], kind="stable")
     merged: dict[tuple[str, str], list[int]] = {}
     for i, (xi, yi) in enumerate(zip(x, y, strict=True)):
-        merged.setdefault((f"{xi:.4g}", f"{yi:.4g}"), []).append(i)
-    joined = tuple(" / ".join(labels[i] for i in members) for members in merged.values())
-    xs = np.array([x[members[0]] for members in merged.values()])
-    ys = np.array([y[members[0]] for members in merged.values()])
+        merged.setdefault((f"{xi:.2g}", f"{yi:.2g}"), []).append(i)
+    point_labels = [""] * x.size
+    for members in merged.values():
+        point_labels[members[0]] = (" / ".join(labels[i] for i in members) if len(members) <= 2
+                                    else f"{labels[members[0]]} … {labels[members[-1]]}")
     series = (
-        Series("sweep points", xs, ys, "scatter", point_labels=joined),
+        Series("sweep points", x, y, "scatter", point_labels=tuple(point_labels)),
         Series("Pareto front", x[front][order], y[front][order], "step"),
     )
     return Panel("pareto", "Transmissions against tracking error (lower left is better)",

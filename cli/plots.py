@@ -54,7 +54,8 @@ def _draw_series(ax: Axes, series: Series, color: str, linestyle: str) -> None:
     elif series.style == "scatter":
         ax.plot(series.x, series.y, marker="o", markersize=5, linestyle="none", color=color, alpha=0.8, label=label)
         for x, y, text in zip(series.x, series.y, series.point_labels, strict=False):
-            ax.annotate(text, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+            if text:
+                ax.annotate(text, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
     elif series.style == "hline":
         ax.plot(series.x, series.y, color="black", linestyle="--", linewidth=0.9, label=label)
     elif series.style == "dashed":

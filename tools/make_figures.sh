@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Regenerate the figures and tables of docs/results.md with the ncs commands themselves.
+# Runs go to $NCS_FIGURE_RUNS (default runs/figures, not committed); PNGs and tables to docs/figures.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+tools/bootstrap.sh
+ncs="$root/.venv/bin/ncs"
+runs="${NCS_FIGURE_RUNS:-runs/figures}"
+out="docs/figures"
+mkdir -p "$runs" "$out"
+
+# Fig. 4: the paper's scenario (50 s, seed 0), event- vs time-triggered, distributed over Zenoh.
+rm -rf "$runs/compare"
+"$ncs" compare --out "$runs/compare" --json > "$runs/compare.json"
+"$ncs" plot "$runs/compare" --out "$runs/compare" --format png,svg
+cp "$runs/compare/fig4.png" "$out/fig4_compare.png"
+
+# Fig. 5: with and without concurrent learning, in process.
+"$ncs" plot-fig5 --seed 0 --out "$runs" --format png,svg
+cp "$runs/fig5.png" "$out/fig5.png"
+
+# Table I over 10 seeds.
+"$ncs" table --seeds 10 --out "$runs/table" --json > /dev/null
+cp "$runs/table/table.md" "$runs/table/table.csv" "$out/"
+
+# Sweep of the threshold α, both triggers, 3 seeds each; the Pareto figure of N_up against IAE_ss.
+"$ncs" sweep alpha=0.05,0.1,0.15,0.2,0.3,0.4 --trigger both --seeds 3 --out "$runs/sweep-alpha" \
+  --plot --format png,svg --json > /dev/null
+cp "$runs/sweep-alpha/pareto.png" "$out/pareto_alpha.png"
+cp "$runs/sweep-alpha/sweep.md" "$out/sweep_alpha.md"
+
+# The equal-performance periodic baseline of the paper's scenario.
+"$ncs" baseline --seed 0 --out "$runs/baseline" --json > /dev/null
+cp "$runs/baseline/baseline.csv" "$out/baseline.csv"
+cp "$runs/baseline/baseline.json" "$out/baseline.json"
+echo "figures in $out"
