@@ -76,19 +76,19 @@ def simulate(
     distribution: DistributionOption = None,
     loss: LossOption = None,
     rate: RateOption = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Write a run directory (config.toml, trace.csv, summary.json).")] = None,
 ) -> None:
     """Run the closed loop in one process with no network (the reference run)."""
-    from scenario.metrics import compute_metrics
-    from scenario.simulation import simulate as run_simulation
+    from cli.progress import simulation_progress
+    from cli.rundir import simulate_to_dir
 
     scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
                             jitter=jitter, distribution=distribution, loss=loss, rate=rate)
-    started = time.perf_counter()
-    trace = run_simulation(scenario, seed)
-    wall = time.perf_counter() - started
-    metrics = compute_metrics(trace, scenario)
-    payload = {**metrics.as_dict(), "seed": seed, "wall_s": wall,
-               "trigger": scenario.trigger.kind, "law": scenario.controller.law}
+    with simulation_progress(scenario, console, enabled=not as_json) as progress:
+        _, payload = simulate_to_dir(scenario, seed, out, progress)
+    if out is not None:
+        payload["out"] = str(out)
     if as_json:
         print_json(payload)
         return
@@ -108,6 +108,8 @@ def table_command(
     duration: DurationOption = None,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="Also write table.csv, table.md and table_runs.csv (per seed) here.")] = None,
 ) -> None:
     """Reproduce Table I in simulation: N_up, IAE_ss, IAC_ss with and without concurrent learning."""
     from scenario.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
@@ -115,6 +117,10 @@ def table_command(
     scenario = build_config(config, set_, "event", None, duration, allow_violations)
     rows = table_one(scenario, list(range(seeds)))
     verdicts = improvement_verdicts(rows)
+    if out is not None:
+        from cli.table_export import write_table_files
+
+        write_table_files(out, rows)
     if as_json:
         print_json({
             "seeds": seeds,
@@ -182,21 +188,60 @@ def controller(
 
 @app.command()
 def relay(
-    run_id: RunIdOption,
+    run_id: Annotated[str | None, typer.Option("--run-id", help="The run's id (its key prefix ncs/<id>/).")] = None,
+    config: ConfigOption = None,
+    set_: SetOption = None,
+    seed: SeedOption = 0,
     clock: ClockOption = "lockstep",
-    delay: Annotated[float, typer.Option("--delay", help="One-way delay of every link in s.")] = 0.0,
+    describe: Annotated[bool, typer.Option("--describe", help="Print the effective model of every link and exit.")]
+    = False,
+    record_fates: Annotated[Path | None, typer.Option("--record-fates", help="Write every message's fate here (JSON).")]
+    = None,
+    replay_fates: Annotated[Path | None, typer.Option(
+        "--replay-fates", help="Replay a fate log written by --record-fates instead of drawing fates.")] = None,
+    profile: ProfileOption = None,
+    delay: NetDelayOption = None,
+    jitter: JitterOption = None,
+    distribution: DistributionOption = None,
+    loss: LossOption = None,
+    rate: RateOption = None,
     out: OutOption = Path("."),
+    as_json: JsonOption = False,
     mode: ModeOption = None,
     connect: ConnectOption = None,
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
 ) -> None:
-    """Run the relay (network emulator) of run RUN_ID."""
+    """Run the relay (network emulator) of run RUN_ID, or --describe its links."""
     from cli.results import write_json_atomic
-    from network.relay import run_relay
+    from network.relay import describe_links, run_relay
 
-    report = run_relay(run_id, zenoh_options(mode, connect, listen, zenoh_config), check_clock(clock), delay)
+    scenario = build_config(config, set_, profile=profile, delay=delay, jitter=jitter, distribution=distribution,
+                            loss=loss, rate=rate)
+    if describe:
+        models = describe_links(scenario, seed)
+        if as_json:
+            print_json({"profile": scenario.network.profile, "links": models})
+            return
+        table = Table(title=f"Links (network profile {scenario.network.profile or 'custom'}, seed {seed})")
+        table.add_column("link")
+        table.add_column("effective model")
+        for direction, text in models.items():
+            table.add_row(f"r0/{direction}", text)
+        console.print(table)
+        return
+    if run_id is None:
+        raise typer.BadParameter("expected --run-id (or --describe)", param_hint="--run-id")
+    replay = None
+    if replay_fates is not None:
+        from cli.results import read_fates
+
+        replay = read_fates(replay_fates)
+    report, fates = run_relay(run_id, zenoh_options(mode, connect, listen, zenoh_config), check_clock(clock),
+                              scenario, seed, replay=replay)
     out.mkdir(parents=True, exist_ok=True)
+    if record_fates is not None:
+        write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates})
     write_json_atomic(out / "relay_report.json", report)
 
 
@@ -218,10 +263,11 @@ def monitor(
     write_json_atomic(out / "monitor_report.json", report)
 
 
-def _run_once(scenario, seed: int, clock: str, out: Path, zopts, delay: float, quiet: bool) -> dict:
+def _run_once(scenario, seed: int, clock: str, out: Path, zopts, quiet: bool,
+              replay_fates: Path | None = None) -> dict:
     from cli.orchestrator import RunRequest, run_distributed
 
-    request = RunRequest(scenario, seed, check_clock(clock), out, zopts, delay)
+    request = RunRequest(scenario, seed, check_clock(clock), out, zopts, replay_fates=replay_fates)
     if quiet or not console.is_terminal:
         return run_distributed(request)
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -282,6 +328,8 @@ def run(
     distribution: DistributionOption = None,
     loss: LossOption = None,
     rate: RateOption = None,
+    replay_fates: Annotated[Path | None, typer.Option(
+        "--replay-fates", help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
     mode: ModeOption = None,
@@ -293,9 +341,8 @@ def run(
     scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
                             jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     out = out or _default_out(scenario.trigger.kind)
-    # The network travels in config.toml; the relay's own --delay stays 0 until it reads it.
     summary = _run_once(scenario, seed, clock, out, zenoh_options(mode, connect, listen, zenoh_config),
-                        0.0, as_json)
+                        as_json, replay_fates)
     payload = {**_run_payload(summary), "out": str(out)}
     if as_json:
         print_json(payload)
@@ -334,8 +381,7 @@ def compare(
     for kind in ("event", "time"):
         scenario = build_config(config, set_, kind, law, duration, allow_violations, profile=profile, delay=delay,
                                 jitter=jitter, distribution=distribution, loss=loss, rate=rate)
-        # The network travels in config.toml; the relay's own --delay stays 0 until it reads it.
-        runs[kind] = _run_once(scenario, seed, clock, out / kind, zopts, 0.0, as_json)
+        runs[kind] = _run_once(scenario, seed, clock, out / kind, zopts, as_json)
     sent = {k: sum(runs[k]["links"][d]["monitor"]["sent"] for d in ("uplink", "downlink")) for k in runs}
     reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else float("nan")
     payload = {"event": _run_payload(runs["event"]), "time": _run_payload(runs["time"]),
@@ -356,6 +402,13 @@ def compare(
     console.print(table)
     console.print(f"[bold]Event-triggered puts {100 * reduction:.2f} % fewer messages on the wire[/] "
                   f"(the paper: 94.54 %). Results in {out}")
+
+
+# -- results, figures and experiments: their commands live in their own modules ----------------
+from cli import inspect_commands, plot_commands, sweep_commands  # noqa: E402 - registers on app above
+
+for _module in (inspect_commands, plot_commands, sweep_commands):
+    _module.register(app)
 
 
 def main() -> None:

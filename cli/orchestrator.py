@@ -43,7 +43,7 @@ class RunRequest:
     clock: str
     out_dir: Path
     zenoh: ZenohOptions
-    delay_s: float = 0.0
+    replay_fates: Path | None = None
     timeout_s: float = 600.0
     wrappers: dict[str, tuple[str, ...]] = field(default_factory=dict)
     child_zenoh: dict[str, ZenohOptions] = field(default_factory=dict)
@@ -57,14 +57,16 @@ def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOp
     cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", "cli.app", role, "--run-id", run_id,
            *options.as_args()]
     cmd += ["--out", str(request.out_dir)]
-    if role in ("plant", "controller"):
+    if role in ("plant", "controller", "relay"):
         cmd += ["--config", str(request.out_dir / "config.toml")]
     if role in ("plant", "controller", "relay"):
         cmd += ["--clock", request.clock]
-    if role == "plant":
+    if role in ("plant", "relay"):
         cmd += ["--seed", str(request.seed)]
     if role == "relay":
-        cmd += ["--delay", repr(request.delay_s)]
+        cmd += ["--record-fates", str(request.out_dir / "fates.json")]
+        if request.replay_fates is not None:
+            cmd += ["--replay-fates", str(Path(request.replay_fates).resolve())]
     return cmd
 
 

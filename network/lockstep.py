@@ -108,7 +108,6 @@ class LockstepNetwork:
             raise ValueError(f"links: expected uplink and downlink, got {sorted(links)}")
         self.links = dict(links)
         self.counters = {d: LinkCounters() for d in DIRECTIONS}
-        self.fates: dict[str, list[Fate]] = {d: [] for d in DIRECTIONS}
         self._heap: list[tuple[float, int, bool, str, Any, int, Fate | None, int]] = []
         self._order = itertools.count()
 
@@ -130,7 +129,6 @@ class LockstepNetwork:
                 self.counters[direction].count_delivery(message.seq, size)
                 return Delivery(t, direction, message, fate, copy)
             fate = self.links[direction].offer(t, size)
-            self.fates[direction].append(fate)
             self.counters[direction].count_offer(size, fate)
             for n, delay in enumerate(fate.delays):
                 heapq.heappush(heap, (t + delay, next(self._order), False, direction, message, size, fate, n))

@@ -30,25 +30,16 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from network.keys import RunKeys
-from network.links import Fate, make_link
+from network.links import Fate, RecordingLink, ReplayLink, flip_bits, make_links
 from network.lockstep import DIRECTIONS, Link, LinkCounters, LockstepNetwork
 from network.runtime import CONNECT_TIMEOUT_S, ProcessRuntime
 from network.session import ZenohOptions
 from network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
-from scenario.errors import ProcessFailure, WireError
+from scenario.config import ScenarioConfig
+from scenario.errors import ConfigError, ProcessFailure, WireError
 
 PEERS = ("plant", "controller", "monitor")
 KINDS = {"uplink": Measurement, "downlink": Command}
-
-
-def flip_bits(frame: bytes, bits: tuple[int, ...]) -> bytes:
-    """``frame`` with the given bit positions inverted (bit 0 is the MSB of byte 0)."""
-    if not bits:
-        return frame
-    out = bytearray(frame)
-    for bit in bits:
-        out[bit // 8] ^= 0x80 >> (bit % 8)
-    return bytes(out)
 
 
 class Scheduler(threading.Thread):
@@ -93,8 +84,6 @@ class RelayProcess:
         self.keys = run.keys.robot(robot)
         self.links = dict(links)
         self.network = LockstepNetwork(self.links)
-        # Realtime fates; in lockstep the network keeps them.
-        self.fates: dict[str, list[Fate]] = self.network.fates
         self.received = dict.fromkeys(DIRECTIONS, 0)
         self.advances: deque[Advance] = deque()
         self.awaiting_answer = False
@@ -159,7 +148,6 @@ class RelayProcess:
     def _forward_realtime(self, direction: str, message: Any, size: int) -> None:
         t_send = (time.time_ns() - self.t0_ns) / 1e9
         fate = self.links[direction].offer(t_send, size)
-        self.fates[direction].append(fate)
         counters = self.counters[direction]
         counters.count_offer(size, fate)
         for delay in fate.delays:
@@ -241,14 +229,34 @@ class RelayProcess:
                     "models": {d: m.describe() for d, m in self.links.items()}}
 
 
-def run_relay(run_id: str, options: ZenohOptions, clock: str, delay_s: float = 0.0, robot: int = 0) -> dict:
-    """Entry point of ``ncs relay``."""
+def build_links(config: ScenarioConfig, seed: int, robot: int = 0,
+                replay: Mapping[str, Any] | None = None) -> dict[str, RecordingLink]:
+    """The relay's links: the scenario's network (or a replayed fate log), each recording its fates."""
+    if replay is not None:
+        missing = [d for d in DIRECTIONS if d not in replay]
+        if missing:
+            raise ConfigError(f"--replay-fates: expected a log with uplink and downlink, missing {missing}")
+        models = {d: ReplayLink(replay[d]) for d in DIRECTIONS}
+    else:
+        models = make_links(config.network, seed, robot)
+    return {d: RecordingLink(m) for d, m in models.items()}
+
+
+def describe_links(config: ScenarioConfig, seed: int, robot: int = 0) -> dict[str, str]:
+    """The effective model of every link, one line each (``ncs relay --describe``)."""
+    return {d: m.describe() for d, m in make_links(config.network, seed, robot).items()}
+
+
+def run_relay(run_id: str, options: ZenohOptions, clock: str, config: ScenarioConfig, seed: int,
+              robot: int = 0, replay: Mapping[str, Any] | None = None) -> tuple[dict, dict]:
+    """Entry point of ``ncs relay``: returns the report and the fate log."""
+    links = build_links(config, seed, robot, replay)
     with ProcessRuntime("relay", RunKeys(run_id), options, peers=PEERS) as run:
-        process = RelayProcess(run, {d: make_link(delay_s) for d in DIRECTIONS}, clock, robot)
+        process = RelayProcess(run, links, clock, robot)
         try:
             report = process.execute()
         except ProcessFailure as exc:
             run.status("failed", str(exc))
             raise
         run.status("done", report=report)
-        return report
+        return report, {d: link.log.records for d, link in links.items()}

@@ -1,13 +1,15 @@
 """The in-process closed loop: the reference that every distributed run must reproduce.
 
-At each sample t_k the plant side measures and may transmit; a transmitted sample reaches
-the controller at once (an ideal link), and its command is held from t_k on.
+At each sample t_k the plant side measures and may transmit. The transmission goes
+through the scenario's network (the same link models and event queue as the relay's);
+over an ideal network it reaches the controller at once and its command is held from
+t_k on.
 """
 
 from __future__ import annotations
 
 import heapq
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
 import numpy as np
@@ -15,55 +17,15 @@ import numpy as np
 from controller.laws import make_law
 from controller.sliding import sliding_variable
 from network.frame_size import command_size, measurement_size
+from network.links import make_links
 from network.lockstep import Link, LockstepNetwork
 from plant.robot import RobotPlant
 from scenario.config import ScenarioConfig
 from scenario.signals import SensorSample
 from scenario.trace import Trace, forward_fill
 
-
-def simulate(config: ScenarioConfig, seed: int = 0) -> Trace:
-    """Run the closed loop of ``config`` for one disturbance seed, with no network."""
-    plant = RobotPlant.from_config(config, seed)
-    law = make_law(config)
-    n = config.n_samples
-    t = np.empty(n)
-    q = np.empty((n, 3))
-    q_r = np.empty((n, 3))
-    e = np.empty((n, 3))
-    u = np.empty((n, 2))
-    lam = np.empty(n)
-    transmit = np.zeros(n, dtype=bool)
-    w_norm = np.empty(n)
-    rho = np.empty(n)
-    v_r = np.empty(n)
-    omega_r = np.empty(n)
-
-    state = plant.initial_state()
-    ctrl = law.initial_state()
-    norm = ctrl.weight_norm
-    for k in range(n):
-        q[k] = state.q
-        state, outcome = plant.sample(state)
-        if outcome.transmit:
-            ctrl, command = law.update(ctrl, outcome.sample)
-            state = plant.apply(state, command)
-            norm = ctrl.weight_norm
-        ref = outcome.reference
-        t[k] = outcome.sample.t
-        q_r[k] = (ref.x, ref.y, ref.theta)
-        e[k] = outcome.sample.e
-        u[k] = state.u
-        lam[k] = outcome.lam
-        transmit[k] = outcome.transmit
-        w_norm[k] = norm
-        rho[k] = ctrl.rho
-        v_r[k] = ref.v
-        omega_r[k] = ref.omega
-        if k + 1 < n:
-            state = plant.advance(state, plant.sample_time(k + 1))
-    s = sliding_variable(e, v_r, config.surface)
-    return Trace(t, q, q_r, e, s, u, lam, transmit, w_norm, rho, v_r, omega_r)
+#: Called after each sample k with the trace buffers filled up to row k (``s`` is filled only at the end).
+SampleObserver = Callable[[int, Trace], None]
 
 
 class UplinkMessage(NamedTuple):
@@ -83,8 +45,25 @@ class DownlinkMessage(NamedTuple):
     u: tuple[float, float]
 
 
-def simulate_networked(config: ScenarioConfig, seed: int, links: Mapping[str, Link],
-                       robot: int = 0) -> NetworkedRun:
+def simulate(config: ScenarioConfig, seed: int = 0, observer: SampleObserver | None = None,
+             links: Mapping[str, Link] | None = None) -> Trace:
+    """Run the closed loop of ``config`` for one seed in one process: the reference run.
+
+    Parameters
+    ----------
+    config, seed
+        The scenario and its seed (disturbances and network).
+    observer
+        Optional; sees every sample as it is produced, so that a caller can write the trace
+        incrementally or report progress without the core knowing about files or terminals.
+    links
+        Link models to use instead of those of ``config.network`` (e.g. a replay).
+    """
+    return simulate_networked(config, seed, links, observer=observer).trace
+
+
+def simulate_networked(config: ScenarioConfig, seed: int = 0, links: Mapping[str, Link] | None = None,
+                       robot: int = 0, observer: SampleObserver | None = None) -> NetworkedRun:
     """Run the closed loop through link models, in simulated time, in one process.
 
     The same semantics as the lockstep relay, event for event: a measurement sent at t_k
@@ -93,10 +72,16 @@ def simulate_networked(config: ScenarioConfig, seed: int, links: Mapping[str, Li
     measurement used) or corrupted; the command is offered to the downlink then; the plant
     applies each delivered command at its instant unless it answers an older measurement
     than one already applied. ``tests/test_distributed.py`` checks that a lockstep run over
-    the same links gives this trace bit for bit.
+    the same links gives this trace bit for bit. Over an ideal network every event is
+    answered at its own sample, as in the paper's loop.
+
+    ‖Ŵ‖ and ϱ̂ belong to the sample of the measurement that produced them; an observer sees
+    the values known so far, and the returned trace the final ones.
     """
     plant = RobotPlant.from_config(config, seed)
     law = make_law(config)
+    if links is None:
+        links = make_links(config.network, seed, robot)
     network = LockstepNetwork(links)
     n = config.n_samples
     t = np.empty(n)
@@ -108,6 +93,10 @@ def simulate_networked(config: ScenarioConfig, seed: int, links: Mapping[str, Li
     transmit = np.zeros(n, dtype=bool)
     v_r = np.empty(n)
     omega_r = np.empty(n)
+    w_norm = np.empty(n)
+    rho = np.empty(n)
+    s = np.empty((n, 2))
+    buffers = Trace(t, q, q_r, e, s, u, lam, transmit, w_norm, rho, v_r, omega_r)
     updates_k: list[int] = []
     updates_w: list[float] = []
     updates_rho: list[float] = []
@@ -115,7 +104,7 @@ def simulate_networked(config: ScenarioConfig, seed: int, links: Mapping[str, Li
               "rejected_commands": 0, "applied_commands": 0}
 
     state = plant.initial_state()
-    ctrl = law.initial_state()
+    initial = ctrl = law.initial_state()
     meas_sent = cmds_sent = 0
     last_used = last_applied = -1
     pending: list[tuple[float, int, DownlinkMessage]] = []
@@ -172,20 +161,21 @@ def simulate_networked(config: ScenarioConfig, seed: int, links: Mapping[str, Li
         transmit[k] = outcome.transmit
         v_r[k] = ref.v
         omega_r[k] = ref.omega
+        w_norm[k] = ctrl.weight_norm
+        rho[k] = ctrl.rho
+        if observer is not None:
+            observer(k, buffers)
         if not last:
             state = plant.advance(state, t_next)
-    initial = law.initial_state()
-    w_norm = forward_fill(n, np.asarray(updates_k), np.asarray(updates_w), initial.weight_norm)
-    rho = forward_fill(n, np.asarray(updates_k), np.asarray(updates_rho), float(initial.rho))
-    s = sliding_variable(e, v_r, config.surface)
-    trace = Trace(t, q, q_r, e, s, u, lam, transmit, w_norm, rho, v_r, omega_r)
-    return NetworkedRun(trace, network.report(), {d: list(f) for d, f in network.fates.items()}, counts)
+    w_norm[:] = forward_fill(n, np.asarray(updates_k), np.asarray(updates_w), initial.weight_norm)
+    rho[:] = forward_fill(n, np.asarray(updates_k), np.asarray(updates_rho), float(initial.rho))
+    s[:] = sliding_variable(e, v_r, config.surface)
+    return NetworkedRun(buffers, network.report(), counts)
 
 
 class NetworkedRun(NamedTuple):
-    """A networked in-process run: the trace, the per-link counters and fates, the receivers' counts."""
+    """A networked in-process run: the trace, the per-link counters, the receivers' counts."""
 
     trace: Trace
     links: dict
-    fates: dict
     receivers: dict
