@@ -88,7 +88,10 @@ class LinkCounters:
         mean_queue = self.queue_delay_sum / self.offered if self.offered else 0.0
         return {"sent": self.offered, "delivered": self.delivered, "dropped": self.dropped,
                 "duplicated": self.duplicated, "reordered": self.reordered, "corrupted": self.corrupted,
-                "rejected": self.rejected, "bytes": self.bytes_offered, "bytes_delivered": self.bytes_delivered,
+                "rejected": self.rejected, "bytes": self.bytes_offered,
+                # Copies still held when the run ended (due after its last sample).
+                "in_flight": self.offered + self.duplicated - self.dropped - self.delivered,
+                "bytes_delivered": self.bytes_delivered,
                 "drops_by_cause": dict(self.drops_by_cause),
                 "queue_delay_ms": {"mean": mean_queue * 1e3, "max": self.queue_delay_max * 1e3}}
 

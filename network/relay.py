@@ -88,6 +88,7 @@ class RelayProcess:
         self.advances: deque[Advance] = deque()
         self.awaiting_answer = False
         self.safe_until = -math.inf
+        self._last_t_send = 0.0
         self.cmds_delivered = 0
         self.scheduler = Scheduler() if clock == "realtime" else None
         self.lock = threading.Lock()
@@ -146,7 +147,10 @@ class RelayProcess:
         return publisher, flip_bits(frame, fate.corrupt_bits)
 
     def _forward_realtime(self, direction: str, message: Any, size: int) -> None:
-        t_send = (time.time_ns() - self.t0_ns) / 1e9
+        # Wall-clock seconds since the start; never backwards, as the link models require,
+        # even for a message that overtook the start signal.
+        t_send = max(self._last_t_send, (time.time_ns() - self.t0_ns) / 1e9)
+        self._last_t_send = t_send
         fate = self.links[direction].offer(t_send, size)
         counters = self.counters[direction]
         counters.count_offer(size, fate)

@@ -1,0 +1,146 @@
+"""Integration tests of the relay as a link emulator: real processes over Zenoh."""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cli.results import merge_trace, read_csv
+from network.keys import RunKeys
+from network.links import RecordingLink, make_links
+from network.session import ZenohOptions, free_port
+from network.wire import Control, Measurement, decode, encode
+from scenario.loading import load_config
+from scenario.simulation import simulate_networked
+
+pytestmark = pytest.mark.integration
+ROOT = Path(__file__).resolve().parent.parent
+IMPAIRED = ("--delay", "15ms", "--jitter", "5ms", "--loss", "10%")
+
+
+def ncs(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cli.app", *args], cwd=ROOT, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def run_json(*args: str) -> dict:
+    result = ncs("run", "--json", *args)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return json.loads(result.stdout)
+
+
+def distributed_trace(out: Path):
+    config = load_config(out / "config.toml")
+    return config, merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"), config)
+
+
+@pytest.mark.parametrize("trigger", ["event", "time"])
+def test_lockstep_over_impaired_links_reproduces_simulate(tmp_path: Path, trigger: str) -> None:
+    out = tmp_path / "run"
+    summary = run_json("--trigger", trigger, "--duration", "5", "--seed", "4", *IMPAIRED, "--out", str(out))
+    config, trace = distributed_trace(out)
+    reference = simulate_networked(config, 4)
+    assert trace.max_abs_difference(reference.trace) == 0.0
+    for direction in ("uplink", "downlink"):
+        relay, expected = summary["links"][direction]["relay"], reference.links[direction]
+        assert (relay["sent"], relay["dropped"], relay["delivered"]) == \
+            (expected["sent"], expected["dropped"], expected["delivered"])
+        assert relay["drops_by_cause"].get("loss", 0) > 0
+        # The monitor sees what crossed the wire: offers on tx, deliveries on rx.
+        assert summary["links"][direction]["monitor"]["sent"] == relay["sent"]
+        assert summary["links"][direction]["monitor"]["delivered"] == relay["delivered"]
+
+
+def test_event_and_time_triggered_runs_meet_the_same_fates(tmp_path: Path) -> None:
+    runs = {}
+    for trigger in ("event", "time"):
+        out = tmp_path / trigger
+        run_json("--trigger", trigger, "--duration", "5", "--seed", "2", *IMPAIRED, "--out", str(out))
+        runs[trigger] = json.loads((out / "fates.json").read_text())
+    event, periodic = runs["event"]["uplink"], runs["time"]["uplink"]
+    assert 0 < len(event) < len(periodic)
+    for mine, theirs in zip(event, periodic, strict=False):
+        assert mine["index"] == theirs["index"]
+        assert mine["delays"] == theirs["delays"]
+        assert mine["cause"] == theirs["cause"]
+
+
+def test_replaying_a_fate_log_reproduces_the_run_bit_for_bit(tmp_path: Path) -> None:
+    first, second = tmp_path / "first", tmp_path / "second"
+    run_json("--trigger", "event", "--duration", "5", "--seed", "5", *IMPAIRED, "--out", str(first))
+    # Another seed would draw other fates; the replayed log must win over them.
+    run_json("--trigger", "event", "--duration", "5", "--seed", "5", "--replay-fates", str(first / "fates.json"),
+             "--out", str(second))
+    _, a = distributed_trace(first)
+    _, b = distributed_trace(second)
+    assert a.max_abs_difference(b) == 0.0
+    assert json.loads((first / "fates.json").read_text())["uplink"] == \
+        json.loads((second / "fates.json").read_text())["uplink"]
+
+
+def test_in_process_replay_matches_recorded_fates() -> None:
+    config = load_config(None, ['network.delay="15ms"', 'network.jitter="5ms"', 'network.loss="10%"',
+                                "duration=5.0"])
+    recording = {d: RecordingLink(m) for d, m in make_links(config.network, 1, 0).items()}
+    original = simulate_networked(config, 1, recording)
+    from network.links import ReplayLink
+
+    replayed = simulate_networked(config, 1, {d: ReplayLink(link.log) for d, link in recording.items()})
+    assert original.trace.max_abs_difference(replayed.trace) == 0.0
+
+
+def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
+    """A test process stamps what it sends through a realtime relay (20 ms ± 5 ms) and what comes back."""
+    import zenoh
+
+    run_id = f"delay{int(time.time())}"
+    keys = RunKeys(run_id)
+    robot = keys.robot(0)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    own = ZenohOptions(None, (), (endpoint,))
+    relay = subprocess.Popen([sys.executable, "-m", "cli.app", "relay", "--run-id", run_id, "--clock", "realtime",
+                              "--delay", "20ms", "--jitter", "5ms", "--distribution", "normal", "--connect", endpoint,
+                              "--out", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    arrivals: dict[int, int] = {}
+    try:
+        with zenoh.open(own.build()) as session:
+            tokens = [session.liveliness().declare_token(keys.alive(r)) for r in ("plant", "controller", "monitor")]
+            statuses: list[bytes] = []
+            session.declare_subscriber(keys.all_status, lambda s: statuses.append(s.payload.to_bytes()))
+            session.declare_subscriber(robot.uplink_rx,
+                                       lambda s: arrivals.setdefault(decode(s.payload.to_bytes()).seq, time.time_ns()))
+            tx = session.declare_publisher(robot.uplink_tx, congestion_control=zenoh.CongestionControl.BLOCK)
+            control = session.declare_publisher(keys.command, congestion_control=zenoh.CongestionControl.BLOCK)
+            deadline = time.monotonic() + 30
+            while not statuses and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert statuses, "the relay never said ready"
+            control.put(encode(Control("start", time.time_ns())))
+            sent: dict[int, int] = {}
+            for seq in range(400):
+                sent[seq] = time.time_ns()
+                tx.put(encode(Measurement(0, seq, seq, seq * 0.01, seq * 0.01, sent[seq], (0.0, 0.0, 0.0),
+                                          (0.0, 0.0, 0.0), True, 0.0, 0.0, 0.0, (0.0, 0.0))))
+                time.sleep(0.005)
+            deadline = time.monotonic() + 5
+            while len(arrivals) < len(sent) and time.monotonic() < deadline:
+                time.sleep(0.02)
+            control.put(encode(Control("stop", 0)))
+            relay.wait(timeout=10)
+            del tokens
+    finally:
+        if relay.poll() is None:
+            relay.kill()
+    one_way_ms = [(arrivals[s] - sent[s]) / 1e6 for s in sent if s in arrivals]
+    assert len(one_way_ms) == len(sent), relay.stdout.read().decode(errors="replace")[-2000:]
+    median = statistics.median(one_way_ms)
+    print(f"\nrealtime relay, 20 ms ± 5 ms normal: median one-way delay {median:.3f} ms over {len(one_way_ms)}")
+    assert abs(median - 20.0) <= 1.0, f"median one-way delay {median:.2f} ms"
+    assert np.std(one_way_ms) > 2.0  # the jitter is there
