@@ -30,6 +30,13 @@ cp "$runs/table/table.md" "$runs/table/table.csv" "$out/"
 cp "$runs/sweep-alpha/pareto.png" "$out/pareto_alpha.png"
 cp "$runs/sweep-alpha/sweep.md" "$out/sweep_alpha.md"
 
+# Control under impairments: loss × delay on both links, both triggers (in-process, seed 0).
+"$ncs" sweep loss=0,10%,20%,30% delay=0,25ms,50ms,100ms --trigger both --out "$runs/grid" --json > /dev/null
+"$ncs" plot "$runs/grid" --out "$runs/grid" --format png > /dev/null
+cp "$runs/grid/sweep.md" "$out/grid_loss_delay.md"
+cp "$runs/grid/sweep.csv" "$out/grid_loss_delay.csv"
+cp "$runs/grid/pareto.png" "$out/grid_loss_delay_pareto.png"
+
 # The equal-performance periodic baseline of the paper's scenario.
 "$ncs" baseline --seed 0 --out "$runs/baseline" --json > /dev/null
 cp "$runs/baseline/baseline.csv" "$out/baseline.csv"
