@@ -31,8 +31,7 @@ are index-determined too. What cannot be index-determined is documented as time-
 outage windows, the rate-limit queue and the shared channel, and the preserve_order clamp,
 depend on t_send (and sizes); offers must come in non-decreasing t_send per link and channel.
 
-:class:`IdealLink`, :class:`FixedDelayLink` and :func:`make_link` remain for the relay of
-``main``, which calls ``fate(index, t_send, size)``; new code uses :func:`make_links`.
+The relay and the in-process simulation build their links with :func:`make_links`.
 """
 
 from __future__ import annotations
@@ -516,42 +515,3 @@ class ReplayLink:
 
     def describe(self) -> str:
         return f"replay of {len(self._entries)} recorded fates"
-
-
-# -- the models main's relay uses until the emulator is integrated ---------------------------------
-class IdealLink:
-    """Delivers everything at once."""
-
-    def __init__(self) -> None:
-        self._count = 0
-
-    def fate(self, index: int, t_send: float, size: int) -> Fate:
-        return Fate(index, (0.0,))
-
-    def offer(self, t_send: float, size: int) -> Fate:
-        self._count += 1
-        return self.fate(self._count - 1, t_send, size)
-
-    def describe(self) -> str:
-        return "ideal (no delay, no loss)"
-
-
-class FixedDelayLink(IdealLink):
-    """Delivers everything after ``delay`` seconds."""
-
-    def __init__(self, delay: float) -> None:
-        if not (delay >= 0 and math.isfinite(delay)):
-            raise ConfigError(f"delay: expected a finite value >= 0 s, got {delay!r}")
-        super().__init__()
-        self.delay = delay
-
-    def fate(self, index: int, t_send: float, size: int) -> Fate:
-        return Fate(index, (self.delay,))
-
-    def describe(self) -> str:
-        return f"fixed delay {format_duration(self.delay)}"
-
-
-def make_link(delay_s: float = 0.0) -> IdealLink:
-    """The legacy model for a fixed one-way delay (ideal at zero delay), as main's relay builds it."""
-    return IdealLink() if delay_s == 0.0 else FixedDelayLink(delay_s)

@@ -56,7 +56,7 @@ def run_monitor(run_id: str, options: ZenohOptions) -> dict:
     """Entry point of ``ncs monitor``: count until the orchestrator says stop."""
     counter = DataPlaneCounter()
     with ProcessRuntime("monitor", RunKeys(run_id), options, peers=PEERS) as run:
-        run._subscribers.append(run.session.declare_subscriber(run.keys.data_plane, counter.on_sample))
+        run.subscribe_samples(run.keys.data_plane, counter.on_sample)
         run.announce()
         try:
             run.wait_for_start()

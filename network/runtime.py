@@ -74,6 +74,10 @@ class ProcessRuntime:
                 handler(str(sample.key_expr), sample.payload.to_bytes())
         self._subscribers.append(self.session.declare_subscriber(key, callback))
 
+    def subscribe_samples(self, key: str, callback: Any) -> None:
+        """Give Zenoh's samples on ``key`` to ``callback(sample)`` as they come (it must not wait)."""
+        self._subscribers.append(self.session.declare_subscriber(key, callback))
+
     def announce(self) -> None:
         """Declare the liveliness token (after every subscriber), then wait for the peers'.
 

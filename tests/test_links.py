@@ -18,14 +18,11 @@ from network.links import (
     BLOCK,
     Fate,
     FateLog,
-    FixedDelayLink,
-    IdealLink,
     LinkEmulator,
     RecordingLink,
     ReplayLink,
     flip_bits,
     make_channels,
-    make_link,
     make_links,
 )
 from network.netconfig import ChannelConfig, LinkConfig, NetworkConfig
@@ -412,12 +409,3 @@ def test_emulator_checks_its_channel():
         LinkEmulator(LinkConfig(channel="air"), SEED, (0, 0))
 
 
-def test_legacy_models_keep_mains_relay_working():
-    assert isinstance(make_link(0.0), IdealLink) and make_link(0.0).fate(4, 1.0, 10) == Fate(4, (0.0,))
-    fixed = make_link(0.05)
-    assert isinstance(fixed, FixedDelayLink)
-    assert fixed.fate(2, 0.0, 10).delays == (0.05,) and fixed.fate(2, 0.0, 10).delivered
-    assert [fixed.offer(0.0, 1).index for _ in range(3)] == [0, 1, 2]
-    assert fixed.describe() == "fixed delay 50ms"
-    with pytest.raises(ConfigError, match="delay: expected a finite value >= 0 s"):
-        FixedDelayLink(-1.0)
