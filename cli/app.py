@@ -33,11 +33,13 @@ from cli.scenario_options import (
 from cli.zenoh_options import (
     ClockOption,
     ConnectOption,
+    CpusOption,
     ListenOption,
     ModeOption,
     RunIdOption,
     ZenohConfigOption,
     check_clock,
+    pin_cpus,
     zenoh_options,
 )
 from scenario.errors import TestbedError
@@ -157,8 +159,10 @@ def plant(
     connect: ConnectOption = None,
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
+    cpus: CpusOption = None,
 ) -> None:
     """Run the plant process (robot and sensor side) of run RUN_ID."""
+    pin_cpus(cpus)
     from plant.process import run_plant
 
     out.mkdir(parents=True, exist_ok=True)
@@ -177,8 +181,10 @@ def controller(
     connect: ConnectOption = None,
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
+    cpus: CpusOption = None,
 ) -> None:
     """Run the controller process of run RUN_ID."""
+    pin_cpus(cpus)
     from controller.process import run_controller
 
     out.mkdir(parents=True, exist_ok=True)
@@ -211,8 +217,10 @@ def relay(
     connect: ConnectOption = None,
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
+    cpus: CpusOption = None,
 ) -> None:
     """Run the relay (network emulator) of run RUN_ID, or --describe its links."""
+    pin_cpus(cpus)
     from cli.results import write_json_atomic
     from network.relay import describe_links, run_relay
 
@@ -253,8 +261,10 @@ def monitor(
     connect: ConnectOption = None,
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
+    cpus: CpusOption = None,
 ) -> None:
     """Run the passive monitor of run RUN_ID: count data-plane messages and bytes per key."""
+    pin_cpus(cpus)
     from cli.results import write_json_atomic
     from network.monitor import run_monitor
 
@@ -264,10 +274,11 @@ def monitor(
 
 
 def _run_once(scenario, seed: int, clock: str, out: Path, zopts, quiet: bool,
-              replay_fates: Path | None = None) -> dict:
+              replay_fates: Path | None = None, pin_loop: bool = False) -> dict:
     from cli.orchestrator import RunRequest, run_distributed
 
-    request = RunRequest(scenario, seed, check_clock(clock), out, zopts, replay_fates=replay_fates)
+    request = RunRequest(scenario, seed, check_clock(clock), out, zopts, replay_fates=replay_fates,
+                         pin_loop=pin_loop)
     if quiet or not console.is_terminal:
         return run_distributed(request)
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -328,6 +339,8 @@ def run(
     distribution: DistributionOption = None,
     loss: LossOption = None,
     rate: RateOption = None,
+    pin_loop: Annotated[bool, typer.Option(
+        "--pin-loop", help="Pin plant, relay and controller to one CPU and the monitor to another (Linux).")] = False,
     replay_fates: Annotated[Path | None, typer.Option(
         "--replay-fates", help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
     allow_violations: AllowOption = False,
@@ -342,7 +355,7 @@ def run(
                             jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     out = out or _default_out(scenario.trigger.kind)
     summary = _run_once(scenario, seed, clock, out, zenoh_options(mode, connect, listen, zenoh_config),
-                        as_json, replay_fates)
+                        as_json, replay_fates, pin_loop)
     payload = {**_run_payload(summary), "out": str(out)}
     if as_json:
         print_json(payload)
@@ -367,6 +380,8 @@ def compare(
     distribution: DistributionOption = None,
     loss: LossOption = None,
     rate: RateOption = None,
+    pin_loop: Annotated[bool, typer.Option(
+        "--pin-loop", help="Pin plant, relay and controller to one CPU and the monitor to another (Linux).")] = False,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
     mode: ModeOption = None,
@@ -381,7 +396,7 @@ def compare(
     for kind in ("event", "time"):
         scenario = build_config(config, set_, kind, law, duration, allow_violations, profile=profile, delay=delay,
                                 jitter=jitter, distribution=distribution, loss=loss, rate=rate)
-        runs[kind] = _run_once(scenario, seed, clock, out / kind, zopts, as_json)
+        runs[kind] = _run_once(scenario, seed, clock, out / kind, zopts, as_json, pin_loop=pin_loop)
     sent = {k: sum(runs[k]["links"][d]["monitor"]["sent"] for d in ("uplink", "downlink")) for k in runs}
     reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else float("nan")
     payload = {"event": _run_payload(runs["event"]), "time": _run_payload(runs["time"]),

@@ -44,9 +44,21 @@ class RunRequest:
     out_dir: Path
     zenoh: ZenohOptions
     replay_fates: Path | None = None
+    pin_loop: bool = False
     timeout_s: float = 600.0
     wrappers: dict[str, tuple[str, ...]] = field(default_factory=dict)
     child_zenoh: dict[str, ZenohOptions] = field(default_factory=dict)
+
+
+def loop_cpus(role: str) -> int:
+    """The CPU of ``role`` under ``--pin-loop``: the loop's processes share one, the monitor another.
+
+    A lockstep step passes plant → relay → controller → relay → plant one after the other,
+    so nothing runs in parallel there; on one CPU each hand-over is a local wake-up instead
+    of a cross-CPU one, which on a small VM is most of a hop.
+    """
+    cpus = sorted(os.sched_getaffinity(0))
+    return cpus[0] if role == "monitor" or len(cpus) == 1 else cpus[-1]
 
 
 def new_run_id() -> str:
@@ -63,6 +75,8 @@ def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOp
         cmd += ["--clock", request.clock]
     if role in ("plant", "relay"):
         cmd += ["--seed", str(request.seed)]
+    if request.pin_loop:
+        cmd += ["--cpus", str(loop_cpus(role))]
     if role == "relay":
         cmd += ["--record-fates", str(request.out_dir / "fates.json")]
         if request.replay_fates is not None:

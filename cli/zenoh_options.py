@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Annotated
 
@@ -18,6 +19,8 @@ ZenohConfigOption = Annotated[Path | None, typer.Option(
     "--zenoh-config", help="Zenoh configuration file (JSON5); explicit options win over it.")]
 RunIdOption = Annotated[str, typer.Option("--run-id", help="Run id: the key prefix is ncs/<run-id>/.")]
 ClockOption = Annotated[str, typer.Option("--clock", help="lockstep (simulated time) or realtime.")]
+CpusOption = Annotated[str | None, typer.Option(
+    "--cpus", help="Pin this process to these CPUs, e.g. 1 or 0,1 (Linux; see ncs run --pin-loop).")]
 
 
 def zenoh_options(mode: str | None, connect: list[str] | None, listen: list[str] | None,
@@ -30,3 +33,17 @@ def check_clock(clock: str) -> str:
     if clock not in ("lockstep", "realtime"):
         raise typer.BadParameter(f"expected lockstep or realtime, got {clock!r}", param_hint="--clock")
     return clock
+
+
+def pin_cpus(spec: str | None) -> None:
+    """Restrict this process (all its threads, Zenoh's included) to the CPUs in ``spec``."""
+    if spec is None:
+        return
+    try:
+        cpus = {int(part) for part in spec.split(",") if part.strip()}
+    except ValueError:
+        raise typer.BadParameter(f"expected CPU numbers like 0 or 0,1, got {spec!r}", param_hint="--cpus") from None
+    allowed = os.sched_getaffinity(0)
+    if not cpus or not cpus <= allowed:
+        raise typer.BadParameter(f"expected CPUs among {sorted(allowed)}, got {spec!r}", param_hint="--cpus")
+    os.sched_setaffinity(0, cpus)

@@ -77,8 +77,10 @@ class Scheduler(threading.Thread):
 class RelayProcess:
     """Forwards one robot's uplink and downlink through their link models."""
 
-    def __init__(self, run: ProcessRuntime, links: Mapping[str, Link], clock: str, robot: int = 0) -> None:
+    def __init__(self, run: ProcessRuntime, links: Mapping[str, Link], clock: str, robot: int = 0,
+                 dt: float = 0.01) -> None:
         self.run = run
+        self.dt = dt
         self.clock = clock
         self.robot = robot
         self.keys = run.keys.robot(robot)
@@ -134,8 +136,10 @@ class RelayProcess:
             self.network.offer(direction, message.t_sim, message, len(payload))
             if direction == "uplink":
                 # The plant sampled t_k, so nothing can still come before it: every event up
-                # to t_k may go now, without waiting for the Advance that follows.
+                # to t_k may go now. The measurement also stands for the plant's Advance to
+                # t_{k+1}, computed as the plant computes it, so no Advance message follows.
                 self.safe_until = max(self.safe_until, message.t_sim)
+                self.advances.append(Advance(self.robot, message.k, (message.k + 1) * self.dt, message.seq + 1))
         else:
             self._forward_realtime(direction, message, len(payload))
 
@@ -256,7 +260,7 @@ def run_relay(run_id: str, options: ZenohOptions, clock: str, config: ScenarioCo
     """Entry point of ``ncs relay``: returns the report and the fate log."""
     links = build_links(config, seed, robot, replay)
     with ProcessRuntime("relay", RunKeys(run_id), options, peers=PEERS) as run:
-        process = RelayProcess(run, links, clock, robot)
+        process = RelayProcess(run, links, clock, robot, config.dt)
         try:
             report = process.execute()
         except ProcessFailure as exc:

@@ -100,6 +100,11 @@ class ProcessRuntime:
             time.sleep(0.02)
 
     def status(self, state: str, detail: str = "", report: dict | None = None) -> None:
+        if state == "done":
+            # The process's own CPU time (all threads, Zenoh's included): where a run's time goes.
+            times = os.times()
+            report = {**(report or {}), "cpu_s": {"user": times.user, "system": times.system},
+                      "cpus": sorted(os.sched_getaffinity(0))}
         self._status.put(encode(Status(self.role, state, os.getpid(), detail, report or {})))
 
     def check_parent(self) -> None:

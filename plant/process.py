@@ -150,8 +150,10 @@ class PlantProcess:
                 owed = True
             t_next = plant.sample_time(k + 1)
             if owed or horizon < t_next:
-                self._adv_pub.put(encode(Advance(self.robot_id, k, t_next, self.counters.measurements_sent)))
-                self.counters.advances += 1
+                if not outcome.transmit:
+                    # A measurement stands for its own Advance (the relay knows the grid).
+                    self._adv_pub.put(encode(Advance(self.robot_id, k, t_next, self.counters.measurements_sent)))
+                    self.counters.advances += 1
                 grant = self._await_grant(t_next)
                 horizon, owed = grant.horizon, False
             state = self._apply_due(state, t_next, trace, outcome, q, last=k + 1 == n)

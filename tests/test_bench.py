@@ -46,25 +46,27 @@ def _time_in_process() -> float:
     return time.perf_counter() - started
 
 
-def _distributed_wall(trigger: str, out: Path) -> float:
+def _distributed_wall(trigger: str, out: Path, *extra: str) -> float:
     """The run's own wall time from start to the plant's end (excludes process start-up)."""
     result = subprocess.run([sys.executable, "-m", "cli.app", "run", "--json", "--trigger", trigger,
-                             "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+                             "--out", str(out), *extra], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)["wall_s"]
 
 
+@pytest.mark.parametrize("pinned", [False, True], ids=["default", "pin-loop"])
 @pytest.mark.parametrize("trigger", ["event", "time"])
-def test_bench_distributed_lockstep(benchmark, tmp_path: Path, trigger: str) -> None:
+def test_bench_distributed_lockstep(benchmark, tmp_path: Path, trigger: str, pinned: bool) -> None:
     walls: list[float] = []
+    extra = ("--pin-loop",) if pinned else ()
 
     def once() -> None:
-        walls.append(_distributed_wall(trigger, tmp_path / f"run{len(walls)}"))
+        walls.append(_distributed_wall(trigger, tmp_path / f"run{len(walls)}", *extra))
 
     benchmark.pedantic(once, rounds=3, iterations=1)
     best = min(walls)
     base = _measured.get("in_process_event") or _time_in_process()
-    print(f"\n{trigger}-triggered lockstep 50 s: run wall {best:.3f} s (best of 3), "
-          f"in-process event run {base:.3f} s, ratio {best / base:.1f}x")
+    print(f"\n{trigger}-triggered lockstep 50 s{' --pin-loop' if pinned else ''}: run wall {best:.3f} s "
+          f"(best of 3), in-process event run {base:.3f} s, ratio {best / base:.1f}x")
     benchmark.extra_info["run_wall_s"] = best
     benchmark.extra_info["ratio_to_in_process"] = best / base

@@ -160,3 +160,13 @@ def test_killing_any_process_fails_fast_and_leaves_nothing(tmp_path: Path, victi
     assert f"process '{victim}'" in stderr
     time.sleep(0.2)
     assert leftover_processes(out) == []
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to separate the monitor")
+def test_pin_loop_puts_the_loop_on_one_cpu_and_the_monitor_on_another(tmp_path: Path) -> None:
+    summary = run_json("--trigger", "time", "--duration", "1", "--pin-loop", "--out", str(tmp_path / "run"))
+    processes = json.loads((tmp_path / "run" / "summary.json").read_text())["processes"]
+    loop = {tuple(processes[r]["cpus"]) for r in ("plant", "relay", "controller")}
+    assert len(loop) == 1 and len(next(iter(loop))) == 1
+    assert processes["monitor"]["cpus"] != processes["plant"]["cpus"]
+    assert summary["links"]["uplink"]["monitor"]["sent"] == 101
