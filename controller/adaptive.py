@@ -29,7 +29,8 @@ def gradient_step(weights: np.ndarray, psi: np.ndarray, s: np.ndarray, gamma1: f
 
 def concurrent_learning_step(weights: np.ndarray, psi: np.ndarray, s: np.ndarray,
                              regressors: np.ndarray, targets: np.ndarray, gamma1: float,
-                             sigma_mod: float, elapsed: float) -> np.ndarray:
+                             sigma_mod: float, elapsed: float,
+                             decomposition: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(20) solved exactly over ``elapsed`` seconds with (Ψ̆, s̆) and the stack held.
 
     Parameters
@@ -42,11 +43,14 @@ def concurrent_learning_step(weights: np.ndarray, psi: np.ndarray, s: np.ndarray
     targets : ndarray, shape (p, 2)
     sigma_mod : float
         σ' of (20): σ while rank Z < r, else 0.
+    decomposition : (ndarray (r,), ndarray (r, r)), optional
+        ``eigh`` of M = γ1 Z Zᵀ + σ' I if already known (see ``HistoryStack.shifted_gram_eigh``).
     """
     r = weights.shape[0]
-    M = gamma1 * (regressors.T @ regressors) + sigma_mod * np.eye(r)
+    if decomposition is None:
+        decomposition = np.linalg.eigh(gamma1 * (regressors.T @ regressors) + sigma_mod * np.eye(r))
     G = gamma1 * (np.outer(psi, s) + regressors.T @ targets)
-    eigvals, Q = np.linalg.eigh(M)
+    eigvals, Q = decomposition
     eigvals = np.maximum(eigvals, 0.0)
     decay = np.exp(-eigvals * elapsed)
     # (1 − e^{−λΔ})/λ, continuous at λ = 0 where it equals Δ.

@@ -12,6 +12,7 @@ lowers it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -62,11 +63,34 @@ class HistoryStack:
             return 0.0
         return min_singular_value(self.gram)
 
+    @cached_property
+    def singular_values(self) -> np.ndarray:
+        """Singular values of Z, shape (min(p, r),); computed once per stack (stacks are immutable)."""
+        if self.size == 0:
+            return np.zeros(0)
+        return np.linalg.svd(self.regressors, compute_uv=False)
+
     def rank(self, tolerance: float) -> int:
         """Number of singular values of Z above ``tolerance``."""
-        if self.size == 0:
-            return 0
-        return int(np.sum(np.linalg.svd(self.regressors, compute_uv=False) > tolerance))
+        return int(np.sum(self.singular_values > tolerance))
+
+    def shifted_gram_eigh(self, scale: float, shift: float) -> tuple[np.ndarray, np.ndarray]:
+        """Eigendecomposition of ``scale``·Z Zᵀ + ``shift``·I, remembered per (scale, shift).
+
+        Between two recordings the stack is the same object, so the adaptive law's
+        decomposition is computed once per stack rather than once per event.
+        Returns eigenvalues (r,) and eigenvectors (r, r) as :func:`numpy.linalg.eigh` does.
+        """
+        key = (scale, shift)
+        found = self._eigh_cache.get(key)
+        if found is None:
+            matrix = scale * (self.regressors.T @ self.regressors) + shift * np.eye(self.regressors.shape[1])
+            found = self._eigh_cache[key] = np.linalg.eigh(matrix)
+        return found
+
+    @cached_property
+    def _eigh_cache(self) -> dict[tuple[float, float], tuple[np.ndarray, np.ndarray]]:
+        return {}
 
     def record(self, psi: np.ndarray, target: np.ndarray) -> HistoryStack:
         """Offer the point (Ψ(z), Φ(z)); return the stack after the SVD-maximising rule."""

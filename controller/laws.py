@@ -82,7 +82,8 @@ class NeuroAdaptiveSMC:
                 sigma_mod = p.sigma if stack.rank(p.rank_tolerance) < p.n_neurons else 0.0
                 weights = concurrent_learning_step(weights, state.held_psi, state.held_s,
                                                    stack.regressors, stack.targets, p.gamma1,
-                                                   sigma_mod, elapsed)
+                                                   sigma_mod, elapsed,
+                                                   stack.shifted_gram_eigh(p.gamma1, sigma_mod))
             else:
                 weights = gradient_step(weights, state.held_psi, state.held_s, p.gamma1, elapsed)
             rho = robust_gain_step(rho, state.held_s, p.gamma, self.alpha, elapsed)

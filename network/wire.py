@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, get_type_hints
 
@@ -129,39 +130,61 @@ _BY_KIND = {cls.KIND: cls for cls in MESSAGE_TYPES}
 _FIELDS = {cls: [(f.name, get_type_hints(cls)[f.name]) for f in fields(cls)] for cls in MESSAGE_TYPES}
 
 
-def _check(cls: type, name: str, tp: Any, value: Any) -> Any:
+def _validator(cls: type, name: str, tp: Any) -> Callable[[Any], Any]:
+    """A checker for one field, built once per message kind: decoding runs it on every frame."""
     where = f"{cls.__name__}.{name}"
+    allow_inf = name == "horizon"
+
+    def fail(expected: str, value: Any) -> WireError:
+        return WireError(f"{where}: expected {expected}, got {type(value).__name__}")
+
     if tp is bool:
-        if not isinstance(value, bool):
-            raise WireError(f"{where}: expected bool, got {type(value).__name__}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise WireError(f"{where}: expected int, got {type(value).__name__}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise WireError(f"{where}: expected float, got {type(value).__name__}")
-        value = float(value)
-        if math.isnan(value):
-            raise WireError(f"{where}: expected a number, got NaN")
-        if math.isinf(value) and name != "horizon":
-            raise WireError(f"{where}: expected a finite number, got {value}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise WireError(f"{where}: expected str, got {type(value).__name__}")
-        return value
-    if tp is dict:
-        if not isinstance(value, dict):
+        def check(value: Any) -> Any:
+            if value is True or value is False:
+                return value
+            raise fail("bool", value)
+    elif tp is int:
+        def check(value: Any) -> Any:
+            if type(value) is int:  # bool is not an int on the wire
+                return value
+            raise fail("int", value)
+    elif tp is float:
+        def check(value: Any) -> Any:
+            kind = type(value)
+            if kind is not float:
+                if kind is not int:
+                    raise fail("float", value)
+                value = float(value)
+            if not math.isfinite(value):
+                if math.isnan(value):
+                    raise WireError(f"{where}: expected a number, got NaN")
+                if not allow_inf:
+                    raise WireError(f"{where}: expected a finite number, got {value}")
+            return value
+    elif tp is str:
+        def check(value: Any) -> Any:
+            if type(value) is str:
+                return value
+            raise fail("str", value)
+    elif tp is dict:
+        def check(value: Any) -> Any:
+            if type(value) is dict:
+                return value
             raise WireError(f"{where}: expected map, got {type(value).__name__}")
-        return value
-    if tp in (Vec2, Vec3):
+    elif tp in (Vec2, Vec3):
         size = 2 if tp == Vec2 else 3
-        if not isinstance(value, list | tuple) or len(value) != size:
-            raise WireError(f"{where}: expected {size} numbers, got {value!r}")
-        return tuple(_check(cls, f"{name}[{i}]", float, v) for i, v in enumerate(value))
-    raise WireError(f"{where}: unsupported type {tp}")  # pragma: no cover
+        items = [_validator(cls, f"{name}[{i}]", float) for i in range(size)]
+
+        def check(value: Any) -> Any:
+            if not isinstance(value, list | tuple) or len(value) != size:
+                raise WireError(f"{where}: expected {size} numbers, got {value!r}")
+            return tuple(item(v) for item, v in zip(items, value, strict=True))
+    else:  # pragma: no cover
+        raise TypeError(f"{where}: unsupported type {tp}")
+    return check
+
+
+_VALIDATORS = {cls: [(name, _validator(cls, name, tp)) for name, tp in spec] for cls, spec in _FIELDS.items()}
 
 
 def encode(message: Any) -> bytes:
@@ -200,8 +223,8 @@ def decode(frame: bytes, expected: type | tuple[type, ...] | None = None) -> Any
         allowed = expected if isinstance(expected, tuple) else (expected,)
         if cls not in allowed:
             raise WireError(f"expected {' or '.join(c.__name__ for c in allowed)}, got {cls.__name__}")
-    spec = _FIELDS[cls]
+    spec = _VALIDATORS[cls]
     values = items[2:]
     if len(values) != len(spec):
         raise WireError(f"{cls.__name__}: expected {len(spec)} fields, got {len(values)}")
-    return cls(**{name: _check(cls, name, tp, v) for (name, tp), v in zip(spec, values, strict=True)})
+    return cls(**{name: check(v) for (name, check), v in zip(spec, values, strict=True)})

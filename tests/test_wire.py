@@ -1,0 +1,97 @@
+"""The wire format: round trips, and every malformed frame refused at the edge."""
+
+from __future__ import annotations
+
+import math
+import zlib
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from network.wire import (
+    CRC_BYTES,
+    SCHEMA_VERSION,
+    Ack,
+    Advance,
+    Command,
+    Control,
+    Grant,
+    Measurement,
+    Status,
+    decode,
+    encode,
+)
+from scenario.errors import WireError
+
+MEASUREMENT = Measurement(0, 7, 12, 0.12, 0.135, 1_797_000_000_000_000_000, (0.1, -0.2, 0.3), (0.0, 0.5, -0.5),
+                          True, 0.4, 0.1, -0.01, (0.3, -0.2))
+MESSAGES = [
+    MEASUREMENT,
+    Command(0, 3, 7, 12, 0.135, 0.15, 1_797_000_000_000_000_001, 1_797_000_000_000_000_000, (0.5, -1.0)),
+    Advance(0, 12, 0.13, 8),
+    Grant(0, 0.13, math.inf, 4),
+    Ack(0, -1, 4),
+    Status("relay", "done", 1234, "", {"links": {"uplink": {"sent": 3}}}),
+    Control("start", 1_797_000_000_000_000_000),
+]
+
+
+def frame_of(items: list) -> bytes:
+    body = msgpack.packb(items, use_bin_type=True)
+    return body + zlib.crc32(body).to_bytes(CRC_BYTES, "big")
+
+
+def measurement_items(**changes) -> list:
+    fields = dict(vars(MEASUREMENT), **changes)
+    return [SCHEMA_VERSION, Measurement.KIND, *[list(v) if isinstance(v, tuple) else v for v in fields.values()]]
+
+
+@pytest.mark.parametrize("message", MESSAGES, ids=lambda m: type(m).__name__)
+def test_every_kind_round_trips_exactly(message) -> None:
+    assert decode(encode(message), type(message)) == message
+
+
+BAD_FRAMES = [
+    (b"\x01\x02", WireError, "expected a frame longer than 4 bytes"),
+    (encode(MEASUREMENT)[:-1] + b"\x00", WireError, "checksum mismatch"),
+    (frame_of([SCHEMA_VERSION + 1, 1]), WireError, "expected schema version 1, got 2"),
+    (frame_of([SCHEMA_VERSION, 99]), WireError, "expected a known message kind, got 99"),
+    (frame_of({"a": 1}), WireError, r"expected \[version, kind, ...\], got dict"),
+    (frame_of(measurement_items()[:-1]), WireError, "Measurement: expected 13 fields, got 12"),
+    (frame_of(measurement_items(seq=True)), WireError, "Measurement.seq: expected int, got bool"),
+    (frame_of(measurement_items(seq=1.0)), WireError, "Measurement.seq: expected int, got float"),
+    (frame_of(measurement_items(t_sim="0.1")), WireError, "Measurement.t_sim: expected float, got str"),
+    (frame_of(measurement_items(t_sim=math.nan)), WireError, "Measurement.t_sim: expected a number, got NaN"),
+    (frame_of(measurement_items(t_sim=math.inf)), WireError, "Measurement.t_sim: expected a finite number"),
+    (frame_of(measurement_items(rate_valid=1)), WireError, "Measurement.rate_valid: expected bool, got int"),
+    (frame_of(measurement_items(e=[0.1, 0.2])), WireError, r"Measurement.e: expected 3 numbers"),
+    (frame_of(measurement_items(e=[0.1, "x", 0.3])), WireError, r"Measurement.e\[1\]: expected float, got str"),
+    (frame_of(measurement_items(u_applied=[0.1, math.nan])), WireError, r"u_applied\[1\]: expected a number"),
+    (b"\xc1" * 8 + zlib.crc32(b"\xc1" * 8).to_bytes(CRC_BYTES, "big"), WireError, "undecodable bytes"),
+]
+
+
+@pytest.mark.parametrize(("frame", "exc", "match"), BAD_FRAMES)
+def test_malformed_frames_are_refused(frame: bytes, exc: type, match: str) -> None:
+    with pytest.raises(exc, match=match):
+        decode(frame)
+
+
+def test_the_expected_kind_is_enforced() -> None:
+    with pytest.raises(WireError, match="expected Command, got Measurement"):
+        decode(encode(MEASUREMENT), Command)
+
+
+def test_ints_are_accepted_as_floats() -> None:
+    assert decode(frame_of(measurement_items(t_sim=1)), Measurement).t_sim == 1.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(min_value=0, max_value=len(encode(MEASUREMENT)) * 8 - 1))
+def test_any_single_flipped_bit_is_rejected(bit: int) -> None:
+    frame = bytearray(encode(MEASUREMENT))
+    frame[bit // 8] ^= 0x80 >> (bit % 8)
+    with pytest.raises(WireError):
+        decode(bytes(frame), Measurement)
