@@ -284,13 +284,16 @@ def _run_once(scenario, seed: int, clock: str, out: Path, zopts, quiet: bool,
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                  TextColumn("t = {task.fields[t]:.2f} s  events {task.fields[sent]}"),
+                  TextColumn("t = {task.fields[t]:.2f} s  events {task.fields[sent]}  "
+                             "messages {task.fields[messages]}"),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
-        task = bar.add_task(f"{scenario.trigger.kind} / {clock}", total=scenario.n_samples, t=0.0, sent=0)
+        task = bar.add_task(f"{scenario.trigger.kind} / {clock}", total=scenario.n_samples, t=0.0, sent=0,
+                            messages=0)
 
         def progress(report: dict) -> None:
+            # Measurements sent and commands come back, as the plant sees them on the wire.
             bar.update(task, completed=report.get("k", 0), t=report.get("k", 0) * scenario.dt,
-                       sent=report.get("sent", 0))
+                       sent=report.get("sent", 0), messages=report.get("sent", 0) + report.get("received", 0))
 
         return run_distributed(request, progress)
 

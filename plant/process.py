@@ -109,7 +109,8 @@ class PlantProcess:
         now = time.monotonic()
         if now - last >= PROGRESS_EVERY_S:
             self.run.status("running", report={"k": k, "n": self.config.n_samples,
-                                               "sent": self.counters.measurements_sent})
+                                               "sent": self.counters.measurements_sent,
+                                               "received": self.cmds_seen})
             return now
         return last
 
