@@ -160,14 +160,17 @@ def plant(
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
     cpus: CpusOption = None,
+    as_json: JsonOption = False,
 ) -> None:
     """Run the plant process (robot and sensor side) of run RUN_ID."""
     pin_cpus(cpus)
     from plant.process import run_plant
 
     out.mkdir(parents=True, exist_ok=True)
-    run_plant(build_config(config, set_), seed, run_id, zenoh_options(mode, connect, listen, zenoh_config),
-              out, check_clock(clock))
+    report = run_plant(build_config(config, set_), seed, run_id, zenoh_options(mode, connect, listen, zenoh_config),
+                       out, check_clock(clock))
+    if as_json:
+        print_json(report)
 
 
 @app.command()
@@ -182,14 +185,17 @@ def controller(
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
     cpus: CpusOption = None,
+    as_json: JsonOption = False,
 ) -> None:
     """Run the controller process of run RUN_ID."""
     pin_cpus(cpus)
     from controller.process import run_controller
 
     out.mkdir(parents=True, exist_ok=True)
-    run_controller(build_config(config, set_), run_id, zenoh_options(mode, connect, listen, zenoh_config),
-                   out, check_clock(clock))
+    report = run_controller(build_config(config, set_), run_id, zenoh_options(mode, connect, listen, zenoh_config),
+                            out, check_clock(clock))
+    if as_json:
+        print_json(report)
 
 
 @app.command()
@@ -251,6 +257,8 @@ def relay(
     if record_fates is not None:
         write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates})
     write_json_atomic(out / "relay_report.json", report)
+    if as_json:
+        print_json(report)
 
 
 @app.command()
@@ -262,6 +270,7 @@ def monitor(
     listen: ListenOption = None,
     zenoh_config: ZenohConfigOption = None,
     cpus: CpusOption = None,
+    as_json: JsonOption = False,
 ) -> None:
     """Run the passive monitor of run RUN_ID: count data-plane messages and bytes per key."""
     pin_cpus(cpus)
@@ -271,6 +280,8 @@ def monitor(
     report = run_monitor(run_id, zenoh_options(mode, connect, listen, zenoh_config))
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "monitor_report.json", report)
+    if as_json:
+        print_json(report)
 
 
 def _run_once(scenario, seed: int, clock: str, out: Path, zopts, quiet: bool,
