@@ -144,3 +144,20 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     print(f"\nrealtime relay, 20 ms ± 5 ms normal: median one-way delay {median:.3f} ms over {len(one_way_ms)}")
     assert abs(median - 20.0) <= 1.0, f"median one-way delay {median:.2f} ms"
     assert np.std(one_way_ms) > 2.0  # the jitter is there
+
+
+def test_a_shared_channel_behaves_the_same_distributed_and_in_process(tmp_path: Path) -> None:
+    """Uplink and downlink share one 64 kbit/s medium: offers meet its queue in time order either way."""
+    config_file = tmp_path / "air.toml"
+    config_file.write_text('duration = 3.0\n[network]\ndelay = "5ms"\n[network.uplink]\nchannel = "air"\n'
+                           '[network.downlink]\nchannel = "air"\n[[network.channels]]\nname = "air"\n'
+                           'rate = "64kbit"\nqueue_limit = 5\n')
+    out = tmp_path / "run"
+    summary = run_json("--config", str(config_file), "--trigger", "time", "--out", str(out))
+    config, trace = distributed_trace(out)
+    reference = simulate_networked(config, 0)
+    assert trace.max_abs_difference(reference.trace) == 0.0
+    for direction in ("uplink", "downlink"):
+        relay = summary["links"][direction]["relay"]
+        assert relay["drops_by_cause"]["queue"] == reference.links[direction]["drops_by_cause"]["queue"] > 0
+        assert relay["delivered"] == reference.links[direction]["delivered"]
