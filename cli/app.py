@@ -98,8 +98,16 @@ def simulate(
     table.add_column("metric")
     table.add_column("value", justify="right")
     for key, value in payload.items():
-        table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+        if not isinstance(value, dict):
+            table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
     console.print(table)
+    links = Table(title="Links (in-process network)")
+    for col in ("direction", "sent", "delivered", "dropped", "duplicated", "bytes"):
+        links.add_column(col, justify="left" if col == "direction" else "right")
+    for direction, sides in payload.get("links", {}).items():
+        c = sides["relay"]
+        links.add_row(direction, *(str(c[k]) for k in ("sent", "delivered", "dropped", "duplicated", "bytes")))
+    console.print(links)
 
 
 @app.command("table")
@@ -131,7 +139,8 @@ def table_command(
             "concurrent_learning_improves": verdicts,
         })
         return
-    table = Table(title=f"Table I in simulation ({seeds} seeds, mean ± std; paper's hardware value in brackets)")
+    table = Table(title=f"Table I in simulation ({seeds} seeds, {scenario.duration:g} s, mean ± std; "
+                        "the paper's 50-s hardware value in brackets)")
     table.add_column("RBFNN weight update")
     for name in ("N_up", "IAE_ss", "IAC_ss"):
         table.add_column(name, justify="right")
@@ -309,6 +318,10 @@ def _run_once(scenario, seed: int, clock: str, out: Path, zopts, quiet: bool,
         return run_distributed(request, progress)
 
 
+#: The names users type for trigger kinds, for directory names.
+TRIGGER_NAMES = {"lambda": "event"}
+
+
 def _default_out(kind: str) -> Path:
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{kind}"
 
@@ -325,7 +338,8 @@ def _run_payload(summary: dict) -> dict:
 
 
 def _links_table(title: str, runs: dict[str, dict]) -> Table:
-    table = Table(title=title)
+    table = Table(title=title, caption="monitor: dropped = sent − delivered, so it includes messages still "
+                                       "in flight at the end (the relay's in_flight)")
     for col in ("run", "direction", "counter", "sent", "delivered", "dropped", "bytes"):
         table.add_column(col, justify="right" if col in ("sent", "delivered", "dropped", "bytes") else "left")
     for name, summary in runs.items():
@@ -367,7 +381,11 @@ def run(
     """Run plant, controller, relay and monitor as separate processes over Zenoh."""
     scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
                             jitter=jitter, distribution=distribution, loss=loss, rate=rate)
-    out = out or _default_out(scenario.trigger.kind)
+    if replay_fates is not None:
+        from cli.results import read_fates
+
+        read_fates(replay_fates)  # refuse a bad log before any process starts
+    out = out or _default_out(TRIGGER_NAMES.get(scenario.trigger.kind, scenario.trigger.kind))
     summary = _run_once(scenario, seed, clock, out, zenoh_options(mode, connect, listen, zenoh_config),
                         as_json, replay_fates, pin_loop)
     payload = {**_run_payload(summary), "out": str(out)}
@@ -445,7 +463,7 @@ def main() -> None:
     try:
         app()
     except TestbedError as exc:
-        Console(stderr=True).print(f"[bold red]error:[/] {exc}")
+        Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {exc}")
         sys.exit(2)
 
 

@@ -134,9 +134,10 @@ def fig4_panels(runs: list[RunData]) -> list[Panel]:
         Panel("d", "(d) NN weight norm and robust gain", "t [s]", f"‖Ŵ‖, {RHO_HAT}", tuple(panels["d"])),
         Panel("e", "(e) control effort", "t [s]", "v [m/s], ω [rad/s]", tuple(panels["e"])),
         Panel("f", "(f) trigger function λ(t)", "t [s]", "λ", tuple(panels["f"])),
-        Panel("g", "(g) inter-event times", "t [s]", "Δt [s]", tuple(panels["g"])),
-        Panel("h", "(h) cumulative control updates", "t [s]", "N_up", tuple(panels["h"]), note=note,
-              integer_y=True),
+        # Log scales: Δt spans 0.01 s to seconds, N_up 1 to 5001; linear axes flatten the event run.
+        Panel("g", "(g) inter-event times", "t [s]", "Δt [s] (log)", tuple(panels["g"]), log_y=True),
+        Panel("h", "(h) cumulative control updates", "t [s]", "N_up (log)", tuple(panels["h"]), note=note,
+              log_y=True),
     ]
 
 

@@ -32,6 +32,9 @@ from scenario.metrics import compute_metrics
 ROLES = ("relay", "controller", "monitor", "plant")
 READY_TIMEOUT_S = 40.0
 REPORT_TIMEOUT_S = 10.0
+#: How long children may take to exit by themselves after stop (a run that worked, one that failed).
+EXIT_GRACE_S = 5.0
+FAILED_EXIT_GRACE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -151,8 +154,15 @@ class Orchestrator:
                 raise ProcessFailure(f"timed out after {timeout:.0f} s waiting for {what}")
             time.sleep(0.01)
 
-    def terminate(self) -> None:
-        """Stop every child still running: SIGTERM, then SIGKILL after a grace period."""
+    def terminate(self, grace_s: float = 0.0) -> None:
+        """Stop every child still running: let it exit for ``grace_s``, then SIGTERM, then SIGKILL.
+
+        After ``stop`` the children finish on their own (the relay and the monitor write their
+        reports and the fate log after they say "done"), so a successful run waits for them.
+        """
+        deadline = time.monotonic() + grace_s
+        while time.monotonic() < deadline and any(c.poll() is None for c in self.children.values()):
+            time.sleep(0.02)
         for child in self.children.values():
             if child.poll() is None:
                 with contextlib.suppress(ProcessLookupError):
@@ -180,6 +190,7 @@ class Orchestrator:
             endpoint = f"tcp/127.0.0.1:{free_port()}"
             own = ZenohOptions(request.zenoh.mode, (), (endpoint,))
             children_options = ZenohOptions(request.zenoh.mode, (endpoint,), ())
+        finished = False
         with zenoh.open(own.build()) as session:
             session.declare_subscriber(self.keys.all_status,
                                        lambda sample: self._inbox.append(sample.payload.to_bytes()))
@@ -197,10 +208,11 @@ class Orchestrator:
                 control.put(encode(Control("stop", 0)))
                 self._wait(lambda: all(r in self.reports for r in ROLES), REPORT_TIMEOUT_S,
                            "the final reports")
+                finished = True
             finally:
                 with contextlib.suppress(Exception):
                     control.put(encode(Control("stop", 0)))
-                self.terminate()
+                self.terminate(EXIT_GRACE_S if finished else FAILED_EXIT_GRACE_S)
         return self._summarise(wall)
 
     def _summarise(self, wall: float) -> dict[str, Any]:
@@ -223,6 +235,7 @@ class Orchestrator:
                             "bytes_delivered": rx["bytes"]},
             }
         summary = {
+            "kind": "run",
             "run_id": self.run_id,
             "clock": request.clock,
             "seed": request.seed,

@@ -158,9 +158,11 @@ def baseline(
     if best is None:
         console.print("no scanned period tracks as well as event triggering")
     else:
+        saving = result.reduction_vs_baseline
+        verdict = (f"event triggering saves {100 * saving:.2f} % against it" if saving >= 0
+                   else f"event triggering uses {-100 * saving:.2f} % more updates than it")
         console.print(f"longest period no worse: {best.period} samples ({best.period * result.dt:.3g} s, "
-                      f"N_up {best.n_updates}); event triggering saves {100 * result.reduction_vs_baseline:.2f} % "
-                      "against it")
+                      f"N_up {best.n_updates}); {verdict}")
     if result.stopped_by == "max_period":
         console.print(f"the scan stopped at --max-period {max_period}: a longer period may still qualify")
 

@@ -106,6 +106,10 @@ class ProcessRuntime:
             report = {**(report or {}), "cpu_s": {"user": times.user, "system": times.system},
                       "cpus": sorted(os.sched_getaffinity(0))}
         self._status.put(encode(Status(self.role, state, os.getpid(), detail, report or {})))
+        if state != "running":
+            # One line per change of state in the process's log (logs/<role>.log under ncs run).
+            stamp = time.strftime("%H:%M:%S")
+            print(f"{stamp} {self.role} (pid {os.getpid()}): {state}{': ' + detail if detail else ''}", flush=True)
 
     def check_parent(self) -> None:
         """Exit if the process that launched this one has died."""
