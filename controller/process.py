@@ -61,6 +61,7 @@ class ControllerProcess:
         self.last_seq = -1
         self.aoi_sim_ms: list[float] = []
         self.aoi_wall_ms: list[float] = []
+        self.compute_us: list[float] = []
         self.rows: deque[list[Any]] = deque()
         self.lock = threading.Lock()
         self.failure: BaseException | None = None
@@ -90,7 +91,9 @@ class ControllerProcess:
         self.aoi_sim_ms.append((meas.t_deliver - meas.t_sim) * 1e3)
         sample = SensorSample(meas.k, meas.t_sim, meas.e, meas.e_dot, meas.rate_valid,
                               meas.v_r, meas.omega_r, meas.v_r_dot, meas.u_applied)
+        started = time.perf_counter()
         self.state, u = self.law.update(self.state, sample)
+        self.compute_us.append((time.perf_counter() - started) * 1e6)
         frame = encode(Command(self.robot, counters.commands_sent, meas.seq, meas.k, meas.t_deliver,
                                meas.t_deliver, time.time_ns(), meas.t_wall_ns, (float(u[0]), float(u[1]))))
         self._cmd_pub.put(frame)
@@ -127,7 +130,8 @@ class ControllerProcess:
         with self.lock:
             return {"counters": vars(self.counters), "final_w_norm": self.state.weight_norm,
                     "final_rho": float(self.state.rho),
-                    "aoi_ms": {"sim": summary_stats(self.aoi_sim_ms), "wall": summary_stats(self.aoi_wall_ms)}}
+                    "aoi_ms": {"sim": summary_stats(self.aoi_sim_ms), "wall": summary_stats(self.aoi_wall_ms)},
+                    "update_us": summary_stats(self.compute_us)}
 
 
 def run_controller(config: ScenarioConfig, run_id: str, options: ZenohOptions, out_dir: Path,
