@@ -42,6 +42,8 @@ from cli.zenoh_options import (
     pin_cpus,
     zenoh_options,
 )
+from network.session import ZenohOptions
+from scenario.config import ScenarioConfig
 from scenario.errors import TestbedError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -260,12 +262,15 @@ def relay(
         from cli.results import read_fates
 
         replay = read_fates(replay_fates)
-    report, fates = run_relay(run_id, zenoh_options(mode, connect, listen, zenoh_config), check_clock(clock),
-                              scenario, seed, replay=replay)
     out.mkdir(parents=True, exist_ok=True)
-    if record_fates is not None:
-        write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates})
-    write_json_atomic(out / "relay_report.json", report)
+
+    def save(report: dict, fates: dict) -> None:
+        if record_fates is not None:
+            write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates})
+        write_json_atomic(out / "relay_report.json", report)
+
+    report, _ = run_relay(run_id, zenoh_options(mode, connect, listen, zenoh_config), check_clock(clock),
+                          scenario, seed, replay=replay, save=save)
     if as_json:
         print_json(report)
 
@@ -286,14 +291,14 @@ def monitor(
     from cli.results import write_json_atomic
     from network.monitor import run_monitor
 
-    report = run_monitor(run_id, zenoh_options(mode, connect, listen, zenoh_config))
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "monitor_report.json", report)
+    report = run_monitor(run_id, zenoh_options(mode, connect, listen, zenoh_config),
+                         save=lambda report: write_json_atomic(out / "monitor_report.json", report))
     if as_json:
         print_json(report)
 
 
-def _run_once(scenario, seed: int, clock: str, out: Path, zopts, quiet: bool,
+def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts: ZenohOptions, quiet: bool,
               replay_fates: Path | None = None, pin_loop: bool = False) -> dict:
     from cli.orchestrator import RunRequest, run_distributed
 

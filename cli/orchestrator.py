@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -141,13 +142,19 @@ class Orchestrator:
             elif status.state == "running" and status.role == "plant" and self.progress is not None:
                 self.progress(status.report)
 
-    def _wait(self, condition, timeout: float, what: str) -> None:
+    def _wait(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
         deadline = time.monotonic() + timeout
         while True:
             self._drain()
             if condition():
                 return
             dead = self._dead_child()
+            if dead:
+                # A child that said "done" and exited may have done so after the last drain.
+                self._drain()
+                if condition():
+                    return
+                dead = self._dead_child()
             if dead:
                 raise ProcessFailure(dead)
             if time.monotonic() > deadline:
@@ -213,7 +220,18 @@ class Orchestrator:
                 with contextlib.suppress(Exception):
                     control.put(encode(Control("stop", 0)))
                 self.terminate(EXIT_GRACE_S if finished else FAILED_EXIT_GRACE_S)
+        self._check_exits()
         return self._summarise(wall)
+
+    def _check_exits(self) -> None:
+        """A run succeeds only if every child also exited cleanly after its report."""
+        for role, child in self.children.items():
+            code = child.returncode
+            if code != 0:
+                how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+                tail = self._log_tail(role)
+                raise ProcessFailure(f"process '{role}' (pid {child.pid}) did not exit cleanly after the run: "
+                                     f"{how}" + (f"\n{tail}" if tail else ""))
 
     def _summarise(self, wall: float) -> dict[str, Any]:
         request = self.request

@@ -68,6 +68,8 @@ class ControllerProcess:
 
     def on_measurement(self, key: str, payload: bytes) -> None:
         with self.lock:
+            if self.failure is not None:
+                return  # the run is failing; keep its first cause
             try:
                 self._handle(payload)
             except BaseException as exc:  # handed to the main thread, which fails the run

@@ -15,7 +15,7 @@ WALL_STAMP = 9
 
 
 def uint_size(value: int) -> int:
-    """Bytes msgpack uses for the non-negative int ``value``."""
+    """Bytes msgpack uses for the int ``value`` (negative ones too: an Ack may carry -1)."""
     if value < 0:
         if value >= -32:
             return 1

@@ -89,7 +89,8 @@ class LinkCounters:
         return {"sent": self.offered, "delivered": self.delivered, "dropped": self.dropped,
                 "duplicated": self.duplicated, "reordered": self.reordered, "corrupted": self.corrupted,
                 "rejected": self.rejected, "bytes": self.bytes_offered,
-                # Copies still held when the run ended (due after its last sample).
+                # Copies not delivered when the run ended: due after its last sample (lockstep),
+                # or still held by the scheduler when it closed (realtime).
                 "in_flight": self.offered + self.duplicated - self.dropped - self.delivered,
                 "bytes_delivered": self.bytes_delivered,
                 "drops_by_cause": dict(self.drops_by_cause),

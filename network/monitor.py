@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from network.keys import RunKeys, parse_data_key
@@ -52,8 +53,11 @@ class DataPlaneCounter:
         return counts
 
 
-def run_monitor(run_id: str, options: ZenohOptions) -> dict:
-    """Entry point of ``ncs monitor``: count until the orchestrator says stop."""
+def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None] | None = None) -> dict:
+    """Entry point of ``ncs monitor``: count until the orchestrator says stop.
+
+    ``save(report)`` runs before the monitor says it is done.
+    """
     counter = DataPlaneCounter()
     with ProcessRuntime("monitor", RunKeys(run_id), options, peers=PEERS) as run:
         run.subscribe_samples(run.keys.data_plane, counter.on_sample)
@@ -69,5 +73,7 @@ def run_monitor(run_id: str, options: ZenohOptions) -> dict:
             run.status("failed", str(exc))
             raise
         report = {"keys": counter.report()}
+        if save is not None:
+            save(report)
         run.status("done", report=report)
         return report

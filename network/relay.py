@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import math
 import threading
 import time
 from collections import deque
@@ -77,19 +76,18 @@ class Scheduler(threading.Thread):
 class RelayProcess:
     """Forwards one robot's uplink and downlink through their link models."""
 
-    def __init__(self, run: ProcessRuntime, links: Mapping[str, Link], clock: str, robot: int = 0,
-                 dt: float = 0.01) -> None:
+    def __init__(self, run: ProcessRuntime, links: Mapping[str, Link], clock: str, dt: float,
+                 robot: int = 0) -> None:
         self.run = run
         self.dt = dt
-        self.clock = clock
         self.robot = robot
         self.keys = run.keys.robot(robot)
         self.links = dict(links)
         self.network = LockstepNetwork(self.links)
-        self.received = dict.fromkeys(DIRECTIONS, 0)
+        self.measurements_received = 0
         self.advances: deque[Advance] = deque()
         self.awaiting_answer = False
-        self.safe_until = -math.inf
+        self.t0_ns: int | None = None  # realtime origin, once the start has come
         self._last_t_send = 0.0
         self.cmds_delivered = 0
         self.scheduler = Scheduler() if clock == "realtime" else None
@@ -105,6 +103,8 @@ class RelayProcess:
     # -- receiving (Zenoh's threads) ------------------------------------------------------
     def on_message(self, key: str, payload: bytes) -> None:
         with self.lock:
+            if self.failure is not None:
+                return  # the run is failing; keep its first cause
             try:
                 self.dispatch(key, payload)
             except BaseException as exc:  # handed to the main thread, which fails the run
@@ -126,19 +126,23 @@ class RelayProcess:
             self._serve()
 
     def _receive(self, direction: str, payload: bytes) -> None:
-        self.received[direction] += 1
         try:
             message = decode(payload, KINDS[direction])
-        except WireError:
+        except WireError as exc:
             self.counters[direction].rejected += 1
+            if self.scheduler is None:
+                # Only the relay corrupts, on delivery: a bad frame on a tx side is a bug or a
+                # stranger, and lockstep cannot know what it stood for.
+                sender = "plant" if direction == "uplink" else "controller"
+                raise ProcessFailure(f"relay: expected a valid frame from the {sender}, got one that "
+                                     f"fails validation ({exc})") from exc
             return
         if self.scheduler is None:
             self.network.offer(direction, message.t_sim, message, len(payload))
             if direction == "uplink":
-                # The plant sampled t_k, so nothing can still come before it: every event up
-                # to t_k may go now. The measurement also stands for the plant's Advance to
-                # t_{k+1}, computed as the plant computes it, so no Advance message follows.
-                self.safe_until = max(self.safe_until, message.t_sim)
+                # The plant has sampled t_k, so everything before t_k is already out; the
+                # measurement stands for its Advance to t_{k+1}, computed as the plant does.
+                self.measurements_received += 1
                 self.advances.append(Advance(self.robot, message.k, (message.k + 1) * self.dt, message.seq + 1))
         else:
             self._forward_realtime(direction, message, len(payload))
@@ -151,9 +155,10 @@ class RelayProcess:
         return publisher, flip_bits(frame, fate.corrupt_bits)
 
     def _forward_realtime(self, direction: str, message: Any, size: int) -> None:
-        # Wall-clock seconds since the start; never backwards, as the link models require,
-        # even for a message that overtook the start signal.
-        t_send = max(self._last_t_send, (time.time_ns() - self.t0_ns) / 1e9)
+        # Wall-clock seconds since the start (0 for a message that overtook the start signal);
+        # never backwards, as the link models require.
+        elapsed = 0.0 if self.t0_ns is None else (time.time_ns() - self.t0_ns) / 1e9
+        t_send = max(self._last_t_send, elapsed)
         self._last_t_send = t_send
         fate = self.links[direction].offer(t_send, size)
         counters = self.counters[direction]
@@ -176,19 +181,14 @@ class RelayProcess:
     def _serve(self) -> None:
         """Serve pending advances as far as the messages received so far allow."""
         network = self.network
-        while True:
+        while self.advances:
             if self.awaiting_answer:
                 return self._block("the controller's answer")
-            request = self.advances[0] if self.advances else None
-            if request is None or self.received["uplink"] < request.meas_sent:
-                # Early work: events at or before the last sampling instant are final.
-                delivery = network.next_delivery(math.nextafter(self.safe_until, math.inf))
-                if delivery is None:
-                    if request is None:
-                        break
-                    return self._block(f"measurement {request.meas_sent - 1}")
-            else:
-                delivery = network.next_delivery(request.t_until)
+            request = self.advances[0]
+            if self.measurements_received < request.meas_sent:
+                # An explicit Advance may overtake a measurement sent on another key.
+                return self._block(f"measurement {request.meas_sent - 1}")
+            delivery = network.next_delivery(request.t_until)
             if delivery is None:
                 self._grant_pub.put(encode(Grant(self.robot, request.t_until, network.horizon,
                                                  self.cmds_delivered)))
@@ -215,20 +215,22 @@ class RelayProcess:
         self._up_pub = run.declare_publisher(self.keys.uplink_rx)
         self._down_pub = run.declare_publisher(self.keys.downlink_rx)
         self._grant_pub = run.declare_publisher(self.keys.grant)
-        self.t0_ns = time.time_ns()
         for key in (self.keys.uplink_tx, self.keys.downlink_tx, self.keys.ack, self.keys.advance):
             run.subscribe(key, self.on_message)
         run.announce()
         if self.scheduler is not None:
             self.scheduler.start()
-        self.t0_ns = run.wait_for_start()
+        t0_ns = run.wait_for_start()
+        with self.lock:
+            self.t0_ns = t0_ns
         while not run.stopped:
             run.next_message(0.1)
             with self.lock:
                 if self.failure is not None:
                     raise ProcessFailure(f"relay: {self.failure}") from self.failure
                 if self.blocked_since is not None and time.monotonic() - self.blocked_since > CONNECT_TIMEOUT_S:
-                    raise ProcessFailure(f"relay: waited {CONNECT_TIMEOUT_S:.0f} s for {self.blocked_on}")
+                    raise ProcessFailure(f"relay: expected {self.blocked_on} within {CONNECT_TIMEOUT_S:.0f} s, "
+                                         "got nothing")
         if self.scheduler is not None:
             self.scheduler.close()
             self.scheduler.join(timeout=2.0)
@@ -256,15 +258,23 @@ def describe_links(config: ScenarioConfig, seed: int, robot: int = 0) -> dict[st
 
 
 def run_relay(run_id: str, options: ZenohOptions, clock: str, config: ScenarioConfig, seed: int,
-              robot: int = 0, replay: Mapping[str, Any] | None = None) -> tuple[dict, dict]:
-    """Entry point of ``ncs relay``: returns the report and the fate log."""
+              robot: int = 0, replay: Mapping[str, Any] | None = None,
+              save: Callable[[dict, dict], None] | None = None) -> tuple[dict, dict]:
+    """Entry point of ``ncs relay``: returns the report and the fate log.
+
+    ``save(report, fates)`` runs before the relay says it is done, so that whoever waits for
+    "done" finds the files written.
+    """
     links = build_links(config, seed, robot, replay)
     with ProcessRuntime("relay", RunKeys(run_id), options, peers=PEERS) as run:
-        process = RelayProcess(run, links, clock, robot, config.dt)
+        process = RelayProcess(run, links, clock, config.dt, robot)
         try:
             report = process.execute()
         except ProcessFailure as exc:
             run.status("failed", str(exc))
             raise
+        fates = {d: link.log.records for d, link in links.items()}
+        if save is not None:
+            save(report, fates)
         run.status("done", report=report)
-        return report, {d: link.log.records for d, link in links.items()}
+        return report, fates

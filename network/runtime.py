@@ -1,8 +1,11 @@
 """What every testbed process shares: its session, inbox, status, liveliness and shutdown.
 
-Callbacks never do work: they put ``(key, payload)`` on the process's own queue, and the
-main thread decodes and acts. A process exits when the orchestrator says stop, when its
-parent dies (the parent-pid watchdog), or on its own error, always closing its session.
+By default a subscription puts ``(key, payload)`` on the process's own queue and the main
+thread decodes and acts. Where a thread hop would sit on the lockstep loop's critical path
+(relay, controller, monitor), a handler works in Zenoh's callback instead, under the
+process's lock and without ever waiting there. A process exits when the orchestrator says
+stop, when its parent dies (the parent-pid watchdog), or on its own error, always closing
+its session.
 """
 
 from __future__ import annotations
@@ -96,7 +99,7 @@ class ProcessRuntime:
             if time.monotonic() > deadline:
                 missing = sorted(r for r in self.peers if self.keys.alive(r) not in seen)
                 raise ProcessFailure(f"{self.role}: expected peers {', '.join(missing)} within "
-                                     f"{CONNECT_TIMEOUT_S:.0f} s, none came")
+                                     f"{CONNECT_TIMEOUT_S:.0f} s, got none")
             time.sleep(0.02)
 
     def status(self, state: str, detail: str = "", report: dict | None = None) -> None:

@@ -1,10 +1,11 @@
 """The plant process: the robot and its sensor side as a thin shell over Zenoh.
 
 Lockstep (simulated time). After sampling t_k the plant needs every command due in
-[t_k, t_{k+1}). It asks the relay with ``Advance`` only when it could be owed one: when it
-transmitted since the last grant, or when the relay's last ``horizon`` (the earliest
-delivery it holds) falls before t_{k+1}. Commands take effect at their own ``t_deliver``,
-between samples if need be.
+[t_k, t_{k+1}) and waits for the relay's ``Grant`` when it could be owed one: when it has
+just transmitted (the measurement itself stands for the Advance to t_{k+1}), or, with an
+explicit ``Advance``, when the relay's last ``horizon`` (the earliest event it holds)
+falls before t_{k+1}. Commands take effect at their own ``t_deliver``, between samples if
+need be. ``counters.advances`` counts the explicit Advance messages only.
 
 Realtime (wall clock). Samples fall on a 100 Hz (1/dt) grid of absolute deadlines from
 the start instant, so lateness never accumulates. Commands are applied at the instant
@@ -124,7 +125,8 @@ class PlantProcess:
                 raise ProcessFailure("plant: stopped during the run")
             if item is None:
                 if time.monotonic() > deadline:
-                    raise ProcessFailure(f"plant: no grant for t < {t_until} from the relay")
+                    raise ProcessFailure(f"plant: expected a grant for t < {t_until} from the relay within "
+                                         f"{CONNECT_TIMEOUT_S:.0f} s, got none")
                 continue
             key, payload = item
             if key == self.keys.downlink_rx:
@@ -132,31 +134,29 @@ class PlantProcess:
                 if command is not None:
                     heapq.heappush(self.pending, (command.t_deliver, command.seq, command))
             elif key == self.keys.grant:
-                message = decode(payload, Grant)
-                if message.t_until == t_until:
-                    grant = message
+                grant = decode(payload, Grant)
+                if grant.t_until != t_until:
+                    # One grant answers each Advance, so another window means the two disagree on the grid.
+                    raise ProcessFailure(f"plant: expected a grant for t < {t_until!r}, got one for "
+                                         f"t < {grant.t_until!r} (do plant and relay share the config?)")
         return grant
 
     def run_lockstep(self, trace: IncrementalCsv) -> None:
         plant, n = self.plant, self.config.n_samples
         state = plant.initial_state()
         horizon = 0.0
-        owed = False
         last_progress = time.monotonic()
         for k in range(n):
             q = state.q
             state, outcome = plant.sample(state)
             if outcome.transmit:
                 self._send(outcome, outcome.sample.t)
-                owed = True
             t_next = plant.sample_time(k + 1)
-            if owed or horizon < t_next:
+            if outcome.transmit or horizon < t_next:
                 if not outcome.transmit:
-                    # A measurement stands for its own Advance (the relay knows the grid).
                     self._adv_pub.put(encode(Advance(self.robot_id, k, t_next, self.counters.measurements_sent)))
                     self.counters.advances += 1
-                grant = self._await_grant(t_next)
-                horizon, owed = grant.horizon, False
+                horizon = self._await_grant(t_next).horizon
             state = self._apply_due(state, t_next, trace, outcome, q, last=k + 1 == n)
             last_progress = self._progress(k, last_progress)
 

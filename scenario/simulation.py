@@ -71,8 +71,8 @@ def simulate_networked(config: ScenarioConfig, seed: int = 0, links: Mapping[str
     instant, which answers at once unless the copy is stale (not newer than the last
     measurement used) or corrupted; the command is offered to the downlink then; the plant
     applies each delivered command at its instant unless it answers an older measurement
-    than one already applied. ``tests/test_distributed.py`` checks that a lockstep run over
-    the same links gives this trace bit for bit. Over an ideal network every event is
+    than one already applied. ``tests/test_network_distributed.py`` checks that a lockstep run
+    over the same links gives this trace bit for bit. Over an ideal network every event is
     answered at its own sample, as in the paper's loop.
 
     ‖Ŵ‖ and ϱ̂ belong to the sample of the measurement that produced them; an observer sees

@@ -170,3 +170,12 @@ def test_pin_loop_puts_the_loop_on_one_cpu_and_the_monitor_on_another(tmp_path: 
     assert len(loop) == 1 and len(next(iter(loop))) == 1
     assert processes["monitor"]["cpus"] != processes["plant"]["cpus"]
     assert summary["links"]["uplink"]["monitor"]["sent"] == 101
+
+
+def test_a_process_that_fails_after_its_report_fails_the_run(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    (out / "fates.json").mkdir(parents=True)  # the relay cannot write its fate log there
+    result = ncs("run", "--json", "--duration", "1", "--out", str(out))
+    assert result.returncode != 0
+    assert "relay" in result.stderr
+    assert not leftover_processes(out)
