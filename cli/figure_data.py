@@ -248,3 +248,37 @@ def pareto_panel(labels: list[str], n_updates: np.ndarray, iae: np.ndarray) -> P
     )
     return Panel("pareto", "Transmissions against tracking error (lower left is better)",
                  "N_up (control updates, log scale)", "IAE_ss", series, log_x=True)
+
+
+@dataclass(frozen=True)
+class GridMap:
+    """One metric of a two-parameter sweep as a matrix: ``values[i, j]`` at (rows[i], columns[j])."""
+
+    title: str
+    row_key: str
+    rows: tuple[str, ...]
+    column_key: str
+    columns: tuple[str, ...]
+    values: np.ndarray  # shape (len(rows), len(columns)); NaN where no point ran
+    fmt: str = ".3g"
+    metric: str = ""
+
+
+def grid_maps(points: list[dict], axes: list[dict]) -> list[GridMap]:
+    """IAE_ss and N_up per trigger over a sweep of exactly two parameters (rows: the first).
+
+    ``points`` and ``axes`` are those of a sweep's ``sweep.json``.
+    """
+    if len(axes) != 2:
+        raise ConfigError(f"grid figure: expected a sweep of two parameters, got {len(axes)}")
+    (row_key, row_values), (col_key, col_values) = ((a["key"], [str(v) for v in a["values"]]) for a in axes)
+    maps = []
+    for trigger in sorted({p["trigger"] for p in points}):
+        for metric, label, fmt in (("iae_ss", "IAE_ss", ".3g"), ("n_updates", "N_up", ".0f")):
+            values = np.full((len(row_values), len(col_values)), np.nan)
+            for p in points:
+                if p["trigger"] == trigger:
+                    values[row_values.index(str(p[row_key])), col_values.index(str(p[col_key]))] = p[metric]
+            maps.append(GridMap(f"{label}, {trigger}-triggered", row_key, tuple(row_values), col_key,
+                                tuple(col_values), values, fmt, metric))
+    return maps

@@ -88,7 +88,18 @@ def plot_directory(path: Path, out: Path, formats: tuple[str, ...]) -> tuple[Fig
     if directory_kind(path) == "sweep":
         fig = draw_panels([sweep_figure_panel(path)], f"Sweep {path.name}: Pareto front", ncols=1,
                           panel_size=(7.5, 5.0))
-        return fig, save_figure(fig, out, "pareto", formats)
+        files = save_figure(fig, out, "pareto", formats)
+        from cli.rundir import SWEEP_SUMMARY, read_json
+
+        sweep = read_json(path / SWEEP_SUMMARY)
+        if len(sweep["axes"]) == 2:
+            # Two swept parameters also read well as heat maps, one per metric and trigger.
+            from cli.figure_data import grid_maps
+            from cli.plots import draw_grid_maps
+
+            grid = draw_grid_maps(grid_maps(sweep["points"], sweep["axes"]), f"Sweep {path.name}")
+            files += save_figure(grid, out, "grid", formats)
+        return fig, files
     panels, title = fig4_for(path)
     fig = draw_panels(panels, title)
     return fig, save_figure(fig, out, "fig4", formats)

@@ -10,7 +10,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cli.figure_data import Panel, Series
+import numpy as np
+
+from cli.figure_data import GridMap, Panel, Series
 from scenario.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -130,3 +132,41 @@ def save_figure(fig: Figure, out_dir: Path, stem: str, formats: Sequence[str] = 
         paths.append(path)
     plt.close(fig)
     return paths
+
+
+def draw_grid_maps(maps: Sequence[GridMap], title: str, ncols: int = 2) -> Figure:
+    """Annotated heat maps of a two-parameter sweep, one per metric and trigger.
+
+    Maps of one metric share a logarithmic colour scale, so colours compare across triggers
+    even when the metric spans decades (N_up from tens to 5001).
+    """
+    from matplotlib.colors import LogNorm
+
+    plt = _pyplot()
+    nrows = -(-len(maps) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.0 * ncols, 3.6 * nrows), layout="constrained", squeeze=False)
+    flat = axes.ravel()
+    norms = {}
+    for metric in {g.metric for g in maps}:
+        values = np.concatenate([g.values[np.isfinite(g.values)] for g in maps if g.metric == metric])
+        positive = values[values > 0]
+        norms[metric] = LogNorm(positive.min(), positive.max()) if positive.size else None
+    for ax, grid in zip(flat, maps, strict=False):
+        norm = norms[grid.metric]
+        image = ax.imshow(grid.values, cmap="viridis", aspect="auto", origin="lower", norm=norm)
+        ax.set_xticks(range(len(grid.columns)), grid.columns)
+        ax.set_yticks(range(len(grid.rows)), grid.rows)
+        ax.set_xlabel(grid.column_key)
+        ax.set_ylabel(grid.row_key)
+        ax.set_title(grid.title, fontsize=10)
+        for (i, j), value in np.ndenumerate(grid.values):
+            if np.isfinite(value):
+                # Dark text on the light end of the colour map, light on the dark end.
+                light = norm is not None and value > 0 and norm(value) > 0.5
+                ax.text(j, i, format(value, grid.fmt), ha="center", va="center", fontsize=8,
+                        color="black" if light else "white")
+        fig.colorbar(image, ax=ax, shrink=0.85)
+    for ax in flat[len(maps):]:
+        ax.set_visible(False)
+    fig.suptitle(title, fontsize=12)
+    return fig

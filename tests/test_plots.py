@@ -14,6 +14,7 @@ from cli.app import app
 from cli.figure_data import RHO_HAT, RunData, amplitude_spectrum, fig4_panels, fig5_panels, pareto_front
 from cli.plot_commands import fig4_for, fig5_runs, plot_directory
 from cli.results import read_csv
+from scenario.errors import ConfigError
 from scenario.loading import load_config
 from scenario.simulation import simulate
 from tests.cli_helpers import ROOT, RUNNER
@@ -127,3 +128,22 @@ def test_the_core_and_the_cli_do_not_import_matplotlib():
             "sys.exit('matplotlib' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr or "matplotlib was imported"
+
+
+def test_grid_maps_place_every_sweep_point_in_its_cell() -> None:
+    from cli.figure_data import grid_maps
+
+    axes = [{"key": "network.loss", "values": [0, "10%"]}, {"key": "network.delay", "values": [0, "25ms", "50ms"]}]
+    points = [{"network.loss": loss, "network.delay": delay, "trigger": trigger,
+               "iae_ss": 1.0 + i + 10 * j + (100 if trigger == "time" else 0), "n_updates": 7.0 * (i + 1) * (j + 1)}
+              for i, loss in enumerate([0, "10%"]) for j, delay in enumerate([0, "25ms", "50ms"])
+              for trigger in ("event", "time")]
+    maps = {m.title: m for m in grid_maps(points, axes)}
+    assert sorted(maps) == ["IAE_ss, event-triggered", "IAE_ss, time-triggered",
+                            "N_up, event-triggered", "N_up, time-triggered"]
+    iae = maps["IAE_ss, time-triggered"]
+    assert iae.rows == ("0", "10%") and iae.columns == ("0", "25ms", "50ms")
+    np.testing.assert_allclose(iae.values, [[101, 111, 121], [102, 112, 122]], rtol=0, atol=0)
+    np.testing.assert_allclose(maps["N_up, event-triggered"].values, [[7, 14, 21], [14, 28, 42]], rtol=0, atol=0)
+    with pytest.raises(ConfigError, match="expected a sweep of two parameters, got 1"):
+        grid_maps(points, axes[:1])

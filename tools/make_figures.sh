@@ -36,6 +36,7 @@ cp "$runs/sweep-alpha/sweep.md" "$out/sweep_alpha.md"
 cp "$runs/grid/sweep.md" "$out/grid_loss_delay.md"
 cp "$runs/grid/sweep.csv" "$out/grid_loss_delay.csv"
 cp "$runs/grid/pareto.png" "$out/grid_loss_delay_pareto.png"
+cp "$runs/grid/grid.png" "$out/grid_loss_delay.png"
 
 # The equal-performance periodic baseline of the paper's scenario.
 "$ncs" baseline --seed 0 --out "$runs/baseline" --json > /dev/null
