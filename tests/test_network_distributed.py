@@ -161,3 +161,12 @@ def test_a_shared_channel_behaves_the_same_distributed_and_in_process(tmp_path: 
         relay = summary["links"][direction]["relay"]
         assert relay["drops_by_cause"]["queue"] == reference.links[direction]["drops_by_cause"]["queue"] > 0
         assert relay["delivered"] == reference.links[direction]["delivered"]
+
+
+@pytest.mark.parametrize("profile", ["wifi-good", "wifi-congested", "lossy-bursty", "satellite", "lte"])
+def test_every_shipped_profile_reproduces_simulate(tmp_path: Path, profile: str) -> None:
+    out = tmp_path / profile
+    run_json("--trigger", "time", "--duration", "3", "--seed", "1", "--profile", profile, "--out", str(out))
+    config, trace = distributed_trace(out)
+    assert config.network.profile == profile
+    assert trace.max_abs_difference(simulate_networked(config, 1).trace) == 0.0
