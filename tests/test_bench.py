@@ -70,3 +70,30 @@ def test_bench_distributed_lockstep(benchmark, tmp_path: Path, trigger: str, pin
           f"(best of 3), in-process event run {base:.3f} s, ratio {best / base:.1f}x")
     benchmark.extra_info["run_wall_s"] = best
     benchmark.extra_info["ratio_to_in_process"] = best / base
+
+
+@pytest.mark.parametrize("pinned", [False, True], ids=["default", "one-cpu"])
+def test_bench_bare_zenoh_chain(benchmark, pinned: bool) -> None:
+    """The transport's floor: four hops per round (tools/zenoh_chain.py), with a passive monitor."""
+    import os
+
+    cpus = sorted(os.sched_getaffinity(0))
+    args = ["--rounds", "5001"]
+    if pinned and len(cpus) > 1:
+        args += ["--cpus", str(cpus[-1]), "--monitor-cpus", str(cpus[0])]
+    else:
+        args += ["--monitor-cpus", ",".join(map(str, cpus))]
+    means: list[float] = []
+
+    def once() -> None:
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        result = subprocess.run([sys.executable, str(ROOT / "tools" / "zenoh_chain.py"), *args], cwd=ROOT,
+                                capture_output=True, text=True, timeout=120, env=env)
+        assert result.returncode == 0, result.stderr
+        means.append(json.loads(result.stdout)["mean_round_ms"])
+
+    benchmark.pedantic(once, rounds=3, iterations=1)
+    best = min(means)
+    print(f"\nbare four-hop Zenoh chain{' on one CPU' if pinned else ''}: {best:.3f} ms per round (best of 3), "
+          f"{best * 5001 / 1e3:.2f} s for 5001 rounds")
+    benchmark.extra_info["mean_round_ms"] = best

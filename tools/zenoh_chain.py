@@ -1,0 +1,122 @@
+"""The floor of a lockstep step: a bare four-hop Zenoh chain that does no work.
+
+``driver`` → ``forwarder`` → ``echo`` → ``forwarder`` → ``driver``, like plant → relay →
+controller → relay → plant, with the testbed's publisher settings (BLOCK, reliable,
+express) and its way of receiving (callbacks; the driver's main thread waits on a queue).
+``python tools/zenoh_chain.py [--rounds N] [--cpus C]`` prints the mean time per round;
+``tests/test_bench.py`` runs it beside the real loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import queue
+import subprocess
+import sys
+import time
+
+ROLES = ("forwarder", "echo", "monitor")
+
+
+def _session(endpoint: str, listen: bool):
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints" if listen else "connect/endpoints", json.dumps([endpoint]))
+    return zenoh.open(conf)
+
+
+def _publisher(session, key: str):
+    import zenoh
+
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                     reliability=zenoh.Reliability.RELIABLE, express=True)
+
+
+def serve(role: str, endpoint: str, seconds: float) -> None:
+    """Run ``forwarder`` or ``echo`` for ``seconds``."""
+    with _session(endpoint, listen=False) as session:
+        if role == "forwarder":
+            up, down = _publisher(session, "chain/up/rx"), _publisher(session, "chain/down/rx")
+            session.declare_subscriber("chain/up/tx", lambda s: up.put(s.payload.to_bytes()))
+            session.declare_subscriber("chain/down/tx", lambda s: down.put(s.payload.to_bytes()))
+        elif role == "monitor":
+            counts: dict[str, int] = {}
+
+            def count(sample) -> None:
+                key = str(sample.key_expr)
+                counts[key] = counts.get(key, 0) + len(sample.payload)
+
+            session.declare_subscriber("chain/**", count)
+        else:
+            reply = _publisher(session, "chain/down/tx")
+            session.declare_subscriber("chain/up/rx", lambda s: reply.put(s.payload.to_bytes()))
+        time.sleep(seconds)
+
+
+def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None) -> float:
+    """Start the chain, run ``rounds`` round trips, return the mean seconds per round.
+
+    With ``monitor_cpus``, a passive subscriber to every key runs there, as ``ncs run``'s monitor.
+    """
+    from network.session import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    pin = ["taskset", "-c", cpus] if cpus else []
+    if cpus:
+        os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
+    budget = 20.0 + rounds * 0.002
+    roles = [r for r in ROLES if r != "monitor" or monitor_cpus]
+    children = [subprocess.Popen([*(["taskset", "-c", monitor_cpus] if role == "monitor" else pin), sys.executable,
+                                  __file__, "--serve", role, "--endpoint", endpoint, "--seconds", str(budget)])
+                for role in roles]
+    try:
+        with _session(endpoint, listen=True) as session:
+            inbox: queue.Queue = queue.Queue()
+            session.declare_subscriber("chain/down/rx", lambda s: inbox.put(s.payload.to_bytes()))
+            tx = _publisher(session, "chain/up/tx")
+            payload = b"x" * 140  # a measurement's size
+            deadline = time.monotonic() + 15.0
+            while time.monotonic() < deadline:  # until the chain answers
+                tx.put(payload)
+                try:
+                    inbox.get(timeout=0.2)
+                    break
+                except queue.Empty:
+                    continue
+            while not inbox.empty():
+                inbox.get_nowait()
+            started = time.perf_counter()
+            for _ in range(rounds):
+                tx.put(payload)
+                inbox.get(timeout=5.0)
+            return (time.perf_counter() - started) / rounds
+    finally:
+        for child in children:
+            child.kill()
+            child.wait()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=5000)
+    parser.add_argument("--cpus", help="pin the whole chain to these CPUs, e.g. 1")
+    parser.add_argument("--monitor-cpus", help="also run a passive subscriber to every key on these CPUs")
+    parser.add_argument("--serve", choices=ROLES, help=argparse.SUPPRESS)
+    parser.add_argument("--endpoint", help=argparse.SUPPRESS)
+    parser.add_argument("--seconds", type=float, default=60.0, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.serve:
+        serve(args.serve, args.endpoint, args.seconds)
+        return
+    mean = drive(args.rounds, args.cpus, args.monitor_cpus)
+    print(json.dumps({"rounds": args.rounds, "cpus": args.cpus, "monitor_cpus": args.monitor_cpus,
+                      "mean_round_ms": mean * 1e3}))
+
+
+if __name__ == "__main__":
+    main()
