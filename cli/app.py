@@ -36,6 +36,7 @@ from cli.zenoh_options import (
     CpusOption,
     ListenOption,
     ModeOption,
+    PinLoopOption,
     RunIdOption,
     ZenohConfigOption,
     check_clock,
@@ -306,19 +307,14 @@ def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts:
                          pin_loop=pin_loop)
     if quiet or not console.is_terminal:
         return run_distributed(request)
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from cli.progress import loop_progress
 
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                  TextColumn("t = {task.fields[t]:.2f} s  events {task.fields[sent]}  "
-                             "messages {task.fields[messages]}"),
-                  TimeElapsedColumn(), console=console, transient=True) as bar:
-        task = bar.add_task(f"{scenario.trigger.kind} / {clock}", total=scenario.n_samples, t=0.0, sent=0,
-                            messages=0)
+    with loop_progress(f"{scenario.trigger.kind} / {clock}", scenario.n_samples, console) as bar:
 
         def progress(report: dict) -> None:
+            k, sent = report.get("k", 0), report.get("sent", 0)
             # Measurements sent and commands come back, as the plant sees them on the wire.
-            bar.update(task, completed=report.get("k", 0), t=report.get("k", 0) * scenario.dt,
-                       sent=report.get("sent", 0), messages=report.get("sent", 0) + report.get("received", 0))
+            bar(k, k * scenario.dt, sent, sent + report.get("received", 0))
 
         return run_distributed(request, progress)
 
@@ -372,8 +368,7 @@ def run(
     distribution: DistributionOption = None,
     loss: LossOption = None,
     rate: RateOption = None,
-    pin_loop: Annotated[bool, typer.Option(
-        "--pin-loop", help="Pin plant, relay and controller to one CPU and the monitor to another (Linux).")] = False,
+    pin_loop: PinLoopOption = False,
     replay_fates: Annotated[Path | None, typer.Option(
         "--replay-fates", help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
     allow_violations: AllowOption = False,
@@ -417,8 +412,7 @@ def compare(
     distribution: DistributionOption = None,
     loss: LossOption = None,
     rate: RateOption = None,
-    pin_loop: Annotated[bool, typer.Option(
-        "--pin-loop", help="Pin plant, relay and controller to one CPU and the monitor to another (Linux).")] = False,
+    pin_loop: PinLoopOption = False,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
     mode: ModeOption = None,

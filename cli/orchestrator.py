@@ -118,10 +118,16 @@ class Orchestrator:
         for role, child in self.children.items():
             code = child.poll()
             if code is not None and not (code == 0 and role in self.reports):
-                how = f"killed by signal {-code}" if code < 0 else f"exit code {code}"
-                tail = self._log_tail(role)
-                return f"process '{role}' (pid {child.pid}) died: {how}" + (f"\n{tail}" if tail else "")
+                return self._exit_message(role, "died")
         return None
+
+    def _exit_message(self, role: str, what: str) -> str:
+        """"process 'relay' (pid N) died: killed by signal 9", with the tail of its log."""
+        child = self.children[role]
+        code = child.returncode
+        how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+        tail = self._log_tail(role)
+        return f"process '{role}' (pid {child.pid}) {what}: {how}" + (f"\n{tail}" if tail else "")
 
     def _log_tail(self, role: str, lines: int = 8) -> str:
         path = self.request.out_dir / "logs" / f"{role}.log"
@@ -226,12 +232,8 @@ class Orchestrator:
     def _check_exits(self) -> None:
         """A run succeeds only if every child also exited cleanly after its report."""
         for role, child in self.children.items():
-            code = child.returncode
-            if code != 0:
-                how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
-                tail = self._log_tail(role)
-                raise ProcessFailure(f"process '{role}' (pid {child.pid}) did not exit cleanly after the run: "
-                                     f"{how}" + (f"\n{tail}" if tail else ""))
+            if child.returncode != 0:
+                raise ProcessFailure(self._exit_message(role, "did not exit cleanly after the run"))
 
     def _summarise(self, wall: float) -> dict[str, Any]:
         request = self.request

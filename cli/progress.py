@@ -13,32 +13,46 @@ from scenario.config import ScenarioConfig
 UPDATE_EVERY_SAMPLES = 50
 
 
+#: What a loop's bar shows after the bar itself.
+LOOP_FIELDS = "t = {task.fields[t]:.2f} s  events {task.fields[events]}  messages {task.fields[messages]}"
+
+
+@contextlib.contextmanager
+def loop_progress(description: str, total: float, console: Console
+                  ) -> Iterator[Callable[[float, float, int, int | str], None]]:
+    """A bar for one closed-loop run: ``update(completed, t, events, messages)``."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn(LOOP_FIELDS),
+                  TimeElapsedColumn(), console=console, transient=True) as bar:
+        task = bar.add_task(description, total=total, t=0.0, events=0, messages=0)
+
+        def update(completed: float, t: float, events: int, messages: int | str) -> None:
+            bar.update(task, completed=completed, t=t, events=events, messages=messages)
+
+        yield update
+
+
 @contextlib.contextmanager
 def simulation_progress(config: ScenarioConfig, console: Console, enabled: bool
                         ) -> Iterator[Callable[[float, int], None] | None]:
     """A callback (simulated time s, events so far) that drives a bar, or None when disabled.
 
-    The in-process link is ideal, so the messages on the wire are two per event (a
-    measurement up, a command down).
+    Over an ideal network the messages on the wire are two per event (a measurement up, a
+    command down); through impairments the sample loop cannot see them, so the bar says "–".
     """
     if not enabled or not console.is_terminal:
         yield None
         return
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                  TextColumn("t = {task.fields[t]:.2f} s  events {task.fields[events]}  "
-                             "messages {task.fields[messages]}"),
-                  TimeElapsedColumn(), console=console, transient=True) as bar:
-        task = bar.add_task(f"simulate {config.trigger.kind}", total=config.duration, t=0.0, events=0,
-                            messages=0)
+    ideal = config.network.is_ideal
+    with loop_progress(f"simulate {config.trigger.kind}", config.duration, console) as bar:
         seen = 0
 
         def update(t: float, events: int) -> None:
             nonlocal seen
             seen += 1
             if seen % UPDATE_EVERY_SAMPLES == 0 or t >= config.duration - 0.5 * config.dt:
-                bar.update(task, completed=t, t=t, events=events, messages=2 * events)
+                bar(t, t, events, 2 * events if ideal else "–")
 
         yield update
 

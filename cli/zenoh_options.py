@@ -19,6 +19,8 @@ ZenohConfigOption = Annotated[Path | None, typer.Option(
     "--zenoh-config", help="Zenoh configuration file (JSON5); explicit options win over it.")]
 RunIdOption = Annotated[str, typer.Option("--run-id", help="Run id: the key prefix is ncs/<run-id>/.")]
 ClockOption = Annotated[str, typer.Option("--clock", help="lockstep (simulated time) or realtime.")]
+PinLoopOption = Annotated[bool, typer.Option(
+    "--pin-loop", help="Pin plant, relay and controller to one CPU and the monitor to another (Linux).")]
 CpusOption = Annotated[str | None, typer.Option(
     "--cpus", help="Pin this process to these CPUs, e.g. 1 or 0,1 (Linux; see ncs run --pin-loop).")]
 

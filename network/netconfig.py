@@ -21,15 +21,11 @@ from typing import Any, Literal
 
 from network.units import parse_duration, parse_fraction, parse_rate, parse_size
 from scenario.errors import ConfigError
+from scenario.validation import require as _require
 
 DelayDistribution = Literal["uniform", "normal", "pareto", "paretonormal"]
 DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal", "pareto", "paretonormal")
 DIRECTIONS: tuple[str, ...] = ("uplink", "downlink")
-
-
-def _require(condition: bool, message: str) -> None:
-    if not condition:
-        raise ConfigError(message)
 
 
 def _check_non_negative(name: str, value: float, unit: str) -> None:

@@ -20,6 +20,7 @@ check rejects it (see :mod:`network.wire`).
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import threading
@@ -150,7 +151,7 @@ class RelayProcess:
     # -- sending --------------------------------------------------------------------------
     def _frame(self, direction: str, message: Any, t_deliver: float, fate: Fate) -> tuple[Any, bytes]:
         """The rx-side frame of ``message`` due at ``t_deliver``, corrupted if its fate says so."""
-        frame = encode(type(message)(**{**vars(message), "t_deliver": t_deliver}))
+        frame = encode(dataclasses.replace(message, t_deliver=t_deliver))
         publisher = self._up_pub if direction == "uplink" else self._down_pub
         return publisher, flip_bits(frame, fate.corrupt_bits)
 

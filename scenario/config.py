@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from network.netconfig import NetworkConfig
-from scenario.errors import ConfigError, ConstraintViolation
+from scenario.errors import ConstraintViolation
+from scenario.validation import require as _require
 
 ReferenceKind = Literal["ellipse", "circle", "figure_eight", "line"]
 TriggerKind = Literal["lambda", "time", "relative", "periodic"]
@@ -24,11 +25,6 @@ EstimatorKind = Literal["levant", "backward"]
 #: (L·v_M = 1.1 with v_M = 0.4). Evaluating (47) over the paper's domain gives L ≈ 142,
 #: which (19) would turn into c1 ≥ 57.9; see ../shared/paper/NOTES.md.
 PAPER_LIPSCHITZ_L = 2.75
-
-
-def _require(condition: bool, message: str) -> None:
-    if not condition:
-        raise ConfigError(message)
 
 
 def _positive(name: str, value: float) -> None:
