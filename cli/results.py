@@ -32,7 +32,7 @@ TRACE_COLUMNS = ("t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", 
 class IncrementalCsv:
     """A CSV file written row by row and flushed to disk at least every ``flush_s`` seconds.
 
-    Floats are written with ``repr``, which round-trips every bit.
+    Floats are written as ``str`` gives them, which is ``repr``: it round-trips every bit.
     """
 
     def __init__(self, path: Path, columns: Sequence[str], flush_s: float = 0.5) -> None:
@@ -43,7 +43,7 @@ class IncrementalCsv:
         self._last = time.monotonic()
 
     def write(self, row: Sequence[Any]) -> None:
-        self._writer.writerow([repr(v) if isinstance(v, float) else v for v in row])
+        self._writer.writerow(row)
         now = time.monotonic()
         if now - self._last >= self._flush_s:
             self.flush()

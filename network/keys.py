@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import cached_property
 
 from scenario.errors import ConfigError
 
@@ -47,41 +48,41 @@ def robot_name(robot: int) -> str:
 
 @dataclass(frozen=True)
 class RunKeys:
-    """Keys of one run."""
+    """Keys of one run (cached: processes compare keys on every message)."""
 
     run_id: str
 
     def __post_init__(self) -> None:
         _chunk("run id", self.run_id)
 
-    @property
+    @cached_property
     def root(self) -> str:
         return f"{PREFIX}/{self.run_id}"
 
-    @property
+    @cached_property
     def data_plane(self) -> str:
         """Every data-plane key of the run."""
         return f"{self.root}/data/**"
 
-    @property
+    @cached_property
     def control_plane(self) -> str:
         return f"{self.root}/ctl/**"
 
-    @property
+    @cached_property
     def command(self) -> str:
         return f"{self.root}/ctl/command"
 
     def status(self, role: str) -> str:
         return f"{self.root}/ctl/status/{_chunk('role', role)}"
 
-    @property
+    @cached_property
     def all_status(self) -> str:
         return f"{self.root}/ctl/status/*"
 
     def alive(self, role: str) -> str:
         return f"{self.root}/alive/{_chunk('role', role)}"
 
-    @property
+    @cached_property
     def all_alive(self) -> str:
         return f"{self.root}/alive/*"
 
@@ -91,12 +92,12 @@ class RunKeys:
 
 @dataclass(frozen=True)
 class RobotKeys:
-    """Keys of one robot within a run."""
+    """Keys of one robot within a run (cached, as :class:`RunKeys`)."""
 
     run: RunKeys
     robot: int
 
-    @property
+    @cached_property
     def name(self) -> str:
         return robot_name(self.robot)
 
@@ -105,31 +106,31 @@ class RobotKeys:
             raise ConfigError(f"link: expected uplink|downlink and tx|rx, got {direction}/{side}")
         return f"{self.run.root}/data/{self.name}/{direction}/{side}"
 
-    @property
+    @cached_property
     def uplink_tx(self) -> str:
         return self.data("uplink", "tx")
 
-    @property
+    @cached_property
     def uplink_rx(self) -> str:
         return self.data("uplink", "rx")
 
-    @property
+    @cached_property
     def downlink_tx(self) -> str:
         return self.data("downlink", "tx")
 
-    @property
+    @cached_property
     def downlink_rx(self) -> str:
         return self.data("downlink", "rx")
 
-    @property
+    @cached_property
     def advance(self) -> str:
         return f"{self.run.root}/ctl/{self.name}/advance"
 
-    @property
+    @cached_property
     def grant(self) -> str:
         return f"{self.run.root}/ctl/{self.name}/grant"
 
-    @property
+    @cached_property
     def ack(self) -> str:
         return f"{self.run.root}/ctl/{self.name}/ack"
 

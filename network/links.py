@@ -39,7 +39,6 @@ from __future__ import annotations
 import collections
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -440,16 +439,22 @@ def make_links(network: NetworkConfig, seed: int, robot: int,
 
 
 # -- record and replay ----------------------------------------------------------------------------
-@dataclass
 class FateLog:
     """Offered sizes and fates of one link, as plain JSON-able records (floats survive JSON exactly).
 
     A record is ``{"index", "size", "delays", "cause", "corrupt_bits", "queue_delay",
     "duplicated", "reordered"}``; Python's ``json`` writes floats by ``repr``, which reads back
-    to the same float.
+    to the same float. Fates are kept as they come and turned into records when asked for,
+    since the relay logs one per message on the loop's critical path.
     """
 
-    records: list[dict[str, Any]] = field(default_factory=list)
+    def __init__(self, records: Iterable[Mapping[str, Any]] = ()) -> None:
+        self._entries: list[tuple[Fate, int]] = [self.from_record(record) for record in records]
+
+    @property
+    def records(self) -> list[dict[str, Any]]:
+        """Every record, in order."""
+        return [self.to_record(fate, size) for fate, size in self._entries]
 
     @staticmethod
     def to_record(fate: Fate, size: int) -> dict[str, Any]:
@@ -470,11 +475,11 @@ class FateLog:
             raise NetworkEmulationError(f"fate record: expected the keys of FateLog.to_record, got {record!r}") from exc
 
     def append(self, fate: Fate, size: int) -> None:
-        self.records.append(self.to_record(fate, size))
+        self._entries.append((fate, size))
 
     def entries(self) -> list[tuple[Fate, int]]:
         """Every (fate, size), in order."""
-        return [self.from_record(record) for record in self.records]
+        return list(self._entries)
 
 
 class RecordingLink:
@@ -497,8 +502,7 @@ class ReplayLink:
     """Gives back recorded fates in order; refuses an offer the log does not match."""
 
     def __init__(self, log: FateLog | Sequence[Mapping[str, Any]]) -> None:
-        records = log.records if isinstance(log, FateLog) else list(log)
-        self._entries = [FateLog.from_record(record) for record in records]
+        self._entries = log.entries() if isinstance(log, FateLog) else [FateLog.from_record(r) for r in log]
         self._count = 0
 
     def offer(self, t_send: float, size: int) -> Fate:

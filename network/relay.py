@@ -27,7 +27,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 from network.keys import RunKeys
 from network.links import Fate, RecordingLink, ReplayLink, flip_bits, make_links
@@ -40,6 +40,14 @@ from scenario.errors import ConfigError, ProcessFailure, WireError
 
 PEERS = ("plant", "controller", "monitor")
 KINDS = {"uplink": Measurement, "downlink": Command}
+
+
+class Offered(NamedTuple):
+    """A validated message as offered to a link, with the frame it came in."""
+
+    seq: int
+    message: Any
+    frame: bytes
 
 
 class Scheduler(threading.Thread):
@@ -139,33 +147,37 @@ class RelayProcess:
                                      f"fails validation ({exc})") from exc
             return
         if self.scheduler is None:
-            self.network.offer(direction, message.t_sim, message, len(payload))
+            self.network.offer(direction, message.t_sim, Offered(message.seq, message, payload), len(payload))
             if direction == "uplink":
                 # The plant has sampled t_k, so everything before t_k is already out; the
                 # measurement stands for its Advance to t_{k+1}, computed as the plant does.
                 self.measurements_received += 1
                 self.advances.append(Advance(self.robot, message.k, (message.k + 1) * self.dt, message.seq + 1))
         else:
-            self._forward_realtime(direction, message, len(payload))
+            self._forward_realtime(direction, Offered(message.seq, message, payload))
 
     # -- sending --------------------------------------------------------------------------
-    def _frame(self, direction: str, message: Any, t_deliver: float, fate: Fate) -> tuple[Any, bytes]:
-        """The rx-side frame of ``message`` due at ``t_deliver``, corrupted if its fate says so."""
-        frame = encode(dataclasses.replace(message, t_deliver=t_deliver))
+    def _frame(self, direction: str, offered: Offered, t_deliver: float, fate: Fate) -> tuple[Any, bytes]:
+        """The rx-side frame of ``offered`` due at ``t_deliver``, corrupted if its fate says so."""
         publisher = self._up_pub if direction == "uplink" else self._down_pub
+        if t_deliver == offered.message.t_deliver and not fate.corrupt_bits:
+            # The sender's frame says the same (validated) thing: forward it as it came.
+            return publisher, offered.frame
+        frame = encode(dataclasses.replace(offered.message, t_deliver=t_deliver))
         return publisher, flip_bits(frame, fate.corrupt_bits)
 
-    def _forward_realtime(self, direction: str, message: Any, size: int) -> None:
+    def _forward_realtime(self, direction: str, offered: Offered) -> None:
         # Wall-clock seconds since the start (0 for a message that overtook the start signal);
         # never backwards, as the link models require.
         elapsed = 0.0 if self.t0_ns is None else (time.time_ns() - self.t0_ns) / 1e9
         t_send = max(self._last_t_send, elapsed)
         self._last_t_send = t_send
+        message, size = offered.message, len(offered.frame)
         fate = self.links[direction].offer(t_send, size)
         counters = self.counters[direction]
         counters.count_offer(size, fate)
         for delay in fate.delays:
-            publisher, frame = self._frame(direction, message, message.t_sim + delay, fate)
+            publisher, frame = self._frame(direction, offered, message.t_sim + delay, fate)
 
             def deliver(publisher: Any = publisher, frame: bytes = frame, seq: int = message.seq) -> None:
                 publisher.put(frame)

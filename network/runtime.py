@@ -2,7 +2,8 @@
 
 By default a subscription puts ``(key, payload)`` on the process's own queue and the main
 thread decodes and acts. Where a thread hop would sit on the lockstep loop's critical path
-(relay, controller, monitor), a handler works in Zenoh's callback instead, under the
+(relay, controller, monitor, and the plant in lockstep), a handler works in Zenoh's
+callback instead, on Zenoh's network thread (:mod:`network.callbacks`), under the
 process's lock and without ever waiting there. A process exits when the orchestrator says
 stop, when its parent dies (the parent-pid watchdog), or on its own error, always closing
 its session.
@@ -16,6 +17,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from network.callbacks import direct_callback
 from network.keys import RunKeys
 from network.session import ZenohOptions
 from network.wire import Control, Status, decode, encode
@@ -75,11 +77,11 @@ class ProcessRuntime:
         else:
             def callback(sample: Any) -> None:
                 handler(str(sample.key_expr), sample.payload.to_bytes())
-        self._subscribers.append(self.session.declare_subscriber(key, callback))
+        self._subscribers.append(self.session.declare_subscriber(key, direct_callback(callback)))
 
     def subscribe_samples(self, key: str, callback: Any) -> None:
         """Give Zenoh's samples on ``key`` to ``callback(sample)`` as they come (it must not wait)."""
-        self._subscribers.append(self.session.declare_subscriber(key, callback))
+        self._subscribers.append(self.session.declare_subscriber(key, direct_callback(callback)))
 
     def announce(self) -> None:
         """Declare the liveliness token (after every subscriber), then wait for the peers'.

@@ -18,6 +18,7 @@ import math
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from operator import attrgetter
 from typing import Any, ClassVar, get_type_hints
 
 import msgpack
@@ -185,18 +186,71 @@ def _validator(cls: type, name: str, tp: Any) -> Callable[[Any], Any]:
 
 
 _VALIDATORS = {cls: [(name, _validator(cls, name, tp)) for name, tp in spec] for cls, spec in _FIELDS.items()}
+_GETTERS = {cls: attrgetter(*(name for name, _ in spec)) for cls, spec in _FIELDS.items()}
+
+
+@dataclass(frozen=True)
+class _FastPath:
+    """What a well-formed frame of one kind looks like, checked in a few C-level calls.
+
+    A frame whose field types are exactly the expected ones and whose numbers are finite
+    needs no per-field work; any other frame goes to the per-field validators, which
+    either accept it (e.g. an int where a float is due) or say what is wrong.
+    """
+
+    types: tuple[type, ...]
+    vectors: tuple[tuple[int, tuple[type, ...]], ...]
+    finite: tuple[int, ...]
+    not_nan: tuple[int, ...]
+
+    @classmethod
+    def of(cls, spec: list[tuple[str, Any]]) -> _FastPath:
+        types, vectors, finite, not_nan = [], [], [], []
+        for i, (name, tp) in enumerate(spec):
+            if tp in (Vec2, Vec3):
+                types.append(list)
+                vectors.append((i, (float,) * (2 if tp == Vec2 else 3)))
+            else:
+                types.append(tp)
+                if tp is float:
+                    (not_nan if name == "horizon" else finite).append(i)
+        return cls(tuple(types), tuple(vectors), tuple(finite), tuple(not_nan))
+
+    def build(self, message_type: type, values: list[Any]) -> Any | None:
+        """The message, or None if the frame needs the full validation."""
+        if tuple(map(type, values)) != self.types:
+            return None
+        total = 0.0
+        for i, types in self.vectors:
+            vector = values[i]
+            if tuple(map(type, vector)) != types:
+                return None
+            total += sum(vector)
+            values[i] = tuple(vector)
+        for i in self.finite:
+            total += values[i]
+        for i in self.not_nan:
+            if values[i] != values[i]:
+                return None
+        # inf − inf and NaN are NaN: one test covers every number (an overflowing sum of
+        # finite numbers only sends the frame the slow way).
+        if total - total != 0.0:
+            return None
+        return message_type(*values)
+
+
+_FAST_PATHS = {cls: _FastPath.of(spec) for cls, spec in _FIELDS.items() if dict not in (tp for _, tp in spec)}
 
 
 def encode(message: Any) -> bytes:
     """Encode a message as a checksummed frame."""
-    cls = type(message)
-    if cls not in _FIELDS:
-        raise WireError(f"expected one of {', '.join(c.__name__ for c in MESSAGE_TYPES)}, got {cls.__name__}")
-    values = []
-    for name, _ in _FIELDS[cls]:
-        value = getattr(message, name)
-        values.append(list(value) if isinstance(value, tuple) else value)
-    body = msgpack.packb([SCHEMA_VERSION, cls.KIND, *values], use_bin_type=True)
+    getter = _GETTERS.get(type(message))
+    if getter is None:
+        raise WireError(f"expected one of {', '.join(c.__name__ for c in MESSAGE_TYPES)}, "
+                        f"got {type(message).__name__}")
+    values = getter(message)
+    # msgpack writes tuples as arrays, as it does lists.
+    body = msgpack.packb([SCHEMA_VERSION, message.KIND, *values], use_bin_type=True)
     return body + zlib.crc32(body).to_bytes(CRC_BYTES, "big")
 
 
@@ -219,12 +273,17 @@ def decode(frame: bytes, expected: type | tuple[type, ...] | None = None) -> Any
     cls = _BY_KIND.get(kind) if isinstance(kind, int) and not isinstance(kind, bool) else None
     if cls is None:
         raise WireError(f"expected a known message kind, got {kind!r}")
-    if expected is not None:
+    if expected is not None and cls is not expected:
         allowed = expected if isinstance(expected, tuple) else (expected,)
         if cls not in allowed:
             raise WireError(f"expected {' or '.join(c.__name__ for c in allowed)}, got {cls.__name__}")
-    spec = _VALIDATORS[cls]
     values = items[2:]
+    fast = _FAST_PATHS.get(cls)
+    if fast is not None:
+        message = fast.build(cls, values[:])
+        if message is not None:
+            return message
+    spec = _VALIDATORS[cls]
     if len(values) != len(spec):
         raise WireError(f"{cls.__name__}: expected {len(spec)} fields, got {len(values)}")
     return cls(**{name: check(v) for (name, check), v in zip(spec, values, strict=True)})

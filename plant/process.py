@@ -5,7 +5,8 @@ Lockstep (simulated time). After sampling t_k the plant needs every command due 
 just transmitted (the measurement itself stands for the Advance to t_{k+1}), or, with an
 explicit ``Advance``, when the relay's last ``horizon`` (the earliest event it holds)
 falls before t_{k+1}. Commands take effect at their own ``t_deliver``, between samples if
-need be. ``counters.advances`` counts the explicit Advance messages only.
+need be. ``counters.advances`` counts the explicit Advance messages only. The loop runs
+in Zenoh's callback, resumed by each grant, so no step waits for a thread hop.
 
 Realtime (wall clock). Samples fall on a 100 Hz (1/dt) grid of absolute deadlines from
 the start instant, so lateness never accumulates. Commands are applied at the instant
@@ -16,6 +17,7 @@ latency are measured.
 from __future__ import annotations
 
 import heapq
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,6 +66,9 @@ class PlantProcess:
         self.last_applied_meas = -1
         self.cmds_seen = 0
         self.pending: list[tuple[float, int, Command]] = []  # (t_deliver, seq, command)
+        self.lock = threading.Lock()
+        self.done = threading.Event()
+        self.failure: BaseException | None = None
 
     # -- messages ----------------------------------------------------------------------
     def _on_command(self, payload: bytes, arrival_ns: int) -> Command | None:
@@ -116,49 +121,95 @@ class PlantProcess:
         return last
 
     # -- lockstep ----------------------------------------------------------------------
-    def _await_grant(self, t_until: float) -> Grant:
-        deadline = time.monotonic() + CONNECT_TIMEOUT_S
-        grant: Grant | None = None
-        while grant is None or self.cmds_seen < grant.cmds_delivered:
-            item = self.run.next_message(0.5)
-            if self.run.stopped:
-                raise ProcessFailure("plant: stopped during the run")
-            if item is None:
-                if time.monotonic() > deadline:
-                    raise ProcessFailure(f"plant: expected a grant for t < {t_until} from the relay within "
-                                         f"{CONNECT_TIMEOUT_S:.0f} s, got none")
-                continue
-            key, payload = item
-            if key == self.keys.downlink_rx:
-                command = self._on_command(payload, time.time_ns())
-                if command is not None:
-                    heapq.heappush(self.pending, (command.t_deliver, command.seq, command))
-            elif key == self.keys.grant:
-                grant = decode(payload, Grant)
-                if grant.t_until != t_until:
-                    # One grant answers each Advance, so another window means the two disagree on the grid.
-                    raise ProcessFailure(f"plant: expected a grant for t < {t_until!r}, got one for "
-                                         f"t < {grant.t_until!r} (do plant and relay share the config?)")
-        return grant
-
+    # The loop runs in Zenoh's callback: a step that needs a grant returns, and the grant's
+    # arrival resumes it, which saves the hop to the main thread on every step.
     def run_lockstep(self, trace: IncrementalCsv) -> None:
+        self._trace = trace
+        self._state = self.plant.initial_state()
+        self._k = 0
+        self._horizon = 0.0
+        self._step: tuple[float, SampleOutcome, tuple[float, float, float]] | None = None
+        self._grant: Grant | None = None
+        self._last_progress = time.monotonic()
+        self._waiting_since = time.monotonic()
+        with self.lock:
+            self._loop()
+        run = self.run
+        while not self.done.wait(0.02):
+            while run.next_message(0.0) is not None:
+                pass
+            if run.stopped:
+                raise ProcessFailure("plant: stopped during the run")
+            with self.lock:
+                step = self._step
+                if self.failure is None and step is not None and \
+                        time.monotonic() - self._waiting_since > CONNECT_TIMEOUT_S:
+                    raise ProcessFailure(f"plant: expected a grant for t < {step[0]} from the relay within "
+                                         f"{CONNECT_TIMEOUT_S:.0f} s, got none")
+        if isinstance(self.failure, ProcessFailure):
+            raise self.failure
+        if self.failure is not None:
+            raise ProcessFailure(f"plant: {self.failure}") from self.failure
+
+    def on_message(self, key: str, payload: bytes) -> None:
+        """A command or a grant, on Zenoh's thread: the loop goes on once the grant is complete."""
+        with self.lock:
+            if self.failure is not None or self.done.is_set():
+                return
+            try:
+                if key == self.keys.downlink_rx:
+                    command = self._on_command(payload, time.time_ns())
+                    if command is not None:
+                        heapq.heappush(self.pending, (command.t_deliver, command.seq, command))
+                elif key == self.keys.grant:
+                    self._on_grant(decode(payload, Grant))
+                grant = self._grant
+                if grant is not None and self.cmds_seen >= grant.cmds_delivered:
+                    self._grant = None
+                    self._horizon = grant.horizon
+                    self._finish_step()
+                    self._loop()
+            except BaseException as exc:  # handed to the main thread, which fails the run
+                self.failure = exc
+                self.done.set()
+
+    def _on_grant(self, grant: Grant) -> None:
+        if self._step is None or self._grant is not None:
+            raise ProcessFailure(f"plant: expected no grant, got one for t < {grant.t_until!r}")
+        if grant.t_until != self._step[0]:
+            # One grant answers each Advance, so another window means the two disagree on the grid.
+            raise ProcessFailure(f"plant: expected a grant for t < {self._step[0]!r}, got one for "
+                                 f"t < {grant.t_until!r} (do plant and relay share the config?)")
+        self._grant = grant
+
+    def _loop(self) -> None:
+        """Sample on until a step needs the relay's grant (then return) or the run ends."""
         plant, n = self.plant, self.config.n_samples
-        state = plant.initial_state()
-        horizon = 0.0
-        last_progress = time.monotonic()
-        for k in range(n):
-            q = state.q
-            state, outcome = plant.sample(state)
+        while self._k < n:
+            k = self._k
+            q = self._state.q
+            self._state, outcome = plant.sample(self._state)
             if outcome.transmit:
                 self._send(outcome, outcome.sample.t)
             t_next = plant.sample_time(k + 1)
-            if outcome.transmit or horizon < t_next:
+            self._step = (t_next, outcome, q)
+            if outcome.transmit or self._horizon < t_next:
                 if not outcome.transmit:
                     self._adv_pub.put(encode(Advance(self.robot_id, k, t_next, self.counters.measurements_sent)))
                     self.counters.advances += 1
-                horizon = self._await_grant(t_next).horizon
-            state = self._apply_due(state, t_next, trace, outcome, q, last=k + 1 == n)
-            last_progress = self._progress(k, last_progress)
+                self._waiting_since = time.monotonic()
+                return
+            self._finish_step()
+        self.done.set()
+
+    def _finish_step(self) -> None:
+        t_next, outcome, q = self._step
+        self._step = None
+        k = self._k
+        self._state = self._apply_due(self._state, t_next, self._trace, outcome, q,
+                                      last=k + 1 == self.config.n_samples)
+        self._last_progress = self._progress(k, self._last_progress)
+        self._k = k + 1
 
     def _apply_due(self, state: PlantState, t_next: float, trace: IncrementalCsv,
                    outcome: SampleOutcome, q: tuple[float, float, float], last: bool) -> PlantState:
@@ -233,8 +284,9 @@ class PlantProcess:
         run = self.run
         self._meas_pub = run.declare_publisher(self.keys.uplink_tx)
         self._adv_pub = run.declare_publisher(self.keys.advance)
-        run.subscribe(self.keys.downlink_rx)
-        run.subscribe(self.keys.grant)
+        handler = self.on_message if clock == "lockstep" else None
+        run.subscribe(self.keys.downlink_rx, handler)
+        run.subscribe(self.keys.grant, handler)
         run.announce()
         t0_ns = run.wait_for_start()
         started = time.perf_counter()

@@ -95,3 +95,49 @@ def test_any_single_flipped_bit_is_rejected(bit: int) -> None:
     frame[bit // 8] ^= 0x80 >> (bit % 8)
     with pytest.raises(WireError):
         decode(bytes(frame), Measurement)
+
+
+def _full_validation(items: list):
+    """What decode gives without its fast path: the per-field validators' verdict."""
+    import network.wire as wire
+
+    cls = wire._BY_KIND[items[1]]
+    spec = wire._VALIDATORS[cls]
+    try:
+        return cls(**{name: check(v) for (name, check), v in zip(spec, items[2:], strict=True)})
+    except WireError as exc:
+        return type(exc)
+
+
+_numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 5),
+                     st.sampled_from([1e308, -1e308, 5e-324]))
+
+
+@settings(max_examples=400, deadline=None)
+@given(t_sim=_numbers, e=st.tuples(_numbers, _numbers, _numbers), v_r=_numbers)
+def test_the_fast_path_agrees_with_full_validation(t_sim, e, v_r) -> None:
+    # decode's fast path takes only frames whose types are exact and numbers finite; every
+    # other frame must meet the same verdict as field-by-field validation.
+    items = measurement_items(t_sim=t_sim, e=list(e), v_r=v_r)
+    expected = _full_validation(items)
+    try:
+        got = decode(frame_of(items), Measurement)
+    except WireError as exc:
+        got = type(exc)
+    assert got == expected
+
+
+def test_large_finite_numbers_are_accepted() -> None:
+    # Their sum overflows to inf, which must only send the frame the slow way.
+    message = decode(frame_of(measurement_items(e=[1e308, 1e308, 1e308], v_r=1e308)), Measurement)
+    assert message.e == (1e308, 1e308, 1e308)
+
+
+@pytest.mark.parametrize(("horizon", "ok"), [(math.inf, True), (-math.inf, True), (math.nan, False), (0.5, True)])
+def test_a_grant_horizon_may_be_infinite_but_not_nan(horizon: float, ok: bool) -> None:
+    frame = frame_of([SCHEMA_VERSION, Grant.KIND, 0, 0.13, horizon, 4])
+    if ok:
+        assert decode(frame, Grant).horizon == horizon
+    else:
+        with pytest.raises(WireError, match=r"Grant\.horizon: expected a number, got NaN"):
+            decode(frame, Grant)
