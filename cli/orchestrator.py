@@ -202,7 +202,8 @@ class Orchestrator:
         if request.zenoh.config_file is None and not request.zenoh.connect and not request.zenoh.listen:
             endpoint = f"tcp/127.0.0.1:{free_port()}"
             own = ZenohOptions(request.zenoh.mode, (), (endpoint,))
-            children_options = ZenohOptions(request.zenoh.mode, (endpoint,), ())
+            # Children listen on loopback too (not on every interface), for each other's direct links.
+            children_options = ZenohOptions(request.zenoh.mode, (endpoint,), ("tcp/127.0.0.1:0",))
         finished = False
         with zenoh.open(own.build()) as session:
             session.declare_subscriber(self.keys.all_status,

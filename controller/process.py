@@ -1,8 +1,8 @@
 """The controller process: the control law as a thin shell over Zenoh.
 
 It reacts to measurements only, in Zenoh's callback: decoding, one law update (about
-0.1 ms) and one put, never a wait, so the loop's critical path has no thread hop here.
-Rows for ``controller_log.csv`` go to the main thread, which writes them.
+0.1 ms), one put and the row of ``controller_log.csv``, never a wait, so the loop's
+critical path has no thread hop here.
 
 Policy for stale input: a measurement whose sequence number is not newer than the last
 one used is dropped (a duplicate or an overtaken message); so is one that fails
@@ -18,10 +18,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from cli.results import CONTROLLER_COLUMNS, IncrementalCsv
 from controller.laws import make_law
@@ -62,14 +60,15 @@ class ControllerProcess:
         self.aoi_sim_ms: list[float] = []
         self.aoi_wall_ms: list[float] = []
         self.compute_us: list[float] = []
-        self.rows: deque[list[Any]] = deque()
+        self.log: IncrementalCsv | None = None
+        self.closed = False
         self.lock = threading.Lock()
         self.failure: BaseException | None = None
 
     def on_measurement(self, key: str, payload: bytes) -> None:
         with self.lock:
-            if self.failure is not None:
-                return  # the run is failing; keep its first cause
+            if self.failure is not None or self.closed:
+                return  # the run is failing (keep its first cause) or over
             try:
                 self._handle(payload)
             except BaseException as exc:  # handed to the main thread, which fails the run
@@ -101,8 +100,8 @@ class ControllerProcess:
         self._cmd_pub.put(frame)
         counters.commands_sent += 1
         counters.bytes_sent += len(frame)
-        self.rows.append([meas.seq, meas.k, meas.t_sim, meas.t_deliver, float(u[0]), float(u[1]),
-                          self.state.weight_norm, float(self.state.rho)])
+        self.log.write([meas.seq, meas.k, meas.t_sim, meas.t_deliver, float(u[0]), float(u[1]),
+                        self.state.weight_norm, float(self.state.rho)])
 
     def _ack(self, meas_seq: int) -> None:
         if self.clock == "lockstep":
@@ -113,22 +112,20 @@ class ControllerProcess:
         run = self.run
         self._cmd_pub = run.declare_publisher(self.keys.downlink_tx)
         self._ack_pub = run.declare_publisher(self.keys.ack)
-        run.subscribe(self.keys.uplink_rx, self.on_measurement)
-        run.announce()
-        run.wait_for_start()
-        with IncrementalCsv(out_dir / "controller_log.csv", CONTROLLER_COLUMNS) as log:
-            while True:
-                stopped = run.stopped
+        self.log = IncrementalCsv(out_dir / "controller_log.csv", CONTROLLER_COLUMNS)
+        try:
+            run.subscribe(self.keys.uplink_rx, self.on_measurement)
+            run.announce()
+            run.wait_for_start()
+            while not run.stopped:
                 run.next_message(0.05)
                 with self.lock:
                     if self.failure is not None:
                         raise ProcessFailure(f"controller: {self.failure}") from self.failure
-                    rows = list(self.rows)
-                    self.rows.clear()
-                for row in rows:
-                    log.write(row)
-                if stopped:
-                    break
+        finally:
+            with self.lock:
+                self.closed = True
+                self.log.close()
         with self.lock:
             return {"counters": vars(self.counters), "final_w_norm": self.state.weight_norm,
                     "final_rho": float(self.state.rho),

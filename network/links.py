@@ -316,6 +316,8 @@ class LinkEmulator:
         else:
             self.limiter = None
         self._count = 0
+        # Every draw of an ideal link meets a zero probability or a zero scale.
+        self._ideal = config.is_ideal
         self._bad = False  # Gilbert–Elliott state of the next message; the chain starts in good
         self._last_t_send = -math.inf
         self._last_departure = -math.inf
@@ -335,6 +337,8 @@ class LinkEmulator:
         self._last_t_send = t_send
         index = self._count
         self._count += 1
+        if self._ideal:
+            return Fate(index, (0.0,))
         block = self.draws.block(index // BLOCK)
         row = index % BLOCK
         config = self.config

@@ -409,3 +409,14 @@ def test_emulator_checks_its_channel():
         LinkEmulator(LinkConfig(channel="air"), SEED, (0, 0))
 
 
+
+
+@pytest.mark.parametrize("distribution", ["uniform", "normal", "pareto", "paretonormal"])
+def test_an_ideal_link_gives_what_its_draws_would(distribution: str) -> None:
+    # The ideal link skips its draws; taking them must give the same fates.
+    config = LinkConfig(distribution=distribution)
+    fast, drawn = LinkEmulator(config, 3, (0, 0)), LinkEmulator(config, 3, (0, 0))
+    drawn._ideal = False
+    fates = [fast.offer(i * 0.01, 100) for i in range(3000)]
+    assert fates == [drawn.offer(i * 0.01, 100) for i in range(3000)]
+    assert fates[7] == Fate(7, (0.0,))
