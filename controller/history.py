@@ -11,10 +11,13 @@ lowers it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+
+from controller.adaptive import ConcurrentLearningFlow
 
 
 def min_singular_value(gram: np.ndarray) -> float:
@@ -71,8 +74,15 @@ class HistoryStack:
         return np.linalg.svd(self.regressors, compute_uv=False)
 
     def rank(self, tolerance: float) -> int:
-        """Number of singular values of Z above ``tolerance``."""
-        return int(np.sum(self.singular_values > tolerance))
+        """Number of singular values of Z above ``tolerance``; remembered per tolerance."""
+        found = self._rank_cache.get(tolerance)
+        if found is None:
+            found = self._rank_cache[tolerance] = int(np.sum(self.singular_values > tolerance))
+        return found
+
+    @cached_property
+    def _rank_cache(self) -> dict[float, int]:
+        return {}
 
     def shifted_gram_eigh(self, scale: float, shift: float) -> tuple[np.ndarray, np.ndarray]:
         """Eigendecomposition of ``scale``·Z Zᵀ + ``shift``·I, remembered per (scale, shift).
@@ -92,13 +102,33 @@ class HistoryStack:
     def _eigh_cache(self) -> dict[tuple[float, float], tuple[np.ndarray, np.ndarray]]:
         return {}
 
+    def concurrent_flow(self, gamma1: float, sigma_mod: float) -> ConcurrentLearningFlow:
+        """The stack's part of (20) with Γ1 = ``gamma1``·I and σ' = ``sigma_mod``, remembered per pair.
+
+        Like :meth:`shifted_gram_eigh` (whose decomposition it uses), so that an event that
+        records nothing pays only for ``ConcurrentLearningFlow.step``.
+        """
+        key = (gamma1, sigma_mod)
+        found = self._flow_cache.get(key)
+        if found is None:
+            found = self._flow_cache[key] = ConcurrentLearningFlow.from_stack(
+                self.regressors, self.targets, gamma1, sigma_mod, self.shifted_gram_eigh(gamma1, sigma_mod))
+        return found
+
+    @cached_property
+    def _flow_cache(self) -> dict[tuple[float, float], ConcurrentLearningFlow]:
+        return {}
+
     def record(self, psi: np.ndarray, target: np.ndarray) -> HistoryStack:
         """Offer the point (Ψ(z), Φ(z)); return the stack after the SVD-maximising rule."""
         psi = np.asarray(psi, dtype=float)
         target = np.asarray(target, dtype=float)
         if self.last is not None:
-            norm = float(np.linalg.norm(psi))
-            if norm == 0.0 or float(np.sum((psi - self.last) ** 2)) / norm < self.novelty:
+            # ‖Ψ‖ and ‖Ψ − Ψ_last‖² by the calls np.linalg.norm and np.sum(… ** 2) make, without
+            # their Python overhead: √ of the dot product of the flattened Ψ; add.reduce of squares.
+            flat = psi.ravel(order="K")
+            norm = math.sqrt(flat.dot(flat))
+            if norm == 0.0 or float(np.add.reduce(np.square(psi - self.last), axis=None)) / norm < self.novelty:
                 return self
         if self.size < self.capacity:
             return HistoryStack(np.vstack([self.regressors, psi]), np.vstack([self.targets, target]),

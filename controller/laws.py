@@ -7,16 +7,17 @@ plant side) and its sampled data.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from controller.adaptive import concurrent_learning_step, gradient_step, robust_gain_step
+from controller.adaptive import gradient_step, robust_gain_step
 from controller.history import HistoryStack
-from controller.rbfnn import RBFNetwork, network_input
-from controller.sliding import sliding_rate, sliding_terms, sliding_variable
+from controller.rbfnn import RBFNetwork
+from controller.sliding import sliding_at
 from scenario.config import ControllerConfig, ScenarioConfig, SurfaceConfig
 from scenario.errors import ConfigError
 from scenario.signals import SensorSample
@@ -34,8 +35,9 @@ class ControllerState(NamedTuple):
 
     @property
     def weight_norm(self) -> float:
-        """‖Ŵ‖ (Frobenius)."""
-        return float(np.linalg.norm(self.weights))
+        """‖Ŵ‖ (Frobenius), computed as np.linalg.norm does (√ of the flattened dot product)."""
+        flat = self.weights.ravel(order="K")
+        return math.sqrt(flat.dot(flat))
 
 
 class ControlLaw(Protocol):
@@ -70,29 +72,41 @@ class NeuroAdaptiveSMC:
                                HistoryStack.empty(r, self.params.history_capacity,
                                                   self.params.history_novelty))
 
+    @cached_property
+    def _n_neurons(self) -> int:
+        return self.params.n_neurons
+
     def update(self, state: ControllerState, sample: SensorSample) -> tuple[ControllerState, np.ndarray]:
+        # Python floats wherever the operations are elementwise: on data of two to five
+        # elements numpy's per-call overhead, not arithmetic, is the cost. The result is the
+        # same to the bit as with the public functions of controller.sliding, .rbfnn and .adaptive.
         p = self.params
-        e = np.asarray(sample.e, dtype=float)
-        s = sliding_variable(e, sample.v_r, self.surface)
-        psi = self.network.features(network_input(e, sample.v_r, sample.omega_r))
+        e = (float(sample.e[0]), float(sample.e[1]), float(sample.e[2]))
+        v_r, omega_r = float(sample.v_r), float(sample.omega_r)
+        record = self.concurrent and sample.rate_valid
+        s, A, B, s_dot = sliding_at(e, v_r, omega_r, float(sample.v_r_dot), self.surface,
+                                    tuple(map(float, sample.e_dot)) if record else None)
+        psi = self.network.features((*e, v_r, omega_r))  # z of (12), as network_input builds it
         weights, rho, stack = state.weights, state.rho, state.stack
         if state.held_t is not None:
             elapsed = sample.t - state.held_t
             if self.concurrent:
-                sigma_mod = p.sigma if stack.rank(p.rank_tolerance) < p.n_neurons else 0.0
-                weights = concurrent_learning_step(weights, state.held_psi, state.held_s,
-                                                   stack.regressors, stack.targets, p.gamma1,
-                                                   sigma_mod, elapsed,
-                                                   stack.shifted_gram_eigh(p.gamma1, sigma_mod))
+                sigma_mod = p.sigma if stack.rank(p.rank_tolerance) < self._n_neurons else 0.0
+                flow = stack.concurrent_flow(p.gamma1, sigma_mod)
+                weights = flow.step(weights, state.held_psi, state.held_s, elapsed)
             else:
                 weights = gradient_step(weights, state.held_psi, state.held_s, p.gamma1, elapsed)
             rho = robust_gain_step(rho, state.held_s, p.gamma, self.alpha, elapsed)
-        A, B = sliding_terms(e, sample.v_r, sample.omega_r, sample.v_r_dot, self.surface)
-        if self.concurrent and sample.rate_valid:
-            s_dot = sliding_rate(e, np.asarray(sample.e_dot), sample.v_r, sample.v_r_dot, self.surface)
-            target = s_dot - A - B @ np.asarray(sample.u_applied, dtype=float)
-            stack = stack.record(psi, target)
-        u = -np.linalg.solve(B, A + weights.T @ psi + (rho + p.K) * np.tanh(s / p.epsilon))
+        B = np.array(B).reshape(2, 2)
+        # ndarray.dot rather than @ for matrix times vector: the same dgemv call, with less overhead.
+        if record:
+            Bu = B.dot(np.asarray(sample.u_applied, dtype=float)).tolist()
+            stack = stack.record(psi, np.array([s_dot[0] - A[0] - Bu[0], s_dot[1] - A[1] - Bu[1]]))
+        s = np.array(s)
+        # (17), with A + Ŵᵀψ + (ϱ̂ + K) tanh(s/ε) summed elementwise in that order.
+        Wpsi, tanh = weights.T.dot(psi).tolist(), np.tanh(s / p.epsilon).tolist()
+        gain = rho + p.K
+        u = -np.linalg.solve(B, np.array([A[0] + Wpsi[0] + gain * tanh[0], A[1] + Wpsi[1] + gain * tanh[1]]))
         return ControllerState(weights, rho, stack, psi, s, sample.t), u
 
 

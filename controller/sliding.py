@@ -13,6 +13,10 @@ With R = √(c + x_e² + y_e²):
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
 import numpy as np
 
 from scenario.config import SurfaceConfig
@@ -41,30 +45,61 @@ def sliding_variable(e: np.ndarray, v_r: np.ndarray | float, surface: SurfaceCon
 def sliding_terms(e: np.ndarray, v_r: float, omega_r: float, v_r_dot: float,
                   surface: SurfaceConfig) -> tuple[np.ndarray, np.ndarray]:
     """A(e), shape (2,), and B(e), shape (2, 2), of (9) at one error e, shape (3,)."""
-    x, y, th = float(e[0]), float(e[1]), float(e[2])
-    k1, k2, c = surface.k1, surface.k2, surface.c
-    R2 = c + x * x + y * y
-    R = np.sqrt(R2)
-    R3 = R2 * R
-    cos_t, sin_t = np.cos(th), np.sin(th)
-    A = np.array([
-        k1 * v_r * cos_t,
-        (R2 * y * v_r_dot + (c + x * x) * v_r * v_r * sin_t - v_r * v_r * x * y * cos_t) / R3 + k2 * omega_r,
-    ])
-    B = np.array([[-k1, k1 * y], [v_r * x * y / R3, -v_r * x / R - k2]])
-    return A, B
+    at = sliding_at((float(e[0]), float(e[1]), float(e[2])), v_r, omega_r, v_r_dot, surface)
+    return np.array(at.A), np.array(at.B).reshape(2, 2)
 
 
 def sliding_rate(e: np.ndarray, e_dot: np.ndarray, v_r: float, v_r_dot: float,
                  surface: SurfaceConfig) -> np.ndarray:
     """ṡ = (∂s/∂e) ė + (∂s/∂v_r) v̇_r, shape (2,), from an estimate ė, shape (3,)."""
-    x, y = float(e[0]), float(e[1])
-    c = surface.c
+    at = sliding_at((float(e[0]), float(e[1]), float(e[2])), v_r, 0.0, v_r_dot, surface, e_dot)
+    return np.array(at.s_dot)
+
+
+class SlidingSample(NamedTuple):
+    """What (17) needs of the surface at one sample, as Python floats (see :func:`sliding_at`).
+
+    Attributes
+    ----------
+    s, A : (float, float)
+        s of (8) and A(e) of (9).
+    B : (float, float, float, float)
+        B(e) of (9) row by row (numpy builds a (2, 2) array faster from a flat tuple).
+    s_dot : (float, float) or None
+        ṡ, when an estimate ė was given.
+    """
+
+    s: tuple[float, float]
+    A: tuple[float, float]
+    B: tuple[float, float, float, float]
+    s_dot: tuple[float, float] | None
+
+
+def sliding_at(e: tuple[float, float, float], v_r: float, omega_r: float, v_r_dot: float,
+               surface: SurfaceConfig, e_dot: Sequence[float] | None = None) -> SlidingSample:
+    """s (8), A(e) and B(e) (9) and, given ``e_dot`` (ė, three floats), ṡ at one sample.
+
+    ``e`` is the posture error as three floats. The computation is on Python floats with R
+    computed once, rather than numpy on two-element arrays, whose per-call overhead would
+    dominate: the control law calls this at every event. ``math.sqrt`` is correctly rounded
+    like ``np.sqrt``; cos and sin stay numpy's, as math's need not agree with them to the
+    last bit. :func:`sliding_variable` computes s with the same operations, so the two agree
+    to the bit.
+    """
+    x, y, th = e
+    k1, k2, c = surface.k1, surface.k2, surface.c
     R2 = c + x * x + y * y
-    R = np.sqrt(R2)
+    R = math.sqrt(R2)
     R3 = R2 * R
-    ds2 = (-v_r * x * y / R3) * e_dot[0] + (v_r * (c + x * x) / R3) * e_dot[1] + surface.k2 * e_dot[2]
-    return np.array([surface.k1 * e_dot[0], ds2 + (y / R) * v_r_dot])
+    cos_t, sin_t = float(np.cos(th)), float(np.sin(th))
+    s = (k1 * x, k2 * th + v_r * y / R)
+    A = (k1 * v_r * cos_t,
+         (R2 * y * v_r_dot + (c + x * x) * v_r * v_r * sin_t - v_r * v_r * x * y * cos_t) / R3 + k2 * omega_r)
+    B = (-k1, k1 * y, v_r * x * y / R3, -v_r * x / R - k2)
+    if e_dot is None:
+        return SlidingSample(s, A, B, None)
+    ds2 = (-v_r * x * y / R3) * e_dot[0] + (v_r * (c + x * x) / R3) * e_dot[1] + k2 * e_dot[2]
+    return SlidingSample(s, A, B, (k1 * e_dot[0], ds2 + (y / R) * v_r_dot))
 
 
 def error_dynamics(e: np.ndarray, u: np.ndarray, v_r: float, omega_r: float,
