@@ -61,15 +61,22 @@ class LevantDifferentiator:
             return DifferentiatorState(e, e, zero, True), zero
         f = unwrap_error(e, state.last)
         L = self.lipschitz
-        root_l = math.sqrt(L)
-        z0, z1 = [], []
-        for i in range(3):
-            gap = state.z0[i] - f[i]
-            sign = (gap > 0) - (gap < 0)
-            z0.append(state.z0[i] + dt * (-1.5 * root_l * math.sqrt(abs(gap)) * sign + state.z1[i]))
-            z1.append(state.z1[i] + dt * (-1.1 * L * sign))
-        rate = (z1[0], z1[1], z1[2])
-        return DifferentiatorState(f, (z0[0], z0[1], z0[2]), rate, True), rate
+        # −1.5·√L·√|gap|·sgn and −1.1·L·sgn evaluate left to right: the constant heads are exact.
+        gain0, gain1 = -1.5 * math.sqrt(L), -1.1 * L
+        (z0x, z0y, z0t), (z1x, z1y, z1t) = state.z0, state.z1
+        z0x, z1x = _levant_step(z0x, z1x, f[0], dt, gain0, gain1)
+        z0y, z1y = _levant_step(z0y, z1y, f[1], dt, gain0, gain1)
+        z0t, z1t = _levant_step(z0t, z1t, f[2], dt, gain0, gain1)
+        rate = (z1x, z1y, z1t)
+        return DifferentiatorState(f, (z0x, z0y, z0t), rate, True), rate
+
+
+def _levant_step(z0: float, z1: float, f: float, dt: float, gain0: float, gain1: float
+                 ) -> tuple[float, float]:
+    """One explicit-Euler step of the differentiator on one component."""
+    gap = z0 - f
+    sign = (gap > 0) - (gap < 0)
+    return z0 + dt * (gain0 * math.sqrt(abs(gap)) * sign + z1), z1 + dt * (gain1 * sign)
 
 
 @dataclass(frozen=True)
@@ -81,8 +88,11 @@ class BackwardDifference:
         zero = (0.0, 0.0, 0.0)
         if state is None:
             return DifferentiatorState(e, e, zero, True), zero
-        f = unwrap_error(e, state.last)
-        rate = ((f[0] - state.last[0]) / dt, (f[1] - state.last[1]) / dt, (f[2] - state.last[2]) / dt)
+        x_e, y_e, theta_e = e
+        last_x, last_y, last_theta = state.last
+        theta_u = last_theta + wrap_angle(theta_e - last_theta)  # unwrap_error(e, state.last)
+        f = (x_e, y_e, theta_u)
+        rate = ((x_e - last_x) / dt, (y_e - last_y) / dt, (theta_u - last_theta) / dt)
         return DifferentiatorState(f, f, rate, True), rate
 
 

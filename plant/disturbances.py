@@ -11,12 +11,15 @@ whenever g ≤ 1.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from scenario.config import DisturbanceConfig
 from scenario.seeding import DISTURBANCE, stream
 
 TWO_PI = 2.0 * math.pi
+
+#: Tones of a multisine as (a_j, 2π f_j, φ_j).
+Tones = tuple[tuple[float, float, float], ...]
 
 
 @dataclass(frozen=True)
@@ -27,11 +30,18 @@ class Multisine:
     amplitudes: tuple[float, ...]
     frequencies: tuple[float, ...]
     phases: tuple[float, ...]
+    #: (a_j, 2π f_j, φ_j) per tone, derived. 2π f_j t evaluates as (2π f_j)·t, so 2π f_j
+    #: is the very product the formula computes, here once instead of at every call.
+    tones: Tones = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        tones = zip(self.amplitudes, self.frequencies, self.phases, strict=True)
+        object.__setattr__(self, "tones", tuple((a, TWO_PI * f, p) for a, f, p in tones))
 
     def __call__(self, t: float) -> float:
         total = self.bias
-        for a, f, p in zip(self.amplitudes, self.frequencies, self.phases, strict=True):
-            total += a * math.sin(TWO_PI * f * t + p)
+        for a, angular, p in self.tones:
+            total += a * math.sin(angular * t + p)
         return total
 
     @property

@@ -5,20 +5,98 @@ q̇ = J(θ)(u + ψ_m) + ψ_u with J(θ) = [[cos θ, 0], [sin θ, 0], [0, 1]],
 
 The right-hand side is evaluated on floats (a 3-vector in numpy costs more than the
 arithmetic); :func:`perturbed_kinematics` is the ``f(t, x, u, params) -> ndarray`` form.
+RK4 runs some 40 000 stages per simulated run, so the right-hand side is split into its
+part in t, evaluated once per distinct stage time, and its part in q (see :class:`_SplitRhs`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from math import ceil, cos, pi, sin, sqrt
 
 import numpy as np
 
-from plant.disturbances import Disturbances
-from plant.error import posture_error
+from plant.disturbances import Disturbances, Tones
+from plant.error import TWO_PI
 from plant.reference import ReferenceTrajectory
 
 State = tuple[float, float, float]
+
+#: What q̇ needs at one instant besides the posture: v + δv, ω + δω, g·m(t) and q_r(t).
+StageTerms = tuple[float, float, float, float, float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class _SplitRhs:
+    """q̇ of (3) split into a part in (t, u) and a part in q: ``rates(at(t, v, ω), x, y, θ)``.
+
+    The split lets RK4 evaluate the multisines and q_r once per distinct stage time
+    rather than once per stage (k2 and k3 share t + h/2; k4 and the next step's k1 usually
+    share t + h). Every float is computed by the same operations, in the same order, as
+    :meth:`Disturbances.matched`, :meth:`Disturbances.skid`, :func:`~plant.disturbances.skid_bound` and
+    :func:`~plant.error.posture_error` would, so the trajectory is bit for bit that of
+    the unsplit (3): v + δv = v + (κ_v v + dv(t)), μ = (g·m(t))·bound (the left-most
+    product, as ``skid`` evaluates it), and cos θ, sin θ serve both (3) and (5), which
+    take them of the same θ. The constants sit in slots, one look-up away instead of the
+    three of ``params.disturbances.dv.bias``.
+    """
+
+    posture: Callable[[float], State]
+    dv_bias: float
+    dv_tones: Tones
+    dw_bias: float
+    dw_tones: Tones
+    m_bias: float
+    m_tones: Tones
+    dv_scale: float
+    dw_scale: float
+    gain: float
+    chi: float
+    skids: bool
+
+    @classmethod
+    def of(cls, reference: ReferenceTrajectory, dist: Disturbances) -> _SplitRhs:
+        return cls(reference.posture, dist.dv.bias, dist.dv.tones, dist.dw.bias, dist.dw.tones,
+                   dist.skid_shape.bias, dist.skid_shape.tones, dist.dv_scale, dist.dw_scale,
+                   dist.skid_gain, dist.chi, dist.skid_gain != 0.0)
+
+    def at(self, t: float, v: float, w: float) -> StageTerms:
+        """(v + δv, ω + δω, g·m(t), x_r, y_r, θ_r) at ``t``; the last four are zero without skid."""
+        dv = self.dv_bias
+        for a, angular, p in self.dv_tones:
+            dv += a * sin(angular * t + p)
+        dw = self.dw_bias
+        for a, angular, p in self.dw_tones:
+            dw += a * sin(angular * t + p)
+        if not self.skids:
+            return v + (self.dv_scale * v + dv), w + (self.dw_scale * w + dw), 0.0, 0.0, 0.0, 0.0
+        m = self.m_bias
+        for a, angular, p in self.m_tones:
+            m += a * sin(angular * t + p)
+        x_r, y_r, theta_r = self.posture(t)
+        return (v + (self.dv_scale * v + dv), w + (self.dw_scale * w + dw), self.gain * m,
+                x_r, y_r, theta_r)
+
+    def rates(self, terms: StageTerms, x: float, y: float, theta: float) -> State:
+        """q̇ at the posture (x, y, θ), given :meth:`at` of its instant."""
+        v_total, w_total, skid_scale, x_r, y_r, theta_r = terms
+        c, s = cos(theta), sin(theta)
+        mu = 0.0
+        if self.skids:
+            dx, dy = x_r - x, y_r - y
+            x_e, y_e = c * dx + s * dy, -s * dx + c * dy
+            # wrap_angle(θ_r − θ), inlined because this runs at every stage.
+            angle = theta_r - theta
+            theta_e = angle - TWO_PI * ceil((angle - pi) / TWO_PI)
+            if theta_e > pi:
+                theta_e -= TWO_PI
+            elif theta_e <= -pi:
+                theta_e += TWO_PI
+            mu = skid_scale * ((sin(theta_e) ** 2 + 0.1 * abs(x_e * y_e)) * sqrt(x_e * x_e + self.chi))
+        # ``+ mu * s`` stays when μ = 0: it decides the sign of a zero component.
+        return v_total * c + mu * s, v_total * s - mu * c, w_total
 
 
 @dataclass(frozen=True)
@@ -27,20 +105,11 @@ class PlantParams:
 
     reference: ReferenceTrajectory
     disturbances: Disturbances
+    #: The two, unpacked for the integrator (derived, so neither compared nor shown).
+    _rhs: _SplitRhs = field(init=False, repr=False, compare=False)
 
-
-def _rates(t: float, x: float, y: float, theta: float, v: float, w: float,
-           params: PlantParams) -> State:
-    dist = params.disturbances
-    dv, dw = dist.matched(t, v, w)
-    c, s = math.cos(theta), math.sin(theta)
-    mu = 0.0
-    if dist.skid_gain != 0.0:
-        ref = params.reference.evaluate(t)
-        x_e, y_e, theta_e = posture_error(x, y, theta, ref.x, ref.y, ref.theta)
-        mu = dist.skid(t, x_e, y_e, theta_e)
-    v_total = v + dv
-    return v_total * c + mu * s, v_total * s - mu * c, w + dw
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_rhs", _SplitRhs.of(self.reference, self.disturbances))
 
 
 def perturbed_kinematics(t: float, x: np.ndarray, u: np.ndarray, params: PlantParams) -> np.ndarray:
@@ -60,7 +129,8 @@ def perturbed_kinematics(t: float, x: np.ndarray, u: np.ndarray, params: PlantPa
     -------
     ndarray, shape (3,)
     """
-    return np.array(_rates(t, float(x[0]), float(x[1]), float(x[2]), float(u[0]), float(u[1]), params))
+    rhs = params._rhs
+    return np.array(rhs.rates(rhs.at(t, float(u[0]), float(u[1])), float(x[0]), float(x[1]), float(x[2])))
 
 
 def integrate_zoh(q: State, u: tuple[float, float], t0: float, t1: float, params: PlantParams,
@@ -76,17 +146,27 @@ def integrate_zoh(q: State, u: tuple[float, float], t0: float, t1: float, params
         return q
     n = max(1, math.ceil(span / step - 1e-9))
     h = span / n
+    # RK4 reads 0.5·h·k and h/6·(…): hoisting these left-most products is exact.
+    half, sixth = 0.5 * h, h / 6.0
+    at, rates = params._rhs.at, params._rhs.rates
     x, y, th = q
     v, w = u
+    end_t, end = math.nan, None
     for i in range(n):
         t = t0 + i * h
-        k1 = _rates(t, x, y, th, v, w, params)
-        k2 = _rates(t + 0.5 * h, x + 0.5 * h * k1[0], y + 0.5 * h * k1[1], th + 0.5 * h * k1[2], v, w, params)
-        k3 = _rates(t + 0.5 * h, x + 0.5 * h * k2[0], y + 0.5 * h * k2[1], th + 0.5 * h * k2[2], v, w, params)
-        k4 = _rates(t + h, x + h * k3[0], y + h * k3[1], th + h * k3[2], v, w, params)
-        x += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        y += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        th += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+        # t0 + i·h often equals the previous step's t + h, and then so do their terms
+        # (neither time can be −0.0, as h > 0, so == means bit for bit here).
+        start = end if end is not None and t == end_t else at(t, v, w)
+        mid = at(t + half, v, w)
+        end_t = t + h
+        end = at(end_t, v, w)
+        k1x, k1y, k1t = rates(start, x, y, th)
+        k2x, k2y, k2t = rates(mid, x + half * k1x, y + half * k1y, th + half * k1t)
+        k3x, k3y, k3t = rates(mid, x + half * k2x, y + half * k2y, th + half * k2t)
+        k4x, k4y, k4t = rates(end, x + h * k3x, y + h * k3y, th + h * k3t)
+        x += sixth * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
+        y += sixth * (k1y + 2.0 * k2y + 2.0 * k3y + k4y)
+        th += sixth * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
     return x, y, th
 
 

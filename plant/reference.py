@@ -9,7 +9,7 @@ NOTES.md, without the 1/sin²(ϖt) of the paper's (33).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
 from scenario.config import ReferenceConfig
@@ -28,9 +28,16 @@ class ReferenceSample(NamedTuple):
 
 
 class ReferenceTrajectory(Protocol):
-    """A reference trajectory: ``evaluate(t)`` and its velocity bounds."""
+    """A reference trajectory: ``evaluate(t)``, its velocity bounds, and ``posture(t)``.
+
+    ``posture(t)`` is q_r(t) = (x_r, y_r, θ_r) alone, bit for bit ``evaluate(t)[:3]``: the
+    skid μ(e) needs it at every stage of the integration, and v_r, ω_r, v̇_r there would be
+    wasted work.
+    """
 
     def evaluate(self, t: float) -> ReferenceSample: ...
+
+    def posture(self, t: float) -> tuple[float, float, float]: ...
 
     @property
     def v_max(self) -> float: ...
@@ -61,6 +68,12 @@ class Ellipse:
         return _from_curve(self.l1 * c, self.l2 * s, -self.l1 * w * s, self.l2 * w * c,
                            -self.l1 * w * w * c, -self.l2 * w * w * s)
 
+    def posture(self, t: float) -> tuple[float, float, float]:
+        # evaluate's x, y and atan2(dy, dx), operation for operation.
+        w = self.rate
+        c, s = math.cos(w * t), math.sin(w * t)
+        return self.l1 * c, self.l2 * s, math.atan2(self.l2 * w * c, -self.l1 * w * s)
+
     @property
     def v_max(self) -> float:
         return self.rate * max(self.l1, self.l2)
@@ -76,9 +89,17 @@ class Circle:
 
     rate: float = 0.5
     radius: float = 0.5
+    #: The ellipse with equal semi-axes, built once rather than at every evaluation.
+    _ellipse: Ellipse = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_ellipse", Ellipse(self.rate, self.radius, self.radius))
 
     def evaluate(self, t: float) -> ReferenceSample:
-        return Ellipse(self.rate, self.radius, self.radius).evaluate(t)
+        return self._ellipse.evaluate(t)
+
+    def posture(self, t: float) -> tuple[float, float, float]:
+        return self._ellipse.posture(t)
 
     @property
     def v_max(self) -> float:
@@ -104,6 +125,12 @@ class FigureEight:
         return _from_curve(self.a * s, 0.5 * self.b * s2, self.a * w * c, self.b * w * c2,
                            -self.a * w * w * s, -2 * self.b * w * w * s2)
 
+    def posture(self, t: float) -> tuple[float, float, float]:
+        w = self.rate
+        s, c = math.sin(w * t), math.cos(w * t)
+        s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
+        return self.a * s, 0.5 * self.b * s2, math.atan2(self.b * w * c2, self.a * w * c)
+
     @property
     def v_max(self) -> float:
         # ẋ² + ẏ² peaks at ϖt = 0 where both cosines are one.
@@ -124,6 +151,10 @@ class StraightLine:
     def evaluate(self, t: float) -> ReferenceSample:
         c, s = math.cos(self.heading), math.sin(self.heading)
         return ReferenceSample(self.speed * t * c, self.speed * t * s, self.heading, self.speed, 0.0, 0.0)
+
+    def posture(self, t: float) -> tuple[float, float, float]:
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return self.speed * t * c, self.speed * t * s, self.heading
 
     @property
     def v_max(self) -> float:

@@ -12,7 +12,7 @@ applying it, then advancing to the next sample.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from plant.differentiator import DerivativeEstimator, DifferentiatorState, make_estimator
@@ -20,7 +20,16 @@ from plant.disturbances import realise_disturbances
 from plant.error import posture_error, posture_from_error
 from plant.kinematics import PlantParams, State, integrate_zoh, saturate
 from plant.reference import ReferenceSample, make_reference
-from plant.triggers import ZERO_ERROR, Error, PeriodicTrigger, Trigger, decide, lambda_function, make_trigger
+from plant.triggers import (
+    ZERO_ERROR,
+    Error,
+    LambdaTrigger,
+    PeriodicTrigger,
+    Trigger,
+    decide,
+    lambda_function,
+    make_trigger,
+)
 from scenario.config import ScenarioConfig
 from scenario.signals import SensorSample
 
@@ -57,6 +66,19 @@ class RobotPlant:
     params: PlantParams
     trigger: Trigger | PeriodicTrigger
     estimator: DerivativeEstimator
+    #: The RK4 step dt/substeps, as :meth:`advance` would compute it every time.
+    _step: float = field(init=False, repr=False, compare=False)
+    #: α when the trigger is λ > α with the very coefficients of the sampled λ, so that
+    #: λ is computed once per sample instead of twice; None otherwise.
+    _lambda_alpha: float | None = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_step", self.config.dt / self.config.plant.substeps)
+        trig, alpha = self.config.trigger, None
+        if (isinstance(self.trigger, LambdaTrigger)
+                and (self.trigger.c1, self.trigger.c2, self.trigger.c3) == (trig.c1, trig.c2, trig.c3)):
+            alpha = self.trigger.alpha
+        object.__setattr__(self, "_lambda_alpha", alpha)
 
     @classmethod
     def from_config(cls, config: ScenarioConfig, seed: int) -> RobotPlant:
@@ -76,26 +98,26 @@ class RobotPlant:
 
     def sample(self, state: PlantState) -> tuple[PlantState, SampleOutcome]:
         """Sample at the current instant t_k; returns the state with k advanced."""
-        ref = self.params.reference.evaluate(state.t)
-        x, y, th = state.q
+        k, t, (x, y, th), u, held, memory = state
+        ref = self.params.reference.evaluate(t)
         e = posture_error(x, y, th, ref.x, ref.y, ref.theta)
-        est_state, e_dot = self.estimator.update(state.estimator, e, self.config.dt)
+        est_state, e_dot = self.estimator.update(memory, e, self.config.dt)
         trig = self.config.trigger
-        lam = lambda_function(e, state.held, trig.c1, trig.c2, trig.c3)
-        transmit = decide(self.trigger, state.k, e, state.held)
-        sample = SensorSample(state.k, state.t, e, e_dot, state.estimator is not None,
-                              ref.v, ref.omega, ref.v_dot, state.u)
-        new_state = state._replace(k=state.k + 1, held=e if transmit else state.held,
-                                   estimator=est_state)
+        lam = lambda_function(e, held, trig.c1, trig.c2, trig.c3)
+        alpha = self._lambda_alpha
+        transmit = lam > alpha if alpha is not None else decide(self.trigger, k, e, held)
+        sample = SensorSample(k, t, e, e_dot, memory is not None, ref.v, ref.omega, ref.v_dot, u)
+        new_state = PlantState(k + 1, t, state.q, u, e if transmit else held, est_state)
         return new_state, SampleOutcome(sample, transmit, lam, ref)
 
     def apply(self, state: PlantState, u: tuple[float, float]) -> PlantState:
         """Hold ``u`` (saturated to the actuator limits) from the current instant on."""
         limits = self.config.plant
-        return state._replace(u=saturate((float(u[0]), float(u[1])), limits.v_limit, limits.w_limit))
+        u_held = saturate((float(u[0]), float(u[1])), limits.v_limit, limits.w_limit)
+        # The constructor, not _replace: this runs at every sample.
+        return PlantState(state.k, state.t, state.q, u_held, state.held, state.estimator)
 
     def advance(self, state: PlantState, t_end: float) -> PlantState:
         """Integrate (3) from ``state.t`` to ``t_end`` with the held input."""
-        step = self.config.dt / self.config.plant.substeps
-        q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, step)
-        return state._replace(t=t_end, q=q)
+        q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, self._step)
+        return PlantState(state.k, t_end, q, state.u, state.held, state.estimator)

@@ -19,7 +19,7 @@ from plant.disturbances import (
 )
 from plant.error import posture_error, posture_from_error, wrap_angle
 from plant.kinematics import PlantParams, integrate_zoh, perturbed_kinematics, saturate
-from plant.reference import Ellipse
+from plant.reference import Circle, Ellipse, FigureEight, StraightLine
 from plant.robot import RobotPlant
 from scenario.config import DisturbanceConfig, PlantConfig, ScenarioConfig
 
@@ -80,6 +80,60 @@ def test_splitting_an_interval_changes_nothing_but_rounding():
     mid = integrate_zoh(q0, (0.3, -0.6), 2.0, 2.37, PERTURBED, step=0.005)
     split = integrate_zoh(mid, (0.3, -0.6), 2.37, 3.0, PERTURBED, step=0.005)
     np.testing.assert_allclose(split, whole, rtol=0, atol=1e-10)
+
+
+def _unsplit_rates(t, x, y, th, v, w, params):
+    """(3) composed from the public pieces, as the integrator evaluated it before the split."""
+    dist = params.disturbances
+    dv, dw = dist.matched(t, v, w)
+    c, s = math.cos(th), math.sin(th)
+    mu = 0.0
+    if dist.skid_gain != 0.0:
+        ref = params.reference.evaluate(t)
+        mu = dist.skid(t, *posture_error(x, y, th, ref.x, ref.y, ref.theta))
+    v_total = v + dv
+    return v_total * c + mu * s, v_total * s - mu * c, w + dw
+
+
+def _unsplit_rk4(q, u, t0, t1, params, step):
+    span = t1 - t0
+    n = max(1, math.ceil(span / step - 1e-9))
+    h = span / n
+    (x, y, th), (v, w) = q, u
+    for i in range(n):
+        t = t0 + i * h
+        k1 = _unsplit_rates(t, x, y, th, v, w, params)
+        k2 = _unsplit_rates(t + 0.5 * h, x + 0.5 * h * k1[0], y + 0.5 * h * k1[1], th + 0.5 * h * k1[2], v, w,
+                            params)
+        k3 = _unsplit_rates(t + 0.5 * h, x + 0.5 * h * k2[0], y + 0.5 * h * k2[1], th + 0.5 * h * k2[2], v, w,
+                            params)
+        k4 = _unsplit_rates(t + h, x + h * k3[0], y + h * k3[1], th + h * k3[2], v, w, params)
+        x += h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+        y += h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+        th += h / 6.0 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    return x, y, th
+
+
+SPLIT_CASES = [
+    PERTURBED,
+    UNPERTURBED,
+    PlantParams(FigureEight(), realise_disturbances(DisturbanceConfig(), seed=5)),
+    PlantParams(Circle(), realise_disturbances(DisturbanceConfig(skid_gain=0.0), seed=6)),
+    PlantParams(StraightLine(0.3, 0.4), realise_disturbances(DisturbanceConfig(n_tones=1), seed=7)),
+]
+
+
+@settings(max_examples=60, deadline=None)
+@given(case=st.integers(0, len(SPLIT_CASES) - 1), x=coords, y=coords, th=st.floats(-30.0, 30.0),
+       v=st.floats(-1, 1), w=st.floats(-2, 2), t0=st.floats(0, 50), span=st.floats(1e-4, 0.05))
+def test_the_split_right_hand_side_is_bit_for_bit_the_unsplit_one(case, x, y, th, v, w, t0, span):
+    """The stage-time split of (3) only saves work: every float is that of the plain formula."""
+    params = SPLIT_CASES[case]
+    assert tuple(perturbed_kinematics(t0, np.array([x, y, th]), np.array([v, w]), params)) == \
+        _unsplit_rates(t0, x, y, th, v, w, params)
+    t1 = t0 + span
+    assert integrate_zoh((x, y, th), (v, w), t0, t1, params, 0.005) == \
+        _unsplit_rk4((x, y, th), (v, w), t0, t1, params, 0.005)
 
 
 def test_step_longer_than_interval_is_one_rk4_step():

@@ -235,3 +235,10 @@ def test_reference_config_refuses(args, exc, match):
 def test_make_reference_refuses_unknown_kind():
     with pytest.raises(ConfigError, match=r"reference\.kind"):
         make_reference(SimpleNamespace(kind="spiral"))
+
+
+@settings(max_examples=50, deadline=None)
+@given(t=st.floats(0.0, 100.0))
+def test_posture_is_bit_for_bit_the_start_of_evaluate(t):
+    for reference in (PAPER_ELLIPSE, Ellipse(0.7, 1.2, 0.3), Circle(0.4, 0.9), FigureEight(), StraightLine(0.3, 0.4)):
+        assert reference.posture(t) == tuple(reference.evaluate(t)[:3])
