@@ -175,7 +175,7 @@ def plant(
     as_json: JsonOption = False,
 ) -> None:
     """Run the plant process (robot and sensor side) of run RUN_ID."""
-    pin_cpus(cpus)
+    pin_cpus(cpus, lockstep=clock == "lockstep")
     from plant.process import run_plant
 
     out.mkdir(parents=True, exist_ok=True)
@@ -200,7 +200,7 @@ def controller(
     as_json: JsonOption = False,
 ) -> None:
     """Run the controller process of run RUN_ID."""
-    pin_cpus(cpus)
+    pin_cpus(cpus, lockstep=clock == "lockstep")
     from controller.process import run_controller
 
     out.mkdir(parents=True, exist_ok=True)
@@ -238,7 +238,7 @@ def relay(
     cpus: CpusOption = None,
 ) -> None:
     """Run the relay (network emulator) of run RUN_ID, or --describe its links."""
-    pin_cpus(cpus)
+    pin_cpus(cpus, lockstep=clock == "lockstep")
     from cli.results import write_json_atomic
     from network.relay import describe_links, run_relay
 

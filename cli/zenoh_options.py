@@ -37,8 +37,16 @@ def check_clock(clock: str) -> str:
     return clock
 
 
-def pin_cpus(spec: str | None) -> None:
-    """Restrict this process (all its threads, Zenoh's included) to the CPUs in ``spec``."""
+def pin_cpus(spec: str | None, lockstep: bool = False) -> None:
+    """Restrict this process (all its threads, Zenoh's included) to the CPUs in ``spec``.
+
+    In lockstep the process also takes the SCHED_BATCH policy. The loop's processes then
+    share a CPU and run one after the other, and by default every put would wake Zenoh's
+    sender thread to preempt the thread that made it, only for that thread to finish its
+    callback later: batch threads wait for the running one to yield, which here cut the
+    time-triggered run by about a tenth. Call this before Zenoh starts its threads (they
+    inherit both settings).
+    """
     if spec is None:
         return
     try:
@@ -49,3 +57,5 @@ def pin_cpus(spec: str | None) -> None:
     if not cpus or not cpus <= allowed:
         raise typer.BadParameter(f"expected CPUs among {sorted(allowed)}, got {spec!r}", param_hint="--cpus")
     os.sched_setaffinity(0, cpus)
+    if lockstep:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))

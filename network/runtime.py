@@ -109,7 +109,8 @@ class ProcessRuntime:
             # The process's own CPU time (all threads, Zenoh's included): where a run's time goes.
             times = os.times()
             report = {**(report or {}), "cpu_s": {"user": times.user, "system": times.system},
-                      "cpus": sorted(os.sched_getaffinity(0))}
+                      "cpus": sorted(os.sched_getaffinity(0)),
+                      "policy": "batch" if os.sched_getscheduler(0) == os.SCHED_BATCH else "other"}
         self._status.put(encode(Status(self.role, state, os.getpid(), detail, report or {})))
         if state != "running":
             # One line per change of state in the process's log (logs/<role>.log under ncs run).

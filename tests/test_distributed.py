@@ -169,6 +169,9 @@ def test_pin_loop_puts_the_loop_on_one_cpu_and_the_monitor_on_another(tmp_path: 
     loop = {tuple(processes[r]["cpus"]) for r in ("plant", "relay", "controller")}
     assert len(loop) == 1 and len(next(iter(loop))) == 1
     assert processes["monitor"]["cpus"] != processes["plant"]["cpus"]
+    # Sharing a CPU, the loop's processes do not preempt each other on every put.
+    assert {processes[r]["policy"] for r in ("plant", "relay", "controller")} == {"batch"}
+    assert processes["monitor"]["policy"] == "other"
     assert summary["links"]["uplink"]["monitor"]["sent"] == 101
 
 
