@@ -300,7 +300,7 @@ def monitor(
 
 
 def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts: ZenohOptions, quiet: bool,
-              replay_fates: Path | None = None, pin_loop: bool = False) -> dict:
+              replay_fates: Path | None = None, pin_loop: bool | None = None) -> dict:
     from cli.orchestrator import RunRequest, run_distributed
 
     request = RunRequest(scenario, seed, check_clock(clock), out, zopts, replay_fates=replay_fates,
@@ -368,7 +368,7 @@ def run(
     distribution: DistributionOption = None,
     loss: LossOption = None,
     rate: RateOption = None,
-    pin_loop: PinLoopOption = False,
+    pin_loop: PinLoopOption = None,
     replay_fates: Annotated[Path | None, typer.Option(
         "--replay-fates", help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
     allow_violations: AllowOption = False,
@@ -412,7 +412,7 @@ def compare(
     distribution: DistributionOption = None,
     loss: LossOption = None,
     rate: RateOption = None,
-    pin_loop: PinLoopOption = False,
+    pin_loop: PinLoopOption = None,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
     mode: ModeOption = None,

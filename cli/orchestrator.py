@@ -48,28 +48,56 @@ class RunRequest:
     out_dir: Path
     zenoh: ZenohOptions
     replay_fates: Path | None = None
-    pin_loop: bool = False
+    pin_loop: bool | None = None  # None: pin in lockstep, not in realtime
     timeout_s: float = 600.0
     wrappers: dict[str, tuple[str, ...]] = field(default_factory=dict)
     child_zenoh: dict[str, ZenohOptions] = field(default_factory=dict)
 
+    @property
+    def pins_loop(self) -> bool:
+        """Whether the loop goes on one CPU (``pin_loop``, or by default in lockstep)."""
+        return self.clock == "lockstep" if self.pin_loop is None else self.pin_loop
 
-def loop_cpus(role: str) -> int:
-    """The CPU of ``role`` under ``--pin-loop``: the loop's processes share one, the monitor another.
+
+def _idle_ticks() -> dict[int, int]:
+    """Idle plus iowait ticks of every CPU so far, from /proc/stat ({} where unreadable)."""
+    ticks: dict[int, int] = {}
+    try:
+        with open("/proc/stat") as stat:
+            for line in stat:
+                name, *values = line.split()
+                if name.startswith("cpu") and name[3:].isdigit():
+                    ticks[int(name[3:])] = int(values[3]) + int(values[4])
+    except (OSError, ValueError, IndexError):
+        return {}
+    return ticks
+
+
+def choose_cpus(sample_s: float = 0.05) -> tuple[int, int]:
+    """CPUs for ``--pin-loop``: (the loop's, the monitor's), the two idlest allowed ones.
 
     A lockstep step passes plant → relay → controller → relay → plant one after the other,
     so nothing runs in parallel there; on one CPU each hand-over is a local wake-up instead
-    of a cross-CPU one, which on a small VM is most of a hop.
+    of a cross-CPU one, which on a small VM is most of a hop. The CPUs are the ones that
+    were idlest over ``sample_s`` seconds, so that runs started side by side tend to spread
+    out (the last two allowed CPUs if /proc/stat cannot be read).
     """
-    cpus = sorted(os.sched_getaffinity(0))
-    return cpus[0] if role == "monitor" or len(cpus) == 1 else cpus[-1]
+    allowed = sorted(os.sched_getaffinity(0))
+    before = _idle_ticks()
+    time.sleep(sample_s)
+    after = _idle_ticks()
+    # Ties go to the higher-numbered CPU, away from CPU 0 where the system's own work tends to run.
+    ranked = sorted(allowed, key=lambda cpu: (after.get(cpu, 0) - before.get(cpu, 0), cpu), reverse=True)
+    loop = ranked[0]
+    return loop, ranked[1] if len(ranked) > 1 else loop
 
 
 def new_run_id() -> str:
     return time.strftime("%Y%m%d-%H%M%S") + "-" + secrets.token_hex(3)
 
 
-def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOptions) -> list[str]:
+def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOptions,
+                   cpus: tuple[int, int] | None = None) -> list[str]:
     cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", "cli.app", role, "--run-id", run_id,
            *options.as_args()]
     cmd += ["--out", str(request.out_dir)]
@@ -79,8 +107,8 @@ def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOp
         cmd += ["--clock", request.clock]
     if role in ("plant", "relay"):
         cmd += ["--seed", str(request.seed)]
-    if request.pin_loop:
-        cmd += ["--cpus", str(loop_cpus(role))]
+    if cpus is not None:
+        cmd += ["--cpus", str(cpus[1] if role == "monitor" else cpus[0])]
     if role == "relay":
         cmd += ["--record-fates", str(request.out_dir / "fates.json")]
         if request.replay_fates is not None:
@@ -106,11 +134,12 @@ class Orchestrator:
         logs.mkdir(parents=True, exist_ok=True)
         root = Path(__file__).resolve().parent.parent
         env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+        cpus = choose_cpus() if self.request.pins_loop else None
         for role in ROLES:
             child_options = self.request.child_zenoh.get(role, options)
             with open(logs / f"{role}.log", "wb") as log:
                 self.children[role] = subprocess.Popen(
-                    _child_command(role, self.request, self.run_id, child_options),
+                    _child_command(role, self.request, self.run_id, child_options, cpus),
                     stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                     start_new_session=True)
 

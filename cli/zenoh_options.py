@@ -19,8 +19,10 @@ ZenohConfigOption = Annotated[Path | None, typer.Option(
     "--zenoh-config", help="Zenoh configuration file (JSON5); explicit options win over it.")]
 RunIdOption = Annotated[str, typer.Option("--run-id", help="Run id: the key prefix is ncs/<run-id>/.")]
 ClockOption = Annotated[str, typer.Option("--clock", help="lockstep (simulated time) or realtime.")]
-PinLoopOption = Annotated[bool, typer.Option(
-    "--pin-loop", help="Pin plant, relay and controller to one CPU and the monitor to another (Linux).")]
+PinLoopOption = Annotated[bool | None, typer.Option(
+    "--pin-loop/--no-pin-loop",
+    help="Put plant, relay and controller on one CPU and the monitor on another (Linux). "
+         "Default: on with the lockstep clock, off with realtime.", show_default=False)]
 CpusOption = Annotated[str | None, typer.Option(
     "--cpus", help="Pin this process to these CPUs, e.g. 1 or 0,1 (Linux; see ncs run --pin-loop).")]
 

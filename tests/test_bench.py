@@ -54,11 +54,11 @@ def _distributed_wall(trigger: str, out: Path, *extra: str) -> float:
     return json.loads(result.stdout)["wall_s"]
 
 
-@pytest.mark.parametrize("pinned", [False, True], ids=["default", "pin-loop"])
+@pytest.mark.parametrize("pinned", [True, False], ids=["default", "no-pin-loop"])
 @pytest.mark.parametrize("trigger", ["event", "time"])
 def test_bench_distributed_lockstep(benchmark, tmp_path: Path, trigger: str, pinned: bool) -> None:
     walls: list[float] = []
-    extra = ("--pin-loop",) if pinned else ()
+    extra = () if pinned else ("--no-pin-loop",)
 
     def once() -> None:
         walls.append(_distributed_wall(trigger, tmp_path / f"run{len(walls)}", *extra))
@@ -66,8 +66,10 @@ def test_bench_distributed_lockstep(benchmark, tmp_path: Path, trigger: str, pin
     benchmark.pedantic(once, rounds=3, iterations=1)
     best = min(walls)
     base = _measured.get("in_process_event") or _time_in_process()
-    print(f"\n{trigger}-triggered lockstep 50 s{' --pin-loop' if pinned else ''}: run wall {best:.3f} s "
-          f"(best of 3), in-process event run {base:.3f} s, ratio {best / base:.1f}x")
+    same = _measured.get(f"in_process_{trigger}")
+    like_for_like = f", in-process {trigger} run {same:.3f} s, ratio {best / same:.1f}x" if same else ""
+    print(f"\n{trigger}-triggered lockstep 50 s{'' if pinned else ' --no-pin-loop'}: run wall {best:.3f} s "
+          f"(best of 3), in-process event run {base:.3f} s, ratio {best / base:.1f}x{like_for_like}")
     benchmark.extra_info["run_wall_s"] = best
     benchmark.extra_info["ratio_to_in_process"] = best / base
 

@@ -81,6 +81,8 @@ def test_realtime_run_reports_jitter_and_latency(tmp_path: Path) -> None:
     # The run took about its simulated duration in wall time, not less.
     assert 10.0 <= summary["wall_s"] < 20.0
     assert summary["links"]["uplink"]["monitor"]["sent"] == summary["n_updates"]
+    processes = json.loads((tmp_path / "rt" / "summary.json").read_text())["processes"]
+    assert processes["plant"]["cpus"] == sorted(os.sched_getaffinity(0))  # not pinned unless asked
 
 
 ZENOH_ROUTER = """
@@ -163,8 +165,8 @@ def test_killing_any_process_fails_fast_and_leaves_nothing(tmp_path: Path, victi
 
 
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to separate the monitor")
-def test_pin_loop_puts_the_loop_on_one_cpu_and_the_monitor_on_another(tmp_path: Path) -> None:
-    summary = run_json("--trigger", "time", "--duration", "1", "--pin-loop", "--out", str(tmp_path / "run"))
+def test_lockstep_puts_the_loop_on_one_cpu_and_the_monitor_on_another(tmp_path: Path) -> None:
+    summary = run_json("--trigger", "time", "--duration", "1", "--out", str(tmp_path / "run"))
     processes = json.loads((tmp_path / "run" / "summary.json").read_text())["processes"]
     loop = {tuple(processes[r]["cpus"]) for r in ("plant", "relay", "controller")}
     assert len(loop) == 1 and len(next(iter(loop))) == 1
@@ -173,6 +175,13 @@ def test_pin_loop_puts_the_loop_on_one_cpu_and_the_monitor_on_another(tmp_path: 
     assert {processes[r]["policy"] for r in ("plant", "relay", "controller")} == {"batch"}
     assert processes["monitor"]["policy"] == "other"
     assert summary["links"]["uplink"]["monitor"]["sent"] == 101
+
+
+def test_no_pin_loop_leaves_the_processes_where_the_system_puts_them(tmp_path: Path) -> None:
+    run_json("--trigger", "time", "--duration", "1", "--no-pin-loop", "--out", str(tmp_path / "run"))
+    processes = json.loads((tmp_path / "run" / "summary.json").read_text())["processes"]
+    allowed = sorted(os.sched_getaffinity(0))
+    assert all(processes[r]["cpus"] == allowed and processes[r]["policy"] == "other" for r in processes)
 
 
 def test_a_process_that_fails_after_its_report_fails_the_run(tmp_path: Path) -> None:

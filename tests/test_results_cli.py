@@ -141,3 +141,24 @@ def test_a_simulation_killed_with_sigkill_leaves_a_readable_trace(tmp_path):
     np.testing.assert_allclose(columns["t"], np.arange(n) * 0.01, rtol=0, atol=1e-12)
     assert np.all(np.diff(columns["t"]) > 0)
     assert all(np.all(np.isfinite(v)) for k, v in columns.items() if k != "transmit")
+
+
+def test_cpus_for_the_loop_are_allowed_and_apart() -> None:
+    import os
+
+    from cli.orchestrator import choose_cpus
+
+    loop, monitor = choose_cpus(0.01)
+    allowed = os.sched_getaffinity(0)
+    assert {loop, monitor} <= allowed
+    assert (loop != monitor) == (len(allowed) > 1)
+
+
+@pytest.mark.parametrize(("clock", "pin_loop", "pins"), [("lockstep", None, True), ("realtime", None, False),
+                                                          ("lockstep", False, False), ("realtime", True, True)])
+def test_the_loop_is_pinned_by_default_in_lockstep_only(clock: str, pin_loop: bool | None, pins: bool) -> None:
+    from cli.orchestrator import RunRequest
+    from network.session import ZenohOptions
+    from scenario.config import ScenarioConfig
+
+    assert RunRequest(ScenarioConfig(), 0, clock, Path("out"), ZenohOptions(), pin_loop=pin_loop).pins_loop is pins

@@ -2,7 +2,8 @@
 
 ``driver`` → ``forwarder`` → ``echo`` → ``forwarder`` → ``driver``, like plant → relay →
 controller → relay → plant, with the testbed's publisher settings (BLOCK, reliable,
-express) and its way of receiving (callbacks; the driver's main thread waits on a queue).
+express), its way of receiving (callbacks on Zenoh's network thread; the driver's main
+thread waits on a queue) and, with ``--cpus``, its scheduling (SCHED_BATCH).
 ``python tools/zenoh_chain.py [--rounds N] [--cpus C]`` prints the mean time per round;
 ``tests/test_bench.py`` runs it beside the real loop.
 """
@@ -39,11 +40,13 @@ def _publisher(session, key: str):
 
 def serve(role: str, endpoint: str, seconds: float) -> None:
     """Run ``forwarder`` or ``echo`` for ``seconds``."""
+    from network.callbacks import direct_callback
+
     with _session(endpoint, listen=False) as session:
         if role == "forwarder":
             up, down = _publisher(session, "chain/up/rx"), _publisher(session, "chain/down/rx")
-            session.declare_subscriber("chain/up/tx", lambda s: up.put(s.payload.to_bytes()))
-            session.declare_subscriber("chain/down/tx", lambda s: down.put(s.payload.to_bytes()))
+            session.declare_subscriber("chain/up/tx", direct_callback(lambda s: up.put(s.payload.to_bytes())))
+            session.declare_subscriber("chain/down/tx", direct_callback(lambda s: down.put(s.payload.to_bytes())))
         elif role == "monitor":
             counts: dict[str, int] = {}
 
@@ -51,10 +54,10 @@ def serve(role: str, endpoint: str, seconds: float) -> None:
                 key = str(sample.key_expr)
                 counts[key] = counts.get(key, 0) + len(sample.payload)
 
-            session.declare_subscriber("chain/**", count)
+            session.declare_subscriber("chain/**", direct_callback(count))
         else:
             reply = _publisher(session, "chain/down/tx")
-            session.declare_subscriber("chain/up/rx", lambda s: reply.put(s.payload.to_bytes()))
+            session.declare_subscriber("chain/up/rx", direct_callback(lambda s: reply.put(s.payload.to_bytes())))
         time.sleep(seconds)
 
 
@@ -66,9 +69,12 @@ def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None) -> flo
     from network.session import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    pin = ["taskset", "-c", cpus] if cpus else []
+    from network.callbacks import direct_callback
+
+    pin = ["taskset", "-c", cpus, "chrt", "--batch", "0"] if cpus else []
     if cpus:
         os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
     budget = 20.0 + rounds * 0.002
     roles = [r for r in ROLES if r != "monitor" or monitor_cpus]
     children = [subprocess.Popen([*(["taskset", "-c", monitor_cpus] if role == "monitor" else pin), sys.executable,
@@ -77,7 +83,7 @@ def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None) -> flo
     try:
         with _session(endpoint, listen=True) as session:
             inbox: queue.Queue = queue.Queue()
-            session.declare_subscriber("chain/down/rx", lambda s: inbox.put(s.payload.to_bytes()))
+            session.declare_subscriber("chain/down/rx", direct_callback(lambda s: inbox.put(s.payload.to_bytes())))
             tx = _publisher(session, "chain/up/tx")
             payload = b"x" * 140  # a measurement's size
             deadline = time.monotonic() + 15.0
