@@ -19,7 +19,7 @@ from controller.history import HistoryStack
 from controller.rbfnn import RBFNetwork
 from controller.sliding import sliding_at
 from scenario.config import ControllerConfig, ScenarioConfig, SurfaceConfig
-from scenario.errors import ConfigError
+from scenario.errors import ConfigError, DivergenceError
 from scenario.signals import SensorSample
 
 
@@ -77,6 +77,14 @@ class NeuroAdaptiveSMC:
         return self.params.n_neurons
 
     def update(self, state: ControllerState, sample: SensorSample) -> tuple[ControllerState, np.ndarray]:
+        try:
+            return self._update(state, sample)
+        except np.linalg.LinAlgError as exc:
+            # Non-finite or enormous data: the loop has left any region where (17) means anything.
+            raise DivergenceError(f"the control law failed at t = {sample.t:.2f} s ({exc}): expected a "
+                                  f"bounded error, got e = {tuple(sample.e)}; the closed loop has diverged") from exc
+
+    def _update(self, state: ControllerState, sample: SensorSample) -> tuple[ControllerState, np.ndarray]:
         # Python floats wherever the operations are elementwise: on data of two to five
         # elements numpy's per-call overhead, not arithmetic, is the cost. The result is the
         # same to the bit as with the public functions of controller.sliding, .rbfnn and .adaptive.

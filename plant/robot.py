@@ -12,6 +12,7 @@ applying it, then advancing to the next sample.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -31,6 +32,7 @@ from plant.triggers import (
     make_trigger,
 )
 from scenario.config import ScenarioConfig
+from scenario.errors import DivergenceError
 from scenario.signals import SensorSample
 
 
@@ -101,6 +103,9 @@ class RobotPlant:
         k, t, (x, y, th), u, held, memory = state
         ref = self.params.reference.evaluate(t)
         e = posture_error(x, y, th, ref.x, ref.y, ref.theta)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th)):
+            raise DivergenceError(f"expected a finite posture at t = {t:.2f} s, got q = {(x, y, th)}: "
+                                  "the closed loop has diverged")
         est_state, e_dot = self.estimator.update(memory, e, self.config.dt)
         trig = self.config.trigger
         lam = lambda_function(e, held, trig.c1, trig.c2, trig.c3)

@@ -28,5 +28,9 @@ class NetworkEmulationError(TestbedError, ValueError):
     """A link emulator was used out of order (t_send going back) or a replayed log does not match."""
 
 
+class DivergenceError(TestbedError, ArithmeticError):
+    """The closed loop diverged: its numbers left the range the control law can work with."""
+
+
 class ProcessFailure(TestbedError, RuntimeError):
     """A process of a distributed run died, timed out or reported an error."""

@@ -225,3 +225,27 @@ def test_metrics_as_dict_has_reduction():
     d = m.as_dict()
     assert d["n_updates"] == 11 and d["reduction"] == 0.0
     assert {"iae_ss", "iac_ss", "min_inter_event_s", "in_ultimate_set"} <= set(d)
+
+
+def test_a_diverging_loop_stops_with_a_divergence_error() -> None:
+    # 300 ms each way at 100 Hz: the time-triggered loop loses the robot (see the satellite profile).
+    from scenario.errors import DivergenceError
+
+    config = load_config(None, ['network.profile="satellite"', 'trigger.kind="time"'])
+    with pytest.raises(DivergenceError, match=r"expected a finite posture at t = \d+\.\d\d s.*diverged"):
+        simulate(config, 0)
+
+
+def test_the_law_reports_divergence_rather_than_a_linear_algebra_error() -> None:
+    from controller.laws import make_law
+    from scenario.errors import DivergenceError
+    from scenario.signals import SensorSample
+
+    law = make_law(ScenarioConfig())
+    state = law.initial_state()
+    sample = SensorSample(0, 0.0, (0.1, 0.1, 0.1), (0.0, 0.0, 0.0), True, 0.5, 0.1, 0.0, (0.0, 0.0))
+    state, _ = law.update(state, sample)
+    broken = sample._replace(k=1, t=0.01, e=(math.nan, math.nan, 0.1))
+    with pytest.raises(DivergenceError, match="the closed loop has diverged"):
+        for _ in range(3):
+            state, _ = law.update(state, broken)
