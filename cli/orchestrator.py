@@ -135,6 +135,10 @@ class Orchestrator:
         root = Path(__file__).resolve().parent.parent
         env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
         cpus = choose_cpus() if self.request.pins_loop else None
+        if cpus is not None:
+            # numpy's BLAS starts its threads at import, before a child can pin itself; on one
+            # CPU they would only compete with the loop.
+            env["OPENBLAS_NUM_THREADS"] = "1"
         for role in ROLES:
             child_options = self.request.child_zenoh.get(role, options)
             with open(logs / f"{role}.log", "wb") as log:

@@ -170,8 +170,13 @@ def parse_seeds(text: str) -> tuple[int, ...]:
         raise SweepError(f"--seeds: expected N, A-B or a,b,c, got {text!r}") from exc
 
 
-def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path) -> dict[str, Any]:
-    """Run one point into ``run_dir`` and return its summary (a top-level function, so spawn can pickle it)."""
+def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path,
+                  side_by_side: bool = False) -> dict[str, Any]:
+    """Run one point into ``run_dir`` and return its summary (a top-level function, so spawn can pickle it).
+
+    ``side_by_side``: other points run at the same time, so a distributed run must not pin
+    its loop (runs started together would all pick the same idle CPU).
+    """
     if backend == "simulate":
         return simulate_to_dir(config, seed, run_dir)[1]
     from cli.rundir import write_config
@@ -180,7 +185,8 @@ def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path
     root = Path(__file__).resolve().parent.parent
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     done = subprocess.run([sys.executable, "-m", "cli.app", "run", "--config", str(run_dir / "config.toml"),
-                           "--seed", str(seed), "--out", str(run_dir), "--json"],
+                           "--seed", str(seed), "--out", str(run_dir), "--json",
+                           *(["--no-pin-loop"] if side_by_side else [])],
                           capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL, check=False)
     if done.returncode != 0:
         raise ProcessFailure(f"run {run_dir.name}: expected exit code 0, got {done.returncode}: "
@@ -310,8 +316,10 @@ def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
         if progress is not None:
             progress(finished)
 
-    with worker_pool(min(jobs, len(pending))) as pool:
-        parallel_map(execute_point, [(p.config, p.seed, p.backend, directory / p.run_id) for p in pending], pool,
+    workers = min(jobs, len(pending))
+    with worker_pool(workers) as pool:
+        parallel_map(execute_point, [(p.config, p.seed, p.backend, directory / p.run_id, workers > 1)
+                                     for p in pending], pool,
                      done)
     summaries = tuple(read_json(directory / p.run_id / SUMMARY) for p in points)
     return SweepResult(spec, directory, tuple(points), summaries, tuple(p.run_id for p in pending), skipped)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 from typing import Annotated
@@ -24,7 +25,8 @@ PinLoopOption = Annotated[bool | None, typer.Option(
     help="Put plant, relay and controller on one CPU and the monitor on another (Linux). "
          "Default: on with the lockstep clock, off with realtime.", show_default=False)]
 CpusOption = Annotated[str | None, typer.Option(
-    "--cpus", help="Pin this process to these CPUs, e.g. 1 or 0,1 (Linux; see ncs run --pin-loop).")]
+    "--cpus", help="Pin this process to these CPUs, e.g. 1 or 0,1, and in lockstep give it the SCHED_BATCH "
+                   "policy (Linux; see ncs run --pin-loop).")]
 
 
 def zenoh_options(mode: str | None, connect: list[str] | None, listen: list[str] | None,
@@ -40,14 +42,14 @@ def check_clock(clock: str) -> str:
 
 
 def pin_cpus(spec: str | None, lockstep: bool = False) -> None:
-    """Restrict this process (all its threads, Zenoh's included) to the CPUs in ``spec``.
+    """Restrict this process to the CPUs in ``spec``: its main thread and every thread it starts
+    later (Zenoh's included; ``ncs run`` also asks pinned children for one BLAS thread).
 
-    In lockstep the process also takes the SCHED_BATCH policy. The loop's processes then
-    share a CPU and run one after the other, and by default every put would wake Zenoh's
-    sender thread to preempt the thread that made it, only for that thread to finish its
-    callback later: batch threads wait for the running one to yield, which here cut the
-    time-triggered run by about a tenth. Call this before Zenoh starts its threads (they
-    inherit both settings).
+    In lockstep the process also takes the SCHED_BATCH policy where the system allows it.
+    The loop's processes then share a CPU and run one after the other, and by default every
+    put would wake Zenoh's sender thread to preempt the thread that made it, only for that
+    thread to finish its callback later: batch threads wait for the running one to yield,
+    which here cut the time-triggered run by about a tenth.
     """
     if spec is None:
         return
@@ -60,4 +62,5 @@ def pin_cpus(spec: str | None, lockstep: bool = False) -> None:
         raise typer.BadParameter(f"expected CPUs among {sorted(allowed)}, got {spec!r}", param_hint="--cpus")
     os.sched_setaffinity(0, cpus)
     if lockstep:
-        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+        with contextlib.suppress(OSError):  # a speed-up only; the policy is reported either way
+            os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))

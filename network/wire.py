@@ -186,12 +186,14 @@ def _validator(cls: type, name: str, tp: Any) -> Callable[[Any], Any]:
 
 
 _VALIDATORS = {cls: [(name, _validator(cls, name, tp)) for name, tp in spec] for cls, spec in _FIELDS.items()}
+if any(len(spec) < 2 for spec in _FIELDS.values()):  # attrgetter of one name gives a value, not a tuple
+    raise TypeError("every message kind needs at least two fields")
 _GETTERS = {cls: attrgetter(*(name for name, _ in spec)) for cls, spec in _FIELDS.items()}
 
 
 @dataclass(frozen=True)
 class _FastPath:
-    """What a well-formed frame of one kind looks like, checked in a few C-level calls.
+    """What a well-formed frame of one kind looks like, checked with a few calls per frame.
 
     A frame whose field types are exactly the expected ones and whose numbers are finite
     needs no per-field work; any other frame goes to the per-field validators, which

@@ -6,7 +6,8 @@ just transmitted (the measurement itself stands for the Advance to t_{k+1}), or,
 explicit ``Advance``, when the relay's last ``horizon`` (the earliest event it holds)
 falls before t_{k+1}. Commands take effect at their own ``t_deliver``, between samples if
 need be. ``counters.advances`` counts the explicit Advance messages only. The loop runs
-in Zenoh's callback, resumed by each grant, so no step waits for a thread hop.
+in Zenoh's callbacks, resumed once a grant and the commands it counts are in, so no step
+waits for a thread hop.
 
 Realtime (wall clock). Samples fall on a 100 Hz (1/dt) grid of absolute deadlines from
 the start instant, so lateness never accumulates. Commands are applied at the instant
@@ -19,6 +20,7 @@ from __future__ import annotations
 import heapq
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,6 +71,15 @@ class PlantProcess:
         self.lock = threading.Lock()
         self.done = threading.Event()
         self.failure: BaseException | None = None
+        # The lockstep loop's position, shared by the callbacks that resume it.
+        self._trace: IncrementalCsv | None = None
+        self._state = self.plant.initial_state()
+        self._k = 0
+        self._horizon = 0.0
+        self._step: tuple[float, SampleOutcome, tuple[float, float, float]] | None = None
+        self._grant: Grant | None = None
+        self._last_progress = time.monotonic()
+        self._waiting_since = time.monotonic()
 
     # -- messages ----------------------------------------------------------------------
     def _on_command(self, payload: bytes, arrival_ns: int) -> Command | None:
@@ -124,16 +135,24 @@ class PlantProcess:
     # The loop runs in Zenoh's callback: a step that needs a grant returns, and the grant's
     # arrival resumes it, which saves the hop to the main thread on every step.
     def run_lockstep(self, trace: IncrementalCsv) -> None:
-        self._trace = trace
-        self._state = self.plant.initial_state()
-        self._k = 0
-        self._horizon = 0.0
-        self._step: tuple[float, SampleOutcome, tuple[float, float, float]] | None = None
-        self._grant: Grant | None = None
-        self._last_progress = time.monotonic()
-        self._waiting_since = time.monotonic()
         with self.lock:
-            self._loop()
+            self._trace = trace
+            self._last_progress = self._waiting_since = time.monotonic()
+            self._guarded(self._loop)
+        try:
+            self._watch()
+        finally:
+            # Whatever ends the run, no callback may resume the loop once the trace and the
+            # session close; one still running finishes first, since it holds the lock.
+            with self.lock:
+                self.done.set()
+        if isinstance(self.failure, ProcessFailure):
+            raise self.failure
+        if self.failure is not None:
+            raise ProcessFailure(f"plant: {self.failure}") from self.failure
+
+    def _watch(self) -> None:
+        """Wait for the loop to end, failing on stop, a dead parent or a relay that went quiet."""
         run = self.run
         while not self.done.wait(0.02):
             while run.next_message(0.0) is not None:
@@ -141,37 +160,41 @@ class PlantProcess:
             if run.stopped:
                 raise ProcessFailure("plant: stopped during the run")
             with self.lock:
-                step = self._step
+                step, grant = self._step, self._grant
                 if self.failure is None and step is not None and \
                         time.monotonic() - self._waiting_since > CONNECT_TIMEOUT_S:
+                    owed = (f"got it, but only {self.cmds_seen} of its {grant.cmds_delivered} commands"
+                            if grant is not None else "got none")
                     raise ProcessFailure(f"plant: expected a grant for t < {step[0]} from the relay within "
-                                         f"{CONNECT_TIMEOUT_S:.0f} s, got none")
-        if isinstance(self.failure, ProcessFailure):
-            raise self.failure
-        if self.failure is not None:
-            raise ProcessFailure(f"plant: {self.failure}") from self.failure
+                                         f"{CONNECT_TIMEOUT_S:.0f} s, {owed}")
+
+    def _guarded(self, work: Callable[[], None]) -> None:
+        """Run ``work`` (holding the lock); a failure ends the loop and goes to the main thread."""
+        try:
+            work()
+        except BaseException as exc:
+            self.failure = exc
+            self.done.set()
 
     def on_message(self, key: str, payload: bytes) -> None:
         """A command or a grant, on Zenoh's thread: the loop goes on once the grant is complete."""
         with self.lock:
-            if self.failure is not None or self.done.is_set():
-                return
-            try:
-                if key == self.keys.downlink_rx:
-                    command = self._on_command(payload, time.time_ns())
-                    if command is not None:
-                        heapq.heappush(self.pending, (command.t_deliver, command.seq, command))
-                elif key == self.keys.grant:
-                    self._on_grant(decode(payload, Grant))
-                grant = self._grant
-                if grant is not None and self.cmds_seen >= grant.cmds_delivered:
-                    self._grant = None
-                    self._horizon = grant.horizon
-                    self._finish_step()
-                    self._loop()
-            except BaseException as exc:  # handed to the main thread, which fails the run
-                self.failure = exc
-                self.done.set()
+            if self.failure is None and not self.done.is_set():
+                self._guarded(lambda: self._handle(key, payload))
+
+    def _handle(self, key: str, payload: bytes) -> None:
+        if key == self.keys.downlink_rx:
+            command = self._on_command(payload, time.time_ns())
+            if command is not None:
+                heapq.heappush(self.pending, (command.t_deliver, command.seq, command))
+        elif key == self.keys.grant:
+            self._on_grant(decode(payload, Grant))
+        grant = self._grant
+        if grant is not None and self.cmds_seen >= grant.cmds_delivered:
+            self._grant = None
+            self._horizon = grant.horizon
+            self._finish_step()
+            self._loop()
 
     def _on_grant(self, grant: Grant) -> None:
         if self._step is None or self._grant is not None:

@@ -77,7 +77,7 @@ class RobotPlant:
     def __post_init__(self) -> None:
         object.__setattr__(self, "_step", self.config.dt / self.config.plant.substeps)
         trig, alpha = self.config.trigger, None
-        if (isinstance(self.trigger, LambdaTrigger)
+        if (type(self.trigger) is LambdaTrigger
                 and (self.trigger.c1, self.trigger.c2, self.trigger.c3) == (trig.c1, trig.c2, trig.c3)):
             alpha = self.trigger.alpha
         object.__setattr__(self, "_lambda_alpha", alpha)

@@ -411,11 +411,12 @@ def test_emulator_checks_its_channel():
 
 
 
-@pytest.mark.parametrize("distribution", ["uniform", "normal", "pareto", "paretonormal"])
-def test_an_ideal_link_gives_what_its_draws_would(distribution: str) -> None:
+@pytest.mark.parametrize("seed", [0, 3, 11])
+def test_an_ideal_link_gives_what_its_draws_would(seed: int) -> None:
     # The ideal link skips its draws; taking them must give the same fates.
-    config = LinkConfig(distribution=distribution)
-    fast, drawn = LinkEmulator(config, 3, (0, 0)), LinkEmulator(config, 3, (0, 0))
+    config = LinkConfig()
+    fast, drawn = LinkEmulator(config, seed, (0, 1)), LinkEmulator(config, seed, (0, 1))
+    assert fast._ideal
     drawn._ideal = False
     fates = [fast.offer(i * 0.01, 100) for i in range(3000)]
     assert fates == [drawn.offer(i * 0.01, 100) for i in range(3000)]

@@ -124,7 +124,8 @@ def test_the_fast_path_agrees_with_full_validation(t_sim, e, v_r) -> None:
         got = decode(frame_of(items), Measurement)
     except WireError as exc:
         got = type(exc)
-    assert got == expected
+    # repr, not ==: 1 == 1.0 and -0.0 == 0.0, but a decoded field must have the very same value.
+    assert repr(got) == repr(expected)
 
 
 def test_large_finite_numbers_are_accepted() -> None:

@@ -1,0 +1,110 @@
+"""The plant process's lockstep loop, driven through a stand-in for its Zenoh runtime."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cli.results import PLANT_COLUMNS, IncrementalCsv
+from network.keys import RunKeys
+from network.wire import Command, Grant, Measurement, decode, encode
+from plant.process import PlantProcess
+from scenario.errors import ProcessFailure
+from scenario.loading import load_config
+
+
+class Publisher:
+    def __init__(self, key: str, sent: list[tuple[str, bytes]]) -> None:
+        self.key, self.sent = key, sent
+
+    def put(self, frame: bytes) -> None:
+        self.sent.append((self.key, frame))
+
+
+class StandInRuntime:
+    """Records what the plant puts; ``answer(plant)`` plays the relay and controller."""
+
+    def __init__(self, answer=None, stopped: bool = False) -> None:
+        self.keys = RunKeys("test")
+        self.stopped = stopped
+        self.sent: list[tuple[str, bytes]] = []
+        self.answer = answer
+
+    def declare_publisher(self, key: str) -> Publisher:
+        return Publisher(key, self.sent)
+
+    def status(self, *args, **kwargs) -> None:
+        pass
+
+    def next_message(self, timeout: float):
+        if self.answer is not None:
+            self.answer()
+        return None
+
+
+def plant_for(tmp_path: Path, runtime: StandInRuntime, duration: float = 0.05) -> PlantProcess:
+    config = load_config(None, [f"duration={duration}", 'trigger.kind="time"'])
+    plant = PlantProcess(config, 0, 0, runtime, tmp_path)
+    plant._meas_pub = runtime.declare_publisher(plant.keys.uplink_tx)
+    plant._adv_pub = runtime.declare_publisher(plant.keys.advance)
+    return plant
+
+
+def run(plant: PlantProcess, tmp_path: Path) -> None:
+    with IncrementalCsv(tmp_path / "plant_trace.csv", PLANT_COLUMNS) as trace:
+        plant.run_lockstep(trace)
+
+
+def answering(plant_box: list[PlantProcess], grants: int = 1, window_shift: float = 0.0):
+    """Answer each new measurement with its command, then ``grants`` grants for its window."""
+    answered = [0]
+
+    def answer() -> None:
+        plant = plant_box[0]
+        runtime = plant.run
+        measurements = [decode(f, Measurement) for k, f in runtime.sent if k == plant.keys.uplink_tx]
+        for meas in measurements[answered[0]:]:
+            answered[0] += 1
+            command = Command(0, meas.seq, meas.seq, meas.k, meas.t_sim, meas.t_sim, 0, meas.t_wall_ns, (0.1, 0.0))
+            plant.on_message(plant.keys.downlink_rx, encode(command))
+            for _ in range(grants):
+                grant = Grant(0, (meas.k + 1) * plant.config.dt + window_shift, float("inf"), meas.seq + 1)
+                plant.on_message(plant.keys.grant, encode(grant))
+
+    return answer
+
+
+def test_the_loop_runs_to_the_end_resumed_by_grants(tmp_path: Path) -> None:
+    box: list[PlantProcess] = []
+    plant = plant_for(tmp_path, StandInRuntime())
+    box.append(plant)
+    plant.run.answer = answering(box)
+    run(plant, tmp_path)
+    assert plant.counters.measurements_sent == plant.config.n_samples == 6
+    assert plant.counters.commands_applied == 6
+    assert len((tmp_path / "plant_trace.csv").read_text().splitlines()) == 1 + 6
+
+
+@pytest.mark.parametrize(("grants", "shift", "match"), [
+    (2, 0.0, r"expected a grant for t < 0\.02, got one for t < 0\.01"),  # a duplicate
+    (1, 0.005, "do plant and relay share the config"),
+])
+def test_a_grant_out_of_turn_fails_the_run(tmp_path: Path, grants: int, shift: float, match: str) -> None:
+    box: list[PlantProcess] = []
+    plant = plant_for(tmp_path, StandInRuntime())
+    box.append(plant)
+    plant.run.answer = answering(box, grants, shift)
+    with pytest.raises(ProcessFailure, match=match):
+        run(plant, tmp_path)
+
+
+def test_nothing_resumes_the_loop_after_a_stop(tmp_path: Path) -> None:
+    plant = plant_for(tmp_path, StandInRuntime(stopped=True))
+    with pytest.raises(ProcessFailure, match="plant: stopped during the run"):
+        run(plant, tmp_path)
+    sent = len(plant.run.sent)
+    step = plant._step
+    # A grant that comes late, after the trace has closed, is ignored rather than acted on.
+    plant.on_message(plant.keys.grant, encode(Grant(0, step[0], float("inf"), 0)))
+    assert plant._k == 0 and plant.failure is None and len(plant.run.sent) == sent
