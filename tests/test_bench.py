@@ -66,7 +66,7 @@ def test_bench_distributed_lockstep(benchmark, tmp_path: Path, trigger: str, pin
     benchmark.pedantic(once, rounds=3, iterations=1)
     best = min(walls)
     base = _measured.get("in_process_event") or _time_in_process()
-    same = _measured.get(f"in_process_{trigger}")
+    same = _measured.get(f"in_process_{trigger}") if trigger != "event" else None
     like_for_like = f", in-process {trigger} run {same:.3f} s, ratio {best / same:.1f}x" if same else ""
     print(f"\n{trigger}-triggered lockstep 50 s{'' if pinned else ' --no-pin-loop'}: run wall {best:.3f} s "
           f"(best of 3), in-process event run {base:.3f} s, ratio {best / base:.1f}x{like_for_like}")
