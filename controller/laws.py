@@ -72,10 +72,6 @@ class NeuroAdaptiveSMC:
                                HistoryStack.empty(r, self.params.history_capacity,
                                                   self.params.history_novelty))
 
-    @cached_property
-    def _n_neurons(self) -> int:
-        return self.params.n_neurons
-
     def update(self, state: ControllerState, sample: SensorSample) -> tuple[ControllerState, np.ndarray]:
         try:
             return self._update(state, sample)
@@ -99,7 +95,7 @@ class NeuroAdaptiveSMC:
         if state.held_t is not None:
             elapsed = sample.t - state.held_t
             if self.concurrent:
-                sigma_mod = p.sigma if stack.rank(p.rank_tolerance) < self._n_neurons else 0.0
+                sigma_mod = p.sigma if stack.rank(p.rank_tolerance) < p.n_neurons else 0.0
                 flow = stack.concurrent_flow(p.gamma1, sigma_mod)
                 weights = flow.step(weights, state.held_psi, state.held_s, elapsed)
             else:

@@ -45,9 +45,13 @@ KINDS = {"uplink": Measurement, "downlink": Command}
 class Offered(NamedTuple):
     """A validated message as offered to a link, with the frame it came in."""
 
-    seq: int
     message: Any
     frame: bytes
+
+    @property
+    def seq(self) -> int:
+        """The message's sequence number (what the link counters read)."""
+        return self.message.seq
 
 
 class Scheduler(threading.Thread):
@@ -147,14 +151,14 @@ class RelayProcess:
                                      f"fails validation ({exc})") from exc
             return
         if self.scheduler is None:
-            self.network.offer(direction, message.t_sim, Offered(message.seq, message, payload), len(payload))
+            self.network.offer(direction, message.t_sim, Offered(message, payload), len(payload))
             if direction == "uplink":
                 # The plant has sampled t_k, so everything before t_k is already out; the
                 # measurement stands for its Advance to t_{k+1}, computed as the plant does.
                 self.measurements_received += 1
                 self.advances.append(Advance(self.robot, message.k, (message.k + 1) * self.dt, message.seq + 1))
         else:
-            self._forward_realtime(direction, Offered(message.seq, message, payload))
+            self._forward_realtime(direction, Offered(message, payload))
 
     # -- sending --------------------------------------------------------------------------
     def _frame(self, direction: str, offered: Offered, t_deliver: float, fate: Fate) -> tuple[Any, bytes]:

@@ -129,12 +129,14 @@ class Control:
 MESSAGE_TYPES: tuple[type, ...] = (Measurement, Command, Advance, Grant, Ack, Status, Control)
 _BY_KIND = {cls.KIND: cls for cls in MESSAGE_TYPES}
 _FIELDS = {cls: [(f.name, get_type_hints(cls)[f.name]) for f in fields(cls)] for cls in MESSAGE_TYPES}
+#: Float fields that may be ±inf on the wire (never NaN): a grant's horizon when nothing is queued.
+MAY_BE_INFINITE = frozenset({"horizon"})
 
 
 def _validator(cls: type, name: str, tp: Any) -> Callable[[Any], Any]:
     """A checker for one field, built once per message kind: decoding runs it on every frame."""
     where = f"{cls.__name__}.{name}"
-    allow_inf = name == "horizon"
+    allow_inf = name in MAY_BE_INFINITE
 
     def fail(expected: str, value: Any) -> WireError:
         return WireError(f"{where}: expected {expected}, got {type(value).__name__}")
@@ -215,7 +217,7 @@ class _FastPath:
             else:
                 types.append(tp)
                 if tp is float:
-                    (not_nan if name == "horizon" else finite).append(i)
+                    (not_nan if name in MAY_BE_INFINITE else finite).append(i)
         return cls(tuple(types), tuple(vectors), tuple(finite), tuple(not_nan))
 
     def build(self, message_type: type, values: list[Any]) -> Any | None:

@@ -88,11 +88,9 @@ class BackwardDifference:
         zero = (0.0, 0.0, 0.0)
         if state is None:
             return DifferentiatorState(e, e, zero, True), zero
-        x_e, y_e, theta_e = e
+        f = unwrap_error(e, state.last)
         last_x, last_y, last_theta = state.last
-        theta_u = last_theta + wrap_angle(theta_e - last_theta)  # unwrap_error(e, state.last)
-        f = (x_e, y_e, theta_u)
-        rate = ((x_e - last_x) / dt, (y_e - last_y) / dt, (theta_u - last_theta) / dt)
+        rate = ((f[0] - last_x) / dt, (f[1] - last_y) / dt, (f[2] - last_theta) / dt)
         return DifferentiatorState(f, f, rate, True), rate
 
 

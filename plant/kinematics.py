@@ -14,12 +14,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from math import ceil, cos, pi, sin, sqrt
+from math import cos, sin, sqrt
 
 import numpy as np
 
 from plant.disturbances import Disturbances, Tones
-from plant.error import TWO_PI
+from plant.error import wrap_angle
 from plant.reference import ReferenceTrajectory
 
 State = tuple[float, float, float]
@@ -87,13 +87,7 @@ class _SplitRhs:
         if self.skids:
             dx, dy = x_r - x, y_r - y
             x_e, y_e = c * dx + s * dy, -s * dx + c * dy
-            # wrap_angle(θ_r − θ), inlined because this runs at every stage.
-            angle = theta_r - theta
-            theta_e = angle - TWO_PI * ceil((angle - pi) / TWO_PI)
-            if theta_e > pi:
-                theta_e -= TWO_PI
-            elif theta_e <= -pi:
-                theta_e += TWO_PI
+            theta_e = wrap_angle(theta_r - theta)
             mu = skid_scale * ((sin(theta_e) ** 2 + 0.1 * abs(x_e * y_e)) * sqrt(x_e * x_e + self.chi))
         # ``+ mu * s`` stays when μ = 0: it decides the sign of a zero component.
         return v_total * c + mu * s, v_total * s - mu * c, w_total

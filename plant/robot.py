@@ -13,7 +13,7 @@ applying it, then advancing to the next sample.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
 from plant.differentiator import DerivativeEstimator, DifferentiatorState, make_estimator
@@ -21,16 +21,7 @@ from plant.disturbances import realise_disturbances
 from plant.error import posture_error, posture_from_error
 from plant.kinematics import PlantParams, State, integrate_zoh, saturate
 from plant.reference import ReferenceSample, make_reference
-from plant.triggers import (
-    ZERO_ERROR,
-    Error,
-    LambdaTrigger,
-    PeriodicTrigger,
-    Trigger,
-    decide,
-    lambda_function,
-    make_trigger,
-)
+from plant.triggers import ZERO_ERROR, Error, PeriodicTrigger, Trigger, decide, lambda_function, make_trigger
 from scenario.config import ScenarioConfig
 from scenario.errors import DivergenceError
 from scenario.signals import SensorSample
@@ -68,19 +59,6 @@ class RobotPlant:
     params: PlantParams
     trigger: Trigger | PeriodicTrigger
     estimator: DerivativeEstimator
-    #: The RK4 step dt/substeps, as :meth:`advance` would compute it every time.
-    _step: float = field(init=False, repr=False, compare=False)
-    #: α when the trigger is λ > α with the very coefficients of the sampled λ, so that
-    #: λ is computed once per sample instead of twice; None otherwise.
-    _lambda_alpha: float | None = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "_step", self.config.dt / self.config.plant.substeps)
-        trig, alpha = self.config.trigger, None
-        if (type(self.trigger) is LambdaTrigger
-                and (self.trigger.c1, self.trigger.c2, self.trigger.c3) == (trig.c1, trig.c2, trig.c3)):
-            alpha = self.trigger.alpha
-        object.__setattr__(self, "_lambda_alpha", alpha)
 
     @classmethod
     def from_config(cls, config: ScenarioConfig, seed: int) -> RobotPlant:
@@ -109,8 +87,7 @@ class RobotPlant:
         est_state, e_dot = self.estimator.update(memory, e, self.config.dt)
         trig = self.config.trigger
         lam = lambda_function(e, held, trig.c1, trig.c2, trig.c3)
-        alpha = self._lambda_alpha
-        transmit = lam > alpha if alpha is not None else decide(self.trigger, k, e, held)
+        transmit = decide(self.trigger, k, e, held)
         sample = SensorSample(k, t, e, e_dot, memory is not None, ref.v, ref.omega, ref.v_dot, u)
         new_state = PlantState(k + 1, t, state.q, u, e if transmit else held, est_state)
         return new_state, SampleOutcome(sample, transmit, lam, ref)
@@ -124,5 +101,6 @@ class RobotPlant:
 
     def advance(self, state: PlantState, t_end: float) -> PlantState:
         """Integrate (3) from ``state.t`` to ``t_end`` with the held input."""
-        q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, self._step)
+        step = self.config.dt / self.config.plant.substeps
+        q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, step)
         return PlantState(state.k, t_end, q, state.u, state.held, state.estimator)
