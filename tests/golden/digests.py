@@ -1,0 +1,98 @@
+"""Golden digests: SHA-256 of every trace column and of the counters, for a fixed set of runs.
+
+They were recorded before the restructuring of issue 10 (``digests.json`` beside this file)
+and prove that behaviour did not change to the bit: ``tests/test_golden.py`` recomputes them,
+in process for every configuration and through real processes in lockstep.
+
+    python -m tests.golden.digests --write      # record anew (only for an intended change)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from cli.orchestrator import RunRequest, run_distributed
+from cli.results import merge_trace, read_csv
+from network.profiles import list_profiles
+from network.session import ZenohOptions
+from scenario.loading import load_config
+from scenario.simulation import simulate_networked
+
+HERE = Path(__file__).resolve().parent
+GOLDEN = HERE / "digests.json"
+TRIGGERS = ("lambda", "time", "relative")
+LAWS = ("cl_smc", "smc", "kanayama")
+DURATION_S = 3.0
+SEED = 3
+TRACE_COLUMNS = ("t", "q", "q_r", "e", "s", "u", "lam", "transmit", "w_norm", "rho", "v_r", "omega_r")
+LINK_COUNTERS = ("sent", "delivered", "dropped", "duplicated", "reordered", "corrupted", "rejected", "bytes",
+                 "in_flight", "bytes_delivered", "drops_by_cause")
+
+
+def cases() -> list[tuple[str, str, str]]:
+    """(trigger, law, profile) for every configuration with a digest."""
+    return list(itertools.product(TRIGGERS, LAWS, list_profiles()))
+
+
+def case_name(trigger: str, law: str, profile: str) -> str:
+    return f"{trigger}-{law}-{profile}"
+
+
+def case_config(trigger: str, law: str, profile: str):
+    return load_config(None, [f'trigger.kind="{trigger}"', f'controller.law="{law}"',
+                              f'network.profile="{profile}"', f"duration={DURATION_S!r}"])
+
+
+def _sha(array: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(array, dtype=np.float64).tobytes()).hexdigest()
+
+
+def trace_digests(trace) -> dict[str, str]:
+    return {name: _sha(getattr(trace, name)) for name in TRACE_COLUMNS}
+
+
+def counter_digest(links: dict) -> str:
+    """The per-link counters (as the relay, or the in-process network, counts them)."""
+    plain = {d: {k: links[d][k] for k in LINK_COUNTERS} for d in ("uplink", "downlink")}
+    return hashlib.sha256(json.dumps(plain, sort_keys=True).encode()).hexdigest()
+
+
+def in_process(trigger: str, law: str, profile: str) -> dict[str, str]:
+    run = simulate_networked(case_config(trigger, law, profile), SEED)
+    return {**trace_digests(run.trace), "links": counter_digest(run.links)}
+
+
+def distributed(trigger: str, law: str, profile: str, out: Path) -> dict[str, str]:
+    config = case_config(trigger, law, profile)
+    summary = run_distributed(RunRequest(config, SEED, "lockstep", out, ZenohOptions()))
+    trace = merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"), config)
+    links = {d: summary["links"][d]["relay"] for d in ("uplink", "downlink")}
+    return {**trace_digests(trace), "links": counter_digest(links)}
+
+
+def load() -> dict[str, dict[str, str]]:
+    return json.loads(GOLDEN.read_text())
+
+
+def main(argv: list[str]) -> int:
+    digests = {case_name(*case): in_process(*case) for case in cases()}
+    if "--write" in argv:
+        GOLDEN.write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {len(digests)} digests to {GOLDEN}")
+        return 0
+    golden = load()
+    differ = sorted(name for name in digests if digests[name] != golden.get(name))
+    print(f"{len(digests) - len(differ)} of {len(digests)} configurations equal their golden digests")
+    for name in differ:
+        print(f"  differs: {name}")
+    return 1 if differ else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
