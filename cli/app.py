@@ -13,7 +13,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cli.scenario_options import (
+from ncs.cli.scenario_options import (
     AllowOption,
     ConfigOption,
     DistributionOption,
@@ -30,7 +30,7 @@ from cli.scenario_options import (
     TriggerOption,
     build_config,
 )
-from cli.zenoh_options import (
+from ncs.cli.zenoh_options import (
     ClockOption,
     ConnectOption,
     CpusOption,
@@ -43,9 +43,9 @@ from cli.zenoh_options import (
     pin_cpus,
     zenoh_options,
 )
-from network.session import ZenohOptions
-from scenario.config import ScenarioConfig
-from scenario.errors import TestbedError
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import TestbedError
+from ncs.runtime.session import ZenohOptions
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Networked-control testbed over Eclipse Zenoh.")
@@ -85,8 +85,8 @@ def simulate(
         "--out", help="Write a run directory (config.toml, trace.csv, summary.json).")] = None,
 ) -> None:
     """Run the closed loop in one process with no network (the reference run)."""
-    from cli.progress import simulation_progress
-    from cli.rundir import simulate_to_dir
+    from ncs.cli.progress import simulation_progress
+    from ncs.experiments.rundir import simulate_to_dir
 
     scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
                             jitter=jitter, distribution=distribution, loss=loss, rate=rate)
@@ -125,13 +125,13 @@ def table_command(
         "--out", help="Also write table.csv, table.md and table_runs.csv (per seed) here.")] = None,
 ) -> None:
     """Reproduce Table I in simulation: N_up, IAE_ss, IAC_ss with and without concurrent learning."""
-    from scenario.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
+    from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
 
     scenario = build_config(config, set_, "event", None, duration, allow_violations)
     rows = table_one(scenario, list(range(seeds)))
     verdicts = improvement_verdicts(rows)
     if out is not None:
-        from cli.table_export import write_table_files
+        from ncs.experiments.table_export import write_table_files
 
         write_table_files(out, rows)
     if as_json:
@@ -176,7 +176,7 @@ def plant(
 ) -> None:
     """Run the plant process (robot and sensor side) of run RUN_ID."""
     pin_cpus(cpus, lockstep=clock == "lockstep")
-    from plant.process import run_plant
+    from ncs.runtime.plant import run_plant
 
     out.mkdir(parents=True, exist_ok=True)
     report = run_plant(build_config(config, set_), seed, run_id, zenoh_options(mode, connect, listen, zenoh_config),
@@ -201,7 +201,7 @@ def controller(
 ) -> None:
     """Run the controller process of run RUN_ID."""
     pin_cpus(cpus, lockstep=clock == "lockstep")
-    from controller.process import run_controller
+    from ncs.runtime.controller import run_controller
 
     out.mkdir(parents=True, exist_ok=True)
     report = run_controller(build_config(config, set_), run_id, zenoh_options(mode, connect, listen, zenoh_config),
@@ -239,8 +239,8 @@ def relay(
 ) -> None:
     """Run the relay (network emulator) of run RUN_ID, or --describe its links."""
     pin_cpus(cpus, lockstep=clock == "lockstep")
-    from cli.results import write_json_atomic
-    from network.relay import describe_links, run_relay
+    from ncs.loop.tracefile import write_json_atomic
+    from ncs.runtime.relay import describe_links, run_relay
 
     scenario = build_config(config, set_, profile=profile, delay=delay, jitter=jitter, distribution=distribution,
                             loss=loss, rate=rate)
@@ -260,7 +260,7 @@ def relay(
         raise typer.BadParameter("expected --run-id (or --describe)", param_hint="--run-id")
     replay = None
     if replay_fates is not None:
-        from cli.results import read_fates
+        from ncs.loop.tracefile import read_fates
 
         replay = read_fates(replay_fates)
     out.mkdir(parents=True, exist_ok=True)
@@ -289,8 +289,8 @@ def monitor(
 ) -> None:
     """Run the passive monitor of run RUN_ID: count data-plane messages and bytes per key."""
     pin_cpus(cpus)
-    from cli.results import write_json_atomic
-    from network.monitor import run_monitor
+    from ncs.loop.tracefile import write_json_atomic
+    from ncs.runtime.monitor import run_monitor
 
     out.mkdir(parents=True, exist_ok=True)
     report = run_monitor(run_id, zenoh_options(mode, connect, listen, zenoh_config),
@@ -301,13 +301,13 @@ def monitor(
 
 def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts: ZenohOptions, quiet: bool,
               replay_fates: Path | None = None, pin_loop: bool | None = None) -> dict:
-    from cli.orchestrator import RunRequest, run_distributed
+    from ncs.runtime.supervisor import RunRequest, run_distributed
 
     request = RunRequest(scenario, seed, check_clock(clock), out, zopts, replay_fates=replay_fates,
                          pin_loop=pin_loop)
     if quiet or not console.is_terminal:
         return run_distributed(request)
-    from cli.progress import loop_progress
+    from ncs.cli.progress import loop_progress
 
     with loop_progress(f"{scenario.trigger.kind} / {clock}", scenario.n_samples, console) as bar:
 
@@ -382,7 +382,7 @@ def run(
     scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
                             jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     if replay_fates is not None:
-        from cli.results import read_fates
+        from ncs.loop.tracefile import read_fates
 
         read_fates(replay_fates)  # refuse a bad log before any process starts
     out = out or _default_out(TRIGGER_NAMES.get(scenario.trigger.kind, scenario.trigger.kind))
@@ -432,7 +432,7 @@ def compare(
     reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else float("nan")
     payload = {"event": _run_payload(runs["event"]), "time": _run_payload(runs["time"]),
                "reduction": reduction, "out": str(out)}
-    from cli.results import write_json_atomic
+    from ncs.loop.tracefile import write_json_atomic
 
     write_json_atomic(out / "compare.json", payload)
     if as_json:
@@ -451,7 +451,7 @@ def compare(
 
 
 # -- results, figures and experiments: their commands live in their own modules ----------------
-from cli import inspect_commands, plot_commands, sweep_commands  # noqa: E402 - registers on app above
+from ncs.cli import inspect_commands, plot_commands, sweep_commands  # noqa: E402 - registers on app above
 
 for _module in (inspect_commands, plot_commands, sweep_commands):
     _module.register(app)

@@ -10,9 +10,17 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cli.records import format_cell
-from cli.rundir import COMPARE_SIDES, SWEEP_SPEC, SWEEP_SUMMARY, RunDirError, directory_kind, load_run, read_json
-from cli.scenario_options import JsonOption
+from ncs.cli.scenario_options import JsonOption
+from ncs.experiments.records import format_cell
+from ncs.experiments.rundir import (
+    COMPARE_SIDES,
+    SWEEP_SPEC,
+    SWEEP_SUMMARY,
+    RunDirError,
+    directory_kind,
+    load_run,
+    read_json,
+)
 
 console = Console()
 LS_COLUMNS = {"id": "id", "kind": "kind", "trigger": "trigger", "clock": "clock", "n_updates": "N_up",
@@ -22,7 +30,7 @@ NESTED_KEYS = ("processes", "links", "latency_ms", "tick_lateness_ms")
 
 
 def _print_json(payload: dict[str, Any]) -> None:
-    from cli.app import print_json
+    from ncs.cli.app import print_json
 
     print_json(payload)
 
@@ -85,7 +93,7 @@ def show(
                       + (f", {100 * payload['reduction']:.2f} % fewer messages on the wire"
                          if payload.get("reduction") is not None else ""))
     elif payload["kind"] == "sweep":
-        from cli.sweep_commands import points_table
+        from ncs.cli.sweep_commands import points_table
 
         console.print(points_table(payload.get("points", []), f"sweep {run}"))
         if payload.get("finished") is False:

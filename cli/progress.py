@@ -7,7 +7,7 @@ from collections.abc import Callable, Iterator
 
 from rich.console import Console
 
-from scenario.config import ScenarioConfig
+from ncs.config.scenario import ScenarioConfig
 
 #: Redrawing on every sample would cost more than the sample; a few hundred redraws a run suffice.
 UPDATE_EVERY_SAMPLES = 50

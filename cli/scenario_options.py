@@ -7,11 +7,11 @@ from typing import Annotated
 
 import typer
 
-from network.netconfig import DISTRIBUTIONS
-from network.units import parse_duration, parse_fraction, parse_rate
-from scenario.config import ScenarioConfig
-from scenario.errors import ConfigError
-from scenario.loading import load_config
+from ncs.config.loading import load_config
+from ncs.config.network import DISTRIBUTIONS
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ConfigError
+from ncs.core.units import parse_duration, parse_fraction, parse_rate
 
 ConfigOption = Annotated[Path | None, typer.Option("--config", help="Scenario TOML file.")]
 SetOption = Annotated[list[str] | None, typer.Option(

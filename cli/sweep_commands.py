@@ -10,9 +10,26 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cli.records import format_cell, records_markdown, write_records_csv
-from cli.scenario_options import AllowOption, ConfigOption, DurationOption, JsonOption, LawOption, SeedOption, SetOption
-from cli.sweep import BACKENDS, SWEEP_TRIGGERS, SweepError, SweepResult, SweepSpec, parse_axis, parse_seeds, run_sweep
+from ncs.cli.scenario_options import (
+    AllowOption,
+    ConfigOption,
+    DurationOption,
+    JsonOption,
+    LawOption,
+    SeedOption,
+    SetOption,
+)
+from ncs.experiments.records import format_cell, records_markdown, write_records_csv
+from ncs.experiments.sweep import (
+    BACKENDS,
+    SWEEP_TRIGGERS,
+    SweepError,
+    SweepResult,
+    SweepSpec,
+    parse_axis,
+    parse_seeds,
+    run_sweep,
+)
 
 console = Console()
 POINT_METRICS = ("n_seeds", "n_updates", "iae_ss", "iac_ss", "pareto")
@@ -21,7 +38,7 @@ JobsOption = Annotated[int, typer.Option("--jobs", help="Worker processes (defau
 
 
 def _print_json(payload: dict[str, Any]) -> None:
-    from cli.app import print_json
+    from ncs.cli.app import print_json
 
     print_json(payload)
 
@@ -47,8 +64,8 @@ def points_table(points: list[dict[str, Any]], title: str) -> Table:
 
 def write_sweep_outputs(result: SweepResult, plot: bool, formats: tuple[str, ...]) -> list[Path]:
     """``sweep.csv`` and ``sweep.md`` (one row per point), ``sweep_runs.csv`` (per run), ``sweep.json`` last."""
-    from cli.results import write_json_atomic
-    from cli.rundir import SWEEP_SUMMARY
+    from ncs.experiments.rundir import SWEEP_SUMMARY
+    from ncs.loop.tracefile import write_json_atomic
 
     directory = result.directory
     points = result.point_rows()
@@ -61,7 +78,7 @@ def write_sweep_outputs(result: SweepResult, plot: bool, formats: tuple[str, ...
     write_json_atomic(directory / SWEEP_SUMMARY, result.as_dict())
     files = [directory / n for n in ("sweep.csv", "sweep.md", "sweep_runs.csv", SWEEP_SUMMARY)]
     if plot:
-        from cli.plot_commands import plot_directory
+        from ncs.cli.plot_commands import plot_directory
 
         files += plot_directory(directory, directory, formats)[1]
     return files
@@ -87,8 +104,8 @@ def sweep(
     as_json: JsonOption = False,
 ) -> None:
     """Run the Cartesian product of parameter values (× triggers × seeds) in parallel; finished runs are kept."""
-    from cli.plots import parse_formats
-    from cli.progress import count_progress
+    from ncs.cli.progress import count_progress
+    from ncs.experiments.plots import parse_formats
 
     if trigger not in SWEEP_TRIGGERS:
         raise SweepError(f"--trigger: expected one of {', '.join(SWEEP_TRIGGERS)}, got {trigger!r}")
@@ -125,9 +142,9 @@ def baseline(
     as_json: JsonOption = False,
 ) -> None:
     """Find the longest periodic sampling that tracks as well as event triggering (IAE_ss no worse)."""
-    from cli.baseline import find_baseline
-    from cli.progress import count_progress
-    from cli.scenario_options import build_config
+    from ncs.cli.progress import count_progress
+    from ncs.cli.scenario_options import build_config
+    from ncs.experiments.baseline import find_baseline
 
     scenario = build_config(config, set_, "event", law, duration, allow_violations)
     with count_progress("periods scanned", max_period, console, enabled=not as_json) as progress:
@@ -135,7 +152,7 @@ def baseline(
                                progress)
     payload = result.as_dict()
     if out is not None:
-        from cli.results import write_json_atomic
+        from ncs.loop.tracefile import write_json_atomic
 
         out.mkdir(parents=True, exist_ok=True)
         write_records_csv(out / "baseline.csv", ("period", "n_updates", "iae_ss", "iac_ss", "no_worse"),

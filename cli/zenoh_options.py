@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from network.session import ZenohOptions
+from ncs.runtime.session import ZenohOptions
 
 ModeOption = Annotated[str | None, typer.Option("--mode", help="Zenoh mode: peer, client or router.")]
 ConnectOption = Annotated[list[str] | None, typer.Option(

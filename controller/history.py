@@ -17,7 +17,7 @@ from functools import cached_property
 
 import numpy as np
 
-from controller.adaptive import ConcurrentLearningFlow
+from ncs.controller.adaptive import ConcurrentLearningFlow
 
 
 def min_singular_value(gram: np.ndarray) -> float:

@@ -14,13 +14,13 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from controller.adaptive import gradient_step, robust_gain_step
-from controller.history import HistoryStack
-from controller.rbfnn import RBFNetwork
-from controller.sliding import sliding_at
-from scenario.config import ControllerConfig, ScenarioConfig, SurfaceConfig
-from scenario.errors import ConfigError, DivergenceError
-from scenario.signals import SensorSample
+from ncs.config.scenario import ControllerConfig, ScenarioConfig, SurfaceConfig
+from ncs.controller.adaptive import gradient_step, robust_gain_step
+from ncs.controller.history import HistoryStack
+from ncs.controller.rbfnn import RBFNetwork
+from ncs.controller.sliding import sliding_at
+from ncs.core.errors import ConfigError, DivergenceError
+from ncs.core.signals import SensorSample
 
 
 class ControllerState(NamedTuple):

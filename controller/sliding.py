@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from scenario.config import SurfaceConfig
+from ncs.config.scenario import SurfaceConfig
 
 
 def sliding_variable(e: np.ndarray, v_r: np.ndarray | float, surface: SurfaceConfig) -> np.ndarray:

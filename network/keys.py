@@ -24,7 +24,7 @@ import re
 from dataclasses import dataclass
 from functools import cached_property
 
-from scenario.errors import ConfigError
+from ncs.core.errors import ConfigError
 
 PREFIX = "ncs"
 _CHUNK = re.compile(r"^[A-Za-z0-9_-]+$")

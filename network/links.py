@@ -44,10 +44,10 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from network.netconfig import ChannelConfig, LinkConfig, NetworkConfig
-from network.units import format_duration, format_fraction, format_rate
-from scenario.errors import ConfigError, NetworkEmulationError
-from scenario.seeding import NETWORK, stream
+from ncs.config.network import ChannelConfig, LinkConfig, NetworkConfig
+from ncs.core.errors import ConfigError, NetworkEmulationError
+from ncs.core.seeding import NETWORK, stream
+from ncs.core.units import format_duration, format_fraction, format_rate
 
 
 class Fate(NamedTuple):
@@ -259,7 +259,7 @@ class RateLimiter:
 
 
 class SharedChannel:
-    """One shared medium (a :class:`~network.netconfig.ChannelConfig`): all its links' messages in one FIFO."""
+    """One shared medium (a :class:`~config.network.ChannelConfig`): all its links' messages in one FIFO."""
 
     def __init__(self, config: ChannelConfig) -> None:
         self.config = config

@@ -4,7 +4,7 @@ A frame is ``msgpack([SCHEMA_VERSION, kind, field_1, …, field_n]) ‖ CRC-32(b
 the CRC as 4 big-endian bytes. :func:`decode` checks, in order, the length, the CRC (a
 flipped bit anywhere is rejected here), the msgpack structure, the schema version, the
 kind, the field count and each field's type and finiteness, and raises
-:class:`~scenario.errors.WireError` on the first failure. Nothing unvalidated reaches
+:class:`~core.errors.WireError` on the first failure. Nothing unvalidated reaches
 the control code.
 
 Data-plane kinds carry a sequence number per link, the simulated time of the sample
@@ -23,7 +23,7 @@ from typing import Any, ClassVar, get_type_hints
 
 import msgpack
 
-from scenario.errors import WireError
+from ncs.core.errors import WireError
 
 SCHEMA_VERSION = 1
 CRC_BYTES = 4

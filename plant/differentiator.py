@@ -21,8 +21,8 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
-from plant.error import wrap_angle
-from scenario.config import PlantConfig
+from ncs.config.scenario import PlantConfig
+from ncs.plant.posture import wrap_angle
 
 Vector3 = tuple[float, float, float]
 

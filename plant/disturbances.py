@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from scenario.config import DisturbanceConfig
-from scenario.seeding import DISTURBANCE, stream
+from ncs.config.scenario import DisturbanceConfig
+from ncs.core.seeding import DISTURBANCE, stream
 
 TWO_PI = 2.0 * math.pi
 

@@ -18,9 +18,9 @@ from math import cos, sin, sqrt
 
 import numpy as np
 
-from plant.disturbances import Disturbances, Tones
-from plant.error import wrap_angle
-from plant.reference import ReferenceTrajectory
+from ncs.plant.disturbances import Disturbances, Tones
+from ncs.plant.posture import wrap_angle
+from ncs.plant.reference import ReferenceTrajectory
 
 State = tuple[float, float, float]
 
@@ -36,7 +36,7 @@ class _SplitRhs:
     rather than once per stage (k2 and k3 share t + h/2; k4 and the next step's k1 usually
     share t + h). Every float is computed by the same operations, in the same order, as
     :meth:`Disturbances.matched`, :meth:`Disturbances.skid`, :func:`~plant.disturbances.skid_bound` and
-    :func:`~plant.error.posture_error` would, so the trajectory is bit for bit that of
+    :func:`~plant.posture.posture_error` would, so the trajectory is bit for bit that of
     the unsplit (3): v + δv = v + (κ_v v + dv(t)), μ = (g·m(t))·bound (the left-most
     product, as ``skid`` evaluates it), and cos θ, sin θ serve both (3) and (5), which
     take them of the same θ. The constants sit in slots, one look-up away instead of the

@@ -12,8 +12,8 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
-from scenario.config import ReferenceConfig
-from scenario.errors import ConfigError
+from ncs.config.scenario import ReferenceConfig
+from ncs.core.errors import ConfigError
 
 
 class ReferenceSample(NamedTuple):

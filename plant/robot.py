@@ -16,15 +16,15 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from plant.differentiator import DerivativeEstimator, DifferentiatorState, make_estimator
-from plant.disturbances import realise_disturbances
-from plant.error import posture_error, posture_from_error
-from plant.kinematics import PlantParams, State, integrate_zoh, saturate
-from plant.reference import ReferenceSample, make_reference
-from plant.triggers import ZERO_ERROR, Error, PeriodicTrigger, Trigger, decide, lambda_function, make_trigger
-from scenario.config import ScenarioConfig
-from scenario.errors import DivergenceError
-from scenario.signals import SensorSample
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import DivergenceError
+from ncs.core.signals import SensorSample
+from ncs.plant.differentiator import DerivativeEstimator, DifferentiatorState, make_estimator
+from ncs.plant.disturbances import realise_disturbances
+from ncs.plant.kinematics import PlantParams, State, integrate_zoh, saturate
+from ncs.plant.posture import posture_error, posture_from_error
+from ncs.plant.reference import ReferenceSample, make_reference
+from ncs.plant.triggers import ZERO_ERROR, Error, PeriodicTrigger, Trigger, decide, lambda_function, make_trigger
 
 
 class PlantState(NamedTuple):

@@ -11,9 +11,9 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-from plant.error import wrap_angle
-from scenario.config import TriggerConfig
-from scenario.errors import ConfigError
+from ncs.config.scenario import TriggerConfig
+from ncs.core.errors import ConfigError
+from ncs.plant.posture import wrap_angle
 
 Error = tuple[float, float, float]
 ZERO_ERROR: Error = (0.0, 0.0, 0.0)

@@ -7,7 +7,7 @@ from typing import Any
 
 from typer.testing import CliRunner
 
-from cli.app import app
+from ncs.cli.app import app
 
 RUNNER = CliRunner()
 ROOT = Path(__file__).resolve().parent.parent

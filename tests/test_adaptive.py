@@ -12,14 +12,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from controller.adaptive import concurrent_learning_step, gradient_step, robust_gain_step
-from controller.history import HistoryStack
-from controller.laws import ControllerState, KanayamaController, NeuroAdaptiveSMC, make_law
-from controller.rbfnn import RBFNetwork, network_input
-from controller.sliding import sliding_rate, sliding_terms, sliding_variable
-from scenario.config import ControllerConfig, ScenarioConfig
-from scenario.errors import ConfigError
-from scenario.signals import SensorSample
+from ncs.config.scenario import ControllerConfig, ScenarioConfig
+from ncs.controller.adaptive import concurrent_learning_step, gradient_step, robust_gain_step
+from ncs.controller.history import HistoryStack
+from ncs.controller.laws import ControllerState, KanayamaController, NeuroAdaptiveSMC, make_law
+from ncs.controller.rbfnn import RBFNetwork, network_input
+from ncs.controller.sliding import sliding_rate, sliding_terms, sliding_variable
+from ncs.core.errors import ConfigError
+from ncs.core.signals import SensorSample
 
 CONFIG = ScenarioConfig()
 P = CONFIG.controller

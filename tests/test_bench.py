@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from scenario.config import ScenarioConfig
-from scenario.simulation import simulate
+from ncs.config.scenario import ScenarioConfig
+from ncs.loop.simulation import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ScenarioConfig()
@@ -48,7 +48,7 @@ def _time_in_process() -> float:
 
 def _distributed_wall(trigger: str, out: Path, *extra: str) -> float:
     """The run's own wall time from start to the plant's end (excludes process start-up)."""
-    result = subprocess.run([sys.executable, "-m", "cli.app", "run", "--json", "--trigger", trigger,
+    result = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--json", "--trigger", trigger,
                              "--out", str(out), *extra], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     return json.loads(result.stdout)["wall_s"]
@@ -88,9 +88,8 @@ def test_bench_bare_zenoh_chain(benchmark, pinned: bool) -> None:
     means: list[float] = []
 
     def once() -> None:
-        env = {**os.environ, "PYTHONPATH": str(ROOT)}
         result = subprocess.run([sys.executable, str(ROOT / "tools" / "zenoh_chain.py"), *args], cwd=ROOT,
-                                capture_output=True, text=True, timeout=120, env=env)
+                                capture_output=True, text=True, timeout=120)
         assert result.returncode == 0, result.stderr
         means.append(json.loads(result.stdout)["mean_round_ms"])
 

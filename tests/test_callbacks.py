@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 
-from network.callbacks import direct_callback
+from ncs.runtime.callbacks import direct_callback
 
 
 def test_a_direct_callback_runs_on_the_calling_thread() -> None:
@@ -24,7 +24,7 @@ def test_on_zenoh_threads_the_python_thread_state_outlives_each_call() -> None:
 
     import zenoh
 
-    from network.session import free_port
+    from ncs.runtime.session import free_port
 
     local = threading.local()
     counts: list[tuple[int, int]] = []

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.app import app
-from scenario.errors import ConstraintViolation
-from scenario.loading import load_config
-from scenario.metrics import compute_metrics
-from scenario.simulation import simulate
-from scenario.table import PAPER_TABLE_I, TABLE_METRICS
+from ncs.cli.app import app
+from ncs.config.loading import load_config
+from ncs.core.errors import ConstraintViolation
+from ncs.experiments.table import PAPER_TABLE_I, TABLE_METRICS
+from ncs.loop.metrics import compute_metrics
+from ncs.loop.simulation import simulate
 
 RUNNER = CliRunner()
 KEYS = ("n_updates", "iae_ss", "iac_ss", "min_inter_event_s", "in_ultimate_set")

@@ -1,4 +1,4 @@
-"""Scenario configuration (scenario.config) and its TOML loading (scenario.loading)."""
+"""Scenario configuration (config.scenario) and its TOML loading (config.loading)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,15 @@ import tomllib
 import numpy as np
 import pytest
 
-from scenario.config import (
+from ncs.config.loading import (
+    apply_overrides,
+    config_from_dict,
+    config_to_dict,
+    dumps_toml,
+    load_config,
+    parse_override,
+)
+from ncs.config.scenario import (
     PAPER_LIPSCHITZ_L,
     ControllerConfig,
     DisturbanceConfig,
@@ -20,15 +28,7 @@ from scenario.config import (
     TriggerConfig,
     check_design_constraints,
 )
-from scenario.errors import ConfigError, ConstraintViolation, TestbedError
-from scenario.loading import (
-    apply_overrides,
-    config_from_dict,
-    config_to_dict,
-    dumps_toml,
-    load_config,
-    parse_override,
-)
+from ncs.core.errors import ConfigError, ConstraintViolation, TestbedError
 
 
 def test_defaults_are_the_papers():

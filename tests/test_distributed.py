@@ -13,16 +13,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli.results import merge_trace, read_csv
-from scenario.loading import load_config
-from scenario.simulation import simulate
+from ncs.config.loading import load_config
+from ncs.loop.simulation import simulate
+from ncs.loop.tracefile import merge_trace, read_csv
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def ncs(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "cli.app", *args], cwd=ROOT, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "ncs.cli.app", *args], cwd=ROOT, capture_output=True,
                           text=True, timeout=timeout)
 
 
@@ -105,7 +105,7 @@ with zenoh.open(conf) as session:
 
 
 def test_client_mode_through_a_router_with_an_outside_subscriber(tmp_path: Path) -> None:
-    from network.session import free_port
+    from ncs.runtime.session import free_port
 
     port = free_port()
     router = subprocess.Popen([sys.executable, "-c", ZENOH_ROUTER, str(port)], stdin=subprocess.PIPE,
@@ -133,7 +133,7 @@ def test_client_mode_through_a_router_with_an_outside_subscriber(tmp_path: Path)
 @pytest.mark.parametrize("victim", ["plant", "controller", "relay", "monitor"])
 def test_killing_any_process_fails_fast_and_leaves_nothing(tmp_path: Path, victim: str, clock: str) -> None:
     out = tmp_path / f"kill-{victim}"
-    cmd = [sys.executable, "-m", "cli.app", "run", "--json", "--trigger", "time", "--clock", clock,
+    cmd = [sys.executable, "-m", "ncs.cli.app", "run", "--json", "--trigger", "time", "--clock", clock,
            "--duration", "30", "--out", str(out)]
     parent = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

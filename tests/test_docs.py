@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from scenario.loading import load_config
+from ncs.config.loading import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]

@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from network.frame_size import command_size, measurement_size
-from network.wire import Command, Measurement, encode
+from ncs.network.frame_size import command_size, measurement_size
+from ncs.network.wire import Command, Measurement, encode
 
 SEQS = [0, 1, 127, 128, 255, 256, 4999, 65535, 65536, 2**32 - 1, 2**32]
 

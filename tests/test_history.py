@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.history import HistoryStack, min_singular_value
-from controller.rbfnn import RBFNetwork, network_input
+from ncs.controller.history import HistoryStack, min_singular_value
+from ncs.controller.rbfnn import RBFNetwork, network_input
 
 
 def _sigma_min_svd(regressors: np.ndarray) -> float:

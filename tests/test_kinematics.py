@@ -9,19 +9,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.sliding import error_dynamics
-from plant.differentiator import BackwardDifference, LevantDifferentiator, make_estimator
-from plant.disturbances import (
+from ncs.config.scenario import DisturbanceConfig, PlantConfig, ScenarioConfig
+from ncs.controller.sliding import error_dynamics
+from ncs.plant.differentiator import BackwardDifference, LevantDifferentiator, make_estimator
+from ncs.plant.disturbances import (
     Multisine,
     no_disturbances,
     realise_disturbances,
     skid_bound,
 )
-from plant.error import posture_error, posture_from_error, wrap_angle
-from plant.kinematics import PlantParams, integrate_zoh, perturbed_kinematics, saturate
-from plant.reference import Circle, Ellipse, FigureEight, StraightLine
-from plant.robot import RobotPlant
-from scenario.config import DisturbanceConfig, PlantConfig, ScenarioConfig
+from ncs.plant.kinematics import PlantParams, integrate_zoh, perturbed_kinematics, saturate
+from ncs.plant.posture import posture_error, posture_from_error, wrap_angle
+from ncs.plant.reference import Circle, Ellipse, FigureEight, StraightLine
+from ncs.plant.robot import RobotPlant
 
 UNPERTURBED = PlantParams(Ellipse(), no_disturbances())
 PERTURBED = PlantParams(Ellipse(), realise_disturbances(DisturbanceConfig(), seed=3))

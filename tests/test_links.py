@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from network.links import (
+from ncs.config.network import ChannelConfig, LinkConfig, NetworkConfig
+from ncs.core.errors import ConfigError, NetworkEmulationError, WireError
+from ncs.network.links import (
     BLOCK,
     Fate,
     FateLog,
@@ -25,9 +27,7 @@ from network.links import (
     make_channels,
     make_links,
 )
-from network.netconfig import ChannelConfig, LinkConfig, NetworkConfig
-from network.wire import Measurement, decode, encode
-from scenario.errors import ConfigError, NetworkEmulationError, WireError
+from ncs.network.wire import Measurement, decode, encode
 
 N = 20_000
 SEED = 7

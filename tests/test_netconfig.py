@@ -1,4 +1,4 @@
-"""Network configuration (network.netconfig, network.profiles) and its scenario loading."""
+"""Network configuration (config.network, config.profiles) and its scenario loading."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import tomllib
 import numpy as np
 import pytest
 
-from network.netconfig import ChannelConfig, LinkConfig, NetworkConfig, network_from_dict
-from network.profiles import list_profiles, load_profile
-from scenario.config import ScenarioConfig
-from scenario.errors import ConfigError
-from scenario.loading import config_from_dict, config_to_dict, dumps_toml, load_config
+from ncs.config.loading import config_from_dict, config_to_dict, dumps_toml, load_config
+from ncs.config.network import ChannelConfig, LinkConfig, NetworkConfig, network_from_dict
+from ncs.config.profiles import list_profiles, load_profile
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ConfigError
 
 SHIPPED = ("ideal", "wifi-good", "wifi-congested", "lossy-bursty", "satellite", "lte")
 
@@ -211,7 +211,7 @@ def test_network_from_dict_refuses_a_non_table():
 def test_cli_network_flags_become_overrides():
     import typer
 
-    from cli.scenario_options import build_config, network_overrides
+    from ncs.cli.scenario_options import build_config, network_overrides
 
     cfg = build_config(None, ["network.jitter=1ms"], profile="satellite", delay="20ms", loss="5%", rate="64kbit",
                        distribution="pareto")

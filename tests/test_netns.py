@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from cli.orchestrator import ROLES, RunRequest, run_distributed
-from network.session import ZenohOptions, free_port
-from scenario.loading import load_config
+from ncs.config.loading import load_config
+from ncs.runtime.session import ZenohOptions, free_port
+from ncs.runtime.supervisor import ROLES, RunRequest, run_distributed
 
 pytestmark = pytest.mark.integration
 

@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli.results import merge_trace, read_csv
-from network.keys import RunKeys
-from network.links import RecordingLink, make_links
-from network.session import ZenohOptions, free_port
-from network.wire import Control, Measurement, decode, encode
-from scenario.loading import load_config
-from scenario.simulation import simulate_networked
+from ncs.config.loading import load_config
+from ncs.loop.simulation import simulate_networked
+from ncs.loop.tracefile import merge_trace, read_csv
+from ncs.network.keys import RunKeys
+from ncs.network.links import RecordingLink, make_links
+from ncs.network.wire import Control, Measurement, decode, encode
+from ncs.runtime.session import ZenohOptions, free_port
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parent.parent
@@ -26,7 +26,7 @@ IMPAIRED = ("--delay", "15ms", "--jitter", "5ms", "--loss", "10%")
 
 
 def ncs(*args: str, timeout: float = 180.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "cli.app", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "ncs.cli.app", *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
 
 
@@ -90,7 +90,7 @@ def test_in_process_replay_matches_recorded_fates() -> None:
                                 "duration=5.0"])
     recording = {d: RecordingLink(m) for d, m in make_links(config.network, 1, 0).items()}
     original = simulate_networked(config, 1, recording)
-    from network.links import ReplayLink
+    from ncs.network.links import ReplayLink
 
     replayed = simulate_networked(config, 1, {d: ReplayLink(link.log) for d, link in recording.items()})
     assert original.trace.max_abs_difference(replayed.trace) == 0.0
@@ -105,7 +105,7 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     robot = keys.robot(0)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     own = ZenohOptions(None, (), (endpoint,))
-    relay = subprocess.Popen([sys.executable, "-m", "cli.app", "relay", "--run-id", run_id, "--clock", "realtime",
+    relay = subprocess.Popen([sys.executable, "-m", "ncs.cli.app", "relay", "--run-id", run_id, "--clock", "realtime",
                               "--delay", "20ms", "--jitter", "5ms", "--distribution", "normal", "--connect", endpoint,
                               "--out", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     arrivals: dict[int, int] = {}

@@ -6,12 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from cli.results import PLANT_COLUMNS, IncrementalCsv
-from network.keys import RunKeys
-from network.wire import Command, Grant, Measurement, decode, encode
-from plant.process import PlantProcess
-from scenario.errors import ProcessFailure
-from scenario.loading import load_config
+from ncs.config.loading import load_config
+from ncs.core.errors import ProcessFailure
+from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
+from ncs.network.keys import RunKeys
+from ncs.network.wire import Command, Grant, Measurement, decode, encode
+from ncs.runtime.plant import PlantProcess
 
 
 class Publisher:

@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli.app import app
-from cli.figure_data import RHO_HAT, RunData, amplitude_spectrum, fig4_panels, fig5_panels, pareto_front
-from cli.plot_commands import fig4_for, fig5_runs, plot_directory
-from cli.results import read_csv
-from scenario.errors import ConfigError
-from scenario.loading import load_config
-from scenario.simulation import simulate
+from ncs.cli.app import app
+from ncs.cli.plot_commands import fig4_for, fig5_runs, plot_directory
+from ncs.config.loading import load_config
+from ncs.core.errors import ConfigError
+from ncs.experiments.figure_data import RHO_HAT, RunData, amplitude_spectrum, fig4_panels, fig5_panels, pareto_front
+from ncs.loop.simulation import simulate
+from ncs.loop.tracefile import read_csv
 from tests.cli_helpers import ROOT, RUNNER
 from tests.cli_helpers import invoke_ok as _invoke
 
@@ -124,14 +124,15 @@ def test_plot_refuses_an_unknown_format(compare_dir, tmp_path):
 
 
 def test_the_core_and_the_cli_do_not_import_matplotlib():
-    code = ("import sys, cli.app, scenario.simulation, scenario.table, cli.sweep, cli.figure_data, cli.baseline; "
-            "sys.exit('matplotlib' in sys.modules)")
+    modules = ("ncs.cli.app", "ncs.loop.simulation", "ncs.experiments.table", "ncs.experiments.sweep",
+               "ncs.experiments.figure_data", "ncs.experiments.baseline")
+    code = f"import sys, {', '.join(modules)}; sys.exit('matplotlib' in sys.modules)"
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr or "matplotlib was imported"
 
 
 def test_grid_maps_place_every_sweep_point_in_its_cell() -> None:
-    from cli.figure_data import grid_maps
+    from ncs.experiments.figure_data import grid_maps
 
     axes = [{"key": "network.loss", "values": [0, "10%"]}, {"key": "network.delay", "values": [0, "25ms", "50ms"]}]
     points = [{"network.loss": loss, "network.delay": delay, "trigger": trigger,

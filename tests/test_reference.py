@@ -11,15 +11,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from plant.reference import (
+from ncs.config.scenario import ReferenceConfig
+from ncs.core.errors import ConfigError
+from ncs.plant.reference import (
     Circle,
     Ellipse,
     FigureEight,
     StraightLine,
     make_reference,
 )
-from scenario.config import ReferenceConfig
-from scenario.errors import ConfigError
 
 PAPER_ELLIPSE = Ellipse(rate=0.5, l1=0.5, l2=0.8)
 

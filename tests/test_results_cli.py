@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli.app import app
-from cli.results import read_csv
-from scenario.loading import config_to_dict, load_config
-from scenario.metrics import compute_metrics
-from scenario.simulation import simulate
-from scenario.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS
+from ncs.cli.app import app
+from ncs.config.loading import config_to_dict, load_config
+from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS
+from ncs.loop.metrics import compute_metrics
+from ncs.loop.simulation import simulate
+from ncs.loop.tracefile import read_csv
 from tests.cli_helpers import ROOT, RUNNER
 from tests.cli_helpers import invoke_ok as _invoke
 
@@ -116,7 +116,7 @@ def test_table_out_files_equal_the_per_seed_runs(tmp_path):
 def test_a_simulation_killed_with_sigkill_leaves_a_readable_trace(tmp_path):
     out = tmp_path / "killed"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    child = subprocess.Popen([sys.executable, "-m", "cli.app", "simulate", "--out", str(out), "--duration", "5000",
+    child = subprocess.Popen([sys.executable, "-m", "ncs.cli.app", "simulate", "--out", str(out), "--duration", "5000",
                               "--json"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
                              start_new_session=True)
     trace = out / "trace.csv"
@@ -146,7 +146,7 @@ def test_a_simulation_killed_with_sigkill_leaves_a_readable_trace(tmp_path):
 def test_cpus_for_the_loop_are_allowed_and_apart() -> None:
     import os
 
-    from cli.orchestrator import choose_cpus
+    from ncs.runtime.supervisor import choose_cpus
 
     loop, monitor = choose_cpus(0.01)
     allowed = os.sched_getaffinity(0)
@@ -157,8 +157,8 @@ def test_cpus_for_the_loop_are_allowed_and_apart() -> None:
 @pytest.mark.parametrize(("clock", "pin_loop", "pins"), [("lockstep", None, True), ("realtime", None, False),
                                                           ("lockstep", False, False), ("realtime", True, True)])
 def test_the_loop_is_pinned_by_default_in_lockstep_only(clock: str, pin_loop: bool | None, pins: bool) -> None:
-    from cli.orchestrator import RunRequest
-    from network.session import ZenohOptions
-    from scenario.config import ScenarioConfig
+    from ncs.config.scenario import ScenarioConfig
+    from ncs.runtime.session import ZenohOptions
+    from ncs.runtime.supervisor import RunRequest
 
     assert RunRequest(ScenarioConfig(), 0, clock, Path("out"), ZenohOptions(), pin_loop=pin_loop).pins_loop is pins

@@ -1,4 +1,4 @@
-"""The in-process closed loop (scenario.simulation) and its metrics (scenario.metrics)."""
+"""The in-process closed loop (loop.simulation) and its metrics (loop.metrics)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from controller.sliding import sliding_variable
-from scenario.config import ScenarioConfig, TriggerConfig
-from scenario.loading import load_config
-from scenario.metrics import (
+from ncs.config.loading import load_config
+from ncs.config.scenario import ScenarioConfig, TriggerConfig
+from ncs.controller.sliding import sliding_variable
+from ncs.loop.metrics import (
     compute_metrics,
     integral_abs_control,
     integral_abs_error,
@@ -20,8 +20,8 @@ from scenario.metrics import (
     steady_state_mask,
     ultimate_set_excess,
 )
-from scenario.simulation import simulate
-from scenario.trace import Trace
+from ncs.loop.simulation import simulate
+from ncs.loop.trace import Trace
 
 PAPER = ScenarioConfig()
 SHORT = load_config(overrides=["duration=5.0"])
@@ -229,7 +229,7 @@ def test_metrics_as_dict_has_reduction():
 
 def test_a_diverging_loop_stops_with_a_divergence_error() -> None:
     # 300 ms each way at 100 Hz: the time-triggered loop loses the robot (see the satellite profile).
-    from scenario.errors import DivergenceError
+    from ncs.core.errors import DivergenceError
 
     config = load_config(None, ['network.profile="satellite"', 'trigger.kind="time"'])
     with pytest.raises(DivergenceError, match=r"expected a finite posture at t = \d+\.\d\d s.*diverged"):
@@ -237,9 +237,9 @@ def test_a_diverging_loop_stops_with_a_divergence_error() -> None:
 
 
 def test_the_law_reports_divergence_rather_than_a_linear_algebra_error() -> None:
-    from controller.laws import make_law
-    from scenario.errors import DivergenceError
-    from scenario.signals import SensorSample
+    from ncs.controller.laws import make_law
+    from ncs.core.errors import DivergenceError
+    from ncs.core.signals import SensorSample
 
     law = make_law(ScenarioConfig())
     state = law.initial_state()

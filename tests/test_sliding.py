@@ -8,9 +8,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.sliding import error_dynamics, sliding_rate, sliding_terms, sliding_variable
-from plant.reference import Ellipse
-from scenario.config import SurfaceConfig
+from ncs.config.scenario import SurfaceConfig
+from ncs.controller.sliding import error_dynamics, sliding_rate, sliding_terms, sliding_variable
+from ncs.plant.reference import Ellipse
 
 PAPER = SurfaceConfig()
 ELLIPSE = Ellipse()

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.app import app
-from cli.baseline import find_baseline, metrics_of, with_trigger
-from cli.sweep import SweepError, parse_axis, parse_seeds, run_id_of
-from plant.triggers import PeriodicTrigger
-from scenario.errors import ConfigError
-from scenario.loading import load_config
-from scenario.metrics import compute_metrics
-from scenario.simulation import simulate
+from ncs.cli.app import app
+from ncs.config.loading import load_config
+from ncs.core.errors import ConfigError
+from ncs.experiments.baseline import find_baseline, metrics_of, with_trigger
+from ncs.experiments.sweep import SweepError, parse_axis, parse_seeds, run_id_of
+from ncs.loop.metrics import compute_metrics
+from ncs.loop.simulation import simulate
+from ncs.plant.triggers import PeriodicTrigger
 
 RUNNER = CliRunner()
 

@@ -1,4 +1,4 @@
-"""Event generators (plant.triggers) and the angle wrap (plant.error.wrap_angle)."""
+"""Event generators (plant.triggers) and the angle wrap (plant.posture.wrap_angle)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,11 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from plant.error import wrap_angle
-from plant.robot import RobotPlant
-from plant.triggers import (
+from ncs.config.scenario import ScenarioConfig, TriggerConfig
+from ncs.core.errors import ConfigError
+from ncs.plant.posture import wrap_angle
+from ncs.plant.robot import RobotPlant
+from ncs.plant.triggers import (
     ZERO_ERROR,
     LambdaTrigger,
     RelativeThresholdTrigger,
@@ -20,8 +22,6 @@ from plant.triggers import (
     lambda_function,
     make_trigger,
 )
-from scenario.config import ScenarioConfig, TriggerConfig
-from scenario.errors import ConfigError
 
 E0 = (0.2, 0.2, 0.2 * math.pi)
 errors = st.tuples(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0), st.floats(-math.pi, math.pi))

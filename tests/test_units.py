@@ -1,11 +1,12 @@
-"""Familiar units (network.units): parsing to SI, tc's conventions, errors, formatting."""
+"""Familiar units (core.units): parsing to SI, tc's conventions, errors, formatting."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from network.units import (
+from ncs.core.errors import ConfigError
+from ncs.core.units import (
     format_duration,
     format_fraction,
     format_rate,
@@ -15,7 +16,6 @@ from network.units import (
     parse_rate,
     parse_size,
 )
-from scenario.errors import ConfigError
 
 
 @pytest.mark.parametrize("text, seconds", [

@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from network.wire import (
+from ncs.core.errors import WireError
+from ncs.network.wire import (
     CRC_BYTES,
     SCHEMA_VERSION,
     Ack,
@@ -23,7 +24,6 @@ from network.wire import (
     decode,
     encode,
 )
-from scenario.errors import WireError
 
 MEASUREMENT = Measurement(0, 7, 12, 0.12, 0.135, 1_797_000_000_000_000_000, (0.1, -0.2, 0.3), (0.0, 0.5, -0.5),
                           True, 0.4, 0.1, -0.01, (0.3, -0.2))
@@ -99,7 +99,7 @@ def test_any_single_flipped_bit_is_rejected(bit: int) -> None:
 
 def _full_validation(items: list):
     """What decode gives without its fast path: the per-field validators' verdict."""
-    import network.wire as wire
+    import ncs.network.wire as wire
 
     cls = wire._BY_KIND[items[1]]
     spec = wire._VALIDATORS[cls]

@@ -40,7 +40,7 @@ def _publisher(session, key: str):
 
 def serve(role: str, endpoint: str, seconds: float) -> None:
     """Run ``forwarder`` or ``echo`` for ``seconds``."""
-    from network.callbacks import direct_callback
+    from ncs.runtime.callbacks import direct_callback
 
     with _session(endpoint, listen=False) as session:
         if role == "forwarder":
@@ -66,10 +66,10 @@ def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None) -> flo
 
     With ``monitor_cpus``, a passive subscriber to every key runs there, as ``ncs run``'s monitor.
     """
-    from network.session import free_port
+    from ncs.runtime.session import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    from network.callbacks import direct_callback
+    from ncs.runtime.callbacks import direct_callback
 
     pin = ["taskset", "-c", cpus, "chrt", "--batch", "0"] if cpus else []
     if cpus:

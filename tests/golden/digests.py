@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cli.orchestrator import RunRequest, run_distributed
-from cli.results import merge_trace, read_csv
-from network.profiles import list_profiles
-from network.session import ZenohOptions
-from scenario.loading import load_config
-from scenario.simulation import simulate_networked
+from ncs.config.loading import load_config
+from ncs.config.profiles import list_profiles
+from ncs.loop.simulation import simulate_networked
+from ncs.loop.tracefile import merge_trace, read_csv
+from ncs.runtime.session import ZenohOptions
+from ncs.runtime.supervisor import RunRequest, run_distributed
 
 HERE = Path(__file__).resolve().parent
 GOLDEN = HERE / "digests.json"

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from scenario.errors import ConfigError
+from ncs.core.errors import ConfigError
 
 Mode = Literal["peer", "client", "router"]
 

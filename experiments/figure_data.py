@@ -1,6 +1,6 @@
 """What goes into each figure, computed without matplotlib.
 
-The drawing code in :mod:`cli.plots` only draws the :class:`Series` of the :class:`Panel`
+The drawing code in :mod:`experiments.plots` only draws the :class:`Series` of the :class:`Panel`
 objects made here, so a test can check what a figure shows against ``trace.csv``
 without rendering anything.
 """
@@ -12,7 +12,7 @@ from typing import Literal
 
 import numpy as np
 
-from scenario.errors import ConfigError
+from ncs.core.errors import ConfigError
 
 #: Mathtext, because a combining hat (ϱ̂) renders as a different letter in the default font.
 RHO_HAT = r"$\hat{\varrho}$"

@@ -3,7 +3,7 @@
 By default a subscription puts ``(key, payload)`` on the process's own queue and the main
 thread decodes and acts. Where a thread hop would sit on the lockstep loop's critical path
 (relay, controller, monitor, and the plant in lockstep), a handler works in Zenoh's
-callback instead, on Zenoh's network thread (:mod:`network.callbacks`), under the
+callback instead, on Zenoh's network thread (:mod:`runtime.callbacks`), under the
 process's lock and without ever waiting there. A process exits when the orchestrator says
 stop, when its parent dies (the parent-pid watchdog), or on its own error, always closing
 its session.
@@ -17,11 +17,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from network.callbacks import direct_callback
-from network.keys import RunKeys
-from network.session import ZenohOptions
-from network.wire import Control, Status, decode, encode
-from scenario.errors import ProcessFailure
+from ncs.core.errors import ProcessFailure
+from ncs.network.keys import RunKeys
+from ncs.network.wire import Control, Status, decode, encode
+from ncs.runtime.callbacks import direct_callback
+from ncs.runtime.session import ZenohOptions
 
 #: How long a process waits for its peers before it gives up.
 CONNECT_TIMEOUT_S = 30.0

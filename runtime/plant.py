@@ -24,15 +24,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from cli.results import PLANT_COLUMNS, IncrementalCsv
-from network.keys import RunKeys
-from network.runtime import CONNECT_TIMEOUT_S, ProcessRuntime
-from network.session import ZenohOptions
-from network.stats import summary_stats
-from network.wire import Advance, Command, Grant, Measurement, decode, encode
-from plant.robot import PlantState, RobotPlant, SampleOutcome
-from scenario.config import ScenarioConfig
-from scenario.errors import ProcessFailure, WireError
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ProcessFailure, WireError
+from ncs.core.stats import summary_stats
+from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
+from ncs.network.keys import RunKeys
+from ncs.network.wire import Advance, Command, Grant, Measurement, decode, encode
+from ncs.plant.robot import PlantState, RobotPlant, SampleOutcome
+from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
+from ncs.runtime.session import ZenohOptions
 
 PEERS = ("relay", "controller", "monitor")
 PROGRESS_EVERY_S = 0.25

@@ -12,10 +12,10 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from network.keys import RunKeys, parse_data_key
-from network.runtime import ProcessRuntime
-from network.session import ZenohOptions
-from scenario.errors import ConfigError, ProcessFailure
+from ncs.core.errors import ConfigError, ProcessFailure
+from ncs.network.keys import RunKeys, parse_data_key
+from ncs.runtime.process import ProcessRuntime
+from ncs.runtime.session import ZenohOptions
 
 PEERS = ("plant", "controller", "relay")
 DRAIN_S = 0.2

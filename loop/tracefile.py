@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from controller.sliding import sliding_variable
-from scenario.config import ScenarioConfig
-from scenario.trace import Trace, forward_fill
+from ncs.config.scenario import ScenarioConfig
+from ncs.controller.sliding import sliding_variable
+from ncs.loop.trace import Trace, forward_fill
 
 PLANT_COLUMNS = ("k", "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", "theta_e",
                  "v", "omega", "lam", "transmit", "v_r", "omega_r")
@@ -150,7 +150,7 @@ def write_trace(path: Path, trace: Trace) -> None:
 
 def read_fates(path: Path) -> dict[str, list[dict[str, Any]]]:
     """The per-link fate records of a ``fates.json`` written by ``ncs relay --record-fates``."""
-    from scenario.errors import ConfigError
+    from ncs.core.errors import ConfigError
 
     try:
         payload = json.loads(Path(path).read_text())

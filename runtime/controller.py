@@ -21,16 +21,16 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from cli.results import CONTROLLER_COLUMNS, IncrementalCsv
-from controller.laws import make_law
-from network.keys import RunKeys
-from network.runtime import ProcessRuntime
-from network.session import ZenohOptions
-from network.stats import summary_stats
-from network.wire import Ack, Command, Measurement, decode, encode
-from scenario.config import ScenarioConfig
-from scenario.errors import ProcessFailure, WireError
-from scenario.signals import SensorSample
+from ncs.config.scenario import ScenarioConfig
+from ncs.controller.laws import make_law
+from ncs.core.errors import ProcessFailure, WireError
+from ncs.core.signals import SensorSample
+from ncs.core.stats import summary_stats
+from ncs.loop.tracefile import CONTROLLER_COLUMNS, IncrementalCsv
+from ncs.network.keys import RunKeys
+from ncs.network.wire import Ack, Command, Measurement, decode, encode
+from ncs.runtime.process import ProcessRuntime
+from ncs.runtime.session import ZenohOptions
 
 PEERS = ("relay", "plant", "monitor")
 

@@ -20,7 +20,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Protocol
 
-from network.links import Fate
+from ncs.network.links import Fate
 
 DIRECTIONS = ("uplink", "downlink")
 

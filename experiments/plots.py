@@ -1,4 +1,4 @@
-"""Drawing the panels of :mod:`cli.figure_data` with matplotlib (Agg, PNG and SVG).
+"""Drawing the panels of :mod:`experiments.figure_data` with matplotlib (Agg, PNG and SVG).
 
 Nothing that computes imports this module, and this module imports matplotlib only
 inside its functions: the numerical core and the process commands never pay for it.
@@ -12,8 +12,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cli.figure_data import GridMap, Panel, Series
-from scenario.errors import ConfigError
+from ncs.core.errors import ConfigError
+from ncs.experiments.figure_data import GridMap, Panel, Series
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

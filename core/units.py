@@ -14,7 +14,7 @@ the same here:
   is in bytes.
 
 Every parser takes the value as a string or a plain number and raises
-:class:`~scenario.errors.ConfigError` naming ``name`` when it is not understood. The
+:class:`~core.errors.ConfigError` naming ``name`` when it is not understood. The
 formatters write six significant digits in these units, for humans (``describe()``); the parsers
 read them back.
 """
@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import re
 
-from scenario.errors import ConfigError
+from ncs.core.errors import ConfigError
 
 _NUMBER_WITH_UNIT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zA-Zµ%]*)\s*$")
 

@@ -14,15 +14,15 @@ from typing import NamedTuple
 
 import numpy as np
 
-from controller.laws import make_law
-from controller.sliding import sliding_variable
-from network.frame_size import command_size, measurement_size
-from network.links import make_links
-from network.lockstep import Link, LockstepNetwork
-from plant.robot import RobotPlant
-from scenario.config import ScenarioConfig
-from scenario.signals import SensorSample
-from scenario.trace import Trace, forward_fill
+from ncs.config.scenario import ScenarioConfig
+from ncs.controller.laws import make_law
+from ncs.controller.sliding import sliding_variable
+from ncs.core.signals import SensorSample
+from ncs.loop.trace import Trace, forward_fill
+from ncs.network.eventqueue import Link, LockstepNetwork
+from ncs.network.frame_size import command_size, measurement_size
+from ncs.network.links import make_links
+from ncs.plant.robot import RobotPlant
 
 #: Called after each sample k with the trace buffers filled up to row k (``s`` is filled only at the end).
 SampleObserver = Callable[[int, Trace], None]

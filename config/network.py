@@ -2,9 +2,9 @@
 
 All values are SI (seconds, bit/s, bytes, probabilities in [0, 1]). :func:`network_from_dict`
 builds a :class:`NetworkConfig` from the plain ``[network]`` section of a scenario TOML, where
-values may also be unit strings (``"20ms"``, ``"2%"``, ``"64kbit"``, see :mod:`network.units`):
+values may also be unit strings (``"20ms"``, ``"2%"``, ``"64kbit"``, see :mod:`core.units`):
 
-1. ``profile = "NAME"`` starts from a shipped profile (:mod:`network.profiles`);
+1. ``profile = "NAME"`` starts from a shipped profile (:mod:`config.profiles`);
 2. link keys directly under ``[network]`` apply to both directions;
 3. ``[network.uplink]`` / ``[network.downlink]`` override one direction;
 4. ``[[network.channels]]``, when given, replace the profile's channels.
@@ -19,9 +19,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
-from network.units import parse_duration, parse_fraction, parse_rate, parse_size
-from scenario.errors import ConfigError
-from scenario.validation import require as _require
+from ncs.core.errors import ConfigError
+from ncs.core.units import parse_duration, parse_fraction, parse_rate, parse_size
+from ncs.core.validation import require as _require
 
 DelayDistribution = Literal["uniform", "normal", "pareto", "paretonormal"]
 DISTRIBUTIONS: tuple[str, ...] = ("uniform", "normal", "pareto", "paretonormal")
@@ -316,7 +316,7 @@ def network_from_dict(data: Mapping[str, Any], prefix: str = "network.") -> Netw
     base = NetworkConfig()
     profile = data.get("profile", "")
     if profile:
-        from network.profiles import load_profile
+        from ncs.config.profiles import load_profile
 
         base = load_profile(_text(profile, f"{prefix}profile"))
     shared = _parsed(data, LINK_PARSERS, prefix, extra=NETWORK_KEYS)

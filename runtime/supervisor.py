@@ -21,14 +21,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cli.results import merge_trace, read_csv, write_json_atomic, write_trace
-from network.keys import RunKeys
-from network.session import ZenohOptions, free_port
-from network.wire import Control, Status, decode, encode
-from scenario.config import ScenarioConfig
-from scenario.errors import ProcessFailure
-from scenario.loading import config_to_dict, dumps_toml
-from scenario.metrics import compute_metrics
+from ncs.config.loading import config_to_dict, dumps_toml
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ProcessFailure
+from ncs.loop.metrics import compute_metrics
+from ncs.loop.tracefile import merge_trace, read_csv, write_json_atomic, write_trace
+from ncs.network.keys import RunKeys
+from ncs.network.wire import Control, Status, decode, encode
+from ncs.runtime.session import ZenohOptions, free_port
 
 ROLES = ("relay", "controller", "monitor", "plant")
 READY_TIMEOUT_S = 40.0
@@ -98,7 +98,7 @@ def new_run_id() -> str:
 
 def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOptions,
                    cpus: tuple[int, int] | None = None) -> list[str]:
-    cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", "cli.app", role, "--run-id", run_id,
+    cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", "ncs.cli.app", role, "--run-id", run_id,
            *options.as_args()]
     cmd += ["--out", str(request.out_dir)]
     if role in ("plant", "controller", "relay"):
@@ -132,8 +132,7 @@ class Orchestrator:
     def _spawn(self, options: ZenohOptions) -> None:
         logs = self.request.out_dir / "logs"
         logs.mkdir(parents=True, exist_ok=True)
-        root = Path(__file__).resolve().parent.parent
-        env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+        env = dict(os.environ)
         cpus = choose_cpus() if self.request.pins_loop else None
         if cpus is not None:
             # numpy's BLAS starts its threads at import, before a child can pin itself; on one

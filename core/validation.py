@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from scenario.errors import ConfigError
+from ncs.core.errors import ConfigError
 
 
 def require(condition: bool, message: str) -> None:

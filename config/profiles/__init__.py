@@ -9,8 +9,8 @@ from __future__ import annotations
 import tomllib
 from importlib import resources
 
-from network.netconfig import NetworkConfig, network_from_dict
-from scenario.errors import ConfigError
+from ncs.config.network import NetworkConfig, network_from_dict
+from ncs.core.errors import ConfigError
 
 
 def list_profiles() -> list[str]:
@@ -20,7 +20,7 @@ def list_profiles() -> list[str]:
 
 
 def load_profile(name: str) -> NetworkConfig:
-    """The :class:`~network.netconfig.NetworkConfig` of the shipped profile ``name``."""
+    """The :class:`~config.network.NetworkConfig` of the shipped profile ``name``."""
     available = list_profiles()
     if name not in available:
         raise ConfigError(f"network.profile: expected one of {', '.join(available)}, got {name!r}")

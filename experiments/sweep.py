@@ -28,12 +28,12 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from cli.figure_data import pareto_front
-from cli.rundir import SUMMARY, is_complete_run, read_json, simulate_to_dir
-from cli.scenario_options import TRIGGER_ALIASES, build_config
-from scenario.config import ScenarioConfig
-from scenario.errors import ConfigError, ProcessFailure
-from scenario.loading import config_to_dict, parse_override
+from ncs.cli.scenario_options import TRIGGER_ALIASES, build_config
+from ncs.config.loading import config_to_dict, parse_override
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ConfigError, ProcessFailure
+from ncs.experiments.figure_data import pareto_front
+from ncs.experiments.rundir import SUMMARY, is_complete_run, read_json, simulate_to_dir
 
 #: Short names for the parameters swept most. The ``network.*`` keys belong to the link models.
 ALIASES = {
@@ -179,12 +179,12 @@ def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path
     """
     if backend == "simulate":
         return simulate_to_dir(config, seed, run_dir)[1]
-    from cli.rundir import write_config
+    from ncs.experiments.rundir import write_config
 
     write_config(run_dir, config)
     root = Path(__file__).resolve().parent.parent
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    done = subprocess.run([sys.executable, "-m", "cli.app", "run", "--config", str(run_dir / "config.toml"),
+    done = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--config", str(run_dir / "config.toml"),
                            "--seed", str(seed), "--out", str(run_dir), "--json",
                            *(["--no-pin-loop"] if side_by_side else [])],
                           capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL, check=False)
@@ -293,8 +293,8 @@ def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
     progress
         Optional; told the number of finished runs (skipped ones count as finished).
     """
-    from cli.results import write_json_atomic
-    from cli.rundir import SWEEP_SPEC
+    from ncs.experiments.rundir import SWEEP_SPEC
+    from ncs.loop.tracefile import write_json_atomic
 
     points = spec.points()
     ids = [p.run_id for p in points]

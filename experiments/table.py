@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenario.config import ScenarioConfig
-from scenario.metrics import Metrics, compute_metrics
-from scenario.simulation import simulate
+from ncs.config.scenario import ScenarioConfig
+from ncs.loop.metrics import Metrics, compute_metrics
+from ncs.loop.simulation import simulate
 
 #: The paper's Table I (hardware, Quanser QBot 2e).
 PAPER_TABLE_I = {

@@ -1,7 +1,7 @@
 """The relay process: the testbed's network, between the tx and rx sides of every link.
 
 Lockstep. The relay is the time authority for deliveries. Messages are offered to a
-:class:`~network.lockstep.LockstepNetwork`, the same event queue the in-process
+:class:`~network.eventqueue.LockstepNetwork`, the same event queue the in-process
 simulation uses. On ``Advance(t_until)`` the relay first waits until it holds every
 measurement the plant has sent, then delivers, in time order, everything due before
 ``t_until``: after a measurement it waits for the controller's answer (its ``Command``,
@@ -29,14 +29,14 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
-from network.keys import RunKeys
-from network.links import Fate, RecordingLink, ReplayLink, flip_bits, make_links
-from network.lockstep import DIRECTIONS, Link, LinkCounters, LockstepNetwork
-from network.runtime import CONNECT_TIMEOUT_S, ProcessRuntime
-from network.session import ZenohOptions
-from network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
-from scenario.config import ScenarioConfig
-from scenario.errors import ConfigError, ProcessFailure, WireError
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ConfigError, ProcessFailure, WireError
+from ncs.network.eventqueue import DIRECTIONS, Link, LinkCounters, LockstepNetwork
+from ncs.network.keys import RunKeys
+from ncs.network.links import Fate, RecordingLink, ReplayLink, flip_bits, make_links
+from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
+from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
+from ncs.runtime.session import ZenohOptions
 
 PEERS = ("plant", "controller", "monitor")
 KINDS = {"uplink": Measurement, "downlink": Command}

@@ -18,11 +18,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from cli.sweep import parallel_map, worker_pool
-from scenario.config import ScenarioConfig
-from scenario.errors import ConfigError
-from scenario.metrics import compute_metrics
-from scenario.simulation import simulate
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ConfigError
+from ncs.experiments.sweep import parallel_map, worker_pool
+from ncs.loop.metrics import compute_metrics
+from ncs.loop.simulation import simulate
 
 
 @dataclass(frozen=True)

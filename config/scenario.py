@@ -12,9 +12,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from network.netconfig import NetworkConfig
-from scenario.errors import ConstraintViolation
-from scenario.validation import require as _require
+from ncs.config.network import NetworkConfig
+from ncs.core.errors import ConstraintViolation
+from ncs.core.validation import require as _require
 
 ReferenceKind = Literal["ellipse", "circle", "figure_eight", "line"]
 TriggerKind = Literal["lambda", "time", "relative", "periodic"]
@@ -226,7 +226,7 @@ class ScenarioConfig:
     """One closed-loop scenario: the paper's Section V unless overridden.
 
     ``network`` is the emulated network between plant and controller (ideal by default); see
-    :mod:`network.netconfig`.
+    :mod:`config.network`.
     """
 
     dt: float = 0.01
@@ -274,7 +274,7 @@ def check_design_constraints(config: ScenarioConfig) -> list[str]:
     k2 > v_M (det B(e) ≠ 0, NOTES.md), v_M > √χ (Assumption 3) and Assumption 1
     (``skid_gain`` ≤ 1).
     """
-    from plant.reference import make_reference
+    from ncs.plant.reference import make_reference
 
     reference = make_reference(config.reference)
     v_max = reference.v_max

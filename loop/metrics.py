@@ -6,8 +6,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from scenario.config import ScenarioConfig
-from scenario.trace import Trace
+from ncs.config.scenario import ScenarioConfig
+from ncs.loop.trace import Trace
 
 
 @dataclass(frozen=True)

@@ -22,14 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from cli.results import TRACE_COLUMNS, IncrementalCsv, read_csv, trace_row, write_json_atomic, write_trace
-from controller.sliding import sliding_variable
-from scenario.config import ScenarioConfig
-from scenario.errors import ConfigError
-from scenario.loading import config_to_dict, dumps_toml, load_config
-from scenario.metrics import compute_metrics
-from scenario.simulation import simulate_networked
-from scenario.trace import Trace
+from ncs.config.loading import config_to_dict, dumps_toml, load_config
+from ncs.config.scenario import ScenarioConfig
+from ncs.controller.sliding import sliding_variable
+from ncs.core.errors import ConfigError
+from ncs.loop.metrics import compute_metrics
+from ncs.loop.simulation import simulate_networked
+from ncs.loop.trace import Trace
+from ncs.loop.tracefile import TRACE_COLUMNS, IncrementalCsv, read_csv, trace_row, write_json_atomic, write_trace
 
 SUMMARY = "summary.json"
 SWEEP_SUMMARY = "sweep.json"
@@ -53,7 +53,7 @@ def write_config(out: Path, config: ScenarioConfig) -> None:
 def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
                     progress: ProgressCallback | None = None,
                     extra: dict[str, Any] | None = None) -> tuple[Trace, dict[str, Any]]:
-    """Run :func:`scenario.simulation.simulate`, writing a run directory when ``out`` is given.
+    """Run :func:`loop.simulation.simulate`, writing a run directory when ``out`` is given.
 
     Parameters
     ----------

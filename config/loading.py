@@ -1,12 +1,12 @@
-"""Load a :class:`~scenario.config.ScenarioConfig` from TOML and ``key=value`` overrides.
+"""Load a :class:`~config.scenario.ScenarioConfig` from TOML and ``key=value`` overrides.
 
-Unknown keys and wrong types are refused with a :class:`~scenario.errors.ConfigError`
+Unknown keys and wrong types are refused with a :class:`~core.errors.ConfigError`
 naming the dotted key. The resolved configuration can be written back as TOML, so that a
 run directory records exactly what ran.
 
 The ``[network]`` section has its own reading (profiles, keys shared by both directions, unit
-strings such as ``"20ms"``): see :func:`network.netconfig.network_from_dict` and
-:func:`network.netconfig.apply_network_override`. It is written back fully resolved, every
+strings such as ``"20ms"``): see :func:`config.network.network_from_dict` and
+:func:`config.network.apply_network_override`. It is written back fully resolved, every
 link value explicit, so a run directory's config.toml does not depend on what a profile says.
 """
 
@@ -21,9 +21,9 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
-from network.netconfig import NetworkConfig, apply_network_override, network_from_dict
-from scenario.config import ScenarioConfig
-from scenario.errors import ConfigError
+from ncs.config.network import NetworkConfig, apply_network_override, network_from_dict
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ConfigError
 
 
 def _type_name(tp: Any) -> str:
