@@ -131,7 +131,7 @@ def fig5_runs(config_file: Path | None, sets: list[str] | None, trigger: str | N
     dt = 0.0
     for law, name in (("cl_smc", "with CL"), ("smc", "without CL")):
         config = build_config(config_file, sets, trigger or "event", law, duration, allow_violations)
-        trace = simulate(config, seed)
+        trace = simulate(config, seed).trace
         columns = {"t": trace.t, "rho": trace.rho, "v": trace.u[:, 0], "omega": trace.u[:, 1],
                    "transmit": trace.transmit}
         runs.append(RunData(name, columns, config.trigger.alpha))

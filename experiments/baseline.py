@@ -81,7 +81,7 @@ def with_trigger(config: ScenarioConfig, kind: str, period: int = 1) -> Scenario
 
 def metrics_of(config: ScenarioConfig, seed: int) -> dict[str, Any]:
     """Metrics of one in-process run (a top-level function, so spawned workers can run it)."""
-    return compute_metrics(simulate(config, seed), config).as_dict()
+    return compute_metrics(simulate(config, seed).trace, config).as_dict()
 
 
 def find_baseline(config: ScenarioConfig, seed: int, jobs: int = 1, max_period: int = 500, patience: int = 10,

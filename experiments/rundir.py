@@ -27,7 +27,7 @@ from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
 from ncs.core.errors import ConfigError
 from ncs.loop.metrics import compute_metrics
-from ncs.loop.simulation import simulate_networked
+from ncs.loop.simulation import simulate
 from ncs.loop.trace import Trace
 from ncs.loop.tracefile import TRACE_COLUMNS, IncrementalCsv, read_csv, trace_row, write_json_atomic, write_trace
 
@@ -91,7 +91,7 @@ def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
     observer = observe if (writer is not None or progress is not None) else None
     started = time.perf_counter()
     try:
-        networked = simulate_networked(config, seed, observer=observer)
+        networked = simulate(config, seed, observer=observer)
         trace = networked.trace
     finally:
         if writer is not None:

@@ -45,7 +45,7 @@ def table_one(config: ScenarioConfig, seeds: list[int]) -> list[TableRow]:
     rows = []
     for law in ("smc", "cl_smc"):
         law_config = dataclasses.replace(config, controller=dataclasses.replace(config.controller, law=law))
-        runs = tuple(compute_metrics(simulate(law_config, seed), law_config) for seed in seeds)
+        runs = tuple(compute_metrics(simulate(law_config, seed).trace, law_config) for seed in seeds)
         rows.append(TableRow(law, tuple(seeds), runs))
     return rows
 

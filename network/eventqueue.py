@@ -6,7 +6,7 @@ decides its fate and pushes one *delivery* per copy. Offers are therefore presen
 the link models in time order, even when a command is sent after a later measurement
 has already arrived, so rate limits, queues and shared channels see a causal sequence.
 
-The caller drives the queue: :meth:`LockstepNetwork.next_delivery` returns the next
+The caller drives the queue: :meth:`EventQueue.next_delivery` returns the next
 delivery strictly before a bound, handling every offer on the way. The relay process
 calls it while serving an ``Advance``; the in-process simulation calls it between two
 samples. Both push in the same order, so both see the same deliveries bit for bit.
@@ -97,7 +97,7 @@ class LinkCounters:
                 "queue_delay_ms": {"mean": mean_queue * 1e3, "max": self.queue_delay_max * 1e3}}
 
 
-class LockstepNetwork:
+class EventQueue:
     """The uplink and downlink of one robot as a discrete-event queue in simulated time.
 
     Parameters

@@ -24,6 +24,7 @@ from typing import Any, ClassVar, get_type_hints
 import msgpack
 
 from ncs.core.errors import WireError
+from ncs.core.signals import SensorSample
 
 SCHEMA_VERSION = 1
 CRC_BYTES = 4
@@ -50,6 +51,18 @@ class Measurement:
     omega_r: float
     v_r_dot: float
     u_applied: Vec2
+
+    @property
+    def sample(self) -> SensorSample:
+        """The sensor sample this frame carries."""
+        return SensorSample(self.k, self.t_sim, self.e, self.e_dot, self.rate_valid, self.v_r, self.omega_r,
+                            self.v_r_dot, self.u_applied)
+
+    @classmethod
+    def of(cls, robot: int, seq: int, sample: SensorSample, t_deliver: float, t_wall_ns: int) -> Measurement:
+        """The frame of ``sample``, the ``seq``-th measurement of ``robot``."""
+        return cls(robot, seq, sample.k, sample.t, t_deliver, t_wall_ns, sample.e, sample.e_dot, sample.rate_valid,
+                   sample.v_r, sample.omega_r, sample.v_r_dot, sample.u_applied)
 
 
 @dataclass(frozen=True)

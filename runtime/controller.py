@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
+from ncs.config.build import make_law
 from ncs.config.scenario import ScenarioConfig
-from ncs.controller.laws import make_law
 from ncs.core.errors import ProcessFailure, WireError
-from ncs.core.signals import SensorSample
 from ncs.core.stats import summary_stats
+from ncs.loop.controller_side import ControllerSide
 from ncs.loop.tracefile import CONTROLLER_COLUMNS, IncrementalCsv
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Ack, Command, Measurement, decode, encode
@@ -35,29 +34,17 @@ from ncs.runtime.session import ZenohOptions
 PEERS = ("relay", "plant", "monitor")
 
 
-@dataclass
-class ControllerCounters:
-    measurements_received: int = 0
-    measurements_stale: int = 0
-    measurements_rejected: int = 0
-    commands_sent: int = 0
-    bytes_sent: int = 0
-    acks_sent: int = 0
-
-
 class ControllerProcess:
-    """One robot's controller."""
+    """One robot's controller: a shell around the loop's controller side."""
 
     def __init__(self, config: ScenarioConfig, run: ProcessRuntime, clock: str, robot: int = 0) -> None:
-        self.law = make_law(config)
-        self.state = self.law.initial_state()
+        self.side = ControllerSide(make_law(config))
         self.run = run
         self.clock = clock
         self.robot = robot
         self.keys = run.keys.robot(robot)
-        self.counters = ControllerCounters()
-        self.last_seq = -1
-        self.aoi_sim_ms: list[float] = []
+        self.bytes_sent = 0
+        self.acks_sent = 0
         self.aoi_wall_ms: list[float] = []
         self.compute_us: list[float] = []
         self.log: IncrementalCsv | None = None
@@ -75,38 +62,41 @@ class ControllerProcess:
                 self.failure = exc
 
     def _handle(self, payload: bytes) -> None:
-        counters = self.counters
+        side = self.side
         try:
             meas = decode(payload, Measurement)
             if meas.robot != self.robot:
                 raise WireError(f"expected robot {self.robot}, got {meas.robot}")
         except WireError:
-            counters.measurements_rejected += 1
+            side.reject()
             return self._ack(-1)
-        counters.measurements_received += 1
-        if meas.seq <= self.last_seq:
-            counters.measurements_stale += 1
-            return self._ack(meas.seq)
-        self.last_seq = meas.seq
-        self.aoi_wall_ms.append((time.time_ns() - meas.t_wall_ns) / 1e6)
-        self.aoi_sim_ms.append((meas.t_deliver - meas.t_sim) * 1e3)
-        sample = SensorSample(meas.k, meas.t_sim, meas.e, meas.e_dot, meas.rate_valid,
-                              meas.v_r, meas.omega_r, meas.v_r_dot, meas.u_applied)
+        arrival_ns = time.time_ns()
         started = time.perf_counter()
-        self.state, u = self.law.update(self.state, sample)
+        command = side.receive(meas.t_deliver, meas)
+        if command is None:
+            return self._ack(meas.seq)
         self.compute_us.append((time.perf_counter() - started) * 1e6)
-        frame = encode(Command(self.robot, counters.commands_sent, meas.seq, meas.k, meas.t_deliver,
-                               meas.t_deliver, time.time_ns(), meas.t_wall_ns, (float(u[0]), float(u[1]))))
+        self.aoi_wall_ms.append((arrival_ns - meas.t_wall_ns) / 1e6)
+        frame = encode(Command(self.robot, command.seq, command.meas_seq, command.k, meas.t_deliver,
+                               meas.t_deliver, time.time_ns(), meas.t_wall_ns, command.u))
         self._cmd_pub.put(frame)
-        counters.commands_sent += 1
-        counters.bytes_sent += len(frame)
-        self.log.write([meas.seq, meas.k, meas.t_sim, meas.t_deliver, float(u[0]), float(u[1]),
-                        self.state.weight_norm, float(self.state.rho)])
+        self.bytes_sent += len(frame)
+        update = side.updates[-1]
+        self.log.write([meas.seq, meas.k, meas.t_sim, meas.t_deliver, *command.u, update.w_norm, update.rho])
 
     def _ack(self, meas_seq: int) -> None:
         if self.clock == "lockstep":
-            self._ack_pub.put(encode(Ack(self.robot, meas_seq, self.counters.commands_sent)))
-            self.counters.acks_sent += 1
+            self._ack_pub.put(encode(Ack(self.robot, meas_seq, self.side.commands_sent)))
+            self.acks_sent += 1
+
+    def report(self) -> dict:
+        side = self.side
+        return {"counters": {"commands_sent": side.commands_sent, "bytes_sent": self.bytes_sent,
+                             "acks_sent": self.acks_sent},
+                "receiver": vars(side.receiver).copy(), "final_w_norm": side.state.weight_norm,
+                "final_rho": float(side.state.rho),
+                "aoi_ms": {"sim": summary_stats(side.aoi_ms), "wall": summary_stats(self.aoi_wall_ms)},
+                "update_us": summary_stats(self.compute_us)}
 
     def execute(self, out_dir: Path) -> dict:
         run = self.run
@@ -127,10 +117,7 @@ class ControllerProcess:
                 self.closed = True
                 self.log.close()
         with self.lock:
-            return {"counters": vars(self.counters), "final_w_norm": self.state.weight_norm,
-                    "final_rho": float(self.state.rho),
-                    "aoi_ms": {"sim": summary_stats(self.aoi_sim_ms), "wall": summary_stats(self.aoi_wall_ms)},
-                    "update_us": summary_stats(self.compute_us)}
+            return self.report()
 
 
 def run_controller(config: ScenarioConfig, run_id: str, options: ZenohOptions, out_dir: Path,

@@ -17,20 +17,20 @@ latency are measured.
 
 from __future__ import annotations
 
-import heapq
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from ncs.config.build import make_plant
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ProcessFailure, WireError
 from ncs.core.stats import summary_stats
+from ncs.loop.plant_side import MeasurementOut, PlantSide, plant_process
 from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Advance, Command, Grant, Measurement, decode, encode
-from ncs.plant.robot import PlantState, RobotPlant, SampleOutcome
+from ncs.plant.robot import SampleOutcome
 from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
 from ncs.runtime.session import ZenohOptions
 
@@ -38,107 +38,84 @@ PEERS = ("relay", "controller", "monitor")
 PROGRESS_EVERY_S = 0.25
 
 
-@dataclass
-class PlantCounters:
-    """What the plant counts itself (the monitor counts independently)."""
-
-    measurements_sent: int = 0
-    bytes_sent: int = 0
-    commands_received: int = 0
-    commands_applied: int = 0
-    commands_stale: int = 0
-    commands_rejected: int = 0
-    advances: int = 0
-
-
 class PlantProcess:
-    """Runs one robot's plant side for a whole scenario."""
+    """Runs one robot's plant side for a whole scenario: a shell around the loop's plant side.
+
+    The process body is :func:`~ncs.loop.plant_side.plant_process`, the in-process run's
+    own; this class only turns Zenoh samples into calls and calls into puts, and decides how
+    the body waits for t_{k+1}: for the relay's grant in lockstep, for the wall clock in
+    realtime.
+    """
 
     def __init__(self, config: ScenarioConfig, seed: int, robot: int, run: ProcessRuntime,
                  out_dir: Path) -> None:
         self.config = config
         self.robot_id = robot
-        self.plant = RobotPlant.from_config(config, seed)
+        self.side = PlantSide(make_plant(config, seed), config.n_samples)
         self.run = run
         self.keys = run.keys.robot(robot)
         self.out_dir = out_dir
-        self.counters = PlantCounters()
+        self.bytes_sent = 0
+        self.advances = 0
         self.latencies_ms: list[float] = []
-        self.aoi_sim_ms: list[float] = []
-        self.last_applied_meas = -1
         self.cmds_seen = 0
-        self.pending: list[tuple[float, int, Command]] = []  # (t_deliver, seq, command)
         self.lock = threading.Lock()
         self.done = threading.Event()
         self.failure: BaseException | None = None
-        # The lockstep loop's position, shared by the callbacks that resume it.
+        # How the body waits (set by run_lockstep or run_realtime).
         self._trace: IncrementalCsv | None = None
-        self._state = self.plant.initial_state()
-        self._k = 0
+        self._body: Iterator[float] | None = None
+        self._sent = False
         self._horizon = 0.0
-        self._step: tuple[float, SampleOutcome, tuple[float, float, float]] | None = None
+        self._awaiting: float | None = None  # lockstep: the t_{k+1} whose grant the body waits for
         self._grant: Grant | None = None
+        self._t0_ns = 0
         self._last_progress = time.monotonic()
         self._waiting_since = time.monotonic()
 
-    # -- messages ----------------------------------------------------------------------
-    def _on_command(self, payload: bytes, arrival_ns: int) -> Command | None:
+    # -- the loop's calls, as puts and rows ------------------------------------------------
+    def _send(self, message: MeasurementOut) -> None:
+        s = message.sample
+        frame = encode(Measurement.of(self.robot_id, message.seq, s, s.t, time.time_ns()))
+        self._meas_pub.put(frame)
+        self._sent = True
+        self.bytes_sent += len(frame)
+
+    def _record(self, q: tuple[float, float, float], outcome: SampleOutcome, u: tuple[float, float]) -> None:
+        s, ref = outcome.sample, outcome.reference
+        self._trace.write([s.k, s.t, *q, ref.x, ref.y, ref.theta, *s.e, *u, outcome.lam, outcome.transmit,
+                           ref.v, ref.omega])
+        now = time.monotonic()
+        if now - self._last_progress >= PROGRESS_EVERY_S:
+            self._last_progress = now
+            self.run.status("running", report={"k": s.k, "n": self.config.n_samples,
+                                               "sent": self.side.measurements_sent, "received": self.cmds_seen})
+
+    def _on_command(self, payload: bytes, arrival_ns: int, instant: float | None = None) -> None:
+        """A frame on downlink/rx: validated at the edge, then the loop's command receiver."""
         # Every frame counts towards the relay's grant, valid or not.
         self.cmds_seen += 1
         try:
             command = decode(payload, Command)
         except WireError:
-            self.counters.commands_rejected += 1
-            return None
+            return self.side.reject_command()
         if command.robot != self.robot_id:
-            self.counters.commands_rejected += 1
-            return None
-        self.counters.commands_received += 1
+            return self.side.reject_command()
         self.latencies_ms.append((arrival_ns - command.meas_wall_ns) / 1e6)
-        return command
+        self.side.receive_command(command.t_deliver if instant is None else instant, command)
 
-    def _apply(self, state: PlantState, command: Command) -> PlantState:
-        # Policy: a command answering an older measurement than one already applied is stale.
-        if command.meas_seq <= self.last_applied_meas:
-            self.counters.commands_stale += 1
-            return state
-        self.last_applied_meas = command.meas_seq
-        self.counters.commands_applied += 1
-        self.aoi_sim_ms.append((state.t - self.plant.sample_time(command.k)) * 1e3)
-        return self.plant.apply(state, command.u)
-
-    def _send(self, outcome: SampleOutcome, t_deliver: float) -> None:
-        s = outcome.sample
-        frame = encode(Measurement(self.robot_id, self.counters.measurements_sent, s.k, s.t, t_deliver,
-                                   time.time_ns(), s.e, s.e_dot, s.rate_valid, s.v_r, s.omega_r,
-                                   s.v_r_dot, s.u_applied))
-        self._meas_pub.put(frame)
-        self.counters.measurements_sent += 1
-        self.counters.bytes_sent += len(frame)
-
-    def _row(self, trace: IncrementalCsv, state: PlantState, outcome: SampleOutcome,
-             q: tuple[float, float, float]) -> None:
-        s, ref = outcome.sample, outcome.reference
-        trace.write([s.k, s.t, *q, ref.x, ref.y, ref.theta, *s.e, *state.u, outcome.lam,
-                     outcome.transmit, ref.v, ref.omega])
-
-    def _progress(self, k: int, last: float) -> float:
-        now = time.monotonic()
-        if now - last >= PROGRESS_EVERY_S:
-            self.run.status("running", report={"k": k, "n": self.config.n_samples,
-                                               "sent": self.counters.measurements_sent,
-                                               "received": self.cmds_seen})
-            return now
-        return last
+    def _start_body(self, trace: IncrementalCsv) -> None:
+        self._trace = trace
+        self._body = plant_process(self.side, self._send, self._record)
 
     # -- lockstep ----------------------------------------------------------------------
-    # The loop runs in Zenoh's callback: a step that needs a grant returns, and the grant's
+    # The body runs in Zenoh's callback: a step that needs a grant returns, and the grant's
     # arrival resumes it, which saves the hop to the main thread on every step.
     def run_lockstep(self, trace: IncrementalCsv) -> None:
         with self.lock:
-            self._trace = trace
+            self._start_body(trace)
             self._last_progress = self._waiting_since = time.monotonic()
-            self._guarded(self._loop)
+            self._guarded(self._resume)
         try:
             self._watch()
         finally:
@@ -151,6 +128,25 @@ class PlantProcess:
         if self.failure is not None:
             raise ProcessFailure(f"plant: {self.failure}") from self.failure
 
+    def _resume(self) -> None:
+        """Run the body until a step needs the relay's grant (then return) or the run ends.
+
+        A step needs one when the plant could be owed a command: when it has just transmitted
+        (the measurement stands for the Advance), or when the relay's last horizon (the
+        earliest event it holds) falls before t_{k+1} (then an explicit Advance asks).
+        """
+        for t_next in self._body:
+            if self._sent or self._horizon < t_next:
+                if not self._sent:
+                    self._adv_pub.put(encode(Advance(self.robot_id, self.side.k, t_next,
+                                                     self.side.measurements_sent)))
+                    self.advances += 1
+                self._sent = False
+                self._awaiting = t_next
+                self._waiting_since = time.monotonic()
+                return
+        self.done.set()
+
     def _watch(self) -> None:
         """Wait for the loop to end, failing on stop, a dead parent or a relay that went quiet."""
         run = self.run
@@ -160,12 +156,12 @@ class PlantProcess:
             if run.stopped:
                 raise ProcessFailure("plant: stopped during the run")
             with self.lock:
-                step, grant = self._step, self._grant
-                if self.failure is None and step is not None and \
+                awaiting, grant = self._awaiting, self._grant
+                if self.failure is None and awaiting is not None and \
                         time.monotonic() - self._waiting_since > CONNECT_TIMEOUT_S:
                     owed = (f"got it, but only {self.cmds_seen} of its {grant.cmds_delivered} commands"
                             if grant is not None else "got none")
-                    raise ProcessFailure(f"plant: expected a grant for t < {step[0]} from the relay within "
+                    raise ProcessFailure(f"plant: expected a grant for t < {awaiting} from the relay within "
                                          f"{CONNECT_TIMEOUT_S:.0f} s, {owed}")
 
     def _guarded(self, work: Callable[[], None]) -> None:
@@ -184,125 +180,74 @@ class PlantProcess:
 
     def _handle(self, key: str, payload: bytes) -> None:
         if key == self.keys.downlink_rx:
-            command = self._on_command(payload, time.time_ns())
-            if command is not None:
-                heapq.heappush(self.pending, (command.t_deliver, command.seq, command))
+            self._on_command(payload, time.time_ns())
         elif key == self.keys.grant:
             self._on_grant(decode(payload, Grant))
         grant = self._grant
         if grant is not None and self.cmds_seen >= grant.cmds_delivered:
             self._grant = None
+            self._awaiting = None
             self._horizon = grant.horizon
-            self._finish_step()
-            self._loop()
+            self._resume()
 
     def _on_grant(self, grant: Grant) -> None:
-        if self._step is None or self._grant is not None:
+        if self._awaiting is None or self._grant is not None:
             raise ProcessFailure(f"plant: expected no grant, got one for t < {grant.t_until!r}")
-        if grant.t_until != self._step[0]:
+        if grant.t_until != self._awaiting:
             # One grant answers each Advance, so another window means the two disagree on the grid.
-            raise ProcessFailure(f"plant: expected a grant for t < {self._step[0]!r}, got one for "
+            raise ProcessFailure(f"plant: expected a grant for t < {self._awaiting!r}, got one for "
                                  f"t < {grant.t_until!r} (do plant and relay share the config?)")
         self._grant = grant
 
-    def _loop(self) -> None:
-        """Sample on until a step needs the relay's grant (then return) or the run ends."""
-        plant, n = self.plant, self.config.n_samples
-        while self._k < n:
-            k = self._k
-            q = self._state.q
-            self._state, outcome = plant.sample(self._state)
-            if outcome.transmit:
-                self._send(outcome, outcome.sample.t)
-            t_next = plant.sample_time(k + 1)
-            self._step = (t_next, outcome, q)
-            if outcome.transmit or self._horizon < t_next:
-                if not outcome.transmit:
-                    self._adv_pub.put(encode(Advance(self.robot_id, k, t_next, self.counters.measurements_sent)))
-                    self.counters.advances += 1
-                self._waiting_since = time.monotonic()
-                return
-            self._finish_step()
-        self.done.set()
-
-    def _finish_step(self) -> None:
-        t_next, outcome, q = self._step
-        self._step = None
-        k = self._k
-        self._state = self._apply_due(self._state, t_next, self._trace, outcome, q,
-                                      last=k + 1 == self.config.n_samples)
-        self._last_progress = self._progress(k, self._last_progress)
-        self._k = k + 1
-
-    def _apply_due(self, state: PlantState, t_next: float, trace: IncrementalCsv,
-                   outcome: SampleOutcome, q: tuple[float, float, float], last: bool) -> PlantState:
-        """Apply the commands due before ``t_next`` at their instants, log the row, advance.
-
-        After the last sample nothing is integrated: only commands due at t_N apply.
-        """
-        plant = self.plant
-        while self.pending and self.pending[0][0] < t_next:
-            if last and self.pending[0][0] > state.t:
-                break
-            t_deliver, _, command = heapq.heappop(self.pending)
-            if t_deliver > state.t:
-                state = plant.advance(state, t_deliver)
-            state = self._apply(state, command)
-        self._row(trace, state, outcome, q)
-        return state if last else plant.advance(state, t_next)
-
     # -- realtime ----------------------------------------------------------------------
     def run_realtime(self, trace: IncrementalCsv, t0_ns: int) -> dict:
-        plant, n, dt = self.plant, self.config.n_samples, self.config.dt
-        state = plant.initial_state()
-        lateness_ms: list[float] = []
-        last_progress = time.monotonic()
-        for k in range(n):
-            deadline_ns = t0_ns + round(k * dt * 1e9)
-            # Sleep most of the way, then spin the last stretch for a tight deadline.
-            while True:
-                remaining = (deadline_ns - time.time_ns()) / 1e9
-                if remaining <= 0:
-                    break
-                self._drain_realtime(min(remaining, 0.002) if remaining > 0.0015 else 0.0, t0_ns)
-            lateness_ms.append((time.time_ns() - deadline_ns) / 1e6)
-            t_k = plant.sample_time(k)
-            state = self._apply_arrived(state, t_k)
-            q = state.q
-            state, outcome = plant.sample(state)
-            if outcome.transmit:
-                self._send(outcome, outcome.sample.t)
-            self._row(trace, state, outcome, q)
-            if k + 1 < n:
-                # Commands that arrive during the interval are applied at their arrival time.
-                self._drain_realtime(0.0, t0_ns)
-            last_progress = self._progress(k, last_progress)
+        """Run the body on the wall clock: t_k falls at t0 + k·dt, commands act when they arrive.
+
+        Deadlines are absolute, so lateness never accumulates; the body waits for each by
+        sleeping most of the way and spinning the last stretch, taking in commands as they come.
+        """
+        self._t0_ns = t0_ns
+        self._start_body(trace)
+        side = self.side
+        lateness_ms = [self._wait_until(0.0)]
+        for t_next in self._body:
+            # After the last sample only commands already in apply: nothing to wait for.
+            if side.k + 1 < side.n_samples:
+                lateness_ms.append(self._wait_until(t_next))
         return {"tick_lateness_ms": summary_stats(lateness_ms)}
 
-    def _drain_realtime(self, timeout: float, t0_ns: int) -> None:
+    def _wait_until(self, t_sim: float) -> float:
+        """Take in commands until the wall clock reaches ``t_sim``; how late it returned, ms."""
+        deadline_ns = self._t0_ns + round(t_sim * 1e9)
+        while True:
+            remaining = (deadline_ns - time.time_ns()) / 1e9
+            if remaining <= 0:
+                break
+            self._drain_realtime(min(remaining, 0.002) if remaining > 0.0015 else 0.0)
+        late_ms = (time.time_ns() - deadline_ns) / 1e6
+        self._drain_realtime(0.0)
+        return late_ms
+
+    def _drain_realtime(self, timeout: float) -> None:
         item = self.run.next_message(timeout)
         while item is not None:
             key, payload = item
             if key == self.keys.downlink_rx:
                 arrival = time.time_ns()
-                command = self._on_command(payload, arrival)
-                if command is not None:
-                    t_arrival = (arrival - t0_ns) / 1e9
-                    heapq.heappush(self.pending, (t_arrival, command.seq, command))
+                # A command acts at its arrival, on the loop's simulated time axis.
+                self._on_command(payload, arrival, (arrival - self._t0_ns) / 1e9)
             if self.run.stopped:
                 raise ProcessFailure("plant: stopped during the run")
             item = self.run.next_message(0.0)
 
-    def _apply_arrived(self, state: PlantState, t_k: float) -> PlantState:
-        """Integrate from the last sample to t_k, switching u at each arrival instant."""
-        while self.pending:
-            t_arrival, _, command = heapq.heappop(self.pending)
-            t_apply = min(max(t_arrival, state.t), t_k)
-            state = self.plant.advance(state, t_apply)
-            state = self._apply(state, command)
-        return self.plant.advance(state, t_k)
-
     # -- entry ---------------------------------------------------------------------------
+    def report(self) -> dict:
+        side = self.side
+        counters = {"measurements_sent": side.measurements_sent, "bytes_sent": self.bytes_sent,
+                    "advances": self.advances}
+        return {"counters": counters, "receiver": vars(side.receiver).copy(),
+                "latency_ms": summary_stats(self.latencies_ms), "aoi_ms": {"sim": summary_stats(side.aoi_ms)}}
+
     def execute(self, clock: str) -> dict:
         run = self.run
         self._meas_pub = run.declare_publisher(self.keys.uplink_tx)
@@ -319,10 +264,7 @@ class PlantProcess:
                 self.run_lockstep(trace)
             else:
                 extra = self.run_realtime(trace, t0_ns)
-        report = {"clock": clock, "wall_s": time.perf_counter() - started,
-                  "counters": vars(self.counters), "latency_ms": summary_stats(self.latencies_ms),
-                  "aoi_ms": {"sim": summary_stats(self.aoi_sim_ms)}, **extra}
-        return report
+        return {"clock": clock, "wall_s": time.perf_counter() - started, **self.report(), **extra}
 
 
 def run_plant(config: ScenarioConfig, seed: int, run_id: str, options: ZenohOptions, out_dir: Path,

@@ -1,7 +1,7 @@
 """The relay process: the testbed's network, between the tx and rx sides of every link.
 
 Lockstep. The relay is the time authority for deliveries. Messages are offered to a
-:class:`~network.eventqueue.LockstepNetwork`, the same event queue the in-process
+:class:`~network.eventqueue.EventQueue`, the same event queue the in-process
 simulation uses. On ``Advance(t_until)`` the relay first waits until it holds every
 measurement the plant has sent, then delivers, in time order, everything due before
 ``t_until``: after a measurement it waits for the controller's answer (its ``Command``,
@@ -31,7 +31,8 @@ from typing import Any, NamedTuple
 
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError, ProcessFailure, WireError
-from ncs.network.eventqueue import DIRECTIONS, Link, LinkCounters, LockstepNetwork
+from ncs.core.grid import sample_time
+from ncs.network.eventqueue import DIRECTIONS, EventQueue, Link, LinkCounters
 from ncs.network.keys import RunKeys
 from ncs.network.links import Fate, RecordingLink, ReplayLink, flip_bits, make_links
 from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
@@ -96,7 +97,7 @@ class RelayProcess:
         self.robot = robot
         self.keys = run.keys.robot(robot)
         self.links = dict(links)
-        self.network = LockstepNetwork(self.links)
+        self.network = EventQueue(self.links)
         self.measurements_received = 0
         self.advances: deque[Advance] = deque()
         self.awaiting_answer = False
@@ -156,7 +157,8 @@ class RelayProcess:
                 # The plant has sampled t_k, so everything before t_k is already out; the
                 # measurement stands for its Advance to t_{k+1}, computed as the plant does.
                 self.measurements_received += 1
-                self.advances.append(Advance(self.robot, message.k, (message.k + 1) * self.dt, message.seq + 1))
+                self.advances.append(Advance(self.robot, message.k, sample_time(message.k + 1, self.dt),
+                                             message.seq + 1))
         else:
             self._forward_realtime(direction, Offered(message, payload))
 

@@ -30,7 +30,7 @@ def test_simulate_json_matches_a_direct_run():
     assert isinstance(payload, dict)
     assert set(KEYS) <= set(payload)
     config = load_config(overrides=["duration=5.0"])
-    metrics = compute_metrics(simulate(config, 0), config)
+    metrics = compute_metrics(simulate(config, 0).trace, config)
     assert payload["n_updates"] == metrics.n_updates
     assert payload["in_ultimate_set"] == metrics.in_ultimate_set
     np.testing.assert_allclose(
@@ -52,7 +52,7 @@ def test_simulate_flags_reach_the_config():
     assert payload["n_updates"] == 501  # every sample, both ends
     assert payload["trigger"] == "time" and payload["law"] == "smc" and payload["seed"] == 3
     config = load_config(overrides=['trigger.kind="time"', 'controller.law="smc"', "duration=5.0"])
-    metrics = compute_metrics(simulate(config, 3), config)
+    metrics = compute_metrics(simulate(config, 3).trace, config)
     np.testing.assert_allclose(payload["iae_ss"], metrics.iae_ss, rtol=1e-12, atol=0)
 
 
@@ -69,7 +69,7 @@ def test_simulate_set_override_reaches_the_config():
     )
     assert result.exit_code == 0, result.output
     config = load_config(overrides=["trigger.alpha=0.3", "trigger.c1=2.2", "duration=5.0"])
-    metrics = compute_metrics(simulate(config, 0), config)
+    metrics = compute_metrics(simulate(config, 0).trace, config)
     assert json.loads(result.stdout)["n_updates"] == metrics.n_updates
 
 
@@ -103,7 +103,7 @@ def test_table_json_rows():
     assert set(payload["rows"]) == {"smc", "cl_smc"}
     for law, row in payload["rows"].items():
         config = load_config(overrides=[f'controller.law="{law}"', "duration=5.0"])
-        runs = [compute_metrics(simulate(config, seed), config) for seed in (0, 1)]
+        runs = [compute_metrics(simulate(config, seed).trace, config) for seed in (0, 1)]
         assert set(row) == set(TABLE_METRICS)
         for metric in TABLE_METRICS:
             values = np.array([getattr(m, metric) for m in runs], dtype=float)

@@ -43,7 +43,7 @@ def test_lockstep_ideal_link_reproduces_simulate(tmp_path: Path) -> None:
     summary = run_json("--trigger", "event", "--seed", "3", "--out", str(out))
     config = load_config(out / "config.toml")
     distributed = merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"), config)
-    reference = simulate(config, 3)
+    reference = simulate(config, 3).trace
     assert distributed.t.shape == reference.t.shape
     assert distributed.max_abs_difference(reference) <= 1e-12
     assert summary["n_updates"] == int(np.count_nonzero(reference.transmit))

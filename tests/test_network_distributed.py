@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from ncs.config.loading import load_config
-from ncs.loop.simulation import simulate_networked
+from ncs.loop.simulation import simulate
 from ncs.loop.tracefile import merge_trace, read_csv
 from ncs.network.keys import RunKeys
 from ncs.network.links import RecordingLink, make_links
@@ -46,7 +46,7 @@ def test_lockstep_over_impaired_links_reproduces_simulate(tmp_path: Path, trigge
     out = tmp_path / "run"
     summary = run_json("--trigger", trigger, "--duration", "5", "--seed", "4", *IMPAIRED, "--out", str(out))
     config, trace = distributed_trace(out)
-    reference = simulate_networked(config, 4)
+    reference = simulate(config, 4)
     assert trace.max_abs_difference(reference.trace) == 0.0
     for direction in ("uplink", "downlink"):
         relay, expected = summary["links"][direction]["relay"], reference.links[direction]
@@ -89,10 +89,10 @@ def test_in_process_replay_matches_recorded_fates() -> None:
     config = load_config(None, ['network.delay="15ms"', 'network.jitter="5ms"', 'network.loss="10%"',
                                 "duration=5.0"])
     recording = {d: RecordingLink(m) for d, m in make_links(config.network, 1, 0).items()}
-    original = simulate_networked(config, 1, recording)
+    original = simulate(config, 1, links=recording)
     from ncs.network.links import ReplayLink
 
-    replayed = simulate_networked(config, 1, {d: ReplayLink(link.log) for d, link in recording.items()})
+    replayed = simulate(config, 1, links={d: ReplayLink(link.log) for d, link in recording.items()})
     assert original.trace.max_abs_difference(replayed.trace) == 0.0
 
 
@@ -155,7 +155,7 @@ def test_a_shared_channel_behaves_the_same_distributed_and_in_process(tmp_path: 
     out = tmp_path / "run"
     summary = run_json("--config", str(config_file), "--trigger", "time", "--out", str(out))
     config, trace = distributed_trace(out)
-    reference = simulate_networked(config, 0)
+    reference = simulate(config, 0)
     assert trace.max_abs_difference(reference.trace) == 0.0
     for direction in ("uplink", "downlink"):
         relay = summary["links"][direction]["relay"]
@@ -169,4 +169,4 @@ def test_every_shipped_profile_reproduces_simulate(tmp_path: Path, profile: str)
     run_json("--trigger", "time", "--duration", "3", "--seed", "1", "--profile", profile, "--out", str(out))
     config, trace = distributed_trace(out)
     assert config.network.profile == profile
-    assert trace.max_abs_difference(simulate_networked(config, 1).trace) == 0.0
+    assert trace.max_abs_difference(simulate(config, 1).trace) == 0.0

@@ -81,8 +81,8 @@ def test_the_loop_runs_to_the_end_resumed_by_grants(tmp_path: Path) -> None:
     box.append(plant)
     plant.run.answer = answering(box)
     run(plant, tmp_path)
-    assert plant.counters.measurements_sent == plant.config.n_samples == 6
-    assert plant.counters.commands_applied == 6
+    assert plant.side.measurements_sent == plant.config.n_samples == 6
+    assert plant.side.receiver.applied == 6
     assert len((tmp_path / "plant_trace.csv").read_text().splitlines()) == 1 + 6
 
 
@@ -104,7 +104,7 @@ def test_nothing_resumes_the_loop_after_a_stop(tmp_path: Path) -> None:
     with pytest.raises(ProcessFailure, match="plant: stopped during the run"):
         run(plant, tmp_path)
     sent = len(plant.run.sent)
-    step = plant._step
+    awaiting = plant._awaiting
     # A grant that comes late, after the trace has closed, is ignored rather than acted on.
-    plant.on_message(plant.keys.grant, encode(Grant(0, step[0], float("inf"), 0)))
-    assert plant._k == 0 and plant.failure is None and len(plant.run.sent) == sent
+    plant.on_message(plant.keys.grant, encode(Grant(0, awaiting, float("inf"), 0)))
+    assert plant.side.k == 0 and plant.failure is None and len(plant.run.sent) == sent

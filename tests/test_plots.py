@@ -106,7 +106,7 @@ def test_fig5_panels_hold_rho_and_steady_state_spectra(tmp_path):
     assert [r.name for r in runs] == ["with CL", "without CL"]
     for law, run in zip(("cl_smc", "smc"), runs, strict=True):
         config = load_config(overrides=[f'controller.law="{law}"', "duration=2.0"])
-        np.testing.assert_allclose(run.columns["rho"], simulate(config, 1).rho, rtol=0, atol=0)
+        np.testing.assert_allclose(run.columns["rho"], simulate(config, 1).trace.rho, rtol=0, atol=0)
     panels = {p.key: p for p in fig5_panels(runs, dt)}
     steady = runs[0].columns["v"][runs[0].columns["t"] >= 1.0 - 1e-9]
     f, a = amplitude_spectrum(steady, dt)

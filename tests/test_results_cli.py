@@ -35,7 +35,7 @@ def test_simulate_out_writes_a_run_directory_equal_to_the_in_memory_run(tmp_path
     assert sorted(p.name for p in out.iterdir()) == ["config.toml", "summary.json", "trace.csv"]
     config = load_config(overrides=["duration=2.0"])
     assert config_to_dict(load_config(out / "config.toml")) == config_to_dict(config)
-    trace = simulate(config, 4)
+    trace = simulate(config, 4).trace
     columns = read_csv(out / "trace.csv")
     expected = {"t": trace.t, "x": trace.q[:, 0], "theta_r": trace.q_r[:, 2], "x_e": trace.e[:, 0],
                 "s1": trace.s[:, 0], "s2": trace.s[:, 1], "v": trace.u[:, 0], "omega": trace.u[:, 1],
@@ -92,7 +92,7 @@ def test_table_out_files_equal_the_per_seed_runs(tmp_path):
     markdown = (tmp_path / "table.md").read_text()
     for law in ("smc", "cl_smc"):
         config = load_config(overrides=[f'controller.law="{law}"', "duration=2.0"])
-        direct = [compute_metrics(simulate(config, seed), config) for seed in range(3)]
+        direct = [compute_metrics(simulate(config, seed).trace, config) for seed in range(3)]
         law_runs = [r for r in runs if r["law"] == law]
         assert [int(r["seed"]) for r in law_runs] == [0, 1, 2]
         md_row = next(line for line in markdown.splitlines() if line.startswith(f"| {LAW_LABELS[law]} |"))

@@ -29,14 +29,14 @@ SHORT = load_config(overrides=["duration=5.0"])
 
 @pytest.fixture(scope="module")
 def event_run():
-    trace = simulate(PAPER, seed=0)
+    trace = simulate(PAPER, seed=0).trace
     return trace, compute_metrics(trace, PAPER)
 
 
 @pytest.fixture(scope="module")
 def time_run():
     config = dataclasses.replace(PAPER, trigger=TriggerConfig(kind="time"))
-    trace = simulate(config, seed=0)
+    trace = simulate(config, seed=0).trace
     return trace, compute_metrics(trace, config)
 
 
@@ -88,7 +88,7 @@ def test_trace_layout(event_run):
 
 
 def test_same_seed_is_bit_identical():
-    a, b = simulate(SHORT, seed=4), simulate(SHORT, seed=4)
+    a, b = simulate(SHORT, seed=4).trace, simulate(SHORT, seed=4).trace
     arrays_a, arrays_b = a.arrays(), b.arrays()
     assert set(arrays_a) == set(arrays_b) == {f.name for f in dataclasses.fields(Trace)}
     for name, value in arrays_a.items():
@@ -97,7 +97,7 @@ def test_same_seed_is_bit_identical():
 
 
 def test_different_seeds_differ():
-    a, b = simulate(SHORT, seed=4), simulate(SHORT, seed=5)
+    a, b = simulate(SHORT, seed=4).trace, simulate(SHORT, seed=5).trace
     assert not np.array_equal(a.q, b.q)
     assert not np.array_equal(a.e, b.e)
     assert a.max_abs_difference(b) > 1e-6
@@ -117,7 +117,7 @@ def _hand_trapezoid(t: np.ndarray, y: np.ndarray, start: float) -> float:
 
 
 def test_iae_and_iac_match_hand_computation():
-    trace = simulate(SHORT, seed=1)
+    trace = simulate(SHORT, seed=1).trace
     norm_e = [math.sqrt(sum(x * x for x in row)) for row in trace.e]
     iae = _hand_trapezoid(trace.t, norm_e, 2.5)
     metrics = compute_metrics(trace, SHORT)

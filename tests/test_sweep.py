@@ -59,7 +59,7 @@ def test_sweep_writes_runs_tables_and_json_that_agree(tmp_path):
     assert len(payload["runs"]) == 4 and len(payload["ran"]) == 4 and payload["skipped"] == []
     for row in payload["runs"]:
         config = load_config(overrides=[f"trigger.alpha={row['trigger.alpha']}", "duration=2.0"])
-        metrics = compute_metrics(simulate(config, row["seed"]), config)
+        metrics = compute_metrics(simulate(config, row["seed"]).trace, config)
         assert row["n_updates"] == metrics.n_updates
         np.testing.assert_allclose([row["iae_ss"], row["iac_ss"]], [metrics.iae_ss, metrics.iac_ss], rtol=0, atol=0)
         summary = json.loads((out / row["run_id"] / "summary.json").read_text())
@@ -114,12 +114,12 @@ def test_sweep_in_spawned_workers_with_both_triggers_and_a_pareto_figure(tmp_pat
 def test_periodic_trigger_with_period_one_is_the_time_trigger_bit_for_bit():
     time_config = load_config(overrides=['trigger.kind="time"', "duration=2.0"])
     periodic = load_config(overrides=['trigger.kind="periodic"', "trigger.period=1", "duration=2.0"])
-    assert simulate(time_config, 3).max_abs_difference(simulate(periodic, 3)) == 0.0
+    assert simulate(time_config, 3).trace.max_abs_difference(simulate(periodic, 3).trace) == 0.0
 
 
 def test_periodic_trigger_transmits_at_multiples_of_its_period():
     config = load_config(overrides=['trigger.kind="periodic"', "trigger.period=7", "duration=2.0"])
-    trace = simulate(config, 0)
+    trace = simulate(config, 0).trace
     np.testing.assert_array_equal(np.flatnonzero(trace.transmit), np.arange(0, 201, 7))
     with pytest.raises(ConfigError, match=r"trigger\.period: expected an int >= 1"):
         load_config(overrides=["trigger.period=0"])

@@ -19,7 +19,7 @@ import numpy as np
 
 from ncs.config.loading import load_config
 from ncs.config.profiles import list_profiles
-from ncs.loop.simulation import simulate_networked
+from ncs.loop.simulation import simulate
 from ncs.loop.tracefile import merge_trace, read_csv
 from ncs.runtime.session import ZenohOptions
 from ncs.runtime.supervisor import RunRequest, run_distributed
@@ -64,7 +64,7 @@ def counter_digest(links: dict) -> str:
 
 
 def in_process(trigger: str, law: str, profile: str) -> dict[str, str]:
-    run = simulate_networked(case_config(trigger, law, profile), SEED)
+    run = simulate(case_config(trigger, law, profile), SEED)
     return {**trace_digests(run.trace), "links": counter_digest(run.links)}
 
 
