@@ -17,6 +17,7 @@ import numpy as np
 from ncs.config.build import make_law, make_links, make_plant
 from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
+from ncs.loop.clock import drive
 from ncs.loop.controller_side import ControllerSide
 from ncs.loop.plant_side import MeasurementOut, PlantSide, plant_process
 from ncs.loop.trace import Trace, forward_fill
@@ -39,9 +40,10 @@ class Run(NamedTuple):
 class InMemoryNetwork:
     """The in-process transport: both links as one event queue, the controller at the far end.
 
-    :meth:`send` offers a measurement to the uplink at its sample time; :meth:`deliver_until`
-    hands every copy due before ``t`` to its receiver in time order, the controller's answers
-    going back over the downlink as the relay's would.
+    :meth:`send` offers a measurement to the uplink at its sample time; :meth:`wait_until`
+    (the simulated :class:`~ncs.loop.clock.Clock`) hands every copy due before ``t`` to its
+    receiver in time order, the controller's answers going back over the downlink as the
+    relay's would.
     """
 
     def __init__(self, links: Mapping[str, Link], plant: PlantSide, controller: ControllerSide,
@@ -54,7 +56,7 @@ class InMemoryNetwork:
     def send(self, message: MeasurementOut) -> None:
         self.queue.offer("uplink", message.sample.t, message, measurement_size(self.robot, message.seq, message.k))
 
-    def deliver_until(self, t_until: float) -> None:
+    def wait_until(self, t_until: float) -> None:
         queue, plant, controller = self.queue, self.plant, self.controller
         while (delivery := queue.next_delivery(t_until)) is not None:
             message = delivery.message
@@ -128,8 +130,7 @@ def simulate(config: ScenarioConfig, seed: int = 0, observer: SampleObserver | N
         if observer is not None:
             observer(k, buffers)
 
-    for t_next in plant_process(plant, network.send, record):
-        network.deliver_until(t_next)
+    drive(plant_process(plant, network.send, record), network)
     updates = controller.updates
     ks = np.array([update.k for update in updates])
     w_norm[:] = forward_fill(n, ks, np.array([update.w_norm for update in updates]), controller.initial.weight_norm)

@@ -26,6 +26,7 @@ from ncs.config.build import make_plant
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ProcessFailure, WireError
 from ncs.core.stats import summary_stats
+from ncs.loop.clock import WallClock, drive
 from ncs.loop.plant_side import MeasurementOut, PlantSide, plant_process
 from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
 from ncs.network.keys import RunKeys
@@ -201,32 +202,14 @@ class PlantProcess:
 
     # -- realtime ----------------------------------------------------------------------
     def run_realtime(self, trace: IncrementalCsv, t0_ns: int) -> dict:
-        """Run the body on the wall clock: t_k falls at t0 + k·dt, commands act when they arrive.
-
-        Deadlines are absolute, so lateness never accumulates; the body waits for each by
-        sleeping most of the way and spinning the last stretch, taking in commands as they come.
-        """
+        """Run the body on the wall clock: t_k falls at t0 + k·dt, commands act when they arrive."""
         self._t0_ns = t0_ns
         self._start_body(trace)
         side = self.side
-        lateness_ms = [self._wait_until(0.0)]
-        for t_next in self._body:
-            # After the last sample only commands already in apply: nothing to wait for.
-            if side.k + 1 < side.n_samples:
-                lateness_ms.append(self._wait_until(t_next))
-        return {"tick_lateness_ms": summary_stats(lateness_ms)}
-
-    def _wait_until(self, t_sim: float) -> float:
-        """Take in commands until the wall clock reaches ``t_sim``; how late it returned, ms."""
-        deadline_ns = self._t0_ns + round(t_sim * 1e9)
-        while True:
-            remaining = (deadline_ns - time.time_ns()) / 1e9
-            if remaining <= 0:
-                break
-            self._drain_realtime(min(remaining, 0.002) if remaining > 0.0015 else 0.0)
-        late_ms = (time.time_ns() - deadline_ns) / 1e6
-        self._drain_realtime(0.0)
-        return late_ms
+        clock = WallClock(t0_ns, self._drain_realtime, t_last=side.plant.sample_time(side.n_samples - 1))
+        clock.wait_until(0.0)
+        drive(self._body, clock)
+        return {"tick_lateness_ms": summary_stats(clock.lateness_ms)}
 
     def _drain_realtime(self, timeout: float) -> None:
         item = self.run.next_message(timeout)

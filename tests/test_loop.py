@@ -1,0 +1,127 @@
+"""The loop's two sides and its clocks (ncs.loop), against hand-built expectations.
+
+The plant's expectations are built by driving :class:`~ncs.plant.robot.RobotPlant` step by
+step by hand (advance to the instant, apply, advance on), the schedule written out here
+rather than taken from the code under test.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import pytest
+
+from ncs.config.build import make_law, make_plant
+from ncs.config.loading import load_config
+from ncs.loop.clock import WallClock, drive
+from ncs.loop.controller_side import ControllerSide
+from ncs.loop.plant_side import PlantSide, plant_process
+
+CONFIG = load_config(None, ["duration=0.05", 'trigger.kind="time"'])
+
+
+class Command(NamedTuple):
+    seq: int
+    meas_seq: int
+    k: int
+    u: tuple[float, float]
+
+
+class Measurement(NamedTuple):
+    seq: int
+    k: int
+    sample: object
+
+
+def rows_of(side: PlantSide):
+    rows = []
+    return rows, lambda q, outcome, u: rows.append((q, outcome.sample.k, u))
+
+
+def test_a_command_takes_effect_at_its_instant_between_samples() -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    rows, record = rows_of(side)
+    body = plant_process(side, lambda message: None, record)
+    assert next(body) == pytest.approx(0.01)
+    side.receive_command(0.004, Command(0, 0, 0, (0.3, 0.1)))
+    next(body)  # finishes sample 0, samples 1
+    # By hand: hold (0, 0) up to 4 ms, then (0.3, 0.1) up to t_1.
+    plant = make_plant(CONFIG, 0)
+    state = plant.initial_state()
+    state, _ = plant.sample(state)
+    state = plant.advance(state, 0.004)
+    state = plant.apply(state, (0.3, 0.1))
+    state = plant.advance(state, 0.01)
+    assert rows == [(plant.initial_state().q, 0, (0.3, 0.1))]
+    assert side.state.q == state.q
+    assert side.receiver.applied == 1
+    assert side.aoi_ms == [pytest.approx(4.0)]
+
+
+def test_a_command_due_after_the_interval_waits_for_the_next_one() -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    rows, record = rows_of(side)
+    body = plant_process(side, lambda message: None, record)
+    next(body)
+    side.receive_command(0.01, Command(0, 0, 0, (0.3, 0.0)))  # due exactly at t_1: not before it
+    next(body)
+    next(body)
+    assert [u for _, _, u in rows] == [(0.0, 0.0), (0.3, 0.0)]
+
+
+@pytest.mark.parametrize(("meas_seqs", "applied", "stale"), [
+    ((0, 1, 2), 3, 0),
+    ((0, 0), 1, 1),        # a duplicated copy is stale (<=, not <)
+    ((3, 1, 2, 4), 2, 2),  # older answers than one applied are stale
+])
+def test_the_plants_stale_rule(meas_seqs: tuple[int, ...], applied: int, stale: int) -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    body = plant_process(side, lambda message: None, lambda *row: None)
+    next(body)
+    for i, meas_seq in enumerate(meas_seqs):
+        side.receive_command(0.001 * (i + 1), Command(i, meas_seq, 0, (0.1 * i, 0.0)))
+    next(body)
+    assert (side.receiver.received, side.receiver.applied, side.receiver.stale) == (len(meas_seqs), applied, stale)
+
+
+def test_only_commands_due_by_the_last_sample_apply_after_it() -> None:
+    config = load_config(None, ["duration=0.01", 'trigger.kind="time"'])
+    side = PlantSide(make_plant(config, 0), config.n_samples)
+    rows, record = rows_of(side)
+    body = plant_process(side, lambda message: None, record)
+    next(body)
+    next(body)  # sample 1 (the last one, t = 0.01)
+    side.receive_command(0.01, Command(0, 0, 0, (0.2, 0.0)))
+    side.receive_command(0.015, Command(1, 1, 1, (0.4, 0.0)))
+    with pytest.raises(StopIteration):
+        next(body)
+    assert rows[-1][2] == (0.2, 0.0)
+    assert side.receiver.applied == 1
+
+
+@pytest.mark.parametrize(("seqs", "used", "stale"), [
+    ((0, 1, 2), 3, 0),
+    ((0, 0, 1), 2, 1),     # a duplicate
+    ((2, 0, 1, 3), 2, 2),  # overtaken ones
+])
+def test_the_controllers_stale_rule(seqs: tuple[int, ...], used: int, stale: int) -> None:
+    side = ControllerSide(make_law(CONFIG))
+    plant = make_plant(CONFIG, 0)
+    _, outcome = plant.sample(plant.initial_state())
+    answers = [side.receive(0.0, Measurement(seq, 0, outcome.sample)) for seq in seqs]
+    assert (side.receiver.received, side.receiver.used, side.receiver.stale) == (len(seqs), used, stale)
+    assert [a is not None for a in answers].count(True) == used == side.commands_sent == len(side.updates)
+    # Commands are numbered in the order sent and name the measurement they answer.
+    sent = [a for a in answers if a is not None]
+    assert [a.seq for a in sent] == list(range(used))
+
+
+def test_the_wall_clock_skips_instants_after_the_last_and_measures_lateness() -> None:
+    taken: list[float] = []
+    # An origin one second ago: every deadline has passed, so nothing sleeps.
+    clock = WallClock(time.time_ns() - 1_000_000_000, taken.append, t_last=0.5)
+    drive(iter([0.0, 0.25, 0.5, 0.75]), clock)
+    assert len(clock.lateness_ms) == 3
+    assert all(late > 490.0 for late in clock.lateness_ms)
+    assert taken == [0.0, 0.0, 0.0]
