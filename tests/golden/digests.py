@@ -45,7 +45,8 @@ def case_name(trigger: str, law: str, profile: str) -> str:
 
 
 def case_config(trigger: str, law: str, profile: str):
-    return load_config(None, [f'trigger.kind="{trigger}"', f'controller.law="{law}"',
+    # Every value that a later change of default could move is pinned here.
+    return load_config(None, [f'trigger.kind="{trigger}"', f'controller.law="{law}"', "controller.epsilon=0.5",
                               f'network.profile="{profile}"', f"duration={DURATION_S!r}"])
 
 
