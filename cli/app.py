@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
-import json
-import math
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
+from ncs.cli import inspect_commands, plot_commands, sweep_commands
+from ncs.cli.output import console, print_json
+from ncs.cli.progress import loop_progress, simulation_progress
 from ncs.cli.scenario_options import (
     AllowOption,
     ConfigOption,
@@ -45,24 +46,20 @@ from ncs.cli.zenoh_options import (
 )
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import TestbedError
+from ncs.experiments.rundir import simulate_to_dir
+from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
+from ncs.experiments.table_export import write_table_files
+from ncs.loop.summary import CompareSummary, now
+from ncs.loop.tracefile import read_fates, write_json_atomic
+from ncs.runtime.controller import run_controller
+from ncs.runtime.monitor import run_monitor
+from ncs.runtime.plant import run_plant
+from ncs.runtime.relay import describe_links, run_relay
 from ncs.runtime.session import ZenohOptions
+from ncs.runtime.supervisor import RunRequest, run_distributed
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Networked-control testbed over Eclipse Zenoh.")
-console = Console()
-
-
-def _finite(value: Any) -> Any:
-    """JSON has no NaN: report it as null."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
-def print_json(payload: dict[str, Any]) -> None:
-    """Print one JSON object on stdout."""
-    clean = json.loads(json.dumps(payload, default=_finite), parse_constant=lambda _: None)
-    sys.stdout.write(json.dumps(clean, indent=2, sort_keys=True) + "\n")
 
 
 @app.command()
@@ -85,9 +82,6 @@ def simulate(
         "--out", help="Write a run directory (config.toml, trace.csv, summary.json).")] = None,
 ) -> None:
     """Run the closed loop in one process with no network (the reference run)."""
-    from ncs.cli.progress import simulation_progress
-    from ncs.experiments.rundir import simulate_to_dir
-
     scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
                             jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     with simulation_progress(scenario, console, enabled=not as_json) as progress:
@@ -104,11 +98,11 @@ def simulate(
         if not isinstance(value, dict):
             table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
     console.print(table)
-    links = Table(title="Links (in-process network)")
+    links = Table(title="Links (in-process network emulator)")
     for col in ("direction", "sent", "delivered", "dropped", "duplicated", "bytes"):
         links.add_column(col, justify="left" if col == "direction" else "right")
-    for direction, sides in payload.get("links", {}).items():
-        c = sides["relay"]
+    for direction, sides in payload["links"].items():
+        c = sides["emulator"]
         links.add_row(direction, *(str(c[k]) for k in ("sent", "delivered", "dropped", "duplicated", "bytes")))
     console.print(links)
 
@@ -125,14 +119,10 @@ def table_command(
         "--out", help="Also write table.csv, table.md and table_runs.csv (per seed) here.")] = None,
 ) -> None:
     """Reproduce Table I in simulation: N_up, IAE_ss, IAC_ss with and without concurrent learning."""
-    from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
-
     scenario = build_config(config, set_, "event", None, duration, allow_violations)
     rows = table_one(scenario, list(range(seeds)))
     verdicts = improvement_verdicts(rows)
     if out is not None:
-        from ncs.experiments.table_export import write_table_files
-
         write_table_files(out, rows)
     if as_json:
         print_json({
@@ -176,8 +166,6 @@ def plant(
 ) -> None:
     """Run the plant process (robot and sensor side) of run RUN_ID."""
     pin_cpus(cpus, lockstep=clock == "lockstep")
-    from ncs.runtime.plant import run_plant
-
     out.mkdir(parents=True, exist_ok=True)
     report = run_plant(build_config(config, set_), seed, run_id, zenoh_options(mode, connect, listen, zenoh_config),
                        out, check_clock(clock))
@@ -201,8 +189,6 @@ def controller(
 ) -> None:
     """Run the controller process of run RUN_ID."""
     pin_cpus(cpus, lockstep=clock == "lockstep")
-    from ncs.runtime.controller import run_controller
-
     out.mkdir(parents=True, exist_ok=True)
     report = run_controller(build_config(config, set_), run_id, zenoh_options(mode, connect, listen, zenoh_config),
                             out, check_clock(clock))
@@ -239,9 +225,6 @@ def relay(
 ) -> None:
     """Run the relay (network emulator) of run RUN_ID, or --describe its links."""
     pin_cpus(cpus, lockstep=clock == "lockstep")
-    from ncs.loop.tracefile import write_json_atomic
-    from ncs.runtime.relay import describe_links, run_relay
-
     scenario = build_config(config, set_, profile=profile, delay=delay, jitter=jitter, distribution=distribution,
                             loss=loss, rate=rate)
     if describe:
@@ -260,8 +243,6 @@ def relay(
         raise typer.BadParameter("expected --run-id (or --describe)", param_hint="--run-id")
     replay = None
     if replay_fates is not None:
-        from ncs.loop.tracefile import read_fates
-
         replay = read_fates(replay_fates)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -289,9 +270,6 @@ def monitor(
 ) -> None:
     """Run the passive monitor of run RUN_ID: count data-plane messages and bytes per key."""
     pin_cpus(cpus)
-    from ncs.loop.tracefile import write_json_atomic
-    from ncs.runtime.monitor import run_monitor
-
     out.mkdir(parents=True, exist_ok=True)
     report = run_monitor(run_id, zenoh_options(mode, connect, listen, zenoh_config),
                          save=lambda report: write_json_atomic(out / "monitor_report.json", report))
@@ -301,14 +279,10 @@ def monitor(
 
 def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts: ZenohOptions, quiet: bool,
               replay_fates: Path | None = None, pin_loop: bool | None = None) -> dict:
-    from ncs.runtime.supervisor import RunRequest, run_distributed
-
     request = RunRequest(scenario, seed, check_clock(clock), out, zopts, replay_fates=replay_fates,
                          pin_loop=pin_loop)
     if quiet or not console.is_terminal:
         return run_distributed(request)
-    from ncs.cli.progress import loop_progress
-
     with loop_progress(f"{scenario.trigger.kind} / {clock}", scenario.n_samples, console) as bar:
 
         def progress(report: dict) -> None:
@@ -325,17 +299,6 @@ TRIGGER_NAMES = {"lambda": "event"}
 
 def _default_out(kind: str) -> Path:
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{kind}"
-
-
-def _run_payload(summary: dict) -> dict:
-    keys = ("run_id", "clock", "seed", "trigger", "law", "wall_s", "n_updates", "n_samples", "iae_ss",
-            "iac_ss", "min_inter_event_s", "in_ultimate_set", "final_w_norm", "final_rho", "links")
-    payload = {k: summary[k] for k in keys}
-    plant_report = summary["processes"]["plant"]
-    payload["latency_ms"] = plant_report.get("latency_ms")
-    if "tick_lateness_ms" in plant_report:
-        payload["tick_lateness_ms"] = plant_report["tick_lateness_ms"]
-    return payload
 
 
 def _links_table(title: str, runs: dict[str, dict]) -> Table:
@@ -382,13 +345,11 @@ def run(
     scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
                             jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     if replay_fates is not None:
-        from ncs.loop.tracefile import read_fates
-
         read_fates(replay_fates)  # refuse a bad log before any process starts
     out = out or _default_out(TRIGGER_NAMES.get(scenario.trigger.kind, scenario.trigger.kind))
     summary = _run_once(scenario, seed, clock, out, zenoh_options(mode, connect, listen, zenoh_config),
                         as_json, replay_fates, pin_loop)
-    payload = {**_run_payload(summary), "out": str(out)}
+    payload = {**summary, "out": str(out)}
     if as_json:
         print_json(payload)
         return
@@ -428,12 +389,10 @@ def compare(
         scenario = build_config(config, set_, kind, law, duration, allow_violations, profile=profile, delay=delay,
                                 jitter=jitter, distribution=distribution, loss=loss, rate=rate)
         runs[kind] = _run_once(scenario, seed, clock, out / kind, zopts, as_json, pin_loop=pin_loop)
-    sent = {k: sum(runs[k]["links"][d]["monitor"]["sent"] for d in ("uplink", "downlink")) for k in runs}
-    reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else float("nan")
-    payload = {"event": _run_payload(runs["event"]), "time": _run_payload(runs["time"]),
-               "reduction": reduction, "out": str(out)}
-    from ncs.loop.tracefile import write_json_atomic
-
+    sent = {k: runs[k]["messages"]["total"] for k in runs}
+    reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else None
+    sides = {k: {**runs[k], "out": str(out / k)} for k in runs}
+    payload = CompareSummary(created=now(), reduction=reduction, **sides, out=str(out)).model_dump(mode="json")
     write_json_atomic(out / "compare.json", payload)
     if as_json:
         print_json(payload)
@@ -446,13 +405,14 @@ def compare(
         table.add_row(kind, str(summary["n_updates"]), str(sent[kind]), f"{summary['iae_ss']:.4g}",
                       f"{summary['iac_ss']:.4g}", f"{summary['wall_s']:.2f}")
     console.print(table)
+    if reduction is None:
+        console.print(f"The time-triggered run sent no message: no reduction to report. Results in {out}")
+        return
     console.print(f"[bold]Event-triggered puts {100 * reduction:.2f} % fewer messages on the wire[/] "
                   f"(the paper: 94.54 %). Results in {out}")
 
 
-# -- results, figures and experiments: their commands live in their own modules ----------------
-from ncs.cli import inspect_commands, plot_commands, sweep_commands  # noqa: E402 - registers on app above
-
+# Results, figures and experiments: their commands live in their own modules (registered last, for --help's order).
 for _module in (inspect_commands, plot_commands, sweep_commands):
     _module.register(app)
 

@@ -7,10 +7,11 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
+from ncs.cli.output import console, print_json
 from ncs.cli.scenario_options import JsonOption
+from ncs.cli.sweep_commands import points_table
 from ncs.experiments.records import format_cell
 from ncs.experiments.rundir import (
     COMPARE_SIDES,
@@ -22,17 +23,19 @@ from ncs.experiments.rundir import (
     read_json,
 )
 
-console = Console()
 LS_COLUMNS = {"id": "id", "kind": "kind", "trigger": "trigger", "clock": "clock", "n_updates": "N_up",
               "iae_ss": "IAE_ss", "iac_ss": "IAC_ss", "wall_s": "wall s", "date": "date"}
-#: Summary keys that ``ncs show`` leaves to ``--json``: nested per-process detail.
-NESTED_KEYS = ("processes", "links", "latency_ms", "tick_lateness_ms")
+#: Summary keys that ``ncs show`` leaves to ``--json``: nested detail (docs/summary.md).
+NESTED_KEYS = ("processes", "links", "latency_ms", "tick_lateness_ms", "messages", "receivers")
 
 
-def _print_json(payload: dict[str, Any]) -> None:
-    from ncs.cli.app import print_json
-
-    print_json(payload)
+def summary_rows(summary: dict[str, Any]) -> dict[str, Any]:
+    """The scalar fields of a summary, as ``ncs show`` lists them, with the total of ``messages``."""
+    rows = {k: v for k, v in summary.items() if k not in NESTED_KEYS and not isinstance(v, dict | list)}
+    messages = summary.get("messages")
+    if isinstance(messages, dict) and "total" in messages:
+        rows["messages"] = messages["total"]
+    return rows
 
 
 def compare_payload(path: Path) -> dict[str, Any]:
@@ -83,23 +86,21 @@ def show(
     """Summarise a finished run directory (also compare and sweep directories)."""
     payload = show_payload(run)
     if as_json:
-        _print_json(payload)
+        print_json(payload)
         return
     if payload["kind"] == "compare":
-        keys = [k for k in payload["event"] if k not in NESTED_KEYS]
-        rows = {k: [payload[s].get(k) for s in COMPARE_SIDES] for k in keys}
+        sides = [summary_rows(payload[s]) for s in COMPARE_SIDES]
+        rows = {k: [side.get(k) for side in sides] for k in sides[0]}
         console.print(_metric_table(f"compare {run}", list(COMPARE_SIDES), rows))
         console.print(f"event triggering: {100 * payload['update_reduction']:.2f} % fewer control updates"
                       + (f", {100 * payload['reduction']:.2f} % fewer messages on the wire"
                          if payload.get("reduction") is not None else ""))
     elif payload["kind"] == "sweep":
-        from ncs.cli.sweep_commands import points_table
-
         console.print(points_table(payload.get("points", []), f"sweep {run}"))
         if payload.get("finished") is False:
             console.print("this sweep has not finished; rerun the same ncs sweep command to resume it")
     else:
-        rows = {k: [v] for k, v in payload.items() if k not in NESTED_KEYS}
+        rows = {k: [v] for k, v in summary_rows(payload).items()}
         console.print(_metric_table(f"{payload['kind']} {run}", ["value"], rows))
 
 
@@ -139,7 +140,7 @@ def ls(
         raise RunDirError(f"expected a directory, got {directory}")
     entries = list_entries(directory)
     if as_json:
-        _print_json({"directory": str(directory), "runs": entries})
+        print_json({"directory": str(directory), "runs": entries})
         return
     table = Table(title=f"runs in {directory}")
     for key, header in LS_COLUMNS.items():

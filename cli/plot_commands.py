@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
-from rich.console import Console
 
+from ncs.cli.output import console, print_json
 from ncs.cli.scenario_options import (
     AllowOption,
     ConfigOption,
@@ -20,23 +20,34 @@ from ncs.cli.scenario_options import (
     TriggerOption,
     build_config,
 )
-from ncs.experiments.figure_data import Panel, RunData, fig4_panels, fig5_panels, pareto_panel, update_reduction
-from ncs.experiments.rundir import COMPARE_SIDES, RunDirError, directory_kind, load_config_of, load_trace_columns
+from ncs.experiments.figure_data import (
+    Panel,
+    RunData,
+    fig4_panels,
+    fig5_panels,
+    grid_maps,
+    pareto_panel,
+    update_reduction,
+)
+from ncs.experiments.plots import draw_grid_maps, draw_panels, parse_formats, save_figure
+from ncs.experiments.rundir import (
+    COMPARE_SIDES,
+    SWEEP_SUMMARY,
+    RunDirError,
+    directory_kind,
+    load_config_of,
+    load_trace_columns,
+    read_json,
+)
+from ncs.loop.simulation import simulate
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-console = Console()
 FormatOption = Annotated[str, typer.Option("--format", help="Comma-separated: png, svg.")]
 FigOutOption = Annotated[Path | None, typer.Option("--out", help="Directory for the figure files.")]
 TRIGGER_NAMES = {"lambda": "event-triggered", "time": "time-triggered", "periodic": "periodic",
                  "relative": "relative threshold"}
-
-
-def _print_json(payload: dict[str, Any]) -> None:
-    from ncs.cli.app import print_json
-
-    print_json(payload)
 
 
 def run_data(path: Path, name: str | None = None) -> RunData:
@@ -74,8 +85,6 @@ def short_label(point: dict[str, Any]) -> str:
 
 def sweep_figure_panel(path: Path) -> Panel:
     """The Pareto panel of a finished sweep directory (means over seeds per point)."""
-    from ncs.experiments.rundir import SWEEP_SUMMARY, read_json
-
     points = read_json(path / SWEEP_SUMMARY)["points"]
     return pareto_panel([short_label(p) for p in points], np.array([p["n_updates"] for p in points], dtype=float),
                         np.array([p["iae_ss"] for p in points], dtype=float))
@@ -83,20 +92,13 @@ def sweep_figure_panel(path: Path) -> Panel:
 
 def plot_directory(path: Path, out: Path, formats: tuple[str, ...]) -> tuple[Figure, list[Path]]:
     """Draw and save the figure a directory calls for; return the (closed) figure and the files."""
-    from ncs.experiments.plots import draw_panels, save_figure
-
     if directory_kind(path) == "sweep":
         fig = draw_panels([sweep_figure_panel(path)], f"Sweep {path.name}: Pareto front", ncols=1,
                           panel_size=(7.5, 5.0))
         files = save_figure(fig, out, "pareto", formats)
-        from ncs.experiments.rundir import SWEEP_SUMMARY, read_json
-
         sweep = read_json(path / SWEEP_SUMMARY)
         if len(sweep["axes"]) == 2:
             # Two swept parameters also read well as heat maps, one per metric and trigger.
-            from ncs.experiments.figure_data import grid_maps
-            from ncs.experiments.plots import draw_grid_maps
-
             grid = draw_grid_maps(grid_maps(sweep["points"], sweep["axes"]), f"Sweep {path.name}")
             files += save_figure(grid, out, "grid", formats)
         return fig, files
@@ -112,11 +114,9 @@ def plot(
     as_json: JsonOption = False,
 ) -> None:
     """Fig. 4 (eight panels) of a run, event vs time overlaid for a compare run, or a sweep's Pareto front."""
-    from ncs.experiments.plots import parse_formats
-
     _, files = plot_directory(run, out or run, parse_formats(formats))
     if as_json:
-        _print_json({"run": str(run), "files": [str(f) for f in files]})
+        print_json({"run": str(run), "files": [str(f) for f in files]})
         return
     for file in files:
         console.print(f"wrote {file}")
@@ -125,8 +125,6 @@ def plot(
 def fig5_runs(config_file: Path | None, sets: list[str] | None, trigger: str | None, duration: float | None,
               allow_violations: bool, seed: int) -> tuple[list[RunData], float]:
     """Simulate with concurrent learning (cl_smc) and without (smc); return both runs and dt."""
-    from ncs.loop.simulation import simulate
-
     runs = []
     dt = 0.0
     for law, name in (("cl_smc", "with CL"), ("smc", "without CL")):
@@ -151,14 +149,12 @@ def plot_fig5(
     as_json: JsonOption = False,
 ) -> None:
     """Fig. 5: ϱ̂ with and without concurrent learning, and the amplitude spectra of v and ω."""
-    from ncs.experiments.plots import draw_panels, parse_formats, save_figure
-
     runs, dt = fig5_runs(config, set_, trigger, duration, allow_violations, seed)
     fig = draw_panels(fig5_panels(runs, dt), f"Fig. 5: concurrent learning against plain gradient (seed {seed})",
                       ncols=1, panel_size=(8.0, 2.8))
     files = save_figure(fig, out, "fig5", parse_formats(formats))
     if as_json:
-        _print_json({"files": [str(f) for f in files], "seed": seed,
+        print_json({"files": [str(f) for f in files], "seed": seed,
                      "final_rho": {r.name: float(r.columns["rho"][-1]) for r in runs}})
         return
     for file in files:

@@ -7,9 +7,11 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
+from ncs.cli.output import console, print_json
+from ncs.cli.plot_commands import plot_directory
+from ncs.cli.progress import count_progress
 from ncs.cli.scenario_options import (
     AllowOption,
     ConfigOption,
@@ -18,8 +20,12 @@ from ncs.cli.scenario_options import (
     LawOption,
     SeedOption,
     SetOption,
+    build_config,
 )
+from ncs.experiments.baseline import find_baseline
+from ncs.experiments.plots import parse_formats
 from ncs.experiments.records import format_cell, records_markdown, write_records_csv
+from ncs.experiments.rundir import SWEEP_SUMMARY
 from ncs.experiments.sweep import (
     BACKENDS,
     SWEEP_TRIGGERS,
@@ -30,17 +36,11 @@ from ncs.experiments.sweep import (
     parse_seeds,
     run_sweep,
 )
+from ncs.loop.tracefile import write_json_atomic
 
-console = Console()
 POINT_METRICS = ("n_seeds", "n_updates", "iae_ss", "iac_ss", "pareto")
 RUN_COLUMNS_TAIL = ("trigger", "seed", "n_updates", "iae_ss", "iac_ss", "wall_s", "status")
 JobsOption = Annotated[int, typer.Option("--jobs", help="Worker processes (default: the number of cores).")]
-
-
-def _print_json(payload: dict[str, Any]) -> None:
-    from ncs.cli.app import print_json
-
-    print_json(payload)
 
 
 def point_columns(points: list[dict[str, Any]]) -> list[str]:
@@ -64,9 +64,6 @@ def points_table(points: list[dict[str, Any]], title: str) -> Table:
 
 def write_sweep_outputs(result: SweepResult, plot: bool, formats: tuple[str, ...]) -> list[Path]:
     """``sweep.csv`` and ``sweep.md`` (one row per point), ``sweep_runs.csv`` (per run), ``sweep.json`` last."""
-    from ncs.experiments.rundir import SWEEP_SUMMARY
-    from ncs.loop.tracefile import write_json_atomic
-
     directory = result.directory
     points = result.point_rows()
     columns = point_columns(points)
@@ -78,8 +75,6 @@ def write_sweep_outputs(result: SweepResult, plot: bool, formats: tuple[str, ...
     write_json_atomic(directory / SWEEP_SUMMARY, result.as_dict())
     files = [directory / n for n in ("sweep.csv", "sweep.md", "sweep_runs.csv", SWEEP_SUMMARY)]
     if plot:
-        from ncs.cli.plot_commands import plot_directory
-
         files += plot_directory(directory, directory, formats)[1]
     return files
 
@@ -104,9 +99,6 @@ def sweep(
     as_json: JsonOption = False,
 ) -> None:
     """Run the Cartesian product of parameter values (× triggers × seeds) in parallel; finished runs are kept."""
-    from ncs.cli.progress import count_progress
-    from ncs.experiments.plots import parse_formats
-
     if trigger not in SWEEP_TRIGGERS:
         raise SweepError(f"--trigger: expected one of {', '.join(SWEEP_TRIGGERS)}, got {trigger!r}")
     if backend not in BACKENDS:
@@ -120,7 +112,7 @@ def sweep(
         result = run_sweep(spec, directory, jobs if jobs > 0 else (os.cpu_count() or 1), progress)
     files = write_sweep_outputs(result, plot, figure_formats)
     if as_json:
-        _print_json({**result.as_dict(), "files": [str(f) for f in files]})
+        print_json({**result.as_dict(), "files": [str(f) for f in files]})
         return
     console.print(points_table(result.point_rows(), f"sweep {directory} (means over {len(spec.seeds)} seed(s); "
                                                      "bold: Pareto front of N_up and IAE_ss)"))
@@ -142,25 +134,19 @@ def baseline(
     as_json: JsonOption = False,
 ) -> None:
     """Find the longest periodic sampling that tracks as well as event triggering (IAE_ss no worse)."""
-    from ncs.cli.progress import count_progress
-    from ncs.cli.scenario_options import build_config
-    from ncs.experiments.baseline import find_baseline
-
     scenario = build_config(config, set_, "event", law, duration, allow_violations)
     with count_progress("periods scanned", max_period, console, enabled=not as_json) as progress:
         result = find_baseline(scenario, seed, jobs if jobs > 0 else (os.cpu_count() or 1), max_period, patience,
                                progress)
     payload = result.as_dict()
     if out is not None:
-        from ncs.loop.tracefile import write_json_atomic
-
         out.mkdir(parents=True, exist_ok=True)
         write_records_csv(out / "baseline.csv", ("period", "n_updates", "iae_ss", "iac_ss", "no_worse"),
                           payload["curve"])
         write_json_atomic(out / "baseline.json", payload)
         payload["out"] = str(out)
     if as_json:
-        _print_json(payload)
+        print_json(payload)
         return
     table = Table(title=f"Periodic sampling against event triggering (IAE_ss {result.event['iae_ss']:.4g}, "
                         f"N_up {result.event['n_updates']})")

@@ -28,6 +28,7 @@ from ncs.controller.sliding import sliding_variable
 from ncs.core.errors import ConfigError
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate_networked
+from ncs.loop.summary import DIRECTIONS, SimulateSummary, dump, in_process_receivers, messages_of, now, run_identity
 from ncs.loop.trace import Trace
 from ncs.loop.tracefile import TRACE_COLUMNS, IncrementalCsv, read_csv, trace_row, write_json_atomic, write_trace
 
@@ -51,8 +52,7 @@ def write_config(out: Path, config: ScenarioConfig) -> None:
 
 
 def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
-                    progress: ProgressCallback | None = None,
-                    extra: dict[str, Any] | None = None) -> tuple[Trace, dict[str, Any]]:
+                    progress: ProgressCallback | None = None) -> tuple[Trace, dict[str, Any]]:
     """Run :func:`loop.simulation.simulate`, writing a run directory when ``out`` is given.
 
     Parameters
@@ -63,12 +63,10 @@ def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
         The run directory, or None for no files.
     progress
         Optional; told the simulated time and the number of events after every sample.
-    extra
-        Keys added to the summary (a sweep records its parameters here).
 
     Returns
     -------
-    The trace and the summary (what ``summary.json`` holds).
+    The trace and the summary (what ``summary.json`` holds: a :class:`loop.summary.SimulateSummary`).
     """
     writer: IncrementalCsv | None = None
     if out is not None:
@@ -97,22 +95,17 @@ def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
         if writer is not None:
             writer.close()
     wall = time.perf_counter() - started
-    metrics = compute_metrics(trace, config)
-    summary = {
-        "kind": "simulate",
-        "run_id": out.name if out is not None else "in-process",
-        "clock": "in-process",
-        "seed": seed,
-        "trigger": config.trigger.kind,
-        "law": config.controller.law,
-        "wall_s": wall,
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        **metrics.as_dict(),
-        "messages": sum(c["sent"] for c in networked.links.values()),
-        "links": {d: {"relay": c} for d, c in networked.links.items()},
-        "receivers": networked.receivers,
-        **(extra or {}),
-    }
+    links = networked.links
+    summary = dump(SimulateSummary(
+        run_id=out.name if out is not None else "in-process",
+        **run_identity(config, seed),
+        created=now(),
+        wall_s=wall,
+        **compute_metrics(trace, config).as_dict(),
+        messages=messages_of({d: links[d]["sent"] for d in DIRECTIONS}),
+        links={d: {"emulator": links[d]} for d in DIRECTIONS},
+        receivers=in_process_receivers(links, networked.receivers),
+    ))
     if out is not None:
         _rewrite_trace_if_different(out / "trace.csv", trace)
         write_json_atomic(out / SUMMARY, summary)

@@ -33,7 +33,8 @@ from ncs.config.loading import config_to_dict, parse_override
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError, ProcessFailure
 from ncs.experiments.figure_data import pareto_front
-from ncs.experiments.rundir import SUMMARY, is_complete_run, read_json, simulate_to_dir
+from ncs.experiments.rundir import SUMMARY, SWEEP_SPEC, is_complete_run, read_json, simulate_to_dir, write_config
+from ncs.loop.tracefile import write_json_atomic
 
 #: Short names for the parameters swept most. The ``network.*`` keys belong to the link models.
 ALIASES = {
@@ -179,8 +180,6 @@ def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path
     """
     if backend == "simulate":
         return simulate_to_dir(config, seed, run_dir)[1]
-    from ncs.experiments.rundir import write_config
-
     write_config(run_dir, config)
     root = Path(__file__).resolve().parent.parent
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
@@ -293,9 +292,6 @@ def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
     progress
         Optional; told the number of finished runs (skipped ones count as finished).
     """
-    from ncs.experiments.rundir import SWEEP_SPEC
-    from ncs.loop.tracefile import write_json_atomic
-
     points = spec.points()
     ids = [p.run_id for p in points]
     if len(set(ids)) != len(ids):

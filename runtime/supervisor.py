@@ -24,7 +24,18 @@ from typing import Any
 from ncs.config.loading import config_to_dict, dumps_toml
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ProcessFailure
-from ncs.loop.metrics import compute_metrics
+from ncs.loop.metrics import Metrics, compute_metrics
+from ncs.loop.summary import (
+    DIRECTIONS,
+    ControllerReceiver,
+    DistributedSummary,
+    PlantReceiver,
+    Receivers,
+    dump,
+    messages_of,
+    now,
+    run_identity,
+)
 from ncs.loop.tracefile import merge_trace, read_csv, write_json_atomic, write_trace
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Control, Status, decode, encode
@@ -274,33 +285,41 @@ class Orchestrator:
         trace = merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"),
                             request.config)
         write_trace(out / "trace.csv", trace)
-        metrics = compute_metrics(trace, request.config)
-        relay_links = self.reports["relay"]["links"]
-        monitor_keys = self.reports["monitor"]["keys"]
-        links = {}
-        for direction in ("uplink", "downlink"):
-            tx = monitor_keys.get(f"r0/{direction}/tx", {"messages": 0, "bytes": 0})
-            rx = monitor_keys.get(f"r0/{direction}/rx", {"messages": 0, "bytes": 0})
-            links[direction] = {
-                "relay": relay_links[direction],
-                "monitor": {"sent": tx["messages"], "delivered": rx["messages"],
-                            "dropped": tx["messages"] - rx["messages"], "bytes": tx["bytes"],
-                            "bytes_delivered": rx["bytes"]},
-            }
-        summary = {
-            "kind": "run",
-            "run_id": self.run_id,
-            "clock": request.clock,
-            "seed": request.seed,
-            "trigger": request.config.trigger.kind,
-            "law": request.config.controller.law,
-            "wall_s": wall,
-            **metrics.as_dict(),
-            "links": links,
-            "processes": self.reports,
-        }
+        summary = dump(distributed_summary(self.run_id, request.config, request.seed, request.clock, wall,
+                                           compute_metrics(trace, request.config), self.reports))
         write_json_atomic(out / "summary.json", summary)
         return summary
+
+
+def distributed_summary(run_id: str, config: ScenarioConfig, seed: int, clock: str, wall_s: float,
+                        metrics: Metrics, reports: dict[str, dict[str, Any]]) -> DistributedSummary:
+    """The summary of a distributed run from the processes' final reports (by role)."""
+    relay_links = reports["relay"]["links"]
+    monitor_keys = reports["monitor"]["keys"]
+    links = {}
+    for direction in DIRECTIONS:
+        tx = monitor_keys.get(f"r0/{direction}/tx", {"messages": 0, "bytes": 0})
+        rx = monitor_keys.get(f"r0/{direction}/rx", {"messages": 0, "bytes": 0})
+        links[direction] = {
+            "relay": relay_links[direction],
+            "monitor": {"sent": tx["messages"], "delivered": rx["messages"],
+                        "dropped": tx["messages"] - rx["messages"], "bytes": tx["bytes"],
+                        "bytes_delivered": rx["bytes"]},
+        }
+    controller, plant = reports["controller"]["counters"], reports["plant"]["counters"]
+    receivers = Receivers(
+        controller=ControllerReceiver(received=controller["measurements_received"], used=controller["commands_sent"],
+                                      stale=controller["measurements_stale"],
+                                      rejected=controller["measurements_rejected"]),
+        plant=PlantReceiver(received=plant["commands_received"], applied=plant["commands_applied"],
+                            stale=plant["commands_stale"], rejected=plant["commands_rejected"]))
+    return DistributedSummary(
+        run_id=run_id, clock=clock, **run_identity(config, seed), created=now(), wall_s=wall_s,
+        **metrics.as_dict(),
+        messages=messages_of({d: links[d]["monitor"]["sent"] for d in DIRECTIONS}),
+        links=links, receivers=receivers,
+        latency_ms=reports["plant"].get("latency_ms"), tick_lateness_ms=reports["plant"].get("tick_lateness_ms"),
+        processes=reports)
 
 
 def run_distributed(request: RunRequest, progress: Any = None) -> dict[str, Any]:

@@ -1,0 +1,298 @@
+"""One schema for every run's summary: ``summary.json``, ``compare.json`` and the ``--json`` outputs.
+
+``ncs simulate`` (in process), ``ncs run`` (plant, controller, relay and monitor as processes)
+and ``ncs compare`` (two runs) all write and print objects of this module's models, told
+apart by ``kind``: :class:`SimulateSummary`, :class:`DistributedSummary` and
+:class:`CompareSummary`. Every object carries ``schema_version``; a change that renames,
+removes or retypes a field raises it. ``docs/summary.md`` documents every field, and
+``docs/summary.schema.json`` is the JSON Schema of :data:`Summary`, written by
+
+    python -m ncs.loop.summary docs/summary.schema.json
+
+(``tests/test_summary_schema.py`` checks that the committed file equals the models' schema).
+
+The link counters are keyed by what produced them: ``emulator`` for the in-process network
+(the same event queue and link models as the relay, but no relay process), ``relay`` and
+``monitor`` for a distributed run. ``messages`` counts what was put on the data plane: the
+emulator's offers in process, the monitor's count of the tx keys in a distributed run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Mapping
+from datetime import datetime
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import AwareDatetime, BaseModel, BeforeValidator, ConfigDict, Field, NonNegativeInt, TypeAdapter
+
+from ncs.config.scenario import ScenarioConfig
+
+SCHEMA_VERSION = 1
+SCHEMA_ID = f"ncs.summary/{SCHEMA_VERSION}"
+DIRECTIONS = ("uplink", "downlink")
+
+
+def _nan_to_none(value: Any) -> Any:
+    """JSON has no NaN: a statistic of nothing (e.g. inter-event times of one event) is null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+#: A float that is null when there is nothing to compute it from.
+OptionalFloat = Annotated[float | None, BeforeValidator(_nan_to_none)]
+
+
+def _require_constants(schema: dict[str, Any]) -> None:
+    """A field with a single value (schema_version, kind, clock) is always written: required in the schema."""
+    required = schema.setdefault("required", [])
+    required.extend(name for name, prop in schema.get("properties", {}).items()
+                    if "const" in prop and name not in required)
+
+
+class _Record(BaseModel):
+    """Strict: a key the schema does not document is an error, not silently kept."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, json_schema_extra=_require_constants)
+
+
+# -- parts ---------------------------------------------------------------------------------
+class Stats(_Record):
+    """Order statistics of a sample (all null when it is empty)."""
+
+    p50: OptionalFloat = Field(description="Median.")
+    p99: OptionalFloat = Field(description="99th percentile.")
+    max: OptionalFloat = Field(description="Largest value.")
+    mean: OptionalFloat = Field(description="Mean.")
+    n: NonNegativeInt = Field(description="Number of values.")
+
+
+class QueueDelay(_Record):
+    mean: float = Field(description="Mean time a message waited in the link's queue (ms).")
+    max: float = Field(description="Longest wait in the link's queue (ms).")
+
+
+class LinkModelCounters(_Record):
+    """What one link model did, counted where fates are decided (the emulator or the relay)."""
+
+    sent: NonNegativeInt = Field(description="Messages offered to the link.")
+    delivered: NonNegativeInt = Field(description="Copies delivered (duplicates included).")
+    dropped: NonNegativeInt = Field(description="Messages the link dropped (loss, queue, outage).")
+    duplicated: NonNegativeInt = Field(description="Extra copies made by duplication.")
+    reordered: NonNegativeInt = Field(description="Copies delivered after a later-sent message.")
+    corrupted: NonNegativeInt = Field(description="Messages forwarded with flipped bits.")
+    rejected: NonNegativeInt = Field(description="Messages the link refused (reserved; 0 today).")
+    bytes: NonNegativeInt = Field(description="Bytes offered (frame sizes, B).")
+    in_flight: NonNegativeInt = Field(description="Copies not delivered when the run ended.")
+    bytes_delivered: NonNegativeInt = Field(description="Bytes delivered (B).")
+    drops_by_cause: dict[str, NonNegativeInt] = Field(
+        description="Messages lost to the loop by cause: loss, queue, outage, corruption.")
+    queue_delay_ms: QueueDelay = Field(description="Queueing delay in the link (ms).")
+
+
+class MonitorCounters(_Record):
+    """What the passive monitor saw on the data-plane keys of one direction."""
+
+    sent: NonNegativeInt = Field(description="Messages seen on the tx key.")
+    delivered: NonNegativeInt = Field(description="Messages seen on the rx key.")
+    dropped: int = Field(description="sent − delivered: includes messages in flight at the end; "
+                                     "negative when duplicates outnumber losses.")
+    bytes: NonNegativeInt = Field(description="Bytes seen on the tx key (B).")
+    bytes_delivered: NonNegativeInt = Field(description="Bytes seen on the rx key (B).")
+
+
+class InProcessLink(_Record):
+    emulator: LinkModelCounters = Field(description="The in-process network emulator's counters.")
+
+
+class InProcessLinks(_Record):
+    uplink: InProcessLink = Field(description="Plant → controller (measurements).")
+    downlink: InProcessLink = Field(description="Controller → plant (commands).")
+
+
+class DistributedLink(_Record):
+    relay: LinkModelCounters = Field(description="The relay's counters.")
+    monitor: MonitorCounters = Field(description="The monitor's independent counts.")
+
+
+class DistributedLinks(_Record):
+    uplink: DistributedLink = Field(description="Plant → controller (measurements).")
+    downlink: DistributedLink = Field(description="Controller → plant (commands).")
+
+
+class Messages(_Record):
+    """Messages put on the data plane, per direction."""
+
+    uplink: NonNegativeInt = Field(description="Measurements sent.")
+    downlink: NonNegativeInt = Field(description="Commands sent.")
+    total: NonNegativeInt = Field(description="uplink + downlink.")
+
+
+class ControllerReceiver(_Record):
+    received: NonNegativeInt = Field(description="Measurements delivered that passed validation.")
+    used: NonNegativeInt = Field(description="Measurements the law updated on (one command each).")
+    stale: NonNegativeInt = Field(description="Measurements not newer than the last used (dropped).")
+    rejected: NonNegativeInt = Field(description="Measurements that failed validation (e.g. corrupted).")
+
+
+class PlantReceiver(_Record):
+    received: NonNegativeInt = Field(description="Commands delivered that passed validation.")
+    applied: NonNegativeInt = Field(description="Commands applied to the robot.")
+    stale: NonNegativeInt = Field(description="Commands answering an older measurement than one applied.")
+    rejected: NonNegativeInt = Field(description="Commands that failed validation (e.g. corrupted).")
+
+
+class Receivers(_Record):
+    controller: ControllerReceiver = Field(description="The uplink's receiver.")
+    plant: PlantReceiver = Field(description="The downlink's receiver.")
+
+
+# -- summaries -----------------------------------------------------------------------------
+class _RunSummary(_Record):
+    """Identity, metrics and counters of one run (the fields every run has)."""
+
+    schema_version: Literal[1] = Field(SCHEMA_VERSION, description="Version of this schema.")
+    run_id: str = Field(description="The run's id (the directory name, or in-process without --out).")
+    seed: int = Field(description="Disturbance and network seed.")
+    trigger: str = Field(description="Trigger kind (lambda, time, relative, periodic).")
+    law: str = Field(description="Control law (cl_smc, smc, kanayama).")
+    duration_s: float = Field(description="Simulated duration T (s).")
+    dt: float = Field(description="Sampling period (s).")
+    network_profile: str | None = Field(description="The network profile the scenario named, null for none.")
+    created: AwareDatetime = Field(description="When the summary was made (ISO 8601 with offset).")
+    wall_s: float = Field(description="Wall-clock time of the closed loop (s).")
+    # Metrics (loop.metrics.Metrics), at top level: ncs ls, ncs show and sweeps read them.
+    n_updates: NonNegativeInt = Field(description="N_up: samples transmitted (control updates).")
+    n_samples: NonNegativeInt = Field(description="Samples t_0 … t_N.")
+    reduction: float = Field(description="1 − n_updates / n_samples.")
+    iae_ss: float = Field(description="IAE_ss = ∫_{T/2}^{T} ‖e‖ dt.")
+    iac_ss: float = Field(description="IAC_ss = ∫_{T/2}^{T} ‖u‖ dt.")
+    min_inter_event_s: OptionalFloat = Field(description="Shortest time between events (s); null below 2 events.")
+    mean_inter_event_s: OptionalFloat = Field(description="Mean time between events (s); null below 2 events.")
+    in_ultimate_set: bool = Field(description="Whether the second half stays in Proposition 1's set.")
+    ultimate_set_violation: float = Field(description="Largest excess over that set (0 when inside).")
+    final_w_norm: float = Field(description="‖Ŵ‖ at the end.")
+    final_rho: float = Field(description="ϱ̂ at the end.")
+    max_w_norm: float = Field(description="Largest ‖Ŵ‖.")
+    max_rho: float = Field(description="Largest ϱ̂.")
+    messages: Messages = Field(description="Messages on the data plane.")
+    receivers: Receivers = Field(description="What each side did with what it received.")
+    out: str | None = Field(None, description="The run directory (--json output only; null without --out).")
+
+
+class SimulateSummary(_RunSummary):
+    """``ncs simulate``: the closed loop in one process, through the in-process network emulator."""
+
+    kind: Literal["simulate"] = Field("simulate", description="What produced the summary.")
+    clock: Literal["in-process"] = Field("in-process", description="Simulated time in one process.")
+    links: InProcessLinks = Field(description="Per direction, the emulator's counters.")
+
+
+class DistributedSummary(_RunSummary):
+    """``ncs run``: plant, controller, relay and monitor as processes over Zenoh."""
+
+    kind: Literal["run"] = Field("run", description="What produced the summary.")
+    clock: Literal["lockstep", "realtime"] = Field(description="Lockstep simulated time or wall-clock time.")
+    links: DistributedLinks = Field(description="Per direction, the relay's and the monitor's counters.")
+    latency_ms: Stats | None = Field(None, description="Measurement-to-command latency at the plant (ms, wall).")
+    tick_lateness_ms: Stats | None = Field(None, description="Lateness of the plant's ticks (ms; realtime only).")
+    processes: dict[str, dict[str, Any]] | None = Field(
+        None, description="Each process's own final report, by role (free-form).")
+
+
+class CompareSummary(_Record):
+    """``ncs compare``: an event- and a time-triggered run, same seed and network."""
+
+    schema_version: Literal[1] = Field(SCHEMA_VERSION, description="Version of this schema.")
+    kind: Literal["compare"] = Field("compare", description="What produced the summary.")
+    created: AwareDatetime = Field(description="When the summary was made (ISO 8601 with offset).")
+    reduction: OptionalFloat = Field(
+        description="1 − messages(event) / messages(time), both directions, as the monitor counted.")
+    event: DistributedSummary = Field(description="The event-triggered run.")
+    time: DistributedSummary = Field(description="The time-triggered run.")
+    out: str | None = Field(None, description="The compare directory.")
+
+
+#: Any summary: the kind says which.
+Summary = Annotated[SimulateSummary | DistributedSummary | CompareSummary, Field(discriminator="kind")]
+SUMMARY_ADAPTER: TypeAdapter[SimulateSummary | DistributedSummary | CompareSummary] = TypeAdapter(Summary)
+
+
+# -- making and reading them ------------------------------------------------------------------
+def now() -> datetime:
+    """The current local time with its UTC offset, to the second."""
+    return datetime.now().astimezone().replace(microsecond=0)
+
+
+def run_identity(config: ScenarioConfig, seed: int) -> dict[str, Any]:
+    """The scenario's identity fields of a summary."""
+    return {"seed": seed, "trigger": config.trigger.kind, "law": config.controller.law,
+            "duration_s": config.duration, "dt": config.dt, "network_profile": config.network.profile or None}
+
+
+def messages_of(sent: Mapping[str, int]) -> Messages:
+    """``messages`` from the number sent per direction."""
+    return Messages(uplink=sent["uplink"], downlink=sent["downlink"], total=sent["uplink"] + sent["downlink"])
+
+
+def in_process_receivers(links: Mapping[str, Mapping[str, Any]], counts: Mapping[str, int]) -> Receivers:
+    """The receivers of an in-process run, from the emulator's counters and the loop's counts.
+
+    ``counts`` are :func:`loop.simulation.simulate_networked`'s (stale_measurements,
+    rejected_measurements, stale_commands, rejected_commands, applied_commands). Every
+    delivered copy is either rejected or received; a received measurement is used or stale.
+    """
+    received_meas = links["uplink"]["delivered"] - counts["rejected_measurements"]
+    return Receivers(
+        controller=ControllerReceiver(received=received_meas, used=received_meas - counts["stale_measurements"],
+                                      stale=counts["stale_measurements"], rejected=counts["rejected_measurements"]),
+        plant=PlantReceiver(received=links["downlink"]["delivered"] - counts["rejected_commands"],
+                            applied=counts["applied_commands"], stale=counts["stale_commands"],
+                            rejected=counts["rejected_commands"]))
+
+
+def dump(summary: BaseModel) -> dict[str, Any]:
+    """A summary as plain JSON values: what ``summary.json`` holds (no ``out``: a directory can move)."""
+    return summary.model_dump(mode="json", exclude={"out"})
+
+
+def parse_summary(payload: Mapping[str, Any] | str | bytes) -> SimulateSummary | DistributedSummary | CompareSummary:
+    """Validate a summary (a JSON text, strictly, or a decoded object); raises pydantic's ValidationError."""
+    if isinstance(payload, str | bytes):
+        return SUMMARY_ADAPTER.validate_json(payload, strict=True)
+    return SUMMARY_ADAPTER.validate_python(payload)
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema of every summary."""
+    schema = SUMMARY_ADAPTER.json_schema()
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": SCHEMA_ID,
+            "title": "ncs run summary",
+            "description": "summary.json, compare.json and the --json output of ncs simulate, run and compare "
+                           "(docs/summary.md).",
+            **schema}
+
+
+def json_schema_text() -> str:
+    """:func:`json_schema` as the committed file holds it."""
+    return json.dumps(json_schema(), indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    """``python -m ncs.loop.summary [FILE]``: write the JSON Schema to FILE, or print it."""
+    if len(argv) > 1:
+        sys.stderr.write("usage: python -m ncs.loop.summary [FILE]\n")
+        return 2
+    if argv:
+        Path(argv[0]).write_text(json_schema_text())
+    else:
+        sys.stdout.write(json_schema_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
