@@ -49,7 +49,7 @@ from ncs.core.errors import TestbedError
 from ncs.experiments.rundir import simulate_to_dir
 from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
 from ncs.experiments.table_export import write_table_files
-from ncs.loop.summary import CompareSummary, now
+from ncs.loop.summary import SCHEMA_VERSION, CompareSummary, now
 from ncs.loop.tracefile import read_fates, write_json_atomic
 from ncs.runtime.controller import run_controller
 from ncs.runtime.monitor import run_monitor
@@ -392,7 +392,8 @@ def compare(
     sent = {k: runs[k]["messages"]["total"] for k in runs}
     reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else None
     sides = {k: {**runs[k], "out": str(out / k)} for k in runs}
-    payload = CompareSummary(created=now(), reduction=reduction, **sides, out=str(out)).model_dump(mode="json")
+    payload = CompareSummary(schema_version=SCHEMA_VERSION, kind="compare", created=now(), reduction=reduction,
+                             **sides, out=str(out)).model_dump(mode="json")
     write_json_atomic(out / "compare.json", payload)
     if as_json:
         print_json(payload)

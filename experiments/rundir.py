@@ -97,6 +97,8 @@ def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
     wall = time.perf_counter() - started
     links = networked.links
     summary = dump(SimulateSummary(
+        kind="simulate",
+        clock="in-process",
         run_id=out.name if out is not None else "in-process",
         **run_identity(config, seed),
         created=now(),

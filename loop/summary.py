@@ -47,17 +47,10 @@ def _nan_to_none(value: Any) -> Any:
 OptionalFloat = Annotated[float | None, BeforeValidator(_nan_to_none)]
 
 
-def _require_constants(schema: dict[str, Any]) -> None:
-    """A field with a single value (schema_version, kind, clock) is always written: required in the schema."""
-    required = schema.setdefault("required", [])
-    required.extend(name for name, prop in schema.get("properties", {}).items()
-                    if "const" in prop and name not in required)
-
-
 class _Record(BaseModel):
     """Strict: a key the schema does not document is an error, not silently kept."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, json_schema_extra=_require_constants)
+    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
 # -- parts ---------------------------------------------------------------------------------
@@ -155,7 +148,7 @@ class Receivers(_Record):
 class _RunSummary(_Record):
     """Identity, metrics and counters of one run (the fields every run has)."""
 
-    schema_version: Literal[1] = Field(SCHEMA_VERSION, description="Version of this schema.")
+    schema_version: Literal[1] = Field(description="Version of this schema.")
     run_id: str = Field(description="The run's id (the directory name, or in-process without --out).")
     seed: int = Field(description="Disturbance and network seed.")
     trigger: str = Field(description="Trigger kind (lambda, time, relative, periodic).")
@@ -187,15 +180,15 @@ class _RunSummary(_Record):
 class SimulateSummary(_RunSummary):
     """``ncs simulate``: the closed loop in one process, through the in-process network emulator."""
 
-    kind: Literal["simulate"] = Field("simulate", description="What produced the summary.")
-    clock: Literal["in-process"] = Field("in-process", description="Simulated time in one process.")
+    kind: Literal["simulate"] = Field(description="What produced the summary.")
+    clock: Literal["in-process"] = Field(description="Simulated time in one process.")
     links: InProcessLinks = Field(description="Per direction, the emulator's counters.")
 
 
 class DistributedSummary(_RunSummary):
     """``ncs run``: plant, controller, relay and monitor as processes over Zenoh."""
 
-    kind: Literal["run"] = Field("run", description="What produced the summary.")
+    kind: Literal["run"] = Field(description="What produced the summary.")
     clock: Literal["lockstep", "realtime"] = Field(description="Lockstep simulated time or wall-clock time.")
     links: DistributedLinks = Field(description="Per direction, the relay's and the monitor's counters.")
     latency_ms: Stats | None = Field(None, description="Measurement-to-command latency at the plant (ms, wall).")
@@ -207,8 +200,8 @@ class DistributedSummary(_RunSummary):
 class CompareSummary(_Record):
     """``ncs compare``: an event- and a time-triggered run, same seed and network."""
 
-    schema_version: Literal[1] = Field(SCHEMA_VERSION, description="Version of this schema.")
-    kind: Literal["compare"] = Field("compare", description="What produced the summary.")
+    schema_version: Literal[1] = Field(description="Version of this schema.")
+    kind: Literal["compare"] = Field(description="What produced the summary.")
     created: AwareDatetime = Field(description="When the summary was made (ISO 8601 with offset).")
     reduction: OptionalFloat = Field(
         description="1 − messages(event) / messages(time), both directions, as the monitor counted.")
@@ -229,9 +222,10 @@ def now() -> datetime:
 
 
 def run_identity(config: ScenarioConfig, seed: int) -> dict[str, Any]:
-    """The scenario's identity fields of a summary."""
-    return {"seed": seed, "trigger": config.trigger.kind, "law": config.controller.law,
-            "duration_s": config.duration, "dt": config.dt, "network_profile": config.network.profile or None}
+    """The scenario's identity fields of a summary, and its version."""
+    return {"schema_version": SCHEMA_VERSION, "seed": seed, "trigger": config.trigger.kind,
+            "law": config.controller.law, "duration_s": config.duration, "dt": config.dt,
+            "network_profile": config.network.profile or None}
 
 
 def messages_of(sent: Mapping[str, int]) -> Messages:

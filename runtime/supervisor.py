@@ -314,7 +314,7 @@ def distributed_summary(run_id: str, config: ScenarioConfig, seed: int, clock: s
         plant=PlantReceiver(received=plant["commands_received"], applied=plant["commands_applied"],
                             stale=plant["commands_stale"], rejected=plant["commands_rejected"]))
     return DistributedSummary(
-        run_id=run_id, clock=clock, **run_identity(config, seed), created=now(), wall_s=wall_s,
+        kind="run", run_id=run_id, clock=clock, **run_identity(config, seed), created=now(), wall_s=wall_s,
         **metrics.as_dict(),
         messages=messages_of({d: links[d]["monitor"]["sent"] for d in DIRECTIONS}),
         links=links, receivers=receivers,
