@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ncs.cli import inspect_commands, plot_commands, sweep_commands
+from ncs.cli.inspect_commands import summary_rows
 from ncs.cli.output import console, print_json
 from ncs.cli.progress import loop_progress, simulation_progress
 from ncs.cli.scenario_options import (
@@ -46,6 +47,7 @@ from ncs.cli.zenoh_options import (
 )
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import TestbedError
+from ncs.experiments.records import format_cell
 from ncs.experiments.rundir import simulate_to_dir
 from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
 from ncs.experiments.table_export import write_table_files
@@ -94,9 +96,8 @@ def simulate(
     table = Table(title=f"ncs simulate ({scenario.controller.law}, {scenario.trigger.kind} trigger, seed {seed})")
     table.add_column("metric")
     table.add_column("value", justify="right")
-    for key, value in payload.items():
-        if not isinstance(value, dict):
-            table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+    for key, value in summary_rows(payload).items():
+        table.add_row(key, format_cell(value))
     console.print(table)
     links = Table(title="Links (in-process network emulator)")
     for col in ("direction", "sent", "delivered", "dropped", "duplicated", "bytes"):

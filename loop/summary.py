@@ -78,7 +78,7 @@ class LinkModelCounters(_Record):
     duplicated: NonNegativeInt = Field(description="Extra copies made by duplication.")
     reordered: NonNegativeInt = Field(description="Copies delivered after a later-sent message.")
     corrupted: NonNegativeInt = Field(description="Messages forwarded with flipped bits.")
-    rejected: NonNegativeInt = Field(description="Messages the link refused (reserved; 0 today).")
+    rejected: NonNegativeInt = Field(description="Frames the relay could not decode on the tx side (0 in process).")
     bytes: NonNegativeInt = Field(description="Bytes offered (frame sizes, B).")
     in_flight: NonNegativeInt = Field(description="Copies not delivered when the run ended.")
     bytes_delivered: NonNegativeInt = Field(description="Bytes delivered (B).")
