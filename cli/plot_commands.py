@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 console = Console()
 FormatOption = Annotated[str, typer.Option("--format", help="Comma-separated: png, svg.")]
 FigOutOption = Annotated[Path | None, typer.Option("--out", help="Directory for the figure files.")]
-TRIGGER_NAMES = {"lambda": "event-triggered", "time": "time-triggered", "periodic": "periodic",
+TRIGGER_NAMES = {"event": "event-triggered", "time": "time-triggered", "periodic": "periodic",
                  "relative": "relative threshold"}
 
 

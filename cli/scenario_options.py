@@ -8,10 +8,10 @@ from typing import Annotated
 import typer
 
 from ncs.config.loading import load_config
-from ncs.config.network import DISTRIBUTIONS
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError
 from ncs.core.units import parse_duration, parse_fraction, parse_rate
+from ncs.network.linkconfig import DISTRIBUTIONS
 
 ConfigOption = Annotated[Path | None, typer.Option("--config", help="Scenario TOML file.")]
 SetOption = Annotated[list[str] | None, typer.Option(
@@ -41,7 +41,7 @@ LossOption = Annotated[str | None, typer.Option(
 RateOption = Annotated[str | None, typer.Option(
     "--rate", help="Rate limit of both links, e.g. 64kbit (kbps is kilobytes/s, as in tc).")]
 
-TRIGGER_ALIASES = {"event": "lambda", "lambda": "lambda", "time": "time", "relative": "relative",
+TRIGGER_ALIASES = {"event": "event", "lambda": "event", "time": "time", "relative": "relative",
                    "periodic": "periodic"}
 
 

@@ -1,117 +1,42 @@
-"""Load a :class:`~config.scenario.ScenarioConfig` from TOML and ``key=value`` overrides.
+"""Load a :class:`~config.scenario.ScenarioConfig` from TOML and overrides; write it back as TOML.
 
-Unknown keys and wrong types are refused with a :class:`~core.errors.ConfigError`
-naming the dotted key. The resolved configuration can be written back as TOML, so that a
-run directory records exactly what ran.
+An override is ``"section.key=value"`` text (``--set``; the value is read as a TOML value, else
+as a string) or a ``(dotted key, value)`` pair, which is how command-line flags and sweep axes
+give their values: typed, never turned back into text. Overrides edit the plain nested data
+before it is validated, so every value is parsed once, by the field types of the models (see
+:mod:`core.units` for ``"20ms"``, ``"2%"``, ``"64kbit"``, ``"1500b"``). Unknown keys and wrong
+types are refused with a one-line :class:`~core.errors.ConfigError` naming the dotted key.
 
-The ``[network]`` section has its own reading (profiles, keys shared by both directions, unit
-strings such as ``"20ms"``): see :func:`config.network.network_from_dict` and
-:func:`config.network.apply_network_override`. It is written back fully resolved, every
-link value explicit, so a run directory's config.toml does not depend on what a profile says.
+The ``[network]`` section has its own reading (profiles, keys shared by both directions): see
+:mod:`config.network`. It is written back fully resolved, every link value explicit, so a run
+directory's config.toml does not depend on what a profile says.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import tomllib
-import types
-import typing
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any
 
-from ncs.config.network import NetworkConfig, apply_network_override, network_from_dict
+from ncs.config.network import apply_network_override
+from ncs.config.profiles import list_profiles
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError
+from ncs.core.validation import ConfigModel
+from ncs.plant.triggers import canonical_trigger_kind
+
+#: ``"section.key=value"`` text, or a typed ``(dotted key, value)`` pair.
+Override = str | tuple[str, Any]
 
 
-def _type_name(tp: Any) -> str:
-    return getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
-
-
-def _coerce(key: str, value: Any, tp: Any) -> Any:
-    """Check ``value`` against the annotation ``tp``; return it in the field's form."""
-    if tp is NetworkConfig:
-        return network_from_dict(value, prefix=f"{key}.")
-    origin = get_origin(tp)
-    if origin is typing.Literal:
-        allowed = get_args(tp)
-        if value not in allowed:
-            raise ConfigError(f"{key}: expected one of {', '.join(map(str, allowed))}, got {value!r}")
-        return value
-    if origin in (typing.Union, types.UnionType):
-        options = get_args(tp)
-        if value is None and type(None) in options:
-            return None
-        errors = []
-        for option in options:
-            if option is type(None):
-                continue
-            try:
-                return _coerce(key, value, option)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        raise ConfigError(errors[0] if errors else f"{key}: unexpected value {value!r}")
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{key}: expected an array, got {type(value).__name__} {value!r}")
-        args = get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(f"{key}[{i}]", item, args[0]) for i, item in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(f"{key}: expected {len(args)} values, got {len(value)}")
-        return tuple(_coerce(f"{key}[{i}]", item, arg) for i, (item, arg) in enumerate(zip(value, args, strict=True)))
-    if dataclasses.is_dataclass(tp):
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: expected a table, got {type(value).__name__} {value!r}")
-        return build_dataclass(tp, value, prefix=f"{key}.")
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected bool, got {type(value).__name__} {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: expected int, got {type(value).__name__} {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key}: expected float, got {type(value).__name__} {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected str, got {type(value).__name__} {value!r}")
-        return value
-    raise ConfigError(f"{key}: unsupported field type {_type_name(tp)}")
-
-
-def build_dataclass(cls: type, data: Mapping[str, Any], prefix: str = "") -> Any:
-    """Build the frozen dataclass ``cls`` from a nested mapping, refusing unknown keys."""
-    hints = get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ConfigError(f"unknown key {prefix}{unknown[0]}: expected one of {', '.join(sorted(names))}")
-    kwargs = {name: _coerce(f"{prefix}{name}", value, hints[name]) for name, value in data.items()}
+def parse_value(raw: str) -> Any:
+    """``raw`` read as a TOML value (``0.5``, ``true``, ``[1, 2]``, ``"x"``), else as the string itself."""
     try:
-        return cls(**kwargs)
-    except ConfigError:
-        raise
-    except TypeError as exc:  # pragma: no cover - guarded by the checks above
-        raise ConfigError(f"{prefix or cls.__name__}: {exc}") from exc
-
-
-def _plain(value: Any) -> Any:
-    if dataclasses.is_dataclass(value):
-        return config_to_dict(value)
-    if isinstance(value, tuple | list):
-        return [_plain(item) for item in value]
-    return value
-
-
-def config_to_dict(config: Any) -> dict[str, Any]:
-    """The nested plain-data form of a config dataclass (tuples become lists, nested ones too)."""
-    return {f.name: _plain(getattr(config, f.name)) for f in dataclasses.fields(config)}
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -121,18 +46,32 @@ def parse_override(text: str) -> tuple[str, Any]:
     key, raw = (part.strip() for part in text.split("=", 1))
     if not key:
         raise ConfigError(f"override: expected a key before '=', got {text!r}")
-    try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw
-    return key, value
+    return key, parse_value(raw)
 
 
-def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
-    """Return a copy of nested ``data`` with each ``a.b=value`` override set."""
+def scenario_overrides(trigger: str | None = None, law: str | None = None, duration: float | None = None,
+                       allow_violations: bool = False) -> list[tuple[str, Any]]:
+    """The overrides that the convenience options stand for (``--trigger``, ``--law``, …), typed.
+
+    ``trigger`` may be any name of a trigger kind (``lambda`` is ``event``).
+    """
+    out: list[tuple[str, Any]] = []
+    if trigger is not None:
+        out.append(("trigger.kind", canonical_trigger_kind(trigger)))
+    if law is not None:
+        out.append(("controller.law", law))
+    if duration is not None:
+        out.append(("duration", float(duration)))
+    if allow_violations:
+        out.append(("allow_violations", True))
+    return out
+
+
+def apply_overrides(data: Mapping[str, Any], overrides: Iterable[Override]) -> dict[str, Any]:
+    """Return a copy of nested ``data`` with each override set (``network.…`` as :mod:`config.network` says)."""
     merged = _deep_copy(data)
-    for text in overrides:
-        key, value = parse_override(text)
+    for override in overrides:
+        key, value = parse_override(override) if isinstance(override, str) else override
         node = merged
         parts = key.split(".")
         if parts[0] == "network" and len(parts) > 1:
@@ -154,25 +93,58 @@ def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
 
 
-def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> ScenarioConfig:
-    """Load a scenario from an optional TOML file, then apply ``key=value`` overrides.
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The plain data of a TOML file, with one-line errors."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError as exc:
+        raise ConfigError(f"config file: expected an existing file, got {str(path)!r}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path}: invalid TOML: {exc}") from exc
+
+
+def load_config(path: str | Path | None = None, overrides: Iterable[Override] = ()) -> ScenarioConfig:
+    """Load a scenario from an optional TOML file, then apply overrides.
 
     Keys absent from the file keep the paper's defaults.
     """
-    data: dict[str, Any] = {}
-    if path is not None:
-        try:
-            data = tomllib.loads(Path(path).read_text())
-        except FileNotFoundError as exc:
-            raise ConfigError(f"config file: expected an existing file, got {str(path)!r}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"config file {path}: invalid TOML: {exc}") from exc
-    return build_dataclass(ScenarioConfig, apply_overrides(data, overrides))
+    data = read_toml(path) if path is not None else {}
+    return config_from_dict(apply_overrides(data, overrides))
 
 
 def config_from_dict(data: Mapping[str, Any]) -> ScenarioConfig:
-    """Build a scenario from its nested plain-data form (as :func:`config_to_dict` gives)."""
-    return build_dataclass(ScenarioConfig, data)
+    """Build a scenario from its nested plain-data form (as :func:`config_to_dict` gives, or TOML)."""
+    return ScenarioConfig.model_validate(data)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_plain(item) for item in value]
+    return value
+
+
+def config_to_dict(config: ConfigModel) -> dict[str, Any]:
+    """The nested plain-data form of a configuration (tuples become lists, nested ones too)."""
+    return _plain(config.model_dump())
+
+
+def config_json_schema() -> dict[str, Any]:
+    """The JSON Schema of a scenario file: pydantic's, plus what the ``[network]`` section also takes.
+
+    Link keys may also stand directly under ``[network]`` (for both directions), and ``profile``
+    names a shipped profile.
+    """
+    schema = ScenarioConfig.model_json_schema()
+    defs = schema["$defs"]
+    network = defs["NetworkConfig"]["properties"]
+    network["profile"] = {**network["profile"], "enum": ["", *list_profiles()],
+                          "description": "a shipped profile to start from (\"\" is the ideal network)"}
+    for key, prop in defs["LinkConfig"]["properties"].items():
+        network.setdefault(key, {**prop, "description": f"{prop.get('description', key)}; under [network] "
+                                                        "directly, for both directions"})
+    return schema
 
 
 def _toml_value(value: Any) -> str:

@@ -10,17 +10,61 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple, Protocol
+from typing import Annotated, Literal, NamedTuple, Protocol
 
 import numpy as np
+from pydantic import model_validator
 
-from ncs.config.scenario import ControllerConfig, ScenarioConfig, SurfaceConfig
 from ncs.controller.adaptive import gradient_step, robust_gain_step
 from ncs.controller.history import HistoryStack
 from ncs.controller.rbfnn import RBFNetwork
-from ncs.controller.sliding import sliding_at
-from ncs.core.errors import ConfigError, DivergenceError
+from ncs.controller.sliding import SurfaceConfig, sliding_at
+from ncs.core.errors import DivergenceError
 from ncs.core.signals import SensorSample
+from ncs.core.validation import Array, ConfigModel, FieldError, NonNegative, Positive
+
+LawKind = Literal["cl_smc", "smc", "kanayama"]
+
+
+class ControllerConfig(ConfigModel):
+    """Control law and adaptation (Section V defaults).
+
+    ``law``: ``cl_smc`` is (17) with (20) and (26); ``smc`` is (17) with (15) and (26);
+    ``kanayama`` is Kanayama et al. (1990). ``epsilon`` is the boundary-layer width of
+    tanh(s/ε) replacing sgn(s) in (17). ``gamma1`` is the scalar of Γ1 = gamma1·I.
+    """
+
+    section = "controller"
+
+    law: LawKind = "cl_smc"
+    K: Positive = 2.5
+    epsilon: Positive = 0.5
+    gamma: NonNegative = 0.15
+    gamma1: Positive = 0.8
+    sigma: NonNegative = 0.01
+    rbf_centres: Annotated[tuple[float, ...], Array] = (-2.0, -1.0, 0.0, 1.0, 2.0)
+    rbf_variance: Positive = 1.0
+    history_capacity: int = 10
+    history_novelty: NonNegative = 0.02
+    rank_tolerance: NonNegative = 1e-6
+    initial_rho: NonNegative = 0.0
+    kanayama_kx: Positive = 1.0
+    kanayama_ky: Positive = 4.0
+    kanayama_ktheta: Positive = 4.0
+
+    @model_validator(mode="after")
+    def _enough_history(self) -> ControllerConfig:
+        if not self.rbf_centres:
+            raise FieldError("rbf_centres", "expected at least one centre, got []")
+        if self.history_capacity < len(self.rbf_centres):
+            raise FieldError("history_capacity", f"expected >= r = {len(self.rbf_centres)}, "
+                                                 f"got {self.history_capacity!r}")
+        return self
+
+    @property
+    def n_neurons(self) -> int:
+        """r, the number of Gaussian basis functions."""
+        return len(self.rbf_centres)
 
 
 class ControllerState(NamedTuple):
@@ -130,13 +174,3 @@ class KanayamaController:
         u = np.array([sample.v_r * np.cos(th) + self.kx * x,
                       sample.omega_r + sample.v_r * (self.ky * y + self.ktheta * np.sin(th))])
         return state._replace(held_t=sample.t), u
-
-
-def make_law(config: ScenarioConfig) -> ControlLaw:
-    """Build the control law that ``config.controller.law`` names."""
-    p = config.controller
-    if p.law in ("cl_smc", "smc"):
-        return NeuroAdaptiveSMC(p, config.surface, config.trigger.alpha, concurrent=p.law == "cl_smc")
-    if p.law == "kanayama":
-        return KanayamaController(p.kanayama_kx, p.kanayama_ky, p.kanayama_ktheta)
-    raise ConfigError(f"controller.law: expected cl_smc, smc or kanayama, got {p.law!r}")

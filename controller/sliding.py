@@ -19,7 +19,17 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ncs.config.scenario import SurfaceConfig
+from ncs.core.validation import ConfigModel, Positive
+
+
+class SurfaceConfig(ConfigModel):
+    """Sliding surface (8): s1 = k1 x_e, s2 = k2 θ_e + v_r y_e / √(c + x_e² + y_e²)."""
+
+    section = "surface"
+
+    k1: Positive = 1.0
+    k2: Positive = 1.0
+    c: Positive = 0.1
 
 
 def sliding_variable(e: np.ndarray, v_r: np.ndarray | float, surface: SurfaceConfig) -> np.ndarray:

@@ -17,14 +17,22 @@ Every parser takes the value as a string or a plain number and raises
 :class:`~core.errors.ConfigError` naming ``name`` when it is not understood. The
 formatters write six significant digits in these units, for humans (``describe()``); the parsers
 read them back.
+
+:data:`Duration`, :data:`Fraction`, :data:`Rate` and :data:`Size` are the field types of the
+configuration models: the one parser of each kind of unit, run once as the value is validated,
+whether it comes from TOML, ``--set``, a command-line flag or a sweep axis.
 """
 
 from __future__ import annotations
 
 import math
 import re
+from typing import Annotated, Any
+
+from pydantic import BeforeValidator, WithJsonSchema
 
 from ncs.core.errors import ConfigError
+from ncs.core.validation import show
 
 _NUMBER_WITH_UNIT = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zA-Zµ%]*)\s*$")
 
@@ -49,21 +57,21 @@ def _label(name: str) -> str:
 def _split(value: str | float | int, name: str, what: str, units: dict) -> tuple[float, str]:
     """The number and lower-cased unit of ``value``; plain numbers have the unit ``""``."""
     if isinstance(value, bool):
-        raise ConfigError(f"{_label(name)}expected {what}, got {value!r}")
+        raise ConfigError(f"{_label(name)}expected {what}, got {show(value)}")
     if isinstance(value, int | float):
         number, unit = float(value), ""
     elif isinstance(value, str):
         match = _NUMBER_WITH_UNIT.match(value)
         if match is None:
-            raise ConfigError(f"{_label(name)}expected {what}, got {value!r}")
+            raise ConfigError(f"{_label(name)}expected {what}, got {show(value)}")
         number, unit = float(match.group(1)), match.group(2).lower()
         if unit not in units:
             raise ConfigError(f"{_label(name)}expected {what} (units {', '.join(u for u in units if u)}), "
-                              f"got {value!r}")
+                              f"got {show(value)}")
     else:
-        raise ConfigError(f"{_label(name)}expected {what}, got {type(value).__name__} {value!r}")
+        raise ConfigError(f"{_label(name)}expected {what}, got {show(value)}")
     if not math.isfinite(number):
-        raise ConfigError(f"{_label(name)}expected {what}, got {value!r}")
+        raise ConfigError(f"{_label(name)}expected {what}, got {show(value)}")
     return number, unit
 
 
@@ -71,7 +79,7 @@ def _non_negative_scaled(value: str | float | int, name: str, what: str, example
                          units: dict[str, float]) -> float:
     number, unit = _split(value, name, f"{what} like {example}", units)
     if number < 0:
-        raise ConfigError(f"{_label(name)}expected {what} >= 0 like {example}, got {value!r}")
+        raise ConfigError(f"{_label(name)}expected {what} >= 0 like {example}, got {show(value)}")
     return number * units[unit]
 
 
@@ -83,35 +91,60 @@ def parse_duration(value: str | float | int, name: str = "") -> float:
     float
         Seconds, ≥ 0.
     """
-    return _non_negative_scaled(value, name, "a duration", "20ms", DURATION_UNITS)
+    return _non_negative_scaled(value, name, "a duration", '"20ms"', DURATION_UNITS)
 
 
 def parse_fraction(value: str | float | int, name: str = "") -> float:
     """A probability in [0, 1] from ``"2%"`` or a bare fraction ``0.02``."""
-    what = "a fraction like 2% or 0.02"
+    what = 'a fraction like "2%" or 0.02'
     if isinstance(value, str) and value.strip().endswith("%"):
         number, _ = _split(value.strip()[:-1], name, what, {"": 1.0})
         number /= 100.0
     else:
         number, _ = _split(value, name, what, {"": 1.0})
     if not 0.0 <= number <= 1.0:
-        raise ConfigError(f"{_label(name)}expected {what} in [0, 1], got {value!r}")
+        raise ConfigError(f"{_label(name)}expected {what} in [0, 1], got {show(value)}")
     return number
 
 
 def parse_rate(value: str | float | int, name: str = "") -> float:
     """A rate in bit/s from ``"64kbit"``, ``"1.5mbit"``, ``"100kbps"`` (bytes/s, as tc) or bit/s."""
-    return _non_negative_scaled(value, name, "a rate", "64kbit", RATE_UNITS)
+    return _non_negative_scaled(value, name, "a rate", '"64kbit"', RATE_UNITS)
 
 
 def parse_size(value: str | float | int, name: str = "") -> int:
     """A size in whole bytes from ``"1500b"``, ``"2kb"`` (2048 bytes, as tc), ``"64bit"`` or a count."""
-    what = "a size like 1500b"
+    what = 'a size like "1500b"'
     number, unit = _split(value, name, what, SIZE_UNITS_BITS)
     bits = number * SIZE_UNITS_BITS[unit]
     if number < 0 or bits % 8 != 0:
-        raise ConfigError(f"{_label(name)}expected {what} of whole bytes >= 0, got {value!r}")
+        raise ConfigError(f"{_label(name)}expected {what} of whole bytes >= 0, got {show(value)}")
     return int(bits // 8)
+
+
+# -- the unit-aware field types of the configuration ----------------------------------------------
+def _schema(description: str, number: dict[str, Any], suffix: str) -> WithJsonSchema:
+    """A plain number, or a string of a number and a unit."""
+    text = {"type": "string", "pattern": r"^\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\s*" + suffix + r"\s*$"}
+    return WithJsonSchema({"anyOf": [number, text], "description": description})
+
+
+#: Seconds: a number of seconds, or ``"20ms"``, ``"1.5s"``, ``"250us"``, ``"3ns"``.
+Duration = Annotated[float, BeforeValidator(parse_duration),
+                     _schema('a duration >= 0: seconds, or a string like "20ms" (s, ms, us, ns)',
+                             {"type": "number", "minimum": 0}, "[a-zA-Zµ]*")]
+#: A probability in [0, 1]: a bare fraction, or a percentage ``"2%"``.
+Fraction = Annotated[float, BeforeValidator(parse_fraction),
+                     _schema('a fraction in [0, 1], or a percentage like "2%"',
+                             {"type": "number", "minimum": 0, "maximum": 1}, "%?")]
+#: bit/s: a number of bit/s, or ``"64kbit"``, ``"1.5mbit"``, ``"100kbps"`` (bytes/s, as tc reads it).
+Rate = Annotated[float, BeforeValidator(parse_rate),
+                 _schema('a rate >= 0: bit/s, or a string like "64kbit" (bit, kbit, mbit, gbit, kibit, mibit; '
+                         "bps, kbps, mbps are bytes/s, as in tc)", {"type": "number", "minimum": 0}, "[a-zA-Z]*")]
+#: Whole bytes: a count of bytes, or ``"1500b"``, ``"2kb"`` (2048 bytes, as tc), ``"64bit"``.
+Size = Annotated[int, BeforeValidator(parse_size),
+                 _schema('a size in whole bytes: a count, or a string like "1500b" (b, kb, mb, gb in powers of '
+                         "1024; bit, kbit, mbit)", {"type": "integer", "minimum": 0}, "[a-zA-Z]*")]
 
 
 def _scaled(number: float, units: list[tuple[str, float]]) -> str:

@@ -76,7 +76,7 @@ class BaselineResult:
 
 def with_trigger(config: ScenarioConfig, kind: str, period: int = 1) -> ScenarioConfig:
     """``config`` with its trigger replaced (the rest of the scenario, seeds included, untouched)."""
-    return dataclasses.replace(config, trigger=dataclasses.replace(config.trigger, kind=kind, period=period))
+    return config.replace(trigger=config.trigger.replace(kind=kind, period=period))
 
 
 def metrics_of(config: ScenarioConfig, seed: int) -> dict[str, Any]:
@@ -105,7 +105,7 @@ def find_baseline(config: ScenarioConfig, seed: int, jobs: int = 1, max_period: 
     """
     if max_period < 1 or patience < 1:
         raise ConfigError(f"baseline: expected max_period >= 1 and patience >= 1, got {max_period} and {patience}")
-    event = metrics_of(with_trigger(config, "lambda"), seed)
+    event = metrics_of(with_trigger(config, "event"), seed)
     curve: list[PeriodPoint] = []
     worse_in_a_row = 0
     period = 1

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,7 +43,7 @@ def table_one(config: ScenarioConfig, seeds: list[int]) -> list[TableRow]:
     """Run the λ-triggered scenario without and with concurrent learning over ``seeds``."""
     rows = []
     for law in ("smc", "cl_smc"):
-        law_config = dataclasses.replace(config, controller=dataclasses.replace(config.controller, law=law))
+        law_config = config.replace(controller=config.controller.replace(law=law))
         runs = tuple(compute_metrics(simulate(law_config, seed), law_config) for seed in seeds)
         rows.append(TableRow(law, tuple(seeds), runs))
     return rows

@@ -14,15 +14,13 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ncs.config.build import make_law, make_links, make_plant
 from ncs.config.scenario import ScenarioConfig
-from ncs.controller.laws import make_law
 from ncs.controller.sliding import sliding_variable
 from ncs.core.signals import SensorSample
 from ncs.loop.trace import Trace, forward_fill
 from ncs.network.eventqueue import Link, LockstepNetwork
 from ncs.network.frame_size import command_size, measurement_size
-from ncs.network.links import make_links
-from ncs.plant.robot import RobotPlant
 
 #: Called after each sample k with the trace buffers filled up to row k (``s`` is filled only at the end).
 SampleObserver = Callable[[int, Trace], None]
@@ -78,7 +76,7 @@ def simulate_networked(config: ScenarioConfig, seed: int = 0, links: Mapping[str
     ‖Ŵ‖ and ϱ̂ belong to the sample of the measurement that produced them; an observer sees
     the values known so far, and the returned trace the final ones.
     """
-    plant = RobotPlant.from_config(config, seed)
+    plant = make_plant(config, seed)
     law = make_law(config)
     if links is None:
         links = make_links(config.network, seed, robot)

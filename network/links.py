@@ -31,7 +31,7 @@ are index-determined too. What cannot be index-determined is documented as time-
 outage windows, the rate-limit queue and the shared channel, and the preserve_order clamp,
 depend on t_send (and sizes); offers must come in non-decreasing t_send per link and channel.
 
-The relay and the in-process simulation build their links with :func:`make_links`.
+The relay and the in-process simulation build their links with :func:`config.build.make_links`.
 """
 
 from __future__ import annotations
@@ -44,10 +44,10 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 from scipy.special import ndtr, ndtri
 
-from ncs.config.network import ChannelConfig, LinkConfig, NetworkConfig
 from ncs.core.errors import ConfigError, NetworkEmulationError
 from ncs.core.seeding import NETWORK, stream
 from ncs.core.units import format_duration, format_fraction, format_rate
+from ncs.network.linkconfig import ChannelConfig, LinkConfig, NetworkConfig
 
 
 class Fate(NamedTuple):
@@ -259,7 +259,7 @@ class RateLimiter:
 
 
 class SharedChannel:
-    """One shared medium (a :class:`~config.network.ChannelConfig`): all its links' messages in one FIFO."""
+    """One shared medium (a :class:`~network.linkconfig.ChannelConfig`): all its links' messages in one FIFO."""
 
     def __init__(self, config: ChannelConfig) -> None:
         self.config = config
@@ -424,22 +424,6 @@ def make_channels(network: NetworkConfig) -> dict[str, SharedChannel]:
 
 #: Link-id component per direction, after the robot number.
 DIRECTION_IDS = {"uplink": 0, "downlink": 1}
-
-
-def make_links(network: NetworkConfig, seed: int, robot: int,
-               channels: Mapping[str, SharedChannel] | None = None) -> dict[str, LinkEmulator]:
-    """``{"uplink": …, "downlink": …}`` emulators of robot ``robot``, link ids (robot, direction).
-
-    ``channels`` (from :func:`make_channels`) must be the same mapping for every robot of a run
-    so that their links really share the channel; by default the channels are made here.
-    """
-    if channels is None:
-        channels = make_channels(network)
-    links = {}
-    for direction, config in network.links.items():
-        channel = channels[config.channel] if config.channel else None
-        links[direction] = LinkEmulator(config, seed, (robot, DIRECTION_IDS[direction]), channel)
-    return links
 
 
 # -- record and replay ----------------------------------------------------------------------------

@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
-from ncs.config.scenario import PlantConfig
+from ncs.plant.plantconfig import PlantConfig
 from ncs.plant.posture import wrap_angle
 
 Vector3 = tuple[float, float, float]

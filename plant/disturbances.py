@@ -12,9 +12,55 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Annotated
 
-from ncs.config.scenario import DisturbanceConfig
+from pydantic import WithJsonSchema, model_validator
+
 from ncs.core.seeding import DISTURBANCE, stream
+from ncs.core.validation import ConfigModel, FieldError, Finite, NonNegative, Positive, PositiveCount, checked
+
+#: A scale error κ in (−1, 1): the perturbed input keeps the commanded sign.
+ScaleError = Annotated[float, checked(lambda v: -1.0 < v < 1.0, "a value in (-1, 1)"),
+                       WithJsonSchema({"type": "number", "exclusiveMinimum": -1, "exclusiveMaximum": 1})]
+
+
+class DisturbanceConfig(ConfigModel):
+    """Seeded perturbations of (3).
+
+    Matched: δv = ``dv_scale``·v + ``dv_bias`` + multisine(t) of peak ``dv_amplitude``,
+    likewise δω. The scale terms model imperfect velocity tracking (wheel-radius and
+    track-width errors, slip), a perturbation that depends on the operating point and so
+    is what the RBFNN can learn; the multisine is the part that no static map can.
+    Unmatched (skidding): μ = ``skid_gain``·m(t)·(sin²θ_e + 0.1|x_e y_e|)·√(x_e² + χ),
+    with m(t) a unit-peak multisine, so |μ| obeys Assumption 1 whenever
+    ``skid_gain`` ≤ 1. Tones have seeded frequencies in [``f_min``, ``f_max``] Hz and
+    seeded phases; each channel draws from its own child of the run's SeedSequence.
+    """
+
+    section = "disturbance"
+
+    dv_scale: ScaleError = -0.2
+    dv_bias: Finite = 0.02
+    dv_amplitude: NonNegative = 0.05
+    dw_scale: ScaleError = -0.15
+    dw_bias: Finite = 0.0
+    dw_amplitude: NonNegative = 0.1
+    skid_gain: NonNegative = 0.8
+    chi: Positive = 0.04
+    n_tones: PositiveCount = 3
+    f_min: Positive = 0.05
+    f_max: Positive = 0.5
+
+    @model_validator(mode="after")
+    def _band(self) -> DisturbanceConfig:
+        if self.f_max < self.f_min:
+            raise FieldError("f_max", f"expected >= f_min ({self.f_min}), got {self.f_max!r}")
+        return self
+
+    @property
+    def assumption1_holds(self) -> bool:
+        """Whether |μ| stays within Assumption 1's bound by construction."""
+        return self.skid_gain <= 1.0
 
 TWO_PI = 2.0 * math.pi
 

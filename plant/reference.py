@@ -10,10 +10,30 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple, Protocol
+from typing import Literal, NamedTuple, Protocol
 
-from ncs.config.scenario import ReferenceConfig
 from ncs.core.errors import ConfigError
+from ncs.core.validation import ConfigModel, Finite, Positive
+
+ReferenceKind = Literal["ellipse", "circle", "figure_eight", "line"]
+
+
+class ReferenceConfig(ConfigModel):
+    """Reference trajectory (Section V: ϖ = 0.5, l1 = 0.5, l2 = 0.8).
+
+    ``rate`` is ϖ in rad/s; ``l1``, ``l2`` are the semi-axes (ellipse), the radius
+    (circle: ``l1``), or the amplitudes (figure-eight). ``speed`` and ``heading`` define
+    the straight line.
+    """
+
+    section = "reference"
+
+    kind: ReferenceKind = "ellipse"
+    rate: Positive = 0.5
+    l1: Positive = 0.5
+    l2: Positive = 0.8
+    speed: Positive = 0.3
+    heading: Finite = 0.0
 
 
 class ReferenceSample(NamedTuple):

@@ -16,15 +16,14 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import DivergenceError
 from ncs.core.signals import SensorSample
-from ncs.plant.differentiator import DerivativeEstimator, DifferentiatorState, make_estimator
-from ncs.plant.disturbances import realise_disturbances
+from ncs.plant.differentiator import DerivativeEstimator, DifferentiatorState
 from ncs.plant.kinematics import PlantParams, State, integrate_zoh, saturate
+from ncs.plant.plantconfig import PlantConfig
 from ncs.plant.posture import posture_error, posture_from_error
-from ncs.plant.reference import ReferenceSample, make_reference
-from ncs.plant.triggers import ZERO_ERROR, Error, PeriodicTrigger, Trigger, decide, lambda_function, make_trigger
+from ncs.plant.reference import ReferenceSample
+from ncs.plant.triggers import ZERO_ERROR, Error, PeriodicTrigger, Trigger, decide, lambda_function
 
 
 class PlantState(NamedTuple):
@@ -53,26 +52,38 @@ class SampleOutcome(NamedTuple):
 
 @dataclass(frozen=True)
 class RobotPlant:
-    """The perturbed robot, its reference and its sensor side for one scenario and seed."""
+    """The perturbed robot, its reference and its sensor side for one scenario and seed.
 
-    config: ScenarioConfig
+    Parameters
+    ----------
+    dt
+        The sample period, s.
+    config
+        Integration substeps, actuator limits and the initial error.
+    lambda_gains
+        (c1, c2, c3) of λ (18), which every sample reports whatever the trigger.
+    params
+        The reference and the realised disturbances.
+    trigger, estimator
+        The event generator and the sensor-side estimator of ė.
+
+    :func:`config.build.make_plant` builds one from a scenario and a seed.
+    """
+
+    dt: float
+    config: PlantConfig
+    lambda_gains: tuple[float, float, float]
     params: PlantParams
     trigger: Trigger | PeriodicTrigger
     estimator: DerivativeEstimator
 
-    @classmethod
-    def from_config(cls, config: ScenarioConfig, seed: int) -> RobotPlant:
-        params = PlantParams(make_reference(config.reference),
-                             realise_disturbances(config.disturbance, seed))
-        return cls(config, params, make_trigger(config.trigger), make_estimator(config.plant))
-
     def sample_time(self, k: int) -> float:
         """t_k = k·dt, computed from k so that no rounding accumulates."""
-        return k * self.config.dt
+        return k * self.dt
 
     def initial_state(self) -> PlantState:
         ref = self.params.reference.evaluate(0.0)
-        q0 = posture_from_error(self.config.plant.initial_error, ref.x, ref.y, ref.theta)
+        q0 = posture_from_error(self.config.initial_error, ref.x, ref.y, ref.theta)
         return PlantState(0, 0.0, (float(q0[0]), float(q0[1]), float(q0[2])), (0.0, 0.0),
                           ZERO_ERROR, None)
 
@@ -84,9 +95,9 @@ class RobotPlant:
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th)):
             raise DivergenceError(f"expected a finite posture at t = {t:.2f} s, got q = {(x, y, th)}: "
                                   "the closed loop has diverged")
-        est_state, e_dot = self.estimator.update(memory, e, self.config.dt)
-        trig = self.config.trigger
-        lam = lambda_function(e, held, trig.c1, trig.c2, trig.c3)
+        est_state, e_dot = self.estimator.update(memory, e, self.dt)
+        c1, c2, c3 = self.lambda_gains
+        lam = lambda_function(e, held, c1, c2, c3)
         transmit = decide(self.trigger, k, e, held)
         sample = SensorSample(k, t, e, e_dot, memory is not None, ref.v, ref.omega, ref.v_dot, u)
         new_state = PlantState(k + 1, t, state.q, u, e if transmit else held, est_state)
@@ -94,13 +105,13 @@ class RobotPlant:
 
     def apply(self, state: PlantState, u: tuple[float, float]) -> PlantState:
         """Hold ``u`` (saturated to the actuator limits) from the current instant on."""
-        limits = self.config.plant
+        limits = self.config
         u_held = saturate((float(u[0]), float(u[1])), limits.v_limit, limits.w_limit)
         # The constructor, not _replace: this runs at every sample.
         return PlantState(state.k, state.t, state.q, u_held, state.held, state.estimator)
 
     def advance(self, state: PlantState, t_end: float) -> PlantState:
         """Integrate (3) from ``state.t`` to ``t_end`` with the held input."""
-        step = self.config.dt / self.config.plant.substeps
+        step = self.dt / self.config.substeps
         q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, step)
         return PlantState(state.k, t_end, q, state.u, state.held, state.estimator)

@@ -9,14 +9,53 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Annotated, Any, Literal, Protocol, get_args
 
-from ncs.config.scenario import TriggerConfig
+from pydantic import BeforeValidator
+
 from ncs.core.errors import ConfigError
+from ncs.core.validation import ConfigModel, NonNegative, Positive, PositiveCount, show
 from ncs.plant.posture import wrap_angle
 
 Error = tuple[float, float, float]
 ZERO_ERROR: Error = (0.0, 0.0, 0.0)
+
+#: The canonical trigger names, the only ones shown: ``event`` is the paper's λ trigger, (18) with (24).
+TriggerKind = Literal["event", "time", "relative", "periodic"]
+TRIGGER_KINDS: tuple[str, ...] = get_args(TriggerKind)
+#: Other names accepted on input, each read as its canonical name.
+TRIGGER_ALIASES: dict[str, str] = {"lambda": "event", "event-triggered": "event", "time-triggered": "time"}
+
+
+def canonical_trigger_kind(name: Any) -> str:
+    """The canonical name of a trigger kind given by any of its names (``lambda`` → ``event``)."""
+    if isinstance(name, str):
+        name = TRIGGER_ALIASES.get(name, name)
+        if name in TRIGGER_KINDS:
+            return name
+    raise ConfigError(f"expected one of {', '.join(TRIGGER_KINDS)} (or {', '.join(TRIGGER_ALIASES)}), "
+                      f"got {show(name)}")
+
+
+class TriggerConfig(ConfigModel):
+    """Event generator on the sensor side.
+
+    ``event``: the paper's λ trigger, (18) with (24), transmit when λ > α (``lambda`` is read as
+    ``event``). ``time``: every sample. ``relative``: transmit when ‖e − ĕ‖ > ``rel_sigma``‖e‖ +
+    ``rel_eps0``. ``periodic``: transmit at every ``period``-th sample (k ≡ 0 mod ``period``), the
+    time-triggered baseline at a longer period; ``period = 1`` is ``time``.
+    """
+
+    section = "trigger"
+
+    kind: Annotated[TriggerKind, BeforeValidator(canonical_trigger_kind)] = "event"
+    c1: Positive = 2.1
+    c2: Positive = 1.0
+    c3: Positive = 1.1
+    alpha: Positive = 0.15
+    rel_sigma: NonNegative = 0.2
+    rel_eps0: NonNegative = 0.02
+    period: PositiveCount = 1
 
 
 def lambda_function(e: Error, held: Error, c1: float, c2: float, c3: float) -> float:
@@ -92,7 +131,7 @@ def decide(trigger: Trigger | PeriodicTrigger, k: int, e: Error, held: Error) ->
 
 def make_trigger(config: TriggerConfig) -> Trigger | PeriodicTrigger:
     """Build the trigger that ``config`` names."""
-    if config.kind == "lambda":
+    if config.kind == "event":
         return LambdaTrigger(config.c1, config.c2, config.c3, config.alpha)
     if config.kind == "time":
         return TimeTrigger()
@@ -100,4 +139,4 @@ def make_trigger(config: TriggerConfig) -> Trigger | PeriodicTrigger:
         return RelativeThresholdTrigger(config.rel_sigma, config.rel_eps0)
     if config.kind == "periodic":
         return PeriodicTrigger(config.period)
-    raise ConfigError(f"trigger.kind: expected lambda, time, relative or periodic, got {config.kind!r}")
+    raise ConfigError(f"trigger.kind: expected one of {', '.join(TRIGGER_KINDS)}, got {show(config.kind)}")

@@ -21,8 +21,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ncs.config.build import make_law
 from ncs.config.scenario import ScenarioConfig
-from ncs.controller.laws import make_law
 from ncs.core.errors import ProcessFailure, WireError
 from ncs.core.signals import SensorSample
 from ncs.core.stats import summary_stats

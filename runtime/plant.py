@@ -24,13 +24,14 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from ncs.config.build import make_plant
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ProcessFailure, WireError
 from ncs.core.stats import summary_stats
 from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Advance, Command, Grant, Measurement, decode, encode
-from ncs.plant.robot import PlantState, RobotPlant, SampleOutcome
+from ncs.plant.robot import PlantState, SampleOutcome
 from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
 from ncs.runtime.session import ZenohOptions
 
@@ -58,7 +59,7 @@ class PlantProcess:
                  out_dir: Path) -> None:
         self.config = config
         self.robot_id = robot
-        self.plant = RobotPlant.from_config(config, seed)
+        self.plant = make_plant(config, seed)
         self.run = run
         self.keys = run.keys.robot(robot)
         self.out_dir = out_dir

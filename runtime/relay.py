@@ -29,11 +29,12 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
+from ncs.config.build import make_links
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError, ProcessFailure, WireError
 from ncs.network.eventqueue import DIRECTIONS, Link, LinkCounters, LockstepNetwork
 from ncs.network.keys import RunKeys
-from ncs.network.links import Fate, RecordingLink, ReplayLink, flip_bits, make_links
+from ncs.network.links import Fate, RecordingLink, ReplayLink, flip_bits
 from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
 from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
 from ncs.runtime.session import ZenohOptions

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from types import SimpleNamespace
 
@@ -12,10 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
+from ncs.config.build import make_law
 from ncs.config.scenario import ControllerConfig, ScenarioConfig
 from ncs.controller.adaptive import concurrent_learning_step, gradient_step, robust_gain_step
 from ncs.controller.history import HistoryStack
-from ncs.controller.laws import ControllerState, KanayamaController, NeuroAdaptiveSMC, make_law
+from ncs.controller.laws import ControllerState, KanayamaController, NeuroAdaptiveSMC
 from ncs.controller.rbfnn import RBFNetwork, network_input
 from ncs.controller.sliding import sliding_rate, sliding_terms, sliding_variable
 from ncs.core.errors import ConfigError
@@ -339,7 +339,7 @@ def test_law_records_phi_targets_when_the_rate_is_valid():
 
 
 def test_smc_law_uses_the_gradient_law_15():
-    config = dataclasses.replace(CONFIG, controller=dataclasses.replace(P, law="smc"))
+    config = CONFIG.replace(controller=P.replace(law="smc"))
     law = make_law(config)
     assert isinstance(law, NeuroAdaptiveSMC) and not law.concurrent
     state = _state_with(np.random.default_rng(3).uniform(0, 1, (6, 5)), np.random.default_rng(4))
@@ -361,9 +361,7 @@ def test_kanayama_law():
     np.testing.assert_allclose(
         u, [0.35 * math.cos(th) + x, 0.6 + 0.35 * (4 * y + 4 * math.sin(th))], rtol=1e-14, atol=0
     )
-    config = dataclasses.replace(
-        CONFIG, controller=dataclasses.replace(P, law="kanayama", kanayama_kx=2.0)
-    )
+    config = CONFIG.replace(controller=P.replace(law="kanayama", kanayama_kx=2.0))
     assert make_law(config) == KanayamaController(2.0, 4.0, 4.0)
 
 

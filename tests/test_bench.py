@@ -9,7 +9,6 @@ the in-process run measured in the same session.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import subprocess
 import sys
@@ -22,7 +21,7 @@ from ncs.loop.simulation import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ScenarioConfig()
-TIME_TRIGGERED = dataclasses.replace(PAPER, trigger=dataclasses.replace(PAPER.trigger, kind="time"))
+TIME_TRIGGERED = PAPER.replace(trigger=PAPER.trigger.replace(kind="time"))
 _measured: dict[str, float] = {}
 
 

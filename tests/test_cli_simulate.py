@@ -40,7 +40,7 @@ def test_simulate_json_matches_a_direct_run():
         atol=0,
     )
     assert payload["n_samples"] == 501
-    assert payload["seed"] == 0 and payload["trigger"] == "lambda" and payload["law"] == "cl_smc"
+    assert payload["seed"] == 0 and payload["trigger"] == "event" and payload["law"] == "cl_smc"
 
 
 def test_simulate_flags_reach_the_config():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import tomllib
 
@@ -37,7 +36,7 @@ def test_defaults_are_the_papers():
     assert cfg.n_steps == 5000 and cfg.n_samples == 5001
     s, trig, ctrl = cfg.surface, cfg.trigger, cfg.controller
     np.testing.assert_allclose([s.k1, s.k2, s.c], [1.0, 1.0, 0.1], rtol=0, atol=0)
-    assert trig.kind == "lambda"
+    assert trig.kind == "event"
     np.testing.assert_allclose(
         [trig.c1, trig.c2, trig.c3, trig.alpha], [2.1, 1.0, 1.1, 0.15], rtol=0, atol=0
     )
@@ -70,9 +69,12 @@ def test_error_classes():
     "args, exc, match",
     [
         # unknown keys name the dotted key
-        (["bogus=1"], ConfigError, r"unknown key bogus"),
-        (["trigger.c9=1.0"], ConfigError, r"unknown key trigger\.c9"),
-        (["controller.adaptation.rate=1.0"], ConfigError, r"unknown key controller\.adaptation"),
+        (["bogus=1"], ConfigError, r"^bogus: unknown key"),
+        (["trigger.c9=1.0"], ConfigError, r"^trigger\.c9: unknown key"),
+        (["controller.adaptation.rate=1.0"], ConfigError, r"^controller\.adaptation: unknown key"),
+        # ... with the closest valid name when there is one
+        (["controller.epsilom=0.3"], ConfigError, r"^controller\.epsilom: unknown key; did you mean epsilon\?$"),
+        (["trigger.alfa=0.3"], ConfigError, r"^trigger\.alfa: unknown key; did you mean alpha\?$"),
         # wrong types name the key
         (['dt="fast"'], ConfigError, r"^dt: expected float"),
         (
@@ -157,10 +159,10 @@ def test_constraint_19_only_applies_to_the_lambda_trigger():
 def test_constraints_are_checked_on_direct_construction_too():
     cfg = ScenarioConfig()
     with pytest.raises(ConstraintViolation, match=r"\(19\)"):
-        dataclasses.replace(cfg, trigger=dataclasses.replace(cfg.trigger, c1=2.0))
+        cfg.replace(trigger=cfg.trigger.replace(c1=2.0))
     # the paper's own c1 = 2.1 = 1 + 2.75·0.4 passes despite rounding
     assert (
-        check_design_constraints(dataclasses.replace(cfg, trigger=TriggerConfig(c1=1 + 2.75 * 0.4)))
+        check_design_constraints(cfg.replace(trigger=TriggerConfig(c1=1 + 2.75 * 0.4)))
         == []
     )
 
@@ -201,7 +203,7 @@ def test_load_from_toml_file_with_overrides(tmp_path):
     "text, match",
     [
         ("[trigger]\nalpha = \n", r"invalid TOML"),
-        ("[trigger]\ngain = 2.0\n", r"unknown key trigger\.gain"),
+        ("[trigger]\ngain = 2.0\n", r"^trigger\.gain: unknown key"),
         ('[surface]\nk1 = "one"\n', r"surface\.k1: expected float"),
     ],
 )
@@ -244,22 +246,18 @@ def _variants() -> list[ScenarioConfig]:
     base = ScenarioConfig()
     return [
         base,
-        dataclasses.replace(
-            base,
+        base.replace(
             duration=12.5,
             plant=PlantConfig(v_limit=0.5, w_limit=1.2, substeps=4, derivative_estimator="levant"),
         ),
-        dataclasses.replace(
-            base, trigger=TriggerConfig(kind="relative", c1=1.0), allow_violations=True
-        ),
-        dataclasses.replace(
-            base,
+        base.replace(trigger=TriggerConfig(kind="relative", c1=1.0), allow_violations=True),
+        base.replace(
             reference=ReferenceConfig(kind="circle", l1=0.7, heading=-0.3),
             controller=ControllerConfig(
                 law="smc", rbf_centres=(-1.5, 0.0, 1.5), history_capacity=4, rank_tolerance=1e-9
             ),
         ),
-        dataclasses.replace(base, disturbance=DisturbanceConfig(dv_scale=0.1, n_tones=5, chi=0.01)),
+        base.replace(disturbance=DisturbanceConfig(dv_scale=0.1, n_tones=5, chi=0.01)),
     ]
 
 
@@ -283,3 +281,35 @@ def test_config_to_dict_is_plain_data():
 def test_dumps_toml_refuses_non_finite():
     with pytest.raises(ConfigError, match="non-finite"):
         dumps_toml({"x": math.inf})
+
+
+@pytest.mark.parametrize("name, canonical", [("event", "event"), ("lambda", "event"), ("event-triggered", "event"),
+                                             ("time", "time"), ("time-triggered", "time"), ("relative", "relative"),
+                                             ("periodic", "periodic")])
+def test_trigger_names_normalise_to_the_canonical_kind(name, canonical, tmp_path):
+    assert TriggerConfig(kind=name).kind == canonical
+    cfg = load_config(overrides=[f'trigger.kind="{name}"'])
+    assert cfg.trigger.kind == canonical
+    assert config_to_dict(cfg)["trigger"]["kind"] == canonical  # only the canonical name is written
+    old = tmp_path / "config.toml"  # a run directory written before the rename
+    old.write_text(dumps_toml(config_to_dict(cfg)).replace(f'kind = "{canonical}"', f'kind = "{name}"'))
+    assert load_config(old) == cfg
+
+
+def test_typed_overrides_set_values_without_text():
+    cfg = load_config(overrides=[("trigger.alpha", 0.2), ("network.delay", "20ms"), ("plant.initial_error", [0, 0, 0])])
+    assert cfg.trigger.alpha == 0.2 and cfg.network.uplink.delay == cfg.network.downlink.delay == 0.02
+    assert cfg.plant.initial_error == (0.0, 0.0, 0.0)
+    assert cfg == load_config(overrides=["trigger.alpha=0.2", "network.delay=20ms", "plant.initial_error=[0, 0, 0]"])
+    with pytest.raises(ConfigError, match=r"^trigger\.alpha: expected float, got \"0.2\"$"):
+        load_config(overrides=[("trigger.alpha", "0.2")])  # a typed value is not read again
+
+
+def test_sections_are_frozen_and_replace_validates():
+    cfg = ScenarioConfig()
+    with pytest.raises(ValueError, match="frozen"):
+        cfg.trigger.alpha = 0.3  # type: ignore[misc]
+    assert cfg.replace(duration=10.0).n_samples == 1001
+    with pytest.raises(ConfigError, match=r"^controller\.K: expected a finite value > 0, got -1\.0$"):
+        cfg.controller.replace(K=-1.0)
+    assert ControllerConfig(law="smc") == ControllerConfig().replace(law="smc")

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ncs.config.build import make_plant
 from ncs.config.scenario import DisturbanceConfig, PlantConfig, ScenarioConfig
 from ncs.controller.sliding import error_dynamics
 from ncs.plant.differentiator import BackwardDifference, LevantDifferentiator, make_estimator
@@ -21,7 +22,6 @@ from ncs.plant.disturbances import (
 from ncs.plant.kinematics import PlantParams, integrate_zoh, perturbed_kinematics, saturate
 from ncs.plant.posture import posture_error, posture_from_error, wrap_angle
 from ncs.plant.reference import Circle, Ellipse, FigureEight, StraightLine
-from ncs.plant.robot import RobotPlant
 
 UNPERTURBED = PlantParams(Ellipse(), no_disturbances())
 PERTURBED = PlantParams(Ellipse(), realise_disturbances(DisturbanceConfig(), seed=3))
@@ -305,7 +305,7 @@ def test_posture_error_is_in_the_robot_frame():
 
 
 def test_initial_state_has_the_paper_initial_error():
-    plant = RobotPlant.from_config(ScenarioConfig(), seed=0)
+    plant = make_plant(ScenarioConfig(), seed=0)
     state = plant.initial_state()
     ref = plant.params.reference.evaluate(0.0)
     e0 = posture_error(*state.q, ref.x, ref.y, ref.theta)
@@ -317,7 +317,7 @@ def test_initial_state_has_the_paper_initial_error():
 
 def test_plant_apply_saturates_and_advance_integrates():
     config = ScenarioConfig(plant=PlantConfig(v_limit=0.3, w_limit=0.5))
-    plant = RobotPlant.from_config(config, seed=0)
+    plant = make_plant(config, seed=0)
     state = plant.apply(plant.initial_state(), (1.0, -2.0))
     assert state.u == (0.3, -0.5)
     moved = plant.advance(state, 0.01)

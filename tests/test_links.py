@@ -6,7 +6,6 @@ a bound that a wrong model would break (3σ for proportions, KS p > 0.01, 2-5 % 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 
@@ -14,8 +13,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ncs.config.network import ChannelConfig, LinkConfig, NetworkConfig
+from ncs.config.build import make_links
 from ncs.core.errors import ConfigError, NetworkEmulationError, WireError
+from ncs.network.linkconfig import ChannelConfig, LinkConfig, NetworkConfig
 from ncs.network.links import (
     BLOCK,
     Fate,
@@ -25,7 +25,6 @@ from ncs.network.links import (
     ReplayLink,
     flip_bits,
     make_channels,
-    make_links,
 )
 from ncs.network.wire import Measurement, decode, encode
 
@@ -322,7 +321,7 @@ def test_same_index_same_network_whatever_the_times_sizes_and_counts():
 
 def test_other_components_do_not_shift_the_draws():
     base = offer_all(LinkEmulator(CRN_CONFIG, SEED, (0, 0)), 12_000)
-    lossier = offer_all(LinkEmulator(dataclasses.replace(CRN_CONFIG, loss=0.3), SEED, (0, 0)), 12_000)
+    lossier = offer_all(LinkEmulator(CRN_CONFIG.replace(loss=0.3), SEED, (0, 0)), 12_000)
     both = [(x, y) for x, y in zip(base, lossier, strict=True) if x.delivered and y.delivered]
     assert len(both) > 5_000
     assert all(x == y for x, y in both)
@@ -347,7 +346,7 @@ def test_make_links_gives_robots_and_directions_their_own_streams():
 
 
 def test_same_seed_twice_gives_identical_fates():
-    config = dataclasses.replace(CRN_CONFIG, rate=64e3, queue_limit=5, outages=((10.0, 12.0),), outage_period=50.0)
+    config = CRN_CONFIG.replace(rate=64e3, queue_limit=5, outages=((10.0, 12.0),), outage_period=50.0)
     first = offer_all(LinkEmulator(config, SEED, (3, 1)), dt=0.01, size=100)
     second = offer_all(LinkEmulator(config, SEED, (3, 1)), dt=0.01, size=100)
     assert first == second
@@ -355,7 +354,7 @@ def test_same_seed_twice_gives_identical_fates():
 
 
 def test_offering_ten_thousand_messages_is_fast():
-    link = LinkEmulator(dataclasses.replace(CRN_CONFIG, rate=1e6, queue_limit=50), SEED, (0, 0))
+    link = LinkEmulator(CRN_CONFIG.replace(rate=1e6, queue_limit=50), SEED, (0, 0))
     started = time.perf_counter()
     offer_all(link, 10_000)
     assert time.perf_counter() - started < 0.5
@@ -363,7 +362,7 @@ def test_offering_ten_thousand_messages_is_fast():
 
 # -- record and replay ----------------------------------------------------------------------------
 def test_replay_reproduces_a_recorded_log_exactly_through_json():
-    config = dataclasses.replace(CRN_CONFIG, rate=64e3, queue_limit=5)
+    config = CRN_CONFIG.replace(rate=64e3, queue_limit=5)
     recorder = RecordingLink(LinkEmulator(config, SEED, (0, 0)))
     sizes = np.random.default_rng(2).integers(10, 200, 5_000)
     recorded = [recorder.offer(i * 0.01, int(s)) for i, s in enumerate(sizes)]

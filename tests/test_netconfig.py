@@ -1,18 +1,18 @@
-"""Network configuration (config.network, config.profiles) and its scenario loading."""
+"""Network configuration (network.linkconfig, config.network, config.profiles) and its scenario loading."""
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
 
 import numpy as np
 import pytest
 
 from ncs.config.loading import config_from_dict, config_to_dict, dumps_toml, load_config
-from ncs.config.network import ChannelConfig, LinkConfig, NetworkConfig, network_from_dict
-from ncs.config.profiles import list_profiles, load_profile
+from ncs.config.network import load_profile, network_from_dict
+from ncs.config.profiles import list_profiles
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError
+from ncs.network.linkconfig import ChannelConfig, LinkConfig, NetworkConfig
 
 SHIPPED = ("ideal", "wifi-good", "wifi-congested", "lossy-bursty", "satellite", "lte")
 
@@ -32,24 +32,27 @@ def test_gilbert_elliott_theory_properties():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"delay": -0.01}, r"^delay: expected a finite value >= 0 s, got -0.01$"),
-    ({"jitter": float("inf")}, r"^jitter: expected a finite value >= 0 s"),
+    ({"delay": -0.01}, r'^delay: expected a duration >= 0 like "20ms", got -0.01$'),
+    ({"jitter": float("inf")}, r'^jitter: expected a duration like "20ms", got inf'),
     ({"distribution": "cauchy"}, r"^distribution: expected one of uniform, normal, pareto, paretonormal, "
-                                 r"got 'cauchy'$"),
+                                 r'got "cauchy"$'),
     ({"correlation": 1.0}, r"^correlation: expected a value in \[0, 1\)"),
-    ({"loss": 1.5}, r"^loss: expected a probability in \[0, 1\], got 1.5$"),
-    ({"ge_p": -0.1}, r"^ge_p: expected a probability"),
+    ({"loss": 1.5}, r'^loss: expected a fraction like "2%" or 0.02 in \[0, 1\], got 1.5$'),
+    ({"ge_p": -0.1}, r"^ge_p: expected a fraction"),
     ({"ge_p": 0.1}, r"^ge_r: expected > 0 when ge_p > 0"),
-    ({"duplicate": 2.0}, r"^duplicate: expected a probability"),
-    ({"corrupt": -1.0}, r"^corrupt: expected a probability"),
-    ({"rate": -1.0}, r"^rate: expected a finite value >= 0 bit/s"),
-    ({"overhead": -1}, r"^overhead: expected an integer >= 0"),
-    ({"queue_limit": 2.5}, r"^queue_limit: expected an integer >= 0"),
+    ({"duplicate": 2.0}, r"^duplicate: expected a fraction"),
+    ({"corrupt": -1.0}, r"^corrupt: expected a fraction"),
+    ({"rate": -1.0}, r'^rate: expected a rate >= 0 like "64kbit"'),
+    ({"overhead": -1}, r"^overhead: expected a size .* of whole bytes >= 0"),
+    ({"queue_limit": 2.5}, r"^queue_limit: expected int >= 0, got 2.5$"),
     ({"preserve_order": True, "reorder": 0.1}, r"^reorder: expected 0 with preserve_order = true"),
-    ({"preserve_order": 1}, r"^preserve_order: expected a bool"),
-    ({"channel": "air", "rate": 1e6}, r"^rate: expected 0 on a link on channel 'air'"),
+    ({"preserve_order": 1}, r"^preserve_order: expected bool, got 1$"),
+    ({"channel": "air", "rate": 1e6}, r'^rate: expected 0 on a link on channel "air"'),
     ({"outages": ((2.0, 1.0),)}, r"^outages\[0\]: expected t_end > t_start"),
-    ({"outages": ((-1.0, 1.0),)}, r"^outages\[0\] start: expected a finite value >= 0 s"),
+    ({"outages": ((-1.0, 1.0),)}, r"^outages\[0\]\[0\]: expected a duration >= 0"),
+    ({"outages": ((1.0, 2.0, 3.0),)}, r"^outages\[0\]: expected 2 values, got 3"),
+    ({"bandwidth": 1e6}, r"^bandwidth: unknown key; expected one of .*rate"),
+    ({"jiter": 0.1}, r"^jiter: unknown key; did you mean jitter\?$"),
     ({"outages": ((0.0, 3.0),), "outage_period": 2.0}, r"^outage_period: expected >= every window's length"),
 ])
 def test_link_config_refuses(kwargs, match):
@@ -59,12 +62,12 @@ def test_link_config_refuses(kwargs, match):
 
 @pytest.mark.parametrize("make, match", [
     (lambda: ChannelConfig("", 1e6), r"^name: expected a channel name"),
-    (lambda: ChannelConfig("air", 0.0), r"^channels.air.rate: expected a rate > 0"),
-    (lambda: ChannelConfig("air", 1e6, queue_limit=-1), r"^channels.air.queue_limit: expected an integer >= 0"),
+    (lambda: ChannelConfig("air", 0.0), r"^rate: expected a rate > 0"),
+    (lambda: ChannelConfig("air", 1e6, queue_limit=-1), r"^queue_limit: expected int >= 0"),
     (lambda: NetworkConfig(uplink=LinkConfig(channel="air")),
-     r"^network.uplink.channel: expected one of the channels \(none defined\), got 'air'$"),
+     r'^network.uplink.channel: expected one of the channels \(none defined\), got "air"$'),
     (lambda: NetworkConfig(channels=(ChannelConfig("a", 1e6), ChannelConfig("a", 2e6))),
-     r"^network.channels: expected unique names, got 'a' twice$"),
+     r'^network.channels: expected unique names, got "a" twice$'),
 ])
 def test_channel_and_network_refuse(make, match):
     with pytest.raises(ConfigError, match=match):
@@ -88,9 +91,9 @@ def test_profile_values_are_as_written():
 
 
 def test_unknown_profile_lists_the_profiles():
-    with pytest.raises(ConfigError, match=r"network.profile: expected one of ideal, .*satellite.*, got 'mars'"):
+    with pytest.raises(ConfigError, match=r'network.profile: expected one of ideal, .*satellite.*, got "mars"'):
         load_profile("mars")
-    with pytest.raises(ConfigError, match=r"got 'mars'"):
+    with pytest.raises(ConfigError, match=r'got "mars"'):
         load_config(overrides=["network.profile=mars"])
 
 
@@ -119,9 +122,9 @@ queue_limit = 100
     congested = load_profile("wifi-congested")
     assert network.profile == "wifi-congested"
     assert network.channels == (ChannelConfig("air", 54e6, 34, 100),)
-    assert network.uplink == dataclasses.replace(congested.uplink, delay=0.02, loss=0.02, rate=0.0, jitter=0.005,
+    assert network.uplink == congested.uplink.replace(delay=0.02, loss=0.02, rate=0.0, jitter=0.005,
                                                  channel="air", queue_limit=0, overhead=0)
-    assert network.downlink == dataclasses.replace(congested.downlink, delay=0.02, loss=0.02, rate=0.0)
+    assert network.downlink == congested.downlink.replace(delay=0.02, loss=0.02, rate=0.0)
 
 
 @pytest.mark.parametrize("overrides, expect", [
@@ -144,7 +147,7 @@ def test_set_one_direction_and_profile():
     assert network.uplink == LinkConfig(jitter=0.005) and network.downlink == LinkConfig()
     network = load_config(overrides=["network.profile=satellite", "network.loss=5%"]).network
     satellite = load_profile("satellite")
-    assert network.uplink == dataclasses.replace(satellite.uplink, loss=0.05)
+    assert network.uplink == satellite.uplink.replace(loss=0.05)
     assert network.profile == "satellite"
 
 
@@ -162,10 +165,12 @@ def test_set_profile_restarts_a_resolved_config(tmp_path):
 
 
 @pytest.mark.parametrize("overrides, match", [
-    (["network.delay=abc"], r"^network.uplink.delay: expected a duration like 20ms, got 'abc'$"),
+    (["network.delay=abc"], r'^network.uplink.delay: expected a duration like "20ms", got "abc"$'),
     (["network.loss=200%"], r"network.uplink.loss: expected a fraction"),
-    (["network.uplink.bandwidth=1mbit"], r"^unknown key network.uplink.bandwidth: expected one of .*rate"),
-    (["network.speed=1"], r"^unknown key network.speed: expected one of"),
+    (["network.uplink.bandwidth=1mbit"], r"^network.uplink.bandwidth: unknown key; expected one of .*rate"),
+    (["network.speed=1"], r"^network.speed: unknown key; expected one of"),
+    (["network.dealy=20ms"], r"^network.dealy: unknown key; did you mean delay\?$"),
+    (["network.uplink.los=2%"], r"^network.uplink.los: unknown key; did you mean loss\?$"),
     (["network.uplink.distribution=cauchy"], r"network.uplink.distribution: expected one of uniform"),
     (["network.uplink.channel=air"], r"network.uplink.channel: expected one of the channels"),
     (["network.channels=[{name=\"air\"}]"], r"network.channels\[0\]"),
@@ -193,14 +198,14 @@ def _network_variants() -> list[NetworkConfig]:
 
 @pytest.mark.parametrize("network", _network_variants())
 def test_network_round_trips_through_dumps_toml(network, tmp_path):
-    cfg = dataclasses.replace(ScenarioConfig(), network=network)
+    cfg = ScenarioConfig().replace(network=network)
     text = dumps_toml(config_to_dict(cfg))
     assert config_from_dict(tomllib.loads(text)) == cfg
     path = tmp_path / "config.toml"
     path.write_text(text)
     assert load_config(path) == cfg
     section = tomllib.loads(text)["network"]
-    assert set(section["uplink"]) == {f.name for f in dataclasses.fields(LinkConfig)}  # fully explicit
+    assert set(section["uplink"]) == set(LinkConfig.model_fields)  # fully explicit
 
 
 def test_network_from_dict_refuses_a_non_table():
@@ -217,8 +222,8 @@ def test_cli_network_flags_become_overrides():
                        distribution="pareto")
     satellite = load_profile("satellite")
     expect = {"jitter": 0.001, "delay": 0.02, "loss": 0.05, "rate": 64e3, "distribution": "pareto"}
-    assert cfg.network.uplink == dataclasses.replace(satellite.uplink, **expect)
-    assert cfg.network.downlink == dataclasses.replace(satellite.downlink, **expect)
+    assert cfg.network.uplink == satellite.uplink.replace(**expect)
+    assert cfg.network.downlink == satellite.downlink.replace(**expect)
     assert build_config(None, None) == ScenarioConfig()
     assert network_overrides(delay="0.05") == ["network.delay=0.05"]
     for kwargs, hint in (({"delay": "abc"}, "--delay"), ({"distribution": "cauchy"}, "--distribution"),

@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ncs.config.build import make_links
 from ncs.config.loading import load_config
 from ncs.loop.simulation import simulate_networked
 from ncs.loop.tracefile import merge_trace, read_csv
 from ncs.network.keys import RunKeys
-from ncs.network.links import RecordingLink, make_links
+from ncs.network.links import RecordingLink
 from ncs.network.wire import Control, Measurement, decode, encode
 from ncs.runtime.session import ZenohOptions, free_port
 

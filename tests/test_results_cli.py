@@ -46,7 +46,7 @@ def test_simulate_out_writes_a_run_directory_equal_to_the_in_memory_run(tmp_path
     np.testing.assert_array_equal(columns["transmit"], trace.transmit)
     summary = json.loads((out / "summary.json").read_text())
     metrics = compute_metrics(trace, config)
-    assert summary["kind"] == "simulate" and summary["seed"] == 4 and summary["trigger"] == "lambda"
+    assert summary["kind"] == "simulate" and summary["seed"] == 4 and summary["trigger"] == "event"
     assert summary["n_updates"] == metrics.n_updates == payload["n_updates"]
     np.testing.assert_allclose([summary["iae_ss"], summary["iac_ss"]], [metrics.iae_ss, metrics.iac_ss],
                                rtol=0, atol=0)

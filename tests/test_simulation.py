@@ -35,7 +35,7 @@ def event_run():
 
 @pytest.fixture(scope="module")
 def time_run():
-    config = dataclasses.replace(PAPER, trigger=TriggerConfig(kind="time"))
+    config = PAPER.replace(trigger=TriggerConfig(kind="time"))
     trace = simulate(config, seed=0)
     return trace, compute_metrics(trace, config)
 
@@ -237,7 +237,7 @@ def test_a_diverging_loop_stops_with_a_divergence_error() -> None:
 
 
 def test_the_law_reports_divergence_rather_than_a_linear_algebra_error() -> None:
-    from ncs.controller.laws import make_law
+    from ncs.config.build import make_law
     from ncs.core.errors import DivergenceError
     from ncs.core.signals import SensorSample
 

@@ -121,7 +121,7 @@ def test_periodic_trigger_transmits_at_multiples_of_its_period():
     config = load_config(overrides=['trigger.kind="periodic"', "trigger.period=7", "duration=2.0"])
     trace = simulate(config, 0)
     np.testing.assert_array_equal(np.flatnonzero(trace.transmit), np.arange(0, 201, 7))
-    with pytest.raises(ConfigError, match=r"trigger\.period: expected an int >= 1"):
+    with pytest.raises(ConfigError, match=r"trigger\.period: expected int >= 1, got 0"):
         load_config(overrides=["trigger.period=0"])
     with pytest.raises(ConfigError, match=r"trigger\.period"):
         PeriodicTrigger(0)
@@ -131,7 +131,7 @@ def test_baseline_scans_periods_and_keeps_the_longest_no_worse_one():
     # A coarse threshold makes event triggering track worse than sampling every dt, so a baseline exists.
     config = load_config(overrides=["duration=2.0", "trigger.alpha=0.6"])
     result = find_baseline(config, 0, jobs=1, max_period=8, patience=3)
-    event = metrics_of(with_trigger(config, "lambda"), 0)
+    event = metrics_of(with_trigger(config, "event"), 0)
     assert result.event["n_updates"] == event["n_updates"]
     periods = [p.period for p in result.curve]
     assert periods == list(range(1, len(periods) + 1))

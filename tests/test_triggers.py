@@ -10,10 +10,10 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
+from ncs.config.build import make_plant
 from ncs.config.scenario import ScenarioConfig, TriggerConfig
 from ncs.core.errors import ConfigError
 from ncs.plant.posture import wrap_angle
-from ncs.plant.robot import RobotPlant
 from ncs.plant.triggers import (
     ZERO_ERROR,
     LambdaTrigger,
@@ -111,7 +111,7 @@ def test_lambda_wraps_the_angle_difference():
 def test_lambda_trigger_fires_on_the_first_sample():
     expected_lam = 2.1 * 0.2 + 1.0 * 0.2 + 1.1 * 0.2 * math.pi
     assert LambdaTrigger().should_transmit(E0, ZERO_ERROR)
-    plant = RobotPlant.from_config(ScenarioConfig(), seed=0)
+    plant = make_plant(ScenarioConfig(), seed=0)
     state = plant.initial_state()
     assert state.held == ZERO_ERROR
     state, outcome = plant.sample(state)
@@ -198,7 +198,7 @@ def test_make_trigger_refuses_unknown_kind():
 
 
 def test_time_triggered_plant_transmits_every_sample():
-    plant = RobotPlant.from_config(ScenarioConfig(trigger=TriggerConfig(kind="time")), seed=0)
+    plant = make_plant(ScenarioConfig(trigger=TriggerConfig(kind="time")), seed=0)
     state = plant.initial_state()
     for k in range(5):
         state, outcome = plant.sample(state)

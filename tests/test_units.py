@@ -4,9 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from pydantic import TypeAdapter
 
 from ncs.core.errors import ConfigError
 from ncs.core.units import (
+    Duration,
+    Fraction,
+    Rate,
+    Size,
     format_duration,
     format_fraction,
     format_rate,
@@ -51,23 +56,23 @@ def test_parse_size_follows_tc(text, size):
 
 
 @pytest.mark.parametrize("parse, value, match", [
-    (parse_duration, "abc", r"^delay: expected a duration like 20ms, got 'abc'$"),
-    (parse_duration, "20 parsecs", r"expected a duration like 20ms \(units .*ms.*\), got '20 parsecs'"),
+    (parse_duration, "abc", r'^delay: expected a duration like "20ms", got "abc"$'),
+    (parse_duration, "20 parsecs", r'expected a duration like "20ms" \(units .*ms.*\), got "20 parsecs"'),
     (parse_duration, "-5ms", r"expected a duration >= 0"),
     (parse_duration, float("nan"), r"expected a duration"),
     (parse_duration, True, r"expected a duration"),
-    (parse_duration, [1], r"expected a duration like 20ms, got list"),
-    (parse_fraction, "150%", r"expected a fraction like 2% or 0.02 in \[0, 1\]"),
+    (parse_duration, [1], r'expected a duration like "20ms", got \[1\]'),
+    (parse_fraction, "150%", r'expected a fraction like "2%" or 0.02 in \[0, 1\]'),
     (parse_fraction, 2, r"in \[0, 1\]"),
     (parse_fraction, "-1%", r"in \[0, 1\]"),
     (parse_fraction, "2 percent", r"expected a fraction"),
-    (parse_rate, "64kbits", r"expected a rate like 64kbit"),
+    (parse_rate, "64kbits", r'expected a rate like "64kbit"'),
     (parse_rate, "-1kbit", r"expected a rate >= 0"),
-    (parse_rate, "fast", r"expected a rate like 64kbit, got 'fast'"),
+    (parse_rate, "fast", r'expected a rate like "64kbit", got "fast"'),
     (parse_size, "1.5b", r"whole bytes"),
     (parse_size, "3bit", r"whole bytes"),
     (parse_size, "-1b", r"whole bytes"),
-    (parse_size, "1parsec", r"expected a size like 1500b"),
+    (parse_size, "1parsec", r'expected a size like "1500b"'),
 ])
 def test_parse_errors(parse, value, match):
     with pytest.raises(ConfigError, match=match):
@@ -75,7 +80,7 @@ def test_parse_errors(parse, value, match):
 
 
 def test_error_without_a_name_has_no_prefix():
-    with pytest.raises(ConfigError, match=r"^expected a duration like 20ms, got 'abc'$"):
+    with pytest.raises(ConfigError, match=r'^expected a duration like "20ms", got "abc"$'):
         parse_duration("abc")
 
 
@@ -97,3 +102,25 @@ def test_format_fraction_and_size():
     assert format_fraction(0.001) == "0.1%"
     np.testing.assert_allclose(parse_fraction(format_fraction(0.123)), 0.123, rtol=1e-12, atol=0)
     assert format_size(1500) == "1500B"
+
+
+@pytest.mark.parametrize("field, parse, values", [
+    (Duration, parse_duration, ("20ms", 0.25, 3, "1.5s")),
+    (Fraction, parse_fraction, ("2%", 0.02, 1)),
+    (Rate, parse_rate, ("64kbit", "64kbps", 9600)),
+    (Size, parse_size, ("1500b", "2kb", 40)),
+])
+def test_field_types_parse_with_the_one_parser_of_their_unit(field, parse, values):
+    adapter = TypeAdapter(field)
+    for value in values:
+        assert adapter.validate_python(value) == parse(value)
+        assert type(adapter.validate_python(value)) is type(parse(value))
+    schema = adapter.json_schema()
+    assert {option["type"] for option in schema["anyOf"]} <= {"number", "integer", "string"} and schema["description"]
+
+
+def test_field_types_refuse_with_the_parsers_words():
+    with pytest.raises(ValueError, match=r'expected a duration like "20ms", got "abc"'):
+        TypeAdapter(Duration).validate_python("abc")
+    with pytest.raises(ValueError, match="expected a rate"):
+        TypeAdapter(Rate).validate_python(True)  # a bool is not a number

@@ -2,15 +2,18 @@
 
 Each file's header says where its numbers come from. They are representative values from
 published typical figures and physics, not measurements of any particular network.
+
+This package only finds and reads the files; :mod:`config.network` resolves them (it imports
+this package, never the other way round).
 """
 
 from __future__ import annotations
 
 import tomllib
 from importlib import resources
+from typing import Any
 
-from ncs.config.network import NetworkConfig, network_from_dict
-from ncs.core.errors import ConfigError
+from ncs.core.validation import FieldError, show
 
 
 def list_profiles() -> list[str]:
@@ -19,18 +22,16 @@ def list_profiles() -> list[str]:
                   if entry.name.endswith(".toml"))
 
 
-def load_profile(name: str) -> NetworkConfig:
-    """The :class:`~config.network.NetworkConfig` of the shipped profile ``name``."""
+def profile_data(name: str) -> dict[str, Any]:
+    """The plain ``[network]`` section that the shipped profile ``name`` is written as.
+
+    Raises :class:`~core.validation.FieldError` about ``profile`` for an unknown name.
+    """
     available = list_profiles()
     if name not in available:
-        raise ConfigError(f"network.profile: expected one of {', '.join(available)}, got {name!r}")
-    text = resources.files(__name__).joinpath(f"{name}.toml").read_text(encoding="utf-8")
-    data = tomllib.loads(text)
-    if "profile" in data:
-        raise ConfigError(f"network profile {name}: a profile may not name another profile")
-    try:
-        resolved = network_from_dict(data, prefix=f"profile {name}: ")
-    except ConfigError as exc:  # pragma: no cover - the shipped files are tested
-        raise ConfigError(f"network profile {name}: {exc}") from exc
-    return NetworkConfig(profile=name, uplink=resolved.uplink, downlink=resolved.downlink,
-                         channels=resolved.channels)
+        raise FieldError("profile", f"expected one of {', '.join(available)}, got {show(name)}")
+    data = tomllib.loads(resources.files(__name__).joinpath(f"{name}.toml").read_text(encoding="utf-8"))
+    if "profile" in data:  # pragma: no cover - the shipped files are tested
+        raise FieldError("profile", f"expected no profile in profile {name} (a profile may not name another), "
+                                    f"got {show(data['profile'])}")
+    return data
