@@ -1,4 +1,9 @@
-"""Scenario options shared by every command that builds a configuration."""
+"""Scenario options shared by every command that builds a configuration.
+
+The options become typed overrides, ``(dotted key, value)``, applied after the file and the
+``--set`` texts (see :mod:`config.loading`): ``--delay 20ms`` is ``("network.delay", 0.02)``, its
+text parsed once by the same parser as the ``[network]`` section's, never written back as text.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from ncs.config.loading import load_config
+from ncs.config.loading import Override, load_config, scenario_overrides
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError
 from ncs.core.units import parse_duration, parse_fraction, parse_rate
@@ -18,8 +23,8 @@ SetOption = Annotated[list[str] | None, typer.Option(
     "--set", help="Override a key, e.g. --set controller.epsilon=0.3 (repeatable).")]
 SeedOption = Annotated[int, typer.Option("--seed", help="Disturbance (and network) seed.")]
 TriggerOption = Annotated[str | None, typer.Option(
-    "--trigger", help="event (the λ trigger), time, relative, periodic (every trigger.period samples); "
-    "overrides trigger.kind.")]
+    "--trigger", help="event (the λ trigger; also lambda), time, relative, periodic (every trigger.period "
+    "samples); overrides trigger.kind.")]
 LawOption = Annotated[str | None, typer.Option(
     "--law", help="cl_smc, smc or kanayama; overrides controller.law.")]
 DurationOption = Annotated[float | None, typer.Option("--duration", help="Simulated seconds.")]
@@ -41,38 +46,25 @@ LossOption = Annotated[str | None, typer.Option(
 RateOption = Annotated[str | None, typer.Option(
     "--rate", help="Rate limit of both links, e.g. 64kbit (kbps is kilobytes/s, as in tc).")]
 
-TRIGGER_ALIASES = {"event": "event", "lambda": "event", "time": "time", "relative": "relative",
-                   "periodic": "periodic"}
-
-
-def scenario_overrides(trigger: str | None, law: str | None, duration: float | None,
-                       allow_violations: bool) -> list[str]:
-    """The ``key=value`` overrides that the convenience flags stand for."""
-    out: list[str] = []
-    if trigger is not None:
-        if trigger not in TRIGGER_ALIASES:
-            raise typer.BadParameter(f"expected one of {', '.join(TRIGGER_ALIASES)}, got {trigger!r}",
-                                     param_hint="--trigger")
-        out.append(f'trigger.kind="{TRIGGER_ALIASES[trigger]}"')
-    if law is not None:
-        out.append(f'controller.law="{law}"')
-    if duration is not None:
-        out.append(f"duration={float(duration)!r}")
-    if allow_violations:
-        out.append("allow_violations=true")
-    return out
+def flag_overrides(trigger: str | None, law: str | None, duration: float | None,
+                   allow_violations: bool) -> list[Override]:
+    """The overrides that the convenience flags stand for; a bad ``--trigger`` is the flag's error."""
+    try:
+        return scenario_overrides(trigger, law, duration, allow_violations)
+    except ConfigError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--trigger") from exc
 
 
 def network_overrides(profile: str | None = None, delay: str | None = None, jitter: str | None = None,
                       distribution: str | None = None, loss: str | None = None,
-                      rate: str | None = None) -> list[str]:
-    """The ``network.…`` overrides that the network flags stand for, values checked and in SI.
+                      rate: str | None = None) -> list[Override]:
+    """The ``network.…`` overrides that the network flags stand for, values parsed (to SI) and checked.
 
     ``--profile`` comes first: it starts the network afresh, the other flags then apply on top.
     """
-    out: list[str] = []
+    out: list[Override] = []
     if profile is not None:
-        out.append(f'network.profile="{profile}"')
+        out.append(("network.profile", profile))
     if distribution is not None and distribution not in DISTRIBUTIONS:
         raise typer.BadParameter(f"expected one of {', '.join(DISTRIBUTIONS)}, got {distribution!r}",
                                  param_hint="--distribution")
@@ -81,11 +73,11 @@ def network_overrides(profile: str | None = None, delay: str | None = None, jitt
         if text is None:
             continue
         try:
-            out.append(f"network.{flag}={parse(text)!r}")
+            out.append((f"network.{flag}", parse(text)))
         except ConfigError as exc:
             raise typer.BadParameter(str(exc), param_hint=f"--{flag}") from exc
     if distribution is not None:
-        out.append(f'network.distribution="{distribution}"')
+        out.append(("network.distribution", distribution))
     return out
 
 
@@ -96,7 +88,7 @@ def build_config(config: Path | None, sets: list[str] | None, trigger: str | Non
                  rate: str | None = None) -> ScenarioConfig:
     """Load the file, apply ``--profile``, the --set overrides, then the convenience flags."""
     # The profile first, so that --set network.… and the other flags refine it rather than vanish.
-    overrides = network_overrides(profile) + list(sets or []) \
-        + scenario_overrides(trigger, law, duration, allow_violations) \
-        + network_overrides(None, delay, jitter, distribution, loss, rate)
+    overrides = [*network_overrides(profile), *(sets or []),
+                 *flag_overrides(trigger, law, duration, allow_violations),
+                 *network_overrides(None, delay, jitter, distribution, loss, rate)]
     return load_config(config, overrides)

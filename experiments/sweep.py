@@ -28,12 +28,12 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from ncs.cli.scenario_options import TRIGGER_ALIASES, build_config
-from ncs.config.loading import config_to_dict, parse_override
+from ncs.config.loading import config_to_dict, load_config, parse_value, scenario_overrides
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError, ProcessFailure
 from ncs.experiments.figure_data import pareto_front
 from ncs.experiments.rundir import SUMMARY, is_complete_run, read_json, simulate_to_dir
+from ncs.plant.triggers import TRIGGER_ALIASES, TRIGGER_KINDS
 
 #: Short names for the parameters swept most. The ``network.*`` keys belong to the link models.
 ALIASES = {
@@ -60,7 +60,11 @@ class SweepError(ConfigError):
 
 @dataclass(frozen=True)
 class SweepAxis:
-    """One swept parameter: its dotted key and the values, as typed and as parsed."""
+    """One swept parameter: its dotted key and the values as typed (``texts``) and as read (``values``).
+
+    Each text is read once, as a TOML value or else a string (``0.1`` is a float, ``20ms`` a
+    string that the duration field parses); the points set the values themselves, never text.
+    """
 
     key: str
     texts: tuple[str, ...]
@@ -71,7 +75,7 @@ class SweepAxis:
 
     @property
     def values(self) -> tuple[Any, ...]:
-        return tuple(parse_override(f"{self.key}={text}")[1] for text in self.texts)
+        return tuple(parse_value(text) for text in self.texts)
 
 
 def parse_axis(text: str) -> SweepAxis:
@@ -127,19 +131,18 @@ class SweepSpec:
             raise SweepError(f"--backend: expected one of {', '.join(BACKENDS)}, got {self.backend!r}")
         if not self.seeds:
             raise SweepError("--seeds: expected at least one seed, got none")
-        bad = [t for t in self.triggers if t not in TRIGGER_ALIASES]
+        bad = [t for t in self.triggers if t not in TRIGGER_KINDS and t not in TRIGGER_ALIASES]
         if bad or not self.triggers:
             raise SweepError(f"--trigger: expected event, time or both, got {self.triggers!r}")
 
     def points(self) -> list[SweepPoint]:
         """Every run: the Cartesian product of the axes, then triggers, then seeds."""
         out = []
-        for combo in itertools.product(*(axis.texts for axis in self.axes)):
-            sets = [*self.sets, *(f"{axis.key}={text}" for axis, text in zip(self.axes, combo, strict=True))]
-            params = tuple((axis.key, parse_override(f"{axis.key}={text}")[1])
-                           for axis, text in zip(self.axes, combo, strict=True))
+        for combo in itertools.product(*(axis.values for axis in self.axes)):
+            params = tuple((axis.key, value) for axis, value in zip(self.axes, combo, strict=True))
             for trigger in self.triggers:
-                config = build_config(self.config_file, sets, trigger, None, self.duration, self.allow_violations)
+                config = load_config(self.config_file, [*self.sets, *params, *scenario_overrides(
+                    trigger, None, self.duration, self.allow_violations)])
                 for seed in self.seeds:
                     out.append(SweepPoint(params, trigger, seed, self.backend, config,
                                           run_id_of(config, seed, self.backend)))

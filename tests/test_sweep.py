@@ -14,7 +14,7 @@ from ncs.cli.app import app
 from ncs.config.loading import load_config
 from ncs.core.errors import ConfigError
 from ncs.experiments.baseline import find_baseline, metrics_of, with_trigger
-from ncs.experiments.sweep import SweepError, parse_axis, parse_seeds, run_id_of
+from ncs.experiments.sweep import SweepError, SweepSpec, parse_axis, parse_seeds, run_id_of
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.plant.triggers import PeriodicTrigger
@@ -42,6 +42,22 @@ def test_axes_take_dotted_keys_and_aliases():
         parse_axis("alpha")
     with pytest.raises(SweepError, match="expected N, A-B or a,b,c"):
         parse_seeds("x")
+
+
+def test_points_set_typed_values_parsed_once():
+    spec = SweepSpec((parse_axis("delay=20ms,0.05"), parse_axis("law=smc")), ("event", "time"), (0,),
+                     sets=("network.loss=2%",), duration=1.0)
+    assert spec.axes[0].values == ("20ms", 0.05)  # as read from the text, once; the model parses the units
+    points = spec.points()
+    assert [(p.params, p.trigger) for p in points] == [
+        ((("network.delay", "20ms"), ("controller.law", "smc")), "event"),
+        ((("network.delay", "20ms"), ("controller.law", "smc")), "time"),
+        ((("network.delay", 0.05), ("controller.law", "smc")), "event"),
+        ((("network.delay", 0.05), ("controller.law", "smc")), "time")]
+    for point in points:
+        expected = load_config(overrides=["network.loss=2%", f"network.delay={dict(point.params)['network.delay']}",
+                                          "controller.law=smc", f"trigger.kind={point.trigger}", "duration=1.0"])
+        assert point.config == expected
 
 
 def test_run_ids_are_content_hashes_of_config_seed_and_backend():
