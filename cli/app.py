@@ -455,6 +455,9 @@ from ncs.cli import inspect_commands, plot_commands, sweep_commands  # noqa: E40
 
 for _module in (inspect_commands, plot_commands, sweep_commands):
     _module.register(app)
+from ncs.cli import config_commands  # noqa: E402 - ``ncs config show|schema``, registered on app above
+
+config_commands.register(app)
 
 
 def main() -> None:
