@@ -417,6 +417,9 @@ def compare(
 # Results, figures and experiments: their commands live in their own modules (registered last, for --help's order).
 for _module in (inspect_commands, plot_commands, sweep_commands):
     _module.register(app)
+from ncs.cli import config_commands  # noqa: E402 - ``ncs config show|schema``, registered on app above
+
+config_commands.register(app)
 
 
 def main() -> None:

@@ -46,7 +46,7 @@ if TYPE_CHECKING:
 
 FormatOption = Annotated[str, typer.Option("--format", help="Comma-separated: png, svg.")]
 FigOutOption = Annotated[Path | None, typer.Option("--out", help="Directory for the figure files.")]
-TRIGGER_NAMES = {"lambda": "event-triggered", "time": "time-triggered", "periodic": "periodic",
+TRIGGER_NAMES = {"event": "event-triggered", "time": "time-triggered", "periodic": "periodic",
                  "relative": "relative threshold"}
 
 
