@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from ncs.cli import inspect_commands, plot_commands, sweep_commands
@@ -294,10 +295,6 @@ def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts:
         return run_distributed(request, progress)
 
 
-#: The names users type for trigger kinds, for directory names.
-TRIGGER_NAMES = {"lambda": "event"}
-
-
 def _default_out(kind: str) -> Path:
     return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{kind}"
 
@@ -347,7 +344,7 @@ def run(
                             jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
-    out = out or _default_out(TRIGGER_NAMES.get(scenario.trigger.kind, scenario.trigger.kind))
+    out = out or _default_out(scenario.trigger.kind)
     summary = _run_once(scenario, seed, clock, out, zenoh_options(mode, connect, listen, zenoh_config),
                         as_json, replay_fates, pin_loop)
     payload = {**summary, "out": str(out)}
@@ -427,7 +424,8 @@ def main() -> None:
     try:
         app()
     except TestbedError as exc:
-        Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {exc}")
+        # The message is data, not markup: "[abc]" in it must print as typed.
+        Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {escape(str(exc))}")
         sys.exit(2)
 
 
