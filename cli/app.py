@@ -12,39 +12,19 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from ncs.cli import inspect_commands, plot_commands, sweep_commands
+from ncs.cli import config_commands, inspect_commands, plot_commands, sweep_commands
 from ncs.cli.inspect_commands import summary_rows
 from ncs.cli.output import console, print_json
 from ncs.cli.progress import loop_progress, simulation_progress
-from ncs.cli.scenario_options import (
-    AllowOption,
-    ConfigOption,
-    DistributionOption,
-    DurationOption,
-    JitterOption,
-    JsonOption,
-    LawOption,
-    LossOption,
-    NetDelayOption,
-    ProfileOption,
-    RateOption,
-    SeedOption,
-    SetOption,
-    TriggerOption,
-    build_config,
-)
+from ncs.cli.scenario_options import FLAGS, NETWORK_FLAGS, JsonOption, SeedOption, scenario_options
 from ncs.cli.zenoh_options import (
     ClockOption,
-    ConnectOption,
     CpusOption,
-    ListenOption,
-    ModeOption,
     PinLoopOption,
     RunIdOption,
-    ZenohConfigOption,
     check_clock,
     pin_cpus,
-    zenoh_options,
+    zenoh_command,
 )
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import TestbedError
@@ -66,27 +46,15 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 
 
 @app.command()
+@scenario_options(*FLAGS, *NETWORK_FLAGS)
 def simulate(
-    config: ConfigOption = None,
-    set_: SetOption = None,
+    scenario: ScenarioConfig,
     seed: SeedOption = 0,
-    trigger: TriggerOption = None,
-    law: LawOption = None,
-    duration: DurationOption = None,
-    allow_violations: AllowOption = False,
     as_json: JsonOption = False,
-    profile: ProfileOption = None,
-    delay: NetDelayOption = None,
-    jitter: JitterOption = None,
-    distribution: DistributionOption = None,
-    loss: LossOption = None,
-    rate: RateOption = None,
     out: Annotated[Path | None, typer.Option(
         "--out", help="Write a run directory (config.toml, trace.csv, summary.json).")] = None,
 ) -> None:
-    """Run the closed loop in one process with no network (the reference run)."""
-    scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
-                            jitter=jitter, distribution=distribution, loss=loss, rate=rate)
+    """Run the closed loop in one process over the in-memory network (the reference run)."""
     with simulation_progress(scenario, console, enabled=not as_json) as progress:
         _, payload = simulate_to_dir(scenario, seed, out, progress)
     if out is not None:
@@ -110,18 +78,17 @@ def simulate(
 
 
 @app.command("table")
+@scenario_options("duration", "allow_violations")
 def table_command(
+    scenario: ScenarioConfig,
     seeds: Annotated[int, typer.Option("--seeds", help="Number of disturbance seeds (0 … N−1).")] = 10,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    duration: DurationOption = None,
-    allow_violations: AllowOption = False,
     as_json: JsonOption = False,
     out: Annotated[Path | None, typer.Option(
         "--out", help="Also write table.csv, table.md and table_runs.csv (per seed) here.")] = None,
 ) -> None:
     """Reproduce Table I in simulation: N_up, IAE_ss, IAC_ss with and without concurrent learning."""
-    scenario = build_config(config, set_, "event", None, duration, allow_violations)
+    # Table I is the paper's event-triggered loop, whatever the file says.
+    scenario = scenario.replace(trigger=scenario.trigger.replace(kind="event"))
     rows = table_one(scenario, list(range(seeds)))
     verdicts = improvement_verdicts(rows)
     if out is not None:
@@ -149,60 +116,57 @@ def table_command(
 
 # -- processes ------------------------------------------------------------------------------
 OutOption = Annotated[Path, typer.Option("--out", help="Directory for traces and logs.")]
+RunOutOption = Annotated[Path | None, typer.Option("--out", help="Results directory.")]
 
 
 @app.command()
+@zenoh_command
+@scenario_options()
 def plant(
+    scenario: ScenarioConfig,
+    zenoh: ZenohOptions,
     run_id: RunIdOption,
-    config: ConfigOption = None,
-    set_: SetOption = None,
     seed: SeedOption = 0,
     clock: ClockOption = "lockstep",
     out: OutOption = Path("."),
-    mode: ModeOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    zenoh_config: ZenohConfigOption = None,
     cpus: CpusOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Run the plant process (robot and sensor side) of run RUN_ID."""
     pin_cpus(cpus, lockstep=clock == "lockstep")
     out.mkdir(parents=True, exist_ok=True)
-    report = run_plant(build_config(config, set_), seed, run_id, zenoh_options(mode, connect, listen, zenoh_config),
-                       out, check_clock(clock))
+    report = run_plant(scenario, seed, run_id, zenoh, out, check_clock(clock))
     if as_json:
         print_json(report)
 
 
 @app.command()
+@zenoh_command
+@scenario_options()
 def controller(
+    scenario: ScenarioConfig,
+    zenoh: ZenohOptions,
     run_id: RunIdOption,
-    config: ConfigOption = None,
-    set_: SetOption = None,
     clock: ClockOption = "lockstep",
     out: OutOption = Path("."),
-    mode: ModeOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    zenoh_config: ZenohConfigOption = None,
     cpus: CpusOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Run the controller process of run RUN_ID."""
     pin_cpus(cpus, lockstep=clock == "lockstep")
     out.mkdir(parents=True, exist_ok=True)
-    report = run_controller(build_config(config, set_), run_id, zenoh_options(mode, connect, listen, zenoh_config),
-                            out, check_clock(clock))
+    report = run_controller(scenario, run_id, zenoh, out, check_clock(clock))
     if as_json:
         print_json(report)
 
 
 @app.command()
+@zenoh_command
+@scenario_options(*NETWORK_FLAGS)
 def relay(
+    scenario: ScenarioConfig,
+    zenoh: ZenohOptions,
     run_id: Annotated[str | None, typer.Option("--run-id", help="The run's id (its key prefix ncs/<id>/).")] = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
     seed: SeedOption = 0,
     clock: ClockOption = "lockstep",
     describe: Annotated[bool, typer.Option("--describe", help="Print the effective model of every link and exit.")]
@@ -211,24 +175,12 @@ def relay(
     = None,
     replay_fates: Annotated[Path | None, typer.Option(
         "--replay-fates", help="Replay a fate log written by --record-fates instead of drawing fates.")] = None,
-    profile: ProfileOption = None,
-    delay: NetDelayOption = None,
-    jitter: JitterOption = None,
-    distribution: DistributionOption = None,
-    loss: LossOption = None,
-    rate: RateOption = None,
     out: OutOption = Path("."),
     as_json: JsonOption = False,
-    mode: ModeOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    zenoh_config: ZenohConfigOption = None,
     cpus: CpusOption = None,
 ) -> None:
     """Run the relay (network emulator) of run RUN_ID, or --describe its links."""
     pin_cpus(cpus, lockstep=clock == "lockstep")
-    scenario = build_config(config, set_, profile=profile, delay=delay, jitter=jitter, distribution=distribution,
-                            loss=loss, rate=rate)
     if describe:
         models = describe_links(scenario, seed)
         if as_json:
@@ -253,27 +205,24 @@ def relay(
             write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates})
         write_json_atomic(out / "relay_report.json", report)
 
-    report, _ = run_relay(run_id, zenoh_options(mode, connect, listen, zenoh_config), check_clock(clock),
-                          scenario, seed, replay=replay, save=save)
+    report, _ = run_relay(run_id, zenoh, check_clock(clock), scenario, seed, replay=replay, save=save)
     if as_json:
         print_json(report)
 
 
 @app.command()
+@zenoh_command
 def monitor(
+    zenoh: ZenohOptions,
     run_id: RunIdOption,
     out: OutOption = Path("."),
-    mode: ModeOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    zenoh_config: ZenohConfigOption = None,
     cpus: CpusOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Run the passive monitor of run RUN_ID: count data-plane messages and bytes per key."""
     pin_cpus(cpus)
     out.mkdir(parents=True, exist_ok=True)
-    report = run_monitor(run_id, zenoh_options(mode, connect, listen, zenoh_config),
+    report = run_monitor(run_id, zenoh,
                          save=lambda report: write_json_atomic(out / "monitor_report.json", report))
     if as_json:
         print_json(report)
@@ -314,39 +263,24 @@ def _links_table(title: str, runs: dict[str, dict]) -> Table:
 
 
 @app.command()
+@zenoh_command
+@scenario_options(*FLAGS, *NETWORK_FLAGS)
 def run(
-    config: ConfigOption = None,
-    set_: SetOption = None,
+    scenario: ScenarioConfig,
+    zenoh: ZenohOptions,
     seed: SeedOption = 0,
-    trigger: TriggerOption = None,
-    law: LawOption = None,
-    duration: DurationOption = None,
     clock: ClockOption = "lockstep",
-    out: Annotated[Path | None, typer.Option("--out", help="Results directory.")] = None,
-    profile: ProfileOption = None,
-    delay: NetDelayOption = None,
-    jitter: JitterOption = None,
-    distribution: DistributionOption = None,
-    loss: LossOption = None,
-    rate: RateOption = None,
+    out: RunOutOption = None,
     pin_loop: PinLoopOption = None,
     replay_fates: Annotated[Path | None, typer.Option(
         "--replay-fates", help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
-    allow_violations: AllowOption = False,
     as_json: JsonOption = False,
-    mode: ModeOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    zenoh_config: ZenohConfigOption = None,
 ) -> None:
     """Run plant, controller, relay and monitor as separate processes over Zenoh."""
-    scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
-                            jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
     out = out or _default_out(scenario.trigger.kind)
-    summary = _run_once(scenario, seed, clock, out, zenoh_options(mode, connect, listen, zenoh_config),
-                        as_json, replay_fates, pin_loop)
+    summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pin_loop)
     payload = {**summary, "out": str(out)}
     if as_json:
         print_json(payload)
@@ -357,36 +291,23 @@ def run(
 
 
 @app.command()
+@zenoh_command
+@scenario_options("law", "duration", "allow_violations", *NETWORK_FLAGS)
 def compare(
-    config: ConfigOption = None,
-    set_: SetOption = None,
+    scenario: ScenarioConfig,
+    zenoh: ZenohOptions,
     seed: SeedOption = 0,
-    law: LawOption = None,
-    duration: DurationOption = None,
     clock: ClockOption = "lockstep",
-    out: Annotated[Path | None, typer.Option("--out", help="Results directory.")] = None,
-    profile: ProfileOption = None,
-    delay: NetDelayOption = None,
-    jitter: JitterOption = None,
-    distribution: DistributionOption = None,
-    loss: LossOption = None,
-    rate: RateOption = None,
+    out: RunOutOption = None,
     pin_loop: PinLoopOption = None,
-    allow_violations: AllowOption = False,
     as_json: JsonOption = False,
-    mode: ModeOption = None,
-    connect: ConnectOption = None,
-    listen: ListenOption = None,
-    zenoh_config: ZenohConfigOption = None,
 ) -> None:
     """Event- vs time-triggered, back to back, same seed and network: messages counted on the wire."""
     out = out or _default_out("compare")
-    zopts = zenoh_options(mode, connect, listen, zenoh_config)
     runs = {}
     for kind in ("event", "time"):
-        scenario = build_config(config, set_, kind, law, duration, allow_violations, profile=profile, delay=delay,
-                                jitter=jitter, distribution=distribution, loss=loss, rate=rate)
-        runs[kind] = _run_once(scenario, seed, clock, out / kind, zopts, as_json, pin_loop=pin_loop)
+        side = scenario.replace(trigger=scenario.trigger.replace(kind=kind))
+        runs[kind] = _run_once(side, seed, clock, out / kind, zenoh, as_json, pin_loop=pin_loop)
     sent = {k: runs[k]["messages"]["total"] for k in runs}
     reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else None
     sides = {k: {**runs[k], "out": str(out / k)} for k in runs}
@@ -411,12 +332,10 @@ def compare(
                   f"(the paper: 94.54 %). Results in {out}")
 
 
-# Results, figures and experiments: their commands live in their own modules (registered last, for --help's order).
-for _module in (inspect_commands, plot_commands, sweep_commands):
+# Results, figures, experiments and the configuration: their commands live in their own modules
+# (registered last, for --help's order).
+for _module in (inspect_commands, plot_commands, sweep_commands, config_commands):
     _module.register(app)
-from ncs.cli import config_commands  # noqa: E402 - ``ncs config show|schema``, registered on app above
-
-config_commands.register(app)
 
 
 def main() -> None:

@@ -6,44 +6,17 @@ import json
 
 import typer
 
-from ncs.cli.scenario_options import (
-    AllowOption,
-    ConfigOption,
-    DistributionOption,
-    DurationOption,
-    JitterOption,
-    LawOption,
-    LossOption,
-    NetDelayOption,
-    ProfileOption,
-    RateOption,
-    SetOption,
-    TriggerOption,
-    build_config,
-)
+from ncs.cli.scenario_options import FLAGS, NETWORK_FLAGS, scenario_options
 from ncs.config.loading import config_json_schema, config_to_dict, dumps_toml
+from ncs.config.scenario import ScenarioConfig
 
 config_app = typer.Typer(no_args_is_help=True, help="The scenario configuration: resolved, or its JSON Schema.")
 
 
 @config_app.command("show")
-def show(
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    trigger: TriggerOption = None,
-    law: LawOption = None,
-    duration: DurationOption = None,
-    allow_violations: AllowOption = False,
-    profile: ProfileOption = None,
-    delay: NetDelayOption = None,
-    jitter: JitterOption = None,
-    distribution: DistributionOption = None,
-    loss: LossOption = None,
-    rate: RateOption = None,
-) -> None:
+@scenario_options(*FLAGS, *NETWORK_FLAGS)
+def show(scenario: ScenarioConfig) -> None:
     """Print the fully resolved scenario as TOML, every link value explicit (it loads back to the same)."""
-    scenario = build_config(config, set_, trigger, law, duration, allow_violations, profile=profile, delay=delay,
-                            jitter=jitter, distribution=distribution, loss=loss, rate=rate)
     typer.echo(dumps_toml(config_to_dict(scenario)), nl=False)
 
 

@@ -7,8 +7,11 @@ text parsed once by the same parser as the ``[network]`` section's, never writte
 
 from __future__ import annotations
 
+import functools
+import inspect
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -92,3 +95,47 @@ def build_config(config: Path | None, sets: list[str] | None, trigger: str | Non
                  *flag_overrides(trigger, law, duration, allow_violations),
                  *network_overrides(None, delay, jitter, distribution, loss, rate)]
     return load_config(config, overrides)
+
+
+#: Every scenario option a command can take: name → (annotation, default), in --help order.
+SCENARIO_OPTIONS: dict[str, tuple[Any, Any]] = {
+    "config": (ConfigOption, None), "set_": (SetOption, None), "trigger": (TriggerOption, None),
+    "law": (LawOption, None), "duration": (DurationOption, None), "allow_violations": (AllowOption, False),
+    "profile": (ProfileOption, None), "delay": (NetDelayOption, None), "jitter": (JitterOption, None),
+    "distribution": (DistributionOption, None), "loss": (LossOption, None), "rate": (RateOption, None),
+}
+FLAGS = ("trigger", "law", "duration", "allow_violations")
+NETWORK_FLAGS = ("profile", "delay", "jitter", "distribution", "loss", "rate")
+
+
+def takes_options(options: dict[str, tuple[Any, Any]], build: Callable[..., Any], into: str,
+                  names: tuple[str, ...]) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Give a command the options ``names`` of ``options`` in place of its parameter ``into``.
+
+    The command is called with ``into=build(**those options)``; Typer sees the options in its
+    signature, so one declaration serves every command that takes them.
+    """
+    def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
+        signature = inspect.signature(command, eval_str=True)  # Typer reads the objects, not their names
+        own = [p for name, p in signature.parameters.items() if name != into]
+        added = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=options[name][1],
+                                   annotation=options[name][0]) for name in names]
+
+        @functools.wraps(command)
+        def wrapper(**kwargs: Any) -> Any:
+            built = build(**{name: kwargs.pop(name) for name in names})
+            return command(**kwargs, **{into: built})
+
+        wrapper.__signature__ = signature.replace(parameters=[*own, *added])  # type: ignore[attr-defined]
+        wrapper.__annotations__ = {p.name: p.annotation for p in (*own, *added)}
+        return wrapper
+
+    return decorate
+
+
+def scenario_options(*names: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """A command taking ``scenario: ScenarioConfig`` gets ``--config``, ``--set`` and the options ``names``."""
+    def build(config: Path | None = None, set_: list[str] | None = None, **flags: Any) -> ScenarioConfig:
+        return build_config(config, set_, **flags)
+
+    return takes_options(SCENARIO_OPTIONS, build, "scenario", ("config", "set_", *names))

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from ncs.cli.scenario_options import takes_options
 from ncs.runtime.session import ZenohOptions
 
 ModeOption = Annotated[str | None, typer.Option("--mode", help="Zenoh mode: peer, client or router.")]
@@ -29,10 +30,16 @@ CpusOption = Annotated[str | None, typer.Option(
                    "policy (Linux; see ncs run --pin-loop).")]
 
 
-def zenoh_options(mode: str | None, connect: list[str] | None, listen: list[str] | None,
-                  zenoh_config: Path | None) -> ZenohOptions:
+def zenoh_options(mode: str | None = None, connect: list[str] | None = None, listen: list[str] | None = None,
+                  zenoh_config: Path | None = None) -> ZenohOptions:
     return ZenohOptions(mode, tuple(connect or ()), tuple(listen or ()),  # type: ignore[arg-type]
                         str(zenoh_config) if zenoh_config else None)
+
+
+ZENOH_OPTIONS = {"mode": (ModeOption, None), "connect": (ConnectOption, None), "listen": (ListenOption, None),
+                 "zenoh_config": (ZenohConfigOption, None)}
+#: A command taking ``zenoh: ZenohOptions`` gets zenoh-python's --mode, --connect, --listen, --zenoh-config.
+zenoh_command = takes_options(ZENOH_OPTIONS, zenoh_options, "zenoh", tuple(ZENOH_OPTIONS))
 
 
 def check_clock(clock: str) -> str:
