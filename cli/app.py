@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -119,6 +120,15 @@ OutOption = Annotated[Path, typer.Option("--out", help="Directory for traces and
 RunOutOption = Annotated[Path | None, typer.Option("--out", help="Results directory.")]
 
 
+def _process(cpus: str | None, clock: str, out: Path, as_json: bool, serve: Callable[[], dict]) -> None:
+    """Pin the process, make its folder, serve, and print its report with --json."""
+    pin_cpus(cpus, lockstep=clock == "lockstep")
+    out.mkdir(parents=True, exist_ok=True)
+    report = serve()
+    if as_json:
+        print_json(report)
+
+
 @app.command()
 @zenoh_command
 @scenario_options()
@@ -133,11 +143,7 @@ def plant(
     as_json: JsonOption = False,
 ) -> None:
     """Run the plant process (robot and sensor side) of run RUN_ID."""
-    pin_cpus(cpus, lockstep=clock == "lockstep")
-    out.mkdir(parents=True, exist_ok=True)
-    report = run_plant(scenario, seed, run_id, zenoh, out, check_clock(clock))
-    if as_json:
-        print_json(report)
+    _process(cpus, clock, out, as_json, lambda: run_plant(scenario, seed, run_id, zenoh, out, check_clock(clock)))
 
 
 @app.command()
@@ -153,11 +159,7 @@ def controller(
     as_json: JsonOption = False,
 ) -> None:
     """Run the controller process of run RUN_ID."""
-    pin_cpus(cpus, lockstep=clock == "lockstep")
-    out.mkdir(parents=True, exist_ok=True)
-    report = run_controller(scenario, run_id, zenoh, out, check_clock(clock))
-    if as_json:
-        print_json(report)
+    _process(cpus, clock, out, as_json, lambda: run_controller(scenario, run_id, zenoh, out, check_clock(clock)))
 
 
 @app.command()

@@ -37,20 +37,35 @@ class ControllerConfig(ConfigModel):
     section = "controller"
 
     law: LawKind = "cl_smc"
+    """cl_smc: (17) with (20) and (26); smc: (17) with (15) and (26); kanayama: Kanayama et al. (1990)."""
     K: Positive = 2.5
+    """K of (17), the switching gain (m/s and rad/s per unit of tanh)."""
     epsilon: Positive = 0.5
+    """ε, the boundary-layer width of tanh(s/ε) replacing sgn(s) in (17) (units of s)."""
     gamma: NonNegative = 0.15
+    """γ of (26), the adaptation rate of ϱ̂ (1/s)."""
     gamma1: Positive = 0.8
+    """Γ1 = gamma1·I of (15) and (20), the weight adaptation rate."""
     sigma: NonNegative = 0.01
+    """σ of (20), the σ-modification while the history stack is not full rank."""
     rbf_centres: Annotated[tuple[float, ...], Array] = (-2.0, -1.0, 0.0, 1.0, 2.0)
+    """The centres m_i of the r Gaussians, each the vector m_i·1 in R⁵."""
     rbf_variance: Positive = 1.0
+    """The Gaussians' variance."""
     history_capacity: int = 10
+    """p̄, the history stack's capacity (points, ≥ r)."""
     history_novelty: NonNegative = 0.02
+    """How far a new regressor must be from the last recorded one to be considered (Chowdhary & Johnson)."""
     rank_tolerance: NonNegative = 1e-6
+    """Singular values below it count as zero for rank Z < r in (20)."""
     initial_rho: NonNegative = 0.0
+    """ϱ̂(0)."""
     kanayama_kx: Positive = 1.0
+    """Kanayama's k_x (1/s)."""
     kanayama_ky: Positive = 4.0
+    """Kanayama's k_y (1/m²)."""
     kanayama_ktheta: Positive = 4.0
+    """Kanayama's k_θ (1/m)."""
 
     @model_validator(mode="after")
     def _enough_history(self) -> ControllerConfig:

@@ -164,7 +164,7 @@ class ConfigModel(BaseModel):
     ``ValidationError``. :meth:`replace` is ``dataclasses.replace``: a validated copy.
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True)
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, use_attribute_docstrings=True)
     #: The key of this section in a scenario file: the errors of a section built on its own start with it.
     section: ClassVar[str] = ""
 

@@ -8,7 +8,6 @@ no Zenoh, files or clocks.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 from ncs.controller.laws import ControlLaw, ControllerState
@@ -42,16 +41,6 @@ class Update(NamedTuple):
     rho: float
 
 
-@dataclass
-class ControllerReceiver:
-    """What the controller's measurement receiver counted (the summary's ``receivers.controller``)."""
-
-    received: int = 0
-    used: int = 0
-    stale: int = 0
-    rejected: int = 0
-
-
 class ControllerSide:
     """The control law behind its measurement receiver.
 
@@ -65,7 +54,8 @@ class ControllerSide:
         self.law = law
         self.state: ControllerState = law.initial_state()
         self.initial = self.state
-        self.receiver = ControllerReceiver()
+        #: What the measurement receiver counted (the summary's ``receivers.controller``).
+        self.receiver = dict.fromkeys(("received", "used", "stale", "rejected"), 0)
         self.commands_sent = 0
         self.updates: list[Update] = []
         #: Age of information of every measurement used, in simulated ms (delivery − sample).
@@ -78,17 +68,17 @@ class ControllerSide:
 
     def reject(self) -> None:
         """A frame that failed validation (corrupted, malformed, another robot's)."""
-        self.receiver.rejected += 1
+        self.receiver["rejected"] += 1
 
     def receive(self, t_deliver: float, message: MeasurementIn) -> CommandOut | None:
         """Answer the valid measurement ``message`` delivered at ``t_deliver`` (s, simulated)."""
         receiver = self.receiver
-        receiver.received += 1
+        receiver["received"] += 1
         if self.is_stale(message):
-            receiver.stale += 1
+            receiver["stale"] += 1
             return None
         self._last_used = message.seq
-        receiver.used += 1
+        receiver["used"] += 1
         sample = message.sample
         self.aoi_ms.append((t_deliver - sample.t) * 1e3)
         self.state, u = self.law.update(self.state, sample)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from typing import NamedTuple, Protocol
 
 from ncs.core.signals import SensorSample
@@ -43,16 +42,6 @@ class CommandIn(Protocol):
     u: tuple[float, float]
 
 
-@dataclass
-class PlantReceiver:
-    """What the plant's command receiver counted (the summary's ``receivers.plant``)."""
-
-    received: int = 0
-    applied: int = 0
-    stale: int = 0
-    rejected: int = 0
-
-
 #: Told each sample's row: the posture before the sample, the sample's outcome, the input held
 #: at the end of the interval (after the commands due in it).
 RowSink = Callable[[tuple[float, float, float], SampleOutcome, tuple[float, float]], None]
@@ -73,7 +62,8 @@ class PlantSide:
         self.plant = plant
         self.n_samples = n_samples
         self.state: PlantState = plant.initial_state()
-        self.receiver = PlantReceiver()
+        #: What the command receiver counted (the summary's ``receivers.plant``).
+        self.receiver = dict.fromkeys(("received", "applied", "stale", "rejected"), 0)
         self.measurements_sent = 0
         #: Age of information of every command applied, in simulated ms (apply instant − its sample).
         self.aoi_ms: list[float] = []
@@ -107,12 +97,12 @@ class PlantSide:
     # -- the command receiver ----------------------------------------------------------------
     def receive_command(self, instant: float, command: CommandIn) -> None:
         """A valid command that takes effect at ``instant`` (s, simulated)."""
-        self.receiver.received += 1
+        self.receiver["received"] += 1
         heapq.heappush(self._pending, (instant, command.seq, command))
 
     def reject_command(self) -> None:
         """A frame that failed validation (corrupted, malformed, another robot's)."""
-        self.receiver.rejected += 1
+        self.receiver["rejected"] += 1
 
     def is_stale(self, command: CommandIn) -> bool:
         """The plant's stale rule: a command answering no newer measurement than one applied."""
@@ -136,10 +126,10 @@ class PlantSide:
             if instant > state.t:
                 state = plant.advance(state, instant)
             if self.is_stale(command):
-                self.receiver.stale += 1
+                self.receiver["stale"] += 1
                 continue
             self._last_applied = command.meas_seq
-            self.receiver.applied += 1
+            self.receiver["applied"] += 1
             self.aoi_ms.append((state.t - plant.sample_time(command.k)) * 1e3)
             state = plant.apply(state, command.u)
         record(q, outcome, state.u)

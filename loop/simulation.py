@@ -136,5 +136,5 @@ def simulate(config: ScenarioConfig, seed: int = 0, observer: SampleObserver | N
     w_norm[:] = forward_fill(n, ks, np.array([update.w_norm for update in updates]), controller.initial.weight_norm)
     rho[:] = forward_fill(n, ks, np.array([update.rho for update in updates]), float(controller.initial.rho))
     s[:] = sliding_variable(e, v_r, config.surface)
-    receivers = {"controller": vars(controller.receiver).copy(), "plant": vars(plant.receiver).copy()}
+    receivers = {"controller": dict(controller.receiver), "plant": dict(plant.receiver)}
     return Run(buffers, network.queue.report(), receivers)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 from ncs.core.errors import ConfigError
 
@@ -87,52 +88,28 @@ class RunKeys:
         return f"{self.root}/alive/*"
 
     def robot(self, robot: int) -> RobotKeys:
-        return RobotKeys(self, robot)
+        return RobotKeys.of(self, robot)
 
 
-@dataclass(frozen=True)
-class RobotKeys:
-    """Keys of one robot within a run (cached, as :class:`RunKeys`)."""
+class RobotKeys(NamedTuple):
+    """Keys of one robot within a run, built once (processes compare keys on every message)."""
 
-    run: RunKeys
     robot: int
+    name: str
+    uplink_tx: str
+    uplink_rx: str
+    downlink_tx: str
+    downlink_rx: str
+    advance: str
+    grant: str
+    ack: str
 
-    @cached_property
-    def name(self) -> str:
-        return robot_name(self.robot)
-
-    def data(self, direction: str, side: str) -> str:
-        if direction not in DIRECTIONS or side not in SIDES:
-            raise ConfigError(f"link: expected uplink|downlink and tx|rx, got {direction}/{side}")
-        return f"{self.run.root}/data/{self.name}/{direction}/{side}"
-
-    @cached_property
-    def uplink_tx(self) -> str:
-        return self.data("uplink", "tx")
-
-    @cached_property
-    def uplink_rx(self) -> str:
-        return self.data("uplink", "rx")
-
-    @cached_property
-    def downlink_tx(self) -> str:
-        return self.data("downlink", "tx")
-
-    @cached_property
-    def downlink_rx(self) -> str:
-        return self.data("downlink", "rx")
-
-    @cached_property
-    def advance(self) -> str:
-        return f"{self.run.root}/ctl/{self.name}/advance"
-
-    @cached_property
-    def grant(self) -> str:
-        return f"{self.run.root}/ctl/{self.name}/grant"
-
-    @cached_property
-    def ack(self) -> str:
-        return f"{self.run.root}/ctl/{self.name}/ack"
+    @classmethod
+    def of(cls, run: RunKeys, robot: int) -> RobotKeys:
+        name = robot_name(robot)
+        data, control = f"{run.root}/data/{name}", f"{run.root}/ctl/{name}"
+        links = (f"{data}/{direction}/{side}" for direction in DIRECTIONS for side in SIDES)
+        return cls(robot, name, *links, f"{control}/advance", f"{control}/grant", f"{control}/ack")
 
 
 def parse_data_key(key: str) -> tuple[str, str, str, str]:

@@ -93,7 +93,7 @@ class ControllerProcess:
         side = self.side
         return {"counters": {"commands_sent": side.commands_sent, "bytes_sent": self.bytes_sent,
                              "acks_sent": self.acks_sent},
-                "receiver": vars(side.receiver).copy(), "final_w_norm": side.state.weight_norm,
+                "receiver": dict(side.receiver), "final_w_norm": side.state.weight_norm,
                 "final_rho": float(side.state.rho),
                 "aoi_ms": {"sim": summary_stats(side.aoi_ms), "wall": summary_stats(self.aoi_wall_ms)},
                 "update_us": summary_stats(self.compute_us)}
@@ -124,11 +124,4 @@ def run_controller(config: ScenarioConfig, run_id: str, options: ZenohOptions, o
                    clock: str, robot: int = 0) -> dict:
     """Entry point of ``ncs controller``: serve until the orchestrator says stop."""
     with ProcessRuntime("controller", RunKeys(run_id), options, peers=PEERS) as run:
-        process = ControllerProcess(config, run, clock, robot)
-        try:
-            report = process.execute(out_dir)
-        except ProcessFailure as exc:
-            run.status("failed", str(exc))
-            raise
-        run.status("done", report=report)
-        return report
+        return run.serve(lambda: ControllerProcess(config, run, clock, robot).execute(out_dir))

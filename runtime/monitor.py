@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from ncs.core.errors import ConfigError, ProcessFailure
+from ncs.core.errors import ConfigError
 from ncs.network.keys import RunKeys, parse_data_key
 from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.session import ZenohOptions
@@ -62,18 +62,14 @@ def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None]
     with ProcessRuntime("monitor", RunKeys(run_id), options, peers=PEERS) as run:
         run.subscribe_samples(run.keys.data_plane, counter.on_sample)
         run.announce()
-        try:
+
+        def count() -> dict:
             run.wait_for_start()
             while not run.stopped:
                 run.next_message(0.1)
             # The stop may overtake data from other publishers: count on until quiet.
             while (time.monotonic_ns() - counter.last_ns) / 1e9 < DRAIN_S:
                 time.sleep(0.05)
-        except ProcessFailure as exc:
-            run.status("failed", str(exc))
-            raise
-        report = {"keys": counter.report()}
-        if save is not None:
-            save(report)
-        run.status("done", report=report)
-        return report
+            return {"keys": counter.report()}
+
+        return run.serve(count, save)

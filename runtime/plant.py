@@ -228,7 +228,7 @@ class PlantProcess:
         side = self.side
         counters = {"measurements_sent": side.measurements_sent, "bytes_sent": self.bytes_sent,
                     "advances": self.advances}
-        return {"counters": counters, "receiver": vars(side.receiver).copy(),
+        return {"counters": counters, "receiver": dict(side.receiver),
                 "latency_ms": summary_stats(self.latencies_ms), "aoi_ms": {"sim": summary_stats(side.aoi_ms)}}
 
     def execute(self, clock: str) -> dict:
@@ -254,11 +254,4 @@ def run_plant(config: ScenarioConfig, seed: int, run_id: str, options: ZenohOpti
               clock: str, robot: int = 0) -> dict:
     """Entry point of ``ncs plant``."""
     with ProcessRuntime("plant", RunKeys(run_id), options, peers=PEERS) as run:
-        process = PlantProcess(config, seed, robot, run, out_dir)
-        try:
-            report = process.execute(clock)
-        except ProcessFailure as exc:
-            run.status("failed", str(exc))
-            raise
-        run.status("done", report=report)
-        return report
+        return run.serve(lambda: PlantProcess(config, seed, robot, run, out_dir).execute(clock))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import queue
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -116,6 +117,21 @@ class ProcessRuntime:
             # One line per change of state in the process's log (logs/<role>.log under ncs run).
             stamp = time.strftime("%H:%M:%S")
             print(f"{stamp} {self.role} (pid {os.getpid()}): {state}{': ' + detail if detail else ''}", flush=True)
+
+    def serve(self, work: Callable[[], dict], save: Callable[[dict], None] | None = None) -> dict:
+        """Do the process's ``work``; report "failed" with its cause, or ``save`` the report, then "done".
+
+        ``save`` runs before "done", so that whoever waits for "done" finds the files written.
+        """
+        try:
+            report = work()
+        except ProcessFailure as exc:
+            self.status("failed", str(exc))
+            raise
+        if save is not None:
+            save(report)
+        self.status("done", report=report)
+        return report
 
     def check_parent(self) -> None:
         """Exit if the process that launched this one has died."""

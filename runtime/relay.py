@@ -287,14 +287,16 @@ def run_relay(run_id: str, options: ZenohOptions, clock: str, config: ScenarioCo
     """
     links = build_links(config, seed, robot, replay)
     with ProcessRuntime("relay", RunKeys(run_id), options, peers=PEERS) as run:
-        process = RelayProcess(run, links, clock, config.dt, robot)
-        try:
-            report = process.execute()
-        except ProcessFailure as exc:
-            run.status("failed", str(exc))
-            raise
-        fates = {d: link.log.records for d, link in links.items()}
-        if save is not None:
-            save(report, fates)
-        run.status("done", report=report)
-        return report, fates
+        fates: dict[str, list[dict[str, Any]]] = {}
+
+        def keep(report: dict) -> None:
+            fates.update(fates_of(links))
+            if save is not None:
+                save(report, fates)
+
+        return run.serve(RelayProcess(run, links, clock, config.dt, robot).execute, keep), fates
+
+
+def fates_of(links: Mapping[str, RecordingLink]) -> dict[str, list[dict[str, Any]]]:
+    """The fate log of every link."""
+    return {d: link.log.records for d, link in links.items()}

@@ -55,7 +55,7 @@ def test_a_command_takes_effect_at_its_instant_between_samples() -> None:
     state = plant.advance(state, 0.01)
     assert rows == [(plant.initial_state().q, 0, (0.3, 0.1))]
     assert side.state.q == state.q
-    assert side.receiver.applied == 1
+    assert side.receiver["applied"] == 1
     assert side.aoi_ms == [pytest.approx(4.0)]
 
 
@@ -82,7 +82,7 @@ def test_the_plants_stale_rule(meas_seqs: tuple[int, ...], applied: int, stale: 
     for i, meas_seq in enumerate(meas_seqs):
         side.receive_command(0.001 * (i + 1), Command(i, meas_seq, 0, (0.1 * i, 0.0)))
     next(body)
-    assert (side.receiver.received, side.receiver.applied, side.receiver.stale) == (len(meas_seqs), applied, stale)
+    assert side.receiver == {"received": len(meas_seqs), "applied": applied, "stale": stale, "rejected": 0}
 
 
 def test_only_commands_due_by_the_last_sample_apply_after_it() -> None:
@@ -97,7 +97,7 @@ def test_only_commands_due_by_the_last_sample_apply_after_it() -> None:
     with pytest.raises(StopIteration):
         next(body)
     assert rows[-1][2] == (0.2, 0.0)
-    assert side.receiver.applied == 1
+    assert side.receiver["applied"] == 1
 
 
 @pytest.mark.parametrize(("seqs", "used", "stale"), [
@@ -110,7 +110,7 @@ def test_the_controllers_stale_rule(seqs: tuple[int, ...], used: int, stale: int
     plant = make_plant(CONFIG, 0)
     _, outcome = plant.sample(plant.initial_state())
     answers = [side.receive(0.0, Measurement(seq, 0, outcome.sample)) for seq in seqs]
-    assert (side.receiver.received, side.receiver.used, side.receiver.stale) == (len(seqs), used, stale)
+    assert (side.receiver["received"], side.receiver["used"], side.receiver["stale"]) == (len(seqs), used, stale)
     assert [a is not None for a in answers].count(True) == used == side.commands_sent == len(side.updates)
     # Commands are numbered in the order sent and name the measurement they answer.
     sent = [a for a in answers if a is not None]

@@ -82,7 +82,7 @@ def test_the_loop_runs_to_the_end_resumed_by_grants(tmp_path: Path) -> None:
     plant.run.answer = answering(box)
     run(plant, tmp_path)
     assert plant.side.measurements_sent == plant.config.n_samples == 6
-    assert plant.side.receiver.applied == 6
+    assert plant.side.receiver["applied"] == 6
     assert len((tmp_path / "plant_trace.csv").read_text().splitlines()) == 1 + 6
 
 
