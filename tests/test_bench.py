@@ -26,15 +26,15 @@ _measured: dict[str, float] = {}
 
 
 def test_bench_in_process_event_triggered(benchmark) -> None:
-    trace = benchmark.pedantic(simulate, args=(PAPER, 0), rounds=5, iterations=1, warmup_rounds=1)
+    run = benchmark.pedantic(simulate, args=(PAPER, 0), rounds=5, iterations=1, warmup_rounds=1)
     _measured["in_process_event"] = benchmark.stats.stats.min
-    assert trace.t.size == 5001
+    assert run.trace.t.size == 5001
 
 
 def test_bench_in_process_time_triggered(benchmark) -> None:
-    trace = benchmark.pedantic(simulate, args=(TIME_TRIGGERED, 0), rounds=3, iterations=1)
+    run = benchmark.pedantic(simulate, args=(TIME_TRIGGERED, 0), rounds=3, iterations=1)
     _measured["in_process_time"] = benchmark.stats.stats.min
-    assert trace.transmit.all()
+    assert run.trace.transmit.all()
 
 
 def _time_in_process() -> float:
