@@ -189,7 +189,7 @@ class ControllerConfig:
 
     law: LawKind = "cl_smc"
     K: float = 2.5
-    epsilon: float = 0.5
+    epsilon: float = 0.18
     gamma: float = 0.15
     gamma1: float = 0.8
     sigma: float = 0.01
