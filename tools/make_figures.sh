@@ -16,6 +16,10 @@ rm -rf "$runs/compare"
 "$ncs" plot "$runs/compare" --out "$runs/compare" --format png,svg
 cp "$runs/compare/fig4.png" "$out/fig4_compare.png"
 
+# The README's `ncs compare --profile wifi-congested` table (numbers only, from compare-wifi.json).
+rm -rf "$runs/compare-wifi"
+"$ncs" compare --profile wifi-congested --out "$runs/compare-wifi" --json > "$runs/compare-wifi.json"
+
 # Fig. 5: with and without concurrent learning, in process.
 "$ncs" plot-fig5 --seed 0 --out "$runs" --format png,svg
 cp "$runs/fig5.png" "$out/fig5.png"
@@ -23,6 +27,14 @@ cp "$runs/fig5.png" "$out/fig5.png"
 # Table I over 10 seeds.
 "$ncs" table --seeds 10 --out "$runs/table" --json > /dev/null
 cp "$runs/table/table.md" "$runs/table/table.csv" "$out/"
+# The same with the paper's robust exact differentiator (Levant) estimating ė for concurrent learning.
+"$ncs" table --seeds 10 --set plant.derivative_estimator='"levant"' --out "$runs/table-levant" --json > /dev/null
+cp "$runs/table-levant/table.md" "$out/table_levant.md"
+cp "$runs/table-levant/table.csv" "$out/table_levant.csv"
+
+# Sweep of the tanh boundary layer ε with and without concurrent learning, 10 seeds: the choice of the
+# default controller.epsilon (ncs sweep epsilon=… law=smc,cl_smc; mean ± std and the figure by the script).
+"$root/.venv/bin/python" tools/epsilon_sweep.py --seeds 10 --runs "$runs/sweep-epsilon" --out "$out"
 
 # Sweep of the threshold α, both triggers, 3 seeds each; the Pareto figure of N_up against IAE_ss.
 "$ncs" sweep alpha=0.05,0.1,0.15,0.2,0.3,0.4 --trigger both --seeds 3 --out "$runs/sweep-alpha" \
