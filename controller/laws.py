@@ -40,7 +40,7 @@ class ControllerConfig(ConfigModel):
     """cl_smc: (17) with (20) and (26); smc: (17) with (15) and (26); kanayama: Kanayama et al. (1990)."""
     K: Positive = 2.5
     """K of (17), the switching gain (m/s and rad/s per unit of tanh)."""
-    epsilon: Positive = 0.5
+    epsilon: Positive = 0.18
     """ε, the boundary-layer width of tanh(s/ε) replacing sgn(s) in (17) (units of s)."""
     gamma: NonNegative = 0.15
     """γ of (26), the adaptation rate of ϱ̂ (1/s)."""
