@@ -125,6 +125,13 @@ class NeuroAdaptiveSMC:
         """Built once: ``update`` runs at every event."""
         return RBFNetwork(self.params.rbf_centres, self.params.rbf_variance)
 
+    @cached_property
+    def _gains(self) -> tuple[float, float, int, float, float, float, float]:
+        """(σ, rank tolerance, r, Γ1, γ, ε, K), read once: a field of a validated model costs more to read
+        than a float, and ``update`` reads each at every event."""
+        p = self.params
+        return p.sigma, p.rank_tolerance, p.n_neurons, p.gamma1, p.gamma, p.epsilon, p.K
+
     def initial_state(self) -> ControllerState:
         r = self.params.n_neurons
         return ControllerState(np.zeros((r, 2)), self.params.initial_rho,
@@ -143,7 +150,7 @@ class NeuroAdaptiveSMC:
         # Python floats wherever the operations are elementwise: on data of two to five
         # elements numpy's per-call overhead, not arithmetic, is the cost. The result is the
         # same to the bit as with the public functions of controller.sliding, .rbfnn and .adaptive.
-        p = self.params
+        sigma, rank_tolerance, r, gamma1, gamma, epsilon, K = self._gains
         e = (float(sample.e[0]), float(sample.e[1]), float(sample.e[2]))
         v_r, omega_r = float(sample.v_r), float(sample.omega_r)
         record = self.concurrent and sample.rate_valid
@@ -154,12 +161,12 @@ class NeuroAdaptiveSMC:
         if state.held_t is not None:
             elapsed = sample.t - state.held_t
             if self.concurrent:
-                sigma_mod = p.sigma if stack.rank(p.rank_tolerance) < p.n_neurons else 0.0
-                flow = stack.concurrent_flow(p.gamma1, sigma_mod)
+                sigma_mod = sigma if stack.rank(rank_tolerance) < r else 0.0
+                flow = stack.concurrent_flow(gamma1, sigma_mod)
                 weights = flow.step(weights, state.held_psi, state.held_s, elapsed)
             else:
-                weights = gradient_step(weights, state.held_psi, state.held_s, p.gamma1, elapsed)
-            rho = robust_gain_step(rho, state.held_s, p.gamma, self.alpha, elapsed)
+                weights = gradient_step(weights, state.held_psi, state.held_s, gamma1, elapsed)
+            rho = robust_gain_step(rho, state.held_s, gamma, self.alpha, elapsed)
         B = np.array(B).reshape(2, 2)
         # ndarray.dot rather than @ for matrix times vector: the same dgemv call, with less overhead.
         if record:
@@ -167,8 +174,8 @@ class NeuroAdaptiveSMC:
             stack = stack.record(psi, np.array([s_dot[0] - A[0] - Bu[0], s_dot[1] - A[1] - Bu[1]]))
         s = np.array(s)
         # (17), with A + Ŵᵀψ + (ϱ̂ + K) tanh(s/ε) summed elementwise in that order.
-        Wpsi, tanh = weights.T.dot(psi).tolist(), np.tanh(s / p.epsilon).tolist()
-        gain = rho + p.K
+        Wpsi, tanh = weights.T.dot(psi).tolist(), np.tanh(s / epsilon).tolist()
+        gain = rho + K
         u = -np.linalg.solve(B, np.array([A[0] + Wpsi[0] + gain * tanh[0], A[1] + Wpsi[1] + gain * tanh[1]]))
         return ControllerState(weights, rho, stack, psi, s, sample.t), u
 

@@ -33,14 +33,6 @@ class CommandOut(NamedTuple):
     u: tuple[float, float]
 
 
-class Update(NamedTuple):
-    """One law update: the sample it answered and the adaptation state after it."""
-
-    k: int
-    w_norm: float
-    rho: float
-
-
 class ControllerSide:
     """The control law behind its measurement receiver.
 
@@ -57,7 +49,8 @@ class ControllerSide:
         #: What the measurement receiver counted (the summary's ``receivers.controller``).
         self.receiver = dict.fromkeys(("received", "used", "stale", "rejected"), 0)
         self.commands_sent = 0
-        self.updates: list[Update] = []
+        #: One ``(k, ‖Ŵ‖, ϱ̂)`` per law update: the sample it answered, the adaptation state after it.
+        self.updates: list[tuple[int, float, float]] = []
         #: Age of information of every measurement used, in simulated ms (delivery − sample).
         self.aoi_ms: list[float] = []
         self._last_used = -1
@@ -83,7 +76,7 @@ class ControllerSide:
         self.aoi_ms.append((t_deliver - sample.t) * 1e3)
         self.state, u = self.law.update(self.state, sample)
         state = self.state
-        self.updates.append(Update(message.k, state.weight_norm, float(state.rho)))
+        self.updates.append((message.k, state.weight_norm, float(state.rho)))
         command = CommandOut(self.commands_sent, message.seq, message.k, (float(u[0]), float(u[1])))
         self.commands_sent += 1
         return command

@@ -21,6 +21,7 @@ import heapq
 from collections.abc import Callable, Iterator
 from typing import NamedTuple, Protocol
 
+from ncs.core.grid import sample_time
 from ncs.core.signals import SensorSample
 from ncs.plant.robot import PlantState, RobotPlant, SampleOutcome
 
@@ -70,24 +71,21 @@ class PlantSide:
         self._pending: list[tuple[float, int, CommandIn]] = []  # (instant, seq, command)
         self._last_applied = -1
         self._step: tuple[tuple[float, float, float], SampleOutcome] | None = None
-        self._t_next = 0.0
+        self._dt = plant.dt
+        #: t_{k+1} of the sample in progress: commands due before it belong to its interval.
+        self.t_next = 0.0
 
     @property
     def k(self) -> int:
         """The index of the sample in progress (or the next one, between samples)."""
         return self.state.k - 1 if self._step is not None else self.state.k
 
-    @property
-    def t_next(self) -> float:
-        """t_{k+1} of the sample in progress: commands due before it belong to its interval."""
-        return self._t_next
-
     def sample(self) -> MeasurementOut | None:
         """Sample at t_k; the measurement to send when the trigger fires, else None."""
         q = self.state.q
         self.state, outcome = self.plant.sample(self.state)
         self._step = (q, outcome)
-        self._t_next = self.plant.sample_time(self.state.k)
+        self.t_next = sample_time(self.state.k, self._dt)
         if not outcome.transmit:
             return None
         message = MeasurementOut(self.measurements_sent, outcome.sample.k, outcome.sample)
@@ -116,7 +114,7 @@ class PlantSide:
         """
         q, outcome = self._step
         plant, pending = self.plant, self._pending
-        t_next = self._t_next
+        t_next = self.t_next
         state = self.state
         last = state.k >= self.n_samples
         while pending and pending[0][0] < t_next:
@@ -130,7 +128,7 @@ class PlantSide:
                 continue
             self._last_applied = command.meas_seq
             self.receiver["applied"] += 1
-            self.aoi_ms.append((state.t - plant.sample_time(command.k)) * 1e3)
+            self.aoi_ms.append((state.t - sample_time(command.k, self._dt)) * 1e3)
             state = plant.apply(state, command.u)
         record(q, outcome, state.u)
         self.state = state if last else plant.advance(state, t_next)

@@ -131,10 +131,10 @@ def simulate(config: ScenarioConfig, seed: int = 0, observer: SampleObserver | N
             observer(k, buffers)
 
     drive(plant_process(plant, network.send, record), network)
-    updates = controller.updates
-    ks = np.array([update.k for update in updates])
-    w_norm[:] = forward_fill(n, ks, np.array([update.w_norm for update in updates]), controller.initial.weight_norm)
-    rho[:] = forward_fill(n, ks, np.array([update.rho for update in updates]), float(controller.initial.rho))
+    ks, w_updates, rho_updates = (np.array(column) for column in zip(*controller.updates, strict=True)) \
+        if controller.updates else (np.array([]),) * 3
+    w_norm[:] = forward_fill(n, ks, w_updates, controller.initial.weight_norm)
+    rho[:] = forward_fill(n, ks, rho_updates, float(controller.initial.rho))
     s[:] = sliding_variable(e, v_r, config.surface)
     receivers = {"controller": dict(controller.receiver), "plant": dict(plant.receiver)}
     return Run(buffers, network.queue.report(), receivers)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import NamedTuple
 
 from ncs.core.errors import DivergenceError
@@ -104,15 +105,24 @@ class RobotPlant:
         new_state = PlantState(k + 1, t, state.q, u, e if transmit else held, est_state)
         return new_state, SampleOutcome(sample, transmit, lam, ref)
 
+    @cached_property
+    def _limits(self) -> tuple[float | None, float | None]:
+        """The actuator limits, read once (``apply`` runs at every command)."""
+        return self.config.v_limit, self.config.w_limit
+
+    @cached_property
+    def _step(self) -> float:
+        """The RK4 step dt/substeps."""
+        return self.dt / self.config.substeps
+
     def apply(self, state: PlantState, u: tuple[float, float]) -> PlantState:
         """Hold ``u`` (saturated to the actuator limits) from the current instant on."""
-        limits = self.config
-        u_held = saturate((float(u[0]), float(u[1])), limits.v_limit, limits.w_limit)
+        v_limit, w_limit = self._limits
+        u_held = saturate((float(u[0]), float(u[1])), v_limit, w_limit)
         # The constructor, not _replace: this runs at every sample.
         return PlantState(state.k, state.t, state.q, u_held, state.held, state.estimator)
 
     def advance(self, state: PlantState, t_end: float) -> PlantState:
         """Integrate (3) from ``state.t`` to ``t_end`` with the held input."""
-        step = self.dt / self.config.substeps
-        q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, step)
+        q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, self._step)
         return PlantState(state.k, t_end, q, state.u, state.held, state.estimator)

@@ -81,8 +81,8 @@ class ControllerProcess:
                                meas.t_deliver, time.time_ns(), meas.t_wall_ns, command.u))
         self._cmd_pub.put(frame)
         self.bytes_sent += len(frame)
-        update = side.updates[-1]
-        self.log.write([meas.seq, meas.k, meas.t_sim, meas.t_deliver, *command.u, update.w_norm, update.rho])
+        _, w_norm, rho = side.updates[-1]
+        self.log.write([meas.seq, meas.k, meas.t_sim, meas.t_deliver, *command.u, w_norm, rho])
 
     def _ack(self, meas_seq: int) -> None:
         if self.clock == "lockstep":
