@@ -35,6 +35,7 @@ from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, impr
 from ncs.experiments.table_export import write_table_files
 from ncs.loop.summary import SCHEMA_VERSION, CompareSummary, now
 from ncs.loop.tracefile import read_fates, write_json_atomic
+from ncs.network.auth import RunSecret
 from ncs.runtime.controller import run_controller
 from ncs.runtime.monitor import run_monitor
 from ncs.runtime.plant import run_plant
@@ -113,6 +114,18 @@ def table_command(
     console.print(table)
     for metric, better in verdicts.items():
         console.print(f"concurrent learning {'lowers' if better else 'does not lower'} {metric}")
+
+
+@app.command()
+def keygen(
+    path: Annotated[Path, typer.Argument(help="Where to write the key (a new file, mode 600).")],
+) -> None:
+    """Make a run key for processes started by hand (pass it to each with --key-file FILE)."""
+    try:
+        RunSecret.generate().save(path)
+    except FileExistsError:
+        raise typer.BadParameter(f"expected a new file, got an existing {path}", param_hint="PATH") from None
+    console.print(f"wrote a run key to {escape(str(path))} (mode 600); copy it to each host over a secure channel")
 
 
 # -- processes ------------------------------------------------------------------------------

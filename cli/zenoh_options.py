@@ -1,4 +1,4 @@
-"""The Zenoh options every process command takes, as in zenoh-python's examples."""
+"""The Zenoh options every process command takes, as in zenoh-python's examples, and the run's key."""
 
 from __future__ import annotations
 
@@ -19,6 +19,11 @@ ListenOption = Annotated[list[str] | None, typer.Option(
     "--listen", help="Endpoint to listen on (repeatable).")]
 ZenohConfigOption = Annotated[Path | None, typer.Option(
     "--zenoh-config", help="Zenoh configuration file (JSON5); explicit options win over it.")]
+KeyFileOption = Annotated[Path | None, typer.Option(
+    "--key-file", help="The run's secret key (mode 600; ncs keygen FILE makes one). Every frame is authenticated "
+                       "with it; ncs run makes a fresh one per run unless given one.")]
+InsecureOption = Annotated[bool, typer.Option(
+    "--insecure", help="Do not authenticate frames (anyone on the Zenoh network can then forge them).")]
 RunIdOption = Annotated[str, typer.Option("--run-id", help="Run id: the key prefix is ncs/<run-id>/.")]
 ClockOption = Annotated[str, typer.Option("--clock", help="lockstep (simulated time) or realtime.")]
 PinLoopOption = Annotated[bool | None, typer.Option(
@@ -31,14 +36,19 @@ CpusOption = Annotated[str | None, typer.Option(
 
 
 def zenoh_options(mode: str | None = None, connect: list[str] | None = None, listen: list[str] | None = None,
-                  zenoh_config: Path | None = None) -> ZenohOptions:
+                  zenoh_config: Path | None = None, key_file: Path | None = None,
+                  insecure: bool = False) -> ZenohOptions:
+    if key_file is not None and insecure:
+        raise typer.BadParameter("expected --key-file or --insecure, not both", param_hint="--insecure")
     return ZenohOptions(mode, tuple(connect or ()), tuple(listen or ()),  # type: ignore[arg-type]
-                        str(zenoh_config) if zenoh_config else None)
+                        str(zenoh_config) if zenoh_config else None, str(key_file) if key_file else None, insecure)
 
 
 ZENOH_OPTIONS = {"mode": (ModeOption, None), "connect": (ConnectOption, None), "listen": (ListenOption, None),
-                 "zenoh_config": (ZenohConfigOption, None)}
-#: A command taking ``zenoh: ZenohOptions`` gets zenoh-python's --mode, --connect, --listen, --zenoh-config.
+                 "zenoh_config": (ZenohConfigOption, None), "key_file": (KeyFileOption, None),
+                 "insecure": (InsecureOption, False)}
+#: A command taking ``zenoh: ZenohOptions`` gets zenoh-python's --mode, --connect, --listen, --zenoh-config,
+#: and the run's --key-file or --insecure.
 zenoh_command = takes_options(ZENOH_OPTIONS, zenoh_options, "zenoh", tuple(ZENOH_OPTIONS))
 
 

@@ -21,7 +21,19 @@ class ConstraintViolation(ConfigError):
 
 
 class WireError(TestbedError, ValueError):
-    """A message on the wire is malformed, corrupted or of an unknown schema."""
+    """A message on the wire is malformed, corrupted, unauthenticated or of an unknown schema.
+
+    ``cause`` says which check refused it, for the receivers' ``rejected`` counters: ``size``
+    (too long or too short), ``crc``, ``decode`` (not msgpack), ``schema`` (version, kind, fields),
+    ``range`` (valid but implausible), ``auth`` (no valid MAC), ``replay`` (a frame seen before),
+    ``key`` (put on a key it was not made for) or ``protocol`` (valid, but out of place).
+    """
+
+    CAUSES = ("size", "crc", "decode", "schema", "range", "auth", "replay", "key", "protocol")
+
+    def __init__(self, message: str, cause: str = "schema") -> None:
+        super().__init__(message)
+        self.cause = cause
 
 
 class NetworkEmulationError(TestbedError, ValueError):

@@ -6,9 +6,15 @@ One pass per sample t_k (:func:`plant_process`, the process body):
    trigger fires;
 2. the body yields t_{k+1}: whoever drives it (the in-memory event queue, the lockstep
    relay's grant, the wall clock) returns once every command due before t_{k+1} has been
-   handed to :meth:`PlantSide.receive_command`;
+   handed to :meth:`PlantSide.accept_command`;
 3. :meth:`PlantSide.finish_interval` applies those commands at their own instants,
    records the sample's row and integrates to t_{k+1}.
+
+The command receiver applies the loop's rules to every command, from whatever transport:
+it refuses one that is implausible (:meth:`PlantSide.implausible`: it answers a measurement
+never sent or a sample not yet taken, or asks for more than :data:`COMMAND_BOUND`), drops a
+stale one, and counts the ones beyond the configured actuator limits, which the robot
+saturates (``saturated``). A real command is never refused, so clean runs are unchanged.
 
 Everything here is pure: no Zenoh, files or clocks. A command's instant is its simulated
 delivery time in lockstep and in process, and its arrival on the wall clock in realtime:
@@ -42,6 +48,10 @@ class CommandIn(Protocol):
     u: tuple[float, float]
 
 
+#: The largest |v| (m/s) or |ω| (rad/s) a command may ask for at all; beyond the configured
+#: actuator limits (``plant.v_limit``, ``plant.w_limit``) it is saturated, beyond this refused.
+COMMAND_BOUND = 1e3
+
 #: Told each sample's row: the posture before the sample, the sample's outcome, the input held
 #: at the end of the interval (after the commands due in it).
 RowSink = Callable[[tuple[float, float, float], SampleOutcome, tuple[float, float]], None]
@@ -65,9 +75,14 @@ class PlantSide:
         #: What the command receiver counted (the summary's ``receivers.plant``).
         self.receiver = dict.fromkeys(("received", "applied", "stale", "rejected"), 0)
         self.measurements_sent = 0
+        #: Commands that asked for more than the actuator limits (the robot saturates them).
+        self.saturated = 0
         #: Age of information of every command applied, in simulated ms (apply instant − its sample).
         self.aoi_ms: list[float] = []
-        self._pending: list[tuple[float, int, CommandIn]] = []  # (instant, seq, command)
+        # (instant, seq, arrival, command): the arrival number breaks ties between copies of one
+        # command due at one instant (a duplicate), which must never compare the commands.
+        self._pending: list[tuple[float, int, int, CommandIn]] = []
+        self._arrivals = 0
         self._last_applied = -1
         self._step: tuple[tuple[float, float, float], SampleOutcome] | None = None
         self._t_next = 0.0
@@ -95,13 +110,44 @@ class PlantSide:
         return message
 
     # -- the command receiver ----------------------------------------------------------------
+    def implausible(self, command: CommandIn) -> str | None:
+        """Why ``command`` cannot be a real answer of this loop's controller (None: it can).
+
+        It must answer a measurement this side has sent (so a sequence number far ahead locks
+        nothing out), for a sample already taken, and ask for a finite input within
+        :data:`COMMAND_BOUND`.
+        """
+        if not 0 <= command.meas_seq < self.measurements_sent:
+            return f"answers measurement {command.meas_seq}, of {self.measurements_sent} sent"
+        if not 0 <= command.k <= self.k:
+            return f"answers sample {command.k}, at sample {self.k}"
+        v, w = command.u
+        if not (abs(v) <= COMMAND_BOUND and abs(w) <= COMMAND_BOUND):
+            return f"asks for u beyond ±{COMMAND_BOUND:g}"
+        return None
+
+    def accept_command(self, instant: float, command: CommandIn) -> bool:
+        """The receiver's entry: a well-formed command that takes effect at ``instant`` (s, simulated),
+        refused (counted as rejected, False) if :meth:`implausible`."""
+        if self.implausible(command) is not None:
+            self.receiver["rejected"] += 1
+            return False
+        self.receive_command(instant, command)
+        return True
+
     def receive_command(self, instant: float, command: CommandIn) -> None:
-        """A valid command that takes effect at ``instant`` (s, simulated)."""
+        """A command that passed :meth:`accept_command`'s rules, taking effect at ``instant`` (s, simulated)."""
         self.receiver["received"] += 1
-        heapq.heappush(self._pending, (instant, command.seq, command))
+        limits = self.plant.config
+        v, w = command.u
+        if (limits.v_limit is not None and abs(v) > limits.v_limit) or \
+                (limits.w_limit is not None and abs(w) > limits.w_limit):
+            self.saturated += 1
+        self._arrivals += 1
+        heapq.heappush(self._pending, (instant, command.seq, self._arrivals, command))
 
     def reject_command(self) -> None:
-        """A frame that failed validation (corrupted, malformed, another robot's)."""
+        """A frame that failed validation (corrupted, malformed, another robot's, implausible)."""
         self.receiver["rejected"] += 1
 
     def is_stale(self, command: CommandIn) -> bool:
@@ -122,7 +168,7 @@ class PlantSide:
         while pending and pending[0][0] < t_next:
             if last and pending[0][0] > state.t:
                 break
-            instant, _, command = heapq.heappop(pending)
+            instant, _, _, command = heapq.heappop(pending)
             if instant > state.t:
                 state = plant.advance(state, instant)
             if self.is_stale(command):
@@ -141,7 +187,7 @@ def plant_process(side: PlantSide, send: Callable[[MeasurementOut], None], recor
     """The plant's process body: for each sample, sample and send, wait for t_{k+1}, finish.
 
     Each value yielded is t_{k+1}; the driver resumes the body once every command due
-    before it has reached :meth:`PlantSide.receive_command` (how it waits is its clock's
+    before it has reached :meth:`PlantSide.accept_command` (how it waits is its clock's
     business: an event queue, a relay's grant, or the wall clock).
     """
     for _ in range(side.state.k, side.n_samples):

@@ -18,7 +18,7 @@ from ncs.config.build import make_law, make_links, make_plant
 from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
 from ncs.loop.clock import drive
-from ncs.loop.controller_side import ControllerSide
+from ncs.loop.controller_side import ControllerSide, Grid
 from ncs.loop.plant_side import MeasurementOut, PlantSide, plant_process
 from ncs.loop.trace import Trace, forward_fill
 from ncs.network.eventqueue import EventQueue, Link
@@ -64,12 +64,12 @@ class InMemoryNetwork:
                 if delivery.fate.corrupt_bits:
                     plant.reject_command()
                 else:
-                    plant.receive_command(delivery.t_deliver, message)
+                    plant.accept_command(delivery.t_deliver, message)
                 continue
             if delivery.fate.corrupt_bits:
                 controller.reject()
                 continue
-            reply = controller.receive(delivery.t_deliver, message)
+            reply = controller.accept(delivery.t_deliver, message)
             if reply is not None:
                 queue.offer("downlink", delivery.t_deliver, reply,
                             command_size(self.robot, reply.seq, reply.meas_seq, reply.k))
@@ -95,7 +95,7 @@ def simulate(config: ScenarioConfig, seed: int = 0, observer: SampleObserver | N
     """
     n = config.n_samples
     plant = PlantSide(make_plant(config, seed), n)
-    controller = ControllerSide(make_law(config))
+    controller = ControllerSide(make_law(config), Grid(config.dt, n))
     network = InMemoryNetwork(links if links is not None else make_links(config.network, seed, robot),
                               plant, controller, robot)
     t = np.empty(n)

@@ -12,6 +12,10 @@
     ncs/<run>/ctl/status/<role>           each process's status and final report
     ncs/<run>/ctl/command                 orchestrator → all: start, stop
     ncs/<run>/alive/<role>                liveliness tokens
+    ncs/<run>/instance/<role>/<stamp>     liveliness: one process of that role is up (run isolation)
+
+Every key has exactly one writer (:func:`writer_of`): the role whose frames, authenticated
+with the run's key (:mod:`network.auth`), a receiver accepts there.
 
 The data plane (``ncs/<run>/data/**``) carries exactly the control transmissions, so
 counting it counts the network usage; everything needed to keep time and run the
@@ -83,6 +87,10 @@ class RunKeys:
     def alive(self, role: str) -> str:
         return f"{self.root}/alive/{_chunk('role', role)}"
 
+    def instance(self, role: str, stamp: str = "*") -> str:
+        """The liveliness key of one process of ``role`` (``stamp``: its start, ns, and pid), or all of them."""
+        return f"{self.root}/instance/{_chunk('role', role)}/{stamp}"
+
     @cached_property
     def all_alive(self) -> str:
         return f"{self.root}/alive/*"
@@ -119,3 +127,34 @@ def parse_data_key(key: str) -> tuple[str, str, str, str]:
             or parts[4] not in DIRECTIONS or parts[5] not in SIDES):
         raise ConfigError(f"expected a data-plane key ncs/<run>/data/<robot>/<direction>/<side>, got {key!r}")
     return parts[1], parts[3], parts[4], parts[5]
+
+
+#: Who puts on each key of a robot (its last chunk, or the last two on the data plane).
+_ROBOT_WRITERS = {"uplink/tx": "plant", "uplink/rx": "relay", "downlink/tx": "controller", "downlink/rx": "relay",
+                  "advance": "plant", "grant": "relay", "ack": "controller"}
+
+
+def writer_of(key: str) -> str | None:
+    """The one role allowed to put on ``key`` (a key of any run), None for no key of the testbed.
+
+    ``ncs/<run>/ctl/command`` is the orchestrator's, ``ncs/<run>/ctl/status/<role>`` is
+    ``<role>``'s, and each robot key is its own process's (``_ROBOT_WRITERS``).
+    """
+    parts = key.split("/")
+    if len(parts) < 4 or parts[0] != PREFIX or not _CHUNK.match(parts[1]):
+        return None
+    plane, rest = parts[2], parts[3:]
+    if plane == "ctl":
+        if rest == ["command"]:
+            return "orchestrator"
+        if len(rest) == 2 and rest[0] == "status":
+            return rest[1] if rest[1] in ROLES else None
+        if len(rest) == 2 and _ROBOT.match(rest[0]):
+            return _ROBOT_WRITERS.get(rest[1])
+        return None
+    if plane == "data" and len(rest) == 3 and _ROBOT.match(rest[0]):
+        return _ROBOT_WRITERS.get(f"{rest[1]}/{rest[2]}")
+    return None
+
+
+_ROBOT = re.compile(r"^r[0-9]{1,6}$")

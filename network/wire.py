@@ -1,11 +1,15 @@
 """The wire format: every message the testbed sends, and its encoding.
 
 A frame is ``msgpack([SCHEMA_VERSION, kind, field_1, …, field_n]) ‖ CRC-32(body)`` with
-the CRC as 4 big-endian bytes. :func:`decode` checks, in order, the length, the CRC (a
-flipped bit anywhere is rejected here), the msgpack structure, the schema version, the
-kind, the field count and each field's type and finiteness, and raises
-:class:`~core.errors.WireError` on the first failure. Nothing unvalidated reaches
-the control code.
+the CRC as 4 big-endian bytes. :func:`decode` checks, in order, the length (before any
+parsing: at most :data:`MAX_FRAME_BYTES`, or the expected kinds' own limit), the CRC (a
+flipped bit anywhere is rejected here; it is unkeyed, so it guards against noise only, see
+:mod:`network.auth` for authentication), the msgpack structure, the schema version (the
+int 1: not 1.0, not True), the kind, the field count and each field's type and finiteness,
+and raises :class:`~core.errors.WireError` on the first failure, with its ``cause``.
+Nothing else ever leaves :func:`decode`, whatever the bytes (a property test checks it),
+and its messages name types, never the offending values (whose ``repr`` may itself fail,
+e.g. on a list nested a thousand deep). Nothing unvalidated reaches the control code.
 
 Data-plane kinds carry a sequence number per link, the simulated time of the sample
 (``t_sim``), the simulated time at which they take effect (``t_deliver``; the relay sets
@@ -28,6 +32,11 @@ from ncs.core.signals import SensorSample
 
 SCHEMA_VERSION = 1
 CRC_BYTES = 4
+#: The longest frame :func:`decode` parses at all (a final Status report is a few KiB).
+MAX_FRAME_BYTES = 64 * 1024
+#: The longest frame of each data- and lockstep-plane kind: far above what they encode to
+#: (a Measurement is about 180 bytes), far below what would cost time to parse.
+MAX_SMALL_FRAME_BYTES = 512
 
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
@@ -146,6 +155,32 @@ _FIELDS = {cls: [(f.name, get_type_hints(cls)[f.name]) for f in fields(cls)] for
 MAY_BE_INFINITE = frozenset({"horizon"})
 
 
+#: How deep a map field (a Status report) may nest.
+MAX_DEPTH = 16
+
+
+def _json_like(value: Any, depth: int) -> bool:
+    """Whether ``value`` is JSON data (str keys) at most ``depth`` levels deep, checked without recursion."""
+    stack = [(value, depth)]
+    while stack:
+        item, left = stack.pop()
+        kind = type(item)
+        if kind is dict:
+            if left <= 0 or any(type(key) is not str for key in item):
+                return False
+            stack.extend((v, left - 1) for v in item.values())
+        elif kind is list:
+            if left <= 0:
+                return False
+            stack.extend((v, left - 1) for v in item)
+        elif kind is float:
+            if item != item:
+                return False
+        elif kind not in (str, int, bool) and item is not None:
+            return False
+    return True
+
+
 def _validator(cls: type, name: str, tp: Any) -> Callable[[Any], Any]:
     """A checker for one field, built once per message kind: decoding runs it on every frame."""
     where = f"{cls.__name__}.{name}"
@@ -173,9 +208,9 @@ def _validator(cls: type, name: str, tp: Any) -> Callable[[Any], Any]:
                 value = float(value)
             if not math.isfinite(value):
                 if math.isnan(value):
-                    raise WireError(f"{where}: expected a number, got NaN")
+                    raise WireError(f"{where}: expected a number, got NaN", "range")
                 if not allow_inf:
-                    raise WireError(f"{where}: expected a finite number, got {value}")
+                    raise WireError(f"{where}: expected a finite number, got {value}", "range")
             return value
     elif tp is str:
         def check(value: Any) -> Any:
@@ -184,16 +219,19 @@ def _validator(cls: type, name: str, tp: Any) -> Callable[[Any], Any]:
             raise fail("str", value)
     elif tp is dict:
         def check(value: Any) -> Any:
-            if type(value) is dict:
-                return value
-            raise WireError(f"{where}: expected map, got {type(value).__name__}")
+            if type(value) is not dict:
+                raise WireError(f"{where}: expected map, got {type(value).__name__}")
+            if not _json_like(value, MAX_DEPTH):
+                raise WireError(f"{where}: expected a JSON-like map (string keys, at most {MAX_DEPTH} deep)")
+            return value
     elif tp in (Vec2, Vec3):
         size = 2 if tp == Vec2 else 3
         items = [_validator(cls, f"{name}[{i}]", float) for i in range(size)]
 
         def check(value: Any) -> Any:
             if not isinstance(value, list | tuple) or len(value) != size:
-                raise WireError(f"{where}: expected {size} numbers, got {value!r}")
+                what = f"{len(value)} items" if isinstance(value, list | tuple) else type(value).__name__
+                raise WireError(f"{where}: expected {size} numbers, got {what}")
             return tuple(item(v) for item, v in zip(items, value, strict=True))
     else:  # pragma: no cover
         raise TypeError(f"{where}: unsupported type {tp}")
@@ -256,6 +294,7 @@ class _FastPath:
         return message_type(*values)
 
 
+_MAX_BYTES = {cls: MAX_SMALL_FRAME_BYTES for cls in (Measurement, Command, Advance, Grant, Ack, Control)}
 _FAST_PATHS = {cls: _FastPath.of(spec) for cls, spec in _FIELDS.items() if dict not in (tp for _, tp in spec)}
 
 
@@ -271,25 +310,61 @@ def encode(message: Any) -> bytes:
     return body + zlib.crc32(body).to_bytes(CRC_BYTES, "big")
 
 
+def max_frame_bytes(expected: type | tuple[type, ...] | None = None) -> int:
+    """The longest frame :func:`decode` accepts when it expects ``expected``."""
+    if expected is None:
+        return MAX_FRAME_BYTES
+    allowed = expected if isinstance(expected, tuple) else (expected,)
+    return max(_MAX_BYTES.get(cls, MAX_FRAME_BYTES) for cls in allowed)
+
+
+def _short(value: Any) -> str:
+    """A value for an error message, without ever calling an arbitrary object's repr."""
+    if value is None or type(value) in (bool, int, float):
+        text = repr(value)
+        return text if len(text) <= 24 else text[:21] + "..."
+    return f"a {type(value).__name__}"
+
+
 def decode(frame: bytes, expected: type | tuple[type, ...] | None = None) -> Any:
-    """Decode and validate a frame; optionally require its kind to be ``expected``."""
+    """Decode and validate a frame; optionally require its kind to be ``expected``.
+
+    Raises :class:`~core.errors.WireError`, and nothing else, for any frame that is not a
+    valid message (of an expected kind).
+    """
+    try:
+        return _decode(frame, expected)
+    except WireError:
+        raise
+    except Exception as exc:  # RecursionError, MemoryError-free by the size limit, anything unforeseen
+        raise WireError(f"expected a well-formed frame, got one that fails to decode ({type(exc).__name__})",
+                        "decode") from None
+
+
+def _decode(frame: bytes, expected: type | tuple[type, ...] | None) -> Any:
+    if type(frame) is not bytes:
+        frame = bytes(frame)
+    limit = max_frame_bytes(expected)
     if len(frame) <= CRC_BYTES:
-        raise WireError(f"expected a frame longer than {CRC_BYTES} bytes, got {len(frame)}")
+        raise WireError(f"expected a frame longer than {CRC_BYTES} bytes, got {len(frame)}", "size")
+    if len(frame) > limit:
+        raise WireError(f"expected a frame of at most {limit} bytes, got {len(frame)}", "size")
     body, crc = frame[:-CRC_BYTES], frame[-CRC_BYTES:]
     if zlib.crc32(body).to_bytes(CRC_BYTES, "big") != crc:
-        raise WireError("checksum mismatch: frame corrupted")
+        raise WireError("checksum mismatch: frame corrupted", "crc")
     try:
         items = msgpack.unpackb(body, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types
-        raise WireError(f"expected a msgpack array, got undecodable bytes ({exc})") from exc
-    if not isinstance(items, list) or len(items) < 2:
+        raise WireError(f"expected a msgpack array, got undecodable bytes ({type(exc).__name__})",
+                        "decode") from None
+    if type(items) is not list or len(items) < 2:
         raise WireError(f"expected [version, kind, ...], got {type(items).__name__}")
     version, kind = items[0], items[1]
-    if version != SCHEMA_VERSION:
-        raise WireError(f"expected schema version {SCHEMA_VERSION}, got {version!r}")
-    cls = _BY_KIND.get(kind) if isinstance(kind, int) and not isinstance(kind, bool) else None
+    if type(version) is not int or version != SCHEMA_VERSION:
+        raise WireError(f"expected schema version {SCHEMA_VERSION}, got {_short(version)}")
+    cls = _BY_KIND.get(kind) if type(kind) is int else None
     if cls is None:
-        raise WireError(f"expected a known message kind, got {kind!r}")
+        raise WireError(f"expected a known message kind, got {_short(kind)}")
     if expected is not None and cls is not expected:
         allowed = expected if isinstance(expected, tuple) else (expected,)
         if cls not in allowed:

@@ -24,7 +24,7 @@ from ncs.config.build import make_law
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ProcessFailure, WireError
 from ncs.core.stats import summary_stats
-from ncs.loop.controller_side import ControllerSide
+from ncs.loop.controller_side import ControllerSide, Grid
 from ncs.loop.tracefile import CONTROLLER_COLUMNS, IncrementalCsv
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Ack, Command, Measurement, decode, encode
@@ -32,14 +32,17 @@ from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.session import ZenohOptions
 
 PEERS = ("relay", "plant", "monitor")
+#: A wall-clock age of information beyond this (ms, or below 0) is impossible here: not counted.
+MAX_AGE_MS = 60_000.0
 
 
 class ControllerProcess:
     """One robot's controller: a shell around the loop's controller side."""
 
     def __init__(self, config: ScenarioConfig, run: ProcessRuntime, clock: str, robot: int = 0) -> None:
-        self.side = ControllerSide(make_law(config))
+        self.side = ControllerSide(make_law(config), Grid(config.dt, config.n_samples))
         self.run = run
+        self.rejections = run.rejections
         self.clock = clock
         self.robot = robot
         self.keys = run.keys.robot(robot)
@@ -63,20 +66,27 @@ class ControllerProcess:
 
     def _handle(self, payload: bytes) -> None:
         side = self.side
+        key = self.keys.uplink_rx
         try:
             meas = decode(payload, Measurement)
             if meas.robot != self.robot:
-                raise WireError(f"expected robot {self.robot}, got {meas.robot}")
-        except WireError:
+                raise WireError(f"expected robot {self.robot}, got {meas.robot}", "key")
+        except WireError as exc:
+            self.rejections.count(key, exc.cause)
             side.reject()
             return self._ack(-1)
         arrival_ns = time.time_ns()
         started = time.perf_counter()
-        command = side.receive(meas.t_deliver, meas)
+        command = side.accept(meas.t_deliver, meas)
         if command is None:
+            if side.last_refusal is not None:
+                self.rejections.count(key, "range")
+                return self._ack(-1)
             return self._ack(meas.seq)
         self.compute_us.append((time.perf_counter() - started) * 1e6)
-        self.aoi_wall_ms.append((arrival_ns - meas.t_wall_ns) / 1e6)
+        age_ms = (arrival_ns - meas.t_wall_ns) / 1e6
+        if 0.0 <= age_ms <= MAX_AGE_MS:
+            self.aoi_wall_ms.append(age_ms)
         frame = encode(Command(self.robot, command.seq, command.meas_seq, command.k, meas.t_deliver,
                                meas.t_deliver, time.time_ns(), meas.t_wall_ns, command.u))
         self._cmd_pub.put(frame)

@@ -3,6 +3,12 @@
 It subscribes to ``ncs/<run>/data/**`` and never publishes on the data plane. Counting
 happens in Zenoh's callback (two dictionary updates, no wait), because the monitor sees
 every data-plane message and on two cores its CPU share slows the loop it watches.
+
+It trusts no one's counts, but it does check who wrote each frame: with authentication on,
+only frames whose MAC verifies for their key's writer are counted; anything else (injected,
+replayed, moved to another key) is counted apart in the report's ``rejected``. After the
+stop it counts on until the authenticated traffic has been quiet for ``DRAIN_S``, and never
+longer than ``DRAIN_MAX_S``, so that no trickle of junk can keep it from finishing.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from ncs.runtime.session import ZenohOptions
 
 PEERS = ("plant", "controller", "relay")
 DRAIN_S = 0.2
+DRAIN_MAX_S = 2.0
 
 
 class DataPlaneCounter:
@@ -67,8 +74,10 @@ def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None]
             run.wait_for_start()
             while not run.stopped:
                 run.next_message(0.1)
-            # The stop may overtake data from other publishers: count on until quiet.
-            while (time.monotonic_ns() - counter.last_ns) / 1e9 < DRAIN_S:
+            # The stop may overtake data from other publishers: count on until quiet (admitted
+            # frames only update last_ns), within a bound.
+            give_up = time.monotonic() + DRAIN_MAX_S
+            while (time.monotonic_ns() - counter.last_ns) / 1e9 < DRAIN_S and time.monotonic() < give_up:
                 time.sleep(0.05)
             return {"keys": counter.report()}
 

@@ -37,6 +37,8 @@ from ncs.runtime.session import ZenohOptions
 
 PEERS = ("relay", "controller", "monitor")
 PROGRESS_EVERY_S = 0.25
+#: A measurement-to-command latency beyond this (ms, or below 0) is impossible here: not counted.
+MAX_LATENCY_MS = 60_000.0
 
 
 class PlantProcess:
@@ -59,6 +61,12 @@ class PlantProcess:
         self.bytes_sent = 0
         self.advances = 0
         self.latencies_ms: list[float] = []
+        #: The wall stamp of every measurement sent, by seq: latencies are measured against the
+        #: plant's own clock, never against a stamp a frame brings.
+        self._sent_wall_ns: dict[int, int] = {}
+        self.rejections = run.rejections
+        #: Whether frames are authenticated: then a grant out of place is a bug, not a stranger.
+        self.strict = run.edge.secure
         self.cmds_seen = 0
         self.lock = threading.Lock()
         self.done = threading.Event()
@@ -77,7 +85,9 @@ class PlantProcess:
     # -- the loop's calls, as puts and rows ------------------------------------------------
     def _send(self, message: MeasurementOut) -> None:
         s = message.sample
-        frame = encode(Measurement.of(self.robot_id, message.seq, s, s.t, time.time_ns()))
+        stamp = time.time_ns()
+        frame = encode(Measurement.of(self.robot_id, message.seq, s, s.t, stamp))
+        self._sent_wall_ns[message.seq] = stamp
         self._meas_pub.put(frame)
         self._sent = True
         self.bytes_sent += len(frame)
@@ -94,16 +104,24 @@ class PlantProcess:
 
     def _on_command(self, payload: bytes, arrival_ns: int, instant: float | None = None) -> None:
         """A frame on downlink/rx: validated at the edge, then the loop's command receiver."""
-        # Every frame counts towards the relay's grant, valid or not.
+        # Every frame that passed the edge counts towards the relay's grant, valid or not.
         self.cmds_seen += 1
+        key = self.keys.downlink_rx
         try:
             command = decode(payload, Command)
-        except WireError:
+        except WireError as exc:
+            self.rejections.count(key, exc.cause)
             return self.side.reject_command()
         if command.robot != self.robot_id:
+            self.rejections.count(key, "key")
             return self.side.reject_command()
-        self.latencies_ms.append((arrival_ns - command.meas_wall_ns) / 1e6)
-        self.side.receive_command(command.t_deliver if instant is None else instant, command)
+        if not self.side.accept_command(command.t_deliver if instant is None else instant, command):
+            self.rejections.count(key, "range")
+            return
+        sent_ns = self._sent_wall_ns.get(command.meas_seq)
+        latency_ms = (arrival_ns - sent_ns) / 1e6 if sent_ns is not None else -1.0
+        if 0.0 <= latency_ms <= MAX_LATENCY_MS:
+            self.latencies_ms.append(latency_ms)
 
     def _start_body(self, trace: IncrementalCsv) -> None:
         self._trace = trace
@@ -183,7 +201,12 @@ class PlantProcess:
         if key == self.keys.downlink_rx:
             self._on_command(payload, time.time_ns())
         elif key == self.keys.grant:
-            self._on_grant(decode(payload, Grant))
+            try:
+                grant = decode(payload, Grant)
+            except WireError as exc:
+                self.rejections.count(key, exc.cause)
+                return
+            self._on_grant(grant)
         grant = self._grant
         if grant is not None and self.cmds_seen >= grant.cmds_delivered:
             self._grant = None
@@ -192,6 +215,12 @@ class PlantProcess:
             self._resume()
 
     def _on_grant(self, grant: Grant) -> None:
+        out_of_place = self._awaiting is None or self._grant is not None or grant.t_until != self._awaiting \
+            or grant.robot != self.robot_id or grant.cmds_delivered < 0
+        if out_of_place and not self.strict:
+            # Unauthenticated, it may be anyone's: refuse it rather than end the run.
+            self.rejections.count(self.keys.grant, "protocol")
+            return
         if self._awaiting is None or self._grant is not None:
             raise ProcessFailure(f"plant: expected no grant, got one for t < {grant.t_until!r}")
         if grant.t_until != self._awaiting:
@@ -227,7 +256,7 @@ class PlantProcess:
     def report(self) -> dict:
         side = self.side
         counters = {"measurements_sent": side.measurements_sent, "bytes_sent": self.bytes_sent,
-                    "advances": self.advances}
+                    "advances": self.advances, "saturated": side.saturated}
         return {"counters": counters, "receiver": dict(side.receiver),
                 "latency_ms": summary_stats(self.latencies_ms), "aoi_ms": {"sim": summary_stats(side.aoi_ms)}}
 

@@ -7,6 +7,13 @@ callback instead, on Zenoh's network thread (:mod:`runtime.callbacks`), under th
 process's lock and without ever waiting there. A process exits when the orchestrator says
 stop, when its parent dies (the parent-pid watchdog), or on its own error, always closing
 its session.
+
+Every sample passes the process's :class:`~runtime.edge.Edge` before anything else (size,
+MAC, writer, replay window) and every put is signed (:mod:`network.auth`); what is refused
+is counted by cause in the final report's ``rejected``. Only the orchestrator's
+authenticated ``start`` (once, with an origin neither in the past nor far ahead) and
+``stop`` move a process on; a process refuses to start beside a live one of its role in
+the same run (liveliness tokens under ``ncs/<run>/instance/<role>/``).
 """
 
 from __future__ import annotations
@@ -14,18 +21,23 @@ from __future__ import annotations
 import os
 import queue
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from ncs.core.errors import ProcessFailure
+from ncs.core.errors import ProcessFailure, WireError
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.callbacks import direct_callback
+from ncs.runtime.edge import Edge, Rejections
 from ncs.runtime.session import ZenohOptions
 
 #: How long a process waits for its peers before it gives up.
 CONNECT_TIMEOUT_S = 30.0
+#: A start is obeyed only if its wall-clock origin is at most this far in the past or ahead (s).
+START_PAST_S = 5.0
+START_AHEAD_S = 10.0
 
 
 @dataclass
@@ -43,6 +55,10 @@ class ProcessRuntime:
 
         self._zenoh = zenoh
         self._parent = os.getppid()
+        self.rejections = Rejections(self.keys)
+        self.edge = Edge(self.options.secret(), self.keys, self.role, self.rejections)
+        self.edge.warn_if_insecure()
+        self._held: deque[tuple[str, bytes]] = deque()
         self.session = zenoh.open(self.options.build())
         self._status = self.declare_publisher(self.keys.status(self.role))
         self._subscribers = [self.session.declare_subscriber(self.keys.command, self._enqueue)]
@@ -52,20 +68,24 @@ class ProcessRuntime:
 
     def __exit__(self, *exc: object) -> None:
         try:
-            if hasattr(self, "_token"):
-                self._token.undeclare()
+            for name in ("_token", "_instance"):
+                if hasattr(self, name):
+                    getattr(self, name).undeclare()
         finally:
             self.session.close()
 
     # -- plumbing -------------------------------------------------------------------
     def _enqueue(self, sample: Any) -> None:
-        self.inbox.put((str(sample.key_expr), sample.payload.to_bytes()))
+        item = self.edge.admit_sample(sample)
+        if item is not None:
+            self.inbox.put(item)
 
     def declare_publisher(self, key: str) -> Any:
-        """A publisher that blocks rather than drops under congestion, sent at once."""
+        """A publisher that blocks rather than drops under congestion, sent at once, signing every frame."""
         z = self._zenoh
-        return self.session.declare_publisher(key, congestion_control=z.CongestionControl.BLOCK,
-                                              reliability=z.Reliability.RELIABLE, express=True)
+        publisher = self.session.declare_publisher(key, congestion_control=z.CongestionControl.BLOCK,
+                                                   reliability=z.Reliability.RELIABLE, express=True)
+        return self.edge.wrap(publisher, key)
 
     def subscribe(self, key: str, handler: Any = None) -> None:
         """Route samples on ``key`` to the inbox, or to ``handler(key, payload)`` at once.
@@ -76,13 +96,47 @@ class ProcessRuntime:
         if handler is None:
             callback = self._enqueue
         else:
+            admit = self.edge.admit_sample
+
             def callback(sample: Any) -> None:
-                handler(str(sample.key_expr), sample.payload.to_bytes())
+                item = admit(sample)
+                if item is not None:
+                    handler(*item)
         self._subscribers.append(self.session.declare_subscriber(key, direct_callback(callback)))
 
     def subscribe_samples(self, key: str, callback: Any) -> None:
-        """Give Zenoh's samples on ``key`` to ``callback(sample)`` as they come (it must not wait)."""
-        self._subscribers.append(self.session.declare_subscriber(key, direct_callback(callback)))
+        """Give Zenoh's admitted samples on ``key`` to ``callback(sample)`` as they come (it must not wait)."""
+        admit = self.edge.admit
+
+        def admitted(sample: Any) -> None:
+            payload = sample.payload
+            if admit(str(sample.key_expr), len(payload), payload, sample.attachment):
+                callback(sample)
+        self._subscribers.append(self.session.declare_subscriber(key, direct_callback(admitted)))
+
+    def _live_instances(self) -> list[str]:
+        """The stamps of the live processes of this role in this run (liveliness tokens)."""
+        prefix = self.keys.instance(self.role, "")
+        return sorted(str(reply.ok.key_expr)[len(prefix):]
+                      for reply in self.session.liveliness().get(self.keys.instance(self.role))
+                      if reply.ok is not None)
+
+    def claim_role(self) -> None:
+        """Refuse to start beside a live process of this role in this run (one run id, two sets of processes).
+
+        The check is made before and after declaring this process's own instance token, so
+        that of two processes started at once the later one (by start stamp) refuses.
+        """
+        others = self._live_instances()
+        if others:
+            raise ProcessFailure(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
+                                 f"(pid {others[0].rsplit('-', 1)[-1]}); expected a new run id")
+        stamp = f"{time.time_ns()}-{os.getpid()}"
+        self._instance = self.session.liveliness().declare_token(self.keys.instance(self.role, stamp))
+        earlier = [other for other in self._live_instances() if other < stamp]
+        if earlier:
+            raise ProcessFailure(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
+                                 f"(pid {earlier[0].rsplit('-', 1)[-1]}); expected a new run id")
 
     def announce(self) -> None:
         """Declare the liveliness token (after every subscriber), then wait for the peers'.
@@ -90,6 +144,7 @@ class ProcessRuntime:
         Declarations of one session travel in order, so once a peer's token is visible
         here its subscribers are known too, and nothing published later is lost.
         """
+        self.claim_role()
         self._token = self.session.liveliness().declare_token(self.keys.alive(self.role))
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
         wanted = {self.keys.alive(role) for role in self.peers}
@@ -128,6 +183,7 @@ class ProcessRuntime:
         except ProcessFailure as exc:
             self.status("failed", str(exc))
             raise
+        report = {**report, "rejected": self.rejections.report()}
         if save is not None:
             save(report)
         self.status("done", report=report)
@@ -138,16 +194,36 @@ class ProcessRuntime:
         if os.getppid() != self._parent:
             raise ProcessFailure(f"{self.role}: parent process died")
 
-    def handle_control(self, payload: bytes) -> Control:
-        message = decode(payload, Control)
+    def handle_control(self, payload: bytes) -> Control | None:
+        """Obey a start (the first one, with a plausible origin) or a stop; refuse and count anything else."""
+        key = self.keys.command
+        try:
+            message = decode(payload, Control)
+        except WireError as exc:
+            self.rejections.count(key, exc.cause)
+            return None
         if message.action == "start":
+            ahead_s = (message.t0_wall_ns - time.time_ns()) / 1e9
+            if self.started_at_ns is not None:
+                self.rejections.count(key, "protocol")
+                return None
+            if not -START_PAST_S <= ahead_s <= START_AHEAD_S:
+                self.rejections.count(key, "range")
+                print(f"{self.role}: refused a start {ahead_s:+.1f} s from now (expected {-START_PAST_S:g} to "
+                      f"{START_AHEAD_S:g} s)", flush=True)
+                return None
             self.started_at_ns = message.t0_wall_ns
         elif message.action == "stop":
             self.stopped = True
+        else:
+            self.rejections.count(key, "protocol")
+            return None
         return message
 
     def next_message(self, timeout: float) -> tuple[str, bytes] | None:
         """The next inbox item, handling start/stop itself; None on timeout (0: don't wait)."""
+        if self._held and self.started_at_ns is not None:
+            return self._held.popleft()
         try:
             key, payload = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
         except queue.Empty:
@@ -168,6 +244,5 @@ class ProcessRuntime:
                 raise ProcessFailure(f"{self.role}: no start within {CONNECT_TIMEOUT_S:.0f} s")
             item = self.next_message(0.05)
             if item is not None and item[0] != self.keys.command:
-                self.inbox.put(item)  # data before start: keep it for the main loop
-                time.sleep(0.001)
+                self._held.append(item)  # data before start: keep it, in order, for the main loop
         return self.started_at_ns

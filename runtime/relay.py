@@ -16,6 +16,13 @@ and every copy is held for its real delay by a scheduler thread, then forwarded.
 
 Corruption. A corrupted copy is forwarded with its bits flipped; the receiver's CRC
 check rejects it (see :mod:`network.wire`).
+
+Strangers. Nothing on a tx key, the Ack key or the Advance key can end the run: a frame
+that fails validation, or a valid one out of place (a sequence number other than the
+sender's next, a sample off the grid, an answer to no measurement the relay delivered), is
+counted in ``rejected`` by cause and ignored; the link counters see only what passed.
+With authentication on, only the plant's and the controller's own frames get that far, and
+one out of place there is a bug that fails the run.
 """
 
 from __future__ import annotations
@@ -92,9 +99,17 @@ class RelayProcess:
     """Forwards one robot's uplink and downlink through their link models."""
 
     def __init__(self, run: ProcessRuntime, links: Mapping[str, Link], clock: str, dt: float,
-                 robot: int = 0) -> None:
+                 robot: int = 0, n_samples: int | None = None) -> None:
         self.run = run
         self.dt = dt
+        self.n_samples = n_samples
+        self.rejections = run.rejections
+        self.strict = run.edge.secure
+        #: The next sequence number due from each sender (the tx side is reliable and in order).
+        self._next_seq = dict.fromkeys(DIRECTIONS, 0)
+        self._last_k = -1
+        #: Lockstep: (seq, t_deliver) of the measurement delivered whose answer the relay awaits.
+        self._answering: tuple[int, float] | None = None
         self.robot = robot
         self.keys = run.keys.robot(robot)
         self.links = dict(links)
@@ -127,31 +142,79 @@ class RelayProcess:
 
     def dispatch(self, key: str, payload: bytes) -> None:
         keys = self.keys
-        if key == keys.uplink_tx:
-            self._receive("uplink", payload)
-        elif key == keys.downlink_tx:
-            self._receive("downlink", payload)
-            self.awaiting_answer = False
-        elif key == keys.ack:
-            decode(payload, Ack)
-            self.awaiting_answer = False
-        elif key == keys.advance:
-            self.advances.append(decode(payload, Advance))
+        try:
+            if key == keys.uplink_tx:
+                self._receive("uplink", payload)
+            elif key == keys.downlink_tx:
+                self._receive("downlink", payload)
+                self.awaiting_answer = False
+                self._answering = None
+            elif key == keys.ack:
+                self._check_answer(decode(payload, Ack))
+                self.awaiting_answer = False
+                self._answering = None
+            elif key == keys.advance:
+                self.advances.append(self._check_advance(decode(payload, Advance)))
+        except WireError as exc:
+            self.rejections.count(key, exc.cause)
+            if key == keys.uplink_tx or key == keys.downlink_tx:
+                self.counters["uplink" if key == keys.uplink_tx else "downlink"].rejected += 1
+            if self.strict and exc.cause in ("range", "protocol") and self.scheduler is None:
+                # Authenticated, it is the plant's or the controller's own: a real disagreement.
+                raise ProcessFailure(f"relay: {exc}") from exc
+            return
         if self.scheduler is None:
             self._serve()
 
+    # -- what a real sender's frame looks like ------------------------------------------------
+    def _check_measurement(self, message: Measurement) -> None:
+        seq, k = message.seq, message.k
+        if message.robot != self.robot:
+            raise WireError(f"expected robot {self.robot}, got {message.robot}", "key")
+        if seq != self._next_seq["uplink"]:
+            raise WireError(f"expected measurement {self._next_seq['uplink']}, got {seq}",
+                            "replay" if seq < self._next_seq["uplink"] else "range")
+        if not (self._last_k < k and seq <= k and (self.n_samples is None or k < self.n_samples)
+                and message.t_sim == sample_time(k, self.dt)):
+            raise WireError(f"expected a sample after {self._last_k} on the grid, got k = {k}", "range")
+
+    def _check_command(self, message: Command) -> None:
+        if message.robot != self.robot:
+            raise WireError(f"expected robot {self.robot}, got {message.robot}", "key")
+        if message.seq != self._next_seq["downlink"]:
+            raise WireError(f"expected command {self._next_seq['downlink']}, got {message.seq}",
+                            "replay" if message.seq < self._next_seq["downlink"] else "range")
+        if self.scheduler is None:
+            answering = self._answering
+            if answering is None or message.meas_seq != answering[0] or message.t_sim != answering[1]:
+                raise WireError(f"expected an answer to the measurement delivered ({answering}), got one to "
+                                f"{message.meas_seq} at t = {message.t_sim!r}", "protocol")
+
+    def _check_answer(self, ack: Ack) -> None:
+        answering = self._answering
+        if ack.robot != self.robot:
+            raise WireError(f"expected robot {self.robot}, got {ack.robot}", "key")
+        if answering is None or ack.meas_seq not in (-1, answering[0]):
+            raise WireError(f"expected an answer to the measurement delivered ({answering}), got an Ack of "
+                            f"{ack.meas_seq}", "protocol")
+
+    def _check_advance(self, advance: Advance) -> Advance:
+        k = advance.k
+        if advance.robot != self.robot or not 0 <= advance.meas_sent <= k + 1 or \
+                (self.n_samples is not None and k >= self.n_samples) or \
+                advance.t_until != sample_time(k + 1, self.dt):
+            raise WireError(f"expected an advance of robot {self.robot} to the next sample on the grid, got one "
+                            f"to t = {advance.t_until!r} at sample {k}", "protocol")
+        return advance
+
     def _receive(self, direction: str, payload: bytes) -> None:
-        try:
-            message = decode(payload, KINDS[direction])
-        except WireError as exc:
-            self.counters[direction].rejected += 1
-            if self.scheduler is None:
-                # Only the relay corrupts, on delivery: a bad frame on a tx side is a bug or a
-                # stranger, and lockstep cannot know what it stood for.
-                sender = "plant" if direction == "uplink" else "controller"
-                raise ProcessFailure(f"relay: expected a valid frame from the {sender}, got one that "
-                                     f"fails validation ({exc})") from exc
-            return
+        message = decode(payload, KINDS[direction])
+        if direction == "uplink":
+            self._check_measurement(message)
+            self._last_k = message.k
+        else:
+            self._check_command(message)
+        self._next_seq[direction] += 1
         if self.scheduler is None:
             self.network.offer(direction, message.t_sim, Offered(message, payload), len(payload))
             if direction == "uplink":
@@ -220,6 +283,7 @@ class RelayProcess:
             publisher.put(frame)
             if delivery.direction == "uplink":
                 self.awaiting_answer = True
+                self._answering = (delivery.message.seq, delivery.t_deliver)
             else:
                 self.cmds_delivered += 1
         self.blocked_since = None
@@ -294,7 +358,7 @@ def run_relay(run_id: str, options: ZenohOptions, clock: str, config: ScenarioCo
             if save is not None:
                 save(report, fates)
 
-        return run.serve(RelayProcess(run, links, clock, config.dt, robot).execute, keep), fates
+        return run.serve(RelayProcess(run, links, clock, config.dt, robot, config.n_samples).execute, keep), fates
 
 
 def fates_of(links: Mapping[str, RecordingLink]) -> dict[str, list[dict[str, Any]]]:

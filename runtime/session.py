@@ -4,10 +4,16 @@ The default works on one machine out of the box: peer mode, multicast scouting o
 explicit ``tcp/127.0.0.1:PORT`` endpoints on free ports. ``--mode``, ``--connect``,
 ``--listen`` and ``--zenoh-config FILE.json5`` take processes to other hosts or behind a
 router without code changes; explicit options win over the file.
+
+The options also say how the process authenticates its frames (:mod:`network.auth`): with
+the run's key from ``--key-file`` (``ncs run`` makes one per run and hands each child its
+own copy of the path; the key never appears on a command line), or not at all with
+``--insecure``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import socket
 from dataclasses import dataclass
@@ -15,6 +21,7 @@ from pathlib import Path
 from typing import Literal
 
 from ncs.core.errors import ConfigError
+from ncs.network.auth import RunSecret
 
 Mode = Literal["peer", "client", "router"]
 
@@ -27,6 +34,8 @@ class ZenohOptions:
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     config_file: str | None = None
+    key_file: str | None = None
+    insecure: bool = False
 
     def __post_init__(self) -> None:
         if self.mode is not None and self.mode not in ("peer", "client", "router"):
@@ -48,13 +57,30 @@ class ZenohOptions:
             args += ["--listen", endpoint]
         if self.config_file is not None:
             args += ["--zenoh-config", str(Path(self.config_file).resolve())]
+        if self.key_file is not None:
+            args += ["--key-file", str(Path(self.key_file).resolve())]
+        if self.insecure:
+            args += ["--insecure"]
         return args
+
+    def with_key(self, key_file: str | None, insecure: bool) -> ZenohOptions:
+        """These options with the run's key file (or ``--insecure``) in place of their own."""
+        return dataclasses.replace(self, key_file=None if insecure else key_file, insecure=insecure)
+
+    def secret(self) -> RunSecret | None:
+        """The run's key, None with ``--insecure``; an error if neither is given."""
+        if self.insecure:
+            return None
+        if self.key_file is None:
+            raise ConfigError("--key-file: expected the run's key file (ncs keygen FILE makes one; ncs run hands "
+                              "its own to its processes), or --insecure to run without authentication")
+        return RunSecret.load(Path(self.key_file))
 
     def with_connect(self, *endpoints: str) -> ZenohOptions:
         """These options with extra connect endpoints, unless a file or endpoints are given."""
         if self.config_file is not None or self.connect:
             return self
-        return ZenohOptions(self.mode, tuple(endpoints), self.listen, self.config_file)
+        return dataclasses.replace(self, connect=tuple(endpoints))
 
     def build(self):  # -> zenoh.Config; imported lazily so the pure core never loads zenoh
         """The zenoh.Config: the file if given, then the loopback defaults, then the options."""

@@ -5,6 +5,12 @@ with its own log file. The orchestrator waits until every child reports ready (w
 they do only once they see each other's liveliness tokens), publishes ``start``, then
 watches: if any child exits before it is done, the run fails at once naming it, and every
 other child is terminated. Nothing outlives the run, whatever ends it.
+
+Authentication (:mod:`network.auth`): the orchestrator makes the run's key (or takes
+``--key-file``), writes it to a file readable by its owner only in a private temporary
+folder, hands each child that file's path (never the key itself) and removes it when the
+run ends. It signs its own start and stop and admits only the statuses its children signed,
+each on its own role's key (and, for the children it started itself, from their pid).
 """
 
 from __future__ import annotations
@@ -12,9 +18,11 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,7 +31,7 @@ from typing import Any
 
 from ncs.config.loading import config_to_dict, dumps_toml
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import ProcessFailure
+from ncs.core.errors import ProcessFailure, WireError
 from ncs.loop.metrics import Metrics, compute_metrics
 from ncs.loop.summary import (
     DIRECTIONS,
@@ -35,8 +43,10 @@ from ncs.loop.summary import (
     run_identity,
 )
 from ncs.loop.tracefile import merge_trace, read_csv, write_json_atomic, write_trace
+from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Control, Status, decode, encode
+from ncs.runtime.edge import Edge
 from ncs.runtime.session import ZenohOptions, free_port
 
 ROLES = ("relay", "controller", "monitor", "plant")
@@ -136,7 +146,9 @@ class Orchestrator:
         self.children: dict[str, subprocess.Popen] = {}
         self.statuses: dict[str, Status] = {}
         self.reports: dict[str, dict] = {}
-        self._inbox: list[bytes] = []
+        self._inbox: list[tuple[str, bytes]] = []
+        self._key_dir: str | None = None
+        self.edge: Edge | None = None
 
     def _spawn(self, options: ZenohOptions) -> None:
         logs = self.request.out_dir / "logs"
@@ -148,7 +160,8 @@ class Orchestrator:
             # CPU they would only compete with the loop.
             env["OPENBLAS_NUM_THREADS"] = "1"
         for role in ROLES:
-            child_options = self.request.child_zenoh.get(role, options)
+            child_options = self.request.child_zenoh.get(role, options).with_key(self._key_file,
+                                                                                 self.request.zenoh.insecure)
             with open(logs / f"{role}.log", "wb") as log:
                 self.children[role] = subprocess.Popen(
                     _child_command(role, self.request, self.run_id, child_options, cpus),
@@ -178,9 +191,60 @@ class Orchestrator:
             return ""
         return "\n".join(f"  {role}: {line}" for line in text[-lines:])
 
+    # -- authentication and isolation -------------------------------------------------------
+    def _run_key(self) -> tuple[RunSecret | None, str | None]:
+        """The run's key and the file its children read it from (None, None: --insecure)."""
+        options = self.request.zenoh
+        if options.insecure:
+            return None, None
+        if options.key_file is not None:
+            return options.secret(), str(Path(options.key_file).resolve())
+        secret = RunSecret.generate()
+        self._key_dir = tempfile.mkdtemp(prefix="ncs-key-")  # 0700: only its owner can enter
+        path = Path(self._key_dir) / "run.key"
+        secret.save(path)
+        return secret, str(path)
+
+    def _remove_key(self) -> None:
+        if self._key_dir is not None:
+            shutil.rmtree(self._key_dir, ignore_errors=True)
+            self._key_dir = None
+
+    def _unused_run_id(self, session: Any) -> None:
+        """Draw run ids until one has no live process (liveliness tokens) on this Zenoh network."""
+        for _ in range(5):
+            if not any(reply.ok is not None for reply in session.liveliness().get(f"{self.keys.root}/**")):
+                return
+            self.run_id = new_run_id()
+            self.keys = RunKeys(self.run_id)
+        raise ProcessFailure("expected an unused run id, got live processes under five fresh ones")
+
+    def _on_status(self, sample: Any) -> None:
+        item = self.edge.admit_sample(sample)
+        if item is not None:
+            self._inbox.append(item)
+
+    def _admit_status(self, key: str, payload: bytes) -> Status | None:
+        """A status that its role's process sent, or None (counted)."""
+        try:
+            status = decode(payload, Status)
+        except WireError as exc:
+            self.edge.rejections.count(key, exc.cause)
+            return None
+        child = self.children.get(status.role)
+        if status.role not in ROLES or key != self.keys.status(status.role):
+            self.edge.rejections.count(key, "key")
+            return None
+        if child is not None and not self.request.wrappers.get(status.role) and status.pid != child.pid:
+            self.edge.rejections.count(key, "key")
+            return None
+        return status
+
     def _drain(self) -> None:
         while self._inbox:
-            status = decode(self._inbox.pop(0), Status)
+            status = self._admit_status(*self._inbox.pop(0))
+            if status is None:
+                continue
             self.statuses[status.role] = status
             if status.state == "done":
                 self.reports[status.role] = status.report
@@ -246,11 +310,17 @@ class Orchestrator:
             # Children listen on loopback too (not on every interface), for each other's direct links.
             children_options = ZenohOptions(request.zenoh.mode, (endpoint,), ("tcp/127.0.0.1:0",))
         finished = False
-        with zenoh.open(own.build()) as session:
-            session.declare_subscriber(self.keys.all_status,
-                                       lambda sample: self._inbox.append(sample.payload.to_bytes()))
-            control = session.declare_publisher(self.keys.command,
-                                                congestion_control=zenoh.CongestionControl.BLOCK)
+        secret, self._key_file = self._run_key()
+        with contextlib.ExitStack() as cleanup:
+            cleanup.callback(self._remove_key)
+            session = cleanup.enter_context(zenoh.open(own.build()))
+            self._unused_run_id(session)
+            self.edge = Edge(secret, self.keys, "orchestrator")
+            self.edge.warn_if_insecure()
+            session.declare_subscriber(self.keys.all_status, self._on_status)
+            control = self.edge.wrap(session.declare_publisher(self.keys.command,
+                                                               congestion_control=zenoh.CongestionControl.BLOCK),
+                                     self.keys.command)
             try:
                 self._spawn(children_options)
                 self._wait(lambda: all(self.statuses.get(r) is not None for r in ROLES),

@@ -16,9 +16,11 @@ from ncs.config.build import make_links
 from ncs.config.loading import load_config
 from ncs.loop.simulation import simulate
 from ncs.loop.tracefile import merge_trace, read_csv
+from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.links import RecordingLink
 from ncs.network.wire import Control, Measurement, decode, encode
+from ncs.runtime.edge import Edge
 from ncs.runtime.session import ZenohOptions, free_port
 
 pytestmark = pytest.mark.integration
@@ -106,9 +108,12 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     robot = keys.robot(0)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     own = ZenohOptions(None, (), (endpoint,))
+    secret = RunSecret.generate()
+    secret.save(tmp_path / "run.key")
     relay = subprocess.Popen([sys.executable, "-m", "ncs.cli.app", "relay", "--run-id", run_id, "--clock", "realtime",
                               "--delay", "20ms", "--jitter", "5ms", "--distribution", "normal", "--connect", endpoint,
-                              "--out", str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+                              "--key-file", str(tmp_path / "run.key"), "--out", str(tmp_path)], cwd=ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     arrivals: dict[int, int] = {}
     try:
         with zenoh.open(own.build()) as session:
@@ -117,8 +122,12 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
             session.declare_subscriber(keys.all_status, lambda s: statuses.append(s.payload.to_bytes()))
             session.declare_subscriber(robot.uplink_rx,
                                        lambda s: arrivals.setdefault(decode(s.payload.to_bytes()).seq, time.time_ns()))
-            tx = session.declare_publisher(robot.uplink_tx, congestion_control=zenoh.CongestionControl.BLOCK)
-            control = session.declare_publisher(keys.command, congestion_control=zenoh.CongestionControl.BLOCK)
+            # The test signs as the plant and the orchestrator would (ncs.runtime.edge).
+            edge = Edge(secret, keys, "plant")
+            tx = edge.wrap(session.declare_publisher(robot.uplink_tx,
+                                                     congestion_control=zenoh.CongestionControl.BLOCK), robot.uplink_tx)
+            control = Edge(secret, keys, "orchestrator").wrap(
+                session.declare_publisher(keys.command, congestion_control=zenoh.CongestionControl.BLOCK), keys.command)
             deadline = time.monotonic() + 30
             while not statuses and time.monotonic() < deadline:
                 time.sleep(0.02)

@@ -9,8 +9,10 @@ import pytest
 from ncs.config.loading import load_config
 from ncs.core.errors import ProcessFailure
 from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
+from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Command, Grant, Measurement, decode, encode
+from ncs.runtime.edge import Edge, Rejections
 from ncs.runtime.plant import PlantProcess
 
 
@@ -27,6 +29,8 @@ class StandInRuntime:
 
     def __init__(self, answer=None, stopped: bool = False) -> None:
         self.keys = RunKeys("test")
+        self.rejections = Rejections(self.keys)
+        self.edge = Edge(RunSecret.generate(), self.keys, "plant", self.rejections)
         self.stopped = stopped
         self.sent: list[tuple[str, bytes]] = []
         self.answer = answer

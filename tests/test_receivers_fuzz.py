@@ -1,0 +1,249 @@
+"""Every receiver survives anything on any key: 10,000 malformed frames per key, none escapes.
+
+Each process's handler is driven through a stand-in for its Zenoh runtime (the same
+:class:`~ncs.runtime.edge.Edge` in front as in a real process), without authentication, so
+that every frame reaches the handler, and with it, where every frame must stop at the edge.
+Whatever comes, no exception leaves a handler, no process records a failure, and every
+frame is counted exactly once: refused under its cause, or taken as a valid message.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from ncs.config.loading import load_config
+from ncs.core.errors import WireError
+from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
+from ncs.network.auth import RunSecret, Signer
+from ncs.network.keys import RunKeys
+from ncs.network.wire import (
+    Ack,
+    Advance,
+    Command,
+    Control,
+    Grant,
+    Measurement,
+    Status,
+    decode,
+    encode,
+)
+from ncs.runtime.controller import ControllerProcess
+from ncs.runtime.edge import Edge, Rejections
+from ncs.runtime.monitor import DataPlaneCounter
+from ncs.runtime.plant import PlantProcess
+from ncs.runtime.process import ProcessRuntime
+from ncs.runtime.relay import RelayProcess, build_links
+from ncs.runtime.session import ZenohOptions
+from ncs.runtime.supervisor import Orchestrator, RunRequest
+from tests.fuzz_frames import malformed
+
+N = 10_000
+CONFIG = load_config(None, ["duration=1.0", 'trigger.kind="time"'])
+KEYS = RunKeys("fuzz")
+ROBOT = KEYS.robot(0)
+WALL = 1_797_000_000_000_000_000
+VALID = {
+    ROBOT.uplink_tx: Measurement(0, 0, 0, 0.0, 0.0, WALL, (0.1, -0.2, 0.3), (0.0, 0.5, -0.5), True, 0.4, 0.1, 0.0,
+                                 (0.3, -0.2)),
+    ROBOT.downlink_tx: Command(0, 0, 0, 0, 0.0, 0.0, WALL, WALL, (0.5, -1.0)),
+    ROBOT.ack: Ack(0, -1, 0),
+    ROBOT.advance: Advance(0, 0, 0.01, 0),
+    ROBOT.grant: Grant(0, 0.01, math.inf, 0),
+    KEYS.command: Control("start", WALL),
+    KEYS.status("relay"): Status("relay", "ready", 4242, "", {"k": 1}),
+}
+VALID[ROBOT.uplink_rx] = VALID[ROBOT.uplink_tx]
+VALID[ROBOT.downlink_rx] = VALID[ROBOT.downlink_tx]
+
+
+class Publisher:
+    def __init__(self, key: str, sent: list) -> None:
+        self.key, self.sent = key, sent
+
+    def put(self, frame: bytes) -> None:
+        self.sent.append((self.key, frame))
+
+
+class StandIn:
+    """What a process shell uses of its runtime: keys, edge, rejections, publishers."""
+
+    def __init__(self, role: str, secret: RunSecret | None = None) -> None:
+        self.keys = KEYS
+        self.rejections = Rejections(KEYS)
+        self.edge = Edge(secret, KEYS, role, self.rejections)
+        self.sent: list = []
+        self.stopped = False
+
+    def declare_publisher(self, key: str) -> Publisher:
+        return Publisher(key, self.sent)
+
+    def status(self, *args, **kwargs) -> None:
+        pass
+
+    def next_message(self, timeout: float):
+        return None
+
+
+def flood(runtime: StandIn, key: str, handler, n: int = N) -> Counter:
+    """Put ``n`` malformed frames on ``key`` through the edge into ``handler``; the causes decode gives."""
+    expected: Counter = Counter()
+    kind = type(VALID[key])
+    for frame in malformed(VALID[key], n, seed=hash(key) % 1000):
+        try:
+            decode(frame, kind)
+            expected["valid"] += 1
+        except WireError as exc:
+            expected[exc.cause] += 1
+        if runtime.edge.admit(key, len(frame), frame, None):
+            handler(key, frame)
+    return expected
+
+
+def assert_counted(runtime: StandIn, key: str, expected: Counter, taken: int) -> None:
+    """Every frame refused under its decoder's cause, or taken (or refused as implausible) when valid."""
+    got = runtime.rejections.report()["by_key"].get(key[len(KEYS.root) + 1:], {})
+    for cause, n in expected.items():
+        if cause != "valid":
+            assert got.get(cause, 0) >= n, (cause, got, expected)
+    assert sum(got.values()) + taken == sum(expected.values()), (got, expected, taken)
+
+
+def test_the_generator_makes_every_kind_of_bad_frame() -> None:
+    causes = Counter()
+    for frame in malformed(VALID[ROBOT.uplink_tx], 1200):
+        try:
+            decode(frame, Measurement)
+            causes["valid"] += 1
+        except WireError as exc:
+            causes[exc.cause] += 1
+    assert {"size", "crc", "decode", "schema", "range"} <= set(causes)
+    assert causes["valid"] < 0.1 * 1200  # a few bit flips make another valid frame: forged, not malformed
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_the_relay_survives_anything_on_its_keys(clock: str) -> None:
+    runtime = StandIn("relay")
+    relay = RelayProcess(runtime, build_links(CONFIG, 0), clock, CONFIG.dt, 0, CONFIG.n_samples)
+    relay._up_pub = relay._down_pub = relay._grant_pub = runtime.declare_publisher("out")
+    relay.t0_ns = WALL
+    for key in (ROBOT.uplink_tx, ROBOT.downlink_tx, ROBOT.ack, ROBOT.advance):
+        expected = flood(runtime, key, relay.on_message)
+        assert relay.failure is None
+        taken = {ROBOT.uplink_tx: relay._next_seq["uplink"], ROBOT.downlink_tx: relay._next_seq["downlink"]}
+        if key in taken:
+            assert_counted(runtime, key, expected, taken[key])
+    if relay.scheduler is not None:
+        relay.scheduler.close()
+
+
+def test_the_controller_survives_anything_on_its_key() -> None:
+    runtime = StandIn("controller")
+    controller = ControllerProcess(CONFIG, runtime, "lockstep")
+    controller._cmd_pub = controller._ack_pub = runtime.declare_publisher("out")
+    controller.log = SimpleNamespace(write=lambda row: None)
+    expected = flood(runtime, ROBOT.uplink_rx, controller.on_measurement)
+    assert controller.failure is None
+    assert_counted(runtime, ROBOT.uplink_rx, expected, controller.side.receiver["received"])
+    # In lockstep every frame that passed the edge is answered (a command or an Ack), so the relay never stalls.
+    assert len(runtime.sent) == runtime.edge.admitted
+
+
+def test_the_plant_survives_anything_on_its_keys(tmp_path: Path) -> None:
+    runtime = StandIn("plant")
+    plant = PlantProcess(CONFIG, 0, 0, runtime, tmp_path)
+    plant._meas_pub = plant._adv_pub = runtime.declare_publisher("out")
+    with IncrementalCsv(tmp_path / "plant_trace.csv", PLANT_COLUMNS) as trace:
+        plant._start_body(trace)
+        with plant.lock:
+            plant._resume()  # samples t_0 and sends its measurement: now it waits for a grant
+        for key in (ROBOT.downlink_rx, ROBOT.grant):
+            expected = flood(runtime, key, plant.on_message)
+            assert plant.failure is None
+            if key == ROBOT.downlink_rx:
+                assert_counted(runtime, key, expected, plant.side.receiver["received"])
+        for i, frame in enumerate(malformed(VALID[ROBOT.downlink_rx], N)):  # the realtime path
+            plant._on_command(frame, WALL + i, 0.001)
+    assert plant.failure is None
+
+
+def test_every_process_survives_anything_on_the_command_key() -> None:
+    runtime = SimpleNamespace(keys=KEYS, rejections=Rejections(KEYS), started_at_ns=None, stopped=False, role="plant")
+    handle = ProcessRuntime.handle_control.__get__(runtime)
+    expected = Counter()
+    for frame in malformed(Control("start", WALL), N):
+        try:
+            decode(frame, Control)
+            expected["valid"] += 1
+        except WireError as exc:
+            expected[exc.cause] += 1
+        handle(frame)
+    assert runtime.started_at_ns is None  # no start in range among them: a start an hour ahead is refused too
+    got = runtime.rejections.report()
+    assert got["total"] == N - (1 if runtime.stopped else 0)
+
+
+def test_the_orchestrator_survives_anything_on_the_status_keys(tmp_path: Path) -> None:
+    orchestrator = Orchestrator(RunRequest(CONFIG, 0, "lockstep", tmp_path, ZenohOptions(insecure=True)))
+    orchestrator.keys = KEYS
+    orchestrator.edge = Edge(None, KEYS, "orchestrator")
+    orchestrator.children = {role: SimpleNamespace(pid=4242, poll=lambda: None)
+                             for role in ("relay", "controller", "monitor", "plant")}
+    refused = 0
+    for role in ("relay", "plant"):
+        key = KEYS.status(role)
+        for frame in malformed(Status(role, "running", 4242, "", {"k": 1}), N):
+            try:
+                decode(frame, Status)
+            except WireError:
+                refused += 1
+            if orchestrator.edge.admit(key, len(frame), frame, None):
+                orchestrator._inbox.append((key, frame))
+            orchestrator._drain()
+    # Every malformed one refused; the rest are bit flips that left a valid status of the same role
+    # and pid (unauthenticated, nothing tells them from the real one: they update its status).
+    assert orchestrator.edge.rejections.total >= refused > 2 * N * 0.95
+
+
+def test_the_monitor_counts_apart_whatever_is_not_authenticated() -> None:
+    secret = RunSecret.generate()
+    runtime = StandIn("monitor", secret)
+    counter = DataPlaneCounter()
+    real = Signer(secret, ROBOT.uplink_tx, "plant")
+    frame = encode(VALID[ROBOT.uplink_tx])
+    samples = [(ROBOT.uplink_tx, frame, real.sign(frame)) for _ in range(50)]
+    samples += [(ROBOT.uplink_tx, junk, None) for junk in malformed(VALID[ROBOT.uplink_tx], N)]
+    samples += [(ROBOT.downlink_rx, frame, real.sign(frame))]  # a plant's frame moved to the relay's key
+    samples += samples[:10]  # replays
+    for key, payload, attachment in samples:
+        if runtime.edge.admit(key, len(payload), payload, attachment):
+            counter.on_sample(SimpleNamespace(key_expr=key, payload=payload))
+    assert counter.report() == {"r0/uplink/tx": {"messages": 50, "bytes": 50 * len(frame)}}
+    got = runtime.rejections.report()
+    assert got["replay"] == 10 and got["key"] == 1 and got["auth"] + got["size"] == N
+
+
+@pytest.mark.parametrize("key", sorted(VALID))
+def test_with_authentication_nothing_malformed_passes_the_edge(key: str) -> None:
+    runtime = StandIn("relay", RunSecret.generate())
+    passed = sum(runtime.edge.admit(key, len(frame), frame, attachment)
+                 for frame, attachment in zip(malformed(VALID[key], N), _attachments(), strict=False))
+    assert passed == 0
+    got = runtime.rejections.report()
+    assert got["total"] == N and got["auth"] + got["size"] + got["key"] == N
+
+
+def _attachments():
+    """No attachment, random ones, and well-formed ones signed with another key."""
+    import random
+
+    rng = random.Random(1)
+    other = Signer(RunSecret.generate(), ROBOT.uplink_tx, "plant")
+    while True:
+        yield None
+        yield rng.randbytes(rng.choice([0, 1, 26, 27, 100]))
+        yield other.sign(b"x")

@@ -1,0 +1,191 @@
+"""Nothing but WireError ever leaves decode, and the frames authentication refuses."""
+
+from __future__ import annotations
+
+import math
+import os
+import stat
+from pathlib import Path
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ncs.core.errors import ConfigError, WireError
+from ncs.network.auth import ATTACHMENT_BYTES, WINDOW, ReplayWindow, RunSecret, Signer, Verifier
+from ncs.network.keys import RunKeys, writer_of
+from ncs.network.wire import (
+    MAX_FRAME_BYTES,
+    MAX_SMALL_FRAME_BYTES,
+    Command,
+    Measurement,
+    Status,
+    decode,
+    encode,
+)
+from tests.fuzz_frames import packed, with_crc
+
+MEASUREMENT = Measurement(0, 7, 12, 0.12, 0.135, 1_797_000_000_000_000_000, (0.1, -0.2, 0.3), (0.0, 0.5, -0.5),
+                          True, 0.4, 0.1, -0.01, (0.3, -0.2))
+KINDS = (None, Measurement, Command, Status, (Measurement, Command))
+
+json_like = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8)
+                         | st.binary(max_size=8),
+                         lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=4), inner,
+                                                                                   max_size=4), max_leaves=30)
+
+
+def decode_raises_only_wire_errors(frame: bytes) -> None:
+    for kind in KINDS:
+        try:
+            decode(frame, kind)
+        except WireError as exc:
+            assert exc.cause in WireError.CAUSES
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=400))
+def test_nothing_but_wire_error_leaves_decode_whatever_the_bytes(frame: bytes) -> None:
+    decode_raises_only_wire_errors(frame)
+    decode_raises_only_wire_errors(with_crc(frame))  # past the CRC, into the parser
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(json_like, max_size=16))
+def test_nothing_but_wire_error_leaves_decode_whatever_the_structure(items: list) -> None:
+    try:
+        frame = packed(items)
+    except (ValueError, OverflowError, TypeError):
+        return
+    decode_raises_only_wire_errors(frame)
+    decode_raises_only_wire_errors(packed([1, 1, *items]))
+    decode_raises_only_wire_errors(packed([1, 20, "relay", "done", 1, "", {"x": items}]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 200), st.integers(0, 7))
+def test_a_flipped_bit_with_a_recomputed_crc_gives_a_message_or_a_wire_error(position: int, bit: int) -> None:
+    body = bytearray(encode(MEASUREMENT)[:-4])
+    body[position % len(body)] ^= 1 << bit
+    decode_raises_only_wire_errors(with_crc(bytes(body)))
+
+
+@pytest.mark.parametrize("depth", [100, 1000, 100_000])
+def test_deep_nesting_is_a_wire_error_not_a_recursion_error(depth: int) -> None:
+    frame = with_crc(b"\x92" + b"\x91" * depth + b"\x01" + b"\x01")
+    for kind in (None, Status):
+        with pytest.raises(WireError):
+            decode(frame, kind)
+    nested: list = [1]
+    for _ in range(20):
+        nested = [nested]
+    deep_report = packed([1, 20, "relay", "done", 1, "", {"a": nested}])
+    with pytest.raises(WireError, match="JSON-like"):
+        decode(deep_report, Status)
+
+
+@pytest.mark.parametrize("version", [1.0, True, "1", [1], None])
+def test_only_the_int_1_is_schema_version_1(version) -> None:
+    items = msgpack.unpackb(encode(MEASUREMENT)[:-4])
+    with pytest.raises(WireError, match="schema version") as caught:
+        decode(packed([version, *items[1:]]))
+    assert caught.value.cause == "schema"
+
+
+def test_the_size_is_checked_before_parsing() -> None:
+    huge = packed([1, 1, *([0] * 10_000)])
+    with pytest.raises(WireError) as caught:
+        decode(huge, Measurement)
+    assert caught.value.cause == "size" and len(huge) > MAX_SMALL_FRAME_BYTES
+    with pytest.raises(WireError) as caught:
+        decode(b"\x00" * (MAX_FRAME_BYTES + 1))
+    assert caught.value.cause == "size"
+
+
+@pytest.mark.parametrize(("field", "value"), [("t_sim", math.nan), ("t_sim", math.inf), ("e", [1e300, math.inf, 0.0])])
+def test_non_finite_numbers_are_range_errors(field: str, value) -> None:
+    items = msgpack.unpackb(encode(MEASUREMENT)[:-4])
+    index = 2 + list(vars(MEASUREMENT)).index(field)
+    items[index] = value
+    with pytest.raises(WireError) as caught:
+        decode(packed(items), Measurement)
+    assert caught.value.cause == "range"
+
+
+# -- authentication -------------------------------------------------------------------------
+KEYS = RunKeys("auth")
+ROBOT = KEYS.robot(0)
+
+
+def test_every_key_has_one_writer() -> None:
+    assert writer_of(ROBOT.uplink_tx) == "plant" and writer_of(ROBOT.downlink_rx) == "relay"
+    assert writer_of(ROBOT.ack) == "controller" and writer_of(ROBOT.grant) == "relay"
+    assert writer_of(KEYS.command) == "orchestrator" and writer_of(KEYS.status("monitor")) == "monitor"
+    for key in ("ncs/auth/ctl/status/mallory", "ncs/auth/data/r0/sideways/tx", "other/auth/ctl/command",
+                "ncs/a b/ctl/command", "ncs/auth/ctl/x/advance"):
+        assert writer_of(key) is None
+
+
+def test_a_signed_frame_verifies_once_and_only_where_it_was_put() -> None:
+    secret = RunSecret.generate()
+    frame = encode(MEASUREMENT)
+    attachment = Signer(secret, ROBOT.uplink_tx, "plant").sign(frame)
+    assert len(attachment) == ATTACHMENT_BYTES
+    Verifier(secret, ROBOT.uplink_tx, "plant").check(frame, attachment)
+    causes = {}
+    for name, (verifier, payload, tag) in {
+        "tampered": (Verifier(secret, ROBOT.uplink_tx, "plant"), frame[:-1] + b"\x00", attachment),
+        "moved": (Verifier(secret, ROBOT.uplink_rx, "relay"), frame, attachment),
+        "moved as relay": (Verifier(secret, ROBOT.uplink_rx, "relay"), frame,
+                           attachment[:1] + bytes([2]) + attachment[2:]),
+        "other run's key": (Verifier(RunSecret.generate(), ROBOT.uplink_tx, "plant"), frame, attachment),
+        "none": (Verifier(secret, ROBOT.uplink_tx, "plant"), frame, None),
+        "short": (Verifier(secret, ROBOT.uplink_tx, "plant"), frame, attachment[:-1]),
+    }.items():
+        with pytest.raises(WireError) as caught:
+            verifier.check(payload, tag)
+        causes[name] = caught.value.cause
+    assert causes == {"tampered": "auth", "moved": "key", "moved as relay": "auth", "other run's key": "auth",
+                      "none": "auth", "short": "auth"}
+
+
+def test_a_replay_is_refused_but_reordering_within_the_window_is_not() -> None:
+    secret = RunSecret.generate()
+    signer = Signer(secret, ROBOT.downlink_rx, "relay")
+    verifier = Verifier(secret, ROBOT.downlink_rx, "relay")
+    frames = [(f"{i}".encode(), signer.sign(f"{i}".encode())) for i in range(WINDOW + 5)]
+    verifier.check(*frames[1])
+    verifier.check(*frames[0])  # overtaken, still new
+    with pytest.raises(WireError, match="replay"):
+        verifier.check(*frames[1])
+    for frame in frames[2:]:
+        verifier.check(*frame)
+    with pytest.raises(WireError, match="replay"):
+        verifier.check(*frames[2])  # fell out of the window
+
+
+def test_a_counter_far_ahead_does_not_lock_out_the_window() -> None:
+    window = ReplayWindow()
+    assert window.accept(0) and window.accept(10**12)
+    assert not window.accept(1)  # one forged counter far ahead costs what is behind it: so the MAC comes first
+    assert window.accept(10**12 + 1)
+
+
+def test_the_key_file_is_its_owners_only(tmp_path: Path) -> None:
+    path = tmp_path / "run.key"
+    secret = RunSecret.generate()
+    secret.save(path)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert RunSecret.load(path).key == secret.key
+    assert "hidden" in repr(secret)
+    with pytest.raises(FileExistsError):
+        secret.save(path)
+    os.chmod(path, 0o644)
+    with pytest.raises(ConfigError, match="may be read by others"):
+        RunSecret.load(path)
+    bad = tmp_path / "bad.key"
+    bad.write_text("abc\n")
+    os.chmod(bad, 0o600)
+    with pytest.raises(ConfigError, match="hex digits"):
+        RunSecret.load(bad)
