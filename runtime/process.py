@@ -38,6 +38,8 @@ CONNECT_TIMEOUT_S = 30.0
 #: A start is obeyed only if its wall-clock origin is at most this far in the past or ahead (s).
 START_PAST_S = 5.0
 START_AHEAD_S = 10.0
+#: How long a process that refused frames lingers after its last put before closing its session.
+LINGER_S = 0.5
 
 
 @dataclass
@@ -68,6 +70,10 @@ class ProcessRuntime:
 
     def __exit__(self, *exc: object) -> None:
         try:
+            if self.rejections.total:
+                # Under a flood the last puts ("done" and its report) may still sit in the queues
+                # towards the router: give them a moment before the session closes.
+                time.sleep(LINGER_S)
             for name in ("_token", "_instance"):
                 if hasattr(self, name):
                     getattr(self, name).undeclare()

@@ -52,6 +52,10 @@ from ncs.runtime.session import ZenohOptions, free_port
 ROLES = ("relay", "controller", "monitor", "plant")
 READY_TIMEOUT_S = 40.0
 REPORT_TIMEOUT_S = 10.0
+#: How long a child's report may trail its clean exit (its "done" queued behind other samples).
+REPORT_GRACE_S = 3.0
+#: How often the stop is repeated while the final reports are awaited (a stop is idempotent).
+AGAIN_S = 1.0
 #: How long children may take to exit by themselves after stop (a run that worked, one that failed).
 EXIT_GRACE_S = 5.0
 FAILED_EXIT_GRACE_S = 1.0
@@ -148,6 +152,7 @@ class Orchestrator:
         self.reports: dict[str, dict] = {}
         self._inbox: list[tuple[str, bytes]] = []
         self._key_dir: str | None = None
+        self._clean_exits: dict[str, float] = {}
         self.edge: Edge | None = None
 
     def _spawn(self, options: ZenohOptions) -> None:
@@ -172,8 +177,16 @@ class Orchestrator:
         for role, child in self.children.items():
             code = child.poll()
             if code is not None and not (code == 0 and role in self.reports):
+                if code == 0 and self._report_may_be_on_its_way(role):
+                    continue
                 return self._exit_message(role, "died")
         return None
+
+    def _report_may_be_on_its_way(self, role: str) -> bool:
+        """A child that exited cleanly may have said "done" behind a queue of other samples (junk,
+        under attack): wait for its report up to ``REPORT_GRACE_S`` after its exit was seen."""
+        seen = self._clean_exits.setdefault(role, time.monotonic())
+        return time.monotonic() - seen < REPORT_GRACE_S
 
     def _exit_message(self, role: str, what: str) -> str:
         """"process 'relay' (pid N) died: killed by signal 9", with the tail of its log."""
@@ -253,9 +266,15 @@ class Orchestrator:
             elif status.state == "running" and status.role == "plant" and self.progress is not None:
                 self.progress(status.report)
 
-    def _wait(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+    def _wait(self, condition: Callable[[], bool], timeout: float, what: str,
+              again: Callable[[], None] | None = None) -> None:
+        """Wait for ``condition``; ``again`` is called every ``AGAIN_S`` meanwhile (e.g. to repeat a stop)."""
         deadline = time.monotonic() + timeout
+        next_again = time.monotonic() + AGAIN_S
         while True:
+            if again is not None and time.monotonic() >= next_again:
+                again()
+                next_again = time.monotonic() + AGAIN_S
             self._drain()
             if condition():
                 return
@@ -332,7 +351,7 @@ class Orchestrator:
                 wall = time.perf_counter() - started
                 control.put(encode(Control("stop", 0)))
                 self._wait(lambda: all(r in self.reports for r in ROLES), REPORT_TIMEOUT_S,
-                           "the final reports")
+                           "the final reports", again=lambda: control.put(encode(Control("stop", 0))))
                 finished = True
             finally:
                 with contextlib.suppress(Exception):

@@ -1,0 +1,98 @@
+"""Attacks from an outside Zenoh client beside real runs: nothing gets in, nothing changes.
+
+An attacker (:mod:`tests.attacker`) runs the router the run's processes connect to, and from
+a client session of its own floods every key with malformed frames, forges commands,
+measurements, starts, stops and statuses, and replays what it captured, while the run goes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ncs.config.loading import load_config
+from ncs.loop.metrics import compute_metrics
+from ncs.loop.simulation import simulate
+from ncs.loop.tracefile import merge_trace, read_csv
+from ncs.runtime.session import free_port
+
+pytestmark = pytest.mark.integration
+ROOT = Path(__file__).resolve().parent.parent
+COUNTERS = ("sent", "delivered", "dropped", "duplicated", "reordered", "corrupted", "rejected", "bytes",
+            "in_flight", "bytes_delivered", "drops_by_cause")
+
+
+def attacked_run(tmp_path: Path, *args: str, flood: int = 0) -> tuple[dict, dict]:
+    """``ncs run`` through the attacker's router; the run's summary and what the attacker put."""
+    port = free_port()
+    attacker = subprocess.Popen([sys.executable, "-m", "tests.attacker", str(port), "--flood", str(flood)],
+                                cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert attacker.stdout.readline().strip() == "ready"
+        client = tmp_path / "client.json5"
+        client.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+                                      "scouting": {"multicast": {"enabled": False}}}))
+        result = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--json", "--zenoh-config", str(client),
+                                 "--out", str(tmp_path / "run"), *args], cwd=ROOT, capture_output=True, text=True,
+                                timeout=180)
+        put = json.loads(attacker.stdout.readline())  # it stops attacking once the plant is done
+        with contextlib.suppress(BrokenPipeError):
+            attacker.stdin.write("\n")
+            attacker.stdin.flush()
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+        return json.loads(result.stdout), put
+    finally:
+        if attacker.poll() is None:
+            attacker.kill()
+        attacker.wait()
+
+
+def rejected(summary: dict, role: str) -> dict:
+    return summary["processes"][role]["rejected"]
+
+
+def test_a_lockstep_run_under_attack_is_the_clean_run(tmp_path: Path) -> None:
+    summary, put = attacked_run(tmp_path, "--trigger", "time", "--duration", "10", "--seed", "3",
+                                "--profile", "lossy-bursty", flood=10_000)
+    assert put["run_id"] == summary["run_id"] and put["put"]["forged"] > 0 and put["put"]["replayed"] > 0
+    out = tmp_path / "run"
+    config = load_config(out / "config.toml")
+    trace = merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"), config)
+    clean = simulate(config, 3)
+    assert trace.max_abs_difference(clean.trace) == 0.0  # bit for bit the clean run
+    for direction in ("uplink", "downlink"):
+        relay = summary["links"][direction]["relay"]
+        assert {k: relay[k] for k in COUNTERS} == {k: clean.links[direction][k] for k in COUNTERS}
+        monitor = summary["links"][direction]["monitor"]
+        assert (monitor["sent"], monitor["bytes"]) == (relay["sent"], relay["bytes"])
+        assert monitor["delivered"] == relay["delivered"]
+    assert summary["receivers"] == clean.receivers
+    # The attack was seen, counted apart, at every receiver.
+    for role in ("plant", "controller", "relay", "monitor"):
+        assert rejected(summary, role)["total"] > 0, role
+    assert rejected(summary, "plant")["by_key"]["data/r0/downlink/rx"]["auth"] >= 10_000
+    assert rejected(summary, "monitor")["total"] >= 4 * 10_000
+
+
+def test_a_realtime_run_under_attack_applies_no_forged_frame(tmp_path: Path) -> None:
+    summary, put = attacked_run(tmp_path, "--clock", "realtime", "--duration", "5", "--trigger", "event")
+    assert put["put"]["forged"] > 0
+    plant, controller = summary["processes"]["plant"], summary["processes"]["controller"]
+    # Everything the plant took in came from the relay, which forwarded only the controller's commands.
+    downlink = summary["links"]["downlink"]["relay"]
+    assert summary["receivers"]["plant"]["received"] <= downlink["delivered"] == controller["counters"]["commands_sent"]
+    assert summary["receivers"]["controller"]["received"] == summary["links"]["uplink"]["relay"]["delivered"]
+    assert summary["links"]["uplink"]["monitor"]["sent"] == plant["counters"]["measurements_sent"]
+    assert rejected(summary, "plant")["by_key"]["data/r0/downlink/rx"]["auth"] > 0
+    assert rejected(summary, "controller")["by_key"]["data/r0/uplink/rx"]["auth"] > 0
+    assert summary["latency_ms"]["max"] < 1000
+    # Clean realtime runs of this scenario measured here: IAE_ss 6 % to 10 % above the in-process value
+    # (commands act a few ms late); under attack it stays in that spread, with room for a loaded machine.
+    config = load_config(tmp_path / "run" / "config.toml")
+    reference = compute_metrics(simulate(config, 0).trace, config).iae_ss
+    assert 0.95 * reference <= summary["iae_ss"] <= 1.25 * reference
