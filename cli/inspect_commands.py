@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from ncs.cli.output import console, print_json
@@ -56,6 +57,24 @@ def sweep_payload(path: Path) -> dict[str, Any]:
     return {"path": str(path), "kind": "sweep", "finished": False, **read_json(path / SWEEP_SPEC)}
 
 
+FAILURE = "failure.json"
+
+
+def failure_text(payload: dict[str, Any]) -> str:
+    """A failed run in words: what ended it, which process died, where each trace ends."""
+    lines = [f"run {payload.get('run_id')} ({payload.get('clock')}) failed: {payload.get('error')}"]
+    process = payload.get("process")
+    if process:
+        lines.append(f"  {process['role']} (pid {process['pid']}) {process['what']}: {process['how']}")
+    for name, extent in (payload.get("traces") or {}).items():
+        if extent is None:
+            lines.append(f"  {name}: none")
+        else:
+            where = f"t = {extent['t_last']:g} s" if extent.get("t_last") is not None else "no row"
+            lines.append(f"  {name}: {extent['rows']} rows, ends at {where}")
+    return escape("\n".join(lines))
+
+
 def show_payload(path: Path) -> dict[str, Any]:
     """What ``ncs show --json`` prints for any kind of directory."""
     kind = directory_kind(path)
@@ -66,6 +85,8 @@ def show_payload(path: Path) -> dict[str, Any]:
     if kind == "run":
         record = load_run(path)
         return {"path": str(path), **record.summary, "kind": record.kind, "date": record.created}
+    if (path / FAILURE).is_file():
+        return {"path": str(path), "kind": "failed", **read_json(path / FAILURE)}
     raise RunDirError(f"expected a run, compare or sweep directory, got {path}")
 
 
@@ -95,6 +116,8 @@ def show(
         console.print(f"event triggering: {100 * payload['update_reduction']:.2f} % fewer control updates"
                       + (f", {100 * payload['reduction']:.2f} % fewer messages on the wire"
                          if payload.get("reduction") is not None else ""))
+    elif payload["kind"] == "failed":
+        console.print(failure_text(payload))
     elif payload["kind"] == "sweep":
         console.print(points_table(payload.get("points", []), f"sweep {run}"))
         if payload.get("finished") is False:

@@ -1,14 +1,17 @@
 """Run directories: traces written incrementally, summaries written atomically.
 
 A run directory holds ``config.toml`` (the resolved scenario), ``logs/<role>.log``,
-``plant_trace.csv`` and ``controller_log.csv`` (written while the run goes, flushed at
-least every 0.5 s), ``trace.csv`` (the merged trace) and ``summary.json``.
+``plant_trace.csv`` and ``controller_log.csv`` (written while the run goes, handed to the OS
+at least every 0.5 s of wall time and 1 s of simulated time, so that a killed process loses
+no more), ``trace.csv`` (the merged trace) and ``summary.json``; a run that failed has
+``failure.json`` in place of the summary (:func:`trace_extent` says where each trace ends).
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import tempfile
 import time
@@ -30,28 +33,57 @@ TRACE_COLUMNS = ("t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", 
 
 
 class IncrementalCsv:
-    """A CSV file written row by row and flushed to disk at least every ``flush_s`` seconds.
+    """A CSV file written row by row, handed to the OS often enough that a killed process loses
+    at most ``flush_s`` seconds of wall time and ``flush_sim_s`` seconds of simulated time.
 
-    Floats are written as ``str`` gives them, which is ``repr``: it round-trips every bit.
+    A row written with its simulated instant ``t`` is flushed once ``t`` is ``flush_sim_s``
+    past the last flush (a lockstep run covers many simulated seconds per wall second);
+    :meth:`flush_if_due`, called by the process's main loop, flushes rows older than
+    ``flush_s`` of wall time when no row came since. A flush hands the rows to the OS (what
+    survives SIGKILL); they are also fsynced to disk at most every ``fsync_s`` seconds and at
+    close. Floats are written as ``str`` gives them, which is ``repr``: it round-trips every bit.
     """
 
-    def __init__(self, path: Path, columns: Sequence[str], flush_s: float = 0.5) -> None:
+    def __init__(self, path: Path, columns: Sequence[str], flush_s: float = 0.5, flush_sim_s: float = 1.0,
+                 fsync_s: float = 2.0) -> None:
         self._file = open(path, "w", newline="")  # noqa: SIM115 - closed in close()
         self._writer = csv.writer(self._file)
         self._writer.writerow(columns)
         self._flush_s = flush_s
-        self._last = time.monotonic()
+        self._flush_sim_s = flush_sim_s
+        self._fsync_s = fsync_s
+        self._last = self._last_sync = time.monotonic()
+        self._last_t = -math.inf
+        self._dirty = False
 
-    def write(self, row: Sequence[Any]) -> None:
+    def write(self, row: Sequence[Any], t: float | None = None) -> None:
         self._writer.writerow(row)
+        self._dirty = True
+        if t is not None and t - self._last_t >= self._flush_sim_s:
+            self._last_t = t
+            self._flush_to_os(time.monotonic())
+        else:
+            self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        """Flush if rows have waited ``flush_s`` of wall time (cheap when nothing is due)."""
         now = time.monotonic()
-        if now - self._last >= self._flush_s:
-            self.flush()
-            self._last = now
+        if self._dirty and now - self._last >= self._flush_s:
+            self._flush_to_os(now)
+
+    def _flush_to_os(self, now: float) -> None:
+        self._file.flush()
+        self._last = now
+        self._dirty = False
+        if now - self._last_sync >= self._fsync_s:
+            os.fsync(self._file.fileno())
+            self._last_sync = now
 
     def flush(self) -> None:
         self._file.flush()
         os.fsync(self._file.fileno())
+        self._last = self._last_sync = time.monotonic()
+        self._dirty = False
 
     def close(self) -> None:
         if not self._file.closed:
@@ -159,3 +191,17 @@ def read_fates(path: Path) -> dict[str, list[dict[str, Any]]]:
     if not isinstance(payload, dict) or not all(isinstance(payload.get(d), list) for d in ("uplink", "downlink")):
         raise ConfigError(f"--replay-fates: expected uplink and downlink fate lists in {path}")
     return {d: payload[d] for d in ("uplink", "downlink")}
+
+
+def trace_extent(path: Path) -> dict[str, Any] | None:
+    """Where a trace written by :class:`IncrementalCsv` ends: its complete rows and the last row's
+    ``t`` (or ``t_sim``), None if there is no such file."""
+    if not Path(path).is_file():
+        return None
+    try:
+        columns = read_csv(path)
+    except (OSError, ValueError, IndexError):
+        return {"rows": 0, "t_last": None}
+    times = columns.get("t", columns.get("t_sim"))
+    rows = 0 if times is None else int(times.size)
+    return {"rows": rows, "t_last": float(times[-1]) if rows else None}

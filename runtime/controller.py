@@ -92,7 +92,8 @@ class ControllerProcess:
         self._cmd_pub.put(frame)
         self.bytes_sent += len(frame)
         update = side.updates[-1]
-        self.log.write([meas.seq, meas.k, meas.t_sim, meas.t_deliver, *command.u, update.w_norm, update.rho])
+        self.log.write([meas.seq, meas.k, meas.t_sim, meas.t_deliver, *command.u, update.w_norm, update.rho],
+                       meas.t_sim)
 
     def _ack(self, meas_seq: int) -> None:
         if self.clock == "lockstep":
@@ -120,6 +121,7 @@ class ControllerProcess:
             while not run.stopped:
                 run.next_message(0.05)
                 with self.lock:
+                    self.log.flush_if_due()
                     if self.failure is not None:
                         raise ProcessFailure(f"controller: {self.failure}") from self.failure
         finally:

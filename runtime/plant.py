@@ -95,7 +95,7 @@ class PlantProcess:
     def _record(self, q: tuple[float, float, float], outcome: SampleOutcome, u: tuple[float, float]) -> None:
         s, ref = outcome.sample, outcome.reference
         self._trace.write([s.k, s.t, *q, ref.x, ref.y, ref.theta, *s.e, *u, outcome.lam, outcome.transmit,
-                           ref.v, ref.omega])
+                           ref.v, ref.omega], s.t)
         now = time.monotonic()
         if now - self._last_progress >= PROGRESS_EVERY_S:
             self._last_progress = now
@@ -175,6 +175,8 @@ class PlantProcess:
             if run.stopped:
                 raise ProcessFailure("plant: stopped during the run")
             with self.lock:
+                if not self.done.is_set():
+                    self._trace.flush_if_due()
                 awaiting, grant = self._awaiting, self._grant
                 if self.failure is None and awaiting is not None and \
                         time.monotonic() - self._waiting_since > CONNECT_TIMEOUT_S:

@@ -42,7 +42,7 @@ from ncs.loop.summary import (
     now,
     run_identity,
 )
-from ncs.loop.tracefile import merge_trace, read_csv, write_json_atomic, write_trace
+from ncs.loop.tracefile import merge_trace, read_csv, trace_extent, write_json_atomic, write_trace
 from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Control, Status, decode, encode
@@ -153,6 +153,8 @@ class Orchestrator:
         self._inbox: list[tuple[str, bytes]] = []
         self._key_dir: str | None = None
         self._clean_exits: dict[str, float] = {}
+        #: What ended a failed run: the process that died (role, pid, how), for failure.json.
+        self.failed: dict[str, Any] = {}
         self.edge: Edge | None = None
 
     def _spawn(self, options: ZenohOptions) -> None:
@@ -193,6 +195,7 @@ class Orchestrator:
         child = self.children[role]
         code = child.returncode
         how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+        self.failed.setdefault("process", {"role": role, "pid": child.pid, "what": what, "how": how})
         tail = self._log_tail(role)
         return f"process '{role}' (pid {child.pid}) {what}: {how}" + (f"\n{tail}" if tail else "")
 
@@ -315,7 +318,29 @@ class Orchestrator:
                 child.wait()
 
     def execute(self) -> dict[str, Any]:
-        """Run to completion and return the summary; raises ProcessFailure on any failure."""
+        """Run to completion and return the summary; raises ProcessFailure on any failure
+        (after writing ``failure.json``: what died, and where each trace ends)."""
+        try:
+            return self._execute()
+        except ProcessFailure as exc:
+            self._write_failure(str(exc))
+            raise
+
+    def _write_failure(self, error: str) -> None:
+        out = self.request.out_dir
+        with contextlib.suppress(OSError):
+            self.terminate()  # every child gone: their traces are final
+            failed = self.failed.get("process")
+            if failed is None:
+                failed = next(({"role": status.role, "pid": status.pid, "what": "failed", "how": status.detail}
+                               for status in self.statuses.values() if status.state == "failed"), None)
+            write_json_atomic(out / "failure.json", {
+                "run_id": self.run_id, "clock": self.request.clock, "error": error.splitlines()[0],
+                "process": failed,
+                "traces": {name: trace_extent(out / name) for name in ("plant_trace.csv", "controller_log.csv")},
+                "reports": sorted(self.reports)})
+
+    def _execute(self) -> dict[str, Any]:
         import zenoh
 
         request = self.request

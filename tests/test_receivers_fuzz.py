@@ -145,7 +145,7 @@ def test_the_controller_survives_anything_on_its_key() -> None:
     runtime = StandIn("controller")
     controller = ControllerProcess(CONFIG, runtime, "lockstep")
     controller._cmd_pub = controller._ack_pub = runtime.declare_publisher("out")
-    controller.log = SimpleNamespace(write=lambda row: None)
+    controller.log = SimpleNamespace(write=lambda row, t=None: None)
     expected = flood(runtime, ROBOT.uplink_rx, controller.on_measurement)
     assert controller.failure is None
     assert_counted(runtime, ROBOT.uplink_rx, expected, controller.side.receiver["received"])
