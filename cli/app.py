@@ -38,7 +38,7 @@ from ncs.loop.tracefile import read_fates, write_json_atomic
 from ncs.network.auth import RunSecret
 from ncs.runtime.controller import run_controller
 from ncs.runtime.monitor import run_monitor
-from ncs.runtime.plant import run_plant
+from ncs.runtime.plant import FaultPolicy, run_plant
 from ncs.runtime.relay import describe_links, run_relay
 from ncs.runtime.session import ZenohOptions
 from ncs.runtime.supervisor import RunRequest, run_distributed
@@ -142,6 +142,17 @@ def _process(cpus: str | None, clock: str, out: Path, as_json: bool, serve: Call
         print_json(report)
 
 
+FaultDeadlineOption = Annotated[float, typer.Option(
+    "--fault-deadline", help="Realtime: seconds a measurement may wait for its command before the loop is "
+                             "called silent.")]
+FailsafeOption = Annotated[str, typer.Option(
+    "--failsafe", help="Realtime: what the plant does on a fault: hold the input, zero it, or stop (zero it and "
+                       "obey no command again).")]
+OnFaultOption = Annotated[str, typer.Option(
+    "--on-fault", help="Realtime: continue (failsafe, then recover at the next command) or fail the run, "
+                       "naming the silent peer.")]
+
+
 @app.command()
 @zenoh_command
 @scenario_options()
@@ -153,10 +164,15 @@ def plant(
     clock: ClockOption = "lockstep",
     out: OutOption = Path("."),
     cpus: CpusOption = None,
+    fault_deadline: FaultDeadlineOption = 0.5,
+    failsafe: FailsafeOption = "hold",
+    on_fault: OnFaultOption = "continue",
     as_json: JsonOption = False,
 ) -> None:
     """Run the plant process (robot and sensor side) of run RUN_ID."""
-    _process(cpus, clock, out, as_json, lambda: run_plant(scenario, seed, run_id, zenoh, out, check_clock(clock)))
+    faults = FaultPolicy(fault_deadline, failsafe, on_fault)
+    _process(cpus, clock, out, as_json,
+             lambda: run_plant(scenario, seed, run_id, zenoh, out, check_clock(clock), faults=faults))
 
 
 @app.command()
@@ -244,9 +260,10 @@ def monitor(
 
 
 def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts: ZenohOptions, quiet: bool,
-              replay_fates: Path | None = None, pin_loop: bool | None = None) -> dict:
+              replay_fates: Path | None = None, pin_loop: bool | None = None,
+              faults: FaultPolicy | None = None) -> dict:
     request = RunRequest(scenario, seed, check_clock(clock), out, zopts, replay_fates=replay_fates,
-                         pin_loop=pin_loop)
+                         pin_loop=pin_loop, faults=faults)
     if quiet or not console.is_terminal:
         return run_distributed(request)
     with loop_progress(f"{scenario.trigger.kind} / {clock}", scenario.n_samples, console) as bar:
@@ -289,13 +306,18 @@ def run(
     pin_loop: PinLoopOption = None,
     replay_fates: Annotated[Path | None, typer.Option(
         "--replay-fates", help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
+    fault_deadline: FaultDeadlineOption = 0.5,
+    failsafe: FailsafeOption = "hold",
+    on_fault: OnFaultOption = "continue",
     as_json: JsonOption = False,
 ) -> None:
     """Run plant, controller, relay and monitor as separate processes over Zenoh."""
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
+    faults = FaultPolicy(fault_deadline, failsafe, on_fault)
     out = out or _default_out(scenario.trigger.kind)
-    summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pin_loop)
+    summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pin_loop,
+                        faults=faults if faults != FaultPolicy() else None)
     payload = {**summary, "out": str(out)}
     if as_json:
         print_json(payload)

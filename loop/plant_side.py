@@ -39,6 +39,12 @@ class MeasurementOut(NamedTuple):
     sample: SensorSample
 
 
+class Failsafe(NamedTuple):
+    """The input a fault puts in place of the controller's (``ncs.runtime.plant``'s fault watch)."""
+
+    u: tuple[float, float]
+
+
 class CommandIn(Protocol):
     """What the plant reads of a command (the wire's ``Command`` and :class:`CommandOut` both have it)."""
 
@@ -83,6 +89,8 @@ class PlantSide:
         # command due at one instant (a duplicate), which must never compare the commands.
         self._pending: list[tuple[float, int, int, CommandIn]] = []
         self._arrivals = 0
+        #: Set by a latched failsafe (stop): no command applies any more.
+        self.latched = False
         self._last_applied = -1
         self._step: tuple[tuple[float, float, float], SampleOutcome] | None = None
         self._t_next = 0.0
@@ -126,9 +134,20 @@ class PlantSide:
             return f"asks for u beyond ±{COMMAND_BOUND:g}"
         return None
 
+    def failsafe(self, instant: float, u: tuple[float, float] | None, latch: bool = False) -> None:
+        """Hold ``u`` from ``instant`` on (None: keep the input held); with ``latch`` refuse every
+        command from then on (an emergency stop)."""
+        if latch:
+            self.latched = True
+        if u is not None:
+            self._arrivals += 1
+            heapq.heappush(self._pending, (instant, -1, self._arrivals, Failsafe(u)))
+
     def accept_command(self, instant: float, command: CommandIn) -> bool:
         """The receiver's entry: a well-formed command that takes effect at ``instant`` (s, simulated),
-        refused (counted as rejected, False) if :meth:`implausible`."""
+        refused (counted as rejected, False) if :meth:`implausible`, or dropped after a latched failsafe."""
+        if self.latched:
+            return True  # obeyed by no one: the robot stays stopped
         if self.implausible(command) is not None:
             self.receiver["rejected"] += 1
             return False
@@ -171,6 +190,9 @@ class PlantSide:
             instant, _, _, command = heapq.heappop(pending)
             if instant > state.t:
                 state = plant.advance(state, instant)
+            if type(command) is Failsafe:
+                state = plant.apply(state, command.u)
+                continue
             if self.is_stale(command):
                 self.receiver["stale"] += 1
                 continue

@@ -25,8 +25,9 @@ from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
 from ncs.loop.trace import Trace, forward_fill
 
+#: ``fault`` is 1 for a sample taken while the plant's fault watch saw its loop silent (realtime), else 0.
 PLANT_COLUMNS = ("k", "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", "theta_e",
-                 "v", "omega", "lam", "transmit", "v_r", "omega_r")
+                 "v", "omega", "lam", "transmit", "v_r", "omega_r", "fault")
 CONTROLLER_COLUMNS = ("meas_seq", "k", "t_sim", "t_deliver", "v", "omega", "w_norm", "rho")
 TRACE_COLUMNS = ("t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", "theta_e", "s1", "s2",
                  "v", "omega", "lam", "transmit", "w_norm", "rho", "v_r", "omega_r")

@@ -13,6 +13,16 @@ Realtime (wall clock). Samples fall on a 100 Hz (1/dt) grid of absolute deadline
 the start instant, so lateness never accumulates. Commands are applied at the instant
 they arrive, mapped to simulated time, and the tick jitter and measurement-to-command
 latency are measured.
+
+Faults (realtime). The plant watches its loop (:class:`FaultPolicy`): a measurement with no
+command back within ``deadline_s``, or the liveliness token of the relay or the controller
+vanishing, is a fault, named after the silent peer (the relay if it has not forwarded the
+measurement, which the plant sees on ``uplink/rx``, else the controller). With ``on_fault``
+``fail`` the run ends there; with ``continue`` the plant applies its failsafe (``hold`` the
+input, ``zero`` it, or ``stop``: zero it and obey no command again), marks the samples in the
+trace's ``fault`` column, and recovers at the next command. Every fault is in the report.
+Lockstep cannot go on without its peers: a relay silent for ``LOCKSTEP_SILENCE_S`` fails the
+run, naming it.
 """
 
 from __future__ import annotations
@@ -20,11 +30,12 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 from ncs.config.build import make_plant
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import ProcessFailure, WireError
+from ncs.core.errors import ConfigError, ProcessFailure, WireError
 from ncs.core.stats import summary_stats
 from ncs.loop.clock import WallClock, drive
 from ncs.loop.plant_side import MeasurementOut, PlantSide, plant_process
@@ -32,13 +43,34 @@ from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Advance, Command, Grant, Measurement, decode, encode
 from ncs.plant.robot import SampleOutcome
-from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
+from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.session import ZenohOptions
 
 PEERS = ("relay", "controller", "monitor")
 PROGRESS_EVERY_S = 0.25
 #: A measurement-to-command latency beyond this (ms, or below 0) is impossible here: not counted.
 MAX_LATENCY_MS = 60_000.0
+#: Lockstep: how long the plant waits for a grant before it names the relay silent (the relay
+#: names a silent controller sooner, ``runtime.relay.LOCKSTEP_SILENCE_S``).
+LOCKSTEP_SILENCE_S = 4.0
+FAILSAFES = {"hold": None, "zero": (0.0, 0.0), "stop": (0.0, 0.0)}
+
+
+@dataclass(frozen=True)
+class FaultPolicy:
+    """What the realtime plant does when its loop goes silent."""
+
+    deadline_s: float = 0.5
+    failsafe: str = "hold"  # hold | zero | stop
+    on_fault: str = "continue"  # continue | fail
+
+    def __post_init__(self) -> None:
+        if self.failsafe not in FAILSAFES:
+            raise ConfigError(f"--failsafe: expected hold, zero or stop, got {self.failsafe!r}")
+        if self.on_fault not in ("continue", "fail"):
+            raise ConfigError(f"--on-fault: expected continue or fail, got {self.on_fault!r}")
+        if not 0.0 < self.deadline_s <= 60.0:
+            raise ConfigError(f"--fault-deadline: expected 0 < s <= 60, got {self.deadline_s!r}")
 
 
 class PlantProcess:
@@ -51,8 +83,15 @@ class PlantProcess:
     """
 
     def __init__(self, config: ScenarioConfig, seed: int, robot: int, run: ProcessRuntime,
-                 out_dir: Path) -> None:
+                 out_dir: Path, faults: FaultPolicy | None = None) -> None:
         self.config = config
+        self.policy = faults or FaultPolicy()
+        #: Every fault seen (realtime): who went silent, when, how it was handled, when it ended.
+        self.faults: list[dict] = []
+        self._fault: dict | None = None
+        self._unanswered: tuple[int, int] | None = None  # (seq, wall ns sent) of the oldest unanswered measurement
+        self._forwarded = -1  # the newest measurement the relay forwarded (seen on uplink/rx)
+        self._peer_lost: str | None = None
         self.robot_id = robot
         self.side = PlantSide(make_plant(config, seed), config.n_samples)
         self.run = run
@@ -88,6 +127,8 @@ class PlantProcess:
         stamp = time.time_ns()
         frame = encode(Measurement.of(self.robot_id, message.seq, s, s.t, stamp))
         self._sent_wall_ns[message.seq] = stamp
+        if self._unanswered is None:
+            self._unanswered = (message.seq, stamp)
         self._meas_pub.put(frame)
         self._sent = True
         self.bytes_sent += len(frame)
@@ -95,7 +136,7 @@ class PlantProcess:
     def _record(self, q: tuple[float, float, float], outcome: SampleOutcome, u: tuple[float, float]) -> None:
         s, ref = outcome.sample, outcome.reference
         self._trace.write([s.k, s.t, *q, ref.x, ref.y, ref.theta, *s.e, *u, outcome.lam, outcome.transmit,
-                           ref.v, ref.omega], s.t)
+                           ref.v, ref.omega, 0 if self._fault is None else 1], s.t)
         now = time.monotonic()
         if now - self._last_progress >= PROGRESS_EVERY_S:
             self._last_progress = now
@@ -118,10 +159,64 @@ class PlantProcess:
         if not self.side.accept_command(command.t_deliver if instant is None else instant, command):
             self.rejections.count(key, "range")
             return
+        self._answered(command.meas_seq)
         sent_ns = self._sent_wall_ns.get(command.meas_seq)
         latency_ms = (arrival_ns - sent_ns) / 1e6 if sent_ns is not None else -1.0
         if 0.0 <= latency_ms <= MAX_LATENCY_MS:
             self.latencies_ms.append(latency_ms)
+
+    # -- the fault watch (realtime) --------------------------------------------------------
+    def _answered(self, meas_seq: int) -> None:
+        """A command answered ``meas_seq``: the loop is alive; watch the next unanswered measurement."""
+        watch = self._unanswered
+        if watch is not None and meas_seq >= watch[0]:
+            nxt = meas_seq + 1
+            # Its deadline runs from its sending or from this sign of life, whichever is later (after
+            # an outage the backlog comes back in a burst, each answer a sign of life).
+            self._unanswered = (nxt, max(self._sent_wall_ns[nxt], time.time_ns())) \
+                if nxt in self._sent_wall_ns else None
+        fault = self._fault
+        if fault is not None and not self.side.latched:
+            fault["recovered_t"] = self._now_sim()
+            self._fault = None
+            print(f"plant: recovered from the {fault['peer']}'s fault at t = {fault['recovered_t']:.3f} s",
+                  flush=True)
+
+    def _on_forwarded(self, key: str, payload: bytes) -> None:
+        try:
+            self._forwarded = max(self._forwarded, decode(payload, Measurement).seq)
+        except WireError as exc:
+            self.rejections.count(key, exc.cause)
+
+    def _on_peer(self, role: str, alive: bool) -> None:
+        if role in ("relay", "controller"):
+            if not alive:
+                self._peer_lost = role
+            elif self._peer_lost == role:
+                self._peer_lost = None
+
+    def _now_sim(self) -> float:
+        return (time.time_ns() - self._t0_ns) / 1e9
+
+    def _check_loop(self) -> None:
+        """Detect a silent loop (a missed deadline, a vanished peer) and handle it by the policy."""
+        if self._fault is not None:
+            return
+        policy, watch = self.policy, self._unanswered
+        if self._peer_lost is not None:
+            peer, why = self._peer_lost, "its liveliness token vanished"
+        elif watch is not None and time.time_ns() - watch[1] > policy.deadline_s * 1e9:
+            peer = "controller" if self._forwarded >= watch[0] else "relay"
+            why = f"no command for measurement {watch[0]} within {policy.deadline_s:g} s"
+        else:
+            return
+        if policy.on_fault == "fail":
+            raise ProcessFailure(f"plant: the {peer} is silent: {why}")
+        t = self._now_sim()
+        self._fault = {"peer": peer, "why": why, "t": t, "failsafe": policy.failsafe, "recovered_t": None}
+        self.faults.append(self._fault)
+        self.side.failsafe(t, FAILSAFES[policy.failsafe], latch=policy.failsafe == "stop")
+        print(f"plant: the {peer} is silent ({why}) at t = {t:.3f} s: failsafe {policy.failsafe}", flush=True)
 
     def _start_body(self, trace: IncrementalCsv) -> None:
         self._trace = trace
@@ -179,11 +274,11 @@ class PlantProcess:
                     self._trace.flush_if_due()
                 awaiting, grant = self._awaiting, self._grant
                 if self.failure is None and awaiting is not None and \
-                        time.monotonic() - self._waiting_since > CONNECT_TIMEOUT_S:
+                        time.monotonic() - self._waiting_since > LOCKSTEP_SILENCE_S:
                     owed = (f"got it, but only {self.cmds_seen} of its {grant.cmds_delivered} commands"
                             if grant is not None else "got none")
-                    raise ProcessFailure(f"plant: expected a grant for t < {awaiting} from the relay within "
-                                         f"{CONNECT_TIMEOUT_S:.0f} s, {owed}")
+                    raise ProcessFailure(f"plant: the relay is silent: expected a grant for t < {awaiting} within "
+                                         f"{LOCKSTEP_SILENCE_S:g} s, {owed}")
 
     def _guarded(self, work: Callable[[], None]) -> None:
         """Run ``work`` (holding the lock); a failure ends the loop and goes to the main thread."""
@@ -243,6 +338,7 @@ class PlantProcess:
         return {"tick_lateness_ms": summary_stats(clock.lateness_ms)}
 
     def _drain_realtime(self, timeout: float) -> None:
+        self._check_loop()
         item = self.run.next_message(timeout)
         while item is not None:
             key, payload = item
@@ -259,7 +355,9 @@ class PlantProcess:
         side = self.side
         counters = {"measurements_sent": side.measurements_sent, "bytes_sent": self.bytes_sent,
                     "advances": self.advances, "saturated": side.saturated}
-        return {"counters": counters, "receiver": dict(side.receiver),
+        return {"counters": counters, "receiver": dict(side.receiver), "faults": self.faults,
+                "fault_policy": {"deadline_s": self.policy.deadline_s, "failsafe": self.policy.failsafe,
+                                 "on_fault": self.policy.on_fault},
                 "latency_ms": summary_stats(self.latencies_ms), "aoi_ms": {"sim": summary_stats(side.aoi_ms)}}
 
     def execute(self, clock: str) -> dict:
@@ -269,6 +367,9 @@ class PlantProcess:
         handler = self.on_message if clock == "lockstep" else None
         run.subscribe(self.keys.downlink_rx, handler)
         run.subscribe(self.keys.grant, handler)
+        if clock == "realtime":
+            run.subscribe(self.keys.uplink_rx, self._on_forwarded)
+            run.watch_peers(self._on_peer)
         run.announce()
         t0_ns = run.wait_for_start()
         started = time.perf_counter()
@@ -282,7 +383,7 @@ class PlantProcess:
 
 
 def run_plant(config: ScenarioConfig, seed: int, run_id: str, options: ZenohOptions, out_dir: Path,
-              clock: str, robot: int = 0) -> dict:
+              clock: str, robot: int = 0, faults: FaultPolicy | None = None) -> dict:
     """Entry point of ``ncs plant``."""
     with ProcessRuntime("plant", RunKeys(run_id), options, peers=PEERS) as run:
-        return run.serve(lambda: PlantProcess(config, seed, robot, run, out_dir).execute(clock))
+        return run.serve(lambda: PlantProcess(config, seed, robot, run, out_dir, faults).execute(clock))

@@ -120,6 +120,16 @@ class ProcessRuntime:
                 callback(sample)
         self._subscribers.append(self.session.declare_subscriber(key, direct_callback(admitted)))
 
+    def watch_peers(self, on_change: Callable[[str, bool], None]) -> None:
+        """Call ``on_change(role, alive)`` whenever a peer's liveliness token appears or vanishes
+        (a killed process's vanishes as soon as its connection drops)."""
+        prefix = f"{self.keys.root}/alive/"
+        put = self._zenoh.SampleKind.PUT
+
+        def changed(sample: Any) -> None:
+            on_change(str(sample.key_expr)[len(prefix):], sample.kind == put)
+        self._subscribers.append(self.session.liveliness().declare_subscriber(self.keys.all_alive, changed))
+
     def _live_instances(self) -> list[str]:
         """The stamps of the live processes of this role in this run (liveliness tokens)."""
         prefix = self.keys.instance(self.role, "")

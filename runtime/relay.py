@@ -44,10 +44,14 @@ from ncs.network.eventqueue import DIRECTIONS, EventQueue, Link, LinkCounters
 from ncs.network.keys import RunKeys
 from ncs.network.links import Fate, RecordingLink, ReplayLink, flip_bits
 from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
-from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
+from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.session import ZenohOptions
 
 PEERS = ("plant", "controller", "monitor")
+#: Lockstep: how long the relay waits for an answer it is owed (the controller's), or for the
+#: plant's next step, before it names the silent one and fails the run.
+LOCKSTEP_SILENCE_S = 3.0
+PLANT_SILENCE_S = 4.0
 KINDS = {"uplink": Measurement, "downlink": Command}
 
 
@@ -125,6 +129,7 @@ class RelayProcess:
         self.failure: BaseException | None = None
         self.blocked_since: float | None = None
         self.blocked_on = ""
+        self.plant_heard = time.monotonic()  # the last valid frame from the plant (lockstep)
 
     @property
     def counters(self) -> dict[str, LinkCounters]:
@@ -145,6 +150,7 @@ class RelayProcess:
         try:
             if key == keys.uplink_tx:
                 self._receive("uplink", payload)
+                self.plant_heard = time.monotonic()
             elif key == keys.downlink_tx:
                 self._receive("downlink", payload)
                 self.awaiting_answer = False
@@ -155,6 +161,7 @@ class RelayProcess:
                 self._answering = None
             elif key == keys.advance:
                 self.advances.append(self._check_advance(decode(payload, Advance)))
+                self.plant_heard = time.monotonic()
         except WireError as exc:
             self.rejections.count(key, exc.cause)
             if key == keys.uplink_tx or key == keys.downlink_tx:
@@ -288,6 +295,17 @@ class RelayProcess:
                 self.cmds_delivered += 1
         self.blocked_since = None
 
+    def _check_silence(self) -> None:
+        """Lockstep: fail the run, naming the peer, when one the loop waits for has gone silent."""
+        now = time.monotonic()
+        if self.blocked_since is not None and now - self.blocked_since > LOCKSTEP_SILENCE_S:
+            silent = "controller" if self.awaiting_answer else "plant"
+            raise ProcessFailure(f"relay: the {silent} is silent: expected {self.blocked_on} within "
+                                 f"{LOCKSTEP_SILENCE_S:g} s, got nothing")
+        if self.blocked_since is None and not self.advances and now - self.plant_heard > PLANT_SILENCE_S:
+            raise ProcessFailure(f"relay: the plant is silent: expected its next step within {PLANT_SILENCE_S:g} s, "
+                                 "got nothing")
+
     def _block(self, what: str) -> None:
         if self.blocked_since is None:
             self.blocked_since = time.monotonic()
@@ -307,14 +325,14 @@ class RelayProcess:
         t0_ns = run.wait_for_start()
         with self.lock:
             self.t0_ns = t0_ns
+            self.plant_heard = time.monotonic()
         while not run.stopped:
             run.next_message(0.1)
             with self.lock:
                 if self.failure is not None:
                     raise ProcessFailure(f"relay: {self.failure}") from self.failure
-                if self.blocked_since is not None and time.monotonic() - self.blocked_since > CONNECT_TIMEOUT_S:
-                    raise ProcessFailure(f"relay: expected {self.blocked_on} within {CONNECT_TIMEOUT_S:.0f} s, "
-                                         "got nothing")
+                if self.scheduler is None:
+                    self._check_silence()
         if self.scheduler is not None:
             self.scheduler.close()
             self.scheduler.join(timeout=2.0)

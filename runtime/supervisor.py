@@ -47,6 +47,7 @@ from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.edge import Edge
+from ncs.runtime.plant import FaultPolicy
 from ncs.runtime.session import ZenohOptions, free_port
 
 ROLES = ("relay", "controller", "monitor", "plant")
@@ -75,6 +76,7 @@ class RunRequest:
     timeout_s: float = 600.0
     wrappers: dict[str, tuple[str, ...]] = field(default_factory=dict)
     child_zenoh: dict[str, ZenohOptions] = field(default_factory=dict)
+    faults: FaultPolicy | None = None  # the realtime plant's fault policy (None: its default)
 
     @property
     def pins_loop(self) -> bool:
@@ -132,6 +134,9 @@ def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOp
         cmd += ["--seed", str(request.seed)]
     if cpus is not None:
         cmd += ["--cpus", str(cpus[1] if role == "monitor" else cpus[0])]
+    if role == "plant" and request.faults is not None:
+        cmd += ["--fault-deadline", repr(request.faults.deadline_s), "--failsafe", request.faults.failsafe,
+                "--on-fault", request.faults.on_fault]
     if role == "relay":
         cmd += ["--record-fates", str(request.out_dir / "fates.json")]
         if request.replay_fates is not None:
@@ -291,7 +296,9 @@ class Orchestrator:
             if dead:
                 raise ProcessFailure(dead)
             if time.monotonic() > deadline:
-                raise ProcessFailure(f"timed out after {timeout:.0f} s waiting for {what}")
+                missing = [role for role in ROLES if role not in self.reports]
+                raise ProcessFailure(f"timed out after {timeout:.0f} s waiting for {what}"
+                                     + (f" (none yet from {', '.join(missing)})" if missing else ""))
             time.sleep(0.01)
 
     def terminate(self, grace_s: float = 0.0) -> None:
@@ -307,6 +314,7 @@ class Orchestrator:
             if child.poll() is None:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(child.pid, signal.SIGTERM)
+                    os.killpg(child.pid, signal.SIGCONT)  # a stopped child (SIGSTOP) can only die once continued
         deadline = time.monotonic() + 2.0
         for child in self.children.values():
             remaining = max(0.0, deadline - time.monotonic())

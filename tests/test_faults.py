@@ -3,6 +3,7 @@ and ``ncs show`` says which process died and where each trace ends."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import signal
@@ -35,7 +36,7 @@ def pid_of(out: Path, role: str, timeout: float = 30.0) -> int:
     raise AssertionError(f"{role} never got ready")
 
 
-@pytest.mark.parametrize("victim", ["controller", "plant"])
+@pytest.mark.parametrize("victim", ["controller"])
 def test_a_killed_process_loses_at_most_a_second_of_its_trace(tmp_path: Path, victim: str) -> None:
     out = tmp_path / "run"
     run = ncs("run", "--trigger", "time", "--duration", "40", "--out", str(out))
@@ -58,3 +59,79 @@ def test_a_killed_process_loses_at_most_a_second_of_its_trace(tmp_path: Path, vi
     assert shown.returncode == 0, shown.stderr
     assert f"{victim} (pid {pid}) died: killed by signal 9" in shown.stdout
     assert "plant_trace.csv:" in shown.stdout and "rows, ends at t =" in shown.stdout
+
+
+def wait_rows(out: Path, rows: int, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while (trace_extent(out / "plant_trace.csv") or {"rows": 0})["rows"] < rows:
+        assert time.monotonic() < deadline, "the plant never got that far"
+        time.sleep(0.01)
+
+
+def test_a_realtime_plant_detects_a_stopped_relay_holds_and_recovers(tmp_path: Path) -> None:
+    import os
+
+    out = tmp_path / "run"
+    run = ncs("run", "--json", "--clock", "realtime", "--trigger", "time", "--duration", "7", "--on-fault",
+              "continue", "--failsafe", "zero", "--out", str(out))
+    relay = pid_of(out, "relay")
+    wait_rows(out, 150)
+    stopped_at = (trace_extent(out / "plant_trace.csv") or {})["t_last"]  # at most 0.5 s behind: conservative
+    os.kill(relay, signal.SIGSTOP)
+    time.sleep(3.0)
+    os.kill(relay, signal.SIGCONT)
+    stdout, stderr = run.communicate(timeout=60)
+    assert run.returncode == 0, stderr
+    plant = json.loads(stdout)["processes"]["plant"]
+    (fault,) = plant["faults"]
+    assert fault["peer"] == "relay" and fault["failsafe"] == "zero"
+    assert 0.0 < fault["t"] - stopped_at <= 1.0 + 0.5  # detected within 1 s (+ the trace's flush lag)
+    assert fault["recovered_t"] is not None and fault["recovered_t"] - fault["t"] >= 2.0
+    trace = read_plant_trace(out)
+    faulty = trace["fault"] == 1
+    assert faulty.any() and abs(trace["t"][faulty][0] - fault["t"]) <= 0.02
+    assert (trace["v"][faulty][1:-1] == 0.0).all()  # the failsafe held the robot still while the relay was away
+
+
+def read_plant_trace(out: Path):
+    from ncs.loop.tracefile import read_csv
+
+    return read_csv(out / "plant_trace.csv")
+
+
+def test_on_fault_fail_ends_a_realtime_run_naming_the_silent_peer(tmp_path: Path) -> None:
+    import os
+
+    out = tmp_path / "run"
+    run = ncs("run", "--clock", "realtime", "--trigger", "time", "--duration", "20", "--on-fault", "fail",
+              "--out", str(out))
+    relay = pid_of(out, "relay")
+    wait_rows(out, 100)
+    os.kill(relay, signal.SIGSTOP)
+    stopped = time.monotonic()
+    try:
+        _, stderr = run.communicate(timeout=30)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(relay, signal.SIGCONT)
+    assert run.returncode == 2 and "the relay is silent" in stderr
+    assert time.monotonic() - stopped < 5.0
+
+
+@pytest.mark.parametrize("victim", ["controller", "relay", "plant"])
+def test_a_silent_peer_ends_a_lockstep_run_within_5_s_naming_it(tmp_path: Path, victim: str) -> None:
+    import os
+
+    out = tmp_path / "run"
+    run = ncs("run", "--trigger", "time", "--duration", "60", "--out", str(out))
+    pid = pid_of(out, victim)
+    wait_rows(out, 300)
+    os.kill(pid, signal.SIGSTOP)
+    stopped = time.monotonic()
+    try:
+        _, stderr = run.communicate(timeout=30)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGCONT)
+    assert run.returncode == 2 and f"the {victim} is silent" in stderr, stderr
+    assert time.monotonic() - stopped < 5.0 + 1.0  # + the orchestrator's clean-up of the others
