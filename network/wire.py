@@ -344,7 +344,7 @@ def decode(frame: bytes, expected: type | tuple[type, ...] | None = None) -> Any
 def _decode(frame: bytes, expected: type | tuple[type, ...] | None) -> Any:
     if type(frame) is not bytes:
         frame = bytes(frame)
-    limit = max_frame_bytes(expected)
+    limit = _MAX_BYTES.get(expected, MAX_FRAME_BYTES) if type(expected) is type else max_frame_bytes(expected)
     if len(frame) <= CRC_BYTES:
         raise WireError(f"expected a frame longer than {CRC_BYTES} bytes, got {len(frame)}", "size")
     if len(frame) > limit:

@@ -11,6 +11,7 @@ import contextlib
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -96,3 +97,24 @@ def test_a_realtime_run_under_attack_applies_no_forged_frame(tmp_path: Path) -> 
     config = load_config(tmp_path / "run" / "config.toml")
     reference = compute_metrics(simulate(config, 0).trace, config).iae_ss
     assert 0.95 * reference <= summary["iae_ss"] <= 1.25 * reference
+
+
+def test_a_second_process_of_a_role_in_a_live_run_refuses_to_start(tmp_path: Path) -> None:
+    from ncs.network.auth import RunSecret
+
+    key = tmp_path / "run.key"
+    RunSecret.generate().save(key)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    common = ["-m", "ncs.cli.app", "relay", "--run-id", "twice", "--key-file", str(key), "--out", str(tmp_path)]
+    first = subprocess.Popen([sys.executable, *common, "--listen", endpoint], cwd=ROOT, stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(1.5)  # its token is up (it now waits for its peers)
+        second = subprocess.run([sys.executable, *common, "--connect", endpoint], cwd=ROOT, capture_output=True,
+                                text=True, timeout=60)
+        assert second.returncode == 2
+        (line,) = second.stderr.strip().splitlines()
+        assert line == f"error: relay: run twice already has a live relay (pid {first.pid}); expected a new run id"
+    finally:
+        first.kill()
+        first.wait()
