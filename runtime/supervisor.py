@@ -5,6 +5,12 @@ with its own log file. The orchestrator waits until every child reports ready (w
 they do only once they see each other's liveliness tokens), publishes ``start``, then
 watches: if any child exits before it is done, the run fails at once naming it, and every
 other child is terminated. Nothing outlives the run, whatever ends it.
+
+Authentication (:mod:`network.auth`): the orchestrator makes the run's key (or takes
+``--key-file``), writes it to a file readable by its owner only in a private temporary
+folder, hands each child that file's path (never the key itself) and removes it when the
+run ends. It signs its own start and stop and admits only the statuses its children signed,
+each on its own role's key (and, for the children it started itself, from their pid).
 """
 
 from __future__ import annotations
@@ -12,9 +18,11 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,7 +31,7 @@ from typing import Any
 
 from ncs.config.loading import config_to_dict, dumps_toml
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import ProcessFailure
+from ncs.core.errors import ProcessFailure, WireError
 from ncs.loop.metrics import Metrics, compute_metrics
 from ncs.loop.summary import (
     DIRECTIONS,
@@ -34,14 +42,21 @@ from ncs.loop.summary import (
     now,
     run_identity,
 )
-from ncs.loop.tracefile import merge_trace, read_csv, write_json_atomic, write_trace
+from ncs.loop.tracefile import merge_trace, read_csv, trace_extent, write_json_atomic, write_trace
+from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Control, Status, decode, encode
+from ncs.runtime.edge import Edge
+from ncs.runtime.plant import FaultPolicy
 from ncs.runtime.session import ZenohOptions, free_port
 
 ROLES = ("relay", "controller", "monitor", "plant")
 READY_TIMEOUT_S = 40.0
 REPORT_TIMEOUT_S = 10.0
+#: How long a child's report may trail its clean exit (its "done" queued behind other samples).
+REPORT_GRACE_S = 3.0
+#: How often the stop is repeated while the final reports are awaited (a stop is idempotent).
+AGAIN_S = 1.0
 #: How long children may take to exit by themselves after stop (a run that worked, one that failed).
 EXIT_GRACE_S = 5.0
 FAILED_EXIT_GRACE_S = 1.0
@@ -61,6 +76,7 @@ class RunRequest:
     timeout_s: float = 600.0
     wrappers: dict[str, tuple[str, ...]] = field(default_factory=dict)
     child_zenoh: dict[str, ZenohOptions] = field(default_factory=dict)
+    faults: FaultPolicy | None = None  # the realtime plant's fault policy (None: its default)
 
     @property
     def pins_loop(self) -> bool:
@@ -118,6 +134,9 @@ def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOp
         cmd += ["--seed", str(request.seed)]
     if cpus is not None:
         cmd += ["--cpus", str(cpus[1] if role == "monitor" else cpus[0])]
+    if role == "plant" and request.faults is not None:
+        cmd += ["--fault-deadline", repr(request.faults.deadline_s), "--failsafe", request.faults.failsafe,
+                "--on-fault", request.faults.on_fault]
     if role == "relay":
         cmd += ["--record-fates", str(request.out_dir / "fates.json")]
         if request.replay_fates is not None:
@@ -136,7 +155,12 @@ class Orchestrator:
         self.children: dict[str, subprocess.Popen] = {}
         self.statuses: dict[str, Status] = {}
         self.reports: dict[str, dict] = {}
-        self._inbox: list[bytes] = []
+        self._inbox: list[tuple[str, bytes]] = []
+        self._key_dir: str | None = None
+        self._clean_exits: dict[str, float] = {}
+        #: What ended a failed run: the process that died (role, pid, how), for failure.json.
+        self.failed: dict[str, Any] = {}
+        self.edge: Edge | None = None
 
     def _spawn(self, options: ZenohOptions) -> None:
         logs = self.request.out_dir / "logs"
@@ -148,7 +172,8 @@ class Orchestrator:
             # CPU they would only compete with the loop.
             env["OPENBLAS_NUM_THREADS"] = "1"
         for role in ROLES:
-            child_options = self.request.child_zenoh.get(role, options)
+            child_options = self.request.child_zenoh.get(role, options).with_key(self._key_file,
+                                                                                 self.request.zenoh.insecure)
             with open(logs / f"{role}.log", "wb") as log:
                 self.children[role] = subprocess.Popen(
                     _child_command(role, self.request, self.run_id, child_options, cpus),
@@ -159,14 +184,23 @@ class Orchestrator:
         for role, child in self.children.items():
             code = child.poll()
             if code is not None and not (code == 0 and role in self.reports):
+                if code == 0 and self._report_may_be_on_its_way(role):
+                    continue
                 return self._exit_message(role, "died")
         return None
+
+    def _report_may_be_on_its_way(self, role: str) -> bool:
+        """A child that exited cleanly may have said "done" behind a queue of other samples (junk,
+        under attack): wait for its report up to ``REPORT_GRACE_S`` after its exit was seen."""
+        seen = self._clean_exits.setdefault(role, time.monotonic())
+        return time.monotonic() - seen < REPORT_GRACE_S
 
     def _exit_message(self, role: str, what: str) -> str:
         """"process 'relay' (pid N) died: killed by signal 9", with the tail of its log."""
         child = self.children[role]
         code = child.returncode
         how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+        self.failed.setdefault("process", {"role": role, "pid": child.pid, "what": what, "how": how})
         tail = self._log_tail(role)
         return f"process '{role}' (pid {child.pid}) {what}: {how}" + (f"\n{tail}" if tail else "")
 
@@ -178,9 +212,60 @@ class Orchestrator:
             return ""
         return "\n".join(f"  {role}: {line}" for line in text[-lines:])
 
+    # -- authentication and isolation -------------------------------------------------------
+    def _run_key(self) -> tuple[RunSecret | None, str | None]:
+        """The run's key and the file its children read it from (None, None: --insecure)."""
+        options = self.request.zenoh
+        if options.insecure:
+            return None, None
+        if options.key_file is not None:
+            return options.secret(), str(Path(options.key_file).resolve())
+        secret = RunSecret.generate()
+        self._key_dir = tempfile.mkdtemp(prefix="ncs-key-")  # 0700: only its owner can enter
+        path = Path(self._key_dir) / "run.key"
+        secret.save(path)
+        return secret, str(path)
+
+    def _remove_key(self) -> None:
+        if self._key_dir is not None:
+            shutil.rmtree(self._key_dir, ignore_errors=True)
+            self._key_dir = None
+
+    def _unused_run_id(self, session: Any) -> None:
+        """Draw run ids until one has no live process (liveliness tokens) on this Zenoh network."""
+        for _ in range(5):
+            if not any(reply.ok is not None for reply in session.liveliness().get(f"{self.keys.root}/**")):
+                return
+            self.run_id = new_run_id()
+            self.keys = RunKeys(self.run_id)
+        raise ProcessFailure("expected an unused run id, got live processes under five fresh ones")
+
+    def _on_status(self, sample: Any) -> None:
+        item = self.edge.admit_sample(sample)
+        if item is not None:
+            self._inbox.append(item)
+
+    def _admit_status(self, key: str, payload: bytes) -> Status | None:
+        """A status that its role's process sent, or None (counted)."""
+        try:
+            status = decode(payload, Status)
+        except WireError as exc:
+            self.edge.rejections.count(key, exc.cause)
+            return None
+        child = self.children.get(status.role)
+        if status.role not in ROLES or key != self.keys.status(status.role):
+            self.edge.rejections.count(key, "key")
+            return None
+        if child is not None and not self.request.wrappers.get(status.role) and status.pid != child.pid:
+            self.edge.rejections.count(key, "key")
+            return None
+        return status
+
     def _drain(self) -> None:
         while self._inbox:
-            status = decode(self._inbox.pop(0), Status)
+            status = self._admit_status(*self._inbox.pop(0))
+            if status is None:
+                continue
             self.statuses[status.role] = status
             if status.state == "done":
                 self.reports[status.role] = status.report
@@ -189,9 +274,15 @@ class Orchestrator:
             elif status.state == "running" and status.role == "plant" and self.progress is not None:
                 self.progress(status.report)
 
-    def _wait(self, condition: Callable[[], bool], timeout: float, what: str) -> None:
+    def _wait(self, condition: Callable[[], bool], timeout: float, what: str,
+              again: Callable[[], None] | None = None) -> None:
+        """Wait for ``condition``; ``again`` is called every ``AGAIN_S`` meanwhile (e.g. to repeat a stop)."""
         deadline = time.monotonic() + timeout
+        next_again = time.monotonic() + AGAIN_S
         while True:
+            if again is not None and time.monotonic() >= next_again:
+                again()
+                next_again = time.monotonic() + AGAIN_S
             self._drain()
             if condition():
                 return
@@ -205,7 +296,9 @@ class Orchestrator:
             if dead:
                 raise ProcessFailure(dead)
             if time.monotonic() > deadline:
-                raise ProcessFailure(f"timed out after {timeout:.0f} s waiting for {what}")
+                missing = [role for role in ROLES if role not in self.reports]
+                raise ProcessFailure(f"timed out after {timeout:.0f} s waiting for {what}"
+                                     + (f" (none yet from {', '.join(missing)})" if missing else ""))
             time.sleep(0.01)
 
     def terminate(self, grace_s: float = 0.0) -> None:
@@ -221,6 +314,7 @@ class Orchestrator:
             if child.poll() is None:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(child.pid, signal.SIGTERM)
+                    os.killpg(child.pid, signal.SIGCONT)  # a stopped child (SIGSTOP) can only die once continued
         deadline = time.monotonic() + 2.0
         for child in self.children.values():
             remaining = max(0.0, deadline - time.monotonic())
@@ -232,7 +326,29 @@ class Orchestrator:
                 child.wait()
 
     def execute(self) -> dict[str, Any]:
-        """Run to completion and return the summary; raises ProcessFailure on any failure."""
+        """Run to completion and return the summary; raises ProcessFailure on any failure
+        (after writing ``failure.json``: what died, and where each trace ends)."""
+        try:
+            return self._execute()
+        except ProcessFailure as exc:
+            self._write_failure(str(exc))
+            raise
+
+    def _write_failure(self, error: str) -> None:
+        out = self.request.out_dir
+        with contextlib.suppress(OSError):
+            self.terminate()  # every child gone: their traces are final
+            failed = self.failed.get("process")
+            if failed is None:
+                failed = next(({"role": status.role, "pid": status.pid, "what": "failed", "how": status.detail}
+                               for status in self.statuses.values() if status.state == "failed"), None)
+            write_json_atomic(out / "failure.json", {
+                "run_id": self.run_id, "clock": self.request.clock, "error": error.splitlines()[0],
+                "process": failed,
+                "traces": {name: trace_extent(out / name) for name in ("plant_trace.csv", "controller_log.csv")},
+                "reports": sorted(self.reports)})
+
+    def _execute(self) -> dict[str, Any]:
         import zenoh
 
         request = self.request
@@ -246,11 +362,17 @@ class Orchestrator:
             # Children listen on loopback too (not on every interface), for each other's direct links.
             children_options = ZenohOptions(request.zenoh.mode, (endpoint,), ("tcp/127.0.0.1:0",))
         finished = False
-        with zenoh.open(own.build()) as session:
-            session.declare_subscriber(self.keys.all_status,
-                                       lambda sample: self._inbox.append(sample.payload.to_bytes()))
-            control = session.declare_publisher(self.keys.command,
-                                                congestion_control=zenoh.CongestionControl.BLOCK)
+        secret, self._key_file = self._run_key()
+        with contextlib.ExitStack() as cleanup:
+            cleanup.callback(self._remove_key)
+            session = cleanup.enter_context(zenoh.open(own.build()))
+            self._unused_run_id(session)
+            self.edge = Edge(secret, self.keys, "orchestrator")
+            self.edge.warn_if_insecure()
+            session.declare_subscriber(self.keys.all_status, self._on_status)
+            control = self.edge.wrap(session.declare_publisher(self.keys.command,
+                                                               congestion_control=zenoh.CongestionControl.BLOCK),
+                                     self.keys.command)
             try:
                 self._spawn(children_options)
                 self._wait(lambda: all(self.statuses.get(r) is not None for r in ROLES),
@@ -262,7 +384,7 @@ class Orchestrator:
                 wall = time.perf_counter() - started
                 control.put(encode(Control("stop", 0)))
                 self._wait(lambda: all(r in self.reports for r in ROLES), REPORT_TIMEOUT_S,
-                           "the final reports")
+                           "the final reports", again=lambda: control.put(encode(Control("stop", 0))))
                 finished = True
             finally:
                 with contextlib.suppress(Exception):
