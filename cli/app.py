@@ -2,48 +2,102 @@
 
 from __future__ import annotations
 
-import sys
-import time
 from collections.abc import Callable
+from importlib.metadata import version as package_version
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from ncs.cli import config_commands, inspect_commands, plot_commands, sweep_commands
+from ncs.cli import config_commands, inspect_commands, plot_commands, sweep_commands, values
+from ncs.cli.errors import OneLineErrors
 from ncs.cli.inspect_commands import summary_rows
-from ncs.cli.output import console, print_json
+from ncs.cli.output import (
+    METRIC_UNITS_NOTE,
+    UNITS,
+    add_columns,
+    console,
+    header,
+    network_name,
+    new_table,
+    print_json,
+    scenario_heading,
+)
 from ncs.cli.progress import loop_progress, simulation_progress
 from ncs.cli.scenario_options import FLAGS, NETWORK_FLAGS, JsonOption, SeedOption, scenario_options
+from ncs.cli.values import integer
 from ncs.cli.zenoh_options import (
     ClockOption,
     CpusOption,
+    NoPinLoopOption,
     PinLoopOption,
     RunIdOption,
-    check_clock,
+    WaitOption,
     pin_cpus,
+    pin_loop_choice,
     zenoh_command,
 )
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import TestbedError
 from ncs.experiments.records import format_cell
-from ncs.experiments.rundir import simulate_to_dir
+from ncs.experiments.rundir import (
+    RUNS_ROOT,
+    STATUS,
+    SUMMARY,
+    RunDirError,
+    check_writable_dir,
+    new_run_dir,
+    prepare_run_dir,
+    recording_status,
+    run_id_of_dir,
+    simulate_to_dir,
+)
 from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
 from ncs.experiments.table_export import write_table_files
 from ncs.loop.summary import SCHEMA_VERSION, CompareSummary, now
 from ncs.loop.tracefile import read_fates, write_json_atomic
+from ncs.network.keys import RunKeys
+from ncs.runtime.attach import ATTACH_READY_TIMEOUT_S, run_attached
 from ncs.runtime.controller import run_controller
+from ncs.runtime.files import FileServer
 from ncs.runtime.monitor import run_monitor
 from ncs.runtime.plant import run_plant
+from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
 from ncs.runtime.relay import describe_links, run_relay
 from ncs.runtime.session import ZenohOptions
 from ncs.runtime.supervisor import RunRequest, run_distributed
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="Networked-control testbed over Eclipse Zenoh.")
+#: The distribution that installs the ncs command (pyproject.toml).
+DISTRIBUTION = "zenoh-ncs-testbed"
+
+app = typer.Typer(cls=OneLineErrors, no_args_is_help=True, rich_markup_mode="rich",
+                  help="Networked-control testbed over Eclipse Zenoh. Errors end as one line; --debug "
+                       "(anywhere) or NCS_DEBUG=1 shows the traceback.")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"ncs {package_version(DISTRIBUTION)}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show the traceback of an error (also NCS_DEBUG=1; "
+                                                         "accepted anywhere on the line).")] = False,
+) -> None:
+    """Networked-control testbed over Eclipse Zenoh."""
+
+
+ForceOption = Annotated[bool, typer.Option(
+    "--force", help="Replace the run already in --out (its files are removed first).")]
+
+
+def _links_caption() -> str:
+    return "bytes: frame sizes offered to the link"
 
 
 @app.command()
@@ -53,9 +107,13 @@ def simulate(
     seed: SeedOption = 0,
     as_json: JsonOption = False,
     out: Annotated[Path | None, typer.Option(
-        "--out", help="Write a run directory (config.toml, trace.csv, summary.json).")] = None,
+        "--out", metavar="DIR", show_default="none: no files",
+        help="Write a run directory (config.toml, trace.csv, summary.json, status.json).")] = None,
+    force: ForceOption = False,
 ) -> None:
     """Run the closed loop in one process over the in-memory network (the reference run)."""
+    if out is not None:
+        prepare_run_dir(out, force)
     with simulation_progress(scenario, console, enabled=not as_json) as progress:
         _, payload = simulate_to_dir(scenario, seed, out, progress)
     if out is not None:
@@ -63,31 +121,36 @@ def simulate(
     if as_json:
         print_json(payload)
         return
-    table = Table(title=f"ncs simulate ({scenario.controller.law}, {scenario.trigger.kind} trigger, seed {seed})")
-    table.add_column("metric")
-    table.add_column("value", justify="right")
+    table = new_table(f"ncs simulate: {scenario_heading(scenario, seed, 'in-process')}", METRIC_UNITS_NOTE)
+    add_columns(table, ["field", "unit", "value"], {"value"})
     for key, value in summary_rows(payload).items():
-        table.add_row(key, format_cell(value))
+        table.add_row(key, UNITS.get(key, ""), format_cell(value))
     console.print(table)
-    links = Table(title="Links (in-process network emulator)")
-    for col in ("direction", "sent", "delivered", "dropped", "duplicated", "bytes"):
-        links.add_column(col, justify="left" if col == "direction" else "right")
+    links = new_table("Links (in-process network emulator)", _links_caption())
+    add_columns(links, ["direction", "sent", "delivered", "dropped", "duplicated", "bytes [B]"],
+                {"sent", "delivered", "dropped", "duplicated", "bytes [B]"})
     for direction, sides in payload["links"].items():
         c = sides["emulator"]
         links.add_row(direction, *(str(c[k]) for k in ("sent", "delivered", "dropped", "duplicated", "bytes")))
     console.print(links)
+    if out is not None:
+        console.print(f"run {run_id_of_dir(out)} in {out}")
 
 
 @app.command("table")
 @scenario_options("duration", "allow_violations")
 def table_command(
     scenario: ScenarioConfig,
-    seeds: Annotated[int, typer.Option("--seeds", help="Number of disturbance seeds (0 … N−1).")] = 10,
+    seeds: Annotated[int, typer.Option("--seeds", metavar="N", parser=integer(1),
+                                       help="Number of disturbance seeds (0 … N−1), at least 1.")] = 10,
     as_json: JsonOption = False,
     out: Annotated[Path | None, typer.Option(
-        "--out", help="Also write table.csv, table.md and table_runs.csv (per seed) here.")] = None,
+        "--out", metavar="DIR", show_default="none: no files",
+        help="Also write table.csv, table.md and table_runs.csv (per seed) here.")] = None,
 ) -> None:
     """Reproduce Table I in simulation: N_up, IAE_ss, IAC_ss with and without concurrent learning."""
+    if out is not None:
+        check_writable_dir(out)
     # Table I is the paper's event-triggered loop, whatever the file says.
     scenario = scenario.replace(trigger=scenario.trigger.replace(kind="event"))
     rows = table_one(scenario, list(range(seeds)))
@@ -102,13 +165,15 @@ def table_command(
             "concurrent_learning_improves": verdicts,
         })
         return
-    table = Table(title=f"Table I in simulation ({seeds} seeds, {scenario.duration:g} s, mean ± std; "
-                        "the paper's 50-s hardware value in brackets)")
-    table.add_column("RBFNN weight update")
-    for name in ("N_up", "IAE_ss", "IAC_ss"):
-        table.add_column(name, justify="right")
+    spread = "mean ± sample std" if seeds > 1 else "one seed, no spread"
+    table = new_table(f"Table I in simulation: {scenario_heading(scenario, 0, 'in-process')} "
+                      f"(seeds 0–{seeds - 1}), {spread}; the paper's 50-s hardware value in brackets",
+                      METRIC_UNITS_NOTE)
+    add_columns(table, ["RBFNN weight update", "N_up", header("IAE_ss", UNITS["iae_ss"]),
+                        header("IAC_ss", UNITS["iac_ss"])], {"N_up", "IAE_ss [‖e‖·s]", "IAC_ss [‖u‖·s]"})
     for row in rows:
-        cells = [f"{row.mean(m):.4g} ± {row.std(m):.2g} [{PAPER_TABLE_I[row.law][m]}]" for m in TABLE_METRICS]
+        cells = [f"{row.mean(m):.4g}" + (f" ± {row.std(m):.2g}" if seeds > 1 else "")
+                 + f" [{PAPER_TABLE_I[row.law][m]}]" for m in TABLE_METRICS]
         table.add_row(LAW_LABELS[row.law], *cells)
     console.print(table)
     for metric, better in verdicts.items():
@@ -116,17 +181,36 @@ def table_command(
 
 
 # -- processes ------------------------------------------------------------------------------
-OutOption = Annotated[Path, typer.Option("--out", help="Directory for traces and logs.")]
-RunOutOption = Annotated[Path | None, typer.Option("--out", help="Results directory.")]
+OutOption = Annotated[Path, typer.Option("--out", metavar="DIR", help="Directory for this process's files.")]
+ServeFilesOption = Annotated[bool, typer.Option(
+    "--serve-files", help="After the run, serve this process's trace file to ncs start over Zenoh (for an "
+                          "ncs start on another host; it lingers until fetched, at most 30 s).")]
 
 
-def _process(cpus: str | None, clock: str, out: Path, as_json: bool, serve: Callable[[], dict]) -> None:
+def _process(cpus: str | None, clock: str, out: Path, wait: float, as_json: bool, serve: Callable[[], dict]) -> None:
     """Pin the process, make its folder, serve, and print its report with --json."""
+    check_writable_dir(out)
     pin_cpus(cpus, lockstep=clock == "lockstep")
     out.mkdir(parents=True, exist_ok=True)
+    ProcessRuntime.connect_timeout_s = wait
     report = serve()
     if as_json:
         print_json(report)
+
+
+def _serving(role: str, run_id: str, zenoh: ZenohOptions, out: Path, serve_files: bool,
+             work: Callable[[], dict]) -> Callable[[], dict]:
+    """``work``, and with --serve-files its files served to ncs start once it is done."""
+    if not serve_files:
+        return work
+
+    def served() -> dict:
+        with FileServer(RunKeys(run_id), role, zenoh, out) as server:
+            report = work()
+            server.serve()
+        return report
+
+    return served
 
 
 @app.command()
@@ -139,11 +223,15 @@ def plant(
     seed: SeedOption = 0,
     clock: ClockOption = "lockstep",
     out: OutOption = Path("."),
+    wait: WaitOption = CONNECT_TIMEOUT_S,
+    serve_files: ServeFilesOption = False,
     cpus: CpusOption = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Run the plant process (robot and sensor side) of run RUN_ID."""
-    _process(cpus, clock, out, as_json, lambda: run_plant(scenario, seed, run_id, zenoh, out, check_clock(clock)))
+    """Run the plant process (robot and sensor side) of run ID; writes plant_trace.csv into --out."""
+    work = _serving("plant", run_id, zenoh, out, serve_files,
+                    lambda: run_plant(scenario, seed, run_id, zenoh, out, clock))
+    _process(cpus, clock, out, wait, as_json, work)
 
 
 @app.command()
@@ -155,11 +243,15 @@ def controller(
     run_id: RunIdOption,
     clock: ClockOption = "lockstep",
     out: OutOption = Path("."),
+    wait: WaitOption = CONNECT_TIMEOUT_S,
+    serve_files: ServeFilesOption = False,
     cpus: CpusOption = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Run the controller process of run RUN_ID."""
-    _process(cpus, clock, out, as_json, lambda: run_controller(scenario, run_id, zenoh, out, check_clock(clock)))
+    """Run the controller process of run ID; writes controller_log.csv into --out."""
+    work = _serving("controller", run_id, zenoh, out, serve_files,
+                    lambda: run_controller(scenario, run_id, zenoh, out, clock))
+    _process(cpus, clock, out, wait, as_json, work)
 
 
 @app.command()
@@ -168,93 +260,119 @@ def controller(
 def relay(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
-    run_id: Annotated[str | None, typer.Option("--run-id", help="The run's id (its key prefix ncs/<id>/).")] = None,
+    run_id: Annotated[str | None, typer.Option(
+        "--run-id", metavar="ID", parser=values.run_key, show_default="none (required unless --describe)",
+        help="Run id: the key prefix is ncs/<ID>/ (letters, digits, '-' and '_').")] = None,
     seed: SeedOption = 0,
     clock: ClockOption = "lockstep",
     describe: Annotated[bool, typer.Option("--describe", help="Print the effective model of every link and exit.")]
     = False,
-    record_fates: Annotated[Path | None, typer.Option("--record-fates", help="Write every message's fate here (JSON).")]
+    record_fates: Annotated[Path | None, typer.Option(
+        "--record-fates", metavar="FILE", show_default="none", help="Write every message's fate here (JSON).")]
     = None,
     replay_fates: Annotated[Path | None, typer.Option(
-        "--replay-fates", help="Replay a fate log written by --record-fates instead of drawing fates.")] = None,
+        "--replay-fates", metavar="FILE", show_default="none",
+        help="Replay a fate log written by --record-fates instead of drawing fates.")] = None,
     out: OutOption = Path("."),
+    wait: WaitOption = CONNECT_TIMEOUT_S,
     as_json: JsonOption = False,
     cpus: CpusOption = None,
 ) -> None:
-    """Run the relay (network emulator) of run RUN_ID, or --describe its links."""
-    pin_cpus(cpus, lockstep=clock == "lockstep")
+    """Run the relay (network emulator) of run ID, or --describe its links; writes relay_report.json."""
     if describe:
         models = describe_links(scenario, seed)
         if as_json:
-            print_json({"profile": scenario.network.profile, "links": models})
+            print_json({"profile": scenario.network.profile, "network": network_name(scenario), "links": models})
             return
-        table = Table(title=f"Links (network profile {scenario.network.profile or 'custom'}, seed {seed})")
-        table.add_column("link")
-        table.add_column("effective model")
+        table = new_table(f"Links (network {network_name(scenario)}, seed {seed})")
+        add_columns(table, ["link", "effective model"])
         for direction, text in models.items():
             table.add_row(f"r0/{direction}", text)
         console.print(table)
         return
     if run_id is None:
-        raise typer.BadParameter("expected --run-id (or --describe)", param_hint="--run-id")
+        raise typer.BadParameter("expected an id (or --describe), got none", param_hint="--run-id")
     replay = None
     if replay_fates is not None:
         replay = read_fates(replay_fates)
+    if record_fates is not None:
+        check_writable_dir(record_fates.parent, "--record-fates")
+    check_writable_dir(out)
+    pin_cpus(cpus, lockstep=clock == "lockstep")
     out.mkdir(parents=True, exist_ok=True)
+    ProcessRuntime.connect_timeout_s = wait
 
     def save(report: dict, fates: dict) -> None:
         if record_fates is not None:
             write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates})
         write_json_atomic(out / "relay_report.json", report)
 
-    report, _ = run_relay(run_id, zenoh, check_clock(clock), scenario, seed, replay=replay, save=save)
+    report, _ = run_relay(run_id, zenoh, clock, scenario, seed, replay=replay, save=save)
     if as_json:
         print_json(report)
 
 
 @app.command()
 @zenoh_command
+@scenario_options()
 def monitor(
+    scenario: ScenarioConfig,
     zenoh: ZenohOptions,
     run_id: RunIdOption,
     out: OutOption = Path("."),
+    wait: WaitOption = CONNECT_TIMEOUT_S,
     cpus: CpusOption = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Run the passive monitor of run RUN_ID: count data-plane messages and bytes per key."""
+    """Run the passive monitor of run ID: count data-plane messages and bytes per key (monitor_report.json).
+
+    It takes --config like the others (and checks it), but needs nothing from it.
+    """
+    del scenario  # validated, so a bad shared scenario file fails here too; the monitor only counts
+    check_writable_dir(out)
     pin_cpus(cpus)
     out.mkdir(parents=True, exist_ok=True)
+    ProcessRuntime.connect_timeout_s = wait
     report = run_monitor(run_id, zenoh,
                          save=lambda report: write_json_atomic(out / "monitor_report.json", report))
     if as_json:
         print_json(report)
 
 
+def _run_timeout(scenario: ScenarioConfig, clock: str) -> float:
+    """How long the plant may take: the duration in realtime, a few ms per sample in lockstep, and a margin."""
+    return 60.0 + (1.5 * scenario.duration if clock == "realtime" else 0.005 * scenario.n_samples)
+
+
 def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts: ZenohOptions, quiet: bool,
               replay_fates: Path | None = None, pin_loop: bool | None = None) -> dict:
-    request = RunRequest(scenario, seed, check_clock(clock), out, zopts, replay_fates=replay_fates,
-                         pin_loop=pin_loop)
+    request = RunRequest(scenario, seed, clock, out, zopts, replay_fates=replay_fates, pin_loop=pin_loop,
+                         timeout_s=_run_timeout(scenario, clock), run_id=run_id_of_dir(out))
+    with recording_status(out):
+        return _with_progress(request, quiet, f"{scenario.trigger.kind} / {clock}",
+                              lambda progress: run_distributed(request, progress))
+
+
+def _with_progress(request: RunRequest, quiet: bool, label: str,
+                   run: Callable[[Callable[[dict], None] | None], dict]) -> dict:
+    scenario = request.config
     if quiet or not console.is_terminal:
-        return run_distributed(request)
-    with loop_progress(f"{scenario.trigger.kind} / {clock}", scenario.n_samples, console) as bar:
+        return run(None)
+    with loop_progress(label, scenario.n_samples, console) as bar:
 
         def progress(report: dict) -> None:
             k, sent = report.get("k", 0), report.get("sent", 0)
             # Measurements sent and commands come back, as the plant sees them on the wire.
             bar(k, k * scenario.dt, sent, sent + report.get("received", 0))
 
-        return run_distributed(request, progress)
-
-
-def _default_out(kind: str) -> Path:
-    return Path("runs") / f"{time.strftime('%Y%m%d-%H%M%S')}-{kind}"
+        return run(progress)
 
 
 def _links_table(title: str, runs: dict[str, dict]) -> Table:
-    table = Table(title=title, caption="monitor: dropped = sent − delivered, so it includes messages still "
-                                       "in flight at the end (the relay's in_flight)")
-    for col in ("run", "direction", "counter", "sent", "delivered", "dropped", "bytes"):
-        table.add_column(col, justify="right" if col in ("sent", "delivered", "dropped", "bytes") else "left")
+    table = new_table(title, "monitor: dropped = sent − delivered, so it includes messages still in flight at "
+                             "the end (the relay's in_flight); bytes: frame sizes on the tx key")
+    numeric = {"sent", "delivered", "dropped", "bytes [B]"}
+    add_columns(table, ["run", "direction", "counted by", "sent", "delivered", "dropped", "bytes [B]"], numeric)
     for name, summary in runs.items():
         for direction, sides in summary["links"].items():
             for who in ("relay", "monitor"):
@@ -262,6 +380,46 @@ def _links_table(title: str, runs: dict[str, dict]) -> Table:
                 table.add_row(name, direction, who, str(c["sent"]), str(c["delivered"]), str(c["dropped"]),
                               str(c["bytes"]))
     return table
+
+
+def _timing_table(runs: dict[str, dict]) -> Table | None:
+    """Tick lateness (realtime) and measurement-to-command latency, per run, in ms."""
+    rows = []
+    for name, summary in runs.items():
+        for label, key in (("tick lateness", "tick_lateness_ms"), ("measurement → command latency", "latency_ms")):
+            stats = summary.get(key)
+            if stats and stats.get("n"):
+                rows.append((name, label, stats))
+    if not rows:
+        return None
+    table = new_table("Timing (wall clock, at the plant)", "tick lateness: how late each sample's deadline "
+                      "t0 + k·dt was met (realtime only)")
+    add_columns(table, ["run", "what", "n", "p50 [ms]", "p99 [ms]", "max [ms]"], {"n", "p50 [ms]", "p99 [ms]",
+                                                                                 "max [ms]"})
+    for name, label, stats in rows:
+        table.add_row(name, label, str(stats["n"]), *(format_cell(stats.get(k)) for k in ("p50", "p99", "max")))
+    return table
+
+
+def _run_line(summary: dict) -> str:
+    return (f"N_up {summary['n_updates']} of {summary['n_samples']} samples, "
+            f"IAE_ss {summary['iae_ss']:.4g} ‖e‖·s, IAC_ss {summary['iac_ss']:.4g} ‖u‖·s, "
+            f"wall {summary['wall_s']:.2f} s")
+
+
+def _print_run(summary: dict, scenario: ScenarioConfig, seed: int, clock: str, out: Path) -> None:
+    run_id = run_id_of_dir(out)
+    console.print(_links_table(f"ncs run {run_id}: {scenario_heading(scenario, seed, clock)}",
+                               {scenario.trigger.kind: summary}))
+    timing = _timing_table({scenario.trigger.kind: summary})
+    if timing is not None:
+        console.print(timing)
+    console.print(f"{_run_line(summary)}; run {run_id} in {out} (ncs show {run_id})")
+
+
+RunOutOption = Annotated[Path | None, typer.Option(
+    "--out", metavar="DIR", show_default="a new folder in runs/ named by date, time and trigger",
+    help="Results directory; its path under runs/ is the run's id.")]
 
 
 @app.command()
@@ -273,23 +431,79 @@ def run(
     seed: SeedOption = 0,
     clock: ClockOption = "lockstep",
     out: RunOutOption = None,
-    pin_loop: PinLoopOption = None,
+    force: ForceOption = False,
+    pin_loop: PinLoopOption = False,
+    no_pin_loop: NoPinLoopOption = False,
     replay_fates: Annotated[Path | None, typer.Option(
-        "--replay-fates", help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
+        "--replay-fates", metavar="FILE", show_default="none",
+        help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Run plant, controller, relay and monitor as separate processes over Zenoh."""
+    pinning = pin_loop_choice(pin_loop, no_pin_loop)
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
-    out = out or _default_out(scenario.trigger.kind)
-    summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pin_loop)
+    out = out or new_run_dir(scenario.trigger.kind)
+    prepare_run_dir(out, force)
+    summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pinning)
     payload = {**summary, "out": str(out)}
     if as_json:
         print_json(payload)
         return
-    console.print(_links_table(f"ncs run: {summary['run_id']} ({clock})", {scenario.trigger.kind: summary}))
-    console.print(f"N_up {summary['n_updates']} of {summary['n_samples']}, IAE_ss {summary['iae_ss']:.4g}, "
-                  f"IAC_ss {summary['iac_ss']:.4g}, wall {summary['wall_s']:.2f} s; results in {out}")
+    _print_run(summary, scenario, seed, clock, out)
+
+
+START_HELP = (
+    "Start, stop and collect run ID, whose plant, controller, relay and monitor were started by hand.\n\n"
+    "Give it the same --config, --seed and --clock as the processes, and an endpoint to reach them (--connect to "
+    "the relay's --listen). It waits for all four (saying which it misses), sends start, waits for the plant, "
+    "sends stop, collects every report and writes a complete run directory that ncs show and ncs plot read.")
+
+
+@app.command(help=START_HELP)
+@zenoh_command
+@scenario_options(*FLAGS, *NETWORK_FLAGS)
+def start(
+    scenario: ScenarioConfig,
+    zenoh: ZenohOptions,
+    run_id: RunIdOption,
+    seed: SeedOption = 0,
+    clock: ClockOption = "lockstep",
+    out: Annotated[Path | None, typer.Option(
+        "--out", metavar="DIR", show_default="runs/<ID>",
+        help="The run directory; the hand-started plant and controller write into it too unless they run "
+             "elsewhere with --serve-files.")] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Collect into a run directory that holds a collected run already (replacing it).")]
+    = False,
+    wait: Annotated[float, typer.Option(
+        "--wait", metavar="SECONDS", parser=values.seconds,
+        help="How long to wait for the four processes to be ready.")] = ATTACH_READY_TIMEOUT_S,
+    as_json: JsonOption = False,
+) -> None:
+    """Start, stop and collect a run of hand-started processes (see START_HELP)."""
+    if not (zenoh.connect or zenoh.listen or zenoh.config_file):
+        raise typer.BadParameter("expected an endpoint to reach the processes, e.g. --connect tcp/HOST:7447 "
+                                 "(the relay's --listen), got none", param_hint="--connect")
+    out = out or RUNS_ROOT / run_id
+    check_writable_dir(out)
+    if (out / SUMMARY).exists() or (out / STATUS).exists():
+        if not force:
+            raise RunDirError(f"--out: expected a run directory not collected yet, got {str(out)!r}, which holds "
+                              f"the run {run_id_of_dir(out)!r} already (--force replaces its summary)")
+        for name in (SUMMARY, STATUS, "trace.csv"):
+            (out / name).unlink(missing_ok=True)
+    request = RunRequest(scenario, seed, clock, out, zenoh, timeout_s=_run_timeout(scenario, clock) + wait,
+                         run_id=run_id_of_dir(out), ready_timeout_s=wait)
+    with recording_status(out):
+        summary = _with_progress(request, as_json, f"{run_id} / {clock}",
+                                 lambda progress: run_attached(request, run_id, progress,
+                                                               say=lambda text: console.print(escape(text),
+                                                                                              style="dim")))
+    if as_json:
+        print_json({**summary, "out": str(out)})
+        return
+    _print_run(summary, scenario, seed, clock, out)
 
 
 @app.command()
@@ -300,38 +514,53 @@ def compare(
     zenoh: ZenohOptions,
     seed: SeedOption = 0,
     clock: ClockOption = "lockstep",
-    out: RunOutOption = None,
-    pin_loop: PinLoopOption = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", metavar="DIR", show_default="a new folder in runs/ named by date, time and compare",
+        help="Compare directory (its event/ and time/ runs, compare.json); its path under runs/ is its id.")]
+    = None,
+    force: ForceOption = False,
+    pin_loop: PinLoopOption = False,
+    no_pin_loop: NoPinLoopOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """Event- vs time-triggered, back to back, same seed and network: messages counted on the wire."""
-    out = out or _default_out("compare")
+    pinning = pin_loop_choice(pin_loop, no_pin_loop)
+    out = out or new_run_dir("compare")
+    prepare_run_dir(out, force)
     runs = {}
-    for kind in ("event", "time"):
-        side = scenario.replace(trigger=scenario.trigger.replace(kind=kind))
-        runs[kind] = _run_once(side, seed, clock, out / kind, zenoh, as_json, pin_loop=pin_loop)
-    sent = {k: runs[k]["messages"]["total"] for k in runs}
-    reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else None
-    sides = {k: {**runs[k], "out": str(out / k)} for k in runs}
-    payload = CompareSummary(schema_version=SCHEMA_VERSION, kind="compare", created=now(), reduction=reduction,
-                             **sides, out=str(out)).model_dump(mode="json")
-    write_json_atomic(out / "compare.json", payload)
+    with recording_status(out):
+        for kind in ("event", "time"):
+            side = scenario.replace(trigger=scenario.trigger.replace(kind=kind))
+            runs[kind] = _run_once(side, seed, clock, out / kind, zenoh, as_json, pin_loop=pinning)
+        sent = {k: runs[k]["messages"]["total"] for k in runs}
+        reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else None
+        sides = {k: {**runs[k], "out": str(out / k)} for k in runs}
+        payload = CompareSummary(schema_version=SCHEMA_VERSION, kind="compare", created=now(), reduction=reduction,
+                                 **sides, out=str(out)).model_dump(mode="json")
+        write_json_atomic(out / "compare.json", payload)
     if as_json:
         print_json(payload)
         return
-    console.print(_links_table("Messages on the wire (relay's and monitor's counts)", runs))
-    table = Table(title=f"Event- vs time-triggered ({clock}, seed {seed})")
-    for col in ("trigger", "N_up", "messages", "IAE_ss", "IAC_ss", "wall s"):
-        table.add_column(col, justify="right")
+    heading = (f"{clock} clock, {scenario.controller.law}, {scenario.duration:g} s, seed {seed}, "
+               f"network {network_name(scenario)}")
+    console.print(_links_table(f"Messages on the wire (relay's and monitor's counts): {heading}", runs))
+    timing = _timing_table(runs)
+    if timing is not None:
+        console.print(timing)
+    table = new_table(f"Event- vs time-triggered: {heading}", METRIC_UNITS_NOTE)
+    numeric = {"N_up", "messages", "IAE_ss [‖e‖·s]", "IAC_ss [‖u‖·s]", "wall [s]"}
+    add_columns(table, ["trigger", "N_up", "messages", "IAE_ss [‖e‖·s]", "IAC_ss [‖u‖·s]", "wall [s]"], numeric)
     for kind, summary in runs.items():
         table.add_row(kind, str(summary["n_updates"]), str(sent[kind]), f"{summary['iae_ss']:.4g}",
                       f"{summary['iac_ss']:.4g}", f"{summary['wall_s']:.2f}")
     console.print(table)
+    compare_id = run_id_of_dir(out)
     if reduction is None:
-        console.print(f"The time-triggered run sent no message: no reduction to report. Results in {out}")
+        console.print(f"The time-triggered run sent no message: no reduction to report. "
+                      f"Compare {compare_id} in {out}")
         return
     console.print(f"[bold]Event-triggered puts {100 * reduction:.2f} % fewer messages on the wire[/] "
-                  f"(the paper: 94.54 %). Results in {out}")
+                  f"(the paper: 94.54 %). Compare {compare_id} in {escape(str(out))} (ncs show {escape(compare_id)})")
 
 
 # Results, figures, experiments and the configuration: their commands live in their own modules
@@ -340,14 +569,9 @@ for _module in (inspect_commands, plot_commands, sweep_commands, config_commands
     _module.register(app)
 
 
-def main() -> None:
-    """Console entry point: report testbed errors as one line and a non-zero exit."""
-    try:
-        app()
-    except TestbedError as exc:
-        # The message is data, not markup: "[abc]" in it must print as typed.
-        Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {escape(str(exc))}")
-        sys.exit(2)
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: every error ends as one line and an exit code (see :mod:`ncs.cli.errors`)."""
+    app(args=argv, prog_name="ncs", one_line_errors=True)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -9,22 +10,32 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ncs.cli.output import console, print_json
-from ncs.cli.scenario_options import JsonOption
+from ncs.cli.output import METRIC_UNITS_NOTE, UNITS, add_columns, console, network_name, new_table, print_json
+from ncs.cli.scenario_options import JsonOption, RunArgument
 from ncs.cli.sweep_commands import points_table
+from ncs.core.errors import ConfigError
 from ncs.experiments.records import format_cell
 from ncs.experiments.rundir import (
     COMPARE_SIDES,
+    RUNS_ROOT,
+    SUMMARY,
     SWEEP_SPEC,
     SWEEP_SUMMARY,
     RunDirError,
     directory_kind,
+    load_config_of,
     load_run,
     read_json,
+    read_status,
+    resolve_run,
+    run_id_of_dir,
+    trace_ends,
 )
 
-LS_COLUMNS = {"id": "id", "kind": "kind", "trigger": "trigger", "clock": "clock", "n_updates": "N_up",
-              "iae_ss": "IAE_ss", "iac_ss": "IAC_ss", "wall_s": "wall s", "date": "date"}
+LS_COLUMNS = {"id": "id", "kind": "kind", "trigger": "trigger", "clock": "clock", "duration_s": "T [s]",
+              "network": "network", "n_updates": "N_up", "iae_ss": "IAE_ss", "iac_ss": "IAC_ss", "wall_s": "wall [s]",
+              "date": "date"}
+LS_NUMERIC = {"duration_s", "n_updates", "iae_ss", "iac_ss", "wall_s"}
 #: Summary keys that ``ncs show`` leaves to ``--json``: nested detail (docs/summary.md).
 NESTED_KEYS = ("processes", "links", "latency_ms", "tick_lateness_ms", "messages", "receivers")
 
@@ -40,6 +51,10 @@ def summary_rows(summary: dict[str, Any]) -> dict[str, Any]:
 
 def compare_payload(path: Path) -> dict[str, Any]:
     """Both sides of a compare directory and the reduction of control updates (and of messages if counted)."""
+    for side in COMPARE_SIDES:
+        if not (path / side / SUMMARY).is_file():
+            raise RunDirError(f"{path}: expected a finished compare, but its {side} run has no summary: "
+                              + unfinished_text(path / side))
     sides = {side: load_run(path / side).summary for side in COMPARE_SIDES}
     payload: dict[str, Any] = {"path": str(path), "kind": "compare", **sides}
     n_time = sides["time"]["n_updates"]
@@ -56,6 +71,41 @@ def sweep_payload(path: Path) -> dict[str, Any]:
     return {"path": str(path), "kind": "sweep", "finished": False, **read_json(path / SWEEP_SPEC)}
 
 
+def unfinished_payload(path: Path) -> dict[str, Any]:
+    """What is known of a run without a summary: its status, and where each trace file ends."""
+    status = read_status(path) or {"state": "unknown", "detail": "no status.json (a run from before statuses, "
+                                                                 "or one killed before it wrote any)"}
+    expected = None
+    if (path / "config.toml").is_file():
+        try:
+            expected = load_config_of(path).n_samples
+        except ConfigError:
+            expected = None
+    return {"path": str(path), "kind": "run", "id": run_id_of_dir(path), "state": status.get("state"),
+            "detail": status.get("detail", ""), "updated": status.get("updated"), "n_samples": expected,
+            "trace_ends": trace_ends(path)}
+
+
+def unfinished_text(path: Path) -> str:
+    """One paragraph on a run without a summary: what happened and where its traces end."""
+    p = unfinished_payload(path)
+    state = {"running": "is running (or was killed: its status still says running)", "failed": "failed",
+             "interrupted": "was interrupted", "finished": "finished, but its summary is missing"}.get(
+        p["state"], "ended without a summary")
+    lines = [f"run {p['id']} {state}" + (f" ({p['updated']})" if p.get("updated") else "")
+             + (f": {p['detail']}" if p["detail"] else "")]
+    for name, end in p["trace_ends"].items():
+        if end is None:
+            lines.append(f"{name}: no complete row")
+        else:
+            sample = f", sample {end['k']}" + (f" of {p['n_samples'] - 1}" if p["n_samples"] else "") \
+                if end.get("k") is not None else ""
+            lines.append(f"{name} ends at t = {end['t']:g} s{sample}")
+    if not p["trace_ends"]:
+        lines.append("no trace file was written")
+    return "; ".join(lines)
+
+
 def show_payload(path: Path) -> dict[str, Any]:
     """What ``ncs show --json`` prints for any kind of directory."""
     kind = directory_kind(path)
@@ -64,95 +114,151 @@ def show_payload(path: Path) -> dict[str, Any]:
     if kind == "sweep":
         return sweep_payload(path)
     if kind == "run":
+        if not (path / SUMMARY).is_file():
+            return unfinished_payload(path)
         record = load_run(path)
-        return {"path": str(path), **record.summary, "kind": record.kind, "date": record.created}
-    raise RunDirError(f"expected a run, compare or sweep directory, got {path}")
+        status = read_status(path)
+        return {"path": str(path), **record.summary, "kind": record.kind, "date": record.created,
+                "state": status.get("state") if status else "finished"}
+    raise RunDirError(f"RUN: expected a run, compare or sweep directory, got {path}")
 
 
 def _metric_table(title: str, columns: list[str], rows: dict[str, list[Any]]) -> Table:
-    table = Table(title=title)
-    table.add_column("metric")
-    for col in columns:
-        table.add_column(col, justify="right")
+    table = new_table(title, METRIC_UNITS_NOTE)
+    add_columns(table, ["field", "unit", *columns], set(columns))
     for key, values in rows.items():
-        table.add_row(key, *(format_cell(v) for v in values))
+        table.add_row(key, UNITS.get(key, ""), *(format_cell(v) for v in values))
     return table
 
 
-def show(
-    run: Annotated[Path, typer.Argument(help="A run, compare or sweep directory.")],
-    as_json: JsonOption = False,
-) -> None:
-    """Summarise a finished run directory (also compare and sweep directories)."""
-    payload = show_payload(run)
+def show(run: RunArgument, as_json: JsonOption = False) -> None:
+    """Summarise a run, compare or sweep directory; for a failed or interrupted run, what happened."""
+    path = resolve_run(run)
+    payload = show_payload(path)
     if as_json:
         print_json(payload)
         return
     if payload["kind"] == "compare":
         sides = [summary_rows(payload[s]) for s in COMPARE_SIDES]
         rows = {k: [side.get(k) for side in sides] for k in sides[0]}
-        console.print(_metric_table(f"compare {run}", list(COMPARE_SIDES), rows))
+        console.print(_metric_table(f"compare {run_id_of_dir(path)}", list(COMPARE_SIDES), rows))
         console.print(f"event triggering: {100 * payload['update_reduction']:.2f} % fewer control updates"
                       + (f", {100 * payload['reduction']:.2f} % fewer messages on the wire"
                          if payload.get("reduction") is not None else ""))
     elif payload["kind"] == "sweep":
-        console.print(points_table(payload.get("points", []), f"sweep {run}"))
+        console.print(points_table(payload.get("points", []), f"sweep {run_id_of_dir(path)}"))
         if payload.get("finished") is False:
-            console.print("this sweep has not finished; rerun the same ncs sweep command to resume it")
+            console.print(f"this sweep has not finished; ncs sweep --resume {run_id_of_dir(path)} runs what is "
+                          "missing")
+    elif "trace_ends" in payload:
+        console.print(unfinished_text(path))
     else:
         rows = {k: [v] for k, v in summary_rows(payload).items()}
-        console.print(_metric_table(f"{payload['kind']} {run}", ["value"], rows))
+        console.print(_metric_table(f"{payload['kind']} {run_id_of_dir(path)}", ["value"], rows))
 
 
-def list_entries(root: Path) -> list[dict[str, Any]]:
-    """Key figures of every run, compare side and sweep directly under ``root`` (and ``root`` itself)."""
+def _network_of(path: Path, summary: dict[str, Any]) -> str | None:
+    """The profile a run named, else ideal or custom from its config.toml."""
+    if summary.get("network_profile"):
+        return str(summary["network_profile"])
+    try:
+        return network_name(load_config_of(path))
+    except ConfigError:
+        return None
+
+
+def _entry(path: Path, kind: str | None = None) -> dict[str, Any]:
+    """One run's row: its key figures and status (a run without a summary: its status only)."""
+    status = read_status(path)
+    if (path / SUMMARY).is_file():
+        record = load_run(path)
+        entry = {**record.key_figures(), "duration_s": record.summary.get("duration_s"),
+                 "network": _network_of(path, record.summary), "state": status["state"] if status else "finished"}
+    else:
+        unfinished = unfinished_payload(path)
+        entry = {"id": str(path), "kind": "run", "trigger": None, "clock": None, "duration_s": None,
+                 "network": None, "n_updates": None, "iae_ss": None, "iac_ss": None, "wall_s": None,
+                 "date": unfinished.get("updated"), "state": unfinished["state"], "detail": unfinished["detail"]}
+        with contextlib.suppress(ConfigError):
+            config = load_config_of(path)
+            entry.update(trigger=config.trigger.kind, duration_s=config.duration, network=network_name(config))
+    if kind is not None:
+        entry["kind"] = kind
+    return entry
+
+
+def list_entries(root: Path, include_unfinished: bool = False) -> list[dict[str, Any]]:
+    """Key figures of every run, compare side and sweep directly under ``root`` (and ``root`` itself).
+
+    Runs without a summary (failed, interrupted, running) only with ``include_unfinished``.
+    """
     candidates = [root, *sorted(p for p in root.iterdir() if p.is_dir())] if root.is_dir() else []
     entries: list[dict[str, Any]] = []
     for path in candidates:
         kind = directory_kind(path)
-        if kind == "run" and (path / "summary.json").is_file():
-            entries.append(load_run(path).key_figures())
+        if kind == "run" and (include_unfinished or (path / SUMMARY).is_file()):
+            entries.append(_entry(path))
         elif kind == "compare":
             for side in COMPARE_SIDES:
-                if (path / side / "summary.json").is_file():
-                    entries.append({**load_run(path / side).key_figures(), "kind": f"compare/{side}"})
+                if (path / side / SUMMARY).is_file() or (include_unfinished and directory_kind(path / side)):
+                    entries.append(_entry(path / side, f"compare/{side}"))
         elif kind == "sweep":
             payload = sweep_payload(path)
             runs = payload.get("runs", [])
             date = (path / SWEEP_SUMMARY) if (path / SWEEP_SUMMARY).is_file() else (path / SWEEP_SPEC)
             entries.append({"id": str(path), "kind": f"sweep ({len(runs)} runs)" if runs else "sweep (unfinished)",
                             "trigger": ",".join(payload.get("triggers", [])), "clock": payload.get("backend"),
+                            "duration_s": payload.get("duration"), "network": None,
                             "n_updates": None, "iae_ss": None, "iac_ss": None,
                             "wall_s": sum(r.get("wall_s") or 0.0 for r in runs) if runs else None,
-                            "date": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(date.stat().st_mtime))})
+                            "date": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(date.stat().st_mtime)),
+                            "state": "finished" if runs else "unfinished"})
     for entry in entries:
-        # Relative ids keep the listing narrow; the JSON carries them the same way.
+        # Ids relative to the listed directory: what ncs show, ncs plot and ncs sweep --resume accept.
         entry["id"] = str(Path(entry["id"]).relative_to(root)) if Path(entry["id"]) != root else "."
     return entries
 
 
 def ls(
-    directory: Annotated[Path, typer.Argument(help="Where the run directories are.")] = Path("runs"),
+    directory: Annotated[Path, typer.Argument(metavar="DIR", help="Where the run directories are.")] = RUNS_ROOT,
+    show_all: Annotated[bool, typer.Option(
+        "--all", help="Also list runs without a summary (failed, interrupted, running), with their status.")]
+    = False,
     as_json: JsonOption = False,
 ) -> None:
-    """List run, compare and sweep directories with their key figures."""
+    """List runs, compare sides and sweeps with their key figures; their ids are what ncs show and ncs plot take."""
     if not directory.is_dir():
-        raise RunDirError(f"expected a directory, got {directory}")
-    entries = list_entries(directory)
+        if directory == RUNS_ROOT:
+            if as_json:
+                print_json({"directory": str(directory), "runs": []})
+            else:
+                console.print(f"no runs yet: {directory}/ does not exist (ncs run, ncs compare and "
+                              "ncs simulate --out make runs)")
+            return
+        raise RunDirError(f"DIR: expected a directory, got {str(directory)!r}")
+    entries = list_entries(directory, show_all)
     if as_json:
         print_json({"directory": str(directory), "runs": entries})
         return
-    table = Table(title=f"runs in {directory}")
-    for key, header in LS_COLUMNS.items():
-        # Fold rather than cut: an id or date cut to "…" is useless.
-        table.add_column(header, justify="right" if key in ("n_updates", "iae_ss", "iac_ss", "wall_s") else "left",
-                         overflow="fold")
+    columns = dict(LS_COLUMNS)
+    if show_all:
+        columns["state"] = "status"
+    table = new_table(f"runs in {directory}/ (ncs show ID)", "IAE_ss in ‖e‖·s, IAC_ss in ‖u‖·s (see ncs show)")
+    add_columns(table, list(columns.values()), {columns[k] for k in LS_NUMERIC})
     for entry in entries:
-        table.add_row(*(format_cell(entry.get(k)) for k in LS_COLUMNS))
-    if not console.is_terminal:
-        # A pipe or file has no width to respect; 80 columns would fold every id.
-        console.width = max(console.width, 160)
+        table.add_row(*(format_cell(_short_date(entry.get(k)) if k == "date" else entry.get(k)) for k in columns))
     console.print(table)
+    if not show_all:
+        hidden = len(list_entries(directory, True)) - len(entries)
+        if hidden:
+            console.print(f"{hidden} run(s) without a summary (failed, interrupted or running) not shown: ncs ls --all")
+
+
+def _short_date(value: Any) -> Any:
+    """``2026-12-15 15:36`` from an ISO date with seconds and offset."""
+    if isinstance(value, str) and "T" in value:
+        return value.replace("T", " ")[:16]
+    return value
 
 
 def register(app: typer.Typer) -> None:

@@ -1,4 +1,9 @@
-"""What every command writes with: the console for people, one JSON object on stdout for programs."""
+"""What every command writes with: the console for people, one JSON object on stdout for programs.
+
+Tables are printed whole: on a terminal they are made to fit its width (short headers, units
+in brackets, no cut cells), and into a pipe or a file, which has no width, nothing is wrapped
+at 80 columns.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +13,53 @@ import sys
 from typing import Any
 
 from rich.console import Console
+from rich.table import Table
+
+from ncs.config.scenario import ScenarioConfig
 
 #: The console every command prints its tables and messages on.
 console = Console()
+if not console.is_terminal:
+    # A pipe or file has no width to respect; 80 columns would fold every id and header.
+    console.width = max(console.width, 200)
+
+#: Units of the summary fields that people read (docs/summary.md has them all).
+UNITS = {"duration_s": "s", "dt": "s", "wall_s": "s", "iae_ss": "‖e‖·s", "iac_ss": "‖u‖·s",
+         "min_inter_event_s": "s", "mean_inter_event_s": "s", "ultimate_set_violation": "‖e‖",
+         "n_updates": "samples", "n_samples": "samples", "messages": "messages", "reduction": "fraction",
+         "final_w_norm": "1", "max_w_norm": "1", "final_rho": "1", "max_rho": "1", "seed": "", "created": "",
+         "p50": "ms", "p99": "ms", "max": "ms"}
+#: What the units of the tracking metrics stand for, for a table's caption.
+METRIC_UNITS_NOTE = ("IAE_ss = ∫‖e‖dt over [T/2, T] with e = (x_e [m], y_e [m], θ_e [rad]); "
+                     "IAC_ss = ∫‖u‖dt with u = (v [m/s], ω [rad/s])")
+
+
+def header(name: str, unit: str) -> str:
+    """A column header with its unit: ``IAE_ss [‖e‖·s]``."""
+    return f"{name} [{unit}]" if unit else name
+
+
+def network_name(config: ScenarioConfig) -> str:
+    """The network as a heading names it: the profile, else ``ideal`` or ``custom``."""
+    return config.network.profile or ("ideal" if config.network.is_ideal else "custom")
+
+
+def scenario_heading(config: ScenarioConfig, seed: int, clock: str) -> str:
+    """``event trigger, cl_smc, 50 s, seed 0, lockstep clock, network ideal``."""
+    return (f"{config.trigger.kind} trigger, {config.controller.law}, {config.duration:g} s, seed {seed}, "
+            f"{clock} clock, network {network_name(config)}")
+
+
+def new_table(title: str, caption: str | None = None) -> Table:
+    """A table whose headers are never cut (they wrap at spaces if they must)."""
+    return Table(title=title, caption=caption, title_justify="left", caption_justify="left")
+
+
+def add_columns(table: Table, names: list[str], numeric: set[str] | None = None) -> None:
+    """Columns that fold rather than cut a long value; ``numeric`` ones right-aligned."""
+    numeric = numeric or set()
+    for name in names:
+        table.add_column(name, justify="right" if name in numeric else "left", overflow="fold")
 
 
 def _finite(value: Any) -> Any:

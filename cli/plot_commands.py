@@ -15,6 +15,7 @@ from ncs.cli.scenario_options import (
     ConfigOption,
     DurationOption,
     JsonOption,
+    RunArgument,
     SeedOption,
     SetOption,
     TriggerOption,
@@ -34,18 +35,21 @@ from ncs.experiments.rundir import (
     COMPARE_SIDES,
     SWEEP_SUMMARY,
     RunDirError,
+    check_writable_dir,
     directory_kind,
     load_config_of,
     load_trace_columns,
     read_json,
+    resolve_run,
 )
 from ncs.loop.simulation import simulate
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-FormatOption = Annotated[str, typer.Option("--format", help="Comma-separated: png, svg.")]
-FigOutOption = Annotated[Path | None, typer.Option("--out", help="Directory for the figure files.")]
+FormatOption = Annotated[str, typer.Option("--format", metavar="LIST", help="Comma-separated: png, svg.")]
+FigOutOption = Annotated[Path | None, typer.Option("--out", metavar="DIR", show_default="the run's directory",
+                                                   help="Directory for the figure files.")]
 TRIGGER_NAMES = {"event": "event-triggered", "time": "time-triggered", "periodic": "periodic",
                  "relative": "relative threshold"}
 
@@ -108,13 +112,16 @@ def plot_directory(path: Path, out: Path, formats: tuple[str, ...]) -> tuple[Fig
 
 
 def plot(
-    run: Annotated[Path, typer.Argument(help="A run, compare or sweep directory.")],
+    run: RunArgument,
     out: FigOutOption = None,
     formats: FormatOption = "png,svg",
     as_json: JsonOption = False,
 ) -> None:
     """Fig. 4 (eight panels) of a run, event vs time overlaid for a compare run, or a sweep's Pareto front."""
-    _, files = plot_directory(run, out or run, parse_formats(formats))
+    path = resolve_run(run)
+    figure_formats = parse_formats(formats)
+    check_writable_dir(out or path)
+    _, files = plot_directory(path, out or path, figure_formats)
     if as_json:
         print_json({"run": str(run), "files": [str(f) for f in files]})
         return
@@ -140,7 +147,8 @@ def fig5_runs(config_file: Path | None, sets: list[str] | None, trigger: str | N
 def plot_fig5(
     seed: SeedOption = 0,
     duration: DurationOption = None,
-    out: Annotated[Path, typer.Option("--out", help="Directory for fig5.png / fig5.svg.")] = Path("."),
+    out: Annotated[Path, typer.Option("--out", metavar="DIR", help="Directory for fig5.png / fig5.svg.")]
+    = Path("."),
     formats: FormatOption = "png,svg",
     config: ConfigOption = None,
     set_: SetOption = None,
@@ -149,10 +157,12 @@ def plot_fig5(
     as_json: JsonOption = False,
 ) -> None:
     """Fig. 5: ϱ̂ with and without concurrent learning, and the amplitude spectra of v and ω."""
+    figure_formats = parse_formats(formats)
+    check_writable_dir(out)
     runs, dt = fig5_runs(config, set_, trigger, duration, allow_violations, seed)
     fig = draw_panels(fig5_panels(runs, dt), f"Fig. 5: concurrent learning against plain gradient (seed {seed})",
                       ncols=1, panel_size=(8.0, 2.8))
-    files = save_figure(fig, out, "fig5", parse_formats(formats))
+    files = save_figure(fig, out, "fig5", figure_formats)
     if as_json:
         print_json({"files": [str(f) for f in files], "seed": seed,
                      "final_rho": {r.name: float(r.columns["rho"][-1]) for r in runs}})

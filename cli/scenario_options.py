@@ -15,39 +15,70 @@ from typing import Annotated, Any
 
 import typer
 
+from ncs.cli import values
 from ncs.config.loading import Override, load_config, scenario_overrides
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError
 from ncs.core.units import parse_duration, parse_fraction, parse_rate
+from ncs.loop.limits import check_run_size
 from ncs.network.linkconfig import DISTRIBUTIONS
 
-ConfigOption = Annotated[Path | None, typer.Option("--config", help="Scenario TOML file.")]
+#: The built-in scenario, for the defaults that --help shows.
+_DEFAULTS = ScenarioConfig()
+
+ConfigOption = Annotated[Path | None, typer.Option(
+    "--config", metavar="FILE.toml", show_default="none: the built-in scenario, as ncs config show prints it",
+    help="Scenario TOML file, e.g. written by ncs config show > scenario.toml.")]
 SetOption = Annotated[list[str] | None, typer.Option(
-    "--set", help="Override a key, e.g. --set controller.epsilon=0.3 (repeatable).")]
-SeedOption = Annotated[int, typer.Option("--seed", help="Disturbance (and network) seed.")]
+    "--set", metavar="KEY=VALUE", show_default="none",
+    help="Override a key, e.g. --set controller.epsilon=0.3 (repeatable).")]
+SeedOption = Annotated[int, typer.Option("--seed", metavar="N", parser=values.integer(0),
+                                         help="Disturbance (and network) seed, an integer ≥ 0.")]
 TriggerOption = Annotated[str | None, typer.Option(
-    "--trigger", help="event (the λ trigger; also lambda), time, relative, periodic (every trigger.period "
-    "samples); overrides trigger.kind.")]
+    "--trigger", metavar="KIND", parser=values.trigger_kind,
+    show_default=f"the scenario's trigger.kind, built in: {_DEFAULTS.trigger.kind}",
+    help="event (the paper's λ trigger), time (every sample), relative, periodic (every trigger.period "
+         "samples); also read: lambda, event-triggered, time-triggered.")]
 LawOption = Annotated[str | None, typer.Option(
-    "--law", help="cl_smc, smc or kanayama; overrides controller.law.")]
-DurationOption = Annotated[float | None, typer.Option("--duration", help="Simulated seconds.")]
+    "--law", metavar="LAW", parser=values.law,
+    show_default=f"the scenario's controller.law, built in: {_DEFAULTS.controller.law}",
+    help="Control law: cl_smc (with concurrent learning), smc or kanayama.")]
+DurationOption = Annotated[float | None, typer.Option(
+    "--duration", metavar="SECONDS", parser=values.seconds,
+    show_default=f"the scenario's duration, built in: {_DEFAULTS.duration:g}",
+    help="Simulated seconds, a whole number of dt; at most what fits in memory (about 4 kB per sample: "
+         "with 8 GB free, 20000 s at dt = 0.01 s), checked before anything runs.")]
 AllowOption = Annotated[bool, typer.Option(
     "--allow-violations", help="Run even if the paper's design constraints are violated.")]
-JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
+RunArgument = Annotated[str, typer.Argument(
+    metavar="RUN", help="A run, compare or sweep: its id as ncs ls lists it (looked up under runs/), or its path.")]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout instead of tables.")]
 
 ProfileOption = Annotated[str | None, typer.Option(
-    "--profile", help="Network profile to start from (ideal, wifi-good, wifi-congested, lossy-bursty, "
-                      "satellite, lte); overrides network.profile.")]
+    "--profile", metavar="NAME", parser=values.profile,
+    show_default="the scenario's network.profile, built in: none, ideal links",
+    help="Network profile to start from (ideal, wifi-good, wifi-congested, lossy-bursty, satellite, lte); "
+         "overrides network.profile.")]
 NetDelayOption = Annotated[str | None, typer.Option(
-    "--delay", help="One-way delay of both links, e.g. 20ms (a bare number is in s).")]
+    "--delay", metavar="TIME", show_default="the scenario's, built in: 0",
+    help="One-way delay of both links, e.g. 20ms (a bare number is in s).")]
 JitterOption = Annotated[str | None, typer.Option(
-    "--jitter", help="Delay jitter of both links, e.g. 5ms (netem's sigma).")]
+    "--jitter", metavar="TIME", show_default="the scenario's, built in: 0",
+    help="Delay jitter of both links, e.g. 5ms (netem's sigma).")]
 DistributionOption = Annotated[str | None, typer.Option(
-    "--distribution", help="Jitter shape: uniform, normal, pareto or paretonormal.")]
+    "--distribution", metavar="SHAPE", show_default="the scenario's, built in: uniform",
+    help="Jitter shape: uniform, normal, pareto or paretonormal.")]
 LossOption = Annotated[str | None, typer.Option(
-    "--loss", help="Random loss of both links, e.g. 2% (or 0.02).")]
+    "--loss", metavar="FRACTION", show_default="the scenario's, built in: 0",
+    help="Random loss of both links, e.g. 2% (or 0.02).")]
 RateOption = Annotated[str | None, typer.Option(
-    "--rate", help="Rate limit of both links, e.g. 64kbit (kbps is kilobytes/s, as in tc).")]
+    "--rate", metavar="RATE", show_default="the scenario's, built in: unlimited",
+    help="Rate limit of both links, e.g. 64kbit (kbps is kilobytes/s, as in tc).")]
+
+#: The option that sets each scenario key, to name it in the key's errors.
+FLAG_KEYS = {"trigger.kind": "--trigger", "controller.law": "--law", "duration": "--duration",
+             "network.profile": "--profile"}
+
 
 def flag_overrides(trigger: str | None, law: str | None, duration: float | None,
                    allow_violations: bool) -> list[Override]:
@@ -94,7 +125,17 @@ def build_config(config: Path | None, sets: list[str] | None, trigger: str | Non
     overrides = [*network_overrides(profile), *(sets or []),
                  *flag_overrides(trigger, law, duration, allow_violations),
                  *network_overrides(None, delay, jitter, distribution, loss, rate)]
-    return load_config(config, overrides)
+    given = {"trigger.kind": trigger, "controller.law": law, "duration": duration, "network.profile": profile}
+    try:
+        scenario = load_config(config, overrides)
+    except ConfigError as exc:
+        # A flag's value refused by the scenario's own checks: name the flag the user typed.
+        for key, flag in FLAG_KEYS.items():
+            if given[key] is not None and str(exc).startswith(f"{key}:"):
+                raise ConfigError(f"{flag} ({key}){str(exc)[len(key):]}") from exc
+        raise
+    check_run_size(scenario)
+    return scenario
 
 
 #: Every scenario option a command can take: name → (annotation, default), in --help order.

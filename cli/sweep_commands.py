@@ -22,10 +22,11 @@ from ncs.cli.scenario_options import (
     SetOption,
     build_config,
 )
+from ncs.cli.values import choice, integer
 from ncs.experiments.baseline import find_baseline
 from ncs.experiments.plots import parse_formats
 from ncs.experiments.records import format_cell, records_markdown, write_records_csv
-from ncs.experiments.rundir import SWEEP_SUMMARY
+from ncs.experiments.rundir import SWEEP_SPEC, SWEEP_SUMMARY, check_writable_dir, read_json, resolve_run, run_id_of_dir
 from ncs.experiments.sweep import (
     BACKENDS,
     SWEEP_TRIGGERS,
@@ -36,11 +37,13 @@ from ncs.experiments.sweep import (
     parse_seeds,
     run_sweep,
 )
+from ncs.loop.limits import check_run_size
 from ncs.loop.tracefile import write_json_atomic
 
 POINT_METRICS = ("n_seeds", "n_updates", "iae_ss", "iac_ss", "pareto")
 RUN_COLUMNS_TAIL = ("trigger", "seed", "n_updates", "iae_ss", "iac_ss", "wall_s", "status")
-JobsOption = Annotated[int, typer.Option("--jobs", help="Worker processes (default: the number of cores).")]
+JobsOption = Annotated[int, typer.Option("--jobs", metavar="N", parser=integer(0), show_default="0: one per core",
+                                         help="Worker processes.")]
 
 
 def point_columns(points: list[dict[str, Any]]) -> list[str]:
@@ -80,18 +83,27 @@ def write_sweep_outputs(result: SweepResult, plot: bool, formats: tuple[str, ...
 
 
 def sweep(
-    params: Annotated[list[str], typer.Argument(
-        help="KEY=v1,v2,… per swept parameter: a dotted scenario key (trigger.alpha=0.05,0.1) or an alias "
-             "(alpha, epsilon, K, period, law, gamma, loss, delay, jitter).")],
-    trigger: Annotated[str, typer.Option("--trigger", help="event, time or both.")] = "event",
-    seeds: Annotated[str, typer.Option("--seeds", help="N (seeds 0 … N−1), A-B or a,b,c.")] = "1",
+    params: Annotated[list[str] | None, typer.Argument(
+        metavar="KEY=V1,V2,…",
+        help="Per swept parameter: a dotted scenario key (trigger.alpha=0.05,0.1) or an alias "
+             "(alpha, epsilon, K, period, law, gamma, loss, delay, jitter).", show_default=False)] = None,
+    trigger: Annotated[str, typer.Option("--trigger", metavar="KIND", parser=choice(tuple(SWEEP_TRIGGERS)),
+                                         help="event, time or both.")] = "event",
+    seeds: Annotated[str, typer.Option("--seeds", metavar="SEEDS",
+                                       help="N (seeds 0 … N−1), A-B or a,b,c.")] = "1",
     jobs: JobsOption = 0,
     out: Annotated[Path | None, typer.Option(
-        "--out", help="Sweep directory (default runs/sweep-<hash of the arguments>, so a rerun resumes).")] = None,
-    backend: Annotated[str, typer.Option("--backend", help="simulate (in-process) or distributed (ncs run).")]
-    = "simulate",
+        "--out", metavar="DIR", show_default="runs/sweep-<hash of the arguments>, so that a rerun resumes",
+        help="Sweep directory.")] = None,
+    resume: Annotated[str | None, typer.Option(
+        "--resume", metavar="SWEEP", show_default="none",
+        help="Run what is missing of an earlier sweep, by its id as ncs ls lists it (or its path), with the "
+             "arguments it was started with.")] = None,
+    backend: Annotated[str, typer.Option("--backend", metavar="BACKEND", parser=choice(BACKENDS),
+                                         help="simulate (in-process) or distributed (ncs run).")] = "simulate",
     plot: Annotated[bool, typer.Option("--plot", help="Also draw the Pareto figure (pareto.png, .svg).")] = False,
-    formats: Annotated[str, typer.Option("--format", help="Figure formats with --plot: png, svg.")] = "png,svg",
+    formats: Annotated[str, typer.Option("--format", metavar="LIST", help="Figure formats with --plot: png, svg.")]
+    = "png,svg",
     config: ConfigOption = None,
     set_: SetOption = None,
     duration: DurationOption = None,
@@ -99,41 +111,58 @@ def sweep(
     as_json: JsonOption = False,
 ) -> None:
     """Run the Cartesian product of parameter values (× triggers × seeds) in parallel; finished runs are kept."""
-    if trigger not in SWEEP_TRIGGERS:
-        raise SweepError(f"--trigger: expected one of {', '.join(SWEEP_TRIGGERS)}, got {trigger!r}")
-    if backend not in BACKENDS:
-        raise SweepError(f"--backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
     figure_formats = parse_formats(formats)
-    spec = SweepSpec(tuple(parse_axis(p) for p in params), SWEEP_TRIGGERS[trigger], parse_seeds(seeds), backend,
-                     config, tuple(set_ or ()), duration, allow_violations)
-    directory = out or spec.default_dir()
-    total = len(spec.points())
+    if resume is not None:
+        if params:
+            raise SweepError(f"--resume: expected no parameters besides it (the sweep's are in its "
+                             f"{SWEEP_SPEC}), got {' '.join(params)}")
+        directory = resolve_run(resume)
+        spec = SweepSpec.from_dict(read_json(directory / SWEEP_SPEC))
+    else:
+        if not params:
+            raise typer.BadParameter("expected at least one KEY=V1,V2,… (or --resume SWEEP), got none",
+                                     param_hint="KEY=V1,V2,…")
+        spec = SweepSpec(tuple(parse_axis(p) for p in params), SWEEP_TRIGGERS[trigger], parse_seeds(seeds), backend,
+                         config, tuple(set_ or ()), duration, allow_violations)
+        directory = out or spec.default_dir()
+    check_writable_dir(directory)
+    points = spec.points()
+    for point in points:
+        check_run_size(point.config)
+    total = len(points)
     with count_progress(f"sweep {directory.name}", total, console, enabled=not as_json) as progress:
         result = run_sweep(spec, directory, jobs if jobs > 0 else (os.cpu_count() or 1), progress)
     files = write_sweep_outputs(result, plot, figure_formats)
     if as_json:
         print_json({**result.as_dict(), "files": [str(f) for f in files]})
         return
-    console.print(points_table(result.point_rows(), f"sweep {directory} (means over {len(spec.seeds)} seed(s); "
-                                                     "bold: Pareto front of N_up and IAE_ss)"))
-    console.print(f"ran {len(result.ran)}, kept {len(result.skipped)} finished run(s); results in {directory}")
+    console.print(points_table(result.point_rows(), f"sweep {run_id_of_dir(directory)} (means over "
+                                                     f"{len(spec.seeds)} seed(s); bold: Pareto front of N_up "
+                                                     "and IAE_ss)"))
+    console.print(f"ran {len(result.ran)}, kept {len(result.skipped)} finished run(s); results in {directory} "
+                  f"(ncs show {run_id_of_dir(directory)})")
 
 
 def baseline(
     seed: SeedOption = 0,
     duration: DurationOption = None,
     law: LawOption = None,
-    max_period: Annotated[int, typer.Option("--max-period", help="Longest period scanned, in samples.")] = 500,
+    max_period: Annotated[int, typer.Option("--max-period", metavar="SAMPLES", parser=integer(1),
+                                            help="Longest period scanned, in samples.")] = 500,
     patience: Annotated[int, typer.Option(
-        "--patience", help="Stop after this many consecutive periods worse than event triggering.")] = 10,
+        "--patience", metavar="N", parser=integer(1),
+        help="Stop after this many consecutive periods worse than event triggering.")] = 10,
     jobs: JobsOption = 0,
-    out: Annotated[Path | None, typer.Option("--out", help="Write baseline.json and baseline.csv here.")] = None,
+    out: Annotated[Path | None, typer.Option("--out", metavar="DIR", show_default="none: no files",
+                                             help="Write baseline.json and baseline.csv here.")] = None,
     config: ConfigOption = None,
     set_: SetOption = None,
     allow_violations: AllowOption = False,
     as_json: JsonOption = False,
 ) -> None:
     """Find the longest periodic sampling that tracks as well as event triggering (IAE_ss no worse)."""
+    if out is not None:
+        check_writable_dir(out)
     scenario = build_config(config, set_, "event", law, duration, allow_violations)
     with count_progress("periods scanned", max_period, console, enabled=not as_json) as progress:
         result = find_baseline(scenario, seed, jobs if jobs > 0 else (os.cpu_count() or 1), max_period, patience,

@@ -9,25 +9,46 @@ from typing import Annotated
 
 import typer
 
+from ncs.cli import values
 from ncs.cli.scenario_options import takes_options
 from ncs.runtime.session import ZenohOptions
 
-ModeOption = Annotated[str | None, typer.Option("--mode", help="Zenoh mode: peer, client or router.")]
+ModeOption = Annotated[str | None, typer.Option(
+    "--mode", metavar="MODE", parser=values.choice(("peer", "client", "router")),
+    show_default="peer, or the --zenoh-config file's", help="Zenoh mode: peer, client or router.")]
 ConnectOption = Annotated[list[str] | None, typer.Option(
-    "--connect", help="Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).")]
+    "--connect", metavar="ENDPOINT", show_default="none; ncs run listens on a loopback port of its own",
+    help="Endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).")]
 ListenOption = Annotated[list[str] | None, typer.Option(
-    "--listen", help="Endpoint to listen on (repeatable).")]
+    "--listen", metavar="ENDPOINT", show_default="none", help="Endpoint to listen on, e.g. tcp/0.0.0.0:7447 "
+    "(repeatable).")]
 ZenohConfigOption = Annotated[Path | None, typer.Option(
-    "--zenoh-config", help="Zenoh configuration file (JSON5); explicit options win over it.")]
-RunIdOption = Annotated[str, typer.Option("--run-id", help="Run id: the key prefix is ncs/<run-id>/.")]
-ClockOption = Annotated[str, typer.Option("--clock", help="lockstep (simulated time) or realtime.")]
-PinLoopOption = Annotated[bool | None, typer.Option(
-    "--pin-loop/--no-pin-loop",
-    help="Put plant, relay and controller on one CPU and the monitor on another (Linux). "
-         "Default: on with the lockstep clock, off with realtime.", show_default=False)]
+    "--zenoh-config", metavar="FILE.json5", show_default="none",
+    help="Zenoh configuration file (JSON5); explicit options win over it.")]
+RunIdOption = Annotated[str, typer.Option(
+    "--run-id", metavar="ID", parser=values.run_key,
+    help="Run id: the key prefix is ncs/<ID>/ (letters, digits, '-' and '_').")]
+ClockOption = Annotated[str, typer.Option("--clock", metavar="CLOCK", parser=values.clock,
+                                          help="lockstep (simulated time) or realtime (wall clock).")]
+PinLoopOption = Annotated[bool, typer.Option(
+    "--pin-loop", help="Put plant, relay and controller on one CPU and the monitor on another (Linux); "
+                       "the default with the lockstep clock.")]
+NoPinLoopOption = Annotated[bool, typer.Option(
+    "--no-pin-loop", help="Leave the processes where the system puts them; the default with the realtime clock.")]
+
+
+def pin_loop_choice(pin_loop: bool, no_pin_loop: bool) -> bool | None:
+    """--pin-loop, --no-pin-loop or neither (None: by the clock); both at once is an error."""
+    if pin_loop and no_pin_loop:
+        raise typer.BadParameter("expected --pin-loop or --no-pin-loop, got both", param_hint="--pin-loop")
+    return True if pin_loop else (False if no_pin_loop else None)
 CpusOption = Annotated[str | None, typer.Option(
-    "--cpus", help="Pin this process to these CPUs, e.g. 1 or 0,1, and in lockstep give it the SCHED_BATCH "
-                   "policy (Linux; see ncs run --pin-loop).")]
+    "--cpus", metavar="LIST", show_default="none: where the system puts it",
+    help="Pin this process to these CPUs, e.g. 1 or 0,1, and in lockstep give it the SCHED_BATCH "
+         "policy (Linux; see ncs run --pin-loop).")]
+WaitOption = Annotated[float, typer.Option(
+    "--wait", metavar="SECONDS", parser=values.seconds,
+    help="How long to wait for the other processes, and then for the start (ncs run or ncs start).")]
 
 
 def zenoh_options(mode: str | None = None, connect: list[str] | None = None, listen: list[str] | None = None,

@@ -34,3 +34,12 @@ class DivergenceError(TestbedError, ArithmeticError):
 
 class ProcessFailure(TestbedError, RuntimeError):
     """A process of a distributed run died, timed out or reported an error."""
+
+
+class Interrupted(ProcessFailure):
+    """A signal (SIGINT, SIGTERM) ended a run before it finished; ``signum`` says which."""
+
+    def __init__(self, signum: int, detail: str = "") -> None:
+        self.signum = signum
+        name = {2: "SIGINT, Ctrl-C", 15: "SIGTERM"}.get(signum, f"signal {signum}")
+        super().__init__(f"interrupted by signal {signum} ({name})" + (f": {detail}" if detail else ""))

@@ -8,14 +8,26 @@ atomically, so that a directory with a readable ``summary.json`` is a finished r
 A directory is one of three kinds: a *run* (``summary.json``), a *compare* (``event/`` and
 ``time/`` runs) or a *sweep* (``sweep.json``, or a ``sweep_spec.json`` while it is
 unfinished).
+
+Every run directory also holds ``status.json`` (:func:`recording_status`): ``running`` while
+it runs, then ``finished``, ``failed`` (with the error) or ``interrupted`` (by a signal), so a
+directory without a summary still says what happened to it.
+
+A run's **id** is its directory's path under the runs directory (``runs/``), e.g.
+``20261215-153632-event`` or ``20261215-153640-compare/time``: what ``ncs run`` prints, what
+``ncs ls`` lists and what ``ncs show``, ``ncs plot`` and ``ncs sweep --resume`` accept
+(:func:`resolve_run`). A directory elsewhere is named by its path.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +37,7 @@ import numpy as np
 from ncs.config.loading import config_to_dict, dumps_toml, load_config
 from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
-from ncs.core.errors import ConfigError
+from ncs.core.errors import ConfigError, Interrupted
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.loop.summary import DIRECTIONS, Receivers, SimulateSummary, dump, messages_of, now, run_identity
@@ -33,9 +45,16 @@ from ncs.loop.trace import Trace
 from ncs.loop.tracefile import TRACE_COLUMNS, IncrementalCsv, read_csv, trace_row, write_json_atomic, write_trace
 
 SUMMARY = "summary.json"
+STATUS = "status.json"
 SWEEP_SUMMARY = "sweep.json"
 SWEEP_SPEC = "sweep_spec.json"
 COMPARE_SIDES = ("event", "time")
+#: Where run directories go unless --out says otherwise, and where run ids are looked up.
+RUNS_ROOT = Path("runs")
+#: What a run writes (``ncs run --force`` removes them before it starts; config.toml is rewritten).
+RUN_FILES = ("trace.csv", "plant_trace.csv", "controller_log.csv", SUMMARY, STATUS, "fates.json",
+             "relay_report.json", "monitor_report.json", "compare.json")
+RUN_SUBDIRS = ("logs", *COMPARE_SIDES)
 
 #: Told (simulated time s, events so far) after every sample.
 ProgressCallback = Callable[[float, int], None]
@@ -43,6 +62,151 @@ ProgressCallback = Callable[[float, int], None]
 
 class RunDirError(ConfigError):
     """A path is not a run, compare or sweep directory, or one of its files is unreadable."""
+
+
+# -- ids ---------------------------------------------------------------------------------------
+def run_id_of_dir(path: Path, root: Path = RUNS_ROOT) -> str:
+    """A run's id: its path under ``root`` (``cmp/event``), or its folder's name when elsewhere."""
+    try:
+        return Path(os.path.abspath(path)).relative_to(os.path.abspath(root)).as_posix()
+    except ValueError:
+        return Path(os.path.abspath(path)).name
+
+
+def resolve_run(text: str | Path, root: Path = RUNS_ROOT) -> Path:
+    """The directory a run id or path names: the path itself if it exists, else ``root/text``."""
+    path = Path(text)
+    if path.is_dir():
+        return path
+    under = root / path
+    if not path.is_absolute() and under.is_dir():
+        return under
+    raise RunDirError(f"RUN: expected a run directory or an id listed by ncs ls, got {str(text)!r} "
+                      f"(no directory {path}" + ("" if path.is_absolute() else f", nor {under}") + ")")
+
+
+def new_run_dir(kind: str, root: Path = RUNS_ROOT) -> Path:
+    """``runs/<date>-<time>-<kind>``, with ``-2``, ``-3``, … if a run of that second exists already."""
+    stem = f"{time.strftime('%Y%m%d-%H%M%S')}-{kind}"
+    path, n = root / stem, 1
+    while path.exists():
+        n += 1
+        path = root / f"{stem}-{n}"
+    return path
+
+
+# -- before a run: where it goes ---------------------------------------------------------------
+def check_writable_dir(path: Path, option: str = "--out") -> None:
+    """Refuse a directory that cannot be created or written, without leaving anything behind."""
+    path = Path(path)
+    probe = path
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise RunDirError(f"{option}: expected a directory that can be created, got {str(path)!r} "
+                          f"({probe} is a file)")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".ncs-write-test-", dir=probe))
+    except OSError as exc:
+        raise RunDirError(f"{option}: expected a directory that can be written, got {str(path)!r} "
+                          f"({probe}: {exc.strerror or exc})") from None
+
+
+def holds_run(path: Path) -> bool:
+    """Whether ``path`` holds (part of) a run already: a summary, a status, a trace or compare sides."""
+    return path.is_dir() and (any((path / name).exists() for name in RUN_FILES)
+                              or all((path / side).is_dir() for side in COMPARE_SIDES))
+
+
+def prepare_run_dir(path: Path, force: bool, option: str = "--out") -> None:
+    """Check that a run may go to ``path``: writable, and not over an earlier run unless ``force``.
+
+    With ``force`` the earlier run's files are removed (so that two runs' files never mix);
+    nothing else in the directory is touched, and nothing is created yet.
+    """
+    check_writable_dir(path, option)
+    if not holds_run(path):
+        return
+    if not force:
+        raise RunDirError(f"{option}: expected a new or empty run directory, got {str(path)!r}, which holds "
+                          f"the run {run_id_of_dir(path)!r} already (--force replaces it, or choose another --out)")
+    for name in RUN_FILES:
+        (path / name).unlink(missing_ok=True)
+    for name in RUN_SUBDIRS:
+        if (path / name).is_dir():
+            shutil.rmtree(path / name)
+
+
+# -- while it runs: its status ------------------------------------------------------------------
+def write_status(path: Path, state: str, detail: str = "") -> None:
+    """``status.json``: ``running``, ``finished``, ``failed`` or ``interrupted``, with what happened."""
+    path.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path / STATUS, {"state": state, "detail": detail, "updated": now().isoformat()})
+
+
+def read_status(path: Path) -> dict[str, Any] | None:
+    """``status.json`` of a run directory, or None (a run made before statuses, or none at all)."""
+    try:
+        status = json.loads((path / STATUS).read_text())
+    except (OSError, ValueError):
+        return None
+    return status if isinstance(status, dict) else None
+
+
+@contextlib.contextmanager
+def recording_status(path: Path) -> Iterator[None]:
+    """Mark ``path`` running, then finished, failed or interrupted, whatever ends the block.
+
+    Ctrl-C (KeyboardInterrupt) leaves the block as :class:`~ncs.core.errors.Interrupted`, so that
+    the command exits with 130 and says so.
+    """
+    write_status(path, "running")
+    try:
+        yield
+    except Interrupted as exc:
+        write_status(path, "interrupted", str(exc))
+        raise
+    except KeyboardInterrupt:
+        write_status(path, "interrupted", "interrupted by signal 2 (SIGINT, Ctrl-C)")
+        raise Interrupted(2) from None
+    except BaseException as exc:
+        write_status(path, "failed", f"{type(exc).__name__}: {exc}" if not isinstance(exc, ConfigError)
+                     else str(exc))
+        raise
+    write_status(path, "finished")
+
+
+def last_row(path: Path) -> dict[str, str] | None:
+    """The last complete row of a CSV (by its header), read from the end; None if it has none."""
+    try:
+        with open(path, "rb") as handle:
+            header = handle.readline().decode().rstrip("\r\n").split(",")
+            size = handle.seek(0, os.SEEK_END)
+            tail = b""
+            for back in (4096, 65536, size):
+                handle.seek(max(0, size - back))
+                tail = handle.read()
+                lines = tail.split(b"\n")[:-1]  # a last line without its newline is torn
+                if len(lines) >= 2 or back >= size:
+                    break
+    except OSError:
+        return None
+    for line in reversed(lines):
+        cells = line.decode(errors="replace").split(",")
+        if len(cells) == len(header) and cells != header:
+            return dict(zip(header, cells, strict=True))
+    return None
+
+
+def trace_ends(path: Path) -> dict[str, Any]:
+    """Where each trace file of a run directory ends: ``{file: {"t": last t (s), "k": last sample}}``."""
+    ends: dict[str, Any] = {}
+    for name, t_column in (("trace.csv", "t"), ("plant_trace.csv", "t"), ("controller_log.csv", "t_sim")):
+        row = last_row(path / name) if (path / name).is_file() else None
+        if (path / name).is_file():
+            ends[name] = None if row is None else {"t": float(row[t_column]),
+                                                    "k": int(float(row["k"])) if "k" in row else None}
+    return ends
 
 
 def write_config(out: Path, config: ScenarioConfig) -> None:
@@ -68,9 +232,17 @@ def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
     -------
     The trace and the summary (what ``summary.json`` holds: a :class:`loop.summary.SimulateSummary`).
     """
+    if out is None:
+        return _simulate(config, seed, None, progress)
+    write_config(out, config)
+    with recording_status(out):
+        return _simulate(config, seed, out, progress)
+
+
+def _simulate(config: ScenarioConfig, seed: int, out: Path | None,
+              progress: ProgressCallback | None) -> tuple[Trace, dict[str, Any]]:
     writer: IncrementalCsv | None = None
     if out is not None:
-        write_config(out, config)
         # A stale summary would make a half-rewritten directory look finished.
         (out / SUMMARY).unlink(missing_ok=True)
         writer = IncrementalCsv(out / "trace.csv", TRACE_COLUMNS)
@@ -99,7 +271,7 @@ def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
     summary = dump(SimulateSummary(
         kind="simulate",
         clock="in-process",
-        run_id=out.name if out is not None else "in-process",
+        run_id=run_id_of_dir(out) if out is not None else "in-process",
         **run_identity(config, seed),
         created=now(),
         wall_s=wall,
@@ -146,7 +318,7 @@ def directory_kind(path: Path) -> str | None:
         return "sweep"
     if all((path / side).is_dir() for side in COMPARE_SIDES):
         return "compare"
-    if (path / SUMMARY).is_file() or (path / "trace.csv").is_file():
+    if any((path / name).is_file() for name in (SUMMARY, STATUS, "trace.csv", "plant_trace.csv")):
         return "run"
     return None
 

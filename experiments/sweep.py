@@ -155,23 +155,54 @@ class SweepSpec:
                 "config_file": str(self.config_file) if self.config_file else None, "sets": list(self.sets),
                 "duration": self.duration, "allow_violations": self.allow_violations}
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SweepSpec:
+        """The spec that :meth:`as_dict` wrote (a sweep directory's ``sweep_spec.json``), to resume it."""
+        try:
+            axes = tuple(SweepAxis(str(a["key"]), tuple(value_text(v) for v in a["values"])) for a in data["axes"])
+            spec = cls(axes, tuple(data["triggers"]), tuple(int(s) for s in data["seeds"]), str(data["backend"]),
+                       Path(data["config_file"]) if data.get("config_file") else None, tuple(data.get("sets", ())),
+                       data.get("duration"), bool(data.get("allow_violations", False)))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SweepError(f"{SWEEP_SPEC}: expected a sweep specification, got {exc!r} missing or malformed") \
+                from exc
+        if spec.as_dict() != data:
+            raise SweepError(f"{SWEEP_SPEC}: expected a specification this version can rerun exactly, got {data}")
+        return spec
+
     def default_dir(self, root: Path = Path("runs")) -> Path:
         """``runs/sweep-<hash>``: the same command resumes in the same place."""
         digest = hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()[:10]
         return root / f"sweep-{digest}"
 
 
+def value_text(value: Any) -> str:
+    """A value as a sweep axis types it, so that reading it back gives ``value`` again."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str) and parse_value(value) == value:
+        return value
+    return json.dumps(value)
+
+
 def parse_seeds(text: str) -> tuple[int, ...]:
     """``"0,1,2"``, ``"0-4"`` (inclusive) or ``"5"`` (seeds 0 … 4)."""
+    expected = "N, A-B or a,b,c (N ≥ 1: seeds 0 … N−1; 0 ≤ A ≤ B; distinct seeds ≥ 0)"
     try:
         if "-" in text.strip("-") and "," not in text:
             first, last = (int(p) for p in text.split("-", 1))
-            return tuple(range(first, last + 1))
-        if "," in text:
-            return tuple(int(p) for p in text.split(",") if p.strip())
-        return tuple(range(int(text)))
+            seeds = tuple(range(first, last + 1))
+        elif "," in text:
+            seeds = tuple(int(p) for p in text.split(",") if p.strip())
+        else:
+            seeds = tuple(range(int(text)))
     except ValueError as exc:
-        raise SweepError(f"--seeds: expected N, A-B or a,b,c, got {text!r}") from exc
+        raise SweepError(f"--seeds: expected {expected}, got {text!r}") from exc
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise SweepError(f"--seeds: expected {expected}, got {text!r}")
+    return seeds
 
 
 def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path,
@@ -186,8 +217,9 @@ def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path
     write_config(run_dir, config)
     root = Path(__file__).resolve().parent.parent
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    # --force: the point's directory is the sweep's, and a failed attempt may have left files in it.
     done = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--config", str(run_dir / "config.toml"),
-                           "--seed", str(seed), "--out", str(run_dir), "--json",
+                           "--seed", str(seed), "--out", str(run_dir), "--json", "--force",
                            *(["--no-pin-loop"] if side_by_side else [])],
                           capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL, check=False)
     if done.returncode != 0:

@@ -7,6 +7,7 @@ least every 0.5 s), ``trace.csv`` (the merged trace) and ``summary.json``.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -20,6 +21,7 @@ import numpy as np
 
 from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
+from ncs.core.errors import ConfigError
 from ncs.loop.trace import Trace, forward_fill
 
 PLANT_COLUMNS = ("k", "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", "theta_e",
@@ -88,14 +90,43 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    """Write JSON to a temporary file in the same folder, then rename it over ``path``."""
+def umask() -> int:
+    """The process's file-creation mask (from /proc/self/status where it says, without changing it)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)  # elsewhere: read it by setting it, and put it back at once
+    os.umask(mask)
+    return mask
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file in the same folder, then rename it over ``path``.
+
+    The file gets the mode any other file gets (0666 less the umask), not the temporary file's 0600.
+    """
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
-        json.dump(payload, handle, indent=2, sort_keys=True, default=_json_default)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(tmp, 0o666 & ~umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+    """Write JSON atomically (see :func:`write_bytes_atomic`)."""
+    text = json.dumps(payload, indent=2, sort_keys=True, default=_json_default)
+    write_bytes_atomic(Path(path), text.encode())
 
 
 def _json_default(value: Any) -> Any:
@@ -150,8 +181,6 @@ def write_trace(path: Path, trace: Trace) -> None:
 
 def read_fates(path: Path) -> dict[str, list[dict[str, Any]]]:
     """The per-link fate records of a ``fates.json`` written by ``ncs relay --record-fates``."""
-    from ncs.core.errors import ConfigError
-
     try:
         payload = json.loads(Path(path).read_text())
     except (OSError, ValueError) as exc:

@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import os
 import queue
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from ncs.core.errors import ProcessFailure
 from ncs.network.keys import RunKeys
@@ -26,6 +27,14 @@ from ncs.runtime.session import ZenohOptions
 
 #: How long a process waits for its peers before it gives up.
 CONNECT_TIMEOUT_S = 30.0
+#: While it waits, a process says every this many seconds what for (on stderr).
+ANNOUNCE_EVERY_S = 5.0
+
+
+def waiting_notice(role: str, what: str, waited_s: float, timeout_s: float) -> str:
+    """The line a waiting process prints: what it waits for, for how long, and when it gives up."""
+    return (f"{time.strftime('%H:%M:%S')} {role}: waiting for {what} ({waited_s:.0f} s; "
+            f"gives up after {timeout_s:.0f} s, --wait to change)")
 
 
 @dataclass
@@ -37,6 +46,8 @@ class ProcessRuntime:
     options: ZenohOptions
     peers: tuple[str, ...] = ()
     inbox: queue.Queue = field(default_factory=queue.Queue)
+    #: How long announce() waits for the peers and wait_for_start() for the start (``--wait``).
+    connect_timeout_s: ClassVar[float] = CONNECT_TIMEOUT_S
 
     def __enter__(self) -> ProcessRuntime:
         import zenoh
@@ -91,18 +102,26 @@ class ProcessRuntime:
         here its subscribers are known too, and nothing published later is lost.
         """
         self._token = self.session.liveliness().declare_token(self.keys.alive(self.role))
-        deadline = time.monotonic() + CONNECT_TIMEOUT_S
+        timeout = self.connect_timeout_s
+        began = time.monotonic()
+        deadline = began + timeout
         wanted = {self.keys.alive(role) for role in self.peers}
+        announced = began
         while True:
             seen = {str(reply.ok.key_expr) for reply in self.session.liveliness().get(self.keys.all_alive)
                     if reply.ok is not None}
             if wanted <= seen:
                 return
             self.check_parent()
-            if time.monotonic() > deadline:
-                missing = sorted(r for r in self.peers if self.keys.alive(r) not in seen)
+            missing = sorted(r for r in self.peers if self.keys.alive(r) not in seen)
+            now = time.monotonic()
+            if now > deadline:
                 raise ProcessFailure(f"{self.role}: expected peers {', '.join(missing)} within "
-                                     f"{CONNECT_TIMEOUT_S:.0f} s, got none")
+                                     f"{timeout:.0f} s, got none")
+            if now - announced >= ANNOUNCE_EVERY_S:
+                announced = now
+                print(waiting_notice(self.role, f"{', '.join(missing)} on {self.keys.root}/", now - began, timeout),
+                      file=sys.stderr, flush=True)
             time.sleep(0.02)
 
     def status(self, state: str, detail: str = "", report: dict | None = None) -> None:
@@ -160,12 +179,20 @@ class ProcessRuntime:
     def wait_for_start(self) -> int:
         """Block until the orchestrator's start; returns its wall-clock origin in ns."""
         self.status("ready")
-        deadline = time.monotonic() + CONNECT_TIMEOUT_S
+        timeout = self.connect_timeout_s
+        began = time.monotonic()
+        deadline = began + timeout
+        announced = began
         while self.started_at_ns is None:
             if self.stopped:
                 raise ProcessFailure(f"{self.role}: stopped before start")
-            if time.monotonic() > deadline:
-                raise ProcessFailure(f"{self.role}: no start within {CONNECT_TIMEOUT_S:.0f} s")
+            now = time.monotonic()
+            if now > deadline:
+                raise ProcessFailure(f"{self.role}: no start within {timeout:.0f} s")
+            if now - announced >= ANNOUNCE_EVERY_S:
+                announced = now
+                print(waiting_notice(self.role, f"the start on {self.keys.command} (sent by ncs run or ncs start)",
+                                     now - began, timeout), file=sys.stderr, flush=True)
             item = self.next_message(0.05)
             if item is not None and item[0] != self.keys.command:
                 self.inbox.put(item)  # data before start: keep it for the main loop

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import secrets
 import signal
 import subprocess
@@ -23,7 +24,7 @@ from typing import Any
 
 from ncs.config.loading import config_to_dict, dumps_toml
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import ProcessFailure
+from ncs.core.errors import Interrupted, ProcessFailure
 from ncs.loop.metrics import Metrics, compute_metrics
 from ncs.loop.summary import (
     DIRECTIONS,
@@ -61,6 +62,8 @@ class RunRequest:
     timeout_s: float = 600.0
     wrappers: dict[str, tuple[str, ...]] = field(default_factory=dict)
     child_zenoh: dict[str, ZenohOptions] = field(default_factory=dict)
+    run_id: str | None = None  # the id people see (the run directory's); None: a new one
+    ready_timeout_s: float = READY_TIMEOUT_S
 
     @property
     def pins_loop(self) -> bool:
@@ -105,6 +108,15 @@ def new_run_id() -> str:
     return time.strftime("%Y%m%d-%H%M%S") + "-" + secrets.token_hex(3)
 
 
+def key_prefix(run_id: str) -> str:
+    """The key chunk of a run started by ``ncs run``: its id made a valid chunk, made unique.
+
+    Ids are folder paths (``cmp/event``); a key chunk is letters, digits, '-' and '_' only, and
+    two runs through one router must not share one, so a random suffix follows.
+    """
+    return re.sub(r"[^A-Za-z0-9_-]+", "-", run_id).strip("-")[:64] + "-" + secrets.token_hex(3)
+
+
 def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOptions,
                    cpus: tuple[int, int] | None = None) -> list[str]:
     cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", "ncs.cli.app", role, "--run-id", run_id,
@@ -131,8 +143,8 @@ class Orchestrator:
     def __init__(self, request: RunRequest, progress: Any = None) -> None:
         self.request = request
         self.progress = progress
-        self.run_id = new_run_id()
-        self.keys = RunKeys(self.run_id)
+        self.run_id = request.run_id or new_run_id()
+        self.keys = RunKeys(key_prefix(request.run_id) if request.run_id else self.run_id)
         self.children: dict[str, subprocess.Popen] = {}
         self.statuses: dict[str, Status] = {}
         self.reports: dict[str, dict] = {}
@@ -151,7 +163,7 @@ class Orchestrator:
             child_options = self.request.child_zenoh.get(role, options)
             with open(logs / f"{role}.log", "wb") as log:
                 self.children[role] = subprocess.Popen(
-                    _child_command(role, self.request, self.run_id, child_options, cpus),
+                    _child_command(role, self.request, self.keys.run_id, child_options, cpus),
                     stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                     start_new_session=True)
 
@@ -249,12 +261,13 @@ class Orchestrator:
         with zenoh.open(own.build()) as session:
             session.declare_subscriber(self.keys.all_status,
                                        lambda sample: self._inbox.append(sample.payload.to_bytes()))
+            self._on_session(session)
             control = session.declare_publisher(self.keys.command,
                                                 congestion_control=zenoh.CongestionControl.BLOCK)
             try:
                 self._spawn(children_options)
                 self._wait(lambda: all(self.statuses.get(r) is not None for r in ROLES),
-                           READY_TIMEOUT_S, "every process to be ready")
+                           request.ready_timeout_s, "every process to be ready")
                 start_ns = time.time_ns() + (200_000_000 if request.clock == "realtime" else 0)
                 started = time.perf_counter()
                 control.put(encode(Control("start", start_ns)))
@@ -263,6 +276,7 @@ class Orchestrator:
                 control.put(encode(Control("stop", 0)))
                 self._wait(lambda: all(r in self.reports for r in ROLES), REPORT_TIMEOUT_S,
                            "the final reports")
+                self._after_reports(session)
                 finished = True
             finally:
                 with contextlib.suppress(Exception):
@@ -270,6 +284,12 @@ class Orchestrator:
                 self.terminate(EXIT_GRACE_S if finished else FAILED_EXIT_GRACE_S)
         self._check_exits()
         return self._summarise(wall)
+
+    def _on_session(self, session: Any) -> None:
+        """Called once the orchestrator's session is open and subscribed (nothing to add here)."""
+
+    def _after_reports(self, session: Any) -> None:
+        """Called with every final report in, before the session closes (nothing to add here)."""
 
     def _check_exits(self) -> None:
         """A run succeeds only if every child also exited cleanly after its report."""
@@ -315,12 +335,16 @@ def distributed_summary(run_id: str, config: ScenarioConfig, seed: int, clock: s
         processes=reports)
 
 
-def run_distributed(request: RunRequest, progress: Any = None) -> dict[str, Any]:
-    """Run one distributed experiment; SIGINT/SIGTERM end it cleanly (children included)."""
-    orchestrator = Orchestrator(request, progress)
+def run_distributed(request: RunRequest, progress: Any = None,
+                    orchestrator: Orchestrator | None = None) -> dict[str, Any]:
+    """Run one distributed experiment; SIGINT/SIGTERM end it cleanly (children included).
+
+    ``orchestrator``: one made already (e.g. :class:`ncs.runtime.attach.AttachedRun`), else a new one.
+    """
+    orchestrator = orchestrator or Orchestrator(request, progress)
 
     def _interrupt(signum: int, _frame: Any) -> None:
-        raise ProcessFailure(f"interrupted by signal {signum}")
+        raise Interrupted(signum)
 
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:

@@ -81,12 +81,12 @@ def _main(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *
     (["--set", "allow_violations=1"], r"error: allow_violations: expected bool, got 1"),
     (["--set", "network.channels=[{name=\"air\"}]"], r"error: network\.channels\[0\]\.rate: expected a value"),
     (["--set", "trigger.c1=1.0"], r"error: design constraints violated .*\(19\) expected trigger\.c1 >= 2\.1"),
-    (["--law", "pid"], r'error: controller\.law: expected one of cl_smc, smc, kanayama, got "pid"'),
-    (["--profile", "mars"], r'error: network\.profile: expected one of ideal, .*, got "mars"'),
-    (["--delay", "abc"], r'Invalid value for --delay: expected a duration like "20ms", got "abc"'),
-    (["--loss", "200%"], r"Invalid value for --loss: expected a fraction"),
-    (["--trigger", "sometimes"], r"Invalid value for --trigger: expected one of event, time"),
-    (["--distribution", "cauchy"], r"Invalid value for --distribution: expected one of uniform"),
+    (["--law", "pid"], r"error: --law: expected one of cl_smc, smc, kanayama, got 'pid'"),
+    (["--profile", "mars"], r"error: --profile: expected one of ideal, .*, got 'mars'"),
+    (["--delay", "abc"], r'error: --delay: expected a duration like "20ms", got "abc"'),
+    (["--loss", "200%"], r"error: --loss: expected a fraction"),
+    (["--trigger", "sometimes"], r"error: --trigger: expected one of event, time"),
+    (["--distribution", "cauchy"], r"error: --distribution: expected one of uniform"),
 ])
 def test_bad_values_and_unknown_keys_exit_2_with_one_line(monkeypatch, capsys, args, pattern):
     code, err = _main(monkeypatch, capsys, "config", "show", *args)

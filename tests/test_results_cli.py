@@ -32,7 +32,7 @@ def _simulate_dir(out: Path, *args: str) -> dict:
 def test_simulate_out_writes_a_run_directory_equal_to_the_in_memory_run(tmp_path):
     out = tmp_path / "sim"
     payload = _simulate_dir(out, "--duration", "2", "--seed", "4")
-    assert sorted(p.name for p in out.iterdir()) == ["config.toml", "summary.json", "trace.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["config.toml", "status.json", "summary.json", "trace.csv"]
     config = load_config(overrides=["duration=2.0"])
     assert config_to_dict(load_config(out / "config.toml")) == config_to_dict(config)
     trace = simulate(config, 4).trace

@@ -1,0 +1,105 @@
+"""Parsers of option values: each refuses a bad value as ``--option: expected …, got '…'``.
+
+Typer calls them with the text as typed; a :class:`typer.BadParameter` they raise names the
+option (see :mod:`ncs.cli.errors`), so every bad value ends as one line and exit code 2
+before anything starts or is written.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from typing import get_args
+
+import typer
+
+from ncs.config.profiles import list_profiles
+from ncs.controller.laws import LawKind
+from ncs.core.errors import ConfigError
+from ncs.core.units import parse_duration
+from ncs.plant.triggers import TRIGGER_ALIASES, TRIGGER_KINDS, canonical_trigger_kind
+
+CLOCKS = ("lockstep", "realtime")
+LAWS: tuple[str, ...] = get_args(LawKind)
+
+
+def _refuse(expected: str, text: object) -> typer.BadParameter:
+    return typer.BadParameter(f"expected {expected}, got {str(text)!r}")
+
+
+def integer(minimum: int, what: str = "an integer") -> Callable[[str], int]:
+    """A parser of whole numbers ≥ ``minimum``."""
+    expected = f"{what} ≥ {minimum}"
+
+    def parse(text: str) -> int:
+        if isinstance(text, int):
+            value = text
+        else:
+            try:
+                value = int(str(text).strip())
+            except ValueError:
+                raise _refuse(expected, text) from None
+        if value < minimum:
+            raise _refuse(expected, text)
+        return value
+
+    return parse
+
+
+def seconds(text: str) -> float:
+    """A number of seconds > 0 (``50``, ``2.5``, or with a unit: ``90s``, ``1500ms``)."""
+    expected = "a number of seconds > 0, e.g. 50 or 2.5"
+    if isinstance(text, int | float):
+        value = float(text)
+    else:
+        try:
+            value = float(str(text).strip())
+        except ValueError:
+            try:
+                value = parse_duration(str(text))
+            except ConfigError:
+                raise _refuse(expected, text) from None
+    if not math.isfinite(value) or value <= 0:
+        raise _refuse(expected, text)
+    return value
+
+
+def choice(options: tuple[str, ...], aliases: dict[str, str] | None = None) -> Callable[[str], str]:
+    """A parser of one of ``options`` (or an alias of one), returning the canonical name."""
+    aliases = aliases or {}
+    listed = ", ".join(options) + (f" (or {', '.join(aliases)})" if aliases else "")
+
+    def parse(text: str) -> str:
+        name = aliases.get(text, text)
+        if name not in options:
+            raise _refuse(f"one of {listed}", text)
+        return name
+
+    return parse
+
+
+def trigger_kind(text: str) -> str:
+    """A trigger kind by any of its names, canonical (``lambda`` → ``event``)."""
+    try:
+        return canonical_trigger_kind(text)
+    except ConfigError:
+        raise _refuse(f"one of {', '.join(TRIGGER_KINDS)} (or {', '.join(TRIGGER_ALIASES)})", text) from None
+
+
+def profile(text: str) -> str:
+    names = list_profiles()
+    if text not in names:
+        raise _refuse(f"one of {', '.join(names)}", text)
+    return text
+
+
+def run_key(text: str) -> str:
+    """A run id that is one key chunk: letters, digits, '-' and '_'."""
+    if not text or not re.fullmatch(r"[A-Za-z0-9_-]+", text):
+        raise _refuse("letters, digits, '-' or '_' (one key chunk, as in ncs/<ID>/)", text)
+    return text
+
+
+clock = choice(CLOCKS)
+law = choice(LAWS)
