@@ -22,6 +22,7 @@ from ncs.cli.output import (
     header,
     network_name,
     new_table,
+    notes,
     print_json,
     scenario_heading,
 )
@@ -348,7 +349,7 @@ def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts:
               replay_fates: Path | None = None, pin_loop: bool | None = None) -> dict:
     request = RunRequest(scenario, seed, clock, out, zopts, replay_fates=replay_fates, pin_loop=pin_loop,
                          timeout_s=_run_timeout(scenario, clock), run_id=run_id_of_dir(out))
-    with recording_status(out):
+    with recording_status(out, kind="run", clock=clock, seed=seed):
         return _with_progress(request, quiet, f"{scenario.trigger.kind} / {clock}",
                               lambda progress: run_distributed(request, progress))
 
@@ -407,9 +408,10 @@ def _run_line(summary: dict) -> str:
             f"wall {summary['wall_s']:.2f} s")
 
 
-def _print_run(summary: dict, scenario: ScenarioConfig, seed: int, clock: str, out: Path) -> None:
+def _print_run(summary: dict, scenario: ScenarioConfig, seed: int, clock: str, out: Path,
+               command: str = "ncs run") -> None:
     run_id = run_id_of_dir(out)
-    console.print(_links_table(f"ncs run {run_id}: {scenario_heading(scenario, seed, clock)}",
+    console.print(_links_table(f"{command} {run_id}: {scenario_heading(scenario, seed, clock)}",
                                {scenario.trigger.kind: summary}))
     timing = _timing_table({scenario.trigger.kind: summary})
     if timing is not None:
@@ -495,15 +497,14 @@ def start(
             (out / name).unlink(missing_ok=True)
     request = RunRequest(scenario, seed, clock, out, zenoh, timeout_s=_run_timeout(scenario, clock) + wait,
                          run_id=run_id_of_dir(out), ready_timeout_s=wait)
-    with recording_status(out):
+    with recording_status(out, kind="run", clock=clock, seed=seed):
         summary = _with_progress(request, as_json, f"{run_id} / {clock}",
                                  lambda progress: run_attached(request, run_id, progress,
-                                                               say=lambda text: console.print(escape(text),
-                                                                                              style="dim")))
+                                                               say=lambda text: notes.print(text, style="dim")))
     if as_json:
         print_json({**summary, "out": str(out)})
         return
-    _print_run(summary, scenario, seed, clock, out)
+    _print_run(summary, scenario, seed, clock, out, "ncs start")
 
 
 @app.command()
@@ -528,7 +529,7 @@ def compare(
     out = out or new_run_dir("compare")
     prepare_run_dir(out, force)
     runs = {}
-    with recording_status(out):
+    with recording_status(out, kind="compare", clock=clock, seed=seed):
         for kind in ("event", "time"):
             side = scenario.replace(trigger=scenario.trigger.replace(kind=kind))
             runs[kind] = _run_once(side, seed, clock, out / kind, zenoh, as_json, pin_loop=pinning)
@@ -560,7 +561,8 @@ def compare(
                       f"Compare {compare_id} in {out}")
         return
     console.print(f"[bold]Event-triggered puts {100 * reduction:.2f} % fewer messages on the wire[/] "
-                  f"(the paper: 94.54 %). Compare {compare_id} in {escape(str(out))} (ncs show {escape(compare_id)})")
+                  f"(the paper: 94.54 %). Compare {escape(compare_id)} in {escape(str(out))} "
+                  f"(ncs show {escape(compare_id)})", markup=True)
 
 
 # Results, figures, experiments and the configuration: their commands live in their own modules

@@ -29,7 +29,8 @@ from ncs.experiments.rundir import (
     read_status,
     resolve_run,
     run_id_of_dir,
-    trace_ends,
+    unfinished_payload,
+    unfinished_text,
 )
 
 LS_COLUMNS = {"id": "id", "kind": "kind", "trigger": "trigger", "clock": "clock", "duration_s": "T [s]",
@@ -69,41 +70,6 @@ def sweep_payload(path: Path) -> dict[str, Any]:
     if (path / SWEEP_SUMMARY).is_file():
         return {"path": str(path), "kind": "sweep", **read_json(path / SWEEP_SUMMARY)}
     return {"path": str(path), "kind": "sweep", "finished": False, **read_json(path / SWEEP_SPEC)}
-
-
-def unfinished_payload(path: Path) -> dict[str, Any]:
-    """What is known of a run without a summary: its status, and where each trace file ends."""
-    status = read_status(path) or {"state": "unknown", "detail": "no status.json (a run from before statuses, "
-                                                                 "or one killed before it wrote any)"}
-    expected = None
-    if (path / "config.toml").is_file():
-        try:
-            expected = load_config_of(path).n_samples
-        except ConfigError:
-            expected = None
-    return {"path": str(path), "kind": "run", "id": run_id_of_dir(path), "state": status.get("state"),
-            "detail": status.get("detail", ""), "updated": status.get("updated"), "n_samples": expected,
-            "trace_ends": trace_ends(path)}
-
-
-def unfinished_text(path: Path) -> str:
-    """One paragraph on a run without a summary: what happened and where its traces end."""
-    p = unfinished_payload(path)
-    state = {"running": "is running (or was killed: its status still says running)", "failed": "failed",
-             "interrupted": "was interrupted", "finished": "finished, but its summary is missing"}.get(
-        p["state"], "ended without a summary")
-    lines = [f"run {p['id']} {state}" + (f" ({p['updated']})" if p.get("updated") else "")
-             + (f": {p['detail']}" if p["detail"] else "")]
-    for name, end in p["trace_ends"].items():
-        if end is None:
-            lines.append(f"{name}: no complete row")
-        else:
-            sample = f", sample {end['k']}" + (f" of {p['n_samples'] - 1}" if p["n_samples"] else "") \
-                if end.get("k") is not None else ""
-            lines.append(f"{name} ends at t = {end['t']:g} s{sample}")
-    if not p["trace_ends"]:
-        lines.append("no trace file was written")
-    return "; ".join(lines)
 
 
 def show_payload(path: Path) -> dict[str, Any]:
@@ -151,7 +117,7 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
             console.print(f"this sweep has not finished; ncs sweep --resume {run_id_of_dir(path)} runs what is "
                           "missing")
     elif "trace_ends" in payload:
-        console.print(unfinished_text(path))
+        console.print(unfinished_text(path, "\n  "))
     else:
         rows = {k: [v] for k, v in summary_rows(payload).items()}
         console.print(_metric_table(f"{payload['kind']} {run_id_of_dir(path)}", ["value"], rows))
@@ -176,7 +142,8 @@ def _entry(path: Path, kind: str | None = None) -> dict[str, Any]:
                  "network": _network_of(path, record.summary), "state": status["state"] if status else "finished"}
     else:
         unfinished = unfinished_payload(path)
-        entry = {"id": str(path), "kind": "run", "trigger": None, "clock": None, "duration_s": None,
+        entry = {"id": str(path), "kind": unfinished["kind"], "trigger": None, "clock": unfinished["clock"],
+                 "duration_s": None,
                  "network": None, "n_updates": None, "iae_ss": None, "iac_ss": None, "wall_s": None,
                  "date": unfinished.get("updated"), "state": unfinished["state"], "detail": unfinished["detail"]}
         with contextlib.suppress(ConfigError):

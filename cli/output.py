@@ -17,8 +17,11 @@ from rich.table import Table
 
 from ncs.config.scenario import ScenarioConfig
 
-#: The console every command prints its tables and messages on.
-console = Console()
+#: The console every command prints its tables and messages on. Text is printed as typed: a unit
+#: in brackets (``[s]``) is not markup (ask for markup with ``console.print(…, markup=True)``).
+console = Console(markup=False)
+#: Progress notes that must not mix with a --json object on stdout.
+notes = Console(stderr=True, markup=False, highlight=False)
 if not console.is_terminal:
     # A pipe or file has no width to respect; 80 columns would fold every id and header.
     console.width = max(console.width, 200)
@@ -27,7 +30,7 @@ if not console.is_terminal:
 UNITS = {"duration_s": "s", "dt": "s", "wall_s": "s", "iae_ss": "‖e‖·s", "iac_ss": "‖u‖·s",
          "min_inter_event_s": "s", "mean_inter_event_s": "s", "ultimate_set_violation": "‖e‖",
          "n_updates": "samples", "n_samples": "samples", "messages": "messages", "reduction": "fraction",
-         "final_w_norm": "1", "max_w_norm": "1", "final_rho": "1", "max_rho": "1", "seed": "", "created": "",
+         "seed": "", "created": "",
          "p50": "ms", "p99": "ms", "max": "ms"}
 #: What the units of the tracking metrics stand for, for a table's caption.
 METRIC_UNITS_NOTE = ("IAE_ss = ∫‖e‖dt over [T/2, T] with e = (x_e [m], y_e [m], θ_e [rad]); "

@@ -41,6 +41,8 @@ from ncs.experiments.rundir import (
     load_trace_columns,
     read_json,
     resolve_run,
+    run_id_of_dir,
+    unfinished_text,
 )
 from ncs.loop.simulation import simulate
 
@@ -56,6 +58,9 @@ TRIGGER_NAMES = {"event": "event-triggered", "time": "time-triggered", "periodic
 
 def run_data(path: Path, name: str | None = None) -> RunData:
     """A run directory's trace and α (from its ``config.toml``)."""
+    if not (path / "trace.csv").is_file():
+        raise RunDirError(f"RUN: expected a finished run to plot, got {run_id_of_dir(path)}, which has no "
+                          f"trace.csv ({unfinished_text(path)})")
     config = load_config_of(path)
     return RunData(name or TRIGGER_NAMES.get(config.trigger.kind, config.trigger.kind), load_trace_columns(path),
                    config.trigger.alpha)

@@ -37,7 +37,7 @@ import numpy as np
 from ncs.config.loading import config_to_dict, dumps_toml, load_config
 from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
-from ncs.core.errors import ConfigError, Interrupted
+from ncs.core.errors import ConfigError, Interrupted, TestbedError
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.loop.summary import DIRECTIONS, Receivers, SimulateSummary, dump, messages_of, now, run_identity
@@ -138,10 +138,13 @@ def prepare_run_dir(path: Path, force: bool, option: str = "--out") -> None:
 
 
 # -- while it runs: its status ------------------------------------------------------------------
-def write_status(path: Path, state: str, detail: str = "") -> None:
-    """``status.json``: ``running``, ``finished``, ``failed`` or ``interrupted``, with what happened."""
+def write_status(path: Path, state: str, detail: str = "", **about: Any) -> None:
+    """``status.json``: ``running``, ``finished``, ``failed`` or ``interrupted``, with what happened.
+
+    ``about``: what the run is (``kind``, ``clock``, ``seed``), for a run that ends without a summary.
+    """
     path.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(path / STATUS, {"state": state, "detail": detail, "updated": now().isoformat()})
+    write_json_atomic(path / STATUS, {**about, "state": state, "detail": detail, "updated": now().isoformat()})
 
 
 def read_status(path: Path) -> dict[str, Any] | None:
@@ -154,26 +157,26 @@ def read_status(path: Path) -> dict[str, Any] | None:
 
 
 @contextlib.contextmanager
-def recording_status(path: Path) -> Iterator[None]:
+def recording_status(path: Path, **about: Any) -> Iterator[None]:
     """Mark ``path`` running, then finished, failed or interrupted, whatever ends the block.
 
     Ctrl-C (KeyboardInterrupt) leaves the block as :class:`~ncs.core.errors.Interrupted`, so that
-    the command exits with 130 and says so.
+    the command exits with 130 and says so. ``about`` goes into every status (:func:`write_status`).
     """
-    write_status(path, "running")
+    write_status(path, "running", **about)
     try:
         yield
     except Interrupted as exc:
-        write_status(path, "interrupted", str(exc))
+        write_status(path, "interrupted", str(exc), **about)
         raise
     except KeyboardInterrupt:
-        write_status(path, "interrupted", "interrupted by signal 2 (SIGINT, Ctrl-C)")
+        write_status(path, "interrupted", "interrupted by signal 2 (SIGINT, Ctrl-C)", **about)
         raise Interrupted(2) from None
     except BaseException as exc:
-        write_status(path, "failed", f"{type(exc).__name__}: {exc}" if not isinstance(exc, ConfigError)
-                     else str(exc))
+        detail = str(exc) if isinstance(exc, TestbedError) else f"{type(exc).__name__}: {exc}"
+        write_status(path, "failed", detail, **about)
         raise
-    write_status(path, "finished")
+    write_status(path, "finished", **about)
 
 
 def last_row(path: Path) -> dict[str, str] | None:
@@ -209,6 +212,42 @@ def trace_ends(path: Path) -> dict[str, Any]:
     return ends
 
 
+def unfinished_payload(path: Path) -> dict[str, Any]:
+    """What is known of a run without a summary: its status, and where each trace file ends."""
+    status = read_status(path) or {"state": "unknown", "detail": "no status.json (a run from before statuses, "
+                                                                 "or one killed before it wrote any)"}
+    expected = None
+    if (path / "config.toml").is_file():
+        try:
+            expected = load_config_of(path).n_samples
+        except ConfigError:
+            expected = None
+    return {"path": str(path), "kind": status.get("kind", "run"), "id": run_id_of_dir(path),
+            "state": status.get("state"), "detail": status.get("detail", ""), "updated": status.get("updated"),
+            "clock": status.get("clock"), "seed": status.get("seed"), "n_samples": expected,
+            "trace_ends": trace_ends(path)}
+
+
+def unfinished_text(path: Path, sep: str = "; ") -> str:
+    """What happened to a run without a summary and where its traces end, its facts joined by ``sep``."""
+    p = unfinished_payload(path)
+    state = {"running": "is running (or was killed: its status still says running)", "failed": "failed",
+             "interrupted": "was interrupted", "finished": "finished, but its summary is missing"}.get(
+        p["state"], "ended without a summary")
+    lines = [f"run {p['id']} {state}" + (f" ({p['updated']})" if p.get("updated") else "")
+             + (f": {p['detail']}" if p["detail"] else "")]
+    for name, end in p["trace_ends"].items():
+        if end is None:
+            lines.append(f"{name}: no complete row")
+        else:
+            samples = f" ({end['k'] + 1} of {p['n_samples']} samples)" \
+                if end.get("k") is not None and p["n_samples"] else ""
+            lines.append(f"{name} ends at t = {end['t']:g} s{samples}")
+    if not p["trace_ends"]:
+        lines.append("no trace file was written")
+    return sep.join(lines)
+
+
 def write_config(out: Path, config: ScenarioConfig) -> None:
     """``config.toml``: the fully resolved scenario, so the directory records exactly what ran."""
     out.mkdir(parents=True, exist_ok=True)
@@ -235,7 +274,7 @@ def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
     if out is None:
         return _simulate(config, seed, None, progress)
     write_config(out, config)
-    with recording_status(out):
+    with recording_status(out, kind="simulate", clock="in-process", seed=seed):
         return _simulate(config, seed, out, progress)
 
 

@@ -23,6 +23,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ncs.core.errors import ProcessFailure
+from ncs.loop.tracefile import write_json_atomic
 from ncs.network.keys import RunKeys
 from ncs.runtime.files import fetch_served_files
 from ncs.runtime.process import ANNOUNCE_EVERY_S
@@ -97,8 +98,16 @@ class AttachedRun(Orchestrator):
         return None
 
     def _after_reports(self, session: Any) -> None:
-        """Fetch the trace files of the processes that serve them, while the session is still open."""
-        self.fetched = [path.name for path in fetch_served_files(session, self.keys, self.request.out_dir)]
+        """Fetch the trace files of the processes that serve them, while the session is still open.
+
+        The relay's and the monitor's reports came with their status; written here, the run
+        directory holds them wherever those processes ran.
+        """
+        out = self.request.out_dir
+        self.fetched = [path.name for path in fetch_served_files(session, self.keys, out)]
+        for role in ("relay", "monitor"):
+            if not (out / f"{role}_report.json").is_file():
+                write_json_atomic(out / f"{role}_report.json", self.reports[role])
         for name in ("plant_trace.csv", "controller_log.csv"):
             if not (self.request.out_dir / name).is_file():
                 role = "plant" if name.startswith("plant") else "controller"

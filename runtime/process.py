@@ -29,6 +29,8 @@ from ncs.runtime.session import ZenohOptions
 CONNECT_TIMEOUT_S = 30.0
 #: While it waits, a process says every this many seconds what for (on stderr).
 ANNOUNCE_EVERY_S = 5.0
+#: While it waits for the start, a process repeats "ready" this often, for an ``ncs start`` that comes later.
+READY_EVERY_S = 1.0
 
 
 def waiting_notice(role: str, what: str, waited_s: float, timeout_s: float) -> str:
@@ -182,11 +184,14 @@ class ProcessRuntime:
         timeout = self.connect_timeout_s
         began = time.monotonic()
         deadline = began + timeout
-        announced = began
+        announced = repeated = began
         while self.started_at_ns is None:
             if self.stopped:
                 raise ProcessFailure(f"{self.role}: stopped before start")
             now = time.monotonic()
+            if now - repeated >= READY_EVERY_S:
+                repeated = now
+                self._status.put(encode(Status(self.role, "ready", os.getpid(), "", {})))
             if now > deadline:
                 raise ProcessFailure(f"{self.role}: no start within {timeout:.0f} s")
             if now - announced >= ANNOUNCE_EVERY_S:
