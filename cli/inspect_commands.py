@@ -10,9 +10,18 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ncs.cli.output import METRIC_UNITS_NOTE, UNITS, add_columns, console, network_name, new_table, print_json
+from ncs.cli.output import (
+    METRIC_UNITS_NOTE,
+    UNITS,
+    add_columns,
+    console,
+    network_name,
+    new_table,
+    print_grid,
+    print_json,
+)
 from ncs.cli.scenario_options import JsonOption, RunArgument
-from ncs.cli.sweep_commands import points_table
+from ncs.cli.sweep_commands import print_points
 from ncs.core.errors import ConfigError
 from ncs.experiments.records import format_cell
 from ncs.experiments.rundir import (
@@ -112,7 +121,7 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
                       + (f", {100 * payload['reduction']:.2f} % fewer messages on the wire"
                          if payload.get("reduction") is not None else ""))
     elif payload["kind"] == "sweep":
-        console.print(points_table(payload.get("points", []), f"sweep {run_id_of_dir(path)}"))
+        print_points(payload.get("points", []), f"sweep {run_id_of_dir(path)}")
         if payload.get("finished") is False:
             console.print(f"this sweep has not finished; ncs sweep --resume {run_id_of_dir(path)} runs what is "
                           "missing")
@@ -210,11 +219,10 @@ def ls(
     columns = dict(LS_COLUMNS)
     if show_all:
         columns["state"] = "status"
-    table = new_table(f"runs in {directory}/ (ncs show ID)", "IAE_ss in ‖e‖·s, IAC_ss in ‖u‖·s (see ncs show)")
-    add_columns(table, list(columns.values()), {columns[k] for k in LS_NUMERIC})
-    for entry in entries:
-        table.add_row(*(format_cell(_short_date(entry.get(k)) if k == "date" else entry.get(k)) for k in columns))
-    console.print(table)
+    rows = [[format_cell(_short_date(entry.get(k)) if k == "date" else entry.get(k)) for k in columns]
+            for entry in entries]
+    print_grid(f"runs in {directory}/ (ncs show ID)", list(columns.values()), rows,
+               {columns[k] for k in LS_NUMERIC}, "IAE_ss in ‖e‖·s, IAC_ss in ‖u‖·s (see ncs show)")
     if not show_all:
         hidden = len(list_entries(directory, True)) - len(entries)
         if hidden:

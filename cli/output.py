@@ -12,8 +12,12 @@ import math
 import sys
 from typing import Any
 
+from rich.columns import Columns
 from rich.console import Console
+from rich.measure import Measurement
+from rich.padding import Padding
 from rich.table import Table
+from rich.text import Text
 
 from ncs.config.scenario import ScenarioConfig
 
@@ -76,3 +80,30 @@ def print_json(payload: dict[str, Any]) -> None:
     """Print one JSON object on stdout."""
     clean = json.loads(json.dumps(payload, default=_finite), parse_constant=lambda _: None)
     sys.stdout.write(json.dumps(clean, indent=2, sort_keys=True) + "\n")
+
+
+def print_grid(title: str, headers: list[str], rows: list[list[str]], numeric: set[str] | None = None,
+               caption: str | None = None, row_styles: list[str | None] | None = None) -> None:
+    """A table of ``rows``; on a terminal too narrow for it, each row as a short block instead.
+
+    Nothing is cut or folded mid-word: a row that does not fit across becomes its first cell on
+    one line and ``header value`` pairs on the next, wrapped at spaces.
+    """
+    styles = row_styles or [None] * len(rows)
+    table = new_table(title, caption)
+    add_columns(table, headers, numeric)
+    for row, style in zip(rows, styles, strict=True):
+        table.add_row(*row, style=style)
+    natural = Measurement.get(console, console.options.update(max_width=10_000), table).maximum
+    if not console.is_terminal or natural <= console.width:
+        console.print(table)
+        return
+    console.print(title, style="bold")
+    for row, style in zip(rows, styles, strict=True):
+        first, *rest = row
+        console.print(f"  {first}", style=style or "bold")
+        pairs = [Text(f"{h} {v}", style=style or "") for h, v in zip(headers[1:], rest, strict=True)
+                 if v not in ("", "–")]
+        console.print(Padding(Columns(pairs, padding=(0, 2)), (0, 0, 0, 4)))
+    if caption:
+        console.print(caption, style="dim")

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ncs.cli.output import console, print_json
+from ncs.cli.output import console, print_grid, print_json
 from ncs.cli.plot_commands import plot_directory
 from ncs.cli.progress import count_progress
 from ncs.cli.scenario_options import (
@@ -41,6 +41,8 @@ from ncs.loop.limits import check_run_size
 from ncs.loop.tracefile import write_json_atomic
 
 POINT_METRICS = ("n_seeds", "n_updates", "iae_ss", "iac_ss", "pareto")
+POINT_HEADERS = {"n_seeds": "seeds", "n_updates": "N_up", "iae_ss": "IAE_ss", "iac_ss": "IAC_ss",
+                 "pareto": "Pareto"}
 RUN_COLUMNS_TAIL = ("trigger", "seed", "n_updates", "iae_ss", "iac_ss", "wall_s", "status")
 JobsOption = Annotated[int, typer.Option("--jobs", metavar="N", parser=integer(0), show_default="0: one per core",
                                          help="Worker processes.")]
@@ -53,16 +55,14 @@ def point_columns(points: list[dict[str, Any]]) -> list[str]:
     return [*params, "trigger", *POINT_METRICS]
 
 
-def points_table(points: list[dict[str, Any]], title: str) -> Table:
-    """The sweep's points as a rich table, Pareto-optimal ones in bold."""
-    table = Table(title=title)
+def print_points(points: list[dict[str, Any]], title: str) -> None:
+    """The sweep's points as a table, Pareto-optimal ones in bold."""
     columns = point_columns(points)
-    for col in columns:
-        table.add_column(col, justify="right" if col in POINT_METRICS else "left")
-    for point in points:
-        style = "bold" if point.get("pareto") else None
-        table.add_row(*(format_cell(point.get(c)) for c in columns), style=style)
-    return table
+    headers = [POINT_HEADERS.get(c, c) for c in columns]
+    rows = [[format_cell(point.get(c)) for c in columns] for point in points]
+    print_grid(title, headers, rows, {POINT_HEADERS.get(c, c) for c in POINT_METRICS},
+               "N_up: control updates; IAE_ss in ‖e‖·s, IAC_ss in ‖u‖·s",
+               ["bold" if point.get("pareto") else None for point in points])
 
 
 def write_sweep_outputs(result: SweepResult, plot: bool, formats: tuple[str, ...]) -> list[Path]:
@@ -136,9 +136,8 @@ def sweep(
     if as_json:
         print_json({**result.as_dict(), "files": [str(f) for f in files]})
         return
-    console.print(points_table(result.point_rows(), f"sweep {run_id_of_dir(directory)} (means over "
-                                                     f"{len(spec.seeds)} seed(s); bold: Pareto front of N_up "
-                                                     "and IAE_ss)"))
+    print_points(result.point_rows(), f"sweep {run_id_of_dir(directory)} (means over {len(spec.seeds)} "
+                                      "seed(s); bold: Pareto front of N_up and IAE_ss)")
     console.print(f"ran {len(result.ran)}, kept {len(result.skipped)} finished run(s); results in {directory} "
                   f"(ncs show {run_id_of_dir(directory)})")
 
