@@ -116,7 +116,7 @@ def sweep(
         if params:
             raise SweepError(f"--resume: expected no parameters besides it (the sweep's are in its "
                              f"{SWEEP_SPEC}), got {' '.join(params)}")
-        directory = resolve_run(resume)
+        directory = resolve_run(resume, option="--resume")
         spec = SweepSpec.from_dict(read_json(directory / SWEEP_SPEC))
     else:
         if not params:

@@ -73,7 +73,7 @@ def run_id_of_dir(path: Path, root: Path = RUNS_ROOT) -> str:
         return Path(os.path.abspath(path)).name
 
 
-def resolve_run(text: str | Path, root: Path = RUNS_ROOT) -> Path:
+def resolve_run(text: str | Path, root: Path = RUNS_ROOT, option: str = "RUN") -> Path:
     """The directory a run id or path names: the path itself if it exists, else ``root/text``."""
     path = Path(text)
     if path.is_dir():
@@ -81,7 +81,7 @@ def resolve_run(text: str | Path, root: Path = RUNS_ROOT) -> Path:
     under = root / path
     if not path.is_absolute() and under.is_dir():
         return under
-    raise RunDirError(f"RUN: expected a run directory or an id listed by ncs ls, got {str(text)!r} "
+    raise RunDirError(f"{option}: expected a run directory or an id listed by ncs ls, got {str(text)!r} "
                       f"(no directory {path}" + ("" if path.is_absolute() else f", nor {under}") + ")")
 
 
