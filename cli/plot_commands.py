@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import numpy as np
 import typer
 
-from ncs.cli.output import console, print_json
+from ncs.cli.output import console, network_name, print_json
 from ncs.cli.scenario_options import (
     AllowOption,
     ConfigOption,
@@ -33,6 +33,7 @@ from ncs.experiments.figure_data import (
 from ncs.experiments.plots import draw_grid_maps, draw_panels, parse_formats, save_figure
 from ncs.experiments.rundir import (
     COMPARE_SIDES,
+    SUMMARY,
     SWEEP_SUMMARY,
     RunDirError,
     check_writable_dir,
@@ -66,13 +67,23 @@ def run_data(path: Path, name: str | None = None) -> RunData:
                    config.trigger.alpha)
 
 
+def _scenario_of(path: Path) -> str:
+    """``50 s, seed 0, lockstep, network ideal``: what a Fig. 4 title says of the run(s) in ``path``."""
+    run = path / COMPARE_SIDES[0] if directory_kind(path) == "compare" else path
+    config = load_config_of(run)
+    summary = read_json(run / SUMMARY) if (run / SUMMARY).is_file() else {}
+    seed = f", seed {summary['seed']}" if "seed" in summary else ""
+    clock = f", {summary['clock']}" if "clock" in summary else ""
+    return f"{config.duration:g} s{seed}{clock}, network {network_name(config)}"
+
+
 def fig4_for(path: Path) -> tuple[list[Panel], str]:
     """Panels and title of Fig. 4 for a run directory, or the overlay of a compare directory's two runs."""
     kind = directory_kind(path)
     if kind == "compare":
         runs = [run_data(path / side, name) for side, name in zip(COMPARE_SIDES, ("event", "time"), strict=True)]
         reduction = update_reduction(runs[0].columns, runs[1].columns)
-        title = (f"Fig. 4, event- vs time-triggered ({path.name}): "
+        title = (f"Fig. 4: event- vs time-triggered ({_scenario_of(path)}): "
                  f"{100 * reduction:.2f} % fewer control updates with event triggering")
         panels = fig4_panels(runs)
         h = panels[-1]
@@ -81,34 +92,47 @@ def fig4_for(path: Path) -> tuple[list[Panel], str]:
     if kind == "run":
         run = run_data(path)
         n_up = int(np.count_nonzero(run.columns["transmit"]))
-        return fig4_panels([run]), f"Fig. 4, {run.name} ({path.name}): N_up = {n_up}"
-    raise RunDirError(f"expected a run or compare directory, got {path}")
+        return fig4_panels([run]), f"Fig. 4: {run.name} ({_scenario_of(path)}): N_up = {n_up}"
+    raise RunDirError(f"RUN: expected a run or compare directory, got {path}")
 
 
-def short_label(point: dict[str, Any]) -> str:
-    """``alpha=0.1 event`` for a point of ``trigger.alpha=0.1``: the last part of each key is enough on a plot."""
+def short_label(point: dict[str, Any], with_trigger: bool = True) -> str:
+    """``alpha=0.1 event`` for a point of ``trigger.alpha=0.1``: the last part of each key is enough on a plot.
+
+    ``with_trigger=False`` leaves the trigger out (the figure's colours say it).
+    """
     fixed = {"label", "trigger", "n_seeds", "n_updates", "iae_ss", "iac_ss", "pareto"}
     params = [f"{key.rsplit('.', 1)[-1]}={value}" for key, value in point.items() if key not in fixed]
-    return " ".join([*params, point["trigger"]])
+    return " ".join([*params, point["trigger"]] if with_trigger else params)
 
 
 def sweep_figure_panel(path: Path) -> Panel:
     """The Pareto panel of a finished sweep directory (means over seeds per point)."""
     points = read_json(path / SWEEP_SUMMARY)["points"]
-    return pareto_panel([short_label(p) for p in points], np.array([p["n_updates"] for p in points], dtype=float),
-                        np.array([p["iae_ss"] for p in points], dtype=float))
+    # The trigger is the point's colour, not part of its label.
+    return pareto_panel([short_label(p, with_trigger=False) for p in points],
+                        np.array([p["n_updates"] for p in points], dtype=float),
+                        np.array([p["iae_ss"] for p in points], dtype=float), [p["trigger"] for p in points])
+
+
+def sweep_title(sweep: dict[str, Any]) -> str:
+    """``Sweep of trigger.alpha (3 seeds, 50 s)``."""
+    keys = " × ".join(axis["key"] for axis in sweep.get("axes", []))
+    seeds = len(sweep.get("seeds", [])) or 1
+    duration = f", {sweep['duration']:g} s" if sweep.get("duration") else ""
+    return f"Sweep of {keys} ({seeds} seed{'s' if seeds > 1 else ''}, means{duration})"
 
 
 def plot_directory(path: Path, out: Path, formats: tuple[str, ...]) -> tuple[Figure, list[Path]]:
     """Draw and save the figure a directory calls for; return the (closed) figure and the files."""
     if directory_kind(path) == "sweep":
-        fig = draw_panels([sweep_figure_panel(path)], f"Sweep {path.name}: Pareto front", ncols=1,
+        sweep = read_json(path / SWEEP_SUMMARY)
+        fig = draw_panels([sweep_figure_panel(path)], f"{sweep_title(sweep)}: N_up against IAE_ss", ncols=1,
                           panel_size=(7.5, 5.0))
         files = save_figure(fig, out, "pareto", formats)
-        sweep = read_json(path / SWEEP_SUMMARY)
         if len(sweep["axes"]) == 2:
             # Two swept parameters also read well as heat maps, one per metric and trigger.
-            grid = draw_grid_maps(grid_maps(sweep["points"], sweep["axes"]), f"Sweep {path.name}")
+            grid = draw_grid_maps(grid_maps(sweep["points"], sweep["axes"]), sweep_title(sweep))
             files += save_figure(grid, out, "grid", formats)
         return fig, files
     panels, title = fig4_for(path)

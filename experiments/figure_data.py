@@ -17,8 +17,10 @@ from ncs.core.errors import ConfigError
 #: Mathtext, because a combining hat (ϱ̂) renders as a different letter in the default font.
 RHO_HAT = r"$\hat{\varrho}$"
 
-SeriesStyle = Literal["line", "step", "stem", "scatter", "hline", "dashed"]
+SeriesStyle = Literal["line", "step", "stem", "scatter", "hline", "dashed", "front"]
 Columns = dict[str, np.ndarray]
+#: The unit of a composite of metres and radians (s, λ, ‖Ŵ‖, ϱ̂: the paper gives none).
+AU = "[a.u.]"
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,10 @@ class Series:
     style: SeriesStyle = "line"
     group: str = ""
     point_labels: tuple[str, ...] = ()
+    #: The quantity without the run's name (``x_e`` of ``event: x_e``); a panel of several colours them alike.
+    variable: str = ""
+    #: Which y axis: the panel's left one, or a right one of its own unit (``Panel.ylabel_right``).
+    axis: Literal["left", "right"] = "left"
 
     def __post_init__(self) -> None:
         if self.x.shape != self.y.shape:
@@ -55,6 +61,9 @@ class Panel:
     log_x: bool = False
     note: str = ""
     integer_y: bool = False
+    ylabel_right: str = ""
+    #: The x range drawn (every time panel spans the whole run), or None for the data's own.
+    xlim: tuple[float, float] | None = None
 
     def find(self, label: str) -> Series:
         """The series called ``label``."""
@@ -108,36 +117,44 @@ def fig4_panels(runs: list[RunData]) -> list[Panel]:
     for run in runs:
         c, p, g = run.columns, _prefix(run, overlay), run.name
         t = c["t"]
-        panels["a"] += [Series(f"{p}x_e", t, c["x_e"], group=g), Series(f"{p}y_e", t, c["y_e"], group=g),
-                        Series(f"{p}θ_e", t, c["theta_e"], group=g)]
-        panels["b"] += [Series(f"{p}s1", t, c["s1"], group=g), Series(f"{p}s2", t, c["s2"], group=g)]
-        panels["c"] += [Series(f"{p}robot", c["x"], c["y"], group=g)]
-        panels["d"] += [Series(f"{p}‖Ŵ‖", t, c["w_norm"], group=g), Series(f"{p}{RHO_HAT}", t, c["rho"], group=g)]
-        panels["e"] += [Series(f"{p}v", t, c["v"], "step", group=g), Series(f"{p}ω", t, c["omega"], "step", group=g)]
-        panels["f"] += [Series(f"{p}λ", t, c["lam"], group=g)]
+
+        def series(name: str, x: np.ndarray, y: np.ndarray, style: SeriesStyle = "line",
+                   axis: Literal["left", "right"] = "left", p: str = p, g: str = g) -> Series:
+            return Series(f"{p}{name}", x, y, style, group=g, variable=name, axis=axis)
+
+        panels["a"] += [series("x_e", t, c["x_e"]), series("y_e", t, c["y_e"]),
+                        series("θ_e", t, c["theta_e"], axis="right")]
+        panels["b"] += [series("s1", t, c["s1"]), series("s2", t, c["s2"])]
+        panels["c"] += [series("robot", c["x"], c["y"])]
+        panels["d"] += [series("‖Ŵ‖", t, c["w_norm"]), series(RHO_HAT, t, c["rho"], axis="right")]
+        panels["e"] += [series("v", t, c["v"], "step"), series("ω", t, c["omega"], "step", axis="right")]
+        panels["f"] += [series("λ", t, c["lam"])]
         gap_t, gaps = inter_event_series(c)
-        panels["g"] += [Series(f"{p}Δt", gap_t, gaps, "stem", group=g)]
-        panels["h"] += [Series(f"{p}N_up", t, cumulative_updates(c).astype(float), "step", group=g)]
+        panels["g"] += [series("Δt", gap_t, gaps, "stem")]
+        panels["h"] += [series("N_up", t, cumulative_updates(c).astype(float), "step")]
     first = runs[0]
     panels["c"].append(Series("reference", first.columns["x_r"], first.columns["y_r"], "dashed"))
     t_all = np.concatenate([r.columns["t"] for r in runs])
-    span = np.array([t_all.min(), t_all.max()])
+    span = (float(t_all.min()), float(t_all.max()))
     alphas = sorted({r.alpha for r in runs})
     for alpha in alphas:
-        panels["f"].append(Series(f"α = {alpha:g}", span, np.full(2, alpha), "hline"))
+        panels["f"].append(Series(f"α = {alpha:g}", np.array(span), np.full(2, alpha), "hline"))
     totals = {r.name: int(np.count_nonzero(r.columns["transmit"])) for r in runs}
     note = ", ".join(f"{name}: {n}" for name, n in totals.items())
     return [
-        Panel("a", "(a) tracking error", "t [s]", "error [m], [rad]", tuple(panels["a"])),
-        Panel("b", "(b) sliding variables", "t [s]", "s", tuple(panels["b"])),
+        Panel("a", "(a) tracking error", "t [s]", "x_e, y_e [m]", tuple(panels["a"]), ylabel_right="θ_e [rad]",
+              xlim=span),
+        Panel("b", "(b) sliding variables", "t [s]", f"s₁, s₂ {AU}", tuple(panels["b"]), xlim=span),
         Panel("c", "(c) trajectory", "x [m]", "y [m]", tuple(panels["c"]), equal_aspect=True),
-        Panel("d", "(d) NN weight norm and robust gain", "t [s]", f"‖Ŵ‖, {RHO_HAT}", tuple(panels["d"])),
-        Panel("e", "(e) control effort", "t [s]", "v [m/s], ω [rad/s]", tuple(panels["e"])),
-        Panel("f", "(f) trigger function λ(t)", "t [s]", "λ", tuple(panels["f"])),
+        Panel("d", "(d) NN weight norm and robust gain", "t [s]", f"‖Ŵ‖ {AU}", tuple(panels["d"]),
+              ylabel_right=f"{RHO_HAT} {AU}", xlim=span),
+        Panel("e", "(e) control effort", "t [s]", "v [m/s]", tuple(panels["e"]), ylabel_right="ω [rad/s]",
+              xlim=span),
+        Panel("f", "(f) trigger function λ(t)", "t [s]", f"λ {AU}", tuple(panels["f"]), xlim=span),
         # Log scales: Δt spans 0.01 s to seconds, N_up 1 to 5001; linear axes flatten the event run.
-        Panel("g", "(g) inter-event times", "t [s]", "Δt [s] (log)", tuple(panels["g"]), log_y=True),
-        Panel("h", "(h) cumulative control updates", "t [s]", "N_up (log)", tuple(panels["h"]), note=note,
-              log_y=True),
+        Panel("g", "(g) inter-event times", "t [s]", "Δt [s] (log)", tuple(panels["g"]), log_y=True, xlim=span),
+        Panel("h", "(h) cumulative control updates", "t [s]", "N_up [updates] (log)", tuple(panels["h"]), note=note,
+              log_y=True, xlim=span),
     ]
 
 
@@ -203,7 +220,8 @@ def fig5_panels(runs: list[RunData], dt: float) -> list[Panel]:
         spec_v.append(Series(f"{run.name}: |V(f)|", f[1:], a_v[1:], group=run.name))
         spec_w.append(Series(f"{run.name}: |Ω(f)|", f[1:], a_w[1:], group=run.name))
     return [
-        Panel("rho", f"(a) robust gain estimate {RHO_HAT}", "t [s]", RHO_HAT, tuple(rho)),
+        Panel("rho", f"(a) robust gain estimate {RHO_HAT}", "t [s]", f"{RHO_HAT} {AU}", tuple(rho),
+              xlim=(float(min(r.columns["t"][0] for r in runs)), float(max(r.columns["t"][-1] for r in runs)))),
         Panel("v", "(b) amplitude spectrum of v (steady state, mean removed)", "f [Hz]", "|V(f)| [m/s]",
               tuple(spec_v), log_y=True),
         Panel("omega", "(c) amplitude spectrum of ω (steady state, mean removed)", "f [Hz]", "|Ω(f)| [rad/s]",
@@ -224,30 +242,46 @@ def pareto_front(cost_a: np.ndarray, cost_b: np.ndarray) -> np.ndarray:
     return front
 
 
-def pareto_panel(labels: list[str], n_updates: np.ndarray, iae: np.ndarray) -> Panel:
-    """Transmissions against IAE_ss for every sweep point, the Pareto front as its own series.
+#: How many points a Pareto figure labels all of; beyond it, only the front's (the rest would overlap).
+LABEL_ALL_UP_TO = 12
+
+
+def pareto_panel(labels: list[str], n_updates: np.ndarray, iae: np.ndarray,
+                 triggers: list[str] | None = None) -> Panel:
+    """Transmissions against IAE_ss for every sweep point (one series per trigger), and the Pareto front.
 
     Points that agree to 2 significant digits (a parameter that barely changes a
     time-triggered run) would print their labels over each other, so they share one label
-    (``first … last`` for more than two).
+    (``first … last`` for more than two). With more than :data:`LABEL_ALL_UP_TO` points only
+    the front's are labelled. The x axis is logarithmic only when N_up spans a decade.
     """
     x = np.asarray(n_updates, dtype=float)
     y = np.asarray(iae, dtype=float)
+    kinds = list(triggers) if triggers is not None else [""] * x.size
     front = pareto_front(x, y)
     order = np.argsort(x[front], kind="stable")
     merged: dict[tuple[str, str], list[int]] = {}
     for i, (xi, yi) in enumerate(zip(x, y, strict=True)):
         merged.setdefault((f"{xi:.2g}", f"{yi:.2g}"), []).append(i)
     point_labels = [""] * x.size
+    label_all = x.size <= LABEL_ALL_UP_TO
     for members in merged.values():
-        point_labels[members[0]] = (" / ".join(labels[i] for i in members) if len(members) <= 2
-                                    else f"{labels[members[0]]} … {labels[members[-1]]}")
-    series = (
-        Series("sweep points", x, y, "scatter", point_labels=tuple(point_labels)),
-        Series("Pareto front", x[front][order], y[front][order], "step"),
-    )
+        shown = [i for i in members if label_all or front[i]]
+        if shown:
+            point_labels[shown[0]] = (" / ".join(labels[i] for i in shown) if len(shown) <= 2
+                                      else f"{labels[shown[0]]} … {labels[shown[-1]]}")
+    series = []
+    for kind in dict.fromkeys(kinds):
+        mask = np.array([k == kind for k in kinds])
+        name = f"{kind}-triggered" if kind in ("event", "time") else (kind or "sweep points")
+        series.append(Series(name, x[mask], y[mask], "scatter", group=kind,
+                             point_labels=tuple(np.array(point_labels, dtype=object)[mask])))
+    series.append(Series("Pareto front", x[front][order], y[front][order], "front"))
+    positive = x[x > 0]
+    log_x = positive.size > 0 and positive.max() / positive.min() >= 10
     return Panel("pareto", "Transmissions against tracking error (lower left is better)",
-                 "N_up (control updates, log scale)", "IAE_ss", series, log_x=True)
+                 "N_up [control updates]" + (" (log)" if log_x else ""), "IAE_ss [‖e‖·s]", tuple(series),
+                 log_x=bool(log_x))
 
 
 @dataclass(frozen=True)
@@ -262,6 +296,21 @@ class GridMap:
     values: np.ndarray  # shape (len(rows), len(columns)); NaN where no point ran
     fmt: str = ".3g"
     metric: str = ""
+    #: The colour bar's label.
+    unit: str = ""
+
+
+GRID_UNITS = {"iae_ss": "IAE_ss [‖e‖·s]", "n_updates": "N_up [control updates]"}
+#: What a swept key's axis says (its values carry their units, e.g. 25ms, 10%).
+AXIS_LABELS = {"network.loss": "random loss, both links", "network.delay": "one-way delay, both links",
+               "network.jitter": "delay jitter, both links", "network.rate": "rate limit, both links",
+               "trigger.alpha": f"α {AU}", "controller.epsilon": f"ε {AU}", "controller.K": "K [a.u.]",
+               "trigger.period": "period [samples]"}
+
+
+def axis_label(key: str) -> str:
+    """The label of a swept key's axis: a description with its unit, else the key itself."""
+    return AXIS_LABELS.get(key, key)
 
 
 def grid_maps(points: list[dict], axes: list[dict]) -> list[GridMap]:
@@ -280,5 +329,5 @@ def grid_maps(points: list[dict], axes: list[dict]) -> list[GridMap]:
                 if p["trigger"] == trigger:
                     values[row_values.index(str(p[row_key])), col_values.index(str(p[col_key]))] = p[metric]
             maps.append(GridMap(f"{label}, {trigger}-triggered", row_key, tuple(row_values), col_key,
-                                tuple(col_values), values, fmt, metric))
+                                tuple(col_values), values, fmt, metric, GRID_UNITS[metric]))
     return maps

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ncs.core.errors import ConfigError
-from ncs.experiments.figure_data import GridMap, Panel, Series
+from ncs.experiments.figure_data import GridMap, Panel, Series, axis_label
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -44,6 +44,10 @@ def _pyplot():
     return plt
 
 
+#: Colours of the runs of a panel with one quantity per run (event, time, …).
+GROUP_COLOURS = ("C0", "C3", "C2", "C4")
+
+
 def _draw_series(ax: Axes, series: Series, color: str, linestyle: str) -> None:
     label = series.label
     if series.style == "line":
@@ -54,44 +58,115 @@ def _draw_series(ax: Axes, series: Series, color: str, linestyle: str) -> None:
         ax.vlines(series.x, 0.0, series.y, color=color, linewidth=0.6, alpha=0.7)
         ax.plot(series.x, series.y, marker="o", markersize=2.5, linestyle="none", color=color, label=label)
     elif series.style == "scatter":
-        ax.plot(series.x, series.y, marker="o", markersize=5, linestyle="none", color=color, alpha=0.8, label=label)
-        for x, y, text in zip(series.x, series.y, series.point_labels, strict=False):
-            if text:
-                ax.annotate(text, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+        ax.plot(series.x, series.y, marker="o", markersize=5, linestyle="none", color=color, alpha=0.85,
+                label=label)
+    elif series.style == "front":
+        # The front's points ringed and joined, so that even a front of one point shows.
+        ax.step(series.x, series.y, where="post", color="C1", linewidth=1.2, label=label, marker="o",
+                markersize=9, markerfacecolor="none", markeredgewidth=1.2, zorder=1)
     elif series.style == "hline":
         ax.plot(series.x, series.y, color="black", linestyle="--", linewidth=0.9, label=label)
     elif series.style == "dashed":
         ax.plot(series.x, series.y, color="0.4", linestyle="--", linewidth=1.0, label=label)
     else:  # pragma: no cover - Literal guards it
-        raise ConfigError(f"series style: expected one of line, step, stem, scatter, hline, dashed, "
+        raise ConfigError(f"series style: expected one of line, step, stem, scatter, front, hline, dashed, "
                           f"got {series.style!r}")
 
 
+def _annotate_points(ax: Axes, panel: Panel, fontsize: float = 7.0) -> None:
+    """Label the labelled points inside the axes, each on the first side where it overlaps no other label.
+
+    Sizes are estimated from the font size and the axes' size (no drawing needed): a character
+    is about 0.6 em wide, a line 1.3 em high.
+    """
+    ax.get_xlim(), ax.get_ylim()  # settle the limits
+    to_axes = ax.transScale + ax.transLimits  # data → fraction of the axes
+    box = ax.get_position()
+    width_pt = box.width * ax.figure.get_figwidth() * 72
+    height_pt = box.height * ax.figure.get_figheight() * 72
+    placed: list[tuple[float, float, float, float]] = []
+    for series in panel.series:
+        for x, y, text in zip(series.x, series.y, series.point_labels, strict=False):
+            if not text:
+                continue
+            fx, fy = to_axes.transform((x, y))
+            w, h = 0.6 * fontsize * len(text) / width_pt, 1.3 * fontsize / height_pt
+            gap_x, gap_y = 6 / width_pt, 4 / height_pt
+            sides = [(dx, dy) for dx in ((1, -1) if fx <= 0.55 else (-1, 1)) for dy in (1, -1)]
+            chosen, chosen_box = sides[0], None
+            for dx, dy in sides:
+                x0 = fx + gap_x if dx > 0 else fx - gap_x - w
+                y0 = fy + gap_y if dy > 0 else fy - gap_y - h
+                candidate = (x0, y0, x0 + w, y0 + h)
+                inside = candidate[0] >= 0 and candidate[2] <= 1 and candidate[1] >= 0 and candidate[3] <= 1
+                free = not any(candidate[0] < b[2] and b[0] < candidate[2] and candidate[1] < b[3] and
+                               b[1] < candidate[3] for b in placed)
+                if inside and free:
+                    chosen, chosen_box = (dx, dy), candidate
+                    break
+                if chosen_box is None and inside:
+                    chosen, chosen_box = (dx, dy), candidate
+            if chosen_box is not None:
+                placed.append(chosen_box)
+            dx, dy = chosen
+            ax.annotate(text, (x, y), textcoords="offset points", xytext=(6 * dx, 4 * dy),
+                        ha="left" if dx > 0 else "right", va="bottom" if dy > 0 else "top", fontsize=fontsize,
+                        annotation_clip=True)
+
+
+def _plain_ticks(axis: object) -> None:
+    """Tick labels as plain numbers (20, 50, 100), not 2×10¹, on a logarithmic axis too."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))  # type: ignore[attr-defined]
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))  # type: ignore[attr-defined]
+    axis.set_minor_formatter(NullFormatter())  # type: ignore[attr-defined]
+
+
 def draw_panel(ax: Axes, panel: Panel) -> None:
-    """Draw one panel: colour by the series' place in its run, line style by run."""
-    groups: list[str] = []
+    """Draw one panel.
+
+    A panel with several quantities per run (x_e, y_e, θ_e) colours each quantity alike in every
+    run and tells the runs apart by line style, with one legend entry per quantity and one per
+    run; a panel with one quantity per run colours the runs. Series on the right axis get a y
+    axis of their own (``Panel.ylabel_right``).
+    """
+    from matplotlib.lines import Line2D
+
+    groups = list(dict.fromkeys(s.group for s in panel.series if s.group))
+    variables = list(dict.fromkeys(s.variable for s in panel.series if s.group and s.variable))
+    by_variable = len(variables) > 1
+    right = ax.twinx() if any(s.axis == "right" for s in panel.series) else None
     for series in panel.series:
-        if series.group and series.group not in groups:
-            groups.append(series.group)
-    index_in_group: dict[str, int] = {}
-    for series in panel.series:
-        slot = index_in_group.get(series.group, 0)
-        index_in_group[series.group] = slot + 1
-        # Series shared by all runs (reference, threshold) have no group and draw in their own style.
+        target = right if (series.axis == "right" and right is not None) else ax
         group_index = groups.index(series.group) if series.group in groups else 0
         linestyle = GROUP_LINESTYLES[group_index % len(GROUP_LINESTYLES)]
-        color = f"C{(slot + 3 * group_index) % 10}"
-        _draw_series(ax, series, color, linestyle)
+        if by_variable and series.variable in variables:
+            color = f"C{variables.index(series.variable) % 10}"
+        else:
+            color = GROUP_COLOURS[group_index % len(GROUP_COLOURS)]
+        _draw_series(target, series, color, linestyle)
     ax.set_title(panel.title, fontsize=10)
     ax.set_xlabel(panel.xlabel)
     ax.set_ylabel(panel.ylabel)
+    if right is not None:
+        right.set_ylabel(panel.ylabel_right)
+        on_right = [s.variable for s in panel.series if s.axis == "right" and s.variable]
+        if by_variable and len(set(on_right)) == 1:
+            # One quantity on the right axis: its axis in its colour.
+            color = f"C{variables.index(on_right[0]) % 10}"
+            right.yaxis.label.set_color(color)
+            right.tick_params(axis="y", colors=color)
     if panel.log_y:
         ax.set_yscale("log")
     if panel.log_x:
         ax.set_xscale("log")
+        _plain_ticks(ax.xaxis)
+    if panel.xlim is not None:
+        ax.set_xlim(*panel.xlim)
     if any(series.point_labels for series in panel.series):
-        # Room for the point labels inside the axes, where constrained layout keeps them.
-        ax.margins(x=0.25, y=0.12)
+        ax.margins(x=0.08, y=0.1)
+        _annotate_points(ax, panel)
     if panel.integer_y:
         from matplotlib.ticker import MaxNLocator
 
@@ -102,7 +177,41 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
         ax.text(0.02, 0.97, panel.note, transform=ax.transAxes, fontsize=8, va="top",
                 bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="best", framealpha=0.8)
+    legend_ax = right if right is not None else ax
+    if by_variable and len(groups) > 1:
+        handles = [Line2D([], [], color=f"C{i % 10}", linewidth=1.2, label=v) for i, v in enumerate(variables)]
+        handles += [Line2D([], [], color="0.35", linewidth=1.0, label=g,
+                           linestyle=GROUP_LINESTYLES[i % len(GROUP_LINESTYLES)]) for i, g in enumerate(groups)]
+        handles += [h for h in (ax.get_legend_handles_labels()[0]) if h.get_label() in
+                    {s.label for s in panel.series if not s.group}]
+    else:
+        handles = ax.get_legend_handles_labels()[0] + (right.get_legend_handles_labels()[0] if right else [])
+    legend_ax.legend(handles=handles, fontsize=7, framealpha=0.85, ncol=2 if len(handles) > 4 else 1,
+                     loc=_emptiest_corner(ax, right, panel) if right is not None else "best")
+
+
+#: Where a legend may go, and the part of the axes (x0, y0, x1, y1 in axes fractions) it would cover.
+LEGEND_SPOTS = {"upper right": (0.6, 0.6, 1.0, 1.0), "upper left": (0.0, 0.6, 0.4, 1.0),
+                "lower right": (0.6, 0.0, 1.0, 0.4), "lower left": (0.0, 0.0, 0.4, 0.4),
+                "center right": (0.6, 0.3, 1.0, 0.7), "upper center": (0.3, 0.6, 0.7, 1.0),
+                "lower center": (0.3, 0.0, 0.7, 0.4)}
+
+
+def _emptiest_corner(ax: Axes, right: Axes, panel: Panel) -> str:
+    """The legend spot over the fewest points of both y axes (matplotlib's "best" sees one axes only)."""
+    counts = dict.fromkeys(LEGEND_SPOTS, 0)
+    for series in panel.series:
+        target = right if series.axis == "right" else ax
+        target.get_xlim(), target.get_ylim()
+        if series.x.size == 0:
+            continue
+        step = max(1, series.x.size // 500)
+        points = (target.transScale + target.transLimits).transform(
+            np.column_stack([series.x[::step], series.y[::step]]))
+        for spot, (x0, y0, x1, y1) in LEGEND_SPOTS.items():
+            inside = (points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0) & (points[:, 1] <= y1)
+            counts[spot] += int(np.count_nonzero(inside))
+    return min(LEGEND_SPOTS, key=lambda spot: counts[spot])
 
 
 def draw_panels(panels: Sequence[Panel], title: str, ncols: int = 2, panel_size: tuple[float, float] = (5.2, 2.9)
@@ -156,8 +265,8 @@ def draw_grid_maps(maps: Sequence[GridMap], title: str, ncols: int = 2) -> Figur
         image = ax.imshow(grid.values, cmap="viridis", aspect="auto", origin="lower", norm=norm)
         ax.set_xticks(range(len(grid.columns)), grid.columns)
         ax.set_yticks(range(len(grid.rows)), grid.rows)
-        ax.set_xlabel(grid.column_key)
-        ax.set_ylabel(grid.row_key)
+        ax.set_xlabel(axis_label(grid.column_key))
+        ax.set_ylabel(axis_label(grid.row_key))
         ax.set_title(grid.title, fontsize=10)
         for (i, j), value in np.ndenumerate(grid.values):
             if np.isfinite(value):
@@ -165,7 +274,9 @@ def draw_grid_maps(maps: Sequence[GridMap], title: str, ncols: int = 2) -> Figur
                 light = norm is not None and value > 0 and norm(value) > 0.5
                 ax.text(j, i, format(value, grid.fmt), ha="center", va="center", fontsize=8,
                         color="black" if light else "white")
-        fig.colorbar(image, ax=ax, shrink=0.85)
+        bar = fig.colorbar(image, ax=ax, shrink=0.85, label=grid.unit)
+        if norm is not None:
+            _plain_ticks(bar.ax.yaxis)
     for ax in flat[len(maps):]:
         ax.set_visible(False)
     fig.suptitle(title, fontsize=12)

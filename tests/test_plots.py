@@ -59,9 +59,12 @@ def test_plot_draws_the_trace_and_writes_png_and_svg(compare_dir, tmp_path):
     assert files[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert b"<svg" in files[1].read_bytes()[:500]
     columns = read_csv(run / "trace.csv")
-    axes = [ax for ax in fig.axes if ax.get_visible()]
+    axes = [ax for ax in fig.axes if ax.get_visible() and ax.get_title()]  # a right y axis has no title
     assert len(axes) == 8
-    lines = {line.get_label(): line for line in axes[0].get_lines()}
+    # (a): x_e and y_e in m on the left axis, θ_e in rad on a right one of its own.
+    siblings = axes[0].get_shared_x_axes().get_siblings(axes[0])
+    assert len(siblings) == 2 and {a.get_ylabel() for a in siblings} == {"x_e, y_e [m]", "θ_e [rad]"}
+    lines = {line.get_label(): line for a in siblings for line in a.get_lines()}
     np.testing.assert_allclose(lines["x_e"].get_xdata(), columns["t"], rtol=0, atol=0)
     np.testing.assert_allclose(lines["θ_e"].get_ydata(), columns["theta_e"], rtol=0, atol=0)
     assert axes[0].get_xlabel() == "t [s]" and axes[0].get_ylabel()
