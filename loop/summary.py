@@ -149,9 +149,10 @@ class _RunSummary(_Record):
     """Identity, metrics and counters of one run (the fields every run has)."""
 
     schema_version: Literal[1] = Field(description="Version of this schema.")
-    run_id: str = Field(description="The run's id (the directory name, or in-process without --out).")
+    run_id: str = Field(description="The run's id: its directory's path under runs/ (the directory's name "
+                                    "elsewhere; in-process without --out).")
     seed: int = Field(description="Disturbance and network seed.")
-    trigger: str = Field(description="Trigger kind (lambda, time, relative, periodic).")
+    trigger: str = Field(description="Trigger kind (event, time, relative, periodic).")
     law: str = Field(description="Control law (cl_smc, smc, kanayama).")
     duration_s: float = Field(description="Simulated duration T (s).")
     dt: float = Field(description="Sampling period (s).")
