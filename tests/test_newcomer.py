@@ -1,0 +1,431 @@
+"""A newcomer's path without tracebacks: one-line errors, help, run ids, statuses, file modes, figures."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ncs.cli import output
+from ncs.cli.app import app, main
+from ncs.cli.errors import error_line
+from ncs.cli.plot_commands import fig4_for
+from ncs.config.loading import load_config
+from ncs.core.errors import ConfigError, Interrupted
+from ncs.experiments.figure_data import RunData, fig4_panels, pareto_panel
+from ncs.experiments.plots import draw_panels
+from ncs.experiments.rundir import (
+    RunDirError,
+    new_run_dir,
+    read_status,
+    recording_status,
+    run_id_of_dir,
+    trace_ends,
+    write_status,
+)
+from ncs.loop.limits import BYTES_PER_SAMPLE, check_run_size, max_samples
+from ncs.loop.tracefile import read_csv
+from tests.cli_helpers import RUNNER
+from tests.cli_helpers import invoke_ok as _invoke
+
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
+
+
+def _tree(root: Path) -> list[str]:
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
+
+
+def _main(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """``ncs ARGS…`` as the installed command runs it: (exit code, stdout, stderr)."""
+    monkeypatch.setenv("COLUMNS", "300")
+    monkeypatch.delenv("NCS_DEBUG", raising=False)
+    with pytest.raises(SystemExit) as exited:
+        main(list(args))
+    out, err = capsys.readouterr()
+    return exited.value.code, out, err
+
+
+@pytest.fixture()
+def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Run in an empty directory holding one file (for paths under a file) and one finished run."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a-file").write_text("x")
+    _invoke("simulate", "--duration", "0.5", "--out", tmp_path / "runs" / "made", "--json")
+    return tmp_path
+
+
+# (args, exit code, message pattern): every bad value ends as one line, exit 2, nothing started or written.
+BAD = [
+    # --out where nothing can be written
+    (["simulate", "--out", "/proc/x", "--duration", "1"], 2, r"--out: expected a directory that can be written, "
+                                                             r"got '/proc/x'"),
+    (["simulate", "--out", "a-file/x"], 2, r"--out: expected a directory that can be created, got 'a-file/x' "
+                                           r"\(a-file is a file\)"),
+    (["run", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written, got '/proc/x'"),
+    (["run", "--out", "a-file/x"], 2, r"--out: expected a directory that can be created"),
+    (["compare", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
+    (["table", "--seeds", "1", "--duration", "1", "--out", "/proc/x"], 2, r"--out: expected a directory that"),
+    (["plot", "made", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
+    (["plot", "made", "--out", "a-file/x"], 2, r"--out: expected a directory that can be created"),
+    (["plot-fig5", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
+    (["sweep", "alpha=0.1", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
+    (["baseline", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
+    (["plant", "--run-id", "x", "--out", "a-file/x"], 2, r"--out: expected a directory that can be created"),
+    # seeds
+    (["simulate", "--seed", "-1"], 2, r"--seed: expected an integer ≥ 0, got '-1'"),
+    (["run", "--seed", "-1"], 2, r"--seed: expected an integer ≥ 0, got '-1'"),
+    (["compare", "--seed", "-1"], 2, r"--seed: expected an integer ≥ 0, got '-1'"),
+    (["plant", "--run-id", "x", "--seed", "-1"], 2, r"--seed: expected an integer ≥ 0, got '-1'"),
+    (["simulate", "--seed", "abc"], 2, r"--seed: expected an integer ≥ 0, got 'abc'"),
+    (["table", "--seeds", "0"], 2, r"--seeds: expected an integer ≥ 1, got '0'"),
+    (["table", "--seeds", "-2"], 2, r"--seeds: expected an integer ≥ 1, got '-2'"),
+    (["sweep", "alpha=0.1", "--seeds", "0"], 2, r"--seeds: expected N, A-B or a,b,c .*got '0'"),
+    (["sweep", "alpha=0.1", "--seeds", "-1,2"], 2, r"--seeds: expected N, A-B or a,b,c .*got '-1,2'"),
+    # durations and the memory limit
+    (["simulate", "--duration", "1e9"], 2, r"--duration \(duration\): expected at most [\d.e+]+ s at dt = 0\.01 s "
+                                           r"here \(\d+ samples: a run needs about 4 kB .*got 1e\+09 s"),
+    (["run", "--duration", "1e9"], 2, r"--duration \(duration\): expected at most .* got 1e\+09 s"),
+    (["compare", "--duration", "1e9"], 2, r"--duration \(duration\): expected at most"),
+    (["plant", "--run-id", "x", "--set", "duration=1e9"], 2, r"--duration \(duration\): expected at most"),
+    (["sweep", "alpha=0.1", "--duration", "1e9"], 2, r"--duration \(duration\): expected at most"),
+    (["simulate", "--duration", "abc"], 2, r"--duration: expected a number of seconds > 0, e\.g\. 50 or 2\.5, "
+                                           r"got 'abc'"),
+    (["simulate", "--duration", "-1"], 2, r"--duration: expected a number of seconds > 0.*got '-1'"),
+    (["simulate", "--duration", "0"], 2, r"--duration: expected a number of seconds > 0.*got '0'"),
+    (["simulate", "--duration", "nan"], 2, r"--duration: expected a number of seconds > 0.*got 'nan'"),
+    (["simulate", "--duration", "inf"], 2, r"--duration: expected a number of seconds > 0.*got 'inf'"),
+    (["simulate", "--duration", "0.005"], 2, r"--duration \(duration\): expected a whole number of dt"),
+    # other counts
+    (["sweep", "alpha=0.1", "--jobs", "-3"], 2, r"--jobs: expected an integer ≥ 0, got '-3'"),
+    (["baseline", "--max-period", "0"], 2, r"--max-period: expected an integer ≥ 1, got '0'"),
+    (["baseline", "--patience", "-1"], 2, r"--patience: expected an integer ≥ 1, got '-1'"),
+    (["relay", "--run-id", "x", "--wait", "0"], 2, r"--wait: expected a number of seconds > 0.*got '0'"),
+    # names
+    (["simulate", "--trigger", "foo"], 2, r"--trigger: expected one of event, time, relative, periodic .*got 'foo'"),
+    (["simulate", "--law", "pid"], 2, r"--law: expected one of cl_smc, smc, kanayama, got 'pid'"),
+    (["simulate", "--profile", "mars"], 2, r"--profile: expected one of ideal, .*got 'mars'"),
+    (["run", "--clock", "sometimes"], 2, r"--clock: expected one of lockstep, realtime, got 'sometimes'"),
+    (["run", "--mode", "p2p"], 2, r"--mode: expected one of peer, client, router, got 'p2p'"),
+    (["run", "--connect", "nowhere"], 2, r"endpoint: expected <proto>/<address>.*got 'nowhere'"),
+    (["plant", "--run-id", "a/b"], 2, r"--run-id: expected letters, digits, '-' or '_' .*got 'a/b'"),
+    (["sweep", "alpha=0.1", "--trigger", "sometimes"], 2, r"--trigger: expected one of event, time, both"),
+    (["sweep", "alpha=0.1", "--backend", "cloud"], 2, r"--backend: expected one of simulate, distributed"),
+    (["plot", "made", "--format", "gif"], 2, r"--format: expected a comma-separated subset of png, svg, got 'gif'"),
+    # network values
+    (["simulate", "--delay", "abc"], 2, r'--delay: expected a duration like "20ms", got "abc"'),
+    (["simulate", "--loss", "200%"], 2, r"--loss: expected a fraction"),
+    (["simulate", "--rate", "fast"], 2, r"--rate: expected a rate"),
+    (["simulate", "--distribution", "cauchy"], 2, r"--distribution: expected one of uniform"),
+    # files and keys
+    (["simulate", "--config", "nofile.toml"], 2, r"config file: expected an existing file, got 'nofile\.toml'"),
+    (["simulate", "--set", "foo"], 2, r"override: expected key=value, got 'foo'"),
+    (["run", "--replay-fates", "nofile.json"], 2, r"--replay-fates: expected a fates\.json file"),
+    (["run", "--zenoh-config", "nofile.json5"], 2, r"--zenoh-config: expected an existing file"),
+    # flags and usage
+    (["simulate", "--json", "true"], 2, r"got unexpected extra argument\(s\) \(true\) \(flags such as --json take "
+                                        r"no value\)"),
+    (["simulate", "--seed"], 2, r"option '--seed' requires an argument"),
+    (["simulate", "--sed", "1"], 2, r"no such option: --sed"),
+    (["run", "--pin-loop", "--no-pin-loop"], 2, r"--pin-loop: expected --pin-loop or --no-pin-loop, got both"),
+    (["relay"], 2, r"--run-id: expected an id \(or --describe\), got none"),
+    (["start", "--run-id", "x"], 2, r"--connect: expected an endpoint to reach the processes"),
+    (["sweep"], 2, r"expected at least one KEY=V1,V2,… \(or --resume SWEEP\), got none"),
+    (["sweep", "alpha=0.1", "--resume", "made"], 2, r"--resume: expected no parameters besides it"),
+    (["sweep", "--resume", "nothing"], 2, r"--resume: expected a run directory or an id listed by ncs ls, "
+                                          r"got 'nothing'"),
+    # run ids
+    (["show", "nothing"], 2, r"RUN: expected a run directory or an id listed by ncs ls, got 'nothing' "
+                             r"\(no directory nothing, nor runs/nothing\)"),
+    (["plot", "nothing"], 2, r"RUN: expected a run directory or an id listed by ncs ls"),
+    (["ls", "nowhere"], 2, r"DIR: expected a directory, got 'nowhere'"),
+    (["simulate", "--duration", "1", "--out", "runs/made"], 2, r"--out: expected a new or empty run directory, "
+                                                              r"got 'runs/made', which holds the run 'made' already "
+                                                              r"\(--force replaces it"),
+    (["run", "--out", "runs/made"], 2, r"--out: expected a new or empty run directory"),
+]
+
+
+@pytest.mark.parametrize(("args", "code", "pattern"), BAD, ids=[" ".join(a) for a, _, _ in BAD])
+def test_a_bad_value_ends_as_one_line_and_exit_2_with_nothing_written(in_tmp, monkeypatch, capsys, args, code,
+                                                                     pattern):
+    before = _tree(in_tmp)
+    status, out, err = _main(monkeypatch, capsys, *args)
+    assert status == code, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert re.search(pattern, lines[0]), lines[0]
+    assert "Traceback" not in out + err
+    assert _tree(in_tmp) == before
+
+
+def test_a_read_only_file_system_is_refused_as_one_line(tmp_path):
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode:
+        pytest.skip("no unprivileged mount namespace here to make a read-only file system")
+    script = (f"mkdir -p {tmp_path}/ro && mount -t tmpfs -o ro none {tmp_path}/ro && "
+              f"{sys.executable} -m ncs.cli.app simulate --duration 1 --out {tmp_path}/ro/run")
+    done = subprocess.run(["unshare", "-rm", "sh", "-c", script], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f"error: --out: expected a directory that can be written, got '{tmp_path}/ro/run' "
+        f"({tmp_path}/ro: Read-only file system)"]
+
+
+def test_debug_and_ncs_debug_let_the_traceback_through(in_tmp, monkeypatch):
+    monkeypatch.delenv("NCS_DEBUG", raising=False)
+    with pytest.raises(RunDirError, match="--out: expected a directory that can be written"):
+        main(["simulate", "--out", "/proc/x", "--debug"])
+    monkeypatch.setenv("NCS_DEBUG", "1")
+    with pytest.raises(RunDirError):
+        main(["simulate", "--out", "/proc/x"])
+
+
+def test_an_unexpected_error_is_one_line_saying_it_is_a_bug(in_tmp, monkeypatch, capsys):
+    def broken(*_args, **_kwargs):
+        raise ValueError("boom")
+
+    monkeypatch.setattr("ncs.cli.app.simulate_to_dir", broken)
+    status, _, err = _main(monkeypatch, capsys, "simulate", "--duration", "1")
+    assert status == 1
+    assert err.strip().splitlines() == ["error: unexpected ValueError: boom (this is a bug: rerun with --debug or "
+                                        "NCS_DEBUG=1 for the traceback, and report it)"]
+
+
+def test_error_lines_of_signals_memory_and_files():
+    assert error_line(Interrupted(2)) == ("interrupted by signal 2 (SIGINT, Ctrl-C)", 130)
+    assert error_line(Interrupted(15))[1] == 143
+    assert error_line(KeyboardInterrupt())[1] == 130
+    assert error_line(MemoryError())[1] == 1
+    assert error_line(PermissionError(13, "Permission denied", "/x/y")) == ("/x/y: permission denied", 1)
+    assert error_line(ConfigError("a.b: expected c, got d")) == ("a.b: expected c, got d", 2)
+
+
+def test_version_and_completion(monkeypatch, capsys):
+    status, out, _ = _main(monkeypatch, capsys, "--version")
+    assert status == 0 and re.fullmatch(r"ncs \d+\.\d+\.\d+\S*\n", out)
+    status, out, _ = _main(monkeypatch, capsys, "--help")
+    assert status == 0 and "--install-completion" in out and "--debug" in out
+
+
+def _help(*command: str) -> str:
+    result = RUNNER.invoke(app, [*command, "--help"], env={"COLUMNS": "250", "TERMINAL_WIDTH": "250"})
+    assert result.exit_code == 0, result.output
+    return ANSI.sub("", result.output)
+
+
+COMMANDS = [["simulate"], ["table"], ["plant"], ["controller"], ["relay"], ["monitor"], ["run"], ["start"],
+            ["compare"], ["show"], ["ls"], ["plot"], ["plot-fig5"], ["sweep"], ["baseline"], ["config", "show"]]
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=[" ".join(c) for c in COMMANDS])
+def test_help_shows_no_placeholder_on_a_flag(command):
+    text = _help(*command)
+    assert "<bool>" not in text
+    flags = re.findall(r"│ +(--json|--force|--allow-violations|--help|--all|--plot|--serve-files) +(\S+)", text)
+    assert all(not after.startswith("<") for _, after in flags), flags
+
+
+def test_run_help_shows_every_default():
+    # Each option's block: its line and the lines under it, up to the next option.
+    blocks = re.split(r"\n(?=│ +--)", _help("run"))
+    lines = {m.group(1): " ".join(block.split()) for block in blocks if (m := re.match(r"│ +(--[a-z-]+)", block))}
+    for option, default in [("--duration", "built in: 50"), ("--trigger", "built in: event"),
+                            ("--law", "built in: cl_smc"), ("--profile", "built in: none"), ("--mode", "peer"),
+                            ("--out", "a new folder in runs/"), ("--clock", "lockstep"), ("--seed", "0")]:
+        assert "[default:" in lines[option] and default in lines[option], lines[option]
+
+
+def test_a_run_id_is_listed_by_ls_and_taken_by_show_and_plot(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    payload = json.loads(_invoke("simulate", "--duration", "1", "--out", "runs/first", "--json").stdout)
+    assert payload["run_id"] == "first"
+    listing = json.loads(_invoke("ls", "--json").stdout)["runs"]
+    assert [entry["id"] for entry in listing] == ["first"]
+    assert listing[0]["duration_s"] == 1.0 and listing[0]["network"] == "ideal"
+    assert json.loads(_invoke("show", "first", "--json").stdout)["run_id"] == "first"
+    assert "wrote runs/first/fig4.png" in _invoke("plot", "first", "--format", "png").output
+    assert run_id_of_dir(Path("runs/cmp/event")) == "cmp/event" and run_id_of_dir(tmp_path / "elsewhere") == \
+        "elsewhere"
+    (tmp_path / "runs" / "x").mkdir()
+    stamp = new_run_dir("event")
+    stamp.mkdir()
+    assert new_run_dir("event").name == f"{stamp.name}-2"
+
+
+def test_ls_without_runs_says_so(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert "no runs yet" in _invoke("ls").output
+
+
+def test_out_into_an_existing_run_needs_force_which_replaces_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _invoke("simulate", "--duration", "1", "--out", "runs/r", "--json")
+    (tmp_path / "runs" / "r" / "plant_trace.csv").write_text("left over from another run\n")
+    (tmp_path / "runs" / "r" / "notes.txt").write_text("mine")
+    refused = RUNNER.invoke(app, ["simulate", "--duration", "2", "--out", "runs/r"])
+    assert refused.exit_code != 0 and "--force replaces it" in str(refused.exception)
+    _invoke("simulate", "--duration", "2", "--out", "runs/r", "--force", "--json")
+    run = tmp_path / "runs" / "r"
+    assert sorted(p.name for p in run.iterdir()) == ["config.toml", "notes.txt", "status.json", "summary.json",
+                                                     "trace.csv"]
+    assert json.loads((run / "summary.json").read_text())["duration_s"] == 2.0
+
+
+def test_failed_and_interrupted_runs_are_listed_with_all_and_explained_by_show(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for name, state in (("broke", "failed"), ("stopped", "interrupted")):
+        run = tmp_path / "runs" / name
+        _invoke("simulate", "--duration", "3", "--out", run, "--json")
+        lines = (run / "trace.csv").read_text().splitlines(keepends=True)
+        (run / "plant_trace.csv").write_text("".join(lines[:101]) + lines[101][:10])  # cut mid-line
+        (run / "trace.csv").unlink()
+        (run / "summary.json").unlink()
+        write_status(run, state, "process 'relay' (pid 1) died: killed by signal 9", kind="run", clock="lockstep")
+    listing = json.loads(_invoke("ls", "--json").stdout)["runs"]
+    assert listing == []
+    assert "2 run(s) without a summary" in _invoke("ls").output
+    entries = {e["id"]: e for e in json.loads(_invoke("ls", "--all", "--json").stdout)["runs"]}
+    assert entries["broke"]["state"] == "failed" and entries["stopped"]["state"] == "interrupted"
+    assert entries["broke"]["clock"] == "lockstep" and entries["broke"]["duration_s"] == 3.0
+    shown = _invoke("show", "broke").output
+    assert "run broke failed" in shown and "process 'relay' (pid 1) died: killed by signal 9" in shown
+    assert "plant_trace.csv ends at t = 0.99 s" in shown
+    assert trace_ends(tmp_path / "runs" / "broke")["plant_trace.csv"] == {"t": 0.99, "k": None}
+    assert "was interrupted" in _invoke("show", "stopped").output
+    refused = RUNNER.invoke(app, ["plot", "stopped"])
+    assert "expected a finished run to plot, got stopped" in str(refused.exception)
+
+
+def test_recording_status_marks_ctrl_c_interrupted_and_errors_failed(tmp_path):
+    with pytest.raises(Interrupted) as caught, recording_status(tmp_path / "a", kind="simulate"):
+        raise KeyboardInterrupt
+    assert caught.value.signum == 2
+    assert read_status(tmp_path / "a")["state"] == "interrupted"
+    with pytest.raises(ConfigError), recording_status(tmp_path / "b"):
+        raise ConfigError("x: expected y, got z")
+    assert read_status(tmp_path / "b") | {"updated": None} == {"state": "failed", "detail": "x: expected y, got z",
+                                                               "updated": None}
+    with recording_status(tmp_path / "c", seed=3):
+        pass
+    assert read_status(tmp_path / "c")["state"] == "finished" and read_status(tmp_path / "c")["seed"] == 3
+
+
+@pytest.mark.parametrize(("mask", "mode"), [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_result_files_follow_the_umask(tmp_path, mask, mode):
+    previous = os.umask(mask)
+    try:
+        _invoke("simulate", "--duration", "1", "--out", tmp_path / "run", "--json")
+    finally:
+        os.umask(previous)
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in (tmp_path / "run").iterdir()}
+    assert modes == dict.fromkeys(("config.toml", "status.json", "summary.json", "trace.csv"), mode)
+
+
+def test_a_sweep_resumes_by_its_id(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    first = json.loads(_invoke("sweep", "alpha=0.1,0.2", "--duration", "1", "--jobs", "1", "--out", "runs/sw",
+                               "--json").stdout)
+    shutil.rmtree(tmp_path / "runs" / "sw" / first["runs"][0]["run_id"])
+    again = json.loads(_invoke("sweep", "--resume", "sw", "--jobs", "1", "--json").stdout)
+    assert again["ran"] == [first["runs"][0]["run_id"]] and again["skipped"] == [first["runs"][1]["run_id"]]
+    assert again["points"] == first["points"]
+
+
+def test_the_longest_run_is_what_fits_in_memory():
+    config = load_config(overrides=["duration=100.0"])
+    check_run_size(config, memory=config.n_samples * BYTES_PER_SAMPLE)
+    with pytest.raises(ConfigError, match=r"--duration \(duration\): expected at most 99\.99 s at dt = 0\.01 s"):
+        check_run_size(config, memory=(config.n_samples - 1) * BYTES_PER_SAMPLE)
+    assert max_samples(8 * 1024**3) == 2 * 1024**2
+
+
+def test_tables_fit_an_80_column_terminal(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for name in ("20261215-153632-event", "20261215-153640-compare-with-a-long-name"):
+        _invoke("simulate", "--duration", "1", "--out", f"runs/{name}", "--json")
+    monkeypatch.setattr(output.console, "_force_terminal", True)
+    monkeypatch.setattr(output.console, "_width", 80)
+    for args in (["ls", "--all"], ["simulate", "--duration", "1"], ["show", "20261215-153632-event"]):
+        text = ANSI.sub("", _invoke(*args).output)
+        assert "…" not in text, text
+        assert max(len(line) for line in text.splitlines()) <= 80, text
+    listing = ANSI.sub("", _invoke("ls").output)
+    assert "20261215-153640-compare-with-a-long-name" in listing and "IAE_ss 0." in listing
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory) -> list[RunData]:
+    root = tmp_path_factory.mktemp("fig")
+    runs = []
+    for side in ("event", "time"):
+        _invoke("simulate", "--json", "--duration", "3", "--trigger", side, "--out", root / side)
+        runs.append(RunData(side, read_csv(root / side / "trace.csv"), 0.15))
+    return runs
+
+
+def test_fig4_pairs_each_quantity_by_colour_and_each_run_by_style(two_runs):
+    panels = fig4_panels(two_runs)
+    fig = draw_panels(panels, "test")
+    axes = [ax for ax in fig.axes if ax.get_title()]
+    a = axes[0]
+    right = next(other for other in a.get_shared_x_axes().get_siblings(a) if other is not a)
+    lines = {line.get_label(): line for ax in (a, right) for line in ax.get_lines()}
+    for name in ("x_e", "y_e", "θ_e"):
+        event, time = lines[f"event: {name}"], lines[f"time: {name}"]
+        assert event.get_color() == time.get_color() and event.get_linestyle() != time.get_linestyle()
+    assert {line.get_label() for line in lines.values() if "θ_e" in line.get_label()} <= \
+        {line.get_label() for line in right.get_lines()}
+    legend = right.get_legend() or a.get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["x_e", "y_e", "θ_e", "event", "time"]
+    d = axes[3]
+    assert {ax.get_ylabel() for ax in d.get_shared_x_axes().get_siblings(d)} == {"‖Ŵ‖ [a.u.]",
+                                                                                 r"$\hat{\varrho}$ [a.u.]"}
+    t_end = float(two_runs[0].columns["t"][-1])
+    for ax, key in zip(axes, "abcdefgh", strict=True):
+        assert ax.get_ylabel() and ax.get_xlabel(), key
+        assert "[" in ax.get_ylabel() and "[" in ax.get_xlabel(), (key, ax.get_ylabel())
+        if key != "c":
+            assert ax.get_xlim() == (0.0, t_end), key  # (g) too: it does not stop at the last event
+
+
+def test_fig4_title_names_the_scenario_not_the_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    _invoke("simulate", "--duration", "1", "--out", "runs/20261215-153632-event", "--json")
+    _, title = fig4_for(Path("runs/20261215-153632-event"))
+    assert "20261215" not in title and "(1 s, seed 0, in-process, network ideal)" in title
+
+
+def test_pareto_figure_draws_its_front_labels_inside_and_plain_ticks():
+    panel = pareto_panel(["alpha=0.1", "alpha=0.2", "alpha=0.3"], np.array([20.0, 22.0, 25.0]),
+                         np.array([0.5, 0.6, 0.4]), ["event"] * 3)
+    assert not panel.log_x  # 20 … 25 is not a decade
+    fig = draw_panels([panel], "test", ncols=1, panel_size=(7.5, 5.0))
+    ax = fig.axes[0]
+    front = next(line for line in ax.get_lines() if line.get_label() == "Pareto front")
+    assert front.get_marker() == "o" and len(front.get_xdata()) == 2
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["event-triggered", "Pareto front"]
+    fig.canvas.draw()
+    box = ax.get_window_extent()
+    for text in ax.texts:
+        extent = text.get_window_extent()
+        assert box.x0 <= extent.x0 and extent.x1 <= box.x1 + 1, text.get_text()
+    labels = [t.get_text() for t in ax.get_xticklabels() if t.get_text()]
+    assert labels and all("×" not in t and "^" not in t for t in labels), labels
+    single = pareto_panel(["a", "b"], np.array([10.0, 5001.0]), np.array([0.5, 0.9]), ["event", "time"])
+    assert single.log_x and single.find("Pareto front").x.tolist() == [10.0]
+    fig = draw_panels([single], "test", ncols=1)
+    fig.canvas.draw()
+    ticks = [t.get_text() for t in fig.axes[0].get_xticklabels() if t.get_text()]
+    assert all(re.fullmatch(r"[\d.]+", t) for t in ticks), ticks
+
+
+def test_relay_describe_calls_the_ideal_link_ideal():
+    assert "Links (network ideal, seed 0)" in _invoke("relay", "--describe").output
+    assert "network custom" in _invoke("relay", "--describe", "--delay", "5ms").output
