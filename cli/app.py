@@ -177,8 +177,9 @@ def table_command(
                  + f" [{PAPER_TABLE_I[row.law][m]}]" for m in TABLE_METRICS]
         table.add_row(LAW_LABELS[row.law], *cells)
     console.print(table)
+    names = {"n_updates": "N_up", "iae_ss": "IAE_ss", "iac_ss": "IAC_ss"}
     for metric, better in verdicts.items():
-        console.print(f"concurrent learning {'lowers' if better else 'does not lower'} {metric}")
+        console.print(f"concurrent learning {'lowers' if better else 'does not lower'} {names.get(metric, metric)}")
 
 
 # -- processes ------------------------------------------------------------------------------

@@ -55,6 +55,8 @@ RUNS_ROOT = Path("runs")
 RUN_FILES = ("trace.csv", "plant_trace.csv", "controller_log.csv", SUMMARY, STATUS, "fates.json",
              "relay_report.json", "monitor_report.json", "compare.json")
 RUN_SUBDIRS = ("logs", *COMPARE_SIDES)
+#: What marks a directory as holding a run already (the files a run writes first, and its end).
+RUN_MARKS = ("trace.csv", "plant_trace.csv", "controller_log.csv", SUMMARY, STATUS, "compare.json")
 
 #: Told (simulated time s, events so far) after every sample.
 ProgressCallback = Callable[[float, int], None]
@@ -114,7 +116,7 @@ def check_writable_dir(path: Path, option: str = "--out") -> None:
 
 def holds_run(path: Path) -> bool:
     """Whether ``path`` holds (part of) a run already: a summary, a status, a trace or compare sides."""
-    return path.is_dir() and (any((path / name).exists() for name in RUN_FILES)
+    return path.is_dir() and (any((path / name).is_file() for name in RUN_MARKS)
                               or all((path / side).is_dir() for side in COMPARE_SIDES))
 
 
@@ -131,7 +133,8 @@ def prepare_run_dir(path: Path, force: bool, option: str = "--out") -> None:
         raise RunDirError(f"{option}: expected a new or empty run directory, got {str(path)!r}, which holds "
                           f"the run {run_id_of_dir(path)!r} already (--force replaces it, or choose another --out)")
     for name in RUN_FILES:
-        (path / name).unlink(missing_ok=True)
+        if (path / name).is_file():
+            (path / name).unlink()
     for name in RUN_SUBDIRS:
         if (path / name).is_dir():
             shutil.rmtree(path / name)
