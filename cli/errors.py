@@ -69,6 +69,8 @@ def error_line(exc: BaseException) -> tuple[str, int]:
     if isinstance(exc, typer.BadParameter):
         name = _option_name(exc)
         message = exc.message
+        if type(exc).__name__ == "MissingParameter" or not message:
+            return f"{name}: expected a value, got none (it is required; see --help)", EXIT_USAGE
         # A message that already names its option is kept as it is.
         return (message if message.startswith(name) else f"{name}: {message}"), EXIT_USAGE
     if isinstance(exc, typer.TyperException):  # usage: no such option, a missing value, an extra argument

@@ -136,6 +136,7 @@ BAD = [
     (["simulate", "--sed", "1"], 2, r"no such option: --sed"),
     (["run", "--pin-loop", "--no-pin-loop"], 2, r"--pin-loop: expected --pin-loop or --no-pin-loop, got both"),
     (["relay"], 2, r"--run-id: expected an id \(or --describe\), got none"),
+    (["plant"], 2, r"--run-id: expected a value, got none \(it is required; see --help\)"),
     (["start", "--run-id", "x"], 2, r"--connect: expected an endpoint to reach the processes"),
     (["sweep"], 2, r"expected at least one KEY=V1,V2,… \(or --resume SWEEP\), got none"),
     (["sweep", "alpha=0.1", "--resume", "made"], 2, r"--resume: expected no parameters besides it"),
