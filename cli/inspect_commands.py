@@ -43,7 +43,8 @@ from ncs.experiments.rundir import (
 )
 
 LS_COLUMNS = {"id": "id", "kind": "kind", "trigger": "trigger", "clock": "clock", "duration_s": "T [s]",
-              "network": "network", "n_updates": "N_up", "iae_ss": "IAE_ss", "iac_ss": "IAC_ss", "wall_s": "wall [s]",
+              "network": "network", "n_updates": "N_up", "iae_ss": "IAE_ss [‖e‖·s]", "iac_ss": "IAC_ss [‖u‖·s]",
+              "wall_s": "wall [s]",
               "date": "date"}
 LS_NUMERIC = {"duration_s", "n_updates", "iae_ss", "iac_ss", "wall_s"}
 #: Summary keys that ``ncs show`` leaves to ``--json``: nested detail (docs/summary.md).
@@ -222,7 +223,8 @@ def ls(
     rows = [[format_cell(_short_date(entry.get(k)) if k == "date" else entry.get(k)) for k in columns]
             for entry in entries]
     print_grid(f"runs in {directory}/ (ncs show ID)", list(columns.values()), rows,
-               {columns[k] for k in LS_NUMERIC}, "IAE_ss in ‖e‖·s, IAC_ss in ‖u‖·s (see ncs show)")
+               {columns[k] for k in LS_NUMERIC}, "N_up: control updates; T: simulated duration; wall: wall-clock "
+               "time of the loop")
     if not show_all:
         hidden = len(list_entries(directory, True)) - len(entries)
         if hidden:

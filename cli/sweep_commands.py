@@ -7,9 +7,8 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.table import Table
 
-from ncs.cli.output import console, print_grid, print_json
+from ncs.cli.output import METRIC_UNITS_NOTE, add_columns, console, new_table, print_grid, print_json, scenario_heading
 from ncs.cli.plot_commands import plot_directory
 from ncs.cli.progress import count_progress
 from ncs.cli.scenario_options import (
@@ -41,7 +40,7 @@ from ncs.loop.limits import check_run_size
 from ncs.loop.tracefile import write_json_atomic
 
 POINT_METRICS = ("n_seeds", "n_updates", "iae_ss", "iac_ss", "pareto")
-POINT_HEADERS = {"n_seeds": "seeds", "n_updates": "N_up", "iae_ss": "IAE_ss", "iac_ss": "IAC_ss",
+POINT_HEADERS = {"n_seeds": "seeds", "n_updates": "N_up", "iae_ss": "IAE_ss [‖e‖·s]", "iac_ss": "IAC_ss [‖u‖·s]",
                  "pareto": "Pareto"}
 RUN_COLUMNS_TAIL = ("trigger", "seed", "n_updates", "iae_ss", "iac_ss", "wall_s", "status")
 JobsOption = Annotated[int, typer.Option("--jobs", metavar="N", parser=integer(0), show_default="0: one per core",
@@ -61,7 +60,7 @@ def print_points(points: list[dict[str, Any]], title: str) -> None:
     headers = [POINT_HEADERS.get(c, c) for c in columns]
     rows = [[format_cell(point.get(c)) for c in columns] for point in points]
     print_grid(title, headers, rows, {POINT_HEADERS.get(c, c) for c in POINT_METRICS},
-               "N_up: control updates; IAE_ss in ‖e‖·s, IAC_ss in ‖u‖·s",
+               "N_up: control updates, means over the seeds",
                ["bold" if point.get("pareto") else None for point in points])
 
 
@@ -176,10 +175,11 @@ def baseline(
     if as_json:
         print_json(payload)
         return
-    table = Table(title=f"Periodic sampling against event triggering (IAE_ss {result.event['iae_ss']:.4g}, "
-                        f"N_up {result.event['n_updates']})")
-    for col in ("period", "period s", "N_up", "IAE_ss", "IAC_ss", "no worse"):
-        table.add_column(col, justify="right")
+    table = new_table(f"Periodic sampling against event triggering: {scenario_heading(scenario, seed, 'in-process')}"
+                      f" (event-triggered: IAE_ss {result.event['iae_ss']:.4g} ‖e‖·s, N_up "
+                      f"{result.event['n_updates']})", METRIC_UNITS_NOTE)
+    headers = ["period [samples]", "period [s]", "N_up", "IAE_ss [‖e‖·s]", "IAC_ss [‖u‖·s]", "no worse"]
+    add_columns(table, headers, set(headers))
     for p in result.curve:
         table.add_row(str(p.period), f"{p.period * result.dt:.3g}", str(p.n_updates), f"{p.iae_ss:.4g}",
                       f"{p.iac_ss:.4g}", "yes" if p.no_worse else "no", style="bold" if p == result.best else None)

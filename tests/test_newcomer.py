@@ -358,7 +358,7 @@ def test_tables_fit_an_80_column_terminal(tmp_path, monkeypatch):
         assert "…" not in text, text
         assert max(len(line) for line in text.splitlines()) <= 80, text
     listing = ANSI.sub("", _invoke("ls").output)
-    assert "20261215-153640-compare-with-a-long-name" in listing and "IAE_ss 0." in listing
+    assert "20261215-153640-compare-with-a-long-name" in listing and "IAE_ss [‖e‖·s] 0." in listing
 
 
 @pytest.fixture(scope="module")
