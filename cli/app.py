@@ -97,10 +97,6 @@ ForceOption = Annotated[bool, typer.Option(
     "--force", help="Replace the run already in --out (its files are removed first).")]
 
 
-def _links_caption() -> str:
-    return "bytes: frame sizes offered to the link"
-
-
 @app.command()
 @scenario_options(*FLAGS, *NETWORK_FLAGS)
 def simulate(
@@ -127,7 +123,7 @@ def simulate(
     for key, value in summary_rows(payload).items():
         table.add_row(key, UNITS.get(key, ""), format_cell(value))
     console.print(table)
-    links = new_table("Links (in-process network emulator)", _links_caption())
+    links = new_table("Links (in-process network emulator)", "bytes: frame sizes offered to the link")
     add_columns(links, ["direction", "sent", "delivered", "dropped", "duplicated", "bytes [B]"],
                 {"sent", "delivered", "dropped", "duplicated", "bytes [B]"})
     for direction, sides in payload["links"].items():

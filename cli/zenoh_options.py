@@ -63,12 +63,6 @@ ZENOH_OPTIONS = {"mode": (ModeOption, None), "connect": (ConnectOption, None), "
 zenoh_command = takes_options(ZENOH_OPTIONS, zenoh_options, "zenoh", tuple(ZENOH_OPTIONS))
 
 
-def check_clock(clock: str) -> str:
-    if clock not in ("lockstep", "realtime"):
-        raise typer.BadParameter(f"expected lockstep or realtime, got {clock!r}", param_hint="--clock")
-    return clock
-
-
 def pin_cpus(spec: str | None, lockstep: bool = False) -> None:
     """Restrict this process to the CPUs in ``spec``: its main thread and every thread it starts
     later (Zenoh's included; ``ncs run`` also asks pinned children for one BLAS thread).
