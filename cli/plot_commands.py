@@ -115,11 +115,13 @@ def sweep_figure_panel(path: Path) -> Panel:
                         np.array([p["iae_ss"] for p in points], dtype=float), [p["trigger"] for p in points])
 
 
-def sweep_title(sweep: dict[str, Any]) -> str:
-    """``Sweep of trigger.alpha (3 seeds, 50 s)``."""
+def sweep_title(sweep: dict[str, Any], path: Path) -> str:
+    """``Sweep of trigger.alpha (3 seeds, means, 50 s)``: the duration as the runs' config.toml says."""
     keys = " × ".join(axis["key"] for axis in sweep.get("axes", []))
     seeds = len(sweep.get("seeds", [])) or 1
-    duration = f", {sweep['duration']:g} s" if sweep.get("duration") else ""
+    runs = sweep.get("runs", [])
+    seconds = sweep.get("duration") or (load_config_of(path / runs[0]["run_id"]).duration if runs else None)
+    duration = f", {seconds:g} s" if seconds else ""
     return f"Sweep of {keys} ({seeds} seed{'s' if seeds > 1 else ''}, means{duration})"
 
 
@@ -127,12 +129,12 @@ def plot_directory(path: Path, out: Path, formats: tuple[str, ...]) -> tuple[Fig
     """Draw and save the figure a directory calls for; return the (closed) figure and the files."""
     if directory_kind(path) == "sweep":
         sweep = read_json(path / SWEEP_SUMMARY)
-        fig = draw_panels([sweep_figure_panel(path)], f"{sweep_title(sweep)}: N_up against IAE_ss", ncols=1,
+        fig = draw_panels([sweep_figure_panel(path)], f"{sweep_title(sweep, path)}: N_up against IAE_ss", ncols=1,
                           panel_size=(7.5, 5.0))
         files = save_figure(fig, out, "pareto", formats)
         if len(sweep["axes"]) == 2:
             # Two swept parameters also read well as heat maps, one per metric and trigger.
-            grid = draw_grid_maps(grid_maps(sweep["points"], sweep["axes"]), sweep_title(sweep))
+            grid = draw_grid_maps(grid_maps(sweep["points"], sweep["axes"]), sweep_title(sweep, path))
             files += save_figure(grid, out, "grid", formats)
         return fig, files
     panels, title = fig4_for(path)
