@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -31,7 +32,7 @@ from typing import Any
 
 from ncs.config.loading import config_to_dict, dumps_toml
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import ProcessFailure, WireError
+from ncs.core.errors import Interrupted, ProcessFailure, WireError
 from ncs.loop.metrics import Metrics, compute_metrics
 from ncs.loop.summary import (
     DIRECTIONS,
@@ -77,6 +78,8 @@ class RunRequest:
     wrappers: dict[str, tuple[str, ...]] = field(default_factory=dict)
     child_zenoh: dict[str, ZenohOptions] = field(default_factory=dict)
     faults: FaultPolicy | None = None  # the realtime plant's fault policy (None: its default)
+    run_id: str | None = None  # the id people see (the run directory's); None: a new one
+    ready_timeout_s: float = READY_TIMEOUT_S
 
     @property
     def pins_loop(self) -> bool:
@@ -121,6 +124,15 @@ def new_run_id() -> str:
     return time.strftime("%Y%m%d-%H%M%S") + "-" + secrets.token_hex(3)
 
 
+def key_prefix(run_id: str) -> str:
+    """The key chunk of a run started by ``ncs run``: its id made a valid chunk, made unique.
+
+    Ids are folder paths (``cmp/event``); a key chunk is letters, digits, '-' and '_' only, and
+    two runs through one router must not share one, so a random suffix follows.
+    """
+    return re.sub(r"[^A-Za-z0-9_-]+", "-", run_id).strip("-")[:64] + "-" + secrets.token_hex(3)
+
+
 def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOptions,
                    cpus: tuple[int, int] | None = None) -> list[str]:
     cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", "ncs.cli.app", role, "--run-id", run_id,
@@ -150,8 +162,8 @@ class Orchestrator:
     def __init__(self, request: RunRequest, progress: Any = None) -> None:
         self.request = request
         self.progress = progress
-        self.run_id = new_run_id()
-        self.keys = RunKeys(self.run_id)
+        self.run_id = request.run_id or new_run_id()
+        self.keys = RunKeys(key_prefix(request.run_id) if request.run_id else self.run_id)
         self.children: dict[str, subprocess.Popen] = {}
         self.statuses: dict[str, Status] = {}
         self.reports: dict[str, dict] = {}
@@ -176,7 +188,7 @@ class Orchestrator:
                                                                                  self.request.zenoh.insecure)
             with open(logs / f"{role}.log", "wb") as log:
                 self.children[role] = subprocess.Popen(
-                    _child_command(role, self.request, self.run_id, child_options, cpus),
+                    _child_command(role, self.request, self.keys.run_id, child_options, cpus),
                     stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                     start_new_session=True)
 
@@ -370,13 +382,14 @@ class Orchestrator:
             self.edge = Edge(secret, self.keys, "orchestrator")
             self.edge.warn_if_insecure()
             session.declare_subscriber(self.keys.all_status, self._on_status)
+            self._on_session(session)
             control = self.edge.wrap(session.declare_publisher(self.keys.command,
                                                                congestion_control=zenoh.CongestionControl.BLOCK),
                                      self.keys.command)
             try:
                 self._spawn(children_options)
                 self._wait(lambda: all(self.statuses.get(r) is not None for r in ROLES),
-                           READY_TIMEOUT_S, "every process to be ready")
+                           request.ready_timeout_s, "every process to be ready")
                 start_ns = time.time_ns() + (200_000_000 if request.clock == "realtime" else 0)
                 started = time.perf_counter()
                 control.put(encode(Control("start", start_ns)))
@@ -385,6 +398,7 @@ class Orchestrator:
                 control.put(encode(Control("stop", 0)))
                 self._wait(lambda: all(r in self.reports for r in ROLES), REPORT_TIMEOUT_S,
                            "the final reports", again=lambda: control.put(encode(Control("stop", 0))))
+                self._after_reports(session)
                 finished = True
             finally:
                 with contextlib.suppress(Exception):
@@ -392,6 +406,12 @@ class Orchestrator:
                 self.terminate(EXIT_GRACE_S if finished else FAILED_EXIT_GRACE_S)
         self._check_exits()
         return self._summarise(wall)
+
+    def _on_session(self, session: Any) -> None:
+        """Called once the orchestrator's session is open and subscribed (nothing to add here)."""
+
+    def _after_reports(self, session: Any) -> None:
+        """Called with every final report in, before the session closes (nothing to add here)."""
 
     def _check_exits(self) -> None:
         """A run succeeds only if every child also exited cleanly after its report."""
@@ -437,12 +457,16 @@ def distributed_summary(run_id: str, config: ScenarioConfig, seed: int, clock: s
         processes=reports)
 
 
-def run_distributed(request: RunRequest, progress: Any = None) -> dict[str, Any]:
-    """Run one distributed experiment; SIGINT/SIGTERM end it cleanly (children included)."""
-    orchestrator = Orchestrator(request, progress)
+def run_distributed(request: RunRequest, progress: Any = None,
+                    orchestrator: Orchestrator | None = None) -> dict[str, Any]:
+    """Run one distributed experiment; SIGINT/SIGTERM end it cleanly (children included).
+
+    ``orchestrator``: one made already (e.g. :class:`ncs.runtime.attach.AttachedRun`), else a new one.
+    """
+    orchestrator = orchestrator or Orchestrator(request, progress)
 
     def _interrupt(signum: int, _frame: Any) -> None:
-        raise ProcessFailure(f"interrupted by signal {signum}")
+        raise Interrupted(signum)
 
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
