@@ -59,6 +59,9 @@ class AttachedRun(Orchestrator):
         self.say(f"ncs start: waiting for relay, controller, plant and monitor on {self.keys.root}/ "
                  f"(each started with --run-id {self.keys.run_id})")
 
+    def _unused_run_id(self, session: Any) -> None:
+        """Keep the given id: the processes started by hand are live under it, which is the point."""
+
     def _on_session(self, session: Any) -> None:
         import zenoh
 

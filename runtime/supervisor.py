@@ -244,12 +244,14 @@ class Orchestrator:
             self._key_dir = None
 
     def _unused_run_id(self, session: Any) -> None:
-        """Draw run ids until one has no live process (liveliness tokens) on this Zenoh network."""
+        """Draw key prefixes until one has no live process (liveliness tokens) on this Zenoh network.
+
+        The run keeps the id people see (its directory's); only its key prefix changes.
+        """
         for _ in range(5):
             if not any(reply.ok is not None for reply in session.liveliness().get(f"{self.keys.root}/**")):
                 return
-            self.run_id = new_run_id()
-            self.keys = RunKeys(self.run_id)
+            self.keys = RunKeys(key_prefix(self.run_id))
         raise ProcessFailure("expected an unused run id, got live processes under five fresh ones")
 
     def _on_status(self, sample: Any) -> None:

@@ -60,7 +60,8 @@ def rejected(summary: dict, role: str) -> dict:
 def test_a_lockstep_run_under_attack_is_the_clean_run(tmp_path: Path) -> None:
     summary, put = attacked_run(tmp_path, "--trigger", "time", "--duration", "10", "--seed", "3",
                                 "--profile", "lossy-bursty", flood=10_000)
-    assert put["run_id"] == summary["run_id"] and put["put"]["forged"] > 0 and put["put"]["replayed"] > 0
+    # The attacker found the run's key prefix (the run directory's id with a random suffix).
+    assert put["run_id"].startswith(summary["run_id"] + "-") and put["put"]["forged"] > 0 and put["put"]["replayed"] > 0
     out = tmp_path / "run"
     config = load_config(out / "config.toml")
     trace = merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"), config)

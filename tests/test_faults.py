@@ -57,8 +57,9 @@ def test_a_killed_process_loses_at_most_a_second_of_its_trace(tmp_path: Path, vi
     shown = subprocess.run([sys.executable, "-m", "ncs.cli.app", "show", str(out)], cwd=ROOT, capture_output=True,
                            text=True, timeout=60)
     assert shown.returncode == 0, shown.stderr
-    assert f"{victim} (pid {pid}) died: killed by signal 9" in shown.stdout
-    assert "plant_trace.csv:" in shown.stdout and "rows, ends at t =" in shown.stdout
+    assert f"'{victim}' (pid {pid}) died: killed by signal 9" in shown.stdout
+    for trace in ("plant_trace.csv", "controller_log.csv"):
+        assert re.search(rf"{trace} ends at t = [\d.]+ s \(\d+ of \d+ samples\)", shown.stdout), shown.stdout
 
 
 def wait_rows(out: Path, rows: int, timeout: float = 60.0) -> None:

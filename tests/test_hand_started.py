@@ -84,12 +84,14 @@ def test_the_readme_recipe_runs_end_to_end_on_loopback(tmp_path: Path) -> None:
 def test_a_lone_process_and_ncs_start_say_whom_they_wait_for(tmp_path: Path) -> None:
     port = free_port()
     env = _env()
-    relay = subprocess.Popen(["ncs", "relay", "--run-id", "lone", "--listen", f"tcp/127.0.0.1:{port}", "--out",
-                              "relay", "--wait", "7"], cwd=tmp_path, env=env, text=True,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    subprocess.run(["ncs", "keygen", "lone.key"], cwd=tmp_path, env=env, check=True, capture_output=True)
+    relay = subprocess.Popen(["ncs", "relay", "--run-id", "lone", "--key-file", "lone.key", "--listen",
+                              f"tcp/127.0.0.1:{port}", "--out", "relay", "--wait", "7"], cwd=tmp_path, env=env,
+                             text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
-        start = subprocess.run(["ncs", "start", "--run-id", "lone", "--connect", f"tcp/127.0.0.1:{port}",
-                                "--wait", "6"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+        start = subprocess.run(["ncs", "start", "--run-id", "lone", "--key-file", "lone.key", "--connect",
+                                f"tcp/127.0.0.1:{port}", "--wait", "6"], cwd=tmp_path, env=env, capture_output=True,
+                               text=True, timeout=60)
         relay_out = relay.communicate(timeout=30)[0]
     finally:
         if relay.poll() is None:
