@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ncs.config.loading import load_config
 from ncs.core.errors import ProcessFailure
-from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
+from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv, read_csv
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Command, Grant, Measurement, decode, encode
 from ncs.runtime.plant import PlantProcess
@@ -108,3 +109,32 @@ def test_nothing_resumes_the_loop_after_a_stop(tmp_path: Path) -> None:
     # A grant that comes late, after the trace has closed, is ignored rather than acted on.
     plant.on_message(plant.keys.grant, encode(Grant(0, awaiting, float("inf"), 0)))
     assert plant.side.k == 0 and plant.failure is None and len(plant.run.sent) == sent
+
+
+def test_a_grant_that_overtakes_its_command_waits_for_it(tmp_path: Path) -> None:
+    """Zenoh may hand the plant a grant before the command it counts: the plant must wait for that command."""
+    box: list[PlantProcess] = []
+    answered = [0]
+    waited: list[tuple[int, int]] = []
+
+    def answer() -> None:
+        plant = box[0]
+        keys = plant.keys
+        measurements = [decode(f, Measurement) for k, f in plant.run.sent if k == keys.uplink_tx]
+        for meas in measurements[answered[0]:]:
+            answered[0] += 1
+            plant.on_message(keys.grant, encode(Grant(0, (meas.k + 1) * plant.config.dt, float("inf"), meas.seq + 1)))
+            # Granted, but one command short: no new sample yet.
+            waited.append((plant.side.measurements_sent, plant.side.state.k))
+            u = (0.1 * (meas.seq + 1), 0.0)
+            command = Command(0, meas.seq, meas.seq, meas.k, meas.t_sim, meas.t_sim, 0, meas.t_wall_ns, u)
+            plant.on_message(keys.downlink_rx, encode(command))
+
+    plant = plant_for(tmp_path, StandInRuntime(answer))
+    box.append(plant)
+    run(plant, tmp_path)
+    assert waited == [(k + 1, k + 1) for k in range(6)]
+    assert plant.side.receiver.applied == 6
+    rows = read_csv(tmp_path / "plant_trace.csv")
+    # Each command is due at its own sample, so it is the input held over that sample's interval.
+    np.testing.assert_allclose(rows["v"], 0.1 * np.arange(1, 7), rtol=1e-15, atol=0)

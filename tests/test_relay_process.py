@@ -1,0 +1,186 @@
+"""The relay process's forwarding and counting, driven through a stand-in for its Zenoh runtime.
+
+Links are scripted (one fate per offer, in order), so every forwarded frame, every grant and
+every counter below is counted by hand from the script, not taken from the relay.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from ncs.core.errors import ProcessFailure, WireError
+from ncs.network.links import Fate
+from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
+from ncs.runtime.relay import RelayProcess
+from tests.test_plant_process import StandInRuntime
+
+WALL = 1_700_000_000_000_000_000
+
+
+class ScriptedLink:
+    def __init__(self, fates: list[Fate]) -> None:
+        self.fates = list(fates)
+        self.sizes: list[int] = []
+
+    def offer(self, t_send: float, size: int) -> Fate:
+        self.sizes.append(size)
+        return self.fates[len(self.sizes) - 1]
+
+    def describe(self) -> str:
+        return "scripted"
+
+
+class StandInScheduler:
+    """Keeps what the realtime relay schedules, to be run by the test in due order."""
+
+    def __init__(self) -> None:
+        self.due: list[tuple[int, object]] = []
+
+    def schedule(self, due_ns: int, action) -> None:
+        self.due.append((due_ns, action))
+
+    def run_all(self) -> None:
+        for _, action in sorted(self.due, key=lambda item: item[0]):
+            action()
+        self.due.clear()
+
+
+def measurement(seq: int, k: int, dt: float = 0.01) -> bytes:
+    t = k * dt
+    return encode(Measurement(0, seq, k, t, t, WALL + seq, (0.1, 0.2, 0.3), (0.0, 0.0, 0.0), True, 0.3, 0.1, 0.0,
+                              (0.0, 0.0)))
+
+
+def command(seq: int, meas_seq: int, k: int, t: float) -> bytes:
+    return encode(Command(0, seq, meas_seq, k, t, t, WALL + 100 + seq, WALL + meas_seq, (0.2, 0.1)))
+
+
+def relay_for(clock: str, uplink: list[Fate], downlink: list[Fate]) -> RelayProcess:
+    run = StandInRuntime()
+    relay = RelayProcess(run, {"uplink": ScriptedLink(uplink), "downlink": ScriptedLink(downlink)}, clock, 0.01)
+    keys = relay.keys
+    relay._up_pub = run.declare_publisher(keys.uplink_rx)
+    relay._down_pub = run.declare_publisher(keys.downlink_rx)
+    relay._grant_pub = run.declare_publisher(keys.grant)
+    return relay
+
+
+def sent_on(relay: RelayProcess, key: str) -> list[bytes]:
+    return [frame for k, frame in relay.run.sent if k == key]
+
+
+def grants(relay: RelayProcess) -> list[tuple[float, float, int]]:
+    return [(g.t_until, g.horizon, g.cmds_delivered)
+            for g in (decode(f, Grant) for f in sent_on(relay, relay.keys.grant))]
+
+
+# -- lockstep -------------------------------------------------------------------------------------
+UP = [Fate(0, (0.0,)), Fate(1, (), "loss"), Fate(2, (0.015,)), Fate(3, (0.0,)), Fate(4, (0.0,))]
+DOWN = [Fate(0, (0.002, 0.004), duplicated=True), Fate(1, (0.0,))]
+
+
+def test_lockstep_grants_count_every_command_delivered_before_them() -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    keys = relay.keys
+    relay.on_message(keys.uplink_tx, measurement(0, 0))     # m0 due at 0: the relay waits for its answer
+    assert grants(relay) == []
+    relay.on_message(keys.downlink_tx, command(0, 0, 0, 0.0))  # c0, two copies at 2 ms and 4 ms
+    assert grants(relay) == [(0.01, math.inf, 2)]
+    relay.on_message(keys.uplink_tx, measurement(1, 1))     # m1 lost
+    relay.on_message(keys.uplink_tx, measurement(2, 2))     # m2 due at 0.035: held past t < 0.03
+    assert grants(relay)[1:] == [(0.02, math.inf, 2), (0.03, pytest.approx(0.035, abs=1e-15), 2)]
+    relay.on_message(keys.uplink_tx, measurement(3, 3))     # m3 due at 0.03, before m2
+    relay.on_message(keys.downlink_tx, command(1, 3, 3, 0.03))  # c1 at 0.03; then m2 is delivered
+    assert len(grants(relay)) == 3                          # still waiting for the answer to m2
+    relay.on_message(keys.ack, encode(Ack(0, 2, 2)))        # the controller found m2 stale
+    assert grants(relay)[3:] == [(0.04, math.inf, 3)]
+    # An explicit Advance that overtook measurement 4 waits for it.
+    relay.on_message(keys.advance, encode(Advance(0, 4, 0.05, 5)))
+    assert len(grants(relay)) == 4 and relay.blocked_on == "measurement 4"
+    relay.on_message(keys.uplink_tx, measurement(4, 4))
+    relay.on_message(keys.ack, encode(Ack(0, 4, 2)))
+    assert grants(relay)[4:] == [(0.05, math.inf, 3), (0.05, math.inf, 3)]
+
+    uplink = [decode(f, Measurement) for f in sent_on(relay, keys.uplink_rx)]
+    assert [(m.seq, m.t_deliver) for m in uplink] == [(0, 0.0), (3, 0.03), (2, pytest.approx(0.035, abs=1e-15)),
+                                                     (4, 0.04)]
+    downlink = [decode(f, Command) for f in sent_on(relay, keys.downlink_rx)]
+    assert [(c.seq, c.t_deliver) for c in downlink] == [(0, 0.002), (0, 0.004), (1, 0.03)]
+    assert relay.cmds_delivered == 3
+
+
+def test_lockstep_counters_of_the_script() -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    keys = relay.keys
+    for message in [(keys.uplink_tx, measurement(0, 0)), (keys.downlink_tx, command(0, 0, 0, 0.0)),
+                    (keys.uplink_tx, measurement(1, 1)), (keys.uplink_tx, measurement(2, 2)),
+                    (keys.uplink_tx, measurement(3, 3)), (keys.downlink_tx, command(1, 3, 3, 0.03)),
+                    (keys.ack, encode(Ack(0, 2, 2)))]:
+        relay.on_message(*message)
+    assert relay.failure is None
+    up, down = relay.network.report()["uplink"], relay.network.report()["downlink"]
+    up_sizes, down_sizes = relay.links["uplink"].sizes, relay.links["downlink"].sizes
+    assert (up["sent"], up["delivered"], up["dropped"], up["reordered"], up["in_flight"]) == (4, 3, 1, 1, 0)
+    assert (up["bytes"], up["bytes_delivered"]) == (sum(up_sizes), sum(up_sizes) - up_sizes[1])
+    assert (down["sent"], down["delivered"], down["duplicated"], down["reordered"]) == (2, 3, 1, 0)
+    assert down["bytes_delivered"] == 2 * down_sizes[0] + down_sizes[1]
+
+
+@pytest.mark.parametrize(("key", "payload", "match"), [
+    ("uplink_tx", b"\x00" * 12, "expected a valid frame from the plant"),
+    ("downlink_tx", measurement(0, 0)[:-1] + b"\x00", "expected a valid frame from the controller"),
+    ("ack", b"junk", "checksum|expected a frame"),
+])
+def test_lockstep_fails_on_a_bad_frame_from_a_peer(key: str, payload: bytes, match: str) -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    relay.on_message(getattr(relay.keys, key), payload)
+    assert isinstance(relay.failure, ProcessFailure | WireError)
+    with pytest.raises((ProcessFailure, WireError), match=match):
+        raise relay.failure
+
+
+# -- realtime -------------------------------------------------------------------------------------
+RT_UP = [Fate(0, (0.0,)), Fate(1, (0.0, 0.02), duplicated=True), Fate(2, (0.05,), corrupt_bits=(30,)),
+         Fate(3, (), "queue")]
+RT_DOWN = [Fate(0, (0.0,), corrupt_bits=(9,)), Fate(1, (0.03,))]
+
+
+def test_realtime_counts_zero_delay_copies_at_once_and_delayed_ones_when_sent() -> None:
+    relay = relay_for("realtime", RT_UP, RT_DOWN)
+    relay.scheduler = StandInScheduler()
+    keys = relay.keys
+    for seq in range(4):
+        relay.on_message(keys.uplink_tx, measurement(seq, seq))
+    relay.on_message(keys.downlink_tx, command(0, 0, 0, 0.0))
+    relay.on_message(keys.downlink_tx, command(1, 1, 1, 0.01))
+    relay.on_message(keys.uplink_tx, b"not a frame at all")  # a stranger: counted, not forwarded
+    assert relay.failure is None
+    up, down = relay.counters["uplink"].report(), relay.counters["downlink"].report()
+    # At once: m0 and m1's first copy; c0 (corrupted, forwarded all the same).
+    assert (up["sent"], up["delivered"], up["in_flight"], up["rejected"]) == (4, 2, 2, 1)
+    assert (down["sent"], down["delivered"], down["in_flight"]) == (2, 1, 1)
+    assert [decode(f, Measurement).seq for f in sent_on(relay, keys.uplink_rx)] == [0, 1]
+    assert len(relay.scheduler.due) == 3
+
+    relay.scheduler.run_all()  # m1's second copy (20 ms), m2 (50 ms, corrupted), c1 (30 ms)
+    up, down = relay.counters["uplink"].report(), relay.counters["downlink"].report()
+    sizes = relay.links["uplink"].sizes
+    assert {k: up[k] for k in ("sent", "delivered", "dropped", "duplicated", "reordered", "corrupted",
+                               "rejected", "in_flight", "bytes", "bytes_delivered", "drops_by_cause")} == {
+        "sent": 4, "delivered": 4, "dropped": 1, "duplicated": 1, "reordered": 0, "corrupted": 1, "rejected": 1,
+        "in_flight": 0, "bytes": sum(sizes), "bytes_delivered": sizes[0] + 2 * sizes[1] + sizes[2],
+        "drops_by_cause": {"queue": 1, "corruption": 1},
+    }
+    assert (down["delivered"], down["in_flight"], down["corrupted"]) == (2, 0, 1)
+    frames = sent_on(relay, keys.uplink_rx)
+    assert [decode(f, Measurement).seq for f in frames[:3]] == [0, 1, 1]
+    assert decode(frames[1], Measurement).t_deliver == 0.01
+    assert decode(frames[2], Measurement).t_deliver == pytest.approx(0.03, abs=1e-15)
+    with pytest.raises(WireError, match="checksum"):
+        decode(frames[3])  # m2's bit flipped
+    commands = sent_on(relay, keys.downlink_rx)
+    with pytest.raises(WireError, match="checksum"):
+        decode(commands[0])
+    assert decode(commands[1], Command).seq == 1
