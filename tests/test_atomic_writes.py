@@ -1,0 +1,124 @@
+"""A summary is written whole or not at all: write_json_atomic under injected faults and SIGKILL, and reruns."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import ncs.experiments.rundir as rundir
+from ncs.config.loading import load_config
+from ncs.experiments.rundir import is_complete_run, simulate_to_dir
+from ncs.loop.tracefile import write_json_atomic
+from tests.cli_helpers import ROOT
+
+OLD = {"run": "old", "values": list(range(50))}
+NEW = {"run": "new", "values": list(range(5000))}
+
+
+class Crash(Exception):
+    """Stands for the process dying at that point."""
+
+
+def _raise(*args, **kwargs):
+    raise Crash("injected")
+
+
+def _dump_half(payload, handle, **kwargs):
+    text = json.dumps(payload, **kwargs)
+    handle.write(text[: len(text) // 2])
+    handle.flush()
+    raise Crash("injected")
+
+
+@pytest.mark.parametrize("previous", [None, OLD], ids=["no-previous-file", "previous-file"])
+@pytest.mark.parametrize(("target", "fault"), [
+    ("json.dump", _dump_half),   # half the payload written, then the writer dies
+    ("os.fsync", _raise),        # the data never reached the disk
+    ("os.replace", _raise),      # the rename never happened
+], ids=["mid-dump", "fsync", "replace"])
+def test_a_writer_that_dies_leaves_the_previous_file_or_none(tmp_path: Path, monkeypatch, previous, target,
+                                                             fault) -> None:
+    path = tmp_path / "summary.json"
+    if previous is not None:
+        path.write_text(json.dumps(previous))
+    monkeypatch.setattr(target, fault)
+    with pytest.raises(Crash, match="injected"):
+        write_json_atomic(path, NEW)
+    monkeypatch.undo()
+    if previous is None:
+        assert not path.exists()
+    else:
+        assert json.loads(path.read_text()) == previous
+
+
+def test_a_writer_that_lives_replaces_the_file_whole(tmp_path: Path) -> None:
+    path = tmp_path / "summary.json"
+    path.write_text(json.dumps(OLD))
+    write_json_atomic(path, NEW)
+    assert json.loads(path.read_text()) == NEW
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]  # no temporary file left behind
+
+
+def test_a_rerun_into_a_folder_drops_the_old_summary_before_it_runs(tmp_path: Path, monkeypatch) -> None:
+    out = tmp_path / "run"
+    config = load_config(None, ["duration=0.2"])
+    simulate_to_dir(config, 0, out)
+    assert is_complete_run(out)
+    monkeypatch.setattr(rundir, "simulate", _raise)  # the rerun dies mid-simulation
+    with pytest.raises(Crash):
+        simulate_to_dir(config, 1, out)
+    # An old summary would make the half-rewritten folder look like a finished run.
+    assert not (out / "summary.json").exists() and not is_complete_run(out)
+
+
+WRITER = """
+import sys
+from pathlib import Path
+from ncs.loop.tracefile import write_json_atomic
+path, n = Path(sys.argv[1]), 0
+while True:
+    print("begin", n, flush=True)
+    write_json_atomic(path, {"n": n, "data": [n] * 200_000})
+    print("end", n, flush=True)
+    n += 1
+"""
+
+
+@pytest.mark.integration
+def test_a_writer_killed_at_random_points_never_leaves_a_torn_file(tmp_path: Path) -> None:
+    path = tmp_path / "summary.json"
+    rng = random.Random(14)
+    mid_write = 0
+    seen: set[int] = set()
+    for _ in range(12):
+        child = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], cwd=ROOT, stdout=subprocess.PIPE,
+                                 text=True)
+        try:
+            assert child.stdout.readline().startswith("begin")
+            # Wait for a random number of completed writes (0 to 3), then kill at a random point after.
+            for _ in range(rng.randrange(4)):
+                assert child.stdout.readline().startswith("end")
+                assert child.stdout.readline().startswith("begin")
+            spin = rng.randrange(200_000)
+            while spin:  # a random delay without sleeping: busy work of random length
+                spin -= 1
+            child.send_signal(signal.SIGKILL)
+            log = child.stdout.read().split()
+        finally:
+            child.kill()
+            child.wait()
+        mid_write += bool(log) and log[-2] == "begin" or not log
+        if path.exists():
+            payload = json.loads(path.read_text())  # never torn: it parses, and is one whole payload
+            n = payload["n"]
+            assert payload["data"] == [n] * 200_000
+            seen.add(n)
+    assert mid_write >= 6, "the kills should mostly land inside a write"
+    assert seen, "some writes should have completed"
