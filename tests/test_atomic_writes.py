@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import random
 import signal
 import subprocess
@@ -114,7 +113,7 @@ def test_a_writer_killed_at_random_points_never_leaves_a_torn_file(tmp_path: Pat
         finally:
             child.kill()
             child.wait()
-        mid_write += bool(log) and log[-2] == "begin" or not log
+        mid_write += not log or log[-2] == "begin"
         if path.exists():
             payload = json.loads(path.read_text())  # never torn: it parses, and is one whole payload
             n = payload["n"]
