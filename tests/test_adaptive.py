@@ -290,10 +290,18 @@ def test_law_control_is_equation_17():
     s = sliding_variable(e, sample.v_r, CONFIG.surface)
     psi = RBFNetwork().features(network_input(e, sample.v_r, sample.omega_r))
     A, B = sliding_terms(e, sample.v_r, sample.omega_r, sample.v_r_dot, CONFIG.surface)
-    expected = -np.linalg.solve(
-        B, A + new_state.weights.T @ psi + (new_state.rho + P.K) * np.tanh(s / P.epsilon)
-    )
-    np.testing.assert_allclose(u, expected, rtol=1e-13, atol=1e-15)
+    # Ŵ(t_k) and ϱ̂(t_k) independently of the law: (20) integrated numerically over the 0.2 s since
+    # the held sample (the stack has rank 5 = r, so σ' = 0), and (26) by hand: ‖s̆‖ = ‖(0.4, −0.3)‖ = 0.5
+    # > α = 0.15, so ϱ̂ = 0.2 + 0.2·γ·0.5 = 0.2 + 0.2·0.15·0.5 = 0.215.
+    assert state.stack.rank(P.rank_tolerance) == P.n_neurons and (P.gamma, CONFIG.trigger.alpha) == (0.15, 0.15)
+    elapsed = sample.t - state.held_t
+    weights = _ode_solution(state.weights, state.held_psi, state.held_s, state.stack.regressors,
+                            state.stack.targets, P.gamma1, 0.0, elapsed)
+    rho = 0.215
+    np.testing.assert_allclose(new_state.weights, weights, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(new_state.rho, rho, rtol=1e-14, atol=0)
+    expected = -np.linalg.solve(B, A + weights.T @ psi + (rho + P.K) * np.tanh(s / P.epsilon))
+    np.testing.assert_allclose(u, expected, rtol=1e-9, atol=1e-11)
     np.testing.assert_allclose(new_state.held_psi, psi, rtol=1e-15, atol=0)
     np.testing.assert_allclose(new_state.held_s, s, rtol=1e-15, atol=0)
     # and u makes ṡ = −Ŵᵀψ − (ϱ̂ + K) tanh(s/ε) for the nominal model

@@ -10,7 +10,6 @@ import pytest
 
 from ncs.config.loading import load_config
 from ncs.config.scenario import ScenarioConfig, TriggerConfig
-from ncs.controller.sliding import sliding_variable
 from ncs.loop.metrics import (
     compute_metrics,
     integral_abs_control,
@@ -76,9 +75,14 @@ def test_trace_layout(event_run):
     assert trace.s.shape == (n, 2) and trace.u.shape == (n, 2) and trace.transmit.dtype == bool
     np.testing.assert_allclose(trace.t, np.arange(n) * 0.01, rtol=0, atol=1e-12)
     np.testing.assert_allclose(trace.e[0], [0.2, 0.2, 0.2 * math.pi], rtol=0, atol=1e-14)
-    np.testing.assert_allclose(
-        trace.s, sliding_variable(trace.e, trace.v_r, PAPER.surface), rtol=0, atol=0
-    )
+    # s of (8) written out: s1 = k1 x_e, s2 = k2 θ_e + v_r y_e / √(c + x_e² + y_e²), with k1 = k2 = 1, c = 0.1
+    assert (PAPER.surface.k1, PAPER.surface.k2, PAPER.surface.c) == (1.0, 1.0, 0.1)
+    x, y, th = trace.e.T
+    np.testing.assert_allclose(trace.s[:, 0], x, rtol=0, atol=0)
+    np.testing.assert_allclose(trace.s[:, 1], th + trace.v_r * y / np.sqrt(0.1 + x**2 + y**2), rtol=1e-14, atol=1e-15)
+    # at t = 0 by hand: e = (0.2, 0.2, 0.2π), so s2 = 0.2π + 0.2 v_r(0)/√0.18
+    np.testing.assert_allclose(trace.s[0], [0.2, 0.2 * math.pi + 0.2 * trace.v_r[0] / math.sqrt(0.18)],
+                               rtol=1e-14, atol=0)
     # λ against the held sample exceeds α exactly at the events
     np.testing.assert_array_equal(trace.transmit, trace.lam > PAPER.trigger.alpha)
     # between events the input is held

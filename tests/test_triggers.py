@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from ncs.config.build import make_plant
@@ -145,11 +145,20 @@ def test_lambda_trigger_fires_iff_lambda_exceeds_alpha(e, held, fires):
     assert LambdaTrigger().should_transmit(e, held) == fires
 
 
+def _lambda_by_hand(e, held, c1, c2, c3):
+    """(18) written out, with the angle gap wrapped by atan2 rather than by plant.posture.wrap_angle."""
+    gap = e[2] - held[2]
+    return c1 * abs(e[0] - held[0]) + c2 * abs(e[1] - held[1]) + c3 * abs(math.atan2(math.sin(gap), math.cos(gap)))
+
+
 @settings(max_examples=200, deadline=None)
-@given(e=errors, held=errors)
-def test_lambda_trigger_agrees_with_lambda(e, held):
-    trig = LambdaTrigger(2.1, 1.0, 1.1, 0.15)
-    assert trig.should_transmit(e, held) == (lambda_function(e, held, 2.1, 1.0, 1.1) > 0.15)
+@given(e=errors, held=errors, c=st.tuples(st.floats(0.1, 3.0), st.floats(0.1, 3.0), st.floats(0.1, 3.0)),
+       alpha=st.floats(0.01, 1.0))
+def test_lambda_trigger_agrees_with_equation_18(e, held, c, alpha):
+    expected = _lambda_by_hand(e, held, *c)
+    np.testing.assert_allclose(lambda_function(e, held, *c), expected, rtol=1e-12, atol=1e-12)
+    assume(abs(expected - alpha) > 1e-9)  # rounding decides a tie; (18) does not
+    assert LambdaTrigger(*c, alpha).should_transmit(e, held) == (expected > alpha)
 
 
 # --- other triggers -------------------------------------------------------------------------
