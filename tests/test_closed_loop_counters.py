@@ -4,10 +4,10 @@ Two expectations, neither taken from the code under test:
 
 - a short scripted run (:data:`UPLINK`, :data:`DOWNLINK`) whose every delivery, stale copy and
   counter is counted by hand below;
-- a seeded run over a link with duplication, reordering, loss and corruption, whose fates are
-  logged with their send times and walked by :func:`count_by_walking`, a deliberately simple
-  re-implementation that phrases each rule as "is there an earlier copy that …" rather than
-  keeping the receivers' running state.
+- a seeded run over a link with duplication, reordering, loss, corruption, outages and a rate
+  limit that overflows its queue, whose fates are logged with their send times and walked by
+  :func:`count_by_walking`, a deliberately simple re-implementation that phrases each rule as
+  "is there an earlier copy that …" rather than keeping the receivers' running state.
 
 The script, time-triggered, dt = 10 ms, 9 samples (t = 0 … 0.08 s; the loop ends at t_N = 0.09):
 
@@ -140,7 +140,10 @@ def test_every_link_counter_of_the_script_equals_the_hand_count(scripted) -> Non
 # -- a seeded run over a link that duplicates, reorders, loses and corrupts ---------------------------
 NOISY = load_config(None, ["duration=3.0", 'trigger.kind="time"', "network.duplicate=0.3",
                            'network.delay="15ms"', 'network.jitter="10ms"', "network.reorder=0.1",
-                           "network.loss=0.05", "network.corrupt=0.05"])
+                           "network.loss=0.05", "network.corrupt=0.05",
+                           # outages of 0.2 s every second, and a rate limit that the uplink overflows
+                           'network.outages=[["1s", "1.2s"]]', 'network.outage_period="1s"',
+                           'network.rate="120kbit"', "network.queue_limit=1"])
 
 
 class Copy(NamedTuple):
@@ -228,7 +231,9 @@ def test_the_noisy_run_exercises_every_rule(noisy) -> None:
     _, expected, _ = noisy
     for direction in ("uplink", "downlink"):
         counts = expected["links"][direction]
-        assert min(counts["duplicated"], counts["reordered"], counts["dropped"], counts["corrupted"]) > 0, counts
+        assert min(counts["duplicated"], counts["reordered"], counts["dropped"], counts["corrupted"],
+                   counts["in_flight"], counts["queue_delay_ms"]["max"]) > 0, counts
+    assert set(expected["links"]["uplink"]["drops_by_cause"]) == {"loss", "queue", "outage", "corruption"}
     for side in ("controller", "plant"):
         assert min(expected["receivers"][side].values()) > 0, expected["receivers"]
 
