@@ -246,6 +246,8 @@ class RelayProcess:
         while not run.stopped:
             run.next_message(0.1)
             with self.lock:
+                if isinstance(self.failure, ProcessFailure):  # already says "relay: …"
+                    raise self.failure
                 if self.failure is not None:
                     raise ProcessFailure(f"relay: {self.failure}") from self.failure
                 if self.blocked_since is not None and time.monotonic() - self.blocked_since > CONNECT_TIMEOUT_S:
