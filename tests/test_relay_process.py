@@ -184,3 +184,177 @@ def test_realtime_counts_zero_delay_copies_at_once_and_delayed_ones_when_sent() 
     with pytest.raises(WireError, match="checksum"):
         decode(commands[0])
     assert decode(commands[1], Command).seq == 1
+
+
+# -- the process around it: execute, run_relay, its links, the scheduler thread ------------------
+class ScriptedRuntime(StandInRuntime):
+    """A runtime whose subscriptions receive ``script`` (key, payload) pairs, one per wait, then stop."""
+
+    def __init__(self, script: list[tuple[str, bytes]]) -> None:
+        super().__init__()
+        self.script = list(script)
+        self.handlers: dict[str, object] = {}
+        self.calls: list[str] = []
+        self.statuses: list[tuple] = []
+
+    def subscribe(self, key: str, handler=None) -> None:
+        self.calls.append(f"subscribe {key}")
+        self.handlers[key] = handler
+
+    def announce(self) -> None:
+        self.calls.append("announce")
+
+    def wait_for_start(self) -> int:
+        self.calls.append("start")
+        return WALL
+
+    def next_message(self, timeout: float):
+        if self.script:
+            key, payload = self.script.pop(0)
+            self.handlers[key](key, payload)
+        else:
+            self.stopped = True
+        return None
+
+    def status(self, *args, **kwargs) -> None:
+        self.statuses.append((args, kwargs))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+
+def keys_of(runtime: StandInRuntime):
+    return runtime.keys.robot(0)
+
+
+def test_execute_subscribes_before_it_announces_and_reports_every_link() -> None:
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0)), (keys.downlink_tx, command(0, 0, 0, 0.0))])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink(UP), "downlink": ScriptedLink(DOWN)}, "lockstep", 0.01)
+    report = relay.execute()
+    assert runtime.calls == [f"subscribe {k}" for k in (keys.uplink_tx, keys.downlink_tx, keys.ack, keys.advance)] + \
+        ["announce", "start"]
+    assert report["models"] == {"uplink": "scripted", "downlink": "scripted"}
+    assert (report["links"]["uplink"]["delivered"], report["links"]["downlink"]["delivered"]) == (1, 2)
+    assert grants(relay) == [(0.01, math.inf, 2)]
+    assert relay.t0_ns == WALL
+
+
+def test_execute_in_realtime_runs_the_scheduler_and_closes_it() -> None:
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0)), (keys.uplink_tx, measurement(1, 1))])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink([Fate(0, (0.0,)), Fate(1, (3600.0,))]),
+                                   "downlink": ScriptedLink([])}, "realtime", 0.01)
+    report = relay.execute()
+    assert not relay.scheduler.is_alive()  # closed and joined, though m1 is still held
+    assert (report["links"]["uplink"]["delivered"], report["links"]["uplink"]["in_flight"]) == (1, 1)
+    assert [decode(f, Measurement).seq for f in sent_on(relay, keys.uplink_rx)] == [0]
+
+
+@pytest.mark.parametrize(("script", "timeout", "match"), [
+    ("bad-frame", 30.0, r"^relay: expected a valid frame from the plant"),
+    ("silent-controller", -1.0, r"^relay: expected the controller's answer within -1 s, got nothing$"),
+])
+def test_execute_fails_once_with_the_cause(monkeypatch, script: str, timeout: float, match: str) -> None:
+    import ncs.runtime.relay as relay_module
+
+    monkeypatch.setattr(relay_module, "CONNECT_TIMEOUT_S", timeout)
+    keys = keys_of(StandInRuntime())
+    payload = b"\x00" * 12 if script == "bad-frame" else measurement(0, 0)
+    runtime = ScriptedRuntime([(keys.uplink_tx, payload)] * 2)
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink(UP * 2), "downlink": ScriptedLink(DOWN)}, "lockstep", 0.01)
+    with pytest.raises(ProcessFailure, match=match):
+        relay.execute()
+
+
+def replay_of(uplink: list[Fate], downlink: list[Fate]) -> dict:
+    from ncs.network.links import FateLog
+
+    return {"uplink": [FateLog.to_record(f, len(measurement(i, i))) for i, f in enumerate(uplink)],
+            "downlink": [FateLog.to_record(f, len(command(i, i, i, 0.0))) for i, f in enumerate(downlink)]}
+
+
+def test_run_relay_replays_a_log_saves_before_it_says_done_and_returns_the_fates(monkeypatch) -> None:
+    import ncs.runtime.relay as relay_module
+    from ncs.config.loading import load_config
+    from ncs.runtime.session import ZenohOptions
+
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0)), (keys.downlink_tx, command(0, 0, 0, 0.0))])
+    made: list[tuple] = []
+
+    def runtime_for(role, run_keys, options, peers):
+        made.append((role, run_keys.run_id, peers))
+        return runtime
+
+    monkeypatch.setattr(relay_module, "ProcessRuntime", runtime_for)
+    saved: list[tuple] = []
+
+    def save(report, fates):
+        saved.append((report, fates, len(runtime.statuses)))
+
+    replay = replay_of([Fate(0, (0.0,))], [Fate(0, (0.002, 0.004), duplicated=True)])
+    report, fates = relay_module.run_relay("r1", ZenohOptions(), "lockstep", load_config(None), 9, 0, replay, save)
+    assert made == [("relay", "r1", ("plant", "controller", "monitor"))]
+    assert fates == replay  # what was met, recorded as it came
+    assert saved == [(report, fates, 0)]  # saved before any status
+    assert runtime.statuses == [(("done",), {"report": report})]
+    assert report["models"] == {"uplink": "replay of 1 recorded fates (recording)",
+                                "downlink": "replay of 1 recorded fates (recording)"}
+    assert report["links"]["downlink"]["delivered"] == 2
+
+
+def test_run_relay_says_failed_and_raises(monkeypatch) -> None:
+    import ncs.runtime.relay as relay_module
+    from ncs.config.loading import load_config
+    from ncs.runtime.session import ZenohOptions
+
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, b"\x00" * 12)])
+    monkeypatch.setattr(relay_module, "ProcessRuntime", lambda *args, **kwargs: runtime)
+    with pytest.raises(ProcessFailure, match="expected a valid frame from the plant"):
+        relay_module.run_relay("r1", ZenohOptions(), "lockstep", load_config(None), 0)
+    assert [args[0] for args, _ in runtime.statuses] == ["failed"]
+    assert "expected a valid frame from the plant" in runtime.statuses[0][0][1]
+
+
+def test_build_links_records_the_scenarios_links_or_a_replay() -> None:
+    from ncs.config.loading import load_config
+    from ncs.core.errors import ConfigError
+    from ncs.network.links import RecordingLink, ReplayLink
+    from ncs.runtime.relay import build_links, describe_links
+
+    config = load_config(None, ['network.delay="20ms"', 'network.downlink.loss="5%"'])
+    links = build_links(config, 1)
+    assert set(links) == {"uplink", "downlink"} and all(isinstance(m, RecordingLink) for m in links.values())
+    assert links["uplink"].describe() == "delay 20ms (recording)"
+    assert describe_links(config, 1) == {"uplink": "delay 20ms", "downlink": "delay 20ms, loss 5%"}
+    replayed = build_links(config, 1, replay=replay_of([Fate(0, (0.0,))], []))
+    assert isinstance(replayed["uplink"].model, ReplayLink)
+    with pytest.raises(ConfigError, match=r"expected a log with uplink and downlink, missing \['downlink'\]"):
+        build_links(config, 1, replay={"uplink": []})
+
+
+def test_the_scheduler_runs_what_is_due_in_due_order_and_ends_when_closed() -> None:
+    import threading
+    import time
+
+    from ncs.runtime.relay import Scheduler
+
+    scheduler = Scheduler()
+    assert scheduler.daemon and scheduler.name == "relay-scheduler"
+    ran: list[int] = []
+    first = threading.Event()
+    scheduler.start()
+    scheduler.schedule(5, lambda: (ran.append(0), first.set()))  # wakes the waiting thread
+    assert first.wait(10.0)
+    for due in (3, 1, 2):  # already due, scheduled out of order
+        scheduler.schedule(due, lambda due=due: ran.append(due))
+    scheduler.schedule(time.time_ns() + 3_600_000_000_000, lambda: ran.append(-1))  # an hour from now
+    scheduler.close()
+    scheduler.join(10.0)
+    assert not scheduler.is_alive()
+    assert ran == [0, 1, 2, 3]

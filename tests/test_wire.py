@@ -142,3 +142,80 @@ def test_a_grant_horizon_may_be_infinite_but_not_nan(horizon: float, ok: bool) -
     else:
         with pytest.raises(WireError, match=r"Grant\.horizon: expected a number, got NaN"):
             decode(frame, Grant)
+
+
+# -- the per-field checkers and the fast path, as the module builds them at import ---------------
+def _checker(cls: type, name: str):
+    """The checker of one field, built anew (decode uses the ones built at import)."""
+    import ncs.network.wire as wire
+
+    return wire._validator(cls, name, dict(wire._FIELDS[cls])[name])
+
+
+CHECKS = [  # (kind, field, value, what the checker gives)
+    (Measurement, "seq", 3, 3),
+    (Measurement, "seq", -4, -4),
+    (Measurement, "t_sim", 0.25, 0.25),
+    (Measurement, "t_sim", 2, 2.0),             # an int where a float is due becomes a float
+    (Grant, "horizon", math.inf, math.inf),     # the one float that may be infinite
+    (Grant, "horizon", -math.inf, -math.inf),
+    (Measurement, "rate_valid", True, True),
+    (Measurement, "rate_valid", False, False),
+    (Status, "role", "relay", "relay"),
+    (Status, "report", {"a": 1}, {"a": 1}),
+    (Measurement, "e", [0.1, -2, 0.3], (0.1, -2.0, 0.3)),
+    (Measurement, "u_applied", (1, 2.5), (1.0, 2.5)),
+]
+
+
+@pytest.mark.parametrize(("cls", "name", "value", "expected"), CHECKS)
+def test_a_fields_checker_accepts_and_normalises(cls: type, name: str, value, expected) -> None:
+    assert repr(_checker(cls, name)(value)) == repr(expected)
+
+
+CHECK_ERRORS = [  # (kind, field, value, match)
+    (Measurement, "seq", True, r"^Measurement\.seq: expected int, got bool$"),
+    (Measurement, "seq", 1.0, r"^Measurement\.seq: expected int, got float$"),
+    (Measurement, "t_sim", "0.1", r"^Measurement\.t_sim: expected float, got str$"),
+    (Measurement, "t_sim", None, r"^Measurement\.t_sim: expected float, got NoneType$"),
+    (Measurement, "t_sim", math.nan, r"^Measurement\.t_sim: expected a number, got NaN$"),
+    (Measurement, "t_sim", math.inf, r"^Measurement\.t_sim: expected a finite number, got inf$"),
+    (Measurement, "t_sim", -math.inf, r"^Measurement\.t_sim: expected a finite number, got -inf$"),
+    (Grant, "horizon", math.nan, r"^Grant\.horizon: expected a number, got NaN$"),
+    (Measurement, "rate_valid", 1, r"^Measurement\.rate_valid: expected bool, got int$"),
+    (Status, "role", 3, r"^Status\.role: expected str, got int$"),
+    (Status, "report", [1], r"^Status\.report: expected map, got list$"),
+    (Measurement, "e", [0.1, 0.2], r"^Measurement\.e: expected 3 numbers, got \[0\.1, 0\.2\]$"),
+    (Measurement, "e", "abc", r"^Measurement\.e: expected 3 numbers, got 'abc'$"),
+    (Measurement, "e", [0.1, "x", 0.3], r"^Measurement\.e\[1\]: expected float, got str$"),
+    (Measurement, "u_applied", [0.1, math.nan], r"^Measurement\.u_applied\[1\]: expected a number, got NaN$"),
+    (Measurement, "u_applied", [0.1, 0.2, 0.3], r"^Measurement\.u_applied: expected 2 numbers"),
+]
+
+
+@pytest.mark.parametrize(("cls", "name", "value", "match"), CHECK_ERRORS)
+def test_a_fields_checker_refuses_with_the_field_named(cls: type, name: str, value, match: str) -> None:
+    with pytest.raises(WireError, match=match):
+        _checker(cls, name)(value)
+
+
+def test_a_checker_refuses_a_type_the_wire_has_not() -> None:
+    import ncs.network.wire as wire
+
+    with pytest.raises(TypeError, match=r"^Measurement\.x: unsupported type"):
+        wire._validator(Measurement, "x", bytes)
+
+
+def test_the_fast_path_of_each_kind_lists_its_fields_by_hand() -> None:
+    import ncs.network.wire as wire
+
+    measurement = wire._FastPath.of(wire._FIELDS[Measurement])
+    # robot seq k t_sim t_deliver t_wall_ns e e_dot rate_valid v_r omega_r v_r_dot u_applied
+    assert measurement.types == (int, int, int, float, float, int, list, list, bool, float, float, float, list)
+    assert measurement.vectors == ((6, (float,) * 3), (7, (float,) * 3), (12, (float,) * 2))
+    assert (measurement.finite, measurement.not_nan) == ((3, 4, 9, 10, 11), ())
+    grant = wire._FastPath.of(wire._FIELDS[Grant])  # robot t_until horizon cmds_delivered
+    assert (grant.types, grant.vectors, grant.finite, grant.not_nan) == ((int, float, float, int), (), (1,), (2,))
+    items = [0, 0.5, math.inf, 3]
+    assert grant.build(Grant, items) == Grant(0, 0.5, math.inf, 3)
+    assert grant.build(Grant, [0, 0.5, math.nan, 3]) is None  # the slow way says why
