@@ -23,8 +23,12 @@ from ncs.network.links import (
     LinkEmulator,
     RecordingLink,
     ReplayLink,
+    SharedChannel,
+    describe_link,
     flip_bits,
+    jitter_cdf,
     make_channels,
+    pareto_cdf,
 )
 from ncs.network.wire import Measurement, decode, encode
 
@@ -420,3 +424,90 @@ def test_an_ideal_link_gives_what_its_draws_would(seed: int) -> None:
     fates = [fast.offer(i * 0.01, 100) for i in range(3000)]
     assert fates == [drawn.offer(i * 0.01, 100) for i in range(3000)]
     assert fates[7] == Fate(7, (0.0,))
+
+
+# -- small pieces, each against values written out by hand ---------------------------------------
+def test_flip_bits_reaches_every_byte():
+    assert flip_bits(b"\x00\x00\x00", [17]) == b"\x00\x00\x40"
+    assert flip_bits(b"\x00" * 4, [8, 31]) == b"\x00\x80\x00\x01"
+
+
+def test_outages_repeat_with_a_period_under_a_second():
+    # [0.1, 0.2) every 0.5 s: down in [0.1, 0.2), [0.6, 0.7), [1.1, 1.2), …
+    link = LinkEmulator(LinkConfig(outages=((0.1, 0.2),), outage_period=0.5), SEED, (0, 0))
+    causes = [link.offer(t, 100).cause for t in (0.05, 0.15, 0.35, 0.65, 0.75, 1.12)]
+    assert causes == ["", "outage", "", "outage", "", "outage"]
+
+
+def test_a_shared_channel_keeps_its_queue_limit():
+    # 100-byte messages at 8 kbit/s take 0.1 s each: at t = 0 one is served, one waits, the third overflows.
+    channel = SharedChannel(ChannelConfig(name="air", rate=8000.0, queue_limit=1))
+    link = LinkEmulator(LinkConfig(channel="air"), SEED, (0, 0), channel)
+    fates = [link.offer(0.0, 100) for _ in range(3)]
+    assert [f.cause for f in fates] == ["", "", "queue"]
+    np.testing.assert_allclose([fates[0].queue_delay, fates[1].queue_delay], [0.1, 0.2], rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize(("config", "text"), [
+    (LinkConfig(delay=0.02), "delay 20ms"),
+    (LinkConfig(jitter=0.005), "delay 0s ± 5ms uniform"),
+    (LinkConfig(delay=0.1, jitter=0.01, distribution="pareto", correlation=0.25), "delay 100ms ± 10ms pareto corr 25%"),
+    (LinkConfig(loss=0.02), "loss 2%"),
+    (LinkConfig(ge_p=0.02, ge_r=0.2, ge_loss_bad=0.9, ge_loss_good=0.005), "gemodel p 2% r 20% 1-h 90% 1-k 0.5%"),
+    (LinkConfig(outages=((1.0, 2.0), (3.0, 3.5))), "outages [1s, 2s), [3s, 3.5s)"),
+    (LinkConfig(outages=((1.0, 2.0),), outage_period=60.0), "outages [1s, 2s) every 60s"),
+    (LinkConfig(duplicate=0.1, reorder=0.2, corrupt=0.003), "duplicate 10%, reorder 20%, corrupt 0.3%"),
+    (LinkConfig(delay=0.001, preserve_order=True), "delay 1ms, in order"),
+    (LinkConfig(rate=64e3), "rate 64kbit overhead 0B"),
+    (LinkConfig(rate=64e3, overhead=20, queue_limit=5), "rate 64kbit overhead 20B limit 5"),
+    (LinkConfig(delay=0.005, loss=0.01, rate=1e6), "delay 5ms, loss 1%, rate 1mbit overhead 0B"),
+])
+def test_describe_names_each_part_in_netem_words(config: LinkConfig, text: str) -> None:
+    assert describe_link(config) == text
+    assert LinkEmulator(config, SEED, (0, 0)).describe() == text
+
+
+def test_describe_names_the_shared_channel() -> None:
+    channel = SharedChannel(ChannelConfig(name="air", rate=8000.0, queue_limit=1))
+    assert channel.describe() == "channel air rate 8kbit overhead 0B limit 1"
+    assert SharedChannel(ChannelConfig(name="b", rate=1e6, overhead=34)).describe() == \
+        "channel b rate 1mbit overhead 34B"
+    link = LinkEmulator(LinkConfig(channel="air", loss=0.01), SEED, (0, 0), channel)
+    assert link.describe() == "loss 1%, on channel air rate 8kbit overhead 0B limit 1"
+
+
+@pytest.mark.parametrize("distribution", ["uniform", "normal", "pareto", "paretonormal"])
+def test_jitter_cdf_is_netems_standardised_distribution(distribution: str) -> None:
+    # delay 0, jitter 1: scipy's distributions as in reference_cdf above
+    normal = stats.norm()
+    pareto = stats.pareto(b=3.0, loc=-2.0, scale=4.0 / 3.0)
+    expected = {"uniform": stats.uniform(loc=-1.0, scale=2.0).cdf, "normal": normal.cdf, "pareto": pareto.cdf,
+                "paretonormal": lambda x: 0.75 * normal.cdf(x) + 0.25 * pareto.cdf(x)}[distribution]
+    x = np.linspace(-3.0, 6.0, 181)
+    np.testing.assert_allclose(jitter_cdf(distribution, x), expected(x), rtol=1e-12, atol=1e-15)
+
+
+def test_pareto_cdf_by_hand() -> None:
+    # x = 4/3 (X − 1.5) with X ~ Pareto(1, 3): F(x) = 1 − (3x/4 + 1.5)^−3 above x = −2/3, else 0
+    x = np.array([-5.0, -2.0 / 3.0, 0.0, 1.0, 10.0])
+    expected = [0.0, 0.0, 1 - 1.5**-3, 1 - 2.25**-3, 1 - 9.0**-3]
+    np.testing.assert_allclose(pareto_cdf(x), expected, rtol=1e-14, atol=0)
+
+
+def test_a_fate_log_reads_its_records_and_a_recording_link_writes_to_the_log_it_is_given() -> None:
+    fate = Fate(0, (0.25,), "", (3,), 0.125, False, True)
+    log = FateLog([FateLog.to_record(fate, 80)])
+    assert log.entries() == [(fate, 80)]
+
+    class Fixed:
+        def offer(self, t_send: float, size: int) -> Fate:
+            return Fate(1, (0.5,))
+
+        def describe(self) -> str:
+            return "fixed"
+
+    recording = RecordingLink(Fixed(), log)
+    assert recording.log is log
+    recording.offer(0.0, 90)
+    assert log.entries() == [(fate, 80), (Fate(1, (0.5,)), 90)]
+    assert recording.describe() == "fixed (recording)"
