@@ -219,3 +219,45 @@ def test_the_fast_path_of_each_kind_lists_its_fields_by_hand() -> None:
     items = [0, 0.5, math.inf, 3]
     assert grant.build(Grant, items) == Grant(0, 0.5, math.inf, 3)
     assert grant.build(Grant, [0, 0.5, math.nan, 3]) is None  # the slow way says why
+
+
+EXACT_ERRORS = [  # (frame, expected kind, the whole message)
+    (b"\x00" * 4, None, r"^expected a frame longer than 4 bytes, got 4$"),
+    (encode(MEASUREMENT)[:-1] + b"\x00", None, r"^checksum mismatch: frame corrupted$"),
+    (frame_of(5), None, r"^expected \[version, kind, \.\.\.\], got int$"),
+    (frame_of([SCHEMA_VERSION]), None, r"^expected \[version, kind, \.\.\.\], got list$"),
+    (frame_of([SCHEMA_VERSION, True, *measurement_items()[2:]]), None,
+     r"^expected a known message kind, got True$"),  # a bool is not a kind, though True == 1
+    (frame_of([SCHEMA_VERSION, Status.KIND, "relay", "done", 1, "", {1: 2}]), None, r"^expected a msgpack array, "
+     r"got undecodable bytes \(int is not allowed for map key"),
+    (encode(MEASUREMENT), (Command, Ack), r"^expected Command or Ack, got Measurement$"),
+    (encode(MEASUREMENT), Advance, r"^expected Advance, got Measurement$"),
+]
+
+
+@pytest.mark.parametrize(("frame", "expected", "match"), EXACT_ERRORS)
+def test_a_refused_frame_says_exactly_why(frame: bytes, expected, match: str) -> None:
+    with pytest.raises(WireError, match=match):
+        decode(frame, expected)
+
+
+def test_one_of_several_expected_kinds_is_accepted() -> None:
+    assert decode(encode(MEASUREMENT), (Command, Measurement)) == MEASUREMENT
+
+
+def test_encode_refuses_what_is_no_message() -> None:
+    with pytest.raises(WireError, match=r"^expected one of Measurement, Command, Advance, Grant, Ack, Status, "
+                                         r"Control, got object$"):
+        encode(object())
+
+
+def test_a_well_formed_frame_skips_the_per_field_checks(monkeypatch) -> None:
+    import ncs.network.wire as wire
+
+    def per_field(value):
+        raise AssertionError("the per-field checks ran")
+
+    monkeypatch.setitem(wire._VALIDATORS, Measurement, [(name, per_field) for name, _ in wire._VALIDATORS[Measurement]])
+    assert decode(encode(MEASUREMENT), Measurement) == MEASUREMENT
+    with pytest.raises(AssertionError, match="per-field"):
+        decode(frame_of(measurement_items(t_sim=1)), Measurement)  # an int for a float: the slow way
