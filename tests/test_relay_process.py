@@ -358,3 +358,80 @@ def test_the_scheduler_runs_what_is_due_in_due_order_and_ends_when_closed() -> N
     scheduler.join(10.0)
     assert not scheduler.is_alive()
     assert ran == [0, 1, 2, 3]
+
+
+class TimedLink(ScriptedLink):
+    """A scripted link that also keeps each offer's t_send."""
+
+    def __init__(self, fates: list[Fate]) -> None:
+        super().__init__(fates)
+        self.sent_at: list[float] = []
+
+    def offer(self, t_send: float, size: int) -> Fate:
+        self.sent_at.append(t_send)
+        return super().offer(t_send, size)
+
+
+def test_realtime_offers_at_the_seconds_since_the_start_never_backwards(monkeypatch) -> None:
+    import types
+
+    import ncs.runtime.relay as relay_module
+
+    now = [0]
+    monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(time_ns=lambda: now[0]))
+    uplink = TimedLink([Fate(i, (0.02,)) for i in range(4)])
+    relay = relay_for("realtime", [], [])
+    relay.links["uplink"] = uplink
+    relay.scheduler = StandInScheduler()
+    keys = relay.keys
+    relay.on_message(keys.uplink_tx, measurement(0, 0))   # before the start: at 0
+    relay.t0_ns = WALL
+    for seq, at_ns in [(1, WALL + 2_500_000_000), (2, WALL + 1_000_000_000), (3, WALL + 3_000_000_000)]:
+        now[0] = at_ns
+        relay.on_message(keys.uplink_tx, measurement(seq, seq))
+    assert uplink.sent_at == [0.0, 2.5, 2.5, 3.0]  # the clock went back for m2: its send time did not
+    # Each copy is due its delay after it came in, on the wall clock.
+    assert [due for due, _ in relay.scheduler.due] == [20_000_000, WALL + 2_520_000_000, WALL + 1_020_000_000,
+                                                       WALL + 3_020_000_000]
+
+
+def test_the_clock_decides_whether_there_is_a_scheduler() -> None:
+    from ncs.runtime.relay import Scheduler
+
+    assert isinstance(relay_for("realtime", [], []).scheduler, Scheduler)
+    assert relay_for("lockstep", [], []).scheduler is None
+
+
+def test_lockstep_knows_when_it_is_blocked_and_when_not() -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    keys = relay.keys
+    assert relay.blocked_since is None
+    relay.on_message(keys.uplink_tx, measurement(0, 0))
+    since = relay.blocked_since
+    assert isinstance(since, float) and relay.blocked_on == "the controller's answer"
+    relay.on_message(keys.advance, encode(Advance(0, 0, 0.01, 1)))  # still blocked: the wait keeps its start
+    assert relay.blocked_since == since
+    relay.on_message(keys.downlink_tx, command(0, 0, 0, 0.0))
+    assert relay.blocked_since is None
+    assert [decode(f, Grant).robot for f in sent_on(relay, keys.grant)] == [0, 0]
+
+
+@pytest.mark.parametrize(("key", "payload", "match"), [
+    ("ack", measurement(0, 0), "expected Ack, got Measurement"),
+    ("advance", encode(Ack(0, 0, 0)), "expected Advance, got Ack"),
+    ("uplink_tx", command(0, 0, 0, 0.0), "expected a valid frame from the plant.*expected Measurement, got Command"),
+    ("downlink_tx", measurement(0, 0), "from the controller.*expected Command, got Measurement"),
+])
+def test_each_key_takes_only_its_own_kind(key: str, payload: bytes, match: str) -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    relay.on_message(getattr(relay.keys, key), payload)
+    with pytest.raises((ProcessFailure, WireError), match=match):
+        raise relay.failure
+
+
+def test_realtime_counts_every_frame_it_rejects() -> None:
+    relay = relay_for("realtime", RT_UP, RT_DOWN)
+    relay.scheduler = StandInScheduler()
+    for payload in (b"junk", command(0, 0, 0, 0.0), b"\x00" * 9):  # a command on the uplink is refused too
+        relay.on_message(relay.keys.uplink_tx, payload)
+    assert relay.counters["uplink"].rejected == 3 and relay.counters["uplink"].offered == 0
