@@ -253,3 +253,22 @@ def test_the_law_reports_divergence_rather_than_a_linear_algebra_error() -> None
     with pytest.raises(DivergenceError, match="the closed loop has diverged"):
         for _ in range(3):
             state, _ = law.update(state, broken)
+
+
+def test_inter_event_histogram_by_hand():
+    transmit = np.zeros(11, dtype=bool)
+    transmit[[0, 3, 4, 10]] = True  # gaps 3, 1, 6 s
+    counts, edges = inter_event_histogram(_synthetic_trace(transmit=transmit), bins=5)
+    np.testing.assert_allclose(edges, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(counts, [1, 0, 1, 0, 1])
+    counts, edges = inter_event_histogram(_synthetic_trace(transmit=transmit))  # 20 bins by default
+    assert counts.shape == (20,) and counts.sum() == 3
+
+
+def test_inter_event_histogram_of_no_gaps_is_empty_on_zero_to_one():
+    counts, edges = inter_event_histogram(_synthetic_trace(), bins=4)
+    np.testing.assert_array_equal(counts, [0, 0, 0, 0])
+    assert counts.dtype.kind == "i"
+    np.testing.assert_allclose(edges, [0.0, 0.25, 0.5, 0.75, 1.0], rtol=0, atol=0)
+    counts, edges = inter_event_histogram(_synthetic_trace())
+    assert counts.shape == (20,) and edges[0] == 0.0 and edges[-1] == 1.0

@@ -17,8 +17,11 @@ from ncs.plant.posture import wrap_angle
 from ncs.plant.triggers import (
     ZERO_ERROR,
     LambdaTrigger,
+    PeriodicTrigger,
     RelativeThresholdTrigger,
     TimeTrigger,
+    canonical_trigger_kind,
+    decide,
     lambda_function,
     make_trigger,
 )
@@ -202,8 +205,30 @@ def test_make_trigger_builds_each_kind():
 
 
 def test_make_trigger_refuses_unknown_kind():
-    with pytest.raises(ConfigError, match=r"trigger\.kind"):
+    with pytest.raises(ConfigError, match=r"^trigger\.kind: expected one of event, time, relative, periodic, "
+                                          r'got "sometimes"$'):
         make_trigger(SimpleNamespace(kind="sometimes"))
+
+
+@pytest.mark.parametrize(("name", "match"), [
+    ("sometimes", r"^expected one of event, time, relative, periodic \(or lambda, event-triggered, time-triggered\), "
+                  r'got "sometimes"$'),
+    (3, r"got 3$"),
+])
+def test_an_unknown_trigger_name_is_refused_with_every_name_listed(name, match):
+    with pytest.raises(ConfigError, match=match):
+        canonical_trigger_kind(name)
+
+
+@pytest.mark.parametrize("period", [True, 1.5, 0, -2])
+def test_a_periodic_trigger_needs_a_whole_period_of_at_least_one(period):
+    with pytest.raises(ConfigError, match=r"^trigger\.period: expected an int >= 1, got "):
+        PeriodicTrigger(period)
+
+
+def test_a_periodic_trigger_fires_every_period_th_sample_whatever_the_error():
+    trigger = PeriodicTrigger(3)
+    assert [decide(trigger, k, E0, E0) for k in range(7)] == [True, False, False, True, False, False, True]
 
 
 def test_time_triggered_plant_transmits_every_sample():
