@@ -391,3 +391,19 @@ def test_make_law_refuses_unknown_law():
 def test_controller_config_refuses(args, exc, match):
     with pytest.raises(exc, match=match):
         ControllerConfig(**args)
+
+
+def test_concurrent_learning_step_uses_the_decomposition_it_is_given():
+    # A decomposition of M = 0 (no decay): Ŵ(Δ) = W + Δ G with G = γ1 (Ψ sᵀ + ZᵀΦ), whatever the stack says.
+    rng = np.random.default_rng(4)
+    W, psi, s, regressors, targets = _random_problem(rng, 3, 4)
+    zero = (np.zeros(3), np.eye(3))
+    got = concurrent_learning_step(W, psi, s, regressors, targets, 0.8, 0.0, 0.5, decomposition=zero)
+    G = 0.8 * (np.outer(psi, s) + regressors.T @ targets)
+    np.testing.assert_allclose(got, W + 0.5 * G, rtol=1e-13, atol=1e-15)
+
+
+def test_a_network_without_neurons_has_nothing_to_learn():
+    empty = np.zeros((0, 2))
+    got = concurrent_learning_step(empty, np.zeros(0), np.array([0.1, 0.2]), np.zeros((0, 0)), empty, 0.8, 0.0, 1.0)
+    assert got.shape == (0, 2)

@@ -219,3 +219,39 @@ def test_empty_stack():
     assert stack.targets.shape == (0, 2)
     assert stack.capacity == 10 and stack.novelty == 0.03 and stack.last is None
     assert stack.sigma_min == 0.0
+
+
+# -- rank, and the decompositions a stack remembers, against matrices written out by hand --------
+DIAGONAL = HistoryStack(np.array([[2.0, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.0]]), np.zeros((3, 2)), capacity=5)
+
+
+@pytest.mark.parametrize(("tolerance", "rank"), [(0.1, 2), (0.5, 1), (0.49, 2), (2.0, 0), (1.99, 1)])
+def test_rank_counts_singular_values_strictly_above_the_tolerance(tolerance: float, rank: int) -> None:
+    # Z = diag(2, 0.5, 0): singular values 2, 0.5, 0
+    assert DIAGONAL.rank(tolerance) == rank
+
+
+def test_rank_is_remembered_per_tolerance() -> None:
+    stack = HistoryStack(DIAGONAL.regressors, DIAGONAL.targets, capacity=5)
+    assert [stack.rank(t) for t in (0.1, 1.0, 0.1, 3.0, 1.0)] == [2, 1, 2, 0, 1]
+
+
+def test_shifted_gram_eigh_is_of_scale_z_zt_plus_shift_and_remembered_per_pair() -> None:
+    stack = HistoryStack(DIAGONAL.regressors, DIAGONAL.targets, capacity=5)
+    # Z Zᵀ = diag(4, 0.25, 0): scale·ZZᵀ + shift·I is diagonal, its eigenvalues in ascending order
+    for scale, shift, eigenvalues in [(1.0, 0.0, [0.0, 0.25, 4.0]), (0.8, 0.01, [0.01, 0.21, 3.21]),
+                                      (1.0, 0.0, [0.0, 0.25, 4.0]), (2.0, 1.0, [1.0, 1.5, 9.0])]:
+        values, vectors = stack.shifted_gram_eigh(scale, shift)
+        np.testing.assert_allclose(values, eigenvalues, rtol=1e-14, atol=1e-15)
+        # each eigenvector is a unit axis
+        np.testing.assert_allclose(np.abs(vectors), np.eye(3)[:, [2, 1, 0]], rtol=0, atol=1e-15)
+
+
+def test_a_stacks_concurrent_flow_is_remembered_per_pair_of_gains() -> None:
+    # Ψ = 0, empty history, Ŵ(0) = W: with σ' the flow is Ŵ(Δ) = e^{−σ'Δ} W; without, W.
+    stack = HistoryStack.empty(3, 5)
+    weights = np.arange(6.0).reshape(3, 2)
+    psi, s = np.zeros(3), np.array([0.3, -0.2])
+    for gamma1, sigma_mod in [(0.8, 0.5), (0.8, 0.0), (0.8, 0.5), (0.8, 2.0)]:
+        got = stack.concurrent_flow(gamma1, sigma_mod).step(weights, psi, s, 1.5)
+        np.testing.assert_allclose(got, np.exp(-sigma_mod * 1.5) * weights, rtol=1e-13, atol=1e-15)

@@ -272,3 +272,19 @@ def test_inter_event_histogram_of_no_gaps_is_empty_on_zero_to_one():
     np.testing.assert_allclose(edges, [0.0, 0.25, 0.5, 0.75, 1.0], rtol=0, atol=0)
     counts, edges = inter_event_histogram(_synthetic_trace())
     assert counts.shape == (20,) and edges[0] == 0.0 and edges[-1] == 1.0
+
+
+def test_the_steady_state_is_the_second_half_of_the_samples():
+    # t = 0 … 11 s: the second half is t ≥ 5.5 s
+    np.testing.assert_array_equal(steady_state_mask(_synthetic_trace(n=12)), np.arange(12) >= 6)
+    np.testing.assert_array_equal(steady_state_mask(_synthetic_trace(n=11)), np.arange(11) >= 5)
+
+
+def test_the_ultimate_set_scales_with_each_gain():
+    # α = 0.15, k1 = 2, c2 = 3, c3 = 5: bounds 0.075, 0.05, 0.03 (c1 = 4 keeps (19))
+    cfg = load_config(overrides=["dt=1.0", "duration=10.0", "surface.k1=2.0", "trigger.c1=4.0",
+                                     "trigger.c2=3.0", "trigger.c3=5.0"])
+    for error, excess in [((0.1, 0.0, 0.0), 0.025), ((0.0, 0.06, 0.0), 0.01), ((0.0, 0.0, 0.04), 0.01)]:
+        e = np.zeros((11, 3))
+        e[5:] = error
+        np.testing.assert_allclose(ultimate_set_excess(_synthetic_trace(e=e), cfg), excess, rtol=0, atol=1e-15)
