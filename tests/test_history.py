@@ -255,3 +255,13 @@ def test_a_stacks_concurrent_flow_is_remembered_per_pair_of_gains() -> None:
     for gamma1, sigma_mod in [(0.8, 0.5), (0.8, 0.0), (0.8, 0.5), (0.8, 2.0)]:
         got = stack.concurrent_flow(gamma1, sigma_mod).step(weights, psi, s, 1.5)
         np.testing.assert_allclose(got, np.exp(-sigma_mod * 1.5) * weights, rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize(("last", "recorded"), [
+    ((2.0, 1.0), True),    # ‖Ψ − Ψ_last‖²/‖Ψ‖ = 1/2: exactly the novelty, not below it: new enough
+    ((2.0, 0.5), False),   # 0.25/2 = 0.125 < 1/2: too close to the last point
+])
+def test_the_novelty_threshold_is_strict(last: tuple[float, float], recorded: bool) -> None:
+    stack = HistoryStack.empty(2, 5, novelty=0.5).record(np.array(last), np.zeros(2))
+    after = stack.record(np.array([2.0, 0.0]), np.zeros(2))
+    assert after.size == (2 if recorded else 1)

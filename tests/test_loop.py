@@ -125,3 +125,12 @@ def test_the_wall_clock_skips_instants_after_the_last_and_measures_lateness() ->
     assert len(clock.lateness_ms) == 3
     assert all(late > 490.0 for late in clock.lateness_ms)
     assert taken == [0.0, 0.0, 0.0]
+
+
+def test_the_controller_measures_the_age_of_each_measurement_it_uses() -> None:
+    side = ControllerSide(make_law(CONFIG))
+    plant = make_plant(CONFIG, 0)
+    _, outcome = plant.sample(plant.initial_state())  # sampled at t = 0
+    side.receive(0.03, Measurement(0, 0, outcome.sample))
+    side.receive(0.05, Measurement(0, 0, outcome.sample))  # stale: not used, not aged
+    assert side.aoi_ms == [pytest.approx(30.0, abs=1e-9)]
