@@ -16,6 +16,8 @@ larger one, so one is reordered; the second copy of seq 2 is a duplicate, not a 
 
 from __future__ import annotations
 
+import pytest
+
 from ncs.network.eventqueue import EventQueue
 from ncs.network.links import Fate
 
@@ -82,3 +84,20 @@ def test_every_link_counter_equals_the_hand_count() -> None:
 def test_the_horizon_is_the_earliest_event_still_held() -> None:
     queue, _ = run_script()
     assert queue.horizon == 0.5 + 10.0
+
+
+def test_a_queue_needs_both_links() -> None:
+    with pytest.raises(ValueError, match=r"^links: expected uplink and downlink, got \['uplink'\]$"):
+        EventQueue({"uplink": ScriptedLink([])})
+
+
+def test_a_delivery_due_at_the_bound_waits_for_the_next_window_and_copies_are_numbered() -> None:
+    queue = EventQueue({"uplink": ScriptedLink([Fate(0, (0.25, 0.5), duplicated=True)]),
+                        "downlink": ScriptedLink([])})
+    queue.offer("uplink", 0.0, Message(0), 100)
+    assert queue.next_delivery(0.25) is None  # due at 0.25: not before it
+    first = queue.next_delivery(0.5)
+    assert (first.t_deliver, first.copy) == (0.25, 0)
+    assert queue.next_delivery(0.5) is None
+    second = queue.next_delivery(0.75)
+    assert (second.t_deliver, second.copy, second.message.seq) == (0.5, 1, 0)

@@ -130,7 +130,42 @@ def test_the_wall_clock_skips_instants_after_the_last_and_measures_lateness() ->
 def test_the_controller_measures_the_age_of_each_measurement_it_uses() -> None:
     side = ControllerSide(make_law(CONFIG))
     plant = make_plant(CONFIG, 0)
-    _, outcome = plant.sample(plant.initial_state())  # sampled at t = 0
-    side.receive(0.03, Measurement(0, 0, outcome.sample))
-    side.receive(0.05, Measurement(0, 0, outcome.sample))  # stale: not used, not aged
-    assert side.aoi_ms == [pytest.approx(30.0, abs=1e-9)]
+    state, _ = plant.sample(plant.initial_state())
+    state = plant.advance(state, 0.01)
+    _, outcome = plant.sample(state)  # sampled at t = 0.01
+    side.receive(0.03, Measurement(0, 1, outcome.sample))
+    side.receive(0.05, Measurement(0, 1, outcome.sample))  # stale: not used, not aged
+    assert side.aoi_ms == [pytest.approx(20.0, abs=1e-9)]
+
+
+def test_the_plant_measures_the_age_of_each_command_it_applies() -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    body = plant_process(side, lambda message: None, lambda *row: None)
+    next(body)
+    next(body)  # sample 1 at t = 0.01
+    side.receive_command(0.013, Command(0, 1, 1, (0.1, 0.0)))  # answers sample 1, applied 3 ms after it
+    side.receive_command(0.016, Command(1, 1, 1, (0.1, 0.0)))  # its duplicate: stale, not aged
+    next(body)
+    assert side.aoi_ms == [pytest.approx(3.0, abs=1e-9)]
+
+
+def test_the_sample_index_between_and_during_samples() -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    assert (side.k, side.state.k) == (0, 0)
+    side.sample()
+    assert (side.k, side.state.k) == (0, 1)  # sample 0 in progress
+    side.finish_interval(lambda *row: None)
+    assert (side.k, side.state.k) == (1, 1)
+
+
+def test_a_body_on_a_side_that_has_sampled_runs_the_rest_and_stops_at_the_last_sample() -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    rows, record = rows_of(side)
+    side.sample()
+    side.finish_interval(record)  # sample 0 by hand
+    sent = []
+    list(plant_process(side, sent.append, record))
+    assert [k for _, k, _ in rows] == list(range(CONFIG.n_samples))
+    assert [m.k for m in sent] == list(range(1, CONFIG.n_samples))
+    # After the last sample nothing is integrated: the run ends at t_N, not at t_{N+1}.
+    assert side.state.t == pytest.approx((CONFIG.n_samples - 1) * CONFIG.dt, abs=1e-12)
