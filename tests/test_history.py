@@ -265,3 +265,11 @@ def test_the_novelty_threshold_is_strict(last: tuple[float, float], recorded: bo
     stack = HistoryStack.empty(2, 5, novelty=0.5).record(np.array(last), np.zeros(2))
     after = stack.record(np.array([2.0, 0.0]), np.zeros(2))
     assert after.size == (2 if recorded else 1)
+
+
+def test_by_default_a_point_two_percent_away_is_new_enough() -> None:
+    # From Ψ_last = (1, 0), ‖Ψ − Ψ_last‖²/‖Ψ‖ for a unit Ψ: (0.6, 0.8) gives 0.8 (80 %), recorded;
+    # (0.995, 0.0999) about 1 %, skipped.
+    stack = HistoryStack.empty(2, 5).record(np.array([1.0, 0.0]), np.zeros(2))
+    assert stack.record(np.array([0.6, 0.8]), np.zeros(2)).size == 2
+    assert stack.record(np.array([0.995, 0.0999]), np.zeros(2)).size == 1
