@@ -120,6 +120,7 @@ SPLIT_CASES = [
     PlantParams(FigureEight(), realise_disturbances(DisturbanceConfig(), seed=5)),
     PlantParams(Circle(), realise_disturbances(DisturbanceConfig(skid_gain=0.0), seed=6)),
     PlantParams(StraightLine(0.3, 0.4), realise_disturbances(DisturbanceConfig(n_tones=1), seed=7)),
+    PlantParams(Ellipse(), realise_disturbances(DisturbanceConfig(skid_gain=1.0), seed=8)),  # Assumption 1's edge
 ]
 
 
