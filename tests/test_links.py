@@ -21,6 +21,7 @@ from ncs.network.links import (
     Fate,
     FateLog,
     LinkEmulator,
+    RateLimiter,
     RecordingLink,
     ReplayLink,
     SharedChannel,
@@ -511,3 +512,13 @@ def test_a_fate_log_reads_its_records_and_a_recording_link_writes_to_the_log_it_
     recording.offer(0.0, 90)
     assert log.entries() == [(fate, 80), (Fate(1, (0.5,)), 90)]
     assert recording.describe() == "fixed (recording)"
+
+
+def test_a_message_that_finishes_as_the_next_arrives_has_left_the_queue():
+    # 100 B at 8 kbit/s: 0.1 s each. At t = 0 one is served and one waits (limit 1); at t = 0.1 the
+    # first has just left, the second is being served, so a third may wait.
+    limiter = RateLimiter(8000.0, 0, 1, "test")
+    assert limiter.admit(0.0, 100, 1) == (0.1,)
+    assert limiter.admit(0.0, 100, 1) == (0.2,)
+    assert limiter.admit(0.1, 100, 1) == pytest.approx((0.3,), abs=1e-15)
+    assert limiter.admit(0.1, 100, 1) is None  # and a fourth overflows

@@ -435,3 +435,106 @@ def test_realtime_counts_every_frame_it_rejects() -> None:
     for payload in (b"junk", command(0, 0, 0, 0.0), b"\x00" * 9):  # a command on the uplink is refused too
         relay.on_message(relay.keys.uplink_tx, payload)
     assert relay.counters["uplink"].rejected == 3 and relay.counters["uplink"].offered == 0
+
+
+class FakeClockCondition:
+    """Stands in for the scheduler's condition: a wait moves a fake clock on by its timeout (1 ns at least)."""
+
+    def __init__(self, now: list[int]) -> None:
+        self.now = now
+        self.waits: list[float | None] = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def notify(self) -> None:
+        pass
+
+    def wait(self, timeout: float | None) -> None:
+        assert timeout is not None, "the scheduler would wait forever"
+        self.waits.append(timeout)
+        self.now[0] += max(1, round(timeout * 1e9))
+
+
+def test_the_scheduler_waits_exactly_until_each_due_time(monkeypatch) -> None:
+    import types
+
+    import ncs.runtime.relay as relay_module
+    from ncs.runtime.relay import Scheduler
+
+    now = [WALL]
+    monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(time_ns=lambda: now[0]))
+    scheduler = Scheduler()
+    scheduler._cv = FakeClockCondition(now)
+    ran: list[tuple[str, int]] = []
+    scheduler.schedule(WALL + 400_000_000, lambda: (ran.append(("b", now[0])), scheduler.close()))
+    scheduler.schedule(WALL + 250_000_000, lambda: ran.append(("a", now[0])))
+    scheduler.schedule(WALL + 900_000_000, lambda: ran.append(("never", now[0])))  # due after the close
+    scheduler.run()  # on this thread: it returns once closed with nothing left due
+    assert ran == [("a", WALL + 250_000_000), ("b", WALL + 400_000_000)]
+    assert scheduler._cv.waits == [0.25, 0.15]
+
+
+def test_a_long_delay_is_scheduled_to_the_nanosecond(monkeypatch) -> None:
+    import types
+
+    import ncs.runtime.relay as relay_module
+
+    monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(time_ns=lambda: WALL))
+    relay = relay_for("realtime", [Fate(0, (3.0,)), Fate(1, (123.456789,))], [])
+    relay.scheduler = StandInScheduler()
+    relay.on_message(relay.keys.uplink_tx, measurement(0, 0))
+    relay.on_message(relay.keys.uplink_tx, measurement(1, 1))
+    assert [due for due, _ in relay.scheduler.due] == [WALL + 3_000_000_000, WALL + 123_456_789_000]
+
+
+def test_execute_turns_any_other_error_into_a_relay_failure() -> None:
+    class Broken(ScriptedLink):
+        def offer(self, t_send: float, size: int) -> Fate:
+            raise RuntimeError("the model broke")
+
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0))])
+    relay = RelayProcess(runtime, {"uplink": Broken([]), "downlink": ScriptedLink([])}, "lockstep", 0.01)
+    with pytest.raises(ProcessFailure, match=r"^relay: the model broke$"):
+        relay.execute()
+
+
+def test_execute_publishes_each_direction_on_its_rx_key() -> None:
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0)), (keys.downlink_tx, command(0, 0, 0, 0.0))])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink(UP), "downlink": ScriptedLink(DOWN)}, "lockstep", 0.01)
+    relay.execute()
+    assert [k for k, _ in runtime.sent] == [keys.uplink_rx, keys.downlink_rx, keys.downlink_rx, keys.grant]
+
+
+def test_run_relay_passes_on_its_options_clock_and_robot(monkeypatch) -> None:
+    import ncs.runtime.relay as relay_module
+    from ncs.config.loading import load_config
+    from ncs.runtime.session import ZenohOptions
+
+    robot = StandInRuntime().keys.robot(1)
+    runtime = ScriptedRuntime([(robot.uplink_tx, measurement(0, 0))])
+    options = ZenohOptions("client", ("tcp/127.0.0.1:7447",))
+    made = []
+    monkeypatch.setattr(relay_module, "ProcessRuntime", lambda *args, **kwargs: made.append(args[2]) or runtime)
+    report, _ = relay_module.run_relay("r1", options, "realtime", load_config(None), 0, robot=1)
+    assert made == [options]
+    assert [k for k, _ in runtime.sent] == [robot.uplink_rx]  # forwarded at once (realtime), no grant
+    assert report["links"]["uplink"]["delivered"] == 1
+
+
+def test_the_relays_links_are_the_robots_own_for_the_seed() -> None:
+    from ncs.config.build import make_links
+    from ncs.config.loading import load_config
+    from ncs.runtime.relay import build_links
+
+    config = load_config(None, ['network.loss="30%"', 'network.jitter="5ms"'])
+    def fates(links):
+        return [links["uplink"].offer(0.01 * i, 100) for i in range(40)]
+    assert fates(build_links(config, 3)) == fates(make_links(config.network, 3, 0))
+    assert fates(build_links(config, 3, robot=2)) == fates(make_links(config.network, 3, 2))
+    assert fates(build_links(config, 3)) != fates(make_links(config.network, 4, 0))
