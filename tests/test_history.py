@@ -222,22 +222,24 @@ def test_empty_stack():
 
 
 # -- rank, and the decompositions a stack remembers, against matrices written out by hand --------
-DIAGONAL = HistoryStack(np.array([[2.0, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.0]]), np.zeros((3, 2)), capacity=5)
+def diagonal() -> HistoryStack:
+    """Z = diag(2, 0.5, 0), a new stack each time (a stack remembers what it computed)."""
+    return HistoryStack(np.array([[2.0, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 0.0]]), np.zeros((3, 2)), capacity=5)
 
 
 @pytest.mark.parametrize(("tolerance", "rank"), [(0.1, 2), (0.5, 1), (0.49, 2), (2.0, 0), (1.99, 1)])
 def test_rank_counts_singular_values_strictly_above_the_tolerance(tolerance: float, rank: int) -> None:
     # Z = diag(2, 0.5, 0): singular values 2, 0.5, 0
-    assert DIAGONAL.rank(tolerance) == rank
+    assert diagonal().rank(tolerance) == rank
 
 
 def test_rank_is_remembered_per_tolerance() -> None:
-    stack = HistoryStack(DIAGONAL.regressors, DIAGONAL.targets, capacity=5)
+    stack = diagonal()
     assert [stack.rank(t) for t in (0.1, 1.0, 0.1, 3.0, 1.0)] == [2, 1, 2, 0, 1]
 
 
 def test_shifted_gram_eigh_is_of_scale_z_zt_plus_shift_and_remembered_per_pair() -> None:
-    stack = HistoryStack(DIAGONAL.regressors, DIAGONAL.targets, capacity=5)
+    stack = diagonal()
     # Z Zᵀ = diag(4, 0.25, 0): scale·ZZᵀ + shift·I is diagonal, its eigenvalues in ascending order
     for scale, shift, eigenvalues in [(1.0, 0.0, [0.0, 0.25, 4.0]), (0.8, 0.01, [0.01, 0.21, 3.21]),
                                       (1.0, 0.0, [0.0, 0.25, 4.0]), (2.0, 1.0, [1.0, 1.5, 9.0])]:

@@ -361,3 +361,14 @@ def test_make_estimator(kind, cls):
     assert isinstance(est, cls)
     if kind == "levant":
         assert est.lipschitz == 3.0
+
+
+def test_a_skid_gain_of_one_skids():
+    # Built here, not at import: the split is fixed when the parameters are made.
+    params = PlantParams(Ellipse(), realise_disturbances(DisturbanceConfig(skid_gain=1.0), seed=8))
+    for x, y, th, t in [(0.3, -0.2, 0.5, 1.0), (1.0, 0.5, -2.0, 7.5)]:
+        assert tuple(perturbed_kinematics(t, np.array([x, y, th]), np.array([0.3, 0.1]), params)) == \
+            _unsplit_rates(t, x, y, th, 0.3, 0.1, params)
+    dist = params.disturbances
+    ref = params.reference.evaluate(1.0)
+    assert dist.skid(1.0, *posture_error(0.3, -0.2, 0.5, ref.x, ref.y, ref.theta)) != 0.0
