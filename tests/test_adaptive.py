@@ -290,10 +290,18 @@ def test_law_control_is_equation_17():
     s = sliding_variable(e, sample.v_r, CONFIG.surface)
     psi = RBFNetwork().features(network_input(e, sample.v_r, sample.omega_r))
     A, B = sliding_terms(e, sample.v_r, sample.omega_r, sample.v_r_dot, CONFIG.surface)
-    expected = -np.linalg.solve(
-        B, A + new_state.weights.T @ psi + (new_state.rho + P.K) * np.tanh(s / P.epsilon)
-    )
-    np.testing.assert_allclose(u, expected, rtol=1e-13, atol=1e-15)
+    # Ŵ(t_k) and ϱ̂(t_k) independently of the law: (20) integrated numerically over the 0.2 s since
+    # the held sample (the stack has rank 5 = r, so σ' = 0), and (26) by hand: ‖s̆‖ = ‖(0.4, −0.3)‖ = 0.5
+    # > α = 0.15, so ϱ̂ = 0.2 + 0.2·γ·0.5 = 0.2 + 0.2·0.15·0.5 = 0.215.
+    assert state.stack.rank(P.rank_tolerance) == P.n_neurons and (P.gamma, CONFIG.trigger.alpha) == (0.15, 0.15)
+    elapsed = sample.t - state.held_t
+    weights = _ode_solution(state.weights, state.held_psi, state.held_s, state.stack.regressors,
+                            state.stack.targets, P.gamma1, 0.0, elapsed)
+    rho = 0.215
+    np.testing.assert_allclose(new_state.weights, weights, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(new_state.rho, rho, rtol=1e-14, atol=0)
+    expected = -np.linalg.solve(B, A + weights.T @ psi + (rho + P.K) * np.tanh(s / P.epsilon))
+    np.testing.assert_allclose(u, expected, rtol=1e-9, atol=1e-11)
     np.testing.assert_allclose(new_state.held_psi, psi, rtol=1e-15, atol=0)
     np.testing.assert_allclose(new_state.held_s, s, rtol=1e-15, atol=0)
     # and u makes ṡ = −Ŵᵀψ − (ϱ̂ + K) tanh(s/ε) for the nominal model
@@ -383,3 +391,19 @@ def test_make_law_refuses_unknown_law():
 def test_controller_config_refuses(args, exc, match):
     with pytest.raises(exc, match=match):
         ControllerConfig(**args)
+
+
+def test_concurrent_learning_step_uses_the_decomposition_it_is_given():
+    # A decomposition of M = 0 (no decay): Ŵ(Δ) = W + Δ G with G = γ1 (Ψ sᵀ + ZᵀΦ), whatever the stack says.
+    rng = np.random.default_rng(4)
+    W, psi, s, regressors, targets = _random_problem(rng, 3, 4)
+    zero = (np.zeros(3), np.eye(3))
+    got = concurrent_learning_step(W, psi, s, regressors, targets, 0.8, 0.0, 0.5, decomposition=zero)
+    G = 0.8 * (np.outer(psi, s) + regressors.T @ targets)
+    np.testing.assert_allclose(got, W + 0.5 * G, rtol=1e-13, atol=1e-15)
+
+
+def test_a_network_without_neurons_has_nothing_to_learn():
+    empty = np.zeros((0, 2))
+    got = concurrent_learning_step(empty, np.zeros(0), np.array([0.1, 0.2]), np.zeros((0, 0)), empty, 0.8, 0.0, 1.0)
+    assert got.shape == (0, 2)

@@ -10,7 +10,6 @@ import pytest
 
 from ncs.config.loading import load_config
 from ncs.config.scenario import ScenarioConfig, TriggerConfig
-from ncs.controller.sliding import sliding_variable
 from ncs.loop.metrics import (
     compute_metrics,
     integral_abs_control,
@@ -76,9 +75,14 @@ def test_trace_layout(event_run):
     assert trace.s.shape == (n, 2) and trace.u.shape == (n, 2) and trace.transmit.dtype == bool
     np.testing.assert_allclose(trace.t, np.arange(n) * 0.01, rtol=0, atol=1e-12)
     np.testing.assert_allclose(trace.e[0], [0.2, 0.2, 0.2 * math.pi], rtol=0, atol=1e-14)
-    np.testing.assert_allclose(
-        trace.s, sliding_variable(trace.e, trace.v_r, PAPER.surface), rtol=0, atol=0
-    )
+    # s of (8) written out: s1 = k1 x_e, s2 = k2 θ_e + v_r y_e / √(c + x_e² + y_e²), with k1 = k2 = 1, c = 0.1
+    assert (PAPER.surface.k1, PAPER.surface.k2, PAPER.surface.c) == (1.0, 1.0, 0.1)
+    x, y, th = trace.e.T
+    np.testing.assert_allclose(trace.s[:, 0], x, rtol=0, atol=0)
+    np.testing.assert_allclose(trace.s[:, 1], th + trace.v_r * y / np.sqrt(0.1 + x**2 + y**2), rtol=1e-14, atol=1e-15)
+    # at t = 0 by hand: e = (0.2, 0.2, 0.2π), so s2 = 0.2π + 0.2 v_r(0)/√0.18
+    np.testing.assert_allclose(trace.s[0], [0.2, 0.2 * math.pi + 0.2 * trace.v_r[0] / math.sqrt(0.18)],
+                               rtol=1e-14, atol=0)
     # λ against the held sample exceeds α exactly at the events
     np.testing.assert_array_equal(trace.transmit, trace.lam > PAPER.trigger.alpha)
     # between events the input is held
@@ -249,3 +253,38 @@ def test_the_law_reports_divergence_rather_than_a_linear_algebra_error() -> None
     with pytest.raises(DivergenceError, match="the closed loop has diverged"):
         for _ in range(3):
             state, _ = law.update(state, broken)
+
+
+def test_inter_event_histogram_by_hand():
+    transmit = np.zeros(11, dtype=bool)
+    transmit[[0, 3, 4, 10]] = True  # gaps 3, 1, 6 s
+    counts, edges = inter_event_histogram(_synthetic_trace(transmit=transmit), bins=5)
+    np.testing.assert_allclose(edges, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(counts, [1, 0, 1, 0, 1])
+    counts, edges = inter_event_histogram(_synthetic_trace(transmit=transmit))  # 20 bins by default
+    assert counts.shape == (20,) and counts.sum() == 3
+
+
+def test_inter_event_histogram_of_no_gaps_is_empty_on_zero_to_one():
+    counts, edges = inter_event_histogram(_synthetic_trace(), bins=4)
+    np.testing.assert_array_equal(counts, [0, 0, 0, 0])
+    assert counts.dtype.kind == "i"
+    np.testing.assert_allclose(edges, [0.0, 0.25, 0.5, 0.75, 1.0], rtol=0, atol=0)
+    counts, edges = inter_event_histogram(_synthetic_trace())
+    assert counts.shape == (20,) and edges[0] == 0.0 and edges[-1] == 1.0
+
+
+def test_the_steady_state_is_the_second_half_of_the_samples():
+    # t = 0 … 11 s: the second half is t ≥ 5.5 s
+    np.testing.assert_array_equal(steady_state_mask(_synthetic_trace(n=12)), np.arange(12) >= 6)
+    np.testing.assert_array_equal(steady_state_mask(_synthetic_trace(n=11)), np.arange(11) >= 5)
+
+
+def test_the_ultimate_set_scales_with_each_gain():
+    # α = 0.15, k1 = 2, c2 = 3, c3 = 5: bounds 0.075, 0.05, 0.03 (c1 = 4 keeps (19))
+    cfg = load_config(overrides=["dt=1.0", "duration=10.0", "surface.k1=2.0", "trigger.c1=4.0",
+                                     "trigger.c2=3.0", "trigger.c3=5.0"])
+    for error, excess in [((0.1, 0.0, 0.0), 0.025), ((0.0, 0.06, 0.0), 0.01), ((0.0, 0.0, 0.04), 0.01)]:
+        e = np.zeros((11, 3))
+        e[5:] = error
+        np.testing.assert_allclose(ultimate_set_excess(_synthetic_trace(e=e), cfg), excess, rtol=0, atol=1e-15)

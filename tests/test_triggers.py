@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from ncs.config.build import make_plant
@@ -17,8 +17,11 @@ from ncs.plant.posture import wrap_angle
 from ncs.plant.triggers import (
     ZERO_ERROR,
     LambdaTrigger,
+    PeriodicTrigger,
     RelativeThresholdTrigger,
     TimeTrigger,
+    canonical_trigger_kind,
+    decide,
     lambda_function,
     make_trigger,
 )
@@ -145,11 +148,20 @@ def test_lambda_trigger_fires_iff_lambda_exceeds_alpha(e, held, fires):
     assert LambdaTrigger().should_transmit(e, held) == fires
 
 
+def _lambda_by_hand(e, held, c1, c2, c3):
+    """(18) written out, with the angle gap wrapped by atan2 rather than by plant.posture.wrap_angle."""
+    gap = e[2] - held[2]
+    return c1 * abs(e[0] - held[0]) + c2 * abs(e[1] - held[1]) + c3 * abs(math.atan2(math.sin(gap), math.cos(gap)))
+
+
 @settings(max_examples=200, deadline=None)
-@given(e=errors, held=errors)
-def test_lambda_trigger_agrees_with_lambda(e, held):
-    trig = LambdaTrigger(2.1, 1.0, 1.1, 0.15)
-    assert trig.should_transmit(e, held) == (lambda_function(e, held, 2.1, 1.0, 1.1) > 0.15)
+@given(e=errors, held=errors, c=st.tuples(st.floats(0.1, 3.0), st.floats(0.1, 3.0), st.floats(0.1, 3.0)),
+       alpha=st.floats(0.01, 1.0))
+def test_lambda_trigger_agrees_with_equation_18(e, held, c, alpha):
+    expected = _lambda_by_hand(e, held, *c)
+    np.testing.assert_allclose(lambda_function(e, held, *c), expected, rtol=1e-12, atol=1e-12)
+    assume(abs(expected - alpha) > 1e-9)  # rounding decides a tie; (18) does not
+    assert LambdaTrigger(*c, alpha).should_transmit(e, held) == (expected > alpha)
 
 
 # --- other triggers -------------------------------------------------------------------------
@@ -193,8 +205,30 @@ def test_make_trigger_builds_each_kind():
 
 
 def test_make_trigger_refuses_unknown_kind():
-    with pytest.raises(ConfigError, match=r"trigger\.kind"):
+    with pytest.raises(ConfigError, match=r"^trigger\.kind: expected one of event, time, relative, periodic, "
+                                          r'got "sometimes"$'):
         make_trigger(SimpleNamespace(kind="sometimes"))
+
+
+@pytest.mark.parametrize(("name", "match"), [
+    ("sometimes", r"^expected one of event, time, relative, periodic \(or lambda, event-triggered, time-triggered\), "
+                  r'got "sometimes"$'),
+    (3, r"got 3$"),
+])
+def test_an_unknown_trigger_name_is_refused_with_every_name_listed(name, match):
+    with pytest.raises(ConfigError, match=match):
+        canonical_trigger_kind(name)
+
+
+@pytest.mark.parametrize("period", [True, 1.5, 0, -2])
+def test_a_periodic_trigger_needs_a_whole_period_of_at_least_one(period):
+    with pytest.raises(ConfigError, match=r"^trigger\.period: expected an int >= 1, got "):
+        PeriodicTrigger(period)
+
+
+def test_a_periodic_trigger_fires_every_period_th_sample_whatever_the_error():
+    trigger = PeriodicTrigger(3)
+    assert [decide(trigger, k, E0, E0) for k in range(7)] == [True, False, False, True, False, False, True]
 
 
 def test_time_triggered_plant_transmits_every_sample():

@@ -1,0 +1,418 @@
+"""The relay process's forwarding and counting, driven through a stand-in for its Zenoh runtime.
+
+Links are scripted (one fate per offer, in order), so every forwarded frame, every grant and
+every counter below is counted by hand from the script, not taken from the relay.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from ncs.core.errors import ProcessFailure, WireError
+from ncs.network.links import Fate
+from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
+from ncs.runtime.relay import RelayProcess
+from tests.test_plant_process import StandInRuntime
+
+WALL = 1_700_000_000_000_000_000
+
+
+class ScriptedLink:
+    def __init__(self, fates: list[Fate]) -> None:
+        self.fates = list(fates)
+        self.sizes: list[int] = []
+
+    def offer(self, t_send: float, size: int) -> Fate:
+        self.sizes.append(size)
+        return self.fates[len(self.sizes) - 1]
+
+    def describe(self) -> str:
+        return "scripted"
+
+
+class StandInScheduler:
+    """Keeps what the realtime relay schedules, to be run by the test in due order."""
+
+    def __init__(self) -> None:
+        self.due: list[tuple[int, object]] = []
+
+    def schedule(self, due_ns: int, action) -> None:
+        self.due.append((due_ns, action))
+
+    def run_all(self) -> None:
+        for _, action in sorted(self.due, key=lambda item: item[0]):
+            action()
+        self.due.clear()
+
+
+def measurement(seq: int, k: int, dt: float = 0.01) -> bytes:
+    t = k * dt
+    return encode(Measurement(0, seq, k, t, t, WALL + seq, (0.1, 0.2, 0.3), (0.0, 0.0, 0.0), True, 0.3, 0.1, 0.0,
+                              (0.0, 0.0)))
+
+
+def command(seq: int, meas_seq: int, k: int, t: float) -> bytes:
+    return encode(Command(0, seq, meas_seq, k, t, t, WALL + 100 + seq, WALL + meas_seq, (0.2, 0.1)))
+
+
+def relay_for(clock: str, uplink: list[Fate], downlink: list[Fate]) -> RelayProcess:
+    run = StandInRuntime()
+    relay = RelayProcess(run, {"uplink": ScriptedLink(uplink), "downlink": ScriptedLink(downlink)}, clock, 0.01)
+    keys = relay.keys
+    relay._up_pub = run.declare_publisher(keys.uplink_rx)
+    relay._down_pub = run.declare_publisher(keys.downlink_rx)
+    relay._grant_pub = run.declare_publisher(keys.grant)
+    return relay
+
+
+def sent_on(relay: RelayProcess, key: str) -> list[bytes]:
+    return [frame for k, frame in relay.run.sent if k == key]
+
+
+def grants(relay: RelayProcess) -> list[tuple[float, float, int]]:
+    return [(g.t_until, g.horizon, g.cmds_delivered)
+            for g in (decode(f, Grant) for f in sent_on(relay, relay.keys.grant))]
+
+
+# -- lockstep -------------------------------------------------------------------------------------
+UP = [Fate(0, (0.0,)), Fate(1, (), "loss"), Fate(2, (0.015,)), Fate(3, (0.0,)), Fate(4, (0.0,))]
+DOWN = [Fate(0, (0.002, 0.004), duplicated=True), Fate(1, (0.0,))]
+
+
+def test_lockstep_grants_count_every_command_delivered_before_them() -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    keys = relay.keys
+    relay.on_message(keys.uplink_tx, measurement(0, 0))     # m0 due at 0: the relay waits for its answer
+    assert grants(relay) == []
+    relay.on_message(keys.downlink_tx, command(0, 0, 0, 0.0))  # c0, two copies at 2 ms and 4 ms
+    assert grants(relay) == [(0.01, math.inf, 2)]
+    relay.on_message(keys.uplink_tx, measurement(1, 1))     # m1 lost
+    relay.on_message(keys.uplink_tx, measurement(2, 2))     # m2 due at 0.035: held past t < 0.03
+    assert grants(relay)[1:] == [(0.02, math.inf, 2), (0.03, pytest.approx(0.035, abs=1e-15), 2)]
+    relay.on_message(keys.uplink_tx, measurement(3, 3))     # m3 due at 0.03, before m2
+    relay.on_message(keys.downlink_tx, command(1, 3, 3, 0.03))  # c1 at 0.03; then m2 is delivered
+    assert len(grants(relay)) == 3                          # still waiting for the answer to m2
+    relay.on_message(keys.ack, encode(Ack(0, 2, 2)))        # the controller found m2 stale
+    assert grants(relay)[3:] == [(0.04, math.inf, 3)]
+    # An explicit Advance that overtook measurement 4 waits for it.
+    relay.on_message(keys.advance, encode(Advance(0, 4, 0.05, 5)))
+    assert len(grants(relay)) == 4 and relay.blocked_on == "measurement 4"
+    relay.on_message(keys.uplink_tx, measurement(4, 4))
+    relay.on_message(keys.ack, encode(Ack(0, 4, 2)))
+    assert grants(relay)[4:] == [(0.05, math.inf, 3), (0.05, math.inf, 3)]
+
+    uplink = [decode(f, Measurement) for f in sent_on(relay, keys.uplink_rx)]
+    assert [(m.seq, m.t_deliver) for m in uplink] == [(0, 0.0), (3, 0.03), (2, pytest.approx(0.035, abs=1e-15)),
+                                                     (4, 0.04)]
+    downlink = [decode(f, Command) for f in sent_on(relay, keys.downlink_rx)]
+    assert [(c.seq, c.t_deliver) for c in downlink] == [(0, 0.002), (0, 0.004), (1, 0.03)]
+    assert relay.cmds_delivered == 3
+
+
+def test_lockstep_counters_of_the_script() -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    keys = relay.keys
+    for message in [(keys.uplink_tx, measurement(0, 0)), (keys.downlink_tx, command(0, 0, 0, 0.0)),
+                    (keys.uplink_tx, measurement(1, 1)), (keys.uplink_tx, measurement(2, 2)),
+                    (keys.uplink_tx, measurement(3, 3)), (keys.downlink_tx, command(1, 3, 3, 0.03)),
+                    (keys.ack, encode(Ack(0, 2, 2)))]:
+        relay.on_message(*message)
+    assert relay.failure is None
+    up, down = relay.network.report()["uplink"], relay.network.report()["downlink"]
+    up_sizes, down_sizes = relay.links["uplink"].sizes, relay.links["downlink"].sizes
+    assert (up["sent"], up["delivered"], up["dropped"], up["reordered"], up["in_flight"]) == (4, 3, 1, 1, 0)
+    assert (up["bytes"], up["bytes_delivered"]) == (sum(up_sizes), sum(up_sizes) - up_sizes[1])
+    assert (down["sent"], down["delivered"], down["duplicated"], down["reordered"]) == (2, 3, 1, 0)
+    assert down["bytes_delivered"] == 2 * down_sizes[0] + down_sizes[1]
+
+
+
+
+# -- realtime -------------------------------------------------------------------------------------
+RT_UP = [Fate(0, (0.0,)), Fate(1, (0.0, 0.02), duplicated=True), Fate(2, (0.05,), corrupt_bits=(30,)),
+         Fate(3, (), "queue")]
+RT_DOWN = [Fate(0, (0.0,), corrupt_bits=(9,)), Fate(1, (0.03,))]
+
+
+def test_realtime_counts_zero_delay_copies_at_once_and_delayed_ones_when_sent() -> None:
+    relay = relay_for("realtime", RT_UP, RT_DOWN)
+    relay.scheduler = StandInScheduler()
+    keys = relay.keys
+    for seq in range(4):
+        relay.on_message(keys.uplink_tx, measurement(seq, seq))
+    relay.on_message(keys.downlink_tx, command(0, 0, 0, 0.0))
+    relay.on_message(keys.downlink_tx, command(1, 1, 1, 0.01))
+    relay.on_message(keys.uplink_tx, b"not a frame at all")  # a stranger: counted, not forwarded
+    assert relay.failure is None
+    up, down = relay.counters["uplink"].report(), relay.counters["downlink"].report()
+    # At once: m0 and m1's first copy; c0 (corrupted, forwarded all the same).
+    assert (up["sent"], up["delivered"], up["in_flight"], up["rejected"]) == (4, 2, 2, 1)
+    assert (down["sent"], down["delivered"], down["in_flight"]) == (2, 1, 1)
+    assert [decode(f, Measurement).seq for f in sent_on(relay, keys.uplink_rx)] == [0, 1]
+    assert len(relay.scheduler.due) == 3
+
+    relay.scheduler.run_all()  # m1's second copy (20 ms), m2 (50 ms, corrupted), c1 (30 ms)
+    up, down = relay.counters["uplink"].report(), relay.counters["downlink"].report()
+    sizes = relay.links["uplink"].sizes
+    assert {k: up[k] for k in ("sent", "delivered", "dropped", "duplicated", "reordered", "corrupted",
+                               "rejected", "in_flight", "bytes", "bytes_delivered", "drops_by_cause")} == {
+        "sent": 4, "delivered": 4, "dropped": 1, "duplicated": 1, "reordered": 0, "corrupted": 1, "rejected": 1,
+        "in_flight": 0, "bytes": sum(sizes), "bytes_delivered": sizes[0] + 2 * sizes[1] + sizes[2],
+        "drops_by_cause": {"queue": 1, "corruption": 1},
+    }
+    assert (down["delivered"], down["in_flight"], down["corrupted"]) == (2, 0, 1)
+    frames = sent_on(relay, keys.uplink_rx)
+    assert [decode(f, Measurement).seq for f in frames[:3]] == [0, 1, 1]
+    assert decode(frames[1], Measurement).t_deliver == 0.01
+    assert decode(frames[2], Measurement).t_deliver == pytest.approx(0.03, abs=1e-15)
+    with pytest.raises(WireError, match="checksum"):
+        decode(frames[3])  # m2's bit flipped
+    commands = sent_on(relay, keys.downlink_rx)
+    with pytest.raises(WireError, match="checksum"):
+        decode(commands[0])
+    assert decode(commands[1], Command).seq == 1
+
+
+# -- the process around it: execute, run_relay, its links, the scheduler thread ------------------
+class ScriptedRuntime(StandInRuntime):
+    """A runtime whose subscriptions receive ``script`` (key, payload) pairs, one per wait, then stop."""
+
+    def __init__(self, script: list[tuple[str, bytes]]) -> None:
+        super().__init__()
+        self.script = list(script)
+        self.handlers: dict[str, object] = {}
+        self.calls: list[str] = []
+        self.statuses: list[tuple] = []
+
+    def subscribe(self, key: str, handler=None) -> None:
+        self.calls.append(f"subscribe {key}")
+        self.handlers[key] = handler
+
+    def announce(self) -> None:
+        self.calls.append("announce")
+
+    def wait_for_start(self) -> int:
+        self.calls.append("start")
+        return WALL
+
+    def next_message(self, timeout: float):
+        if self.script:
+            key, payload = self.script.pop(0)
+            self.handlers[key](key, payload)
+        else:
+            self.stopped = True
+        return None
+
+    def status(self, *args, **kwargs) -> None:
+        self.statuses.append((args, kwargs))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+
+def keys_of(runtime: StandInRuntime):
+    return runtime.keys.robot(0)
+
+
+def test_execute_subscribes_before_it_announces_and_reports_every_link() -> None:
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0)), (keys.downlink_tx, command(0, 0, 0, 0.0))])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink(UP), "downlink": ScriptedLink(DOWN)}, "lockstep", 0.01)
+    report = relay.execute()
+    assert runtime.calls == [f"subscribe {k}" for k in (keys.uplink_tx, keys.downlink_tx, keys.ack, keys.advance)] + \
+        ["announce", "start"]
+    assert report["models"] == {"uplink": "scripted", "downlink": "scripted"}
+    assert (report["links"]["uplink"]["delivered"], report["links"]["downlink"]["delivered"]) == (1, 2)
+    assert grants(relay) == [(0.01, math.inf, 2)]
+    assert relay.t0_ns == WALL
+
+
+def test_execute_in_realtime_runs_the_scheduler_and_closes_it() -> None:
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0)), (keys.uplink_tx, measurement(1, 1))])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink([Fate(0, (0.0,)), Fate(1, (3600.0,))]),
+                                   "downlink": ScriptedLink([])}, "realtime", 0.01)
+    report = relay.execute()
+    assert not relay.scheduler.is_alive()  # closed and joined, though m1 is still held
+    assert (report["links"]["uplink"]["delivered"], report["links"]["uplink"]["in_flight"]) == (1, 1)
+    assert [decode(f, Measurement).seq for f in sent_on(relay, keys.uplink_rx)] == [0]
+
+
+
+
+def replay_of(uplink: list[Fate], downlink: list[Fate]) -> dict:
+    from ncs.network.links import FateLog
+
+    return {"uplink": [FateLog.to_record(f, len(measurement(i, i))) for i, f in enumerate(uplink)],
+            "downlink": [FateLog.to_record(f, len(command(i, i, i, 0.0))) for i, f in enumerate(downlink)]}
+
+
+
+
+
+
+def test_build_links_records_the_scenarios_links_or_a_replay() -> None:
+    from ncs.config.loading import load_config
+    from ncs.core.errors import ConfigError
+    from ncs.network.links import RecordingLink, ReplayLink
+    from ncs.runtime.relay import build_links, describe_links
+
+    config = load_config(None, ['network.delay="20ms"', 'network.downlink.loss="5%"'])
+    links = build_links(config, 1)
+    assert set(links) == {"uplink", "downlink"} and all(isinstance(m, RecordingLink) for m in links.values())
+    assert links["uplink"].describe() == "delay 20ms (recording)"
+    assert describe_links(config, 1) == {"uplink": "delay 20ms", "downlink": "delay 20ms, loss 5%"}
+    replayed = build_links(config, 1, replay=replay_of([Fate(0, (0.0,))], []))
+    assert isinstance(replayed["uplink"].model, ReplayLink)
+    with pytest.raises(ConfigError, match=r"expected a log with uplink and downlink, missing \['downlink'\]"):
+        build_links(config, 1, replay={"uplink": []})
+
+
+def test_the_scheduler_runs_what_is_due_in_due_order_and_ends_when_closed() -> None:
+    import threading
+    import time
+
+    from ncs.runtime.relay import Scheduler
+
+    scheduler = Scheduler()
+    assert scheduler.daemon and scheduler.name == "relay-scheduler"
+    ran: list[int] = []
+    first = threading.Event()
+    scheduler.start()
+    scheduler.schedule(5, lambda: (ran.append(0), first.set()))  # wakes the waiting thread
+    assert first.wait(10.0)
+    for due in (3, 1, 2):  # already due, scheduled out of order
+        scheduler.schedule(due, lambda due=due: ran.append(due))
+    scheduler.schedule(time.time_ns() + 3_600_000_000_000, lambda: ran.append(-1))  # an hour from now
+    scheduler.close()
+    scheduler.join(10.0)
+    assert not scheduler.is_alive()
+    assert ran == [0, 1, 2, 3]
+
+
+class TimedLink(ScriptedLink):
+    """A scripted link that also keeps each offer's t_send."""
+
+    def __init__(self, fates: list[Fate]) -> None:
+        super().__init__(fates)
+        self.sent_at: list[float] = []
+
+    def offer(self, t_send: float, size: int) -> Fate:
+        self.sent_at.append(t_send)
+        return super().offer(t_send, size)
+
+
+
+
+def test_the_clock_decides_whether_there_is_a_scheduler() -> None:
+    from ncs.runtime.relay import Scheduler
+
+    assert isinstance(relay_for("realtime", [], []).scheduler, Scheduler)
+    assert relay_for("lockstep", [], []).scheduler is None
+
+
+def test_lockstep_knows_when_it_is_blocked_and_when_not() -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    keys = relay.keys
+    assert relay.blocked_since is None
+    relay.on_message(keys.uplink_tx, measurement(0, 0))
+    since = relay.blocked_since
+    assert isinstance(since, float) and relay.blocked_on == "the controller's answer"
+    relay.on_message(keys.advance, encode(Advance(0, 0, 0.01, 1)))  # still blocked: the wait keeps its start
+    assert relay.blocked_since == since
+    relay.on_message(keys.downlink_tx, command(0, 0, 0, 0.0))
+    assert relay.blocked_since is None
+    assert [decode(f, Grant).robot for f in sent_on(relay, keys.grant)] == [0, 0]
+
+
+
+
+def test_realtime_counts_every_frame_it_rejects() -> None:
+    relay = relay_for("realtime", RT_UP, RT_DOWN)
+    relay.scheduler = StandInScheduler()
+    for payload in (b"junk", command(0, 0, 0, 0.0), b"\x00" * 9):  # a command on the uplink is refused too
+        relay.on_message(relay.keys.uplink_tx, payload)
+    assert relay.counters["uplink"].rejected == 3 and relay.counters["uplink"].offered == 0
+
+
+class FakeClockCondition:
+    """Stands in for the scheduler's condition: a wait moves a fake clock on by its timeout (1 ns at least)."""
+
+    def __init__(self, now: list[int]) -> None:
+        self.now = now
+        self.waits: list[float | None] = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def notify(self) -> None:
+        pass
+
+    def wait(self, timeout: float | None) -> None:
+        assert timeout is not None, "the scheduler would wait forever"
+        self.waits.append(timeout)
+        self.now[0] += max(1, round(timeout * 1e9))
+
+
+def test_the_scheduler_waits_exactly_until_each_due_time(monkeypatch) -> None:
+    import types
+
+    import ncs.runtime.relay as relay_module
+    from ncs.runtime.relay import Scheduler
+
+    now = [WALL]
+    monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(time_ns=lambda: now[0]))
+    scheduler = Scheduler()
+    scheduler._cv = FakeClockCondition(now)
+    ran: list[tuple[str, int]] = []
+    scheduler.schedule(WALL + 400_000_000, lambda: (ran.append(("b", now[0])), scheduler.close()))
+    scheduler.schedule(WALL + 250_000_000, lambda: ran.append(("a", now[0])))
+    scheduler.schedule(WALL + 900_000_000, lambda: ran.append(("never", now[0])))  # due after the close
+    scheduler.run()  # on this thread: it returns once closed with nothing left due
+    assert ran == [("a", WALL + 250_000_000), ("b", WALL + 400_000_000)]
+    assert scheduler._cv.waits == [0.25, 0.15]
+
+
+
+
+def test_execute_turns_any_other_error_into_a_relay_failure() -> None:
+    class Broken(ScriptedLink):
+        def offer(self, t_send: float, size: int) -> Fate:
+            raise RuntimeError("the model broke")
+
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0))])
+    relay = RelayProcess(runtime, {"uplink": Broken([]), "downlink": ScriptedLink([])}, "lockstep", 0.01)
+    with pytest.raises(ProcessFailure, match=r"^relay: the model broke$"):
+        relay.execute()
+
+
+def test_execute_publishes_each_direction_on_its_rx_key() -> None:
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0)), (keys.downlink_tx, command(0, 0, 0, 0.0))])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink(UP), "downlink": ScriptedLink(DOWN)}, "lockstep", 0.01)
+    relay.execute()
+    assert [k for k, _ in runtime.sent] == [keys.uplink_rx, keys.downlink_rx, keys.downlink_rx, keys.grant]
+
+
+
+
+def test_the_relays_links_are_the_robots_own_for_the_seed() -> None:
+    from ncs.config.build import make_links
+    from ncs.config.loading import load_config
+    from ncs.runtime.relay import build_links
+
+    config = load_config(None, ['network.loss="30%"', 'network.jitter="5ms"'])
+    def fates(links):
+        return [links["uplink"].offer(0.01 * i, 100) for i in range(40)]
+    assert fates(build_links(config, 3)) == fates(make_links(config.network, 3, 0))
+    assert fates(build_links(config, 3, robot=2)) == fates(make_links(config.network, 3, 2))
+    assert fates(build_links(config, 3)) != fates(make_links(config.network, 4, 0))
