@@ -54,7 +54,14 @@ from ncs.experiments.rundir import (
     run_id_of_dir,
     simulate_to_dir,
 )
-from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, improvement_verdicts, table_one
+from ncs.experiments.table import (
+    LAW_LABELS,
+    PAPER_TABLE_I,
+    TABLE_METRICS,
+    improvement_verdicts,
+    paired_differences,
+    table_one,
+)
 from ncs.experiments.table_export import write_table_files
 from ncs.loop.summary import SCHEMA_VERSION, CompareSummary, now
 from ncs.loop.tracefile import read_fates, write_json_atomic
@@ -161,6 +168,7 @@ def table_command(
             "rows": {row.law: {m: {"mean": row.mean(m), "std": row.std(m), "paper": PAPER_TABLE_I[row.law][m]}
                                for m in TABLE_METRICS} for row in rows},
             "concurrent_learning_improves": verdicts,
+            "difference_with_minus_without": {m: d._asdict() for m, d in paired_differences(rows).items()},
         })
         return
     spread = "mean ± sample std" if seeds > 1 else "one seed, no spread"
@@ -175,8 +183,12 @@ def table_command(
         table.add_row(LAW_LABELS[row.law], *cells)
     console.print(table)
     names = {"n_updates": "N_up", "iae_ss": "IAE_ss", "iac_ss": "IAC_ss"}
+    differences = paired_differences(rows)
     for metric, better in verdicts.items():
-        console.print(f"concurrent learning {'lowers' if better else 'does not lower'} {names.get(metric, metric)}")
+        d = differences[metric]
+        spread = f" ± {d.std:.2g}" if d.seeds > 1 else ""
+        console.print(f"concurrent learning {'lowers' if better else 'does not lower'} {names.get(metric, metric)}: "
+                      f"with − without {d.mean:+.4g}{spread} (paired over seeds; lower in {d.lower} of {d.seeds})")
 
 
 @app.command()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -53,3 +54,23 @@ def improvement_verdicts(rows: list[TableRow]) -> dict[str, bool]:
     """Whether concurrent learning lowers the mean of each Table I metric."""
     by_law = {row.law: row for row in rows}
     return {m: by_law["cl_smc"].mean(m) < by_law["smc"].mean(m) for m in TABLE_METRICS}
+
+
+class PairedDifference(NamedTuple):
+    """With − without concurrent learning, seed by seed: the mean, the sample std and how many seeds are lower."""
+
+    mean: float
+    std: float
+    lower: int
+    seeds: int
+
+
+def paired_differences(rows: list[TableRow]) -> dict[str, PairedDifference]:
+    """Per Table I metric, the paired difference cl_smc − smc over the seeds both rows ran."""
+    by_law = {row.law: row for row in rows}
+    out = {}
+    for metric in TABLE_METRICS:
+        diff = by_law["cl_smc"].values(metric) - by_law["smc"].values(metric)
+        std = float(np.std(diff, ddof=1)) if diff.size > 1 else 0.0
+        out[metric] = PairedDifference(float(np.mean(diff)), std, int(np.sum(diff < 0)), int(diff.size))
+    return out

@@ -3,8 +3,10 @@ from the ε sweep of docs/results.md): its event count and Table I's direction."
 
 from __future__ import annotations
 
+import dataclasses
+
 from ncs.config.scenario import ScenarioConfig
-from ncs.experiments.table import PAPER_TABLE_I, improvement_verdicts, table_one
+from ncs.experiments.table import PAPER_TABLE_I, TableRow, improvement_verdicts, paired_differences, table_one
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 
@@ -22,3 +24,15 @@ def test_the_default_sends_the_papers_number_of_updates_within_15_percent():
 def test_concurrent_learning_lowers_every_table_i_metric_at_the_default():
     rows = table_one(PAPER, [0, 1, 2])
     assert improvement_verdicts(rows) == {"n_updates": True, "iae_ss": True, "iac_ss": True}
+
+
+def test_the_paired_difference_is_with_minus_without_seed_by_seed() -> None:
+    short = PAPER.replace(duration=1.0)
+    base = compute_metrics(simulate(short, seed=0).trace, short)
+
+    def row(law: str, counts: tuple[int, ...]) -> TableRow:
+        return TableRow(law, (0, 1, 2), tuple(dataclasses.replace(base, n_updates=n) for n in counts))
+
+    d = paired_differences([row("smc", (10, 20, 30)), row("cl_smc", (8, 21, 25))])["n_updates"]
+    # Differences −2, +1, −5: mean −2, sample std 3, two of three seeds lower.
+    assert (d.mean, d.std, d.lower, d.seeds) == (-2.0, 3.0, 2, 3)
