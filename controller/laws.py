@@ -121,7 +121,7 @@ class NeuroAdaptiveSMC:
     concurrent: bool = True
 
     @cached_property
-    def network(self) -> RBFNetwork:
+    def rbf(self) -> RBFNetwork:
         """Built once: ``update`` runs at every event."""
         return RBFNetwork(self.params.rbf_centres, self.params.rbf_variance)
 
@@ -156,7 +156,7 @@ class NeuroAdaptiveSMC:
         record = self.concurrent and sample.rate_valid
         s, A, B, s_dot = sliding_at(e, v_r, omega_r, float(sample.v_r_dot), self.surface,
                                     tuple(map(float, sample.e_dot)) if record else None)
-        psi = self.network.features((*e, v_r, omega_r))  # z of (12), as network_input builds it
+        psi = self.rbf.features((*e, v_r, omega_r))  # z of (12), as network_input builds it
         weights, rho, stack = state.weights, state.rho, state.stack
         if state.held_t is not None:
             elapsed = sample.t - state.held_t
