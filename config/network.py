@@ -100,3 +100,23 @@ def apply_network_override(section: dict[str, Any], path: Sequence[str], value: 
             raise FieldError(f"network.{'.'.join(path)}", f"{part} is not a table")
         node = child
     node[path[-1]] = value
+
+
+def robot_network(network: NetworkConfig, data: Any) -> dict[str, Any]:
+    """The plain ``[network]`` data of one robot of a fleet: ``network`` with link keys of ``data`` on top.
+
+    ``data`` is a ``[fleet.robot.rN.network]`` table: link keys for both directions, and
+    ``uplink``/``downlink`` tables. The channels stay the fleet's (they are shared), so
+    ``channels`` and ``profile`` are refused. Values are left as written, for the scenario's
+    validation to parse.
+    """
+    if not isinstance(data, Mapping):
+        raise FieldError("", f"expected a table, got {show(data)}")
+    for key in ("profile", "channels"):
+        if key in data:
+            raise FieldError(key, f"expected no {key} in one robot's network (the fleet's channels are shared), "
+                                  f"got {show(data[key])}")
+    base = {direction: getattr(network, direction).model_dump() for direction in DIRECTIONS}
+    return {"profile": network.profile, **_overlay(data, base),
+            "channels": [channel.model_dump() for channel in network.channels]}
+

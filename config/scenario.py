@@ -20,21 +20,23 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
-from ncs.config.network import resolve_network
+from ncs.config.fleet import FleetConfig
+from ncs.config.network import resolve_network, robot_network
 from ncs.controller.laws import ControllerConfig
 from ncs.controller.sliding import SurfaceConfig
-from ncs.core.errors import ConstraintViolation
-from ncs.core.validation import ConfigModel, FieldError, Positive
+from ncs.core.errors import ConfigError, ConstraintViolation
+from ncs.core.validation import ConfigModel, FieldError, Positive, config_error
 from ncs.network.linkconfig import NetworkConfig
 from ncs.plant.disturbances import DisturbanceConfig
 from ncs.plant.plantconfig import PlantConfig
 from ncs.plant.reference import ReferenceConfig, make_reference
 from ncs.plant.triggers import TriggerConfig
 
-__all__ = ["PAPER_LIPSCHITZ_L", "ControllerConfig", "DisturbanceConfig", "NetworkConfig", "PlantConfig",
-           "ReferenceConfig", "ScenarioConfig", "SurfaceConfig", "TriggerConfig", "check_design_constraints"]
+__all__ = ["PAPER_LIPSCHITZ_L", "ControllerConfig", "DisturbanceConfig", "FleetConfig", "NetworkConfig",
+           "PlantConfig", "ReferenceConfig", "ScenarioConfig", "SurfaceConfig", "TriggerConfig",
+           "check_design_constraints"]
 
 #: L = 2.75 is the Lipschitz constant implied by the paper's own c1 = 2.1, c3 = 1.1
 #: (L·v_M = 1.1 with v_M = 0.4). Evaluating (47) over the paper's domain gives L ≈ 142,
@@ -47,7 +49,9 @@ class ScenarioConfig(ConfigModel):
 
     ``network`` is the emulated network between plant and controller (ideal by default). Given
     as plain data (a TOML ``[network]`` section) it is resolved first, profile and keys shared by
-    both directions included: see :mod:`config.network`.
+    both directions included: see :mod:`config.network`. ``fleet`` says how many robots run this
+    loop together over that network (one by default) and what each changes
+    (:mod:`config.fleet`); :meth:`robot_scenario` is the scenario of one of them.
     """
 
     dt: Positive = 0.01
@@ -59,6 +63,7 @@ class ScenarioConfig(ConfigModel):
     trigger: TriggerConfig = Field(default_factory=TriggerConfig)
     controller: ControllerConfig = Field(default_factory=ControllerConfig)
     network: NetworkConfig = Field(default_factory=NetworkConfig)
+    fleet: FleetConfig = Field(default_factory=FleetConfig)
     lipschitz_L: Positive = PAPER_LIPSCHITZ_L
     allow_violations: bool = False
 
@@ -80,6 +85,40 @@ class ScenarioConfig(ConfigModel):
                     + "; ".join(violations)
                 )
         return self
+
+    @model_validator(mode="after")
+    def _robot_overrides(self) -> ScenarioConfig:
+        for name in self.fleet.robot:
+            self.robot_scenario(int(name[1:]))  # its errors name fleet.robot.rN.…
+        return self
+
+    def robot_scenario(self, robot: int) -> ScenarioConfig:
+        """The scenario robot ``robot`` of the fleet runs: this one with ``[fleet.robot.r{robot}]`` applied.
+
+        The result keeps the fleet's size and placement but no overrides; without an override
+        it is this very object. Errors name ``fleet.robot.rN.…``.
+        """
+        if not 0 <= robot < self.fleet.robots:
+            raise ConfigError(f"robot: expected a robot of the fleet, 0 … {self.fleet.robots - 1}, got {robot!r}")
+        override = self.fleet.override(robot)
+        if override is None:
+            return self
+        prefix = f"fleet.robot.r{robot}"
+        data: dict[str, Any] = {name: getattr(self, name) for name in type(self).model_fields}
+        data["fleet"] = self.fleet.replace(robot={})
+        for section, table in override.sections().items():
+            data[section] = {**getattr(self, section).model_dump(), **table}
+        if override.network is not None:
+            try:
+                data["network"] = robot_network(self.network, override.network)
+            except FieldError as exc:
+                raise exc.under(f"{prefix}.network") from exc
+        try:
+            return ScenarioConfig(**data)
+        except ValidationError as exc:  # inside the fleet's own validation
+            raise config_error(exc, prefix) from exc
+        except ConfigError as exc:  # built on its own
+            raise (exc.under(prefix) if isinstance(exc, FieldError) else type(exc)(f"{prefix}: {exc}")) from exc
 
     @property
     def n_steps(self) -> int:

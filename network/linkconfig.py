@@ -16,7 +16,7 @@ from pydantic import Field, model_validator
 
 from ncs.core.errors import ConfigError
 from ncs.core.units import Duration, Fraction, Rate, Size
-from ncs.core.validation import Array, ConfigModel, Count, FieldError, array, show
+from ncs.core.validation import Array, ConfigModel, Count, FieldError, PositiveCount, array, show
 
 DelayDistribution = Literal["uniform", "normal", "pareto", "paretonormal"]
 DISTRIBUTIONS: tuple[str, ...] = get_args(DelayDistribution)
@@ -146,17 +146,74 @@ class LinkConfig(ConfigModel):
         return 1 - (1 - self.loss) * (1 - self.ge_stationary_loss)
 
 
-class ChannelConfig(ConfigModel):
-    """A shared medium: every link naming it shares one FIFO of ``rate`` bit/s.
+#: How the links on a channel get the medium: one FIFO (an ideal scheduler), CSMA/CA or slotted ALOHA.
+ChannelAccess = Literal["fifo", "csma", "aloha"]
+CHANNEL_ACCESS: tuple[str, ...] = get_args(ChannelAccess)
 
-    ``overhead`` bytes are added to each message, and ``queue_limit`` messages may wait (0: no
-    limit) before tail drop.
+
+class ChannelConfig(ConfigModel):
+    """A shared medium: every link naming it shares its capacity (docs/network-models.md).
+
+    Parameters
+    ----------
+    name : str
+        What the links' ``channel`` key names.
+    rate : float
+        Bit rate of the medium, bit/s.
+    overhead : int
+        Bytes added to each message below it (headers, FCS), B.
+    queue_limit : int
+        ``fifo``: messages that may wait in the one FIFO before tail drop. ``csma``, ``aloha``:
+        frames one station may hold (the one contending included) before tail drop. 0: no limit.
+    access : {"fifo", "csma", "aloha"}
+        ``fifo``: one FIFO server for all links, no contention (an ideal scheduler). ``csma``:
+        CSMA/CA with binary exponential backoff, IEEE 802.11 DCF basic access (no RTS/CTS).
+        ``aloha``: slotted ALOHA. Both contention models are discrete-event models in simulated
+        time, run by the event queue (in process and in lockstep), with collisions and retries.
+    preamble : float
+        PHY preamble and header sent before every frame, s: a frame's airtime is
+        ``preamble + (size + overhead)·8/rate``.
+    slot, sifs, difs : float
+        ``csma``: backoff slot σ, short and DCF interframe spaces, s (802.11b DSSS: 20, 10, 50 µs).
+    cw_min, cw_max : int
+        ``csma``: contention window: a backoff is drawn uniformly from {0, …, CW}; CW starts at
+        ``cw_min`` and becomes min(2·CW + 1, ``cw_max``) after each collision (802.11b: 31, 1023).
+    max_attempts : int
+        ``csma``, ``aloha``: transmissions of a frame before it is dropped (cause ``collision``);
+        802.11's dot11ShortRetryLimit is 7.
+    ack_size : int
+        ``csma``: bytes of the ACK frame (802.11: 14), sent at ``rate`` after SIFS with its own
+        preamble; a collision costs the ACK timeout, the same time.
+    aloha_slot : float
+        ``aloha``: the slot, s; a frame takes ceil(airtime/slot) slots and collides with any
+        transmission that overlaps it.
+    persistence : float
+        ``aloha``: probability that a collided frame is sent again in each following slot.
+    access_point : bool
+        ``csma``, ``aloha``: every robot's downlink is sent by one station, the access point
+        behind which the controllers sit, from one queue; false: each downlink is its own
+        station. Each robot's uplink is always its own station.
+    window : float
+        Width of the bins of the channel's utilization and queue-length series, s.
     """
 
     name: str
     rate: Rate
     overhead: Size = 0
     queue_limit: Count = 0
+    access: ChannelAccess = "fifo"
+    preamble: Duration = 0.0
+    slot: Duration = 20e-6
+    sifs: Duration = 10e-6
+    difs: Duration = 50e-6
+    cw_min: PositiveCount = 31
+    cw_max: PositiveCount = 1023
+    max_attempts: PositiveCount = 7
+    ack_size: Size = 14
+    aloha_slot: Duration = 0.0
+    persistence: Fraction = 0.1
+    access_point: bool = True
+    window: Duration = 1.0
 
     @model_validator(mode="after")
     def _named_and_fast(self) -> ChannelConfig:
@@ -164,7 +221,31 @@ class ChannelConfig(ConfigModel):
             raise FieldError("name", f"expected a channel name, got {show(self.name)}")
         if not self.rate > 0:
             raise FieldError("rate", f"expected a rate > 0 bit/s, got {show(self.rate)}")
+        if not self.window > 0:
+            raise FieldError("window", f"expected a bin width > 0 s, got {show(self.window)}")
+        if self.access == "csma":
+            if not self.slot > 0:
+                raise FieldError("slot", f"expected a backoff slot > 0 s with access = \"csma\", got {show(self.slot)}")
+            if self.cw_max < self.cw_min:
+                raise FieldError("cw_max", f"expected >= cw_min ({self.cw_min}), got {show(self.cw_max)}")
+        if self.access == "aloha":
+            if not self.aloha_slot > 0:
+                raise FieldError("aloha_slot", f"expected a slot > 0 s with access = \"aloha\", "
+                                               f"got {show(self.aloha_slot)}")
+            if not self.persistence > 0:
+                raise FieldError("persistence", f"expected a probability > 0 with access = \"aloha\" (else a "
+                                                f"collided frame never goes again), got {show(self.persistence)}")
         return self
+
+    def airtime(self, size: int) -> float:
+        """Seconds on the medium of a ``size``-byte message: preamble + (size + overhead)·8/rate."""
+        service = (size + self.overhead) * 8.0 / self.rate
+        return self.preamble + service if self.preamble else service
+
+    @property
+    def ack_airtime(self) -> float:
+        """Seconds on the medium of an ACK (``csma``): preamble + ack_size·8/rate."""
+        return self.preamble + self.ack_size * 8.0 / self.rate
 
 
 class NetworkConfig(ConfigModel):

@@ -15,7 +15,9 @@ Order of composition (like a netem qdisc, top to bottom):
    (size + overhead)·8/rate s; a message (with its copy: the pair takes one queue slot) is
    tail-dropped (cause ``"queue"``) when ``queue_limit`` messages are already waiting;
    ``queue_delay`` is the time from t_send until the first copy's last bit leaves (waiting +
-   serialisation);
+   serialisation). On a contention channel (CSMA/CA or slotted ALOHA, :mod:`network.medium`)
+   this step is the channel's: the message waits at its station, contends, may collide and be
+   sent again, and is dropped after too many collisions (cause ``"collision"``);
 6. **delay + jitter**: each copy then takes max(0, delay + jitter draw) more;
 7. **reorder / preserve_order**: a reordered message (both copies) skips step 6 (netem's
    reorder); with ``preserve_order`` a copy never departs before the previously delivered one.
@@ -30,6 +32,12 @@ Gilbert–Elliott state and the AR(1) jitter correlation) advance once per messa
 are index-determined too. What cannot be index-determined is documented as time-dependent: the
 outage windows, the rate-limit queue and the shared channel, and the preserve_order clamp,
 depend on t_send (and sizes); offers must come in non-decreasing t_send per link and channel.
+
+Deferred fates. A contention channel decides a message's fate only once the other stations
+have had their say, so a link on one is driven in two steps by the event queue:
+:meth:`LinkEmulator.begin` (steps 1–4, then the message is handed to the channel) and
+:meth:`LinkEmulator.finish` (steps 6–7, once the channel has sent or dropped it);
+:meth:`LinkEmulator.offer` refuses such a link.
 
 The relay and the in-process simulation build their links with :func:`config.build.make_links`.
 """
@@ -48,6 +56,7 @@ from ncs.core.errors import ConfigError, NetworkEmulationError
 from ncs.core.seeding import NETWORK, stream
 from ncs.core.units import format_duration, format_fraction, format_rate
 from ncs.network.linkconfig import ChannelConfig, LinkConfig, NetworkConfig
+from ncs.network.medium import AlohaChannel, ChannelStats, CsmaChannel, make_medium, station_of
 
 
 class Fate(NamedTuple):
@@ -238,6 +247,16 @@ class RateLimiter:
         self._busy_until = -math.inf
         self._last_arrival = -math.inf
 
+    @property
+    def in_system(self) -> int:
+        """Messages accepted and not yet fully sent at the last arrival (the new one included)."""
+        return len(self._in_system)
+
+    @property
+    def last_start(self) -> float:
+        """When the last accepted message's service started, s."""
+        return self._in_system[-1][0]
+
     def admit(self, t_arrival: float, size: int, copies: int) -> tuple[float, ...] | None:
         """Finish times (s) of each copy of a ``size``-byte message, or None if tail-dropped."""
         if t_arrival < self._last_arrival:
@@ -259,19 +278,64 @@ class RateLimiter:
 
 
 class SharedChannel:
-    """One shared medium (a :class:`~network.linkconfig.ChannelConfig`): all its links' messages in one FIFO."""
+    """One shared medium with ``access = "fifo"``: all its links' messages in one FIFO, no contention.
+
+    It counts what it does (:class:`~network.medium.ChannelStats`): frames, tail drops,
+    airtime by bin, frames held by bin.
+    """
 
     def __init__(self, config: ChannelConfig) -> None:
+        if config.access != "fifo":
+            raise ConfigError(f"channel {config.name}: expected access fifo for a SharedChannel, got {config.access}")
         self.config = config
         self.limiter = RateLimiter(config.rate, config.overhead, config.queue_limit, f"channel {config.name}")
+        self.stats = ChannelStats(config)
 
     @property
     def name(self) -> str:
         return self.config.name
 
+    def admit(self, t_arrival: float, size: int, copies: int) -> tuple[float, ...] | None:
+        """:meth:`RateLimiter.admit` of the channel's FIFO, counted."""
+        limiter, stats = self.limiter, self.stats
+        finishes = limiter.admit(t_arrival, size, copies)
+        stats.frames += 1
+        if finishes is None:
+            stats.drop("queue")
+            return None
+        stats.attempts += 1
+        stats.queue_max = max(stats.queue_max, limiter.in_system)
+        stats.busy(limiter.last_start, finishes[-1])
+        stats.held(t_arrival, finishes[-1])
+        stats.success(t_arrival, finishes[0], (size + self.config.overhead) * copies)
+        return finishes
+
+    def report(self, t_end: float) -> dict[str, Any]:
+        """The channel's counters over [0, ``t_end``] (:meth:`~network.medium.ChannelStats.report`)."""
+        return self.stats.report(t_end)
+
     def describe(self) -> str:
         limit = f" limit {self.config.queue_limit}" if self.config.queue_limit else ""
-        return f"channel {self.name} rate {format_rate(self.config.rate)} overhead {self.config.overhead}B{limit}"
+        preamble = f" preamble {format_duration(self.config.preamble)}" if self.config.preamble else ""
+        return (f"channel {self.name} rate {format_rate(self.config.rate)} overhead {self.config.overhead}B"
+                f"{preamble}{limit}")
+
+
+#: Any shared channel: one FIFO, or a contention model.
+Channel = SharedChannel | CsmaChannel | AlohaChannel
+
+
+class _Pending(NamedTuple):
+    """A message past steps 1–4 of its fate, waiting for its rate limiter or channel."""
+
+    index: int
+    t_send: float
+    size: int
+    copies: int
+    corrupt_bits: tuple[int, ...]
+    duplicated: bool
+    reordered: bool
+    jitters: tuple[float, float]
 
 
 def _in_outage(config: LinkConfig, t_send: float) -> bool:
@@ -296,12 +360,13 @@ class LinkEmulator:
         Run seed (≥ 0).
     link : tuple of int
         Names the link's random streams, e.g. (robot, direction); distinct links need distinct ids.
-    channel : SharedChannel, optional
+        On a contention channel it must be (robot, direction): it names the sending station.
+    channel : SharedChannel, CsmaChannel or AlohaChannel, optional
         The channel ``config.channel`` names, shared with the other links on it.
     """
 
     def __init__(self, config: LinkConfig, seed: int, link: tuple[int, ...],
-                 channel: SharedChannel | None = None) -> None:
+                 channel: Channel | None = None) -> None:
         if bool(config.channel) != (channel is not None) or (channel is not None and channel.name != config.channel):
             raise ConfigError(f"channel: link names {config.channel or 'no channel'!r} but was given "
                               f"{channel.name if channel else 'none'!r}")
@@ -309,12 +374,18 @@ class LinkEmulator:
         self.link = tuple(link)
         self.channel = channel
         self.draws = LinkDraws(config, seed, self.link)
-        if channel is not None:
-            self.limiter: RateLimiter | None = channel.limiter
+        #: The contention model that decides step 5 later (None: decided at the offer).
+        self.medium: CsmaChannel | AlohaChannel | None = None
+        self.limiter: RateLimiter | None = None
+        if isinstance(channel, SharedChannel):
+            self.limiter = channel.limiter
+            self._admit = channel.admit
+        elif channel is not None:
+            self.medium = channel
+            self.station = station_of(channel.config, self.link)
         elif config.rate > 0:
             self.limiter = RateLimiter(config.rate, config.overhead, config.queue_limit, f"link {self.link}")
-        else:
-            self.limiter = None
+            self._admit = self.limiter.admit
         self._count = 0
         # Every draw of an ideal link meets a zero probability or a zero scale.
         self._ideal = config.is_ideal
@@ -329,6 +400,45 @@ class LinkEmulator:
 
     def offer(self, t_send: float, size: int) -> Fate:
         """The fate of the next message, sent at ``t_send`` s, ``size`` bytes long."""
+        if self.medium is not None:
+            raise NetworkEmulationError(f"link {self.link}: channel {self.medium.name} (access "
+                                        f"{self.medium.config.access}) decides fates in simulated time through an "
+                                        "event queue (in process or lockstep), not at the offer")
+        pending = self._draw(t_send, size)
+        if type(pending) is Fate:
+            return pending
+        if self.limiter is not None:
+            finishes = self._admit(t_send, size, pending.copies)
+            if finishes is None:
+                return Fate(pending.index, (), "queue")
+            queued = tuple(finish - t_send for finish in finishes)
+        else:
+            queued = (0.0,) * pending.copies
+        return self._complete(pending, queued)
+
+    def begin(self, t_send: float, size: int, token: Any) -> Fate | None:
+        """Steps 1–4 of the next message's fate, then hand it to the contention channel.
+
+        Returns its fate if it is decided now (lost, or tail-dropped at its station), else None:
+        the channel reports ``((token, pending), departures, cause)`` later, to be passed to
+        :meth:`finish`.
+        """
+        pending = self._draw(t_send, size)
+        if type(pending) is Fate:
+            return pending
+        if not self.medium.enqueue(t_send, self.station, size, pending.copies, (token, pending)):
+            return Fate(pending.index, (), "queue")
+        return None
+
+    def finish(self, pending: _Pending, departures: tuple[float, ...], cause: str) -> Fate:
+        """The fate of a message the channel sent (each copy's last bit at ``departures``) or dropped."""
+        if not departures:
+            return Fate(pending.index, (), cause)
+        t_send = pending.t_send
+        return self._complete(pending, tuple(departure - t_send for departure in departures))
+
+    def _draw(self, t_send: float, size: int) -> Fate | _Pending:
+        """Steps 1–4: the fate if decided (ideal, outage, loss), else what step 5 needs."""
         if not t_send >= self._last_t_send:
             raise NetworkEmulationError(f"link {self.link}: offers must come in non-decreasing t_send, got "
                                         f"{t_send!r} after {self._last_t_send!r}")
@@ -355,35 +465,34 @@ class LinkEmulator:
         if block.corrupt[row] < config.corrupt and size > 0:
             corrupt_bits = (min(int(block.corrupt_position[row] * size * 8), size * 8 - 1),)
         duplicated = block.duplicate[row] < config.duplicate
-        copies = 2 if duplicated else 1
-        if self.limiter is not None:
-            finishes = self.limiter.admit(t_send, size, copies)
-            if finishes is None:
-                return Fate(index, (), "queue")
-            queued = tuple(finish - t_send for finish in finishes)
-        else:
-            queued = (0.0,) * copies
-        reordered = block.reorder[row] < config.reorder
-        if reordered:
+        return _Pending(index, t_send, size, 2 if duplicated else 1, corrupt_bits, duplicated,
+                        block.reorder[row] < config.reorder, (block.jitter[row], block.jitter_copy[row]))
+
+    def _complete(self, pending: _Pending, queued: tuple[float, ...]) -> Fate:
+        """Steps 6–7: delay, jitter, reorder and the preserve-order clamp after the queue."""
+        config = self.config
+        if pending.reordered:
             delays = queued
         else:
-            jitters = (block.jitter[row], block.jitter_copy[row])
-            delays = tuple(q + max(0.0, config.delay + jitter) for q, jitter in zip(queued, jitters, strict=False))
+            delays = tuple(q + max(0.0, config.delay + jitter)
+                           for q, jitter in zip(queued, pending.jitters, strict=False))
         if config.preserve_order:
+            t_send = pending.t_send
             ordered = []
             for delay in delays:
                 departure = max(t_send + delay, self._last_departure)
                 self._last_departure = departure
                 ordered.append(departure - t_send)
             delays = tuple(ordered)
-        return Fate(index, delays, "", corrupt_bits, queued[0], duplicated, reordered)
+        return Fate(pending.index, delays, "", pending.corrupt_bits, queued[0], pending.duplicated,
+                    pending.reordered)
 
     def describe(self) -> str:
         """The effective model on one line, in familiar units."""
         return describe_link(self.config, self.channel)
 
 
-def describe_link(config: LinkConfig, channel: SharedChannel | None = None) -> str:
+def describe_link(config: LinkConfig, channel: Channel | None = None) -> str:
     """One line naming each active part of ``config`` in netem-like words and familiar units."""
     if config.is_ideal:
         return "ideal (no delay, no loss)"
@@ -417,9 +526,15 @@ def describe_link(config: LinkConfig, channel: SharedChannel | None = None) -> s
     return ", ".join(parts)
 
 
-def make_channels(network: NetworkConfig) -> dict[str, SharedChannel]:
-    """One :class:`SharedChannel` per channel of ``network``; share the dict among all robots."""
-    return {config.name: SharedChannel(config) for config in network.channels}
+def make_channels(network: NetworkConfig, seed: int = 0) -> dict[str, Channel]:
+    """One channel per channel of ``network``; share the dict among all robots.
+
+    ``fifo`` channels are :class:`SharedChannel`; ``csma`` and ``aloha`` ones are the contention
+    models of :mod:`network.medium`, whose backoffs draw from streams of ``seed`` named by the
+    channel's position in ``network.channels``.
+    """
+    return {config.name: SharedChannel(config) if config.access == "fifo" else make_medium(config, seed, index)
+            for index, config in enumerate(network.channels)}
 
 
 #: Link-id component per direction, after the robot number.
@@ -441,8 +556,8 @@ class FateLog:
 
     @property
     def records(self) -> list[dict[str, Any]]:
-        """Every record, in order."""
-        return [self.to_record(fate, size) for fate, size in self._entries]
+        """Every record, in message order."""
+        return [self.to_record(fate, size) for fate, size in self.entries()]
 
     @staticmethod
     def to_record(fate: Fate, size: int) -> dict[str, Any]:
@@ -466,8 +581,8 @@ class FateLog:
         self._entries.append((fate, size))
 
     def entries(self) -> list[tuple[Fate, int]]:
-        """Every (fate, size), in order."""
-        return list(self._entries)
+        """Every (fate, size), in message order (a contention channel decides fates out of that order)."""
+        return sorted(self._entries, key=lambda entry: entry[0].index)
 
 
 class RecordingLink:
@@ -477,9 +592,30 @@ class RecordingLink:
         self.model = model
         self.log = log if log is not None else FateLog()
 
+    @property
+    def medium(self) -> Any:
+        """The wrapped model's contention channel, if any (the event queue then calls begin and finish)."""
+        return getattr(self.model, "medium", None)
+
+    @property
+    def channel(self) -> Any:
+        """The wrapped model's shared channel, if any."""
+        return getattr(self.model, "channel", None)
+
     def offer(self, t_send: float, size: int) -> Fate:
         fate = self.model.offer(t_send, size)
         self.log.append(fate, size)
+        return fate
+
+    def begin(self, t_send: float, size: int, token: Any) -> Fate | None:
+        fate = self.model.begin(t_send, size, token)
+        if fate is not None:
+            self.log.append(fate, size)
+        return fate
+
+    def finish(self, pending: Any, departures: tuple[float, ...], cause: str) -> Fate:
+        fate = self.model.finish(pending, departures, cause)
+        self.log.append(fate, pending.size)
         return fate
 
     def describe(self) -> str:

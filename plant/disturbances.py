@@ -122,8 +122,9 @@ class Disturbances:
         return self.skid_gain * self.skid_shape(t) * skid_bound(x_e, y_e, theta_e, self.chi)
 
 
-def _tones(config: DisturbanceConfig, bias: float, peak: float, seed: int, channel: int) -> Multisine:
-    rng = stream(seed, DISTURBANCE, channel)
+def _tones(config: DisturbanceConfig, bias: float, peak: float, seed: int, channel: int, robot: int) -> Multisine:
+    # Robot 0 keeps the single robot's streams; robot r >= 1 takes child r of them (SeedSequence.spawn).
+    rng = stream(seed, DISTURBANCE, channel, robot) if robot else stream(seed, DISTURBANCE, channel)
     n = config.n_tones
     freqs = rng.uniform(config.f_min, config.f_max, size=n)
     phases = rng.uniform(0.0, TWO_PI, size=n)
@@ -131,14 +132,22 @@ def _tones(config: DisturbanceConfig, bias: float, peak: float, seed: int, chann
     return Multisine(bias, tuple(amps), tuple(float(f) for f in freqs), tuple(float(p) for p in phases))
 
 
-def realise_disturbances(config: DisturbanceConfig, seed: int) -> Disturbances:
-    """Draw the perturbations for run seed ``seed``; each channel has its own stream."""
+def realise_disturbances(config: DisturbanceConfig, seed: int, robot: int = 0) -> Disturbances:
+    """Draw the perturbations of robot ``robot`` for run seed ``seed``; each channel has its own stream.
+
+    Channel c of robot 0 draws from ``SeedSequence(seed, spawn_key=(DISTURBANCE, c))``, as a
+    single robot does; robot r ≥ 1 from the r-th child that this sequence's ``spawn`` gives
+    (spawn key ``(DISTURBANCE, c, r)``). A robot's perturbations therefore depend on the seed and
+    its number only, never on how many robots there are.
+    """
+    if robot < 0:
+        raise ValueError(f"robot: expected a robot number >= 0, got {robot!r}")
     return Disturbances(
-        dv=_tones(config, config.dv_bias, config.dv_amplitude, seed, 0),
-        dw=_tones(config, config.dw_bias, config.dw_amplitude, seed, 1),
+        dv=_tones(config, config.dv_bias, config.dv_amplitude, seed, 0, robot),
+        dw=_tones(config, config.dw_bias, config.dw_amplitude, seed, 1, robot),
         dv_scale=config.dv_scale,
         dw_scale=config.dw_scale,
-        skid_shape=_tones(config, 0.0, 1.0, seed, 2),
+        skid_shape=_tones(config, 0.0, 1.0, seed, 2, robot),
         skid_gain=config.skid_gain,
         chi=config.chi,
     )

@@ -185,6 +185,37 @@ class StraightLine:
         return 0.0
 
 
+@dataclass(frozen=True)
+class Placed:
+    """A reference moved in the plane and in time: p(t) = p_base(t + ``shift``) + (``dx``, ``dy``).
+
+    Heading, speed, turn rate and acceleration are the base reference's at t + ``shift``: the
+    tracking problem is the same, met at another point of the curve. A fleet places its robots'
+    references so (:meth:`config.fleet.FleetConfig.placement`).
+    """
+
+    base: ReferenceTrajectory
+    shift: float = 0.0
+    dx: float = 0.0
+    dy: float = 0.0
+
+    def evaluate(self, t: float) -> ReferenceSample:
+        x, y, theta, v, omega, v_dot = self.base.evaluate(t + self.shift)
+        return ReferenceSample(x + self.dx, y + self.dy, theta, v, omega, v_dot)
+
+    def posture(self, t: float) -> tuple[float, float, float]:
+        x, y, theta = self.base.posture(t + self.shift)
+        return x + self.dx, y + self.dy, theta
+
+    @property
+    def v_max(self) -> float:
+        return self.base.v_max
+
+    @property
+    def omega_max(self) -> float:
+        return self.base.omega_max
+
+
 def make_reference(config: ReferenceConfig) -> ReferenceTrajectory:
     """Build the reference trajectory that ``config`` names."""
     if config.kind == "ellipse":

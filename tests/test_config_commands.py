@@ -16,7 +16,7 @@ from ncs.config.profiles import list_profiles
 from ncs.network.linkconfig import LinkConfig
 from tests.cli_helpers import invoke_ok
 
-SECTIONS = {"reference", "disturbance", "plant", "surface", "trigger", "controller", "network"}
+SECTIONS = {"reference", "disturbance", "plant", "surface", "trigger", "controller", "network", "fleet"}
 
 
 @pytest.mark.parametrize("args", [[], *(["--profile", name] for name in list_profiles()),
