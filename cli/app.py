@@ -14,6 +14,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from ncs.cli import config_commands, inspect_commands, plot_commands, sweep_commands
+from ncs.cli.fleet_output import simulate_fleet_command
 from ncs.cli.inspect_commands import summary_rows
 from ncs.cli.output import console, print_json
 from ncs.cli.progress import loop_progress, simulation_progress
@@ -54,8 +55,16 @@ def simulate(
     as_json: JsonOption = False,
     out: Annotated[Path | None, typer.Option(
         "--out", help="Write a run directory (config.toml, trace.csv, summary.json).")] = None,
+    robots: Annotated[int | None, typer.Option(
+        "--robots", help="Run a fleet of N robots over one network (overrides fleet.robots; 1 is the single "
+                         "robot's run).")] = None,
 ) -> None:
     """Run the closed loop in one process over the in-memory network (the reference run)."""
+    if robots is not None:
+        scenario = scenario.replace(fleet=scenario.fleet.replace(robots=robots))
+    if scenario.fleet.robots > 1:
+        simulate_fleet_command(scenario, seed, as_json, out)
+        return
     with simulation_progress(scenario, console, enabled=not as_json) as progress:
         _, payload = simulate_to_dir(scenario, seed, out, progress)
     if out is not None:

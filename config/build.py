@@ -18,7 +18,7 @@ from ncs.network.links import DIRECTION_IDS, Channel, LinkEmulator, make_channel
 from ncs.plant.differentiator import make_estimator
 from ncs.plant.disturbances import realise_disturbances
 from ncs.plant.kinematics import PlantParams
-from ncs.plant.reference import Placed, make_reference
+from ncs.plant.reference import make_reference, place
 from ncs.plant.robot import RobotPlant
 from ncs.plant.triggers import make_trigger
 
@@ -34,7 +34,7 @@ def make_plant(config: ScenarioConfig, seed: int, robot: int = 0) -> RobotPlant:
     reference = make_reference(config.reference)
     if robot:
         shift, dx, dy = config.fleet.placement(robot, config.reference.rate)
-        reference = Placed(reference, shift, dx, dy)
+        reference = place(reference, shift, dx, dy)
     params = PlantParams(reference, realise_disturbances(config.disturbance, seed, robot))
     return RobotPlant(config.dt, config.plant, (trigger.c1, trigger.c2, trigger.c3), params, make_trigger(trigger),
                       make_estimator(config.plant))

@@ -107,6 +107,7 @@ def simulate_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
         messages=messages_of({d: links[d]["sent"] for d in DIRECTIONS}),
         links={d: {"emulator": links[d]} for d in DIRECTIONS},
         receivers=Receivers(**networked.receivers),
+        channel=networked.channels or None,
     ))
     if out is not None:
         _rewrite_trace_if_different(out / "trace.csv", trace)
@@ -130,11 +131,13 @@ def _rewrite_trace_if_different(path: Path, trace: Trace) -> None:
 
 
 def is_complete_run(path: Path) -> bool:
-    """Whether ``path`` holds a finished run: a ``summary.json`` that parses and has the metrics."""
+    """Whether ``path`` holds a finished run: a ``summary.json`` that parses and has the metrics (a fleet's too)."""
     try:
         summary = json.loads((path / SUMMARY).read_text())
     except (OSError, ValueError):
         return False
+    if isinstance(summary, dict) and summary.get("kind") == "fleet":
+        return "fleet" in summary and "robots" in summary
     return isinstance(summary, dict) and "iae_ss" in summary and "n_updates" in summary
 
 

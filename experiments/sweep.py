@@ -32,6 +32,7 @@ from ncs.config.loading import config_to_dict, load_config, parse_value, scenari
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError, ProcessFailure
 from ncs.experiments.figure_data import pareto_front
+from ncs.experiments.fleet import headline, simulate_fleet_to_dir
 from ncs.experiments.rundir import SUMMARY, SWEEP_SPEC, is_complete_run, read_json, simulate_to_dir, write_config
 from ncs.loop.tracefile import write_json_atomic
 from ncs.plant.triggers import TRIGGER_ALIASES, TRIGGER_KINDS
@@ -47,10 +48,13 @@ ALIASES = {
     "loss": "network.loss",
     "delay": "network.delay",
     "jitter": "network.jitter",
+    "robots": "fleet.robots",
 }
 BACKENDS = ("simulate", "distributed")
 SWEEP_TRIGGERS = {"event": ("event",), "time": ("time",), "both": ("event", "time")}
 RUN_METRICS = ("n_updates", "iae_ss", "iac_ss", "wall_s")
+#: What a sweep with fleets (or shared channels) adds per point (:func:`experiments.fleet.headline`).
+FLEET_METRICS = ("robots", "worst_iae_ss", "in_ultimate_set", "diverged", "messages", "dropped", "utilization")
 
 R = TypeVar("R")
 
@@ -182,7 +186,12 @@ def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path
     its loop (runs started together would all pick the same idle CPU).
     """
     if backend == "simulate":
+        if config.fleet.robots > 1:
+            return simulate_fleet_to_dir(config, seed, run_dir)[1]
         return simulate_to_dir(config, seed, run_dir)[1]
+    if config.fleet.robots > 1:
+        raise SweepError(f"--backend distributed: expected one robot (fleets run in process), got "
+                         f"fleet.robots = {config.fleet.robots}")
     write_config(run_dir, config)
     root = Path(__file__).resolve().parent.parent
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
@@ -251,9 +260,40 @@ class SweepResult:
         """One row per run."""
         rows = []
         for point, summary in zip(self.points, self.summaries, strict=True):
+            figures = headline(summary)
             rows.append({"run_id": point.run_id, **dict(point.params), "trigger": point.trigger, "seed": point.seed,
-                         **{m: summary.get(m) for m in RUN_METRICS},
+                         **{m: figures[m] for m in RUN_METRICS},
                          "status": "ran" if point.run_id in self.ran else "skipped"})
+        return rows
+
+    @property
+    def has_fleets(self) -> bool:
+        """Whether any run is a fleet or ran on a shared channel (then :meth:`fleet_rows` says more)."""
+        return any(s.get("kind") == "fleet" or s.get("channel") for s in self.summaries)
+
+    def fleet_rows(self) -> list[dict[str, Any]]:
+        """One row per point: :data:`FLEET_METRICS` over its seeds (worst: the worst seed; means otherwise).
+
+        ``worst_iae_ss`` is the largest over the seeds (inf when a robot diverged), ``in_ultimate_set``
+        whether every robot of every seed stays in Proposition 1's set, ``diverged`` the most robots
+        that diverged in one seed; the others are means over the seeds.
+        """
+        groups: dict[str, list[int]] = {}
+        for i, point in enumerate(self.points):
+            groups.setdefault(point.label, []).append(i)
+        rows = []
+        for label, members in groups.items():
+            first = self.points[members[0]]
+            figures = [headline(self.summaries[i]) for i in members]
+            utilization = [f["utilization"] for f in figures if f["utilization"] is not None]
+            rows.append({"label": label, **dict(first.params), "trigger": first.trigger, "n_seeds": len(members),
+                         "robots": figures[0]["robots"],
+                         "worst_iae_ss": max(f["worst_iae_ss"] for f in figures),
+                         "in_ultimate_set": all(f["in_ultimate_set"] for f in figures),
+                         "diverged": max(f["diverged"] for f in figures),
+                         "messages": float(np.mean([f["messages"] for f in figures])),
+                         "dropped": float(np.mean([f["dropped"] for f in figures])),
+                         "utilization": float(np.mean(utilization)) if utilization else None})
         return rows
 
     def point_rows(self) -> list[dict[str, Any]]:
@@ -267,17 +307,23 @@ class SweepResult:
             row: dict[str, Any] = {"label": label, **dict(first.params), "trigger": first.trigger,
                                    "n_seeds": len(members)}
             for metric in ("n_updates", "iae_ss", "iac_ss"):
-                row[metric] = float(np.mean([self.summaries[i][metric] for i in members]))
+                values = [headline(self.summaries[i])[metric] for i in members]
+                # A fleet whose every robot diverged has no IAE_ss: NaN, off the Pareto front.
+                row[metric] = float(np.mean([np.nan if v is None else v for v in values]))
             rows.append(row)
         if rows:
-            front = pareto_front(np.array([r["n_updates"] for r in rows]), np.array([r["iae_ss"] for r in rows]))
+            iae = np.array([r["iae_ss"] for r in rows])
+            front = pareto_front(np.array([r["n_updates"] for r in rows]), iae) & np.isfinite(iae)
             for row, on in zip(rows, front, strict=True):
                 row["pareto"] = bool(on)
         return rows
 
     def as_dict(self) -> dict[str, Any]:
-        return {**self.spec.as_dict(), "directory": str(self.directory), "runs": self.run_rows(),
-                "points": self.point_rows(), "ran": list(self.ran), "skipped": list(self.skipped)}
+        out = {**self.spec.as_dict(), "directory": str(self.directory), "runs": self.run_rows(),
+               "points": self.point_rows(), "ran": list(self.ran), "skipped": list(self.skipped)}
+        if self.has_fleets:
+            out["fleet_points"] = self.fleet_rows()
+        return out
 
 
 def run_sweep(spec: SweepSpec, directory: Path, jobs: int,

@@ -30,11 +30,71 @@ SampleObserver = Callable[[int, Trace], None]
 
 
 class Run(NamedTuple):
-    """An in-process run: the trace, the per-link counters, the receivers' counters."""
+    """An in-process run: the trace, the per-link counters, the receivers' counters, the channels'."""
 
     trace: Trace
     links: dict
     receivers: dict
+    #: Each shared channel's counters by name (:meth:`~network.eventqueue.EventQueue.channel_report`).
+    channels: dict = {}  # noqa: RUF012 - a NamedTuple default, never mutated
+
+
+class TraceRecorder:
+    """The trace buffers of one loop and the row sink that fills them (``record``).
+
+    Parameters
+    ----------
+    n
+        Samples, T/dt + 1.
+    controller
+        The loop's controller side (‖Ŵ‖ and ϱ̂ are read from it at each row).
+    observer
+        Optional; told each sample as it is produced (see :func:`simulate`).
+    fill
+        What unwritten float rows hold (a fleet's diverged robot leaves rows unwritten: NaN).
+    """
+
+    def __init__(self, n: int, controller: ControllerSide, observer: SampleObserver | None = None,
+                 fill: float | None = None) -> None:
+        def floats(*shape: int) -> np.ndarray:
+            return np.empty(shape) if fill is None else np.full(shape, fill)
+
+        self.controller = controller
+        t, q, q_r, e, u = floats(n), floats(n, 3), floats(n, 3), floats(n, 3), floats(n, 2)
+        lam, transmit, v_r, omega_r = floats(n), np.zeros(n, dtype=bool), floats(n), floats(n)
+        w_norm, rho, s = floats(n), floats(n), floats(n, 2)
+        self.trace = buffers = Trace(t, q, q_r, e, s, u, lam, transmit, w_norm, rho, v_r, omega_r)
+
+        def record(posture: tuple[float, float, float], outcome: SampleOutcome, held: tuple[float, float]) -> None:
+            k = outcome.sample.k
+            ref = outcome.reference
+            q[k] = posture
+            t[k] = outcome.sample.t
+            q_r[k] = (ref.x, ref.y, ref.theta)
+            e[k] = outcome.sample.e
+            u[k] = held
+            lam[k] = outcome.lam
+            transmit[k] = outcome.transmit
+            v_r[k] = ref.v
+            omega_r[k] = ref.omega
+            state = controller.state
+            w_norm[k] = state.weight_norm
+            rho[k] = state.rho
+            if observer is not None:
+                observer(k, buffers)
+
+        self.record = record
+
+    def finish(self, config: ScenarioConfig) -> Trace:
+        """The trace with ‖Ŵ‖ and ϱ̂ forward-filled from the updates, and s computed."""
+        buffers, controller = self.trace, self.controller
+        n = buffers.t.size
+        ks, w_updates, rho_updates = (np.array(column) for column in zip(*controller.updates, strict=True)) \
+            if controller.updates else (np.array([]),) * 3
+        buffers.w_norm[:] = forward_fill(n, ks, w_updates, controller.initial.weight_norm)
+        buffers.rho[:] = forward_fill(n, ks, rho_updates, float(controller.initial.rho))
+        buffers.s[:] = sliding_variable(buffers.e, buffers.v_r, config.surface)
+        return buffers
 
 
 class InMemoryNetwork:
@@ -91,50 +151,19 @@ def simulate(config: ScenarioConfig, seed: int = 0, observer: SampleObserver | N
     links
         Link models to use instead of those of ``config.network`` (e.g. a replay).
     robot
-        The robot's number (frame sizes depend on it).
+        The robot of the fleet to run, alone: its scenario (:meth:`ScenarioConfig.robot_scenario`),
+        reference placement, disturbance and link streams, and frame sizes. Robot 0 is the
+        single-robot run. When no channel carries another robot's links, robot ``robot`` of
+        :func:`loop.fleet.simulate_fleet` equals this run bit for bit.
     """
+    config = config.robot_scenario(robot)
     n = config.n_samples
-    plant = PlantSide(make_plant(config, seed), n)
+    plant = PlantSide(make_plant(config, seed, robot), n)
     controller = ControllerSide(make_law(config))
     network = InMemoryNetwork(links if links is not None else make_links(config.network, seed, robot),
                               plant, controller, robot)
-    t = np.empty(n)
-    q = np.empty((n, 3))
-    q_r = np.empty((n, 3))
-    e = np.empty((n, 3))
-    u = np.empty((n, 2))
-    lam = np.empty(n)
-    transmit = np.zeros(n, dtype=bool)
-    v_r = np.empty(n)
-    omega_r = np.empty(n)
-    w_norm = np.empty(n)
-    rho = np.empty(n)
-    s = np.empty((n, 2))
-    buffers = Trace(t, q, q_r, e, s, u, lam, transmit, w_norm, rho, v_r, omega_r)
-
-    def record(posture: tuple[float, float, float], outcome: SampleOutcome, held: tuple[float, float]) -> None:
-        k = outcome.sample.k
-        ref = outcome.reference
-        q[k] = posture
-        t[k] = outcome.sample.t
-        q_r[k] = (ref.x, ref.y, ref.theta)
-        e[k] = outcome.sample.e
-        u[k] = held
-        lam[k] = outcome.lam
-        transmit[k] = outcome.transmit
-        v_r[k] = ref.v
-        omega_r[k] = ref.omega
-        state = controller.state
-        w_norm[k] = state.weight_norm
-        rho[k] = state.rho
-        if observer is not None:
-            observer(k, buffers)
-
-    drive(plant_process(plant, network.send, record), network)
-    ks, w_updates, rho_updates = (np.array(column) for column in zip(*controller.updates, strict=True)) \
-        if controller.updates else (np.array([]),) * 3
-    w_norm[:] = forward_fill(n, ks, w_updates, controller.initial.weight_norm)
-    rho[:] = forward_fill(n, ks, rho_updates, float(controller.initial.rho))
-    s[:] = sliding_variable(e, v_r, config.surface)
+    recorder = TraceRecorder(n, controller, observer)
+    drive(plant_process(plant, network.send, recorder.record), network)
+    trace = recorder.finish(config)
     receivers = {"controller": dict(controller.receiver), "plant": dict(plant.receiver)}
-    return Run(buffers, network.queue.report(), receivers)
+    return Run(trace, network.queue.report(), receivers, network.queue.channel_report(config.duration))

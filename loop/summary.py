@@ -3,7 +3,8 @@
 ``ncs simulate`` (in process), ``ncs run`` (plant, controller, relay and monitor as processes)
 and ``ncs compare`` (two runs) all write and print objects of this module's models, told
 apart by ``kind``: :class:`SimulateSummary`, :class:`DistributedSummary` and
-:class:`CompareSummary`. Every object carries ``schema_version``; a change that renames,
+:class:`CompareSummary`; ``ncs simulate --robots N`` with N > 1 writes a :class:`FleetSummary`.
+Every object carries ``schema_version``; a change that renames,
 removes or retypes a field raises it. ``docs/summary.md`` documents every field, and
 ``docs/summary.schema.json`` is the JSON Schema of :data:`Summary`, written by
 
@@ -83,7 +84,7 @@ class LinkModelCounters(_Record):
     in_flight: NonNegativeInt = Field(description="Copies not delivered when the run ended.")
     bytes_delivered: NonNegativeInt = Field(description="Bytes delivered (B).")
     drops_by_cause: dict[str, NonNegativeInt] = Field(
-        description="Messages lost to the loop by cause: loss, queue, outage, corruption.")
+        description="Messages lost to the loop by cause: loss, queue, outage, corruption, collision.")
     queue_delay_ms: QueueDelay = Field(description="Queueing delay in the link (ms).")
 
 
@@ -144,6 +145,101 @@ class Receivers(_Record):
     plant: PlantReceiver = Field(description="The downlink's receiver.")
 
 
+class ChannelDelay(_Record):
+    mean: float = Field(description="Mean time from a frame's arrival at the channel to its last bit (ms).")
+    max: float = Field(description="Longest such time (ms).")
+
+
+class ChannelQueue(_Record):
+    mean: float = Field(description="Time-averaged number of frames the channel held (waiting or sending).")
+    max: NonNegativeInt = Field(description="Most frames the channel held at once.")
+
+
+class ChannelCounters(_Record):
+    """What one shared channel did (network.medium.ChannelStats), over [0, T]."""
+
+    access: Literal["fifo", "csma", "aloha"] = Field(description="Access method of the channel.")
+    rate_bps: float = Field(description="Bit rate of the medium (bit/s).")
+    stations: NonNegativeInt = Field(description="Stations that sent on it (one FIFO counts as none).")
+    frames: NonNegativeInt = Field(description="Messages offered to the channel (a duplicate's copies are one frame).")
+    delivered: NonNegativeInt = Field(description="Frames sent successfully.")
+    dropped: NonNegativeInt = Field(description="Frames dropped by the channel.")
+    drops_by_cause: dict[str, NonNegativeInt] = Field(
+        description="Frames dropped by cause: queue (tail drop), collision (too many attempts).")
+    attempts: NonNegativeInt = Field(description="Transmissions, retries included.")
+    collisions: NonNegativeInt = Field(description="Collision events (two or more transmissions overlapping).")
+    collided: NonNegativeInt = Field(description="Transmissions lost to collisions.")
+    busy_s: float = Field(description="Time the medium carried a signal: frames, ACKs, collisions (s).")
+    utilization: float = Field(description="busy_s / T.")
+    throughput_bps: float = Field(description="Bits of frames sent successfully (size + overhead, every copy) per s.")
+    access_delay_ms: ChannelDelay = Field(description="Arrival to last bit of frames sent (ms).")
+    queue_length: ChannelQueue = Field(description="Frames held by the channel.")
+    window_s: float = Field(description="Width of the bins of the series (s).")
+    utilization_series: list[float] = Field(description="Utilization per bin of window_s, from t = 0.")
+    queue_length_series: list[float] = Field(description="Time-averaged frames held per bin of window_s.")
+
+
+# -- fleets --------------------------------------------------------------------------------------
+class RobotLink(_Record):
+    """One direction of one robot's link, as the emulator counted it."""
+
+    sent: NonNegativeInt = Field(description="Messages offered to the link.")
+    delivered: NonNegativeInt = Field(description="Copies delivered.")
+    dropped: NonNegativeInt = Field(description="Messages dropped (loss, queue, outage, collision).")
+    drops_by_cause: dict[str, NonNegativeInt] = Field(description="Messages lost to the loop by cause.")
+
+
+class RobotSummary(_Record):
+    """One robot of a fleet."""
+
+    robot: NonNegativeInt = Field(description="The robot's number (r0, r1, …).")
+    trigger: str = Field(description="Its trigger kind ([fleet.robot.rN] may change it).")
+    law: str = Field(description="Its control law.")
+    n_updates: NonNegativeInt = Field(description="N_up: samples it transmitted.")
+    iae_ss: OptionalFloat = Field(description="IAE_ss; null when its loop diverged.")
+    iac_ss: OptionalFloat = Field(description="IAC_ss; null when its loop diverged.")
+    in_ultimate_set: bool = Field(
+        description="Whether its second half stays in Proposition 1's set (false if diverged).")
+    ultimate_set_violation: OptionalFloat = Field(description="Largest excess over that set; null when diverged.")
+    diverged_at_s: OptionalFloat = Field(description="When its loop diverged and stopped (s); null when it did not.")
+    uplink: RobotLink = Field(description="Its uplink (measurements).")
+    downlink: RobotLink = Field(description="Its downlink (commands).")
+    receivers: Receivers = Field(description="What its two sides did with what they received.")
+
+
+class FleetTotals(_Record):
+    n_updates: NonNegativeInt = Field(description="Control updates of all robots.")
+    sent: Messages = Field(description="Messages offered to the links, per direction.")
+    delivered: Messages = Field(description="Copies delivered, per direction.")
+    dropped: Messages = Field(description="Messages dropped, per direction.")
+
+
+class FleetMeans(_Record):
+    n_updates: float = Field(description="Mean N_up over all robots.")
+    iae_ss: OptionalFloat = Field(description="Mean IAE_ss over the robots that did not diverge (null: none).")
+    iac_ss: OptionalFloat = Field(description="Mean IAC_ss over the robots that did not diverge (null: none).")
+
+
+class WorstRobot(_Record):
+    robot: NonNegativeInt = Field(
+        description="The robot with the largest IAE_ss (a diverged one first, earliest first).")
+    iae_ss: OptionalFloat = Field(description="Its IAE_ss (null: diverged).")
+    in_ultimate_set: bool = Field(description="Whether it stays in Proposition 1's set.")
+    diverged_at_s: OptionalFloat = Field(description="When it diverged (s), null when it did not.")
+
+
+class FleetBlock(_Record):
+    """The fleet as a whole."""
+
+    robots: NonNegativeInt = Field(description="Number of robots N.")
+    total: FleetTotals = Field(description="Totals over the robots.")
+    mean: FleetMeans = Field(description="Means over the robots.")
+    worst: WorstRobot = Field(description="The worst robot.")
+    in_ultimate_set: NonNegativeInt = Field(description="Robots that stay in Proposition 1's set.")
+    all_in_ultimate_set: bool = Field(description="Whether every robot does.")
+    diverged: NonNegativeInt = Field(description="Robots whose loop diverged.")
+
+
 # -- summaries -----------------------------------------------------------------------------
 class _RunSummary(_Record):
     """Identity, metrics and counters of one run (the fields every run has)."""
@@ -183,6 +279,30 @@ class SimulateSummary(_RunSummary):
     kind: Literal["simulate"] = Field(description="What produced the summary.")
     clock: Literal["in-process"] = Field(description="Simulated time in one process.")
     links: InProcessLinks = Field(description="Per direction, the emulator's counters.")
+    channel: dict[str, ChannelCounters] | None = Field(
+        None, description="Each shared channel's counters, by name; absent when the network has no channel.")
+
+
+class FleetSummary(_Record):
+    """``ncs simulate --robots N`` (N > 1): N closed loops in one process over one network."""
+
+    schema_version: Literal[1] = Field(description="Version of this schema.")
+    kind: Literal["fleet"] = Field(description="What produced the summary.")
+    clock: Literal["in-process"] = Field(description="Simulated time in one process.")
+    run_id: str = Field(description="The run's id (the directory name, or in-process without --out).")
+    seed: int = Field(description="Disturbance and network seed.")
+    trigger: str = Field(description="The scenario's trigger kind (each robot's is in robots).")
+    law: str = Field(description="The scenario's control law (each robot's is in robots).")
+    duration_s: float = Field(description="Simulated duration T (s).")
+    dt: float = Field(description="Sampling period (s).")
+    network_profile: str | None = Field(description="The network profile the scenario named, null for none.")
+    created: AwareDatetime = Field(description="When the summary was made (ISO 8601 with offset).")
+    wall_s: float = Field(description="Wall-clock time of the fleet's simulation (s).")
+    n_samples: NonNegativeInt = Field(description="Samples t_0 … t_N of each robot.")
+    robots: list[RobotSummary] = Field(description="Each robot, in order.")
+    fleet: FleetBlock = Field(description="Totals, means and the worst robot.")
+    channel: dict[str, ChannelCounters] = Field(description="Each shared channel's counters, by name.")
+    out: str | None = Field(None, description="The run directory (--json output only; null without --out).")
 
 
 class DistributedSummary(_RunSummary):
@@ -211,8 +331,9 @@ class CompareSummary(_Record):
 
 
 #: Any summary: the kind says which.
-Summary = Annotated[SimulateSummary | DistributedSummary | CompareSummary, Field(discriminator="kind")]
-SUMMARY_ADAPTER: TypeAdapter[SimulateSummary | DistributedSummary | CompareSummary] = TypeAdapter(Summary)
+Summary = Annotated[SimulateSummary | DistributedSummary | CompareSummary | FleetSummary, Field(discriminator="kind")]
+SUMMARY_ADAPTER: TypeAdapter[SimulateSummary | DistributedSummary | CompareSummary | FleetSummary] = \
+    TypeAdapter(Summary)
 
 
 # -- making and reading them ------------------------------------------------------------------
@@ -234,11 +355,19 @@ def messages_of(sent: Mapping[str, int]) -> Messages:
 
 
 def dump(summary: BaseModel) -> dict[str, Any]:
-    """A summary as plain JSON values: what ``summary.json`` holds (no ``out``: a directory can move)."""
-    return summary.model_dump(mode="json", exclude={"out"})
+    """A summary as plain JSON values: what ``summary.json`` holds (no ``out``: a directory can move).
+
+    A single run's ``channel`` is left out when the network has none, so that such a run's
+    summary is what it was before channels were counted.
+    """
+    exclude = {"out"}
+    if isinstance(summary, SimulateSummary) and summary.channel is None:
+        exclude.add("channel")
+    return summary.model_dump(mode="json", exclude=exclude)
 
 
-def parse_summary(payload: Mapping[str, Any] | str | bytes) -> SimulateSummary | DistributedSummary | CompareSummary:
+def parse_summary(payload: Mapping[str, Any] | str | bytes
+                  ) -> SimulateSummary | DistributedSummary | CompareSummary | FleetSummary:
     """Validate a summary (a JSON text, strictly, or a decoded object); raises pydantic's ValidationError."""
     if isinstance(payload, str | bytes):
         return SUMMARY_ADAPTER.validate_json(payload, strict=True)

@@ -104,6 +104,31 @@ class Ellipse:
 
 
 @dataclass(frozen=True)
+class PlacedEllipse(Ellipse):
+    """:class:`Placed` of an :class:`Ellipse`, written out (a fleet's robots evaluate it at every RK4 stage).
+
+    The same numbers as ``Placed(Ellipse(rate, l1, l2), shift, dx, dy)``, operation for operation.
+    """
+
+    shift: float = 0.0
+    dx: float = 0.0
+    dy: float = 0.0
+
+    def evaluate(self, t: float) -> ReferenceSample:
+        w = self.rate
+        angle = w * (t + self.shift)
+        c, s = math.cos(angle), math.sin(angle)
+        return _from_curve(self.l1 * c + self.dx, self.l2 * s + self.dy, -self.l1 * w * s, self.l2 * w * c,
+                           -self.l1 * w * w * c, -self.l2 * w * w * s)
+
+    def posture(self, t: float) -> tuple[float, float, float]:
+        w = self.rate
+        angle = w * (t + self.shift)
+        c, s = math.cos(angle), math.sin(angle)
+        return self.l1 * c + self.dx, self.l2 * s + self.dy, math.atan2(self.l2 * w * c, -self.l1 * w * s)
+
+
+@dataclass(frozen=True)
 class Circle:
     """x_r = R cos ϖt, y_r = R sin ϖt: constant v_r = ϖR and ω_r = ϖ."""
 
@@ -214,6 +239,13 @@ class Placed:
     @property
     def omega_max(self) -> float:
         return self.base.omega_max
+
+
+def place(reference: ReferenceTrajectory, shift: float, dx: float, dy: float) -> ReferenceTrajectory:
+    """``reference`` moved ``shift`` s ahead in time and by (``dx``, ``dy``) m in the plane (:class:`Placed`)."""
+    if type(reference) is Ellipse:
+        return PlacedEllipse(reference.rate, reference.l1, reference.l2, shift, dx, dy)
+    return Placed(reference, shift, dx, dy)
 
 
 def make_reference(config: ReferenceConfig) -> ReferenceTrajectory:

@@ -124,5 +124,9 @@ class RobotPlant:
 
     def advance(self, state: PlantState, t_end: float) -> PlantState:
         """Integrate (3) from ``state.t`` to ``t_end`` with the held input."""
-        q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, self._step)
+        try:
+            q = integrate_zoh(state.q, state.u, state.t, t_end, self.params, self._step)
+        except (ValueError, OverflowError) as exc:  # a NaN or an infinity met an angle's wrap
+            raise DivergenceError(f"expected a finite posture while integrating from t = {state.t:.2f} s, got "
+                                  f"q = {state.q} under u = {state.u} ({exc}): the closed loop has diverged") from exc
         return PlantState(state.k, t_end, q, state.u, state.held, state.estimator)

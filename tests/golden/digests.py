@@ -18,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from ncs.config.loading import load_config
-from ncs.config.profiles import list_profiles
 from ncs.loop.simulation import simulate
 from ncs.loop.tracefile import merge_trace, read_csv
 from ncs.runtime.session import ZenohOptions
@@ -31,13 +30,15 @@ LAWS = ("cl_smc", "smc", "kanayama")
 DURATION_S = 3.0
 SEED = 3
 TRACE_COLUMNS = ("t", "q", "q_r", "e", "s", "u", "lam", "transmit", "w_norm", "rho", "v_r", "omega_r")
+#: The profiles the digests were recorded for; a profile shipped later (wifi-fleet) is tested on its own.
+PROFILES = ("ideal", "lossy-bursty", "lte", "satellite", "wifi-congested", "wifi-good")
 LINK_COUNTERS = ("sent", "delivered", "dropped", "duplicated", "reordered", "corrupted", "rejected", "bytes",
                  "in_flight", "bytes_delivered", "drops_by_cause")
 
 
 def cases() -> list[tuple[str, str, str]]:
     """(trigger, law, profile) for every configuration with a digest."""
-    return list(itertools.product(TRIGGERS, LAWS, list_profiles()))
+    return list(itertools.product(TRIGGERS, LAWS, PROFILES))
 
 
 def case_name(trigger: str, law: str, profile: str) -> str:

@@ -1,0 +1,71 @@
+"""``ncs simulate --robots N`` for N > 1: the fleet run in one process, its tables and its JSON."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rich.table import Table
+
+from ncs.cli.output import console, print_json
+from ncs.cli.progress import simulation_progress
+from ncs.config.scenario import ScenarioConfig
+from ncs.experiments.fleet import simulate_fleet_to_dir
+from ncs.experiments.records import format_cell
+
+
+def robots_table(summary: dict[str, Any]) -> Table:
+    """One row per robot: its trigger, metrics and messages per direction."""
+    table = Table(title=f"ncs simulate: fleet of {summary['fleet']['robots']} robots ({summary['law']}, seed "
+                        f"{summary['seed']}, network {summary['network_profile'] or 'custom'})")
+    columns = ("robot", "trigger", "N_up", "IAE_ss", "IAC_ss", "in set", "up", "down", "diverged")
+    for col in columns:
+        table.add_column(col, justify="left" if col in ("robot", "trigger") else "right")
+    for r in summary["robots"]:
+        diverged = "–" if r["diverged_at_s"] is None else f"{r['diverged_at_s']:.2f} s"
+        table.add_row(f"r{r['robot']}", r["trigger"], str(r["n_updates"]), format_cell(r["iae_ss"]),
+                      format_cell(r["iac_ss"]), format_cell(r["in_ultimate_set"]),
+                      *("/".join(str(r[d][k]) for k in ("sent", "delivered", "dropped"))
+                        for d in ("uplink", "downlink")),
+                      diverged)
+    table.caption = "up, down: messages sent/delivered/dropped on the uplink and the downlink"
+    return table
+
+
+def channel_table(summary: dict[str, Any]) -> Table:
+    """One row per shared channel."""
+    table = Table(title="Shared channels (over the run)")
+    columns = ("channel", "frames", "sent", "dropped", "collisions", "busy", "queue", "delay ms")
+    for col in columns:
+        table.add_column(col, justify="left" if col == "channel" else "right")
+    for name, c in summary["channel"].items():
+        drops = ", ".join(f"{k} {v}" for k, v in c["drops_by_cause"].items()) or "0"
+        table.add_row(f"{name} ({c['access']})", str(c["frames"]), str(c["delivered"]), drops, str(c["collisions"]),
+                      f"{100 * c['utilization']:.1f} %",
+                      f"{c['queue_length']['mean']:.2g}/{c['queue_length']['max']}",
+                      f"{c['access_delay_ms']['mean']:.3g}")
+    table.caption = ("busy: share of time the medium carried a signal; queue: frames held, mean/max; "
+                     "delay: arrival to last bit")
+    return table
+
+
+def simulate_fleet_command(scenario: ScenarioConfig, seed: int, as_json: bool, out: Path | None) -> None:
+    """Run the fleet of ``scenario`` and print its tables, or its summary with ``as_json``."""
+    with simulation_progress(scenario, console, enabled=not as_json) as progress:
+        _, payload = simulate_fleet_to_dir(scenario, seed, out, progress)
+    if out is not None:
+        payload["out"] = str(out)
+    if as_json:
+        print_json(payload)
+        return
+    console.print(robots_table(payload))
+    if payload["channel"]:
+        console.print(channel_table(payload))
+    fleet = payload["fleet"]
+    worst = fleet["worst"]
+    console.print(f"fleet: N_up {fleet['total']['n_updates']} in all (mean {fleet['mean']['n_updates']:.1f}), "
+                  f"mean IAE_ss {format_cell(fleet['mean']['iae_ss'])}, worst r{worst['robot']} "
+                  f"{format_cell(worst['iae_ss'])}; {fleet['in_ultimate_set']} of {fleet['robots']} in "
+                  f"Proposition 1's set, {fleet['diverged']} diverged; messages {fleet['total']['sent']['total']}, "
+                  f"dropped {fleet['total']['dropped']['total']}; wall {payload['wall_s']:.2f} s"
+                  + (f"; results in {out}" if out is not None else ""))
