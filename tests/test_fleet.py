@@ -1,0 +1,176 @@
+"""The in-process fleet (loop/fleet.py, config/fleet.py, experiments/fleet.py): what holds, exactly.
+
+- A fleet of one is the single-robot run, bit for bit, on any network.
+- Robot i's random numbers depend on (seed, i) only: when no channel carries two robots' links,
+  robot i is the same in every fleet that has it, and equals ``simulate(config, seed, robot=i)``.
+- On a shared channel robots interact through it only; a rerun is identical to the bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from ncs.config.build import make_plant
+from ncs.config.fleet import GOLDEN_ANGLE, FleetConfig
+from ncs.config.loading import load_config
+from ncs.core.errors import ConfigError
+from ncs.core.seeding import DISTURBANCE
+from ncs.experiments.fleet import headline, simulate_fleet_to_dir
+from ncs.experiments.sweep import SweepSpec, parse_axis, run_sweep
+from ncs.loop.fleet import simulate_fleet
+from ncs.loop.simulation import Run, simulate
+from ncs.loop.summary import FleetSummary, SimulateSummary, parse_summary
+from ncs.plant.disturbances import realise_disturbances
+from tests.cli_helpers import invoke_ok
+
+SEED = 3
+SHORT = "duration=6.0"
+
+
+def config(*sets: str):
+    return load_config(None, [SHORT, *sets])
+
+
+def identical(a: Run, b: Run) -> bool:
+    """Every trace array equal to the bit (NaN where NaN), and the same counters."""
+    arrays = zip(a.trace.arrays().values(), b.trace.arrays().values(), strict=True)
+    return all(np.array_equal(x, y, equal_nan=True) for x, y in arrays) and (a.links, a.receivers) == (
+        b.links, b.receivers)
+
+
+@pytest.mark.parametrize("network", [[], ['network.profile="wifi-congested"'], ['network.profile="wifi-fleet"']],
+                         ids=["ideal", "wifi-congested", "wifi-fleet"])
+def test_a_fleet_of_one_is_the_single_robot_run(network):
+    scenario = config(*network)
+    single, fleet = simulate(scenario, SEED), simulate_fleet(scenario, SEED)
+    assert identical(single, fleet.robots[0])
+    assert fleet.channels == single.channels and fleet.diverged == {}
+
+
+@pytest.mark.parametrize("network", [[], ['network.profile="lossy-bursty"'], ['network.profile="wifi-good"']],
+                         ids=["ideal", "lossy-bursty", "wifi-good (own rate limit per link)"])
+def test_without_a_shared_channel_robot_i_does_not_depend_on_n(network):
+    small, large = (simulate_fleet(config(*network, f"fleet.robots={n}"), SEED) for n in (3, 5))
+    assert identical(small.robots[0], simulate(config(*network), SEED))  # robot 0 is the single robot
+    for robot in range(3):
+        assert identical(small.robots[robot], large.robots[robot])
+        assert identical(large.robots[robot], simulate(config(*network, "fleet.robots=5"), SEED, robot=robot))
+    # and the robots are different loops
+    assert len({float(np.sum(r.trace.e)) for r in large.robots}) == 5
+
+
+def test_on_a_shared_channel_robots_interact_and_a_rerun_is_identical():
+    scenario = config('network.profile="wifi-fleet"', "fleet.robots=4", 'trigger.kind="time"')
+    first, second = simulate_fleet(scenario, SEED), simulate_fleet(scenario, SEED)
+    assert all(identical(a, b) for a, b in zip(first.robots, second.robots, strict=True))
+    assert first.channels == second.channels
+    alone = simulate(config('network.profile="wifi-fleet"', 'trigger.kind="time"'), SEED)
+    assert not identical(alone, first.robots[0])  # the others' traffic delays robot 0's messages
+    channel = first.channels["air"]
+    assert channel["collisions"] > 0 and channel["stations"] == 5  # four uplinks and the access point
+    assert channel["frames"] == sum(r.links[d]["sent"] for r in first.robots for d in ("uplink", "downlink"))
+
+
+def test_robot_streams_are_spawned_children_of_the_single_robots():
+    base = load_config().disturbance
+    assert realise_disturbances(base, SEED, 0) == realise_disturbances(base, SEED)
+    child = np.random.SeedSequence(SEED, spawn_key=(DISTURBANCE, 1)).spawn(3)[2]
+    expected = np.random.default_rng(child).uniform(base.f_min, base.f_max, size=base.n_tones)
+    assert_allclose(realise_disturbances(base, SEED, 2).dw.frequencies, expected, rtol=0, atol=0)
+    assert realise_disturbances(base, SEED, 1) != realise_disturbances(base, SEED, 2)
+
+
+def test_robots_drive_their_own_copy_of_the_ellipse_apart():
+    scenario = config("fleet.robots=50")
+    starts = np.array([make_plant(scenario, SEED, robot).initial_state().q[:2] for robot in range(50)])
+    gaps = np.linalg.norm(starts[:, None, :] - starts[None, :, :], axis=2)[np.triu_indices(50, 1)]
+    assert gaps.min() > 0.5  # 2 m apart on a grid, the ellipse 1 m × 1.6 m
+    assert FleetConfig().placement(0, 0.5) == (0.0, 0.0, 0.0)
+    shift, dx, dy = FleetConfig().placement(13, 0.5)
+    assert_allclose((shift, dx, dy), (math.fmod(13 * GOLDEN_ANGLE, 2 * math.pi) / 0.5, 6.0, 2.0), rtol=1e-15, atol=0)
+    # the same tracking problem: the initial error is the paper's for every robot
+    assert_allclose(make_plant(scenario, SEED, 7).sample(make_plant(scenario, SEED, 7).initial_state())[1].sample.e,
+                    make_plant(scenario, SEED, 0).sample(make_plant(scenario, SEED, 0).initial_state())[1].sample.e,
+                    rtol=0, atol=1e-12)
+
+
+def test_per_robot_overrides_make_a_mixed_fleet():
+    scenario = config("fleet.robots=3", 'fleet.robot.r1.trigger="time"', "fleet.robot.r2.controller.epsilon=0.3")
+    fleet = simulate_fleet(scenario, SEED)
+    assert fleet.robots[1].trace.transmit.all() and not fleet.robots[0].trace.transmit.all()
+    assert [s.trigger.kind for s in fleet.scenarios] == ["event", "time", "event"]
+    assert fleet.scenarios[2].controller.epsilon == 0.3 and fleet.scenarios[0] is scenario
+    assert identical(fleet.robots[1], simulate(scenario, SEED, robot=1))
+
+
+@pytest.mark.parametrize(("sets", "message"), [
+    (["fleet.robots=2", 'fleet.robot.r2.trigger="time"'], r"^fleet\.robot\.r2: expected a robot of the fleet, r0 … r1"),
+    (["fleet.robots=2", "fleet.robot.r1.trigger.alpha=-1"], r"^fleet\.robot\.r1\.trigger\.alpha: expected a finite"),
+    (["fleet.robots=2", "fleet.robot.r1.network.dealy=1"], r"^fleet\.robot\.r1\.network\.dealy: unknown key; did you"),
+    (["fleet.robots=2", "fleet.robot.r1.network.channels=[]"], r"^fleet\.robot\.r1\.network\.channels: expected no"),
+    (["fleet.robots=2", "fleet.robot.r1.trigger.c1=0.5"], r"^fleet\.robot\.r1: design constraints violated"),
+    (["fleet.robots=0"], r"^fleet\.robots: expected int >= 1, got 0"),
+])
+def test_bad_fleet_sections_are_refused_naming_the_key(sets, message):
+    with pytest.raises(ConfigError, match=message):
+        config(*sets)
+
+
+def test_a_diverging_robot_stops_and_the_others_go_on():
+    scenario = load_config(None, ["duration=10.0", "fleet.robots=3", 'fleet.robot.r1.network.delay="0.5s"'])
+    fleet = simulate_fleet(scenario, 0)
+    assert list(fleet.diverged) == [1] and 7.0 < fleet.diverged[1][0] < 8.0
+    assert np.isnan(fleet.robots[1].trace.e[-1]).all()
+    for robot in (0, 2):
+        assert identical(fleet.robots[robot], simulate(scenario, 0, robot=robot))
+    _, summary = simulate_fleet_to_dir(scenario, 0, None)
+    robots = summary["robots"]
+    assert robots[1]["iae_ss"] is None and robots[1]["diverged_at_s"] == fleet.diverged[1][0]
+    assert summary["fleet"]["worst"]["robot"] == 1 and summary["fleet"]["diverged"] == 1
+    assert summary["fleet"]["mean"]["iae_ss"] == pytest.approx(np.mean([robots[0]["iae_ss"], robots[2]["iae_ss"]]))
+
+
+def test_simulate_robots_json_is_a_fleet_summary(tmp_path):
+    out = tmp_path / "fleet"
+    text = invoke_ok("simulate", "--robots", "3", "--duration", "2", "--profile", "wifi-fleet", "--json",
+                     "--out", out).stdout
+    payload = json.loads(text)
+    assert isinstance(parse_summary(text), FleetSummary)
+    assert [r["robot"] for r in payload["robots"]] == [0, 1, 2]
+    for record in payload["robots"]:
+        assert {"robot", "n_updates", "iae_ss", "iac_ss", "in_ultimate_set"} <= set(record)
+        assert set(record["uplink"]) == set(record["downlink"]) == {"sent", "delivered", "dropped", "drops_by_cause"}
+    fleet = payload["fleet"]
+    assert fleet["total"]["n_updates"] == sum(r["n_updates"] for r in payload["robots"])
+    assert fleet["total"]["sent"]["total"] == payload["channel"]["air"]["frames"]
+    assert (out / "robots" / "r2" / "trace.csv").is_file()
+    assert json.loads((out / "summary.json").read_text()) == {k: v for k, v in payload.items() if k != "out"}
+
+
+def test_simulate_robots_1_prints_todays_single_robot_summary():
+    one = json.loads(invoke_ok("simulate", "--robots", "1", "--duration", "2", "--json").stdout)
+    plain = json.loads(invoke_ok("simulate", "--duration", "2", "--json").stdout)
+    assert isinstance(parse_summary(json.dumps(one)), SimulateSummary)
+    variable = {"created", "wall_s"}
+    assert {k: v for k, v in one.items() if k not in variable} == {k: v for k, v in plain.items() if k not in variable}
+    assert "channel" not in plain  # no channel in the network: the summary is what it was
+
+
+def test_a_sweep_over_fleet_robots_tabulates_one_and_many_robots(tmp_path):
+    spec = SweepSpec((parse_axis("robots=1,3"),), ("event",), (0,), sets=('network.profile="wifi-fleet"',),
+                     duration=2.0)
+    result = run_sweep(spec, tmp_path / "sweep", jobs=1)
+    rows = {row["fleet.robots"]: row for row in result.fleet_rows()}
+    assert rows[1]["robots"] == 1 and rows[3]["robots"] == 3
+    assert 0 < rows[1]["utilization"] < rows[3]["utilization"] < 1
+    kinds = [summary["kind"] for summary in result.summaries]
+    assert kinds == ["simulate", "fleet"]
+    assert headline(result.summaries[1])["n_updates"] == result.summaries[1]["fleet"]["mean"]["n_updates"]
+    assert "fleet_points" in result.as_dict()
+    again = run_sweep(spec, tmp_path / "sweep", jobs=1)  # resumable: nothing runs twice
+    assert again.ran == () and len(again.skipped) == 2
