@@ -13,6 +13,7 @@ from rich.table import Table
 
 from ncs.cli import config_commands, inspect_commands, plot_commands, sweep_commands, values
 from ncs.cli.errors import OneLineErrors
+from ncs.cli.fleet_output import simulate_fleet_command
 from ncs.cli.inspect_commands import summary_rows
 from ncs.cli.output import (
     METRIC_UNITS_NOTE,
@@ -115,10 +116,19 @@ def simulate(
         "--out", metavar="DIR", show_default="none: no files",
         help="Write a run directory (config.toml, trace.csv, summary.json, status.json).")] = None,
     force: ForceOption = False,
+    robots: Annotated[int | None, typer.Option(
+        "--robots", show_default="fleet.robots (1)",
+        help="Run a fleet of N robots over one network (overrides fleet.robots; 1 is the single robot's run).")]
+    = None,
 ) -> None:
     """Run the closed loop in one process over the in-memory network (the reference run)."""
     if out is not None:
         prepare_run_dir(out, force)
+    if robots is not None:
+        scenario = scenario.replace(fleet=scenario.fleet.replace(robots=robots))
+    if scenario.fleet.robots > 1:
+        simulate_fleet_command(scenario, seed, as_json, out)
+        return
     with simulation_progress(scenario, console, enabled=not as_json) as progress:
         _, payload = simulate_to_dir(scenario, seed, out, progress)
     if out is not None:
