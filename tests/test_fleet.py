@@ -27,6 +27,7 @@ from ncs.loop.simulation import Run, simulate
 from ncs.loop.summary import FleetSummary, SimulateSummary, parse_summary
 from ncs.plant.disturbances import realise_disturbances
 from tests.cli_helpers import invoke_ok
+from tests.golden import digests as golden
 
 SEED = 3
 SHORT = "duration=6.0"
@@ -174,3 +175,12 @@ def test_a_sweep_over_fleet_robots_tabulates_one_and_many_robots(tmp_path):
     assert "fleet_points" in result.as_dict()
     again = run_sweep(spec, tmp_path / "sweep", jobs=1)  # resumable: nothing runs twice
     assert again.ran == () and len(again.skipped) == 2
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("trigger", ["lambda", "time"])
+def test_a_lockstep_relay_drives_a_contention_channel_as_the_simulation_does(trigger, tmp_path):
+    # One robot through real processes over the CSMA/CA channel: the same bits as in process.
+    case = (trigger, "cl_smc", "wifi-fleet")
+    assert golden.distributed(*case, tmp_path / "run") == golden.in_process(*case)
+

@@ -50,6 +50,10 @@ cp "$runs/grid/sweep.csv" "$out/grid_loss_delay.csv"
 cp "$runs/grid/pareto.png" "$out/grid_loss_delay_pareto.png"
 cp "$runs/grid/grid.png" "$out/grid_loss_delay.png"
 
+# Capacity of one shared 1 Mbit/s 802.11 DCF channel: event- and time-triggered fleets of N = 1 … 50 robots,
+# 3 seeds, in process (ncs sweep fleet.robots=… --set network.profile="wifi-fleet"; the figure and table by the script).
+"$root/.venv/bin/python" tools/capacity.py --seeds 3 --runs "$runs/capacity" --out "$out"
+
 # The equal-performance periodic baseline of the paper's scenario.
 "$ncs" baseline --seed 0 --out "$runs/baseline" --json > /dev/null
 cp "$runs/baseline/baseline.csv" "$out/baseline.csv"
