@@ -2,7 +2,9 @@
 
 ``ncs simulate --robots N --out DIR`` (N > 1) writes ``config.toml`` (the resolved scenario,
 ``[fleet]`` included), ``robots/r<i>/trace.csv`` (each robot's trace, the columns of a single
-run's ``trace.csv``) and ``summary.json`` last (a :class:`~loop.summary.FleetSummary`).
+run's ``trace.csv``) with ``robots/r<i>/config.toml`` (the scenario that robot ran, its ``[fleet]`` the fleet's, so that
+``ncs plot DIR/robots/r<i>`` draws it) and ``summary.json`` last (a
+:class:`~loop.summary.FleetSummary`).
 
 :func:`headline` reads the same figures from a single run's summary and a fleet's, so that a
 sweep over ``fleet.robots`` can put N = 1 and N > 1 in one table.
@@ -109,7 +111,7 @@ def simulate_fleet_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
     if out is not None:
         for robot, result in enumerate(run.robots):
             folder = out / "robots" / f"r{robot}"
-            folder.mkdir(parents=True, exist_ok=True)
+            write_config(folder, run.scenarios[robot])  # the robot's own scenario: ncs plot reads it
             write_trace(folder / "trace.csv", result.trace)
         write_json_atomic(out / SUMMARY, summary)
     return run, summary

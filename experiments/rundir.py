@@ -188,9 +188,10 @@ class RunRecord:
     def key_figures(self) -> dict[str, Any]:
         """The figures ``ncs ls`` shows."""
         s = self.summary
+        metrics = s["fleet"]["mean"] if self.kind == "fleet" else s  # a fleet: the means over its robots
         return {"id": str(self.path), "kind": self.kind, "trigger": s.get("trigger"), "clock": s.get("clock"),
-                "n_updates": s.get("n_updates"), "iae_ss": s.get("iae_ss"), "iac_ss": s.get("iac_ss"),
-                "wall_s": s.get("wall_s"), "date": self.created}
+                "n_updates": metrics.get("n_updates"), "iae_ss": metrics.get("iae_ss"),
+                "iac_ss": metrics.get("iac_ss"), "wall_s": s.get("wall_s"), "date": self.created}
 
 
 def load_run(path: Path) -> RunRecord:
