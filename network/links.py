@@ -401,9 +401,9 @@ class LinkEmulator:
     def offer(self, t_send: float, size: int) -> Fate:
         """The fate of the next message, sent at ``t_send`` s, ``size`` bytes long."""
         if self.medium is not None:
-            raise NetworkEmulationError(f"link {self.link}: channel {self.medium.name} (access "
-                                        f"{self.medium.config.access}) decides fates in simulated time through an "
-                                        "event queue (in process or lockstep), not at the offer")
+            raise NetworkEmulationError(f"link {self.link}: expected begin and finish from an event queue (channel "
+                                        f"{self.medium.name}, access {self.medium.config.access}, decides fates in "
+                                        "simulated time, in process or lockstep), got offer")
         pending = self._draw(t_send, size)
         if type(pending) is Fate:
             return pending

@@ -240,7 +240,7 @@ class _ContentionChannel:
     def bind(self, schedule: Schedule) -> None:
         """Make ``schedule(t, self, version)`` the way to ask for a call of :meth:`fire` at ``t``."""
         if self._schedule is not None and self._schedule != schedule:
-            raise NetworkEmulationError(f"channel {self.name}: already driven by another event queue")
+            raise NetworkEmulationError(f"channel {self.name}: expected one event queue to drive it, got a second")
         self._schedule = schedule
 
     def describe(self) -> str:
@@ -264,8 +264,8 @@ class _ContentionChannel:
             raise NetworkEmulationError(f"channel {self.name}: offers must come in non-decreasing t_send, got "
                                         f"{t!r} after {self._last_arrival!r}")
         if self._schedule is None:
-            raise NetworkEmulationError(f"channel {self.name}: access {self.config.access} decides fates in "
-                                        "simulated time and needs an event queue to drive it")
+            raise NetworkEmulationError(f"channel {self.name}: expected an event queue to drive access "
+                                        f"{self.config.access} (bind), got none")
         self._last_arrival = t
         sender = self._station(station)
         stats = self.stats

@@ -99,7 +99,7 @@ def test_saturated_stations_meet_bianchis_saturation_model(n):
     drive(medium, t_end=duration, saturated=stations(n))
     report = medium.report(duration)
     model = bianchi_saturation(DCF, n, SIZE)
-    # Measured here: within 0.9 % of the model's throughput for n = 2 … 50, p within 0.006.
+    # Measured here: 0.1–0.9 % below the model's throughput for n = 2 … 50, p within 0.0065.
     assert_allclose(report["delivered"] / duration, model["frames_per_s"], rtol=0.02, atol=0)
     assert_allclose(report["collided"] / report["attempts"], model["p"], rtol=0, atol=0.015)
 
@@ -174,7 +174,7 @@ def test_slotted_aloha_successes_per_attempt_are_e_to_the_minus_g(load):
     report = medium.report(n_slots * slot)
     G = report["attempts"] / n_slots
     S = (report["attempts"] - report["collided"]) / n_slots
-    # Measured here: S/G within 1.2 % of e^{-G} at these loads (stable: below 1/e).
+    # Measured here: S within 1.5 % of G·e^{-G} at these loads (stable: below 1/e).
     assert_allclose(S, slotted_aloha_throughput(G), rtol=0.03, atol=0)
     assert_allclose(S, load, rtol=0.05, atol=0)  # stable: what is offered gets through
 
@@ -236,7 +236,7 @@ def test_a_link_on_a_contention_channel_refuses_offer_and_records_in_message_ord
     network = csma_network(1)
     channels = make_channels(network, 0)
     link = LinkEmulator(network.uplink, 0, (0, 0), channels["air"])
-    with pytest.raises(NetworkEmulationError, match=r"decides fates in simulated time through an event queue"):
+    with pytest.raises(NetworkEmulationError, match=r"expected begin and finish from an event queue .* got offer"):
         link.offer(0.0, SIZE)
     recording = RecordingLink(LinkEmulator(network.uplink, 0, (0, 0), make_channels(network, 0)["air"]))
     queue = EventQueue({"uplink": recording, "downlink": LinkEmulator(LinkConfig(), 0, (0, 1))})
