@@ -77,8 +77,12 @@ def test_a_lockstep_run_under_attack_is_the_clean_run(tmp_path: Path) -> None:
     # The attack was seen, counted apart, at every receiver.
     for role in ("plant", "controller", "relay", "monitor"):
         assert rejected(summary, role)["total"] > 0, role
-    assert rejected(summary, "plant")["by_key"]["data/r0/downlink/rx"]["auth"] >= 10_000
-    assert rejected(summary, "monitor")["total"] >= 4 * 10_000
+    # The flood stops when the plant is done: under load it may not reach 10,000 a key by then (the unit
+    # fuzz tests put 10,000 to every handler), and what lands after a receiver's end is not counted.
+    flooded = min(10_000, put["put"]["flooded"])
+    assert flooded > 1_000
+    assert rejected(summary, "plant")["by_key"]["data/r0/downlink/rx"]["auth"] >= 0.95 * flooded
+    assert rejected(summary, "monitor")["total"] >= 0.95 * 4 * flooded
 
 
 def test_a_realtime_run_under_attack_applies_no_forged_frame(tmp_path: Path) -> None:

@@ -78,4 +78,6 @@ def test_toml_example_loads_and_takes_effect(tmp_path: Path, name: str, index: i
         if isinstance(expected, float | int) and not isinstance(expected, bool):
             np.testing.assert_allclose(got, expected, rtol=1e-12, atol=0, err_msg=".".join(map(str, where)))
         else:
+            if isinstance(got, dict):  # e.g. [fleet.robot.rN] overrides: models, compared as the TOML wrote them
+                got = {k: v.model_dump(exclude_none=True) if hasattr(v, "model_dump") else v for k, v in got.items()}
             assert got == expected, where
