@@ -79,6 +79,7 @@ class LinkCounters:
             self.dropped += 1
             self.drops_by_cause[fate.cause] = self.drops_by_cause.get(fate.cause, 0) + 1
         elif fate.corrupt_bits:
+            # A corrupted frame is forwarded (receivers must reject it), but it is lost to the loop.
             self.corrupted += 1
             self.drops_by_cause["corruption"] = self.drops_by_cause.get("corruption", 0) + 1
         if len(fate.delays) > 1:
@@ -86,19 +87,8 @@ class LinkCounters:
 
     def count_offer(self, size: int, fate: Fate) -> None:
         """A message offered and its fate, decided at once."""
-        self.offered += 1
-        self.bytes_offered += size
-        self.queue_delay_sum += fate.queue_delay
-        self.queue_delay_max = max(self.queue_delay_max, fate.queue_delay)
-        if not fate.delays:
-            self.dropped += 1
-            self.drops_by_cause[fate.cause] = self.drops_by_cause.get(fate.cause, 0) + 1
-        elif fate.corrupt_bits:
-            # A corrupted frame is forwarded (receivers must reject it), but it is lost to the loop.
-            self.corrupted += 1
-            self.drops_by_cause["corruption"] = self.drops_by_cause.get("corruption", 0) + 1
-        if len(fate.delays) > 1:
-            self.duplicated += len(fate.delays) - 1
+        self.count_sent(size)
+        self.count_fate(fate)
 
     def count_delivery(self, seq: int, size: int) -> None:
         self.delivered += 1

@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ncs.experiments.plots import save_figure
+
 ROOT = Path(__file__).resolve().parent.parent
 ROBOTS = (1, 2, 3, 5, 8, 10, 12, 15, 20, 30, 50)
 TRIGGERS = ("event", "time")
@@ -347,13 +349,7 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
     ax_nup.legend(fontsize=7, loc="best", framealpha=0.85)
     fig.suptitle(f"Capacity of one shared 1 Mbit/s 802.11 DCF (CSMA/CA) channel: N robots, each the paper's loop "
                  f"(50 s), {n_seeds} seeds, in process", fontsize=12)
-    paths = []
-    for fmt in formats:
-        path = out / f"capacity.{fmt}"
-        fig.savefig(path, dpi=110, format=fmt)
-        paths.append(path)
-    plt.close(fig)
-    return paths
+    return save_figure(fig, out, "capacity", formats)
 
 
 def main() -> None:

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ncs.experiments.plots import save_figure
+
 ROOT = Path(__file__).resolve().parent.parent
 EPSILONS = (0.05, 0.07, 0.1, 0.12, 0.15, 0.16, 0.17, 0.18, 0.19, 0.2, 0.22, 0.25, 0.3, 0.4, 0.5)
 LAWS = ("smc", "cl_smc")
@@ -178,13 +180,7 @@ def draw(records: list[dict], out: Path, chosen: float, formats: tuple[str, ...]
     for a in axes[1]:
         a.set_xlabel("ε, boundary layer of tanh(s/ε) in (17) (log scale)")
     fig.suptitle(f"Sweep of ε: λ trigger, paper's scenario, 50 s, mean ± sample std over {n} seeds", fontsize=12)
-    paths = []
-    for fmt in formats:
-        path = out / f"epsilon_sweep.{fmt}"
-        fig.savefig(path, dpi=110, format=fmt)
-        paths.append(path)
-    plt.close(fig)
-    return paths
+    return save_figure(fig, out, "epsilon_sweep", formats)
 
 
 def main() -> None:
