@@ -13,7 +13,7 @@ from rich.table import Table
 
 from ncs.cli import config_commands, inspect_commands, plot_commands, sweep_commands, values
 from ncs.cli.errors import OneLineErrors
-from ncs.cli.fleet_output import simulate_fleet_command
+from ncs.cli.fleet_output import simulate_fleet_command, simulated_payload
 from ncs.cli.inspect_commands import summary_rows
 from ncs.cli.output import (
     METRIC_UNITS_NOTE,
@@ -27,7 +27,7 @@ from ncs.cli.output import (
     print_json,
     scenario_heading,
 )
-from ncs.cli.progress import loop_progress, simulation_progress
+from ncs.cli.progress import loop_progress
 from ncs.cli.scenario_options import FLAGS, NETWORK_FLAGS, JsonOption, SeedOption, scenario_options
 from ncs.cli.values import integer
 from ncs.cli.zenoh_options import (
@@ -129,12 +129,8 @@ def simulate(
     if scenario.fleet.robots > 1:
         simulate_fleet_command(scenario, seed, as_json, out)
         return
-    with simulation_progress(scenario, console, enabled=not as_json) as progress:
-        _, payload = simulate_to_dir(scenario, seed, out, progress)
-    if out is not None:
-        payload["out"] = str(out)
-    if as_json:
-        print_json(payload)
+    payload = simulated_payload(simulate_to_dir, scenario, seed, out, as_json)
+    if payload is None:
         return
     table = new_table(f"ncs simulate: {scenario_heading(scenario, seed, 'in-process')}", METRIC_UNITS_NOTE)
     add_columns(table, ["field", "unit", "value"], {"value"})

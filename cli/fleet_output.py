@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -49,14 +50,24 @@ def channel_table(summary: dict[str, Any]) -> Table:
     return table
 
 
-def simulate_fleet_command(scenario: ScenarioConfig, seed: int, as_json: bool, out: Path | None) -> None:
-    """Run the fleet of ``scenario`` and print its tables, or its summary with ``as_json``."""
+def simulated_payload(to_dir: Callable[..., tuple[Any, dict[str, Any]]], scenario: ScenarioConfig, seed: int,
+                      out: Path | None, as_json: bool) -> dict[str, Any] | None:
+    """Run ``to_dir(scenario, seed, out, progress)`` under a progress bar; its summary to print as
+    tables, or None once printed as JSON (``as_json``)."""
     with simulation_progress(scenario, console, enabled=not as_json) as progress:
-        _, payload = simulate_fleet_to_dir(scenario, seed, out, progress)
+        _, payload = to_dir(scenario, seed, out, progress)
     if out is not None:
         payload["out"] = str(out)
     if as_json:
         print_json(payload)
+        return None
+    return payload
+
+
+def simulate_fleet_command(scenario: ScenarioConfig, seed: int, as_json: bool, out: Path | None) -> None:
+    """Run the fleet of ``scenario`` and print its tables, or its summary with ``as_json``."""
+    payload = simulated_payload(simulate_fleet_to_dir, scenario, seed, out, as_json)
+    if payload is None:
         return
     console.print(robots_table(payload))
     if payload["channel"]:

@@ -59,21 +59,21 @@ ProfileOption = Annotated[str | None, typer.Option(
     show_default="the scenario's network.profile, built in: none, ideal links",
     help="Network profile to start from (ideal, wifi-good, wifi-congested, lossy-bursty, satellite, lte); "
          "overrides network.profile.")]
-NetDelayOption = Annotated[str | None, typer.Option(
-    "--delay", metavar="TIME", show_default="the scenario's, built in: 0",
-    help="One-way delay of both links, e.g. 20ms (a bare number is in s).")]
-JitterOption = Annotated[str | None, typer.Option(
-    "--jitter", metavar="TIME", show_default="the scenario's, built in: 0",
-    help="Delay jitter of both links, e.g. 5ms (netem's sigma).")]
-DistributionOption = Annotated[str | None, typer.Option(
-    "--distribution", metavar="SHAPE", show_default="the scenario's, built in: uniform",
-    help="Jitter shape: uniform, normal, pareto or paretonormal.")]
-LossOption = Annotated[str | None, typer.Option(
-    "--loss", metavar="FRACTION", show_default="the scenario's, built in: 0",
-    help="Random loss of both links, e.g. 2% (or 0.02).")]
-RateOption = Annotated[str | None, typer.Option(
-    "--rate", metavar="RATE", show_default="the scenario's, built in: unlimited",
-    help="Rate limit of both links, e.g. 64kbit (kbps is kilobytes/s, as in tc).")]
+
+
+def _link_option(flag: str, metavar: str, built_in: str, help_text: str) -> Any:
+    """A flag that sets one parameter of both links (``network.<name>``), as text for its unit's parser."""
+    return Annotated[str | None, typer.Option(flag, metavar=metavar, help=help_text,
+                                              show_default=f"the scenario's, built in: {built_in}")]
+
+
+NetDelayOption = _link_option("--delay", "TIME", "0", "One-way delay of both links, e.g. 20ms (a bare number is in s).")
+JitterOption = _link_option("--jitter", "TIME", "0", "Delay jitter of both links, e.g. 5ms (netem's sigma).")
+DistributionOption = _link_option("--distribution", "SHAPE", "uniform",
+                                  "Jitter shape: uniform, normal, pareto or paretonormal.")
+LossOption = _link_option("--loss", "FRACTION", "0", "Random loss of both links, e.g. 2% (or 0.02).")
+RateOption = _link_option("--rate", "RATE", "unlimited",
+                          "Rate limit of both links, e.g. 64kbit (kbps is kilobytes/s, as in tc).")
 
 #: The option that sets each scenario key, to name it in the key's errors.
 FLAG_KEYS = {"trigger.kind": "--trigger", "controller.law": "--law", "duration": "--duration",

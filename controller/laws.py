@@ -23,6 +23,17 @@ from ncs.core.errors import DivergenceError
 from ncs.core.signals import SensorSample
 from ncs.core.validation import Array, ConfigModel, FieldError, NonNegative, Positive
 
+try:
+    # LAPACK's dgesv as np.linalg.solve calls it, without the wrapper's type checks and error
+    # state (a quarter of its cost on a 2×2 system); the same routine, so the same bits.
+    from numpy.linalg._umath_linalg import solve1 as _lapack_solve
+except ImportError:  # pragma: no cover - a numpy without the private module: the public path
+    _lapack_solve = None
+
+#: |det B| below this (or not finite) takes np.linalg.solve, whose error state turns a singular
+#: or overflowing solve into LinAlgError; above it dgesv raises no floating-point flag.
+_WELL_POSED_DET = 1e-100
+
 LawKind = Literal["cl_smc", "smc", "kanayama"]
 
 
@@ -167,7 +178,7 @@ class NeuroAdaptiveSMC:
             else:
                 weights = gradient_step(weights, state.held_psi, state.held_s, gamma1, elapsed)
             rho = robust_gain_step(rho, state.held_s, gamma, self.alpha, elapsed)
-        B = np.array(B).reshape(2, 2)
+        B_flat, B = B, np.array(B).reshape(2, 2)
         # ndarray.dot rather than @ for matrix times vector: the same dgemv call, with less overhead.
         if record:
             Bu = B.dot(np.asarray(sample.u_applied, dtype=float)).tolist()
@@ -176,7 +187,12 @@ class NeuroAdaptiveSMC:
         # (17), with A + Ŵᵀψ + (ϱ̂ + K) tanh(s/ε) summed elementwise in that order.
         Wpsi, tanh = weights.T.dot(psi).tolist(), np.tanh(s / epsilon).tolist()
         gain = rho + K
-        u = -np.linalg.solve(B, np.array([A[0] + Wpsi[0] + gain * tanh[0], A[1] + Wpsi[1] + gain * tanh[1]]))
+        rhs = np.array([A[0] + Wpsi[0] + gain * tanh[0], A[1] + Wpsi[1] + gain * tanh[1]])
+        det = B_flat[0] * B_flat[3] - B_flat[1] * B_flat[2]
+        if _lapack_solve is not None and abs(det) > _WELL_POSED_DET and math.isfinite(det):
+            u = -_lapack_solve(B, rhs, signature="dd->d")
+        else:
+            u = -np.linalg.solve(B, rhs)
         return ControllerState(weights, rho, stack, psi, s, sample.t), u
 
 

@@ -15,6 +15,7 @@ value finite and within :data:`MEASUREMENT_BOUND`. A real measurement is never r
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Protocol
 
 from ncs.controller.laws import ControlLaw, ControllerState
@@ -94,10 +95,11 @@ class ControllerSide:
             return f"sample {k} at t = {sample.t!r}: expected t = k·dt within the run"
         if seq > self._last_used and seq - self._last_used > k - self._last_k:
             return f"measurement {seq} at sample {k}: ran ahead of the samples since {self._last_used}"
-        bound = MEASUREMENT_BOUND
         values = (*sample.e, *sample.e_dot, sample.v_r, sample.omega_r, sample.v_r_dot, *sample.u_applied)
-        if not all(abs(value) <= bound for value in values):
-            return f"a value beyond ±{bound:g}"
+        # In C, not a generator: this runs for every measurement. A NaN fails the first test
+        # wherever it stands (max may skip it, the sum cannot), an inf the second.
+        if not (math.isfinite(sum(values)) and max(map(abs, values)) <= MEASUREMENT_BOUND):
+            return f"a value beyond ±{MEASUREMENT_BOUND:g}"
         return None
 
     def reject(self) -> None:

@@ -125,8 +125,9 @@ class PlantSide:
         """
         if not 0 <= command.meas_seq < self.measurements_sent:
             return f"answers measurement {command.meas_seq}, of {self.measurements_sent} sent"
-        if not 0 <= command.k <= self.k:
-            return f"answers sample {command.k}, at sample {self.k}"
+        k = self.state.k - 1 if self._step is not None else self.state.k  # self.k, inline (every command)
+        if not 0 <= command.k <= k:
+            return f"answers sample {command.k}, at sample {k}"
         v, w = command.u
         if not (abs(v) <= COMMAND_BOUND and abs(w) <= COMMAND_BOUND):
             return f"asks for u beyond ±{COMMAND_BOUND:g}"

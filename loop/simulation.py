@@ -39,6 +39,10 @@ class Run(NamedTuple):
     channels: dict = {}  # noqa: RUF012 - a NamedTuple default, never mutated
 
 
+#: Float columns of a recorded row: q (3), t, q_r (3), e (3), u (2), λ, v_r, ω_r, ‖Ŵ‖, ϱ̂.
+ROW_WIDTH = 17
+
+
 class TraceRecorder:
     """The trace buffers of one loop and the row sink that fills them (``record``).
 
@@ -56,30 +60,22 @@ class TraceRecorder:
 
     def __init__(self, n: int, controller: ControllerSide, observer: SampleObserver | None = None,
                  fill: float | None = None) -> None:
-        def floats(*shape: int) -> np.ndarray:
-            return np.empty(shape) if fill is None else np.full(shape, fill)
-
         self.controller = controller
-        t, q, q_r, e, u = floats(n), floats(n, 3), floats(n, 3), floats(n, 3), floats(n, 2)
-        lam, transmit, v_r, omega_r = floats(n), np.zeros(n, dtype=bool), floats(n), floats(n)
-        w_norm, rho, s = floats(n), floats(n), floats(n, 2)
-        self.trace = buffers = Trace(t, q, q_r, e, s, u, lam, transmit, w_norm, rho, v_r, omega_r)
+        # One row of every float column per sample, so that recording a sample is one assignment
+        # (a dozen numpy item assignments cost more than the rest of the recorder); the columns
+        # are views of it while the run goes, for the observer, and contiguous copies at the end.
+        rows = np.empty((n, ROW_WIDTH)) if fill is None else np.full((n, ROW_WIDTH), fill)
+        transmit = np.zeros(n, dtype=bool)
+        s = np.empty((n, 2)) if fill is None else np.full((n, 2), fill)
+        self.trace = buffers = Trace(rows[:, 3], rows[:, 0:3], rows[:, 4:7], rows[:, 7:10], s, rows[:, 10:12],
+                                     rows[:, 12], transmit, rows[:, 15], rows[:, 16], rows[:, 13], rows[:, 14])
 
         def record(posture: tuple[float, float, float], outcome: SampleOutcome, held: tuple[float, float]) -> None:
-            k = outcome.sample.k
-            ref = outcome.reference
-            q[k] = posture
-            t[k] = outcome.sample.t
-            q_r[k] = (ref.x, ref.y, ref.theta)
-            e[k] = outcome.sample.e
-            u[k] = held
-            lam[k] = outcome.lam
+            sample, ref, state = outcome.sample, outcome.reference, controller.state
+            k = sample.k
+            rows[k] = (*posture, sample.t, ref.x, ref.y, ref.theta, *sample.e, *held, outcome.lam,
+                       ref.v, ref.omega, state.weight_norm, state.rho)
             transmit[k] = outcome.transmit
-            v_r[k] = ref.v
-            omega_r[k] = ref.omega
-            state = controller.state
-            w_norm[k] = state.weight_norm
-            rho[k] = state.rho
             if observer is not None:
                 observer(k, buffers)
 
@@ -94,7 +90,7 @@ class TraceRecorder:
         buffers.w_norm[:] = forward_fill(n, ks, w_updates, controller.initial.weight_norm)
         buffers.rho[:] = forward_fill(n, ks, rho_updates, float(controller.initial.rho))
         buffers.s[:] = sliding_variable(buffers.e, buffers.v_r, config.surface)
-        return buffers
+        return Trace(**{name: np.ascontiguousarray(column) for name, column in buffers.arrays().items()})
 
 
 class InMemoryNetwork:

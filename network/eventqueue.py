@@ -86,8 +86,9 @@ class LinkCounters:
             self.duplicated += len(fate.delays) - 1
 
     def count_offer(self, size: int, fate: Fate) -> None:
-        """A message offered and its fate, decided at once."""
-        self.count_sent(size)
+        """A message offered and its fate, decided at once (:meth:`count_sent` then :meth:`count_fate`)."""
+        self.offered += 1  # count_sent, inline: this runs for every message
+        self.bytes_offered += size
         self.count_fate(fate)
 
     def count_delivery(self, seq: int, size: int) -> None:

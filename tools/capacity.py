@@ -23,7 +23,6 @@ uplink a station, every downlink sent by the access point (docs/fleet.md).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import math
 import subprocess
@@ -33,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ncs.experiments.plots import save_figure
+from ncs.experiments.records import write_records_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 ROBOTS = (1, 2, 3, 5, 8, 10, 12, 15, 20, 30, 50)
@@ -154,12 +154,7 @@ def _excess(value: float) -> str:
 
 
 def write_table(records: list[dict], limits: dict[str, dict], out: Path) -> None:
-    columns = list(records[0])
-    with open(out / "capacity.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns)
-        writer.writeheader()
-        for record in records:
-            writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in record.items()})
+    write_records_csv(out / "capacity.csv", list(records[0]), records)
     n_seeds = records[0]["n_seeds"]
     head = ["trigger", "N", "N_up (mean)", "IAE_ss mean", "IAE_ss worst", "robots in set", "worst excess", "diverged",
             "messages/s offered", "delivered", "dropped: queue", "dropped: collision", "utilization",

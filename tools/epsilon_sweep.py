@@ -19,7 +19,6 @@ differences are computed here, from the same per-run summaries.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import subprocess
 import sys
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ncs.experiments.plots import save_figure
+from ncs.experiments.records import write_records_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 EPSILONS = (0.05, 0.07, 0.1, 0.12, 0.15, 0.16, 0.17, 0.18, 0.19, 0.2, 0.22, 0.25, 0.3, 0.4, 0.5)
@@ -93,12 +93,7 @@ DIGITS = {"n_updates": 1, "iae_ss": 3, "iac_ss": 2}
 
 
 def write_table(records: list[dict], out: Path, chosen: float) -> None:
-    columns = list(records[0])
-    with open(out / "epsilon_sweep.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns)
-        writer.writeheader()
-        for record in records:
-            writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in record.items()})
+    write_records_csv(out / "epsilon_sweep.csv", list(records[0]), records)
     n = records[0]["n_seeds"]
     head = ["ε", *(f"{HEADERS[m]} {'no CL' if law == 'smc' else 'CL'}" for m in METRICS for law in LAWS),
             "reduction (CL)", *(f"Δ{HEADERS[m]} (k/{n})" for m in METRICS), "Table I direction"]
