@@ -11,7 +11,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ncs.cli import config_commands, inspect_commands, plot_commands, sweep_commands, values
+from ncs.cli import config_commands, inspect_commands, plot_commands, secure_commands, sweep_commands, values
 from ncs.cli.errors import OneLineErrors
 from ncs.cli.fleet_output import simulate_fleet_command
 from ncs.cli.inspect_commands import summary_rows
@@ -620,7 +620,7 @@ def compare(
 
 # Results, figures, experiments and the configuration: their commands live in their own modules
 # (registered last, for --help's order).
-for _module in (inspect_commands, plot_commands, sweep_commands, config_commands):
+for _module in (inspect_commands, plot_commands, sweep_commands, config_commands, secure_commands):
     _module.register(app)
 
 

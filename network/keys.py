@@ -38,7 +38,7 @@ DIRECTIONS = ("uplink", "downlink")
 SIDES = ("tx", "rx")
 
 
-def _chunk(name: str, value: str) -> str:
+def check_chunk(name: str, value: str) -> str:
     if not _CHUNK.match(value):
         raise ConfigError(f"{name}: expected letters, digits, '-' or '_', got {value!r}")
     return value
@@ -58,7 +58,7 @@ class RunKeys:
     run_id: str
 
     def __post_init__(self) -> None:
-        _chunk("run id", self.run_id)
+        check_chunk("run id", self.run_id)
 
     @cached_property
     def root(self) -> str:
@@ -78,18 +78,18 @@ class RunKeys:
         return f"{self.root}/ctl/command"
 
     def status(self, role: str) -> str:
-        return f"{self.root}/ctl/status/{_chunk('role', role)}"
+        return f"{self.root}/ctl/status/{check_chunk('role', role)}"
 
     @cached_property
     def all_status(self) -> str:
         return f"{self.root}/ctl/status/*"
 
     def alive(self, role: str) -> str:
-        return f"{self.root}/alive/{_chunk('role', role)}"
+        return f"{self.root}/alive/{check_chunk('role', role)}"
 
     def instance(self, role: str, stamp: str = "*") -> str:
         """The liveliness key of one process of ``role`` (``stamp``: its start, ns, and pid), or all of them."""
-        return f"{self.root}/instance/{_chunk('role', role)}/{stamp}"
+        return f"{self.root}/instance/{check_chunk('role', role)}/{stamp}"
 
     @cached_property
     def all_alive(self) -> str:
@@ -132,6 +132,12 @@ def parse_data_key(key: str) -> tuple[str, str, str, str]:
 #: Who puts on each key of a robot (its last chunk, or the last two on the data plane).
 _ROBOT_WRITERS = {"uplink/tx": "plant", "uplink/rx": "relay", "downlink/tx": "controller", "downlink/rx": "relay",
                   "advance": "plant", "grant": "relay", "ack": "controller"}
+
+
+def robot_keys_written_by(role: str) -> tuple[tuple[str, str], ...]:
+    """The robot keys ``role`` puts on, as (plane, suffix): ("data", "uplink/tx"), ("ctl", "advance")."""
+    return tuple(("data" if "/" in suffix else "ctl", suffix) for suffix, writer in _ROBOT_WRITERS.items()
+                 if writer == role)
 
 
 def writer_of(key: str) -> str | None:

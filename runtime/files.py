@@ -54,7 +54,7 @@ class FileServer:
     def __enter__(self) -> FileServer:
         import zenoh
 
-        self.session = zenoh.open(self.options.build())
+        self.session = zenoh.open(self.options.build(self.role))
         self._queryables = {name: self.session.declare_queryable(file_key(self.keys, self.role, name))
                             for name in self.names}
         self._token = self.session.liveliness().declare_token(self.keys.alive(self.role + SERVER_SUFFIX))

@@ -74,7 +74,7 @@ class ProcessRuntime:
         self.edge = Edge(self.options.secret(), self.keys, self.role, self.rejections)
         self.edge.warn_if_insecure()
         self._held: deque[tuple[str, bytes]] = deque()
-        self.session = zenoh.open(self.options.build())
+        self.session = zenoh.open(self.options.build(self.role))
         self._status = self.declare_publisher(self.keys.status(self.role))
         self._subscribers = [self.session.declare_subscriber(self.keys.command, self._enqueue)]
         self.started_at_ns: int | None = None

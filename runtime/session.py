@@ -3,7 +3,10 @@
 The default works on one machine out of the box: peer mode, multicast scouting off, and
 explicit ``tcp/127.0.0.1:PORT`` endpoints on free ports. ``--mode``, ``--connect``,
 ``--listen`` and ``--zenoh-config FILE.json5`` take processes to other hosts or behind a
-router without code changes; explicit options win over the file.
+router without code changes; explicit options win over the file. A file name with ``{role}``
+in it is a template: each process opens the file of its own role (``ncs run --zenoh-config
+'secure/{role}.json5'`` gives each child its own certificate and password, see
+:mod:`runtime.secure`).
 
 The options also say how the process authenticates its frames (:mod:`network.auth`): with
 the run's key from ``--key-file`` (``ncs run`` makes one per run and hands each child its
@@ -24,6 +27,8 @@ from ncs.core.errors import ConfigError
 from ncs.network.auth import RunSecret
 
 Mode = Literal["peer", "client", "router"]
+#: In a --zenoh-config file name, the role of the process that opens it.
+ROLE_FIELD = "{role}"
 
 
 @dataclass(frozen=True)
@@ -43,8 +48,8 @@ class ZenohOptions:
         for endpoint in (*self.connect, *self.listen):
             if "/" not in endpoint:
                 raise ConfigError(f"endpoint: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447, got {endpoint!r}")
-        if self.config_file is not None and not Path(self.config_file).is_file():
-            raise ConfigError(f"--zenoh-config: expected an existing file, got {self.config_file!r}")
+        if self.config_file is not None and ROLE_FIELD not in self.config_file:
+            _check_file(self.config_file)
 
     def as_args(self) -> list[str]:
         """The command-line form, to pass the same options on to a child process."""
@@ -82,15 +87,25 @@ class ZenohOptions:
             return self
         return dataclasses.replace(self, connect=tuple(endpoints))
 
-    def build(self):  # -> zenoh.Config; imported lazily so the pure core never loads zenoh
-        """The zenoh.Config: the file if given, then the loopback defaults, then the options."""
+    def config_of(self, role: str | None) -> str | None:
+        """The configuration file of ``role``: ``config_file`` with ``{role}`` replaced."""
+        if self.config_file is None or ROLE_FIELD not in self.config_file:
+            return self.config_file
+        if role is None:
+            raise ConfigError(f"--zenoh-config: expected a file name without {ROLE_FIELD} here, "
+                              f"got {self.config_file!r}")
+        return _check_file(self.config_file.replace(ROLE_FIELD, role))
+
+    def build(self, role: str | None = None):  # -> zenoh.Config; imported lazily so the pure core never loads zenoh
+        """The zenoh.Config of ``role``'s process: the file if given, then the loopback defaults, then the options."""
         import zenoh
 
-        if self.config_file is not None:
+        config_file = self.config_of(role)
+        if config_file is not None:
             try:
-                conf = zenoh.Config.from_file(self.config_file)
+                conf = zenoh.Config.from_file(config_file)
             except Exception as exc:
-                raise ConfigError(f"--zenoh-config {self.config_file}: {exc}") from exc
+                raise ConfigError(f"--zenoh-config {config_file}: {exc}") from exc
         else:
             conf = zenoh.Config()
             conf.insert_json5("mode", json.dumps(self.mode or "peer"))
@@ -104,6 +119,12 @@ class ZenohOptions:
         return conf
 
 
+def _check_file(path: str) -> str:
+    if not Path(path).is_file():
+        raise ConfigError(f"--zenoh-config: expected an existing file, got {path!r}")
+    return path
+
+
 def free_port(host: str = "127.0.0.1") -> int:
     """A TCP port that was free a moment ago on ``host``."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
@@ -111,8 +132,8 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(sock.getsockname()[1])
 
 
-def open_session(options: ZenohOptions):
-    """Open a Zenoh session; use it as ``with open_session(opts) as session:``."""
+def open_session(options: ZenohOptions, role: str | None = None):
+    """Open a Zenoh session (``role``'s); use it as ``with open_session(opts) as session:``."""
     import zenoh
 
-    return zenoh.open(options.build())
+    return zenoh.open(options.build(role))

@@ -379,7 +379,7 @@ class Orchestrator:
         secret, self._key_file = self._run_key()
         with contextlib.ExitStack() as cleanup:
             cleanup.callback(self._remove_key)
-            session = cleanup.enter_context(zenoh.open(own.build()))
+            session = cleanup.enter_context(zenoh.open(own.build("orchestrator")))
             self._unused_run_id(session)
             self.edge = Edge(secret, self.keys, "orchestrator")
             self.edge.warn_if_insecure()
