@@ -50,6 +50,8 @@ class ZenohOptions:
                 raise ConfigError(f"endpoint: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447, got {endpoint!r}")
         if self.config_file is not None and ROLE_FIELD not in self.config_file:
             _check_file(self.config_file)
+        elif self.config_file is not None and not _template_folder_may_exist(self.config_file):
+            raise ConfigError(f"--zenoh-config: expected a file name in an existing folder, got {self.config_file!r}")
 
     def as_args(self) -> list[str]:
         """The command-line form, to pass the same options on to a child process."""
@@ -117,6 +119,12 @@ class ZenohOptions:
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         return conf
+
+
+def _template_folder_may_exist(template: str) -> bool:
+    """Whether the folder of a ``{role}`` file name exists (or is itself a template)."""
+    folder = Path(template).parent
+    return ROLE_FIELD in str(folder) or folder.is_dir()
 
 
 def _check_file(path: str) -> str:

@@ -129,6 +129,21 @@ BAD = [
     (["simulate", "--set", "foo"], 2, r"override: expected key=value, got 'foo'"),
     (["run", "--replay-fates", "nofile.json"], 2, r"--replay-fates: expected a fates\.json file"),
     (["run", "--zenoh-config", "nofile.json5"], 2, r"--zenoh-config: expected an existing file"),
+    (["run", "--zenoh-config", "nowhere/{role}.json5"], 2, r"--zenoh-config: expected a file name in an existing "
+                                                           r"folder, got 'nowhere/\{role\}\.json5'"),
+    # ncs secure-config
+    (["secure-config", "sec", "--router-endpoint", "tcp/host:7447"], 2,
+     r"--router-endpoint: expected tls/HOST:PORT with a port in 1\.\.65535, got 'tcp/host:7447'"),
+    (["secure-config", "sec", "--router-endpoint", "tls/host:70000"], 2, r"--router-endpoint: expected tls/HOST:PORT"),
+    (["secure-config", "sec", "--listen", "tls/0.0.0.0"], 2, r"--listen: expected tls/HOST:PORT"),
+    (["secure-config", "sec", "--host", "a b"], 2, r"--host: expected a host name or an IP address, got 'a b'"),
+    (["secure-config", "sec", "--run", "a/b"], 2, r"--run: expected letters, digits, '-' or '_', got 'a/b'"),
+    (["secure-config", "sec", "--days", "0"], 2, r"--days: expected a whole number of days ≥ 1, got '0'"),
+    (["secure-config", "runs/made"], 2, r"OUT_DIR: expected a new folder \(or --force to replace it\), got an "
+                                        r"existing 'runs/made'"),
+    (["secure-config", "a-file", "--force"], 2, r"OUT_DIR: expected a folder, got a file 'a-file'"),
+    (["secure-config", "nowhere/sec"], 2, r"OUT_DIR: expected a folder whose parent exists, got 'nowhere/sec'"),
+    (["router", "--zenoh-config", "nofile.json5"], 2, r"--zenoh-config: expected an existing file"),
     # flags and usage
     (["simulate", "--json", "true"], 2, r"got unexpected extra argument\(s\) \(true\) \(flags such as --json take "
                                         r"no value\)"),
@@ -222,7 +237,8 @@ def _help(*command: str) -> str:
 
 
 COMMANDS = [["simulate"], ["table"], ["plant"], ["controller"], ["relay"], ["monitor"], ["run"], ["start"],
-            ["compare"], ["show"], ["ls"], ["plot"], ["plot-fig5"], ["sweep"], ["baseline"], ["config", "show"]]
+            ["compare"], ["show"], ["ls"], ["plot"], ["plot-fig5"], ["sweep"], ["baseline"], ["config", "show"],
+            ["secure-config"], ["router"]]
 
 
 @pytest.mark.parametrize("command", COMMANDS, ids=[" ".join(c) for c in COMMANDS])
