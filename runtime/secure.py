@@ -169,35 +169,28 @@ def _b64(data: bytes) -> str:
     return base64.b64encode(data).decode()
 
 
+def _tls_config(mode: str, side: str, endpoint: str, ca: bytes, cert: bytes, key: bytes,
+                usrpwd: dict[str, str]) -> dict[str, Any]:
+    """A TLS-only configuration: ``side`` is listen (the router) or connect (a client)."""
+    tls = {"root_ca_certificate_base64": _b64(ca), f"{side}_certificate_base64": _b64(cert),
+           f"{side}_private_key_base64": _b64(key), "enable_mtls": True}
+    if side == "connect":
+        tls["verify_name_on_connect"] = True
+    return {"mode": mode, side: {"endpoints": [endpoint]},
+            "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+            "transport": {"link": {"protocols": ["tls"], "tls": tls}, "auth": {"usrpwd": usrpwd}}}
+
+
 def router_config(request: SecureRequest, ca: bytes, cert: bytes, key: bytes, credentials: Path) -> dict[str, Any]:
-    return {
-        "mode": "router",
-        "listen": {"endpoints": [request.router_listen]},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {
-            "link": {"protocols": ["tls"],
-                     "tls": {"root_ca_certificate_base64": _b64(ca), "listen_certificate_base64": _b64(cert),
-                             "listen_private_key_base64": _b64(key), "enable_mtls": True}},
-            "auth": {"usrpwd": {"dictionary_file": str(credentials)}},
-        },
-        "access_control": access_control(request.run, request.roles),
-    }
+    return {**_tls_config("router", "listen", request.router_listen, ca, cert, key,
+                          {"dictionary_file": str(credentials)}),
+            "access_control": access_control(request.run, request.roles)}
 
 
 def role_config(request: SecureRequest, role: str, ca: bytes, cert: bytes, key: bytes,
                 password: str) -> dict[str, Any]:
-    return {
-        "mode": "client",
-        "connect": {"endpoints": [request.router_endpoint]},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {
-            "link": {"protocols": ["tls"],
-                     "tls": {"root_ca_certificate_base64": _b64(ca), "connect_certificate_base64": _b64(cert),
-                             "connect_private_key_base64": _b64(key), "enable_mtls": True,
-                             "verify_name_on_connect": True}},
-            "auth": {"usrpwd": {"user": role, "password": password}},
-        },
-    }
+    return _tls_config("client", "connect", request.router_endpoint, ca, cert, key,
+                       {"user": role, "password": password})
 
 
 def _json5(config: dict[str, Any], what: str) -> bytes:
