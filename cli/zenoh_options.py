@@ -24,7 +24,8 @@ ListenOption = Annotated[list[str] | None, typer.Option(
     "(repeatable).")]
 ZenohConfigOption = Annotated[Path | None, typer.Option(
     "--zenoh-config", metavar="FILE.json5", show_default="none",
-    help="Zenoh configuration file (JSON5); explicit options win over it.")]
+    help="Zenoh configuration file (JSON5); explicit options win over it. {role} in the name is replaced by each "
+         "process's role (ncs run --zenoh-config 'secure/{role}.json5', from ncs secure-config).")]
 KeyFileOption = Annotated[Path | None, typer.Option(
     "--key-file", help="The run's secret key (mode 600; ncs keygen FILE makes one). Every frame is authenticated "
                        "with it; ncs run makes a fresh one per run unless given one.")]

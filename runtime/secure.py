@@ -85,6 +85,9 @@ class SecureRequest:
             parse_tls_endpoint(self.listen, "--listen")
         for name in self.hosts:
             check_host(name)
+        if self.router_dir is not None and not self.router_dir.is_absolute():
+            raise ConfigError(f"--router-dir: expected an absolute path on the router's host, got "
+                              f"{str(self.router_dir)!r}")
         if not 1 <= self.days <= 36500:
             raise ConfigError(f"--days: expected 1..36500 days, got {self.days!r}")
         access_control(self.run, self.roles)  # checks --run

@@ -179,6 +179,8 @@ def test_default_listen_is_every_interface_and_router_dir_names_the_dictionary(t
     ({"hosts": ("-bad",)}, ConfigError, r"--host: expected a host name or an IP address, got '-bad'"),
     ({"run": "a.b"}, ConfigError, r"--run: expected letters, digits, '-' or '_', got 'a\.b'"),
     ({"days": 0}, ConfigError, r"--days: expected 1\.\.36500 days, got 0"),
+    ({"router_dir": Path("etc/ncs")}, ConfigError, r"--router-dir: expected an absolute path on the router's host, "
+                                                   r"got 'etc/ncs'"),
 ])
 def test_bad_requests_are_refused(tmp_path: Path, options: dict, exc: type, match: str) -> None:
     with pytest.raises(exc, match=match):
