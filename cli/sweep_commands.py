@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 from typing import Annotated, Any
@@ -23,6 +24,7 @@ from ncs.cli.scenario_options import (
 )
 from ncs.cli.values import choice, integer
 from ncs.experiments.baseline import find_baseline
+from ncs.experiments.cluster import SCHEDULER_FORM, connect, parse_scheduler
 from ncs.experiments.plots import parse_formats
 from ncs.experiments.records import format_cell, records_markdown, write_records_csv
 from ncs.experiments.rundir import SWEEP_SPEC, SWEEP_SUMMARY, check_writable_dir, read_json, resolve_run, run_id_of_dir
@@ -100,6 +102,10 @@ def sweep(
              "arguments it was started with.")] = None,
     backend: Annotated[str, typer.Option("--backend", metavar="BACKEND", parser=choice(BACKENDS),
                                          help="simulate (in-process) or distributed (ncs run).")] = "simulate",
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", metavar=SCHEDULER_FORM, show_default="none: worker processes here",
+        help="Run the points on the Dask cluster of this scheduler (needs the dask extra); results are "
+             "written here.")] = None,
     plot: Annotated[bool, typer.Option("--plot", help="Also draw the Pareto figure (pareto.png, .svg).")] = False,
     formats: Annotated[str, typer.Option("--format", metavar="LIST", help="Figure formats with --plot: png, svg.")]
     = "png,svg",
@@ -111,6 +117,9 @@ def sweep(
 ) -> None:
     """Run the Cartesian product of parameter values (× triggers × seeds) in parallel; finished runs are kept."""
     figure_formats = parse_formats(formats)
+    address = None if scheduler is None else parse_scheduler(scheduler)
+    if address is not None and jobs != 0:
+        raise SweepError(f"--jobs: expected none with --scheduler (the cluster's workers run the points), got {jobs}")
     if resume is not None:
         if params:
             raise SweepError(f"--resume: expected no parameters besides it (the sweep's are in its "
@@ -129,8 +138,10 @@ def sweep(
     for point in points:
         check_run_size(point.config)
     total = len(points)
-    with count_progress(f"sweep {directory.name}", total, console, enabled=not as_json) as progress:
-        result = run_sweep(spec, directory, jobs if jobs > 0 else (os.cpu_count() or 1), progress)
+    # Connected before anything is written, so that a scheduler that does not answer leaves nothing.
+    with connect(address) if address is not None else contextlib.nullcontext() as client, \
+            count_progress(f"sweep {directory.name}", total, console, enabled=not as_json) as progress:
+        result = run_sweep(spec, directory, jobs if jobs > 0 else (os.cpu_count() or 1), progress, client)
     files = write_sweep_outputs(result, plot, figure_formats)
     if as_json:
         print_json({**result.as_dict(), "files": [str(f) for f in files]})

@@ -7,7 +7,10 @@ last, atomically) is not run again: an interrupted sweep restarted with the same
 arguments runs only what is missing.
 
 Worker processes are started with the ``spawn`` context, never forked: a forked child
-would inherit Zenoh's threads and locks in whatever state they were.
+would inherit Zenoh's threads and locks in whatever state they were. With a Dask client
+(``ncs sweep --scheduler``) the points run on the cluster's workers instead, with the same
+:func:`execute_point`; their run directories come back to this process, which writes them
+(:mod:`experiments.cluster`), so ids, layout and resuming are the same.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import multiprocessing
 import os
 import subprocess
 import sys
+import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,9 +35,19 @@ import numpy as np
 from ncs.config.loading import config_to_dict, load_config, parse_value, scenario_overrides
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError, ProcessFailure
+from ncs.experiments.cluster import cluster_map, pack_dir, unpack_dir
 from ncs.experiments.figure_data import pareto_front
 from ncs.experiments.fleet import headline, simulate_fleet_to_dir
-from ncs.experiments.rundir import SUMMARY, SWEEP_SPEC, is_complete_run, read_json, simulate_to_dir, write_config
+from ncs.experiments.rundir import (
+    SUMMARY,
+    SWEEP_SPEC,
+    is_complete_run,
+    prepare_run_dir,
+    read_json,
+    run_id_of_dir,
+    simulate_to_dir,
+    write_config,
+)
 from ncs.loop.tracefile import write_json_atomic
 from ncs.plant.triggers import TRIGGER_ALIASES, TRIGGER_KINDS
 
@@ -237,6 +251,36 @@ def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path
     return read_json(run_dir / SUMMARY)
 
 
+def execute_point_packed(config: ScenarioConfig, seed: int, backend: str, run_id: str) -> dict[str, bytes]:
+    """:func:`execute_point` on a cluster's worker, into a temporary directory: its files, by relative path."""
+    with tempfile.TemporaryDirectory(prefix="ncs-point-") as tmp:
+        run_dir = Path(tmp) / run_id
+        execute_point(config, seed, backend, run_dir, side_by_side=True)
+        return pack_dir(run_dir)
+
+
+def write_point(run_dir: Path, files: dict[str, bytes]) -> None:
+    """Write a point's files from a worker into ``run_dir``, ``summary.json`` last, as the run writes it.
+
+    The summary's ``run_id`` is its directory's id (:func:`experiments.rundir.run_id_of_dir`), which
+    on the worker was the temporary directory's; a fleet's is its directory's name, the same on both.
+    """
+    try:
+        summary = json.loads(files[SUMMARY])
+    except (KeyError, ValueError) as exc:
+        raise ProcessFailure(f"run {run_dir.name}: expected a {SUMMARY} from the worker, got "
+                             f"{'none' if isinstance(exc, KeyError) else 'unreadable JSON'}") from None
+    if isinstance(summary, dict) and summary.get("kind") != "fleet" and summary.get("run_id") != run_id_of_dir(run_dir):
+        summary["run_id"] = run_id_of_dir(run_dir)
+        files = {**files, SUMMARY: json.dumps(summary, indent=2, sort_keys=True).encode()}
+    prepare_run_dir(run_dir, force=True, option="sweep")  # an earlier attempt's files must not mix in
+    unpack_dir(files, run_dir, last=SUMMARY)
+    if not is_complete_run(run_dir):
+        (run_dir / SUMMARY).unlink()
+        raise ProcessFailure(f"run {run_dir.name}: expected a {SUMMARY} with the metrics from the worker, got "
+                             f"{sorted(summary) if isinstance(summary, dict) else type(summary).__name__}")
+
+
 @contextlib.contextmanager
 def worker_pool(jobs: int) -> Iterator[concurrent.futures.ProcessPoolExecutor | None]:
     """Spawned worker processes for up to ``jobs`` tasks at once; None (run here) for one job."""
@@ -359,7 +403,7 @@ class SweepResult:
 
 
 def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
-              progress: Callable[[int], None] | None = None) -> SweepResult:
+              progress: Callable[[int], None] | None = None, client: Any = None) -> SweepResult:
     """Run every point of ``spec`` not already finished under ``directory``.
 
     Parameters
@@ -372,6 +416,9 @@ def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
         Worker processes at most.
     progress
         Optional; told the number of finished runs (skipped ones count as finished).
+    client
+        A ``distributed.Client`` (:func:`experiments.cluster.connect`): run the points on its
+        cluster, and ignore ``jobs``; None: in worker processes here.
     """
     points = spec.points()
     ids = [p.run_id for p in points]
@@ -393,11 +440,24 @@ def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
         if progress is not None:
             progress(finished)
 
+    if client is not None:
+        def arrived(i: int, files: dict[str, bytes]) -> None:
+            write_point(directory / pending[i].run_id, files)
+            done(i, {})
+
+        cluster_map(client, execute_point_packed, [(p.config, p.seed, p.backend, p.run_id) for p in pending],
+                    [p.run_id for p in pending], arrived)
+        return _result(spec, directory, points, pending, skipped)
     workers = min(jobs, len(pending))
     with worker_pool(workers) as pool:
         parallel_map(execute_point, [(p.config, p.seed, p.backend, directory / p.run_id, workers > 1)
                                      for p in pending], pool,
                      done)
+    return _result(spec, directory, points, pending, skipped)
+
+
+def _result(spec: SweepSpec, directory: Path, points: list[SweepPoint], pending: list[SweepPoint],
+            skipped: tuple[str, ...]) -> SweepResult:
     summaries = tuple(read_json(directory / p.run_id / SUMMARY) for p in points)
     return SweepResult(spec, directory, tuple(points), summaries, tuple(p.run_id for p in pending), skipped)
 
