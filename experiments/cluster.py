@@ -3,24 +3,27 @@
 Dask (the optional extra ``dask``) is imported only here, and only when a scheduler is named,
 so that no other command pays for it. Each point runs on a worker into a temporary directory
 there; what that directory holds comes back to the client as bytes (:func:`pack_dir`), and the
-client writes it into the sweep directory (:func:`unpack_dir`), ``summary.json`` last and
-atomically, as the local pool's runs write theirs. A worker that dies mid-point has written
-nothing on the client's side: the scheduler runs the point again on another worker (up to
-its ``allowed-failures``, then :class:`ProcessFailure`).
+client writes it into the sweep directory (:func:`unpack_dir`) whole, in one rename, so that a
+run directory with a ``summary.json`` is finished, as with the local pool's runs. A worker
+that dies mid-point has written nothing on the client's side: the scheduler runs the point
+again on another worker (up to its ``allowed-failures``, then :class:`ProcessFailure`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import re
 import secrets
+import shutil
+import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path, PurePosixPath
 from typing import Any, TypeVar
 
 from ncs.core.errors import ConfigError, ProcessFailure
-from ncs.loop.tracefile import write_bytes_atomic
+from ncs.loop.tracefile import umask, write_bytes_atomic
 
 R = TypeVar("R")
 
@@ -111,16 +114,28 @@ def pack_dir(path: Path) -> dict[str, bytes]:
     return {file.relative_to(path).as_posix(): file.read_bytes() for file in sorted(path.rglob("*")) if file.is_file()}
 
 
-def unpack_dir(files: dict[str, bytes], path: Path, last: str) -> None:
-    """Write what :func:`pack_dir` read into ``path``, each file atomically and ``last`` last.
+def unpack_dir(files: dict[str, bytes], path: Path) -> None:
+    """Write what :func:`pack_dir` read as the directory ``path``, whole or not at all.
 
+    The files go into a hidden folder beside ``path``, which then replaces it in one rename, so
+    that an interruption (Ctrl-C) leaves either the earlier directory or this one, never a mix.
     The names come from a worker: each must be a plain relative path inside ``path``.
     """
     for name in files:
         parts = PurePosixPath(name).parts if isinstance(name, str) else ()
         if not parts or PurePosixPath(name).is_absolute() or ".." in parts or "\\" in name:
             raise ProcessFailure(f"{path}: expected file names inside the run directory from the worker, got {name!r}")
-    for name in sorted(files, key=lambda n: n == last):
-        target = path.joinpath(*PurePosixPath(name).parts)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        write_bytes_atomic(target, files[name])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{path.name}.incoming-", dir=path.parent))
+    try:
+        for name, data in files.items():
+            target = staging.joinpath(*PurePosixPath(name).parts)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            write_bytes_atomic(target, data)
+        os.chmod(staging, 0o777 & ~umask())  # mkdtemp's 0700 is not what a run directory gets
+        if path.exists():
+            shutil.rmtree(path)  # an unfinished earlier attempt: a point's directory is the sweep's own
+        os.replace(staging, path)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise

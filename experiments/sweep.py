@@ -42,7 +42,6 @@ from ncs.experiments.rundir import (
     SUMMARY,
     SWEEP_SPEC,
     is_complete_run,
-    prepare_run_dir,
     read_json,
     run_id_of_dir,
     simulate_to_dir,
@@ -260,7 +259,7 @@ def execute_point_packed(config: ScenarioConfig, seed: int, backend: str, run_id
 
 
 def write_point(run_dir: Path, files: dict[str, bytes]) -> None:
-    """Write a point's files from a worker into ``run_dir``, ``summary.json`` last, as the run writes it.
+    """Write a point's files from a worker as ``run_dir``, whole (:func:`experiments.cluster.unpack_dir`).
 
     The summary's ``run_id`` is its directory's id (:func:`experiments.rundir.run_id_of_dir`), which
     on the worker was the temporary directory's; a fleet's is its directory's name, the same on both.
@@ -273,10 +272,9 @@ def write_point(run_dir: Path, files: dict[str, bytes]) -> None:
     if isinstance(summary, dict) and summary.get("kind") != "fleet" and summary.get("run_id") != run_id_of_dir(run_dir):
         summary["run_id"] = run_id_of_dir(run_dir)
         files = {**files, SUMMARY: json.dumps(summary, indent=2, sort_keys=True).encode()}
-    prepare_run_dir(run_dir, force=True, option="sweep")  # an earlier attempt's files must not mix in
-    unpack_dir(files, run_dir, last=SUMMARY)
+    unpack_dir(files, run_dir)
     if not is_complete_run(run_dir):
-        (run_dir / SUMMARY).unlink()
+        (run_dir / SUMMARY).unlink()  # the directory is then an unfinished run, which a resume runs again
         raise ProcessFailure(f"run {run_dir.name}: expected a {SUMMARY} with the metrics from the worker, got "
                              f"{sorted(summary) if isinstance(summary, dict) else type(summary).__name__}")
 
