@@ -17,6 +17,7 @@ import pytest
 from ncs.cli.app import main
 from ncs.core.errors import ProcessFailure
 from ncs.experiments.cluster import ClusterError, connect, parse_scheduler, unpack_dir
+from ncs.experiments.sweep import SweepSpec, parse_axis, run_sweep
 from ncs.runtime.session import free_port
 from tests.cli_helpers import invoke_ok
 
@@ -85,26 +86,48 @@ def _without_clock(summary: dict) -> dict:
     return {k: v for k, v in summary.items() if k not in ("created", "wall_s", "run_id")}
 
 
-@pytest.mark.integration
-def test_a_sweep_on_the_cluster_equals_the_local_pool_bit_for_bit(scheduler, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)  # under runs/, where a run's id is its path: local/<id> and remote/<id>
-    local = _sweep(*SWEEP, "--jobs", "2", "--out", "runs/local")
-    remote = _sweep(*SWEEP, "--scheduler", scheduler, "--out", "runs/remote")
-    assert len(remote["ran"]) == 4 and remote["skipped"] == []
+def _same_sweep_both_ways(scheduler: str, root: Path, *args: object) -> list[str]:
+    """Run ``ncs sweep ARGS…`` with the local pool and on the cluster under ``root/runs``; insist they agree.
+
+    Returns the files compared byte for byte, relative to a run directory.
+    """
+    local = _sweep(*args, "--jobs", "2", "--out", "runs/local")
+    remote = _sweep(*args, "--scheduler", scheduler, "--out", "runs/remote")
+    assert remote["skipped"] == [] and len(remote["ran"]) == len(local["runs"])
     assert [r["run_id"] for r in remote["runs"]] == [r["run_id"] for r in local["runs"]]
     for a, b in zip(local["runs"], remote["runs"], strict=True):
         assert {k: v for k, v in a.items() if k != "wall_s"} == {k: v for k, v in b.items() if k != "wall_s"}
-    assert remote["points"] == local["points"]
-    local_dirs, remote_dirs = _run_dirs(tmp_path / "runs/local"), _run_dirs(tmp_path / "runs/remote")
+    assert remote["points"] == local["points"] and remote.get("fleet_points") == local.get("fleet_points")
+    local_dirs, remote_dirs = _run_dirs(root / "runs/local"), _run_dirs(root / "runs/remote")
     assert sorted(remote_dirs) == sorted(local_dirs) == sorted(r["run_id"] for r in local["runs"])
+    compared = []
     for run_id, path in remote_dirs.items():
-        assert sorted(f.name for f in path.iterdir()) == sorted(f.name for f in local_dirs[run_id].iterdir())
-        for name in SAME_BYTES:
-            assert (path / name).read_bytes() == (local_dirs[run_id] / name).read_bytes(), name
+        files = sorted(f.relative_to(path).as_posix() for f in path.rglob("*") if f.is_file())
+        assert files == sorted(f.relative_to(local_dirs[run_id]).as_posix()
+                               for f in local_dirs[run_id].rglob("*") if f.is_file())
+        for name in files:
+            if Path(name).name in SAME_BYTES:
+                assert (path / name).read_bytes() == (local_dirs[run_id] / name).read_bytes(), name
+                compared.append(name)
         ours = json.loads((path / "summary.json").read_text())
         theirs = json.loads((local_dirs[run_id] / "summary.json").read_text())
         assert _without_clock(ours) == _without_clock(theirs)
-        assert (ours["run_id"], theirs["run_id"]) == (f"remote/{run_id}", f"local/{run_id}")
+        assert (ours["run_id"], theirs["run_id"]) in {(f"remote/{run_id}", f"local/{run_id}"), (run_id, run_id)}
+    return compared
+
+
+@pytest.mark.integration
+def test_a_sweep_on_the_cluster_equals_the_local_pool_bit_for_bit(scheduler, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # under runs/, where a run's id is its path: local/<id> and remote/<id>
+    compared = _same_sweep_both_ways(scheduler, tmp_path, *SWEEP)
+    assert sorted(set(compared)) == sorted(SAME_BYTES) and len(compared) == 4 * len(SAME_BYTES)
+
+
+@pytest.mark.integration
+def test_a_sweep_of_fleets_on_the_cluster_equals_the_local_pool(scheduler, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    compared = _same_sweep_both_ways(scheduler, tmp_path, "robots=2,3", "--duration", "1")
+    assert "robots/r2/trace.csv" in compared  # each robot's trace came back
 
 
 @pytest.mark.integration
@@ -234,3 +257,22 @@ def test_file_names_from_a_worker_stay_inside_the_run_directory(tmp_path, name):
     with pytest.raises(ProcessFailure, match="expected file names inside the run directory from the worker"):
         unpack_dir({"trace.csv": b"t\n", name: b"x"}, tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.integration
+def test_bench_cluster_sweep_against_the_local_pool(benchmark, scheduler, tmp_path):
+    """16 points of 50 s (α × ε × both triggers): the two loopback workers against ``--jobs 2``, as a ratio.
+
+    Skipped in the normal suite; ``pytest tests/test_sweep_dask.py --benchmark-only -s`` prints it.
+    The workers are warm (started once), the local pool spawns its two processes per sweep.
+    """
+    spec = SweepSpec((parse_axis("alpha=0.05,0.1,0.2,0.3"), parse_axis("epsilon=0.2,0.4")), ("event", "time"), (0,))
+    with connect(scheduler) as client:
+        remote = benchmark.pedantic(lambda: run_sweep(spec, tmp_path / "remote", 0, client=client), rounds=1)
+    remote_s = benchmark.stats.stats.min
+    started = time.perf_counter()
+    local = run_sweep(spec, tmp_path / "local", 2)
+    local_s = time.perf_counter() - started
+    assert len(remote.ran) == len(local.ran) == 16
+    print(f"\n16-point sweep: local pool (--jobs 2) {local_s:.2f} s, 2 Dask workers on loopback {remote_s:.2f} s, "
+          f"ratio cluster/local {remote_s / local_s:.2f}")
