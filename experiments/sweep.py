@@ -345,6 +345,17 @@ class SweepResult:
         """Whether any run is a fleet or ran on a shared channel (then :meth:`fleet_rows` says more)."""
         return any(s.get("kind") == "fleet" or s.get("channel") for s in self.summaries)
 
+    def _seed_groups(self) -> Iterator[tuple[dict[str, Any], list[dict[str, Any]]]]:
+        """Per point (its seeds together, in order of first appearance): the row's leading fields
+        (label, parameters, trigger, n_seeds) and the :func:`headline` of each of its runs."""
+        groups: dict[str, list[int]] = {}
+        for i, point in enumerate(self.points):
+            groups.setdefault(point.label, []).append(i)
+        for label, members in groups.items():
+            first = self.points[members[0]]
+            yield ({"label": label, **dict(first.params), "trigger": first.trigger, "n_seeds": len(members)},
+                   [headline(self.summaries[i]) for i in members])
+
     def fleet_rows(self) -> list[dict[str, Any]]:
         """One row per point: :data:`FLEET_METRICS` over its seeds (worst: the worst seed; means otherwise).
 
@@ -352,16 +363,10 @@ class SweepResult:
         whether every robot of every seed stays in Proposition 1's set, ``diverged`` the most robots
         that diverged in one seed; the others are means over the seeds.
         """
-        groups: dict[str, list[int]] = {}
-        for i, point in enumerate(self.points):
-            groups.setdefault(point.label, []).append(i)
         rows = []
-        for label, members in groups.items():
-            first = self.points[members[0]]
-            figures = [headline(self.summaries[i]) for i in members]
+        for row, figures in self._seed_groups():
             utilization = [f["utilization"] for f in figures if f["utilization"] is not None]
-            rows.append({"label": label, **dict(first.params), "trigger": first.trigger, "n_seeds": len(members),
-                         "robots": figures[0]["robots"],
+            rows.append({**row, "robots": figures[0]["robots"],
                          "worst_iae_ss": max(f["worst_iae_ss"] for f in figures),
                          "in_ultimate_set": all(f["in_ultimate_set"] for f in figures),
                          "diverged": max(f["diverged"] for f in figures),
@@ -372,16 +377,10 @@ class SweepResult:
 
     def point_rows(self) -> list[dict[str, Any]]:
         """One row per parameter combination and trigger: means over the seeds, and the Pareto flag."""
-        groups: dict[str, list[int]] = {}
-        for i, point in enumerate(self.points):
-            groups.setdefault(point.label, []).append(i)
         rows = []
-        for label, members in groups.items():
-            first = self.points[members[0]]
-            row: dict[str, Any] = {"label": label, **dict(first.params), "trigger": first.trigger,
-                                   "n_seeds": len(members)}
+        for row, figures in self._seed_groups():
             for metric in ("n_updates", "iae_ss", "iac_ss"):
-                values = [headline(self.summaries[i])[metric] for i in members]
+                values = [f[metric] for f in figures]
                 # A fleet whose every robot diverged has no IAE_ss: NaN, off the Pareto front.
                 row[metric] = float(np.mean([np.nan if v is None else v for v in values]))
             rows.append(row)
