@@ -11,9 +11,9 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from ncs.cli import config_commands, inspect_commands, plot_commands, sweep_commands, values
+from ncs.cli import config_commands, fleet_commands, inspect_commands, plot_commands, sweep_commands, values
 from ncs.cli.errors import OneLineErrors
-from ncs.cli.fleet_output import simulate_fleet_command
+from ncs.cli.fleet_output import print_fleet_run, simulate_fleet_command
 from ncs.cli.inspect_commands import summary_rows
 from ncs.cli.output import (
     METRIC_UNITS_NOTE,
@@ -42,6 +42,7 @@ from ncs.cli.zenoh_options import (
     zenoh_command,
 )
 from ncs.config.scenario import ScenarioConfig
+from ncs.experiments.fleet_run import FleetOrchestrator, fleet_request_ok
 from ncs.experiments.records import format_cell
 from ncs.experiments.rundir import (
     RUNS_ROOT,
@@ -104,6 +105,19 @@ def _root(
 
 ForceOption = Annotated[bool, typer.Option(
     "--force", help="Replace the run already in --out (its files are removed first).")]
+RobotsOption = Annotated[int | None, typer.Option(
+    "--robots", show_default="fleet.robots (1)", parser=integer(1),
+    help="Run a fleet of N robots over one network (overrides fleet.robots; 1 is the single robot's run).")]
+PerProcessOption = Annotated[int | None, typer.Option(
+    "--robots-per-process", metavar="K", parser=integer(1), show_default="about one worker per core on each side",
+    help="A fleet: robots whose plants (and whose controllers) share one worker process; 1: a process per robot.")]
+
+
+def with_robots(scenario: ScenarioConfig, robots: int | None) -> ScenarioConfig:
+    """``scenario`` with ``--robots`` (None: as it is)."""
+    if robots is None:
+        return scenario
+    return scenario.replace(fleet=scenario.fleet.replace(robots=robots))
 
 
 @app.command()
@@ -116,16 +130,12 @@ def simulate(
         "--out", metavar="DIR", show_default="none: no files",
         help="Write a run directory (config.toml, trace.csv, summary.json, status.json).")] = None,
     force: ForceOption = False,
-    robots: Annotated[int | None, typer.Option(
-        "--robots", show_default="fleet.robots (1)",
-        help="Run a fleet of N robots over one network (overrides fleet.robots; 1 is the single robot's run).")]
-    = None,
+    robots: RobotsOption = None,
 ) -> None:
     """Run the closed loop in one process over the in-memory network (the reference run)."""
     if out is not None:
         prepare_run_dir(out, force)
-    if robots is not None:
-        scenario = scenario.replace(fleet=scenario.fleet.replace(robots=robots))
+    scenario = with_robots(scenario, robots)
     if scenario.fleet.robots > 1:
         simulate_fleet_command(scenario, seed, as_json, out)
         return
@@ -394,9 +404,16 @@ def _run_timeout(scenario: ScenarioConfig, clock: str) -> float:
 
 def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts: ZenohOptions, quiet: bool,
               replay_fates: Path | None = None, pin_loop: bool | None = None,
-              faults: FaultPolicy | None = None) -> dict:
+              faults: FaultPolicy | None = None, per_process: int | None = None) -> dict:
+    fleet = scenario.fleet.robots > 1
+    if fleet:
+        fleet_request_ok(scenario, clock, replay_fates)
+    timeout = _run_timeout(scenario, clock) * (scenario.fleet.robots if fleet else 1)
     request = RunRequest(scenario, seed, clock, out, zopts, replay_fates=replay_fates, pin_loop=pin_loop,
-                         timeout_s=_run_timeout(scenario, clock), run_id=run_id_of_dir(out), faults=faults)
+                         timeout_s=timeout, run_id=run_id_of_dir(out), faults=faults)
+    if fleet:
+        with recording_status(out, kind="fleet", clock=clock, seed=seed):
+            return run_distributed(request, orchestrator=FleetOrchestrator(request, per_process))
     with recording_status(out, kind="run", clock=clock, seed=seed):
         return _with_progress(request, quiet, f"{scenario.trigger.kind} / {clock}",
                               lambda progress: run_distributed(request, progress))
@@ -490,20 +507,26 @@ def run(
     fault_deadline: FaultDeadlineOption = 0.5,
     failsafe: FailsafeOption = "hold",
     on_fault: OnFaultOption = "continue",
+    robots: RobotsOption = None,
+    per_process: PerProcessOption = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Run plant, controller, relay and monitor as separate processes over Zenoh."""
+    """Run plant, controller, relay and monitor as separate processes over Zenoh (a fleet: worker processes)."""
     pinning = pin_loop_choice(pin_loop, no_pin_loop)
+    scenario = with_robots(scenario, robots)
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
     faults = FaultPolicy(fault_deadline, failsafe, on_fault)
     out = out or new_run_dir(scenario.trigger.kind)
     prepare_run_dir(out, force)
     summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pinning,
-                        faults=faults if faults != FaultPolicy() else None)
+                        faults=faults if faults != FaultPolicy() else None, per_process=per_process)
     payload = {**summary, "out": str(out)}
     if as_json:
         print_json(payload)
+        return
+    if summary["kind"] == "fleet":
+        print_fleet_run(payload, "ncs run")
         return
     _print_run(summary, scenario, seed, clock, out)
 
@@ -620,7 +643,7 @@ def compare(
 
 # Results, figures, experiments and the configuration: their commands live in their own modules
 # (registered last, for --help's order).
-for _module in (inspect_commands, plot_commands, sweep_commands, config_commands):
+for _module in (inspect_commands, plot_commands, sweep_commands, config_commands, fleet_commands):
     _module.register(app)
 
 

@@ -14,10 +14,10 @@ from ncs.experiments.fleet import simulate_fleet_to_dir
 from ncs.experiments.records import format_cell
 
 
-def robots_table(summary: dict[str, Any]) -> Table:
-    """One row per robot: its trigger, metrics and messages per direction."""
-    table = Table(title=f"ncs simulate: fleet of {summary['fleet']['robots']} robots ({summary['law']}, seed "
-                        f"{summary['seed']}, network {summary['network_profile'] or 'custom'})")
+def robots_table(summary: dict[str, Any], command: str = "ncs simulate") -> Table:
+    """One row per robot: its trigger, metrics and messages per direction (the relay's, in a distributed run)."""
+    table = Table(title=f"{command}: fleet of {summary['fleet']['robots']} robots ({summary['law']}, seed "
+                        f"{summary['seed']}, {summary['clock']}, network {summary['network_profile'] or 'custom'})")
     columns = ("robot", "trigger", "N_up", "IAE_ss", "IAC_ss", "in set", "up", "down", "diverged")
     for col in columns:
         table.add_column(col, justify="left" if col in ("robot", "trigger") else "right")
@@ -58,7 +58,13 @@ def simulate_fleet_command(scenario: ScenarioConfig, seed: int, as_json: bool, o
     if as_json:
         print_json(payload)
         return
-    console.print(robots_table(payload))
+    print_fleet_run(payload, "ncs simulate")
+
+
+def print_fleet_run(payload: dict[str, Any], command: str) -> None:
+    """The tables and the closing line of a fleet run's summary (``payload["out"]``: its directory, if any)."""
+    out = payload.get("out")
+    console.print(robots_table(payload, command))
     if payload["channel"]:
         console.print(channel_table(payload))
     fleet = payload["fleet"]

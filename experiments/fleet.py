@@ -39,8 +39,11 @@ from ncs.loop.tracefile import write_json_atomic, write_trace
 FleetProgress = Callable[[float, int], None]
 
 
-def robot_records(run: FleetRun) -> list[dict[str, Any]]:
-    """The ``robots`` list of a fleet summary: each robot's metrics, link counts and receivers."""
+def robot_records(run: FleetRun, monitor: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """The ``robots`` list of a fleet summary: each robot's metrics, link counts and receivers.
+
+    ``monitor``: per robot, what the monitor counted per direction (a distributed run's).
+    """
     records = []
     for robot, (result, scenario) in enumerate(zip(run.robots, run.scenarios, strict=True)):
         diverged = run.diverged.get(robot)
@@ -57,6 +60,8 @@ def robot_records(run: FleetRun) -> list[dict[str, Any]]:
                  for d in DIRECTIONS}
         records.append({"robot": robot, "trigger": scenario.trigger.kind, "law": scenario.controller.law,
                         "n_updates": n_updates, **figures, **links, "receivers": Receivers(**result.receivers)})
+        if monitor is not None:
+            records[-1]["monitor"] = monitor[robot]
     return records
 
 
@@ -85,13 +90,18 @@ def fleet_block(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def fleet_summary(config: ScenarioConfig, seed: int, run: FleetRun, wall_s: float, run_id: str) -> dict[str, Any]:
-    """The :class:`~loop.summary.FleetSummary` of ``run``, as plain JSON (what ``summary.json`` holds)."""
-    records = robot_records(run)
-    return dump(FleetSummary(kind="fleet", clock="in-process", run_id=run_id, **run_identity(config, seed),
+def fleet_summary(config: ScenarioConfig, seed: int, run: FleetRun, wall_s: float, run_id: str,
+                  clock: str = "in-process", **distributed: Any) -> dict[str, Any]:
+    """The :class:`~loop.summary.FleetSummary` of ``run``, as plain JSON (what ``summary.json`` holds).
+
+    A distributed run's ``clock`` is its own, and ``distributed`` gives ``monitor`` (per robot,
+    the monitor's counts) and ``processes`` (each process's report).
+    """
+    records = robot_records(run, distributed.pop("monitor", None))
+    return dump(FleetSummary(kind="fleet", clock=clock, run_id=run_id, **run_identity(config, seed),
                              created=now(),
                              wall_s=wall_s, n_samples=config.n_samples, robots=records,
-                             fleet=fleet_block(records), channel=run.channels))
+                             fleet=fleet_block(records), channel=run.channels, **distributed))
 
 
 def simulate_fleet_to_dir(config: ScenarioConfig, seed: int, out: Path | None,

@@ -205,6 +205,8 @@ class RobotSummary(_Record):
     uplink: RobotLink = Field(description="Its uplink (measurements).")
     downlink: RobotLink = Field(description="Its downlink (commands).")
     receivers: Receivers = Field(description="What its two sides did with what they received.")
+    monitor: dict[str, MonitorCounters] | None = Field(
+        None, description="A distributed run's: per direction, what the monitor counted on the robot's keys.")
 
 
 class FleetTotals(_Record):
@@ -289,7 +291,8 @@ class FleetSummary(_Record):
 
     schema_version: Literal[1] = Field(description="Version of this schema.")
     kind: Literal["fleet"] = Field(description="What produced the summary.")
-    clock: Literal["in-process"] = Field(description="Simulated time in one process.")
+    clock: Literal["in-process", "lockstep", "realtime"] = Field(
+        description="Simulated time in one process (ncs simulate), or a distributed run's clock (ncs run).")
     run_id: str = Field(description="The run's id (the directory name, or in-process without --out).")
     seed: int = Field(description="Disturbance and network seed.")
     trigger: str = Field(description="The scenario's trigger kind (each robot's is in robots).")
@@ -304,6 +307,8 @@ class FleetSummary(_Record):
     fleet: FleetBlock = Field(description="Totals, means and the worst robot.")
     channel: dict[str, ChannelCounters] = Field(description="Each shared channel's counters, by name.")
     out: str | None = Field(None, description="The run directory (--json output only; null without --out).")
+    processes: dict[str, dict[str, Any]] | None = Field(
+        None, description="A distributed run's: each process's final report, by name (plant-w0, relay, …).")
 
 
 class DistributedSummary(_RunSummary):

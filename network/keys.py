@@ -10,6 +10,7 @@
     ncs/<run>/ctl/<robot>/grant           lockstep: relay grants the window
     ncs/<run>/ctl/<robot>/ack             lockstep: controller has handled a measurement
     ncs/<run>/ctl/status/<role>           each process's status and final report
+                                          (a fleet's workers: <role>-w<i>, e.g. plant-w0)
     ncs/<run>/ctl/command                 orchestrator → all: start, stop
     ncs/<run>/alive/<role>                liveliness tokens
     ncs/<run>/instance/<role>/<stamp>     liveliness: one process of that role is up (run isolation)
@@ -148,7 +149,7 @@ def writer_of(key: str) -> str | None:
         if rest == ["command"]:
             return "orchestrator"
         if len(rest) == 2 and rest[0] == "status":
-            return rest[1] if rest[1] in ROLES else None
+            return role_of(rest[1])
         if len(rest) == 2 and _ROBOT.match(rest[0]):
             return _ROBOT_WRITERS.get(rest[1])
         return None
@@ -158,3 +159,19 @@ def writer_of(key: str) -> str | None:
 
 
 _ROBOT = re.compile(r"^r[0-9]{1,6}$")
+_WORKER = re.compile(r"^(plant|controller)-w(0|[1-9][0-9]{0,5})$")
+
+
+def worker_name(role: str, worker: int) -> str:
+    """The process name of worker ``worker`` of ``role`` in a fleet run (``plant-w0``, ``controller-w1``)."""
+    if role not in ("plant", "controller") or worker < 0:
+        raise ConfigError(f"worker: expected plant or controller and a number >= 0, got {role!r}, {worker!r}")
+    return f"{role}-w{worker}"
+
+
+def role_of(name: str) -> str | None:
+    """The role of a process named ``name``: a role itself, or a fleet worker's (``plant-w3`` → plant)."""
+    if name in ROLES:
+        return name
+    match = _WORKER.match(name)
+    return match.group(1) if match else None

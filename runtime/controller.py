@@ -108,25 +108,38 @@ class ControllerProcess:
                 "aoi_ms": {"sim": summary_stats(side.aoi_ms), "wall": summary_stats(self.aoi_wall_ms)},
                 "update_us": summary_stats(self.compute_us)}
 
-    def execute(self, out_dir: Path) -> dict:
+    def open(self, log_path: Path) -> None:
+        """Declare this robot's publishers, open its log and subscribe to its measurements."""
         run = self.run
         self._cmd_pub = run.declare_publisher(self.keys.downlink_tx)
         self._ack_pub = run.declare_publisher(self.keys.ack)
-        self.log = IncrementalCsv(out_dir / "controller_log.csv", CONTROLLER_COLUMNS)
+        self.log = IncrementalCsv(log_path, CONTROLLER_COLUMNS)
+        run.subscribe(self.keys.uplink_rx, self.on_measurement)
+
+    def tend(self) -> None:
+        """The main thread's round: flush the log when due; fail with the callback's failure."""
+        with self.lock:
+            self.log.flush_if_due()
+            if self.failure is not None:
+                raise ProcessFailure(f"controller: {self.failure}") from self.failure
+
+    def close(self) -> None:
+        with self.lock:
+            self.closed = True
+            if self.log is not None:
+                self.log.close()
+
+    def execute(self, out_dir: Path) -> dict:
+        run = self.run
         try:
-            run.subscribe(self.keys.uplink_rx, self.on_measurement)
+            self.open(out_dir / "controller_log.csv")
             run.announce()
             run.wait_for_start()
             while not run.stopped:
                 run.next_message(0.05)
-                with self.lock:
-                    self.log.flush_if_due()
-                    if self.failure is not None:
-                        raise ProcessFailure(f"controller: {self.failure}") from self.failure
+                self.tend()
         finally:
-            with self.lock:
-                self.closed = True
-                self.log.close()
+            self.close()
         with self.lock:
             return self.report()
 

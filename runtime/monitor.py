@@ -60,13 +60,15 @@ class DataPlaneCounter:
         return counts
 
 
-def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None] | None = None) -> dict:
+def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None] | None = None,
+                peers: tuple[str, ...] = PEERS) -> dict:
     """Entry point of ``ncs monitor``: count until the orchestrator says stop.
 
-    ``save(report)`` runs before the monitor says it is done.
+    ``save(report)`` runs before the monitor says it is done; ``peers``: whom it waits for
+    (a fleet's monitor, only for the relay, which waits for every worker).
     """
     counter = DataPlaneCounter()
-    with ProcessRuntime("monitor", RunKeys(run_id), options, peers=PEERS) as run:
+    with ProcessRuntime("monitor", RunKeys(run_id), options, peers=peers) as run:
         run.subscribe_samples(run.keys.data_plane, counter.on_sample)
         run.announce()
 

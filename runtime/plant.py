@@ -93,7 +93,7 @@ class PlantProcess:
         self._forwarded = -1  # the newest measurement the relay forwarded (seen on uplink/rx)
         self._peer_lost: str | None = None
         self.robot_id = robot
-        self.side = PlantSide(make_plant(config, seed), config.n_samples)
+        self.side = PlantSide(make_plant(config, seed, robot), config.n_samples)
         self.run = run
         self.keys = run.keys.robot(robot)
         self.out_dir = out_dir

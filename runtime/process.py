@@ -61,6 +61,9 @@ class ProcessRuntime:
     keys: RunKeys
     options: ZenohOptions
     peers: tuple[str, ...] = ()
+    #: The process's name on status, liveliness and instance keys: its role, or a fleet
+    #: worker's name (``plant-w0``: :func:`network.keys.worker_name`); frames are signed as ``role``.
+    name: str = ""
     inbox: queue.Queue = field(default_factory=queue.Queue)
     #: How long announce() waits for the peers and wait_for_start() for the start (``--wait``).
     connect_timeout_s: ClassVar[float] = CONNECT_TIMEOUT_S
@@ -69,13 +72,14 @@ class ProcessRuntime:
         import zenoh
 
         self._zenoh = zenoh
+        self.name = self.name or self.role
         self._parent = os.getppid()
         self.rejections = Rejections(self.keys)
         self.edge = Edge(self.options.secret(), self.keys, self.role, self.rejections)
         self.edge.warn_if_insecure()
         self._held: deque[tuple[str, bytes]] = deque()
         self.session = zenoh.open(self.options.build())
-        self._status = self.declare_publisher(self.keys.status(self.role))
+        self._status = self.declare_publisher(self.keys.status(self.name))
         self._subscribers = [self.session.declare_subscriber(self.keys.command, self._enqueue)]
         self.started_at_ns: int | None = None
         self.stopped = False
@@ -145,9 +149,9 @@ class ProcessRuntime:
 
     def _live_instances(self) -> list[str]:
         """The stamps of the live processes of this role in this run (liveliness tokens)."""
-        prefix = self.keys.instance(self.role, "")
+        prefix = self.keys.instance(self.name, "")
         return sorted(str(reply.ok.key_expr)[len(prefix):]
-                      for reply in self.session.liveliness().get(self.keys.instance(self.role))
+                      for reply in self.session.liveliness().get(self.keys.instance(self.name))
                       if reply.ok is not None)
 
     def claim_role(self) -> None:
@@ -161,7 +165,7 @@ class ProcessRuntime:
             raise ProcessFailure(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
                                  f"(pid {others[0].rsplit('-', 1)[-1]}); expected a new run id")
         stamp = f"{time.time_ns()}-{os.getpid()}"
-        self._instance = self.session.liveliness().declare_token(self.keys.instance(self.role, stamp))
+        self._instance = self.session.liveliness().declare_token(self.keys.instance(self.name, stamp))
         earlier = [other for other in self._live_instances() if other < stamp]
         if earlier:
             raise ProcessFailure(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
@@ -174,7 +178,7 @@ class ProcessRuntime:
         here its subscribers are known too, and nothing published later is lost.
         """
         self.claim_role()
-        self._token = self.session.liveliness().declare_token(self.keys.alive(self.role))
+        self._token = self.session.liveliness().declare_token(self.keys.alive(self.name))
         timeout = self.connect_timeout_s
         began = time.monotonic()
         deadline = began + timeout
@@ -204,16 +208,18 @@ class ProcessRuntime:
             report = {**(report or {}), "cpu_s": {"user": times.user, "system": times.system},
                       "cpus": sorted(os.sched_getaffinity(0)),
                       "policy": "batch" if os.sched_getscheduler(0) == os.SCHED_BATCH else "other"}
-        self._status.put(encode(Status(self.role, state, os.getpid(), detail, report or {})))
+        self._status.put(encode(Status(self.name, state, os.getpid(), detail, report or {})))
         if state != "running":
             # One line per change of state in the process's log (logs/<role>.log under ncs run).
             stamp = time.strftime("%H:%M:%S")
-            print(f"{stamp} {self.role} (pid {os.getpid()}): {state}{': ' + detail if detail else ''}", flush=True)
+            print(f"{stamp} {self.name} (pid {os.getpid()}): {state}{': ' + detail if detail else ''}", flush=True)
 
-    def serve(self, work: Callable[[], dict], save: Callable[[dict], None] | None = None) -> dict:
+    def serve(self, work: Callable[[], dict], save: Callable[[dict], None] | None = None,
+              brief: Callable[[dict], dict] | None = None) -> dict:
         """Do the process's ``work``; report "failed" with its cause, or ``save`` the report, then "done".
 
-        ``save`` runs before "done", so that whoever waits for "done" finds the files written.
+        ``save`` runs before "done", so that whoever waits for "done" finds the files written;
+        ``brief``, if given, makes what "done" carries of the report (one too long for a status frame).
         """
         try:
             report = work()
@@ -223,7 +229,7 @@ class ProcessRuntime:
         report = {**report, "rejected": self.rejections.report()}
         if save is not None:
             save(report)
-        self.status("done", report=report)
+        self.status("done", report=report if brief is None else brief(report))
         return report
 
     def check_parent(self) -> None:
@@ -283,7 +289,7 @@ class ProcessRuntime:
             now = time.monotonic()
             if now - repeated >= READY_EVERY_S:
                 repeated = now
-                self._status.put(encode(Status(self.role, "ready", os.getpid(), "", {})))
+                self._status.put(encode(Status(self.name, "ready", os.getpid(), "", {})))
             if now > deadline:
                 raise ProcessFailure(f"{self.role}: no start within {timeout:.0f} s")
             if now - announced >= ANNOUNCE_EVERY_S:

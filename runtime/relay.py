@@ -99,6 +99,87 @@ class Scheduler(threading.Thread):
             action()
 
 
+class WireGate:
+    """What one robot's real senders' frames look like, as the relay checks them (lockstep or realtime).
+
+    The tx side is reliable and in order, so each sender's next sequence number is known; a
+    measurement is a sample after the last one, on the grid; in lockstep a command answers the
+    measurement delivered (:attr:`answering`). A frame that fails raises :class:`WireError`
+    with its cause; :meth:`admit` advances the state only for one that passes.
+    """
+
+    def __init__(self, robot: int, dt: float, n_samples: int | None, lockstep: bool) -> None:
+        self.robot = robot
+        self.dt = dt
+        self.n_samples = n_samples
+        self.lockstep = lockstep
+        #: The next sequence number due from each sender.
+        self.next_seq = dict.fromkeys(DIRECTIONS, 0)
+        self.last_k = -1
+        #: Lockstep: (seq, t_deliver) of the measurement delivered whose answer the relay awaits.
+        self.answering: tuple[int, float] | None = None
+
+    def check_measurement(self, message: Measurement) -> None:
+        seq, k = message.seq, message.k
+        if message.robot != self.robot:
+            raise WireError(f"expected robot {self.robot}, got {message.robot}", "key")
+        if seq != self.next_seq["uplink"]:
+            raise WireError(f"expected measurement {self.next_seq['uplink']}, got {seq}",
+                            "replay" if seq < self.next_seq["uplink"] else "range")
+        if not (self.last_k < k and seq <= k and (self.n_samples is None or k < self.n_samples)
+                and message.t_sim == sample_time(k, self.dt)):
+            raise WireError(f"expected a sample after {self.last_k} on the grid, got k = {k}", "range")
+
+    def check_command(self, message: Command) -> None:
+        if message.robot != self.robot:
+            raise WireError(f"expected robot {self.robot}, got {message.robot}", "key")
+        if message.seq != self.next_seq["downlink"]:
+            raise WireError(f"expected command {self.next_seq['downlink']}, got {message.seq}",
+                            "replay" if message.seq < self.next_seq["downlink"] else "range")
+        if self.lockstep:
+            answering = self.answering
+            if answering is None or message.meas_seq != answering[0] or message.t_sim != answering[1]:
+                raise WireError(f"expected an answer to the measurement delivered ({answering}), got one to "
+                                f"{message.meas_seq} at t = {message.t_sim!r}", "protocol")
+
+    def check_answer(self, ack: Ack) -> None:
+        answering = self.answering
+        if ack.robot != self.robot:
+            raise WireError(f"expected robot {self.robot}, got {ack.robot}", "key")
+        if answering is None or ack.meas_seq not in (-1, answering[0]):
+            raise WireError(f"expected an answer to the measurement delivered ({answering}), got an Ack of "
+                            f"{ack.meas_seq}", "protocol")
+
+    def check_advance(self, advance: Advance) -> Advance:
+        k = advance.k
+        if advance.robot != self.robot or not 0 <= advance.meas_sent <= k + 1 or \
+                (self.n_samples is not None and k >= self.n_samples) or \
+                advance.t_until != sample_time(k + 1, self.dt):
+            raise WireError(f"expected an advance of robot {self.robot} to the next sample on the grid, got one "
+                            f"to t = {advance.t_until!r} at sample {k}", "protocol")
+        return advance
+
+    def admit(self, direction: str, payload: bytes) -> Any:
+        """The message of ``payload`` on ``direction``'s tx key, checked; the sender's state moves on."""
+        message = decode(payload, KINDS[direction])
+        if direction == "uplink":
+            self.check_measurement(message)
+            self.last_k = message.k
+        else:
+            self.check_command(message)
+        self.next_seq[direction] += 1
+        return message
+
+
+def rx_frame(offered: Offered, t_deliver: float, fate: Fate) -> bytes:
+    """The rx-side frame of ``offered`` due at ``t_deliver``, corrupted if its fate says so."""
+    if t_deliver == offered.message.t_deliver and not fate.corrupt_bits:
+        # The sender's frame says the same (validated) thing: forward it as it came.
+        return offered.frame
+    frame = encode(dataclasses.replace(offered.message, t_deliver=t_deliver))
+    return flip_bits(frame, fate.corrupt_bits)
+
+
 class RelayProcess:
     """Forwards one robot's uplink and downlink through their link models."""
 
@@ -109,11 +190,7 @@ class RelayProcess:
         self.n_samples = n_samples
         self.rejections = run.rejections
         self.strict = run.edge.secure
-        #: The next sequence number due from each sender (the tx side is reliable and in order).
-        self._next_seq = dict.fromkeys(DIRECTIONS, 0)
-        self._last_k = -1
-        #: Lockstep: (seq, t_deliver) of the measurement delivered whose answer the relay awaits.
-        self._answering: tuple[int, float] | None = None
+        self.gate = WireGate(robot, dt, n_samples, lockstep=clock != "realtime")
         self.robot = robot
         self.keys = run.keys.robot(robot)
         self.links = dict(links)
@@ -130,6 +207,11 @@ class RelayProcess:
         self.blocked_since: float | None = None
         self.blocked_on = ""
         self.plant_heard = time.monotonic()  # the last valid frame from the plant (lockstep)
+
+    @property
+    def _next_seq(self) -> dict[str, int]:
+        """The next sequence number due from each sender."""
+        return self.gate.next_seq
 
     @property
     def counters(self) -> dict[str, LinkCounters]:
@@ -154,13 +236,13 @@ class RelayProcess:
             elif key == keys.downlink_tx:
                 self._receive("downlink", payload)
                 self.awaiting_answer = False
-                self._answering = None
+                self.gate.answering = None
             elif key == keys.ack:
-                self._check_answer(decode(payload, Ack))
+                self.gate.check_answer(decode(payload, Ack))
                 self.awaiting_answer = False
-                self._answering = None
+                self.gate.answering = None
             elif key == keys.advance:
-                self.advances.append(self._check_advance(decode(payload, Advance)))
+                self.advances.append(self.gate.check_advance(decode(payload, Advance)))
                 self.plant_heard = time.monotonic()
         except WireError as exc:
             self.rejections.count(key, exc.cause)
@@ -173,55 +255,8 @@ class RelayProcess:
         if self.scheduler is None:
             self._serve()
 
-    # -- what a real sender's frame looks like ------------------------------------------------
-    def _check_measurement(self, message: Measurement) -> None:
-        seq, k = message.seq, message.k
-        if message.robot != self.robot:
-            raise WireError(f"expected robot {self.robot}, got {message.robot}", "key")
-        if seq != self._next_seq["uplink"]:
-            raise WireError(f"expected measurement {self._next_seq['uplink']}, got {seq}",
-                            "replay" if seq < self._next_seq["uplink"] else "range")
-        if not (self._last_k < k and seq <= k and (self.n_samples is None or k < self.n_samples)
-                and message.t_sim == sample_time(k, self.dt)):
-            raise WireError(f"expected a sample after {self._last_k} on the grid, got k = {k}", "range")
-
-    def _check_command(self, message: Command) -> None:
-        if message.robot != self.robot:
-            raise WireError(f"expected robot {self.robot}, got {message.robot}", "key")
-        if message.seq != self._next_seq["downlink"]:
-            raise WireError(f"expected command {self._next_seq['downlink']}, got {message.seq}",
-                            "replay" if message.seq < self._next_seq["downlink"] else "range")
-        if self.scheduler is None:
-            answering = self._answering
-            if answering is None or message.meas_seq != answering[0] or message.t_sim != answering[1]:
-                raise WireError(f"expected an answer to the measurement delivered ({answering}), got one to "
-                                f"{message.meas_seq} at t = {message.t_sim!r}", "protocol")
-
-    def _check_answer(self, ack: Ack) -> None:
-        answering = self._answering
-        if ack.robot != self.robot:
-            raise WireError(f"expected robot {self.robot}, got {ack.robot}", "key")
-        if answering is None or ack.meas_seq not in (-1, answering[0]):
-            raise WireError(f"expected an answer to the measurement delivered ({answering}), got an Ack of "
-                            f"{ack.meas_seq}", "protocol")
-
-    def _check_advance(self, advance: Advance) -> Advance:
-        k = advance.k
-        if advance.robot != self.robot or not 0 <= advance.meas_sent <= k + 1 or \
-                (self.n_samples is not None and k >= self.n_samples) or \
-                advance.t_until != sample_time(k + 1, self.dt):
-            raise WireError(f"expected an advance of robot {self.robot} to the next sample on the grid, got one "
-                            f"to t = {advance.t_until!r} at sample {k}", "protocol")
-        return advance
-
     def _receive(self, direction: str, payload: bytes) -> None:
-        message = decode(payload, KINDS[direction])
-        if direction == "uplink":
-            self._check_measurement(message)
-            self._last_k = message.k
-        else:
-            self._check_command(message)
-        self._next_seq[direction] += 1
+        message = self.gate.admit(direction, payload)
         if self.scheduler is None:
             self.network.offer(direction, message.t_sim, Offered(message, payload), len(payload))
             if direction == "uplink":
@@ -237,11 +272,7 @@ class RelayProcess:
     def _frame(self, direction: str, offered: Offered, t_deliver: float, fate: Fate) -> tuple[Any, bytes]:
         """The rx-side frame of ``offered`` due at ``t_deliver``, corrupted if its fate says so."""
         publisher = self._up_pub if direction == "uplink" else self._down_pub
-        if t_deliver == offered.message.t_deliver and not fate.corrupt_bits:
-            # The sender's frame says the same (validated) thing: forward it as it came.
-            return publisher, offered.frame
-        frame = encode(dataclasses.replace(offered.message, t_deliver=t_deliver))
-        return publisher, flip_bits(frame, fate.corrupt_bits)
+        return publisher, rx_frame(offered, t_deliver, fate)
 
     def _forward_realtime(self, direction: str, offered: Offered) -> None:
         # Wall-clock seconds since the start (0 for a message that overtook the start signal);
@@ -290,7 +321,7 @@ class RelayProcess:
             publisher.put(frame)
             if delivery.direction == "uplink":
                 self.awaiting_answer = True
-                self._answering = (delivery.message.seq, delivery.t_deliver)
+                self.gate.answering = (delivery.message.seq, delivery.t_deliver)
             else:
                 self.cmds_delivered += 1
         self.blocked_since = None

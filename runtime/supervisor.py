@@ -173,6 +173,12 @@ class Orchestrator:
         #: What ended a failed run: the process that died (role, pid, how), for failure.json.
         self.failed: dict[str, Any] = {}
         self.edge: Edge | None = None
+        #: The processes of the run, by name (a fleet's workers included).
+        self.roles: tuple[str, ...] = ROLES
+
+    def _loop_finished(self) -> bool:
+        """Whether the closed loop is over (the plant reported)."""
+        return "plant" in self.reports
 
     def _spawn(self, options: ZenohOptions) -> None:
         logs = self.request.out_dir / "logs"
@@ -183,14 +189,18 @@ class Orchestrator:
             # numpy's BLAS starts its threads at import, before a child can pin itself; on one
             # CPU they would only compete with the loop.
             env["OPENBLAS_NUM_THREADS"] = "1"
-        for role in ROLES:
+        for role in self.roles:
             child_options = self.request.child_zenoh.get(role, options).with_key(self._key_file,
                                                                                  self.request.zenoh.insecure)
             with open(logs / f"{role}.log", "wb") as log:
                 self.children[role] = subprocess.Popen(
-                    _child_command(role, self.request, self.keys.run_id, child_options, cpus),
+                    self._command(role, child_options, cpus),
                     stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
                     start_new_session=True)
+
+    def _command(self, role: str, options: ZenohOptions, cpus: tuple[int, int] | None) -> list[str]:
+        """The command line of the child ``role``."""
+        return _child_command(role, self.request, self.keys.run_id, options, cpus)
 
     def _dead_child(self) -> str | None:
         for role, child in self.children.items():
@@ -267,7 +277,7 @@ class Orchestrator:
             self.edge.rejections.count(key, exc.cause)
             return None
         child = self.children.get(status.role)
-        if status.role not in ROLES or key != self.keys.status(status.role):
+        if status.role not in self.roles or key != self.keys.status(status.role):
             self.edge.rejections.count(key, "key")
             return None
         if child is not None and not self.request.wrappers.get(status.role) and status.pid != child.pid:
@@ -310,7 +320,7 @@ class Orchestrator:
             if dead:
                 raise ProcessFailure(dead)
             if time.monotonic() > deadline:
-                missing = [role for role in ROLES if role not in self.reports]
+                missing = [role for role in self.roles if role not in self.reports]
                 raise ProcessFailure(f"timed out after {timeout:.0f} s waiting for {what}"
                                      + (f" (none yet from {', '.join(missing)})" if missing else ""))
             time.sleep(0.01)
@@ -390,15 +400,15 @@ class Orchestrator:
                                      self.keys.command)
             try:
                 self._spawn(children_options)
-                self._wait(lambda: all(self.statuses.get(r) is not None for r in ROLES),
+                self._wait(lambda: all(self.statuses.get(r) is not None for r in self.roles),
                            request.ready_timeout_s, "every process to be ready")
                 start_ns = time.time_ns() + (200_000_000 if request.clock == "realtime" else 0)
                 started = time.perf_counter()
                 control.put(encode(Control("start", start_ns)))
-                self._wait(lambda: "plant" in self.reports, request.timeout_s, "the plant to finish")
+                self._wait(self._loop_finished, request.timeout_s, "the plant to finish")
                 wall = time.perf_counter() - started
                 control.put(encode(Control("stop", 0)))
-                self._wait(lambda: all(r in self.reports for r in ROLES), REPORT_TIMEOUT_S,
+                self._wait(lambda: all(r in self.reports for r in self.roles), REPORT_TIMEOUT_S,
                            "the final reports", again=lambda: control.put(encode(Control("stop", 0))))
                 self._after_reports(session)
                 finished = True
@@ -433,21 +443,24 @@ class Orchestrator:
         return summary
 
 
+def monitor_counts(monitor_keys: dict[str, dict[str, int]], robot: str) -> dict[str, dict[str, int]]:
+    """Per direction, what the monitor counted on robot ``robot``'s (``r0``) tx and rx keys."""
+    counts = {}
+    for direction in DIRECTIONS:
+        tx = monitor_keys.get(f"{robot}/{direction}/tx", {"messages": 0, "bytes": 0})
+        rx = monitor_keys.get(f"{robot}/{direction}/rx", {"messages": 0, "bytes": 0})
+        counts[direction] = {"sent": tx["messages"], "delivered": rx["messages"],
+                             "dropped": tx["messages"] - rx["messages"], "bytes": tx["bytes"],
+                             "bytes_delivered": rx["bytes"]}
+    return counts
+
+
 def distributed_summary(run_id: str, config: ScenarioConfig, seed: int, clock: str, wall_s: float,
                         metrics: Metrics, reports: dict[str, dict[str, Any]]) -> DistributedSummary:
     """The summary of a distributed run from the processes' final reports (by role)."""
     relay_links = reports["relay"]["links"]
-    monitor_keys = reports["monitor"]["keys"]
-    links = {}
-    for direction in DIRECTIONS:
-        tx = monitor_keys.get(f"r0/{direction}/tx", {"messages": 0, "bytes": 0})
-        rx = monitor_keys.get(f"r0/{direction}/rx", {"messages": 0, "bytes": 0})
-        links[direction] = {
-            "relay": relay_links[direction],
-            "monitor": {"sent": tx["messages"], "delivered": rx["messages"],
-                        "dropped": tx["messages"] - rx["messages"], "bytes": tx["bytes"],
-                        "bytes_delivered": rx["bytes"]},
-        }
+    monitor = monitor_counts(reports["monitor"]["keys"], "r0")
+    links = {direction: {"relay": relay_links[direction], "monitor": monitor[direction]} for direction in DIRECTIONS}
     # The loop's receivers count alike in process and here (ncs.loop.plant_side, controller_side).
     receivers = Receivers(controller=reports["controller"]["receiver"], plant=reports["plant"]["receiver"])
     return DistributedSummary(

@@ -1,0 +1,92 @@
+"""The processes of a distributed fleet (``ncs run --robots N``): hidden commands its orchestrator starts.
+
+``ncs fleet-plant`` and ``ncs fleet-controller`` host the plants or controllers of the robots
+``--robots`` (a worker, ``--worker``), ``ncs fleet-relay`` the whole fleet's network and
+``ncs fleet-monitor`` its monitor (:mod:`runtime.fleet`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ncs.cli.scenario_options import SeedOption, scenario_options
+from ncs.cli.values import integer
+from ncs.cli.zenoh_options import ClockOption, RunIdOption, WaitOption, zenoh_command
+from ncs.config.scenario import ScenarioConfig
+from ncs.loop.tracefile import write_json_atomic
+from ncs.runtime.fleet import run_controller_worker, run_fleet_relay, run_plant_worker
+from ncs.runtime.monitor import run_monitor
+from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
+from ncs.runtime.session import ZenohOptions
+
+OutOption = Annotated[Path, typer.Option("--out", metavar="DIR", help="The fleet's run directory.")]
+WorkerOption = Annotated[int, typer.Option("--worker", metavar="I", parser=integer(0), help="The worker's number.")]
+
+
+def _robots(text: str) -> list[int]:
+    try:
+        robots = [int(part) for part in str(text).split(",")]
+    except ValueError:
+        raise typer.BadParameter(f"expected robot numbers separated by commas (0,1,2), got {text!r}") from None
+    return robots
+
+
+RobotsOption = Annotated[str, typer.Option("--robots", metavar="I,J,…", help="The robots this worker hosts.")]
+
+
+def _prepare(out: Path, wait: float) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    ProcessRuntime.connect_timeout_s = wait
+
+
+@zenoh_command
+@scenario_options()
+def fleet_plant(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOption, robots: RobotsOption,
+                worker: WorkerOption = 0, seed: SeedOption = 0, clock: ClockOption = "lockstep",
+                out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S) -> None:
+    """Run the plants of --robots of a fleet (writes robots/r<i>/plant_trace.csv into --out)."""
+    _prepare(out, wait)
+    run_plant_worker(scenario, seed, run_id, zenoh, out, clock, _robots(robots), worker)
+
+
+@zenoh_command
+@scenario_options()
+def fleet_controller(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOption, robots: RobotsOption,
+                     worker: WorkerOption = 0, clock: ClockOption = "lockstep",
+                     out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S) -> None:
+    """Run the controllers of --robots of a fleet (writes robots/r<i>/controller_log.csv into --out)."""
+    _prepare(out, wait)
+    run_controller_worker(scenario, run_id, zenoh, out, clock, _robots(robots), worker)
+
+
+@zenoh_command
+@scenario_options()
+def fleet_relay(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOption,
+                robots_per_process: Annotated[int, typer.Option(
+                    "--robots-per-process", metavar="K", parser=integer(1), help="Robots per worker.")] = 1,
+                seed: SeedOption = 0, clock: ClockOption = "lockstep", out: OutOption = Path("."),
+                wait: WaitOption = CONNECT_TIMEOUT_S) -> None:
+    """Run the relay of a whole fleet (writes relay_report.json into --out)."""
+    _prepare(out, wait)
+    run_fleet_relay(scenario, seed, run_id, zenoh, out, clock, robots_per_process)
+
+
+@zenoh_command
+@scenario_options()
+def fleet_monitor(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOption,
+                  out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S) -> None:
+    """Run the monitor of a fleet: count every robot's data-plane messages (monitor_report.json)."""
+    del scenario  # validated like the others'; the monitor only counts
+    _prepare(out, wait)
+    run_monitor(run_id, zenoh, save=lambda report: write_json_atomic(out / "monitor_report.json", report),
+                peers=("relay",))
+
+
+def register(app: typer.Typer) -> None:
+    """Add the fleet's process commands to ``app`` (hidden: ``ncs run --robots N`` starts them)."""
+    for name, command in (("fleet-plant", fleet_plant), ("fleet-controller", fleet_controller),
+                          ("fleet-relay", fleet_relay), ("fleet-monitor", fleet_monitor)):
+        app.command(name, hidden=True)(command)

@@ -1,0 +1,106 @@
+"""``ncs run --robots N`` (N > 1): the fleet as worker processes, one relay and one monitor.
+
+:class:`FleetOrchestrator` is the single run's :class:`~runtime.supervisor.Orchestrator`
+with other children (:mod:`runtime.fleet`): ``relay``, ``monitor``, ``plant-w<i>`` and
+``controller-w<i>``, each worker hosting K robots (``--robots-per-process``; by default about
+one worker per core on each side). It writes the run directory the in-process fleet writes
+(:mod:`experiments.fleet`): ``config.toml``, ``robots/r<i>/`` with each robot's
+``trace.csv`` and ``config.toml`` (and here its ``plant_trace.csv`` and
+``controller_log.csv``), the processes' reports (``<name>_report.json``), ``logs/`` and
+``summary.json`` last, a :class:`~loop.summary.FleetSummary` whose ``robots`` also carry
+the monitor's counts per direction.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Any
+
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ConfigError
+from ncs.experiments.fleet import fleet_summary
+from ncs.experiments.rundir import write_config
+from ncs.loop.fleet import FleetRun
+from ncs.loop.simulation import Run
+from ncs.loop.tracefile import merge_trace, read_csv, write_json_atomic, write_trace
+from ncs.network.keys import robot_name, worker_name
+from ncs.runtime.fleet import default_per_process, report_file, robot_dir, robot_groups
+from ncs.runtime.session import ZenohOptions
+from ncs.runtime.supervisor import Orchestrator, RunRequest, monitor_counts
+
+
+class FleetOrchestrator(Orchestrator):
+    """One distributed fleet run: ``per_process`` robots per worker (None: the default)."""
+
+    def __init__(self, request: RunRequest, per_process: int | None = None, progress: Any = None) -> None:
+        super().__init__(request, progress)
+        n_robots = request.config.fleet.robots
+        self.per_process = per_process or default_per_process(n_robots)
+        self.groups = robot_groups(n_robots, self.per_process)
+        self.plants = tuple(worker_name("plant", w) for w in range(len(self.groups)))
+        controllers = tuple(worker_name("controller", w) for w in range(len(self.groups)))
+        self.roles = ("relay", "monitor", *self.plants, *controllers)
+
+    def _loop_finished(self) -> bool:
+        return all(name in self.reports for name in self.plants)
+
+    def _command(self, role: str, options: ZenohOptions, cpus: tuple[int, int] | None) -> list[str]:
+        del cpus  # the workers sample in parallel: not pinned to one CPU
+        request = self.request
+        out = request.out_dir
+        common = ["--run-id", self.keys.run_id, *options.as_args(), "--out", str(out),
+                  "--config", str(out / "config.toml")]
+        if role == "monitor":
+            command = ["fleet-monitor", *common]
+        elif role == "relay":
+            command = ["fleet-relay", *common, "--clock", request.clock, "--seed", str(request.seed),
+                       "--robots-per-process", str(self.per_process)]
+        else:
+            side, worker = role.split("-w")
+            robots = ",".join(str(r) for r in self.groups[int(worker)])
+            command = [f"fleet-{side}", *common, "--clock", request.clock, "--robots", robots, "--worker", worker]
+            if side == "plant":
+                command += ["--seed", str(request.seed)]
+        return [*request.wrappers.get(role, ()), sys.executable, "-m", "ncs.cli.app", *command]
+
+    def _full_reports(self) -> dict[str, dict[str, Any]]:
+        out = self.request.out_dir
+        full = {}
+        for name in self.roles:
+            path = report_file(out, name)
+            full[name] = json.loads(path.read_text()) if path.is_file() else self.reports[name]
+        return full
+
+    def _summarise(self, wall: float) -> dict[str, Any]:
+        request = self.request
+        config, out = request.config, request.out_dir
+        reports = self._full_reports()
+        relay = reports["relay"]
+        plants = {r: report for name in self.plants for r, report in reports[name]["robots"].items()}
+        controllers = {r: report for name in self.roles if name.startswith("controller-")
+                       for r, report in reports[name]["robots"].items()}
+        runs, scenarios, monitor = [], [], []
+        for robot in range(config.fleet.robots):
+            scenario = config.robot_scenario(robot)
+            folder = robot_dir(out, robot)
+            trace = merge_trace(read_csv(folder / "plant_trace.csv"), read_csv(folder / "controller_log.csv"),
+                                scenario)
+            write_trace(folder / "trace.csv", trace)
+            write_config(folder, scenario)
+            receivers = {"controller": controllers[str(robot)]["receiver"], "plant": plants[str(robot)]["receiver"]}
+            runs.append(Run(trace, relay["robots"][str(robot)]["links"], receivers, {}))
+            scenarios.append(scenario)
+            monitor.append(monitor_counts(reports["monitor"]["keys"], robot_name(robot)))
+        summary = fleet_summary(config, request.seed, FleetRun(runs, relay["channels"], scenarios, {}), wall,
+                                self.run_id, clock=request.clock, monitor=monitor, processes=self.reports)
+        write_json_atomic(out / "summary.json", summary)
+        return summary
+
+
+def fleet_request_ok(config: ScenarioConfig, clock: str, replay_fates: Any = None) -> None:
+    """Refuse what a distributed fleet cannot do (before any process starts)."""
+    if clock != "lockstep":
+        raise ConfigError(f"--clock: expected lockstep for a fleet (--robots {config.fleet.robots}), got {clock!r}")
+    if replay_fates is not None:
+        raise ConfigError(f"--replay-fates: expected a single robot's run, got a fleet of {config.fleet.robots}")

@@ -1,0 +1,475 @@
+"""A fleet over Zenoh: worker processes hosting K robots' plants or controllers, one relay for all.
+
+Layout. The fleet's N robots are split into groups of K (:func:`robot_groups`, robot order);
+each group's plants run in one plant worker (``plant-w<i>``) and its controllers in one
+controller worker (``controller-w<i>``). Each robot keeps its own keys
+(``ncs/<run>/data/r<j>/…``), so the monitor and the relay count per robot; a worker's
+lockstep Advance and Grant travel on its first robot's control keys. Inside a worker every
+robot is the single robot's shell (:class:`~runtime.plant.PlantProcess`,
+:class:`~runtime.controller.ControllerProcess`), driven together.
+
+Lockstep. The relay (:class:`FleetRelay`) holds one :class:`~network.eventqueue.EventQueue`
+over every robot's links, as :func:`loop.fleet.simulate_fleet` does, and advances simulated
+time conservatively over the whole fleet, one sample at a time: after sampling t_k every
+plant worker puts its robots' measurements (each on its robot's key), then its Advance to
+t_{k+1} with the number it has sent in all. Once the relay holds every worker's Advance and
+the measurements they count, it offers the measurements of t_k in robot order (the order
+the in-process fleet offers them), delivers everything due before t_{k+1} in time order,
+waiting after each measurement for its controller's Command or Ack, and grants the window
+to every worker (``cmds_delivered``: the commands delivered to that worker's robots so far).
+The queue thus sees the same offers in the same order as the in-process fleet, so a lockstep
+fleet run reproduces it bit for bit (``tests/test_fleet_distributed.py``).
+
+Strangers are refused as by the single relay (:class:`~runtime.relay.WireGate` per robot,
+rejections counted by cause); with authentication on, a frame out of place is a bug that
+fails the run. A worker or the relay waiting on a silent peer for ``LOCKSTEP_SILENCE_S``
+fails the run naming it. Reports go to files (``<name>_report.json``): a fleet's do not fit
+a status frame.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ncs.config.build import make_links
+from ncs.config.scenario import ScenarioConfig
+from ncs.core.errors import ConfigError, ProcessFailure, WireError
+from ncs.core.grid import sample_time
+from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv, write_json_atomic
+from ncs.network.eventqueue import EventQueue
+from ncs.network.keys import RunKeys, worker_name
+from ncs.network.links import make_channels
+from ncs.network.wire import Ack, Advance, Grant, decode, encode
+from ncs.runtime.controller import ControllerProcess
+from ncs.runtime.plant import LOCKSTEP_SILENCE_S as PLANT_SILENCE_S
+from ncs.runtime.plant import PlantProcess
+from ncs.runtime.process import ProcessRuntime
+from ncs.runtime.relay import LOCKSTEP_SILENCE_S, Offered, WireGate, rx_frame
+from ncs.runtime.session import ZenohOptions
+
+
+def robot_groups(n_robots: int, per_process: int) -> list[tuple[int, ...]]:
+    """The robots of each worker: consecutive groups of ``per_process``, in robot order."""
+    if n_robots < 1 or per_process < 1:
+        raise ConfigError(f"--robots-per-process: expected robots >= 1 and K >= 1, got {n_robots} and {per_process}")
+    return [tuple(range(start, min(start + per_process, n_robots))) for start in range(0, n_robots, per_process)]
+
+
+def default_per_process(n_robots: int, cores: int | None = None) -> int:
+    """K such that each side has about one worker per core (2 cores: 2 plant and 2 controller workers)."""
+    cores = cores or len(os.sched_getaffinity(0))
+    return max(1, math.ceil(n_robots / max(1, cores)))
+
+
+def robot_dir(out_dir: Path, robot: int) -> Path:
+    """Where robot ``robot``'s files go in a fleet run directory (``robots/r<i>``)."""
+    return out_dir / "robots" / f"r{robot}"
+
+
+def report_file(out_dir: Path, name: str) -> Path:
+    """Where process ``name`` of a fleet run writes its full report."""
+    return out_dir / f"{name}_report.json"
+
+
+def _parse_robots(robots: Sequence[int], config: ScenarioConfig) -> tuple[int, ...]:
+    group = tuple(robots)
+    if not group or any(not 0 <= r < config.fleet.robots for r in group) or list(group) != sorted(set(group)):
+        raise ConfigError(f"--robots: expected distinct robots of the fleet (0 … {config.fleet.robots - 1}) in "
+                          f"order, got {list(group)}")
+    return group
+
+
+class FleetPlantWorker:
+    """The plants of one group of robots, in lockstep with the fleet's relay."""
+
+    def __init__(self, config: ScenarioConfig, seed: int, robots: Sequence[int], run: ProcessRuntime,
+                 out_dir: Path) -> None:
+        self.robots = _parse_robots(robots, config)
+        self.run = run
+        self.out_dir = out_dir
+        self.shells = [PlantProcess(config.robot_scenario(r), seed, r, run, robot_dir(out_dir, r))
+                       for r in self.robots]
+        for shell in self.shells[1:]:
+            shell._last_progress = math.inf  # one robot's progress says the worker's
+        self.head = run.keys.robot(self.robots[0])
+        self.by_key = {shell.keys.downlink_rx: shell for shell in self.shells}
+        self.strict = run.edge.secure
+        self.lock = threading.Lock()
+        self.done = threading.Event()
+        self.failure: BaseException | None = None
+        self.cmds_seen = 0
+        self.advances = 0
+        self._grant: Grant | None = None
+        self._awaiting: float | None = None
+        self._waiting_since = time.monotonic()
+
+    def _resume(self) -> None:
+        """Resume every robot's body once (finish the interval, sample, send), then ask for the next window."""
+        t_next = None
+        for shell in self.shells:
+            t = next(shell._body, None)
+            if t is None:
+                continue
+            if t_next is not None and t != t_next:
+                raise ProcessFailure(f"plant: expected one sampling grid, got t = {t!r} and {t_next!r}")
+            t_next = t
+        if t_next is None:
+            self.done.set()
+            return
+        sent = sum(shell.side.measurements_sent for shell in self.shells)
+        self._adv_pub.put(encode(Advance(self.head.robot, self.shells[0].side.k, t_next, sent)))
+        self.advances += 1
+        self._awaiting = t_next
+        self._waiting_since = time.monotonic()
+
+    def on_message(self, key: str, payload: bytes) -> None:
+        with self.lock:
+            if self.failure is not None or self.done.is_set():
+                return
+            try:
+                self._handle(key, payload)
+            except BaseException as exc:  # handed to the main thread, which fails the run
+                self.failure = exc
+                self.done.set()
+
+    def _handle(self, key: str, payload: bytes) -> None:
+        shell = self.by_key.get(key)
+        if shell is not None:
+            self.cmds_seen += 1
+            shell._on_command(payload, time.time_ns())
+        elif key == self.head.grant:
+            try:
+                grant = decode(payload, Grant)
+            except WireError as exc:
+                self.run.rejections.count(key, exc.cause)
+                return
+            if self._awaiting is None or self._grant is not None or grant.t_until != self._awaiting \
+                    or grant.robot != self.head.robot or grant.cmds_delivered < self.cmds_seen:
+                if not self.strict:
+                    self.run.rejections.count(key, "protocol")
+                    return
+                raise ProcessFailure(f"plant: expected a grant for t < {self._awaiting!r}, got one for "
+                                     f"t < {grant.t_until!r} (do the workers and the relay share the config?)")
+            self._grant = grant
+        grant = self._grant
+        if grant is not None and self.cmds_seen >= grant.cmds_delivered:
+            self._grant = None
+            self._awaiting = None
+            self._resume()
+
+    def _watch(self, traces: Sequence[IncrementalCsv]) -> None:
+        run = self.run
+        while not self.done.wait(0.02):
+            while run.next_message(0.0) is not None:
+                pass
+            if run.stopped:
+                raise ProcessFailure("plant: stopped during the run")
+            with self.lock:
+                if self.done.is_set():
+                    break
+                for trace in traces:
+                    trace.flush_if_due()
+                if self._awaiting is not None and time.monotonic() - self._waiting_since > PLANT_SILENCE_S:
+                    raise ProcessFailure(f"plant: the relay is silent: expected a grant for t < {self._awaiting} "
+                                         f"within {PLANT_SILENCE_S:g} s")
+
+    def execute(self, clock: str) -> dict:
+        if clock != "lockstep":
+            raise ConfigError(f"--clock: expected lockstep for a fleet, got {clock!r}")
+        run = self.run
+        for shell in self.shells:
+            shell._meas_pub = run.declare_publisher(shell.keys.uplink_tx)
+            run.subscribe(shell.keys.downlink_rx, self.on_message)
+            shell.out_dir.mkdir(parents=True, exist_ok=True)
+        self._adv_pub = run.declare_publisher(self.head.advance)
+        run.subscribe(self.head.grant, self.on_message)
+        run.announce()
+        run.wait_for_start()
+        started = time.perf_counter()
+        with contextlib.ExitStack() as stack:
+            traces = [stack.enter_context(IncrementalCsv(shell.out_dir / "plant_trace.csv", PLANT_COLUMNS))
+                      for shell in self.shells]
+            with self.lock:
+                for shell, trace in zip(self.shells, traces, strict=True):
+                    shell._start_body(trace)
+                try:
+                    self._resume()
+                except BaseException as exc:
+                    self.failure = exc
+                    self.done.set()
+            try:
+                self._watch(traces)
+            finally:
+                with self.lock:  # no callback resumes the loop once the traces close
+                    self.done.set()
+        if isinstance(self.failure, ProcessFailure):
+            raise self.failure
+        if self.failure is not None:
+            raise ProcessFailure(f"plant: {self.failure}") from self.failure
+        return {"clock": clock, "wall_s": time.perf_counter() - started, "advances": self.advances,
+                "robots": {str(shell.robot_id): shell.report() for shell in self.shells}}
+
+
+class FleetControllerWorker:
+    """The controllers of one group of robots: each answers its own robot's measurements."""
+
+    def __init__(self, config: ScenarioConfig, robots: Sequence[int], run: ProcessRuntime, clock: str,
+                 out_dir: Path) -> None:
+        self.robots = _parse_robots(robots, config)
+        self.run = run
+        self.out_dir = out_dir
+        self.shells = [ControllerProcess(config.robot_scenario(r), run, clock, r) for r in self.robots]
+
+    def execute(self) -> dict:
+        run = self.run
+        try:
+            for shell in self.shells:
+                folder = robot_dir(self.out_dir, shell.robot)
+                folder.mkdir(parents=True, exist_ok=True)
+                shell.open(folder / "controller_log.csv")
+            run.announce()
+            run.wait_for_start()
+            while not run.stopped:
+                run.next_message(0.05)
+                for shell in self.shells:
+                    shell.tend()
+        finally:
+            for shell in self.shells:
+                shell.close()
+        reports = {}
+        for shell in self.shells:
+            with shell.lock:
+                reports[str(shell.robot)] = shell.report()
+        return {"robots": reports}
+
+
+class FleetRelay:
+    """The network of a whole fleet: every robot's links in one event queue, stepped over all robots."""
+
+    def __init__(self, run: ProcessRuntime, config: ScenarioConfig, seed: int,
+                 groups: Sequence[Sequence[int]]) -> None:
+        self.run = run
+        self.config = config
+        self.dt = config.dt
+        self.n_samples = config.n_samples
+        n_robots = config.fleet.robots
+        if sorted(r for group in groups for r in group) != list(range(n_robots)):
+            raise ConfigError(f"groups: expected every robot of the fleet once, got {[list(g) for g in groups]}")
+        self.groups = [tuple(group) for group in groups]
+        channels = make_channels(config.network, seed)
+        self.queue = EventQueue()
+        self.models: dict[str, dict[str, str]] = {}
+        for robot in range(n_robots):
+            links = make_links(config.robot_scenario(robot).network, seed, robot, channels)
+            self.queue.add_robot(robot, links)
+            self.models[f"r{robot}"] = {d: link.describe() for d, link in links.items()}
+        self.gates = [WireGate(r, self.dt, self.n_samples, lockstep=True) for r in range(n_robots)]
+        self.worker_of = {r: w for w, group in enumerate(self.groups) for r in group}
+        keys = [run.keys.robot(r) for r in range(n_robots)]
+        self.keys = keys
+        self.routes: dict[str, tuple[str, int]] = {}
+        for r, k in enumerate(keys):
+            self.routes[k.uplink_tx] = ("uplink", r)
+            self.routes[k.downlink_tx] = ("downlink", r)
+            self.routes[k.ack] = ("ack", r)
+        for w, group in enumerate(self.groups):
+            self.routes[keys[group[0]].advance] = ("advance", w)
+        self.rejections = run.rejections
+        self.strict = run.edge.secure
+        self.lock = threading.Lock()
+        self.failure: BaseException | None = None
+        #: The step being gathered or served: sample k, and t_{k+1} once its window is open.
+        self.k = 0
+        self.window: float | None = None
+        self.held: dict[int, Offered] = {}
+        self.received = [0] * len(self.groups)
+        self.steps: list[Advance | None] = [None] * len(self.groups)
+        self.cmds_delivered = [0] * len(self.groups)
+        self.answering: int | None = None  # the robot whose controller owes an answer
+        self.blocked_since: float | None = None
+        self.blocked_on = ""
+
+    # -- receiving (Zenoh's threads) ------------------------------------------------------
+    def on_message(self, key: str, payload: bytes) -> None:
+        with self.lock:
+            if self.failure is not None:
+                return
+            try:
+                self.dispatch(key, payload)
+            except BaseException as exc:  # handed to the main thread, which fails the run
+                self.failure = exc
+
+    def dispatch(self, key: str, payload: bytes) -> None:
+        route = self.routes.get(key)
+        if route is None:
+            return
+        kind, index = route
+        try:
+            if kind == "uplink":
+                self._measurement(index, payload)
+            elif kind == "downlink":
+                gate = self.gates[index]
+                message = gate.admit("downlink", payload)
+                self.queue.offer("downlink", message.t_sim, Offered(message, payload), len(payload), index)
+                self.answering = gate.answering = None
+            elif kind == "ack":
+                gate = self.gates[index]
+                gate.check_answer(decode(payload, Ack))
+                self.answering = gate.answering = None
+            else:
+                self._step(index, decode(payload, Advance))
+        except WireError as exc:
+            self.rejections.count(key, exc.cause)
+            if kind in ("uplink", "downlink"):
+                self.queue.robots[index][kind].counters.rejected += 1
+            if self.strict and exc.cause in ("range", "protocol"):
+                raise ProcessFailure(f"relay: {exc}") from exc
+            return
+        self._serve()
+
+    def _measurement(self, robot: int, payload: bytes) -> None:
+        gate = self.gates[robot]
+        if self.window is not None or robot in self.held:
+            raise WireError(f"expected no measurement of robot {robot} while sample {self.k} is served", "protocol")
+        message = gate.admit("uplink", payload)
+        if message.k != self.k:
+            raise WireError(f"expected a measurement of sample {self.k}, got k = {message.k}", "protocol")
+        self.held[robot] = Offered(message, payload)
+        self.received[self.worker_of[robot]] += 1
+
+    def _step(self, worker: int, advance: Advance) -> None:
+        head = self.groups[worker][0]
+        if advance.robot != head or advance.k != self.k or self.steps[worker] is not None or \
+                advance.t_until != sample_time(self.k + 1, self.dt) or advance.meas_sent < 0:
+            raise WireError(f"expected worker {worker}'s advance to t = {sample_time(self.k + 1, self.dt)!r} "
+                            f"(robot {head}), got one of robot {advance.robot} to t = {advance.t_until!r}",
+                            "protocol")
+        self.steps[worker] = advance
+
+    # -- lockstep -------------------------------------------------------------------------
+    def _serve(self) -> None:
+        """Serve the fleet's steps as far as the messages received so far allow."""
+        queue = self.queue
+        while self.k < self.n_samples:
+            if self.answering is not None:
+                return self._block(f"robot {self.answering}'s controller's answer")
+            if self.window is None:
+                for worker, step in enumerate(self.steps):
+                    if step is None:
+                        return self._block(f"plant worker {worker}'s step {self.k}")
+                    if self.received[worker] < step.meas_sent:
+                        return self._block(f"plant worker {worker}'s measurement {step.meas_sent - 1}")
+                # Offered in robot order, as the in-process fleet's bodies offer them.
+                for robot in sorted(self.held):
+                    offered = self.held[robot]
+                    queue.offer("uplink", offered.message.t_sim, offered, len(offered.frame), robot)
+                self.held.clear()
+                self.window = sample_time(self.k + 1, self.dt)
+            delivery = queue.next_delivery(self.window)
+            self.blocked_since = None
+            if delivery is None:
+                horizon = queue.horizon
+                for worker, group in enumerate(self.groups):
+                    self._grant_pubs[worker].put(encode(Grant(group[0], self.window, horizon,
+                                                              self.cmds_delivered[worker])))
+                self.steps = [None] * len(self.groups)
+                self.window = None
+                self.k += 1
+                continue
+            robot = delivery.robot
+            frame = rx_frame(delivery.message, delivery.t_deliver, delivery.fate)
+            if delivery.direction == "uplink":
+                self._up_pubs[robot].put(frame)
+                self.answering = robot
+                self.gates[robot].answering = (delivery.message.seq, delivery.t_deliver)
+            else:
+                self._down_pubs[robot].put(frame)
+                self.cmds_delivered[self.worker_of[robot]] += 1
+        self.blocked_since = None
+
+    def _block(self, what: str) -> None:
+        if self.blocked_since is None:
+            self.blocked_since = time.monotonic()
+        self.blocked_on = what
+
+    def _check_silence(self) -> None:
+        if self.blocked_since is not None and time.monotonic() - self.blocked_since > LOCKSTEP_SILENCE_S:
+            silent = "controller" if self.answering is not None else "plant"
+            raise ProcessFailure(f"relay: the {silent} is silent: expected {self.blocked_on} within "
+                                 f"{LOCKSTEP_SILENCE_S:g} s, got nothing")
+
+    def report(self) -> dict[str, Any]:
+        return {"robots": {str(r): {"links": self.queue.robot_report(r)} for r in self.queue.robots},
+                "channels": self.queue.channel_report(self.config.duration), "models": self.models}
+
+    def execute(self) -> dict:
+        run = self.run
+        self._up_pubs = [run.declare_publisher(k.uplink_rx) for k in self.keys]
+        self._down_pubs = [run.declare_publisher(k.downlink_rx) for k in self.keys]
+        self._grant_pubs = [run.declare_publisher(self.keys[group[0]].grant) for group in self.groups]
+        for key in self.routes:
+            run.subscribe(key, self.on_message)
+        run.announce()
+        run.wait_for_start()
+        with self.lock:
+            self.blocked_since = time.monotonic()
+            self.blocked_on = "the first step of every plant worker"
+        while not run.stopped:
+            run.next_message(0.1)
+            with self.lock:
+                if isinstance(self.failure, ProcessFailure):
+                    raise self.failure
+                if self.failure is not None:
+                    raise ProcessFailure(f"relay: {self.failure}") from self.failure
+                if self.k < self.n_samples:
+                    self._check_silence()
+        with self.lock:
+            return self.report()
+
+
+# -- entry points ----------------------------------------------------------------------------
+def _serve_to_file(run: ProcessRuntime, out_dir: Path, work: Any) -> dict:
+    """Serve ``work``, its full report written to ``<name>_report.json`` before "done" (which says where)."""
+    path = report_file(out_dir, run.name)
+    return run.serve(work, lambda report: write_json_atomic(path, report),
+                     brief=lambda report: {"report_file": path.name, "rejected": report["rejected"]})
+
+
+def worker_peers(n_workers: int) -> tuple[str, ...]:
+    """Who the relay waits for before it says ready: every worker and the monitor."""
+    return (*(worker_name(role, w) for role in ("plant", "controller") for w in range(n_workers)), "monitor")
+
+
+def run_plant_worker(config: ScenarioConfig, seed: int, run_id: str, options: ZenohOptions, out_dir: Path,
+                     clock: str, robots: Sequence[int], worker: int) -> dict:
+    """Entry point of ``ncs fleet-plant``: the plants of ``robots`` as plant worker ``worker``."""
+    with ProcessRuntime("plant", RunKeys(run_id), options, peers=("relay", "monitor"),
+                        name=worker_name("plant", worker)) as run:
+        return _serve_to_file(run, out_dir, lambda: FleetPlantWorker(config, seed, robots, run, out_dir)
+                              .execute(clock))
+
+
+def run_controller_worker(config: ScenarioConfig, run_id: str, options: ZenohOptions, out_dir: Path,
+                          clock: str, robots: Sequence[int], worker: int) -> dict:
+    """Entry point of ``ncs fleet-controller``: the controllers of ``robots`` as controller worker ``worker``."""
+    with ProcessRuntime("controller", RunKeys(run_id), options, peers=("relay", "monitor"),
+                        name=worker_name("controller", worker)) as run:
+        return _serve_to_file(run, out_dir, lambda: FleetControllerWorker(config, robots, run, clock, out_dir)
+                              .execute())
+
+
+def run_fleet_relay(config: ScenarioConfig, seed: int, run_id: str, options: ZenohOptions, out_dir: Path,
+                    clock: str, per_process: int) -> dict:
+    """Entry point of ``ncs fleet-relay``: the network of the whole fleet, its workers of ``per_process`` robots."""
+    if clock != "lockstep":
+        raise ConfigError(f"--clock: expected lockstep for a fleet, got {clock!r}")
+    groups = robot_groups(config.fleet.robots, per_process)
+    with ProcessRuntime("relay", RunKeys(run_id), options, peers=worker_peers(len(groups))) as run:
+        return _serve_to_file(run, out_dir, FleetRelay(run, config, seed, groups).execute)
