@@ -1,0 +1,296 @@
+"""The distributed fleet (runtime/fleet.py, experiments/fleet_run.py): the in-process fleet, bit for bit.
+
+- The fleet relay's stepping, driven by a scripted transport (the loop's own sides exchanging
+  real wire frames with it in one thread), reproduces :func:`loop.fleet.simulate_fleet`.
+- ``ncs run --robots N`` through real processes does too, for K = 1 and K > 1, on a shared
+  channel, for both triggers and a mixed fleet; its summary is a fleet summary with the
+  monitor's counts per robot, and the run directory is the in-process fleet's.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ncs.config.build import make_law, make_plant
+from ncs.config.loading import load_config
+from ncs.core.errors import ConfigError
+from ncs.experiments.fleet_run import FleetOrchestrator
+from ncs.loop.controller_side import ControllerSide, Grid
+from ncs.loop.fleet import simulate_fleet
+from ncs.loop.plant_side import PlantSide
+from ncs.loop.summary import FleetSummary, parse_summary
+from ncs.loop.tracefile import merge_trace, read_csv
+from ncs.network.keys import RunKeys
+from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
+from ncs.runtime.edge import Rejections
+from ncs.runtime.fleet import FleetRelay, default_per_process, robot_dir, robot_groups
+from ncs.runtime.session import ZenohOptions
+from ncs.runtime.supervisor import RunRequest, run_distributed
+from tests.cli_helpers import invoke_ok
+from tests.golden import digests as golden
+
+SEED = 3
+
+
+def fleet_config(robots: int, *sets: str, duration: float = 2.0):
+    return load_config(None, [f"duration={duration!r}", f"fleet.robots={robots}", *sets])
+
+
+def in_process_digests(config) -> list[dict[str, str]]:
+    run = simulate_fleet(config, SEED)
+    return [{**golden.trace_digests(r.trace), "links": golden.counter_digest(r.links),
+             "receivers": json.dumps(r.receivers, sort_keys=True)} for r in run.robots]
+
+
+# -- the relay's stepping, with a scripted transport ------------------------------------------
+def stamp() -> int:
+    """A wall-clock stamp as the processes put (its size on the wire is a real frame's)."""
+    return time.time_ns()
+
+
+class _Publisher:
+    def __init__(self, sent: list, key: str) -> None:
+        self.sent, self.key = sent, key
+
+    def put(self, frame: bytes) -> None:
+        self.sent.append((self.key, frame))
+
+
+class _Edge:
+    secure = False
+
+
+class _Run:
+    """What FleetRelay reads of its process (keys, rejections, edge) and the publishers it declares."""
+
+    def __init__(self, sent: list) -> None:
+        self.keys = RunKeys("unit")
+        self.rejections = Rejections(self.keys)
+        self.edge = _Edge()
+        self.sent = sent
+
+    def declare_publisher(self, key: str) -> _Publisher:
+        return _Publisher(self.sent, key)
+
+
+def scripted_fleet(config, groups) -> tuple[list, FleetRelay]:
+    """Run ``config``'s fleet through a FleetRelay, the plants and controllers scripted in this thread.
+
+    Each plant worker samples its robots and puts their measurements then its Advance; the
+    relay's frames are handed at once to the controller (which answers with a Command or an
+    Ack) or the plant; a worker goes on at its Grant. Returns each robot's (plant side,
+    controller side, rows) and the relay.
+    """
+    sent: list[tuple[str, bytes]] = []
+    run = _Run(sent)
+    relay = FleetRelay(run, config, SEED, groups)
+    relay._up_pubs = [run.declare_publisher(k.uplink_rx) for k in relay.keys]
+    relay._down_pubs = [run.declare_publisher(k.downlink_rx) for k in relay.keys]
+    relay._grant_pubs = [run.declare_publisher(relay.keys[g[0]].grant) for g in relay.groups]
+    n = config.n_samples
+    robots = []
+    for r in range(config.fleet.robots):
+        scenario = config.robot_scenario(r)
+        robots.append((PlantSide(make_plant(scenario, SEED, r), n),
+                       ControllerSide(make_law(scenario), Grid(scenario.dt, n)), []))
+    by_key = {}
+    for r, k in enumerate(relay.keys):
+        by_key[k.uplink_rx] = ("controller", r)
+        by_key[k.downlink_rx] = ("plant", r)
+    for w, g in enumerate(relay.groups):
+        by_key[relay.keys[g[0]].grant] = ("grant", w)
+    granted = 0
+
+    def deliver() -> None:
+        nonlocal granted
+        while sent:
+            key, frame = sent.pop(0)
+            who, index = by_key[key]
+            if who == "grant":
+                decode(frame, Grant)
+                granted += 1
+                continue
+            if who == "plant":
+                plant = robots[index][0]
+                try:
+                    command = decode(frame, Command)
+                except Exception:
+                    plant.reject_command()
+                    continue
+                plant.accept_command(command.t_deliver, command)
+                continue
+            controller = robots[index][1]
+            keys = relay.keys[index]
+            try:
+                meas = decode(frame, Measurement)
+            except Exception:
+                controller.reject()
+                relay.dispatch(keys.ack, encode(Ack(index, -1, controller.commands_sent)))
+                continue
+            reply = controller.accept(meas.t_deliver, meas)
+            if reply is None:
+                relay.dispatch(keys.ack, encode(Ack(index, meas.seq, controller.commands_sent)))
+            else:
+                command = Command(index, reply.seq, reply.meas_seq, reply.k, meas.t_deliver, meas.t_deliver,
+                                  stamp(), meas.t_wall_ns, reply.u)
+                relay.dispatch(keys.downlink_tx, encode(command))
+
+    for _ in range(n):
+        for w, group in enumerate(relay.groups):
+            for r in group:
+                plant, _, rows = robots[r]
+                if plant.state.k:
+                    plant.finish_interval(lambda *row, rows=rows: rows.append(row))
+                message = plant.sample()
+                if message is not None:
+                    s = message.sample
+                    relay.dispatch(relay.keys[r].uplink_tx, encode(Measurement.of(r, message.seq, s, s.t, stamp())))
+            head = relay.groups[w][0]
+            relay.dispatch(relay.keys[head].advance,
+                           encode(Advance(head, robots[head][0].k, robots[head][0].t_next,
+                                          sum(robots[r][0].measurements_sent for r in group))))
+            deliver()
+    for plant, _, rows in robots:
+        plant.finish_interval(lambda *row, rows=rows: rows.append(row))
+    assert granted == n * len(groups)
+    return robots, relay
+
+
+@pytest.mark.parametrize(("sets", "groups"), [
+    (['network.profile="wifi-fleet"'], [(0,), (1,), (2,)]),
+    (['network.profile="wifi-fleet"', 'trigger.kind="time"'], [(0, 1), (2,)]),
+    (['network.profile="lossy-bursty"', 'fleet.robot.r1.trigger="time"'], [(0, 1, 2)]),
+], ids=["wifi-fleet-event-K1", "wifi-fleet-time-K2", "lossy-mixed-K3"])
+def test_the_fleet_relay_steps_the_in_process_fleets_queue(sets, groups):
+    config = fleet_config(3, *sets)
+    robots, relay = scripted_fleet(config, groups)
+    reference = simulate_fleet(config, SEED)
+    for r, (plant, controller, rows) in enumerate(robots):
+        expected = reference.robots[r]
+        assert len(rows) == config.n_samples
+        assert [row[0] for row in rows] == [tuple(q) for q in expected.trace.q]  # every posture, to the bit
+        assert [row[2] for row in rows] == [tuple(u) for u in expected.trace.u]
+        assert relay.queue.robot_report(r) == expected.links
+        assert {"controller": controller.receiver, "plant": plant.receiver} == expected.receivers
+    assert relay.queue.channel_report(config.duration) == reference.channels
+
+
+def test_the_fleet_relay_refuses_a_measurement_out_of_its_step():
+    config = fleet_config(2, 'trigger.kind="time"', duration=0.5)
+    run = _Run([])
+    relay = FleetRelay(run, config, SEED, [(0,), (1,)])
+    side = PlantSide(make_plant(config, SEED, 0), config.n_samples)
+    side.sample()
+    side.finish_interval(lambda *row: None)
+    later = side.sample()  # sample 1, while the relay gathers sample 0
+    relay.dispatch(relay.keys[0].uplink_tx, encode(Measurement.of(0, 0, later.sample, later.sample.t, 0)))
+    assert run.rejections.by_cause["protocol"] == 1
+    assert relay.queue.robot_report(0)["uplink"]["rejected"] == 1
+    assert relay.held == {}
+
+
+@pytest.mark.parametrize(("n", "k", "expected"), [
+    (5, 2, [(0, 1), (2, 3), (4,)]), (3, 1, [(0,), (1,), (2,)]), (3, 7, [(0, 1, 2)]),
+])
+def test_robot_groups_are_consecutive(n, k, expected):
+    assert robot_groups(n, k) == expected
+
+
+@pytest.mark.parametrize(("n", "cores", "expected"), [(50, 2, 25), (3, 2, 2), (1, 4, 1), (5, 1, 5)])
+def test_the_default_keeps_about_one_worker_per_core(n, cores, expected):
+    assert default_per_process(n, cores) == expected
+
+
+@pytest.mark.parametrize(("args", "exc", "match"), [
+    ((0, 1), ConfigError, "expected robots >= 1 and K >= 1, got 0 and 1"),
+    ((3, 0), ConfigError, "expected robots >= 1 and K >= 1, got 3 and 0"),
+])
+def test_bad_groups_are_refused(args, exc, match):
+    with pytest.raises(exc, match=match):
+        robot_groups(*args)
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--robots", "3", "--clock", "realtime"], "expected lockstep for a fleet"),
+    (["--robots", "3", "--robots-per-process", "0"], "--robots-per-process"),
+])
+def test_run_refuses_what_a_fleet_cannot_do(args, message, tmp_path):
+    result = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", *args, "--duration", "1", "--out",
+                             str(tmp_path / "x")], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert result.stderr.startswith("error: ") and message in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+# -- through real processes ---------------------------------------------------------------------
+def distributed_fleet(config, out: Path, per_process: int | None) -> tuple[dict, list[dict[str, str]]]:
+    request = RunRequest(config, SEED, "lockstep", out, ZenohOptions(), timeout_s=120.0)
+    summary = run_distributed(request, orchestrator=FleetOrchestrator(request, per_process))
+    relay = json.loads((out / "relay_report.json").read_text())
+    digests = []
+    for r, record in enumerate(summary["robots"]):
+        folder = robot_dir(out, r)
+        scenario = config.robot_scenario(r)
+        trace = merge_trace(read_csv(folder / "plant_trace.csv"), read_csv(folder / "controller_log.csv"), scenario)
+        digests.append({**golden.trace_digests(trace), "links": golden.counter_digest(relay["robots"][str(r)]["links"]),
+                        "receivers": json.dumps(record["receivers"], sort_keys=True)})
+    return summary, digests
+
+
+CASES = [
+    (1, ['network.profile="wifi-fleet"', 'trigger.kind="lambda"']),
+    (2, ['network.profile="wifi-fleet"', 'trigger.kind="time"']),
+    (2, ['network.profile="wifi-fleet"', 'trigger.kind="event"', 'fleet.robot.r1.trigger="time"']),
+    (3, ['network.profile="lossy-bursty"', 'trigger.kind="event"']),
+]
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize(("per_process", "sets"), CASES,
+                         ids=["K1-wifi-fleet-lambda", "K2-wifi-fleet-time", "K2-wifi-fleet-mixed", "K3-lossy-event"])
+def test_a_lockstep_fleet_run_is_the_in_process_fleet_bit_for_bit(per_process, sets, tmp_path):
+    config = fleet_config(3, *sets)
+    _, digests = distributed_fleet(config, tmp_path / "run", per_process)
+    assert digests == in_process_digests(config)
+    reference = simulate_fleet(config, SEED)
+    relay = json.loads((tmp_path / "run" / "relay_report.json").read_text())
+    assert relay["channels"] == json.loads(json.dumps(reference.channels))
+
+
+@pytest.mark.integration
+def test_a_fleet_runs_json_and_directory_are_the_in_process_fleets(tmp_path):
+    out = tmp_path / "fleet"
+    text = invoke_ok("run", "--robots", "3", "--robots-per-process", "2", "--duration", "2", "--profile",
+                     "wifi-fleet", "--seed", str(SEED), "--json", "--out", str(out)).stdout
+    payload = json.loads(text)
+    summary = parse_summary(json.loads((out / "summary.json").read_text()))
+    assert isinstance(summary, FleetSummary) and summary.clock == "lockstep"
+    assert [r["robot"] for r in payload["robots"]] == [0, 1, 2]
+    reference = simulate_fleet(fleet_config(3, 'network.profile="wifi-fleet"'), SEED)
+    for record, expected in zip(payload["robots"], reference.robots, strict=True):
+        for direction in ("uplink", "downlink"):
+            relay, monitor = record[direction], record["monitor"][direction]
+            assert relay["sent"] == expected.links[direction]["sent"] == monitor["sent"]
+            assert relay["delivered"] == expected.links[direction]["delivered"] == monitor["delivered"]
+            assert monitor["dropped"] == monitor["sent"] - monitor["delivered"]
+    assert set(payload["channel"]) == set(reference.channels)
+    assert payload["fleet"]["robots"] == 3
+    for r in range(3):
+        assert (out / "robots" / f"r{r}" / "trace.csv").is_file()
+        assert (out / "robots" / f"r{r}" / "config.toml").is_file()
+    shown = invoke_ok("show", str(out)).stdout
+    assert "fleet" in shown
+    listed = invoke_ok("ls", str(tmp_path)).stdout
+    assert "fleet" in listed
+
+
+@pytest.mark.integration
+def test_a_fleet_of_one_stays_the_single_robot_run(tmp_path):
+    case = ("lambda", "cl_smc", "wifi-good")
+    assert golden.distributed(*case, tmp_path / "run") == golden.in_process(*case)

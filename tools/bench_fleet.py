@@ -1,0 +1,87 @@
+"""Speed of fleets (issue 13, must-show 9): distributed lockstep and in process, measured in one run.
+
+    .venv/bin/python tools/bench_fleet.py [--robots 50] [--duration 50] [--per-process K] [--profile P]
+
+Prints
+
+- the wall time of a whole ``ncs run --robots N`` of the event-triggered scenario in lockstep
+  (start-up of every process, the loop, the summary; target ≤ 20 s for N = 50 and 50 s), with the
+  loop's own wall time from the summary and the processes it used;
+- the CPU time of the in-process fleet of N robots against one robot's run (target ≤ N×),
+  best of 2, since the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ncs.config.loading import load_config
+from ncs.loop.fleet import simulate_fleet
+from ncs.loop.simulation import simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def cpu_best(fn, rounds: int) -> float:
+    best = float("inf")
+    for _ in range(rounds):
+        started = time.process_time()
+        fn()
+        best = min(best, time.process_time() - started)
+    return best
+
+
+def distributed(robots: int, duration: float, per_process: int | None, profile: str | None) -> None:
+    with tempfile.TemporaryDirectory(prefix="ncs-bench-fleet-") as folder:
+        out = Path(folder) / "run"
+        command = [sys.executable, "-m", "ncs.cli.app", "run", "--robots", str(robots), "--duration", str(duration),
+                   "--trigger", "event", "--json", "--out", str(out)]
+        if per_process is not None:
+            command += ["--robots-per-process", str(per_process)]
+        if profile is not None:
+            command += ["--profile", profile]
+        started = time.perf_counter()
+        result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=900)
+        wall = time.perf_counter() - started
+        if result.returncode != 0:
+            print(result.stdout + result.stderr, file=sys.stderr)
+            raise SystemExit(f"ncs run failed (exit {result.returncode})")
+        summary = json.loads(result.stdout)
+    workers = sum(1 for name in summary["processes"] if name.startswith("plant-"))
+    fleet = summary["fleet"]
+    print(f"distributed lockstep fleet: {robots} robots, event-triggered, {duration:g} s, network "
+          f"{profile or 'ideal'}, {workers} plant + {workers} controller workers: whole ncs run {wall:.2f} s wall "
+          f"(target <= 20 s for 50 robots, 50 s), the loop {summary['wall_s']:.2f} s; "
+          f"{fleet['total']['sent']['total']} messages, N_up {fleet['total']['n_updates']}")
+
+
+def in_process(robots: int, duration: float) -> None:
+    one = load_config(None, [f"duration={duration!r}"])
+    many = load_config(None, [f"duration={duration!r}", f"fleet.robots={robots}"])
+    single_s = cpu_best(lambda: simulate(one, 0), 3)
+    fleet_s = cpu_best(lambda: simulate_fleet(many, 0), 2)
+    print(f"in-process fleet: one robot {single_s:.3f} s CPU, {robots} robots {fleet_s:.2f} s: "
+          f"{fleet_s / single_s:.1f}x (target <= {robots}x)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", type=int, default=50)
+    parser.add_argument("--duration", type=float, default=50.0)
+    parser.add_argument("--per-process", type=int, default=None)
+    parser.add_argument("--profile", default=None)
+    parser.add_argument("--skip-in-process", action="store_true")
+    args = parser.parse_args()
+    distributed(args.robots, args.duration, args.per_process, args.profile)
+    if not args.skip_in_process:
+        in_process(args.robots, args.duration)
+
+
+if __name__ == "__main__":
+    main()
