@@ -68,6 +68,11 @@ class IncrementalCsv:
         else:
             self.flush_if_due()
 
+    def write_rows(self, rows: Sequence[Sequence[Any]]) -> None:
+        """Many rows at once (a whole file's), flushed to the OS."""
+        self._writer.writerows(rows)
+        self._flush_to_os(time.monotonic())
+
     def flush_if_due(self) -> None:
         """Flush if rows have waited ``flush_s`` of wall time (cheap when nothing is due)."""
         now = time.monotonic()
@@ -206,10 +211,12 @@ def trace_row(trace: Trace, k: int, s_k: np.ndarray | None = None) -> list[Any]:
 
 
 def write_trace(path: Path, trace: Trace) -> None:
-    """The merged trace as CSV."""
+    """The merged trace as CSV (the rows of :func:`trace_row`, made a column block at a time)."""
+    head = np.column_stack([trace.t, trace.q, trace.q_r, trace.e, trace.s, trace.u, trace.lam]).tolist()
+    tail = np.column_stack([trace.w_norm, trace.rho, trace.v_r, trace.omega_r]).tolist()
+    transmit = trace.transmit.astype(bool).tolist()
     with IncrementalCsv(path, TRACE_COLUMNS) as out:
-        for k in range(trace.t.size):
-            out.write(trace_row(trace, k))
+        out.write_rows([first + [sent] + last for first, sent, last in zip(head, transmit, tail, strict=True)])
 
 
 def read_fates(path: Path) -> dict[str, list[dict[str, Any]]]:
