@@ -113,6 +113,13 @@ PerProcessOption = Annotated[int | None, typer.Option(
     help="A fleet: robots whose plants (and whose controllers) share one worker process; 1: a process per robot.")]
 
 
+def wire_messages(summary: dict) -> int:
+    """Messages the monitor counted on a run's tx keys, both directions (every robot's, for a fleet)."""
+    if summary["kind"] == "fleet":
+        return sum(r["monitor"][d]["sent"] for r in summary["robots"] for d in ("uplink", "downlink"))
+    return summary["messages"]["total"]
+
+
 def with_robots(scenario: ScenarioConfig, robots: int | None) -> ScenarioConfig:
     """``scenario`` with ``--robots`` (None: as it is)."""
     if robots is None:
@@ -598,18 +605,22 @@ def compare(
     force: ForceOption = False,
     pin_loop: PinLoopOption = False,
     no_pin_loop: NoPinLoopOption = False,
+    robots: RobotsOption = None,
+    per_process: PerProcessOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Event- vs time-triggered, back to back, same seed and network: messages counted on the wire."""
     pinning = pin_loop_choice(pin_loop, no_pin_loop)
+    scenario = with_robots(scenario, robots)
     out = out or new_run_dir("compare")
     prepare_run_dir(out, force)
     runs = {}
     with recording_status(out, kind="compare", clock=clock, seed=seed):
         for kind in ("event", "time"):
             side = scenario.replace(trigger=scenario.trigger.replace(kind=kind))
-            runs[kind] = _run_once(side, seed, clock, out / kind, zenoh, as_json, pin_loop=pinning)
-        sent = {k: runs[k]["messages"]["total"] for k in runs}
+            runs[kind] = _run_once(side, seed, clock, out / kind, zenoh, as_json, pin_loop=pinning,
+                                   per_process=per_process)
+        sent = {k: wire_messages(runs[k]) for k in runs}
         reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else None
         sides = {k: {**runs[k], "out": str(out / k)} for k in runs}
         payload = CompareSummary(schema_version=SCHEMA_VERSION, kind="compare", created=now(), reduction=reduction,
@@ -620,6 +631,14 @@ def compare(
         return
     heading = (f"{clock} clock, {scenario.controller.law}, {scenario.duration:g} s, seed {seed}, "
                f"network {network_name(scenario)}")
+    if scenario.fleet.robots > 1:
+        for kind, summary in runs.items():
+            print_fleet_run({**summary, "out": str(out / kind)}, f"ncs compare ({kind})")
+        console.print("[bold]The event-triggered fleet puts "
+                      + (f"{100 * reduction:.2f} % fewer" if reduction is not None else "no fewer")
+                      + f" messages on the wire[/] ({sent['event']} against {sent['time']}, as the monitor "
+                        f"counted). Compare {escape(run_id_of_dir(out))} in {escape(str(out))}", markup=True)
+        return
     console.print(_links_table(f"Messages on the wire (relay's and monitor's counts): {heading}", runs))
     timing = _timing_table(runs)
     if timing is not None:

@@ -19,6 +19,7 @@ from ncs.config.scenario import ScenarioConfig
 from ncs.loop.tracefile import write_json_atomic
 from ncs.runtime.fleet import run_controller_worker, run_fleet_relay, run_plant_worker
 from ncs.runtime.monitor import run_monitor
+from ncs.runtime.plant import FaultPolicy
 from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
 from ncs.runtime.session import ZenohOptions
 
@@ -46,10 +47,14 @@ def _prepare(out: Path, wait: float) -> None:
 @scenario_options()
 def fleet_plant(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOption, robots: RobotsOption,
                 worker: WorkerOption = 0, seed: SeedOption = 0, clock: ClockOption = "lockstep",
-                out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S) -> None:
+                out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S,
+                fault_deadline: Annotated[float, typer.Option("--fault-deadline")] = 0.5,
+                failsafe: Annotated[str, typer.Option("--failsafe")] = "hold",
+                on_fault: Annotated[str, typer.Option("--on-fault")] = "continue") -> None:
     """Run the plants of --robots of a fleet (writes robots/r<i>/plant_trace.csv into --out)."""
+    faults = FaultPolicy(fault_deadline, failsafe, on_fault)
     _prepare(out, wait)
-    run_plant_worker(scenario, seed, run_id, zenoh, out, clock, _robots(robots), worker)
+    run_plant_worker(scenario, seed, run_id, zenoh, out, clock, _robots(robots), worker, faults)
 
 
 @zenoh_command

@@ -18,17 +18,26 @@ def robots_table(summary: dict[str, Any], command: str = "ncs simulate") -> Tabl
     """One row per robot: its trigger, metrics and messages per direction (the relay's, in a distributed run)."""
     table = Table(title=f"{command}: fleet of {summary['fleet']['robots']} robots ({summary['law']}, seed "
                         f"{summary['seed']}, {summary['clock']}, network {summary['network_profile'] or 'custom'})")
-    columns = ("robot", "trigger", "N_up", "IAE_ss", "IAC_ss", "in set", "up", "down", "diverged")
+    wire = bool(summary["robots"]) and summary["robots"][0].get("monitor") is not None
+    timed = bool(summary["robots"]) and summary["robots"][0].get("tick_lateness_ms") is not None
+    columns = ("robot", "trigger", "N_up", "IAE_ss", "IAC_ss", "in set", "up", "down",
+               *(("wire up", "wire down") if wire else ()),
+               *(("late p99 ms", "latency p50/p99 ms") if timed else ()), "diverged")
     for col in columns:
         table.add_column(col, justify="left" if col in ("robot", "trigger") else "right")
     for r in summary["robots"]:
         diverged = "–" if r["diverged_at_s"] is None else f"{r['diverged_at_s']:.2f} s"
+        counts = [r[d] for d in ("uplink", "downlink")] + ([r["monitor"][d] for d in ("uplink", "downlink")]
+                                                           if wire else [])
         table.add_row(f"r{r['robot']}", r["trigger"], str(r["n_updates"]), format_cell(r["iae_ss"]),
                       format_cell(r["iac_ss"]), format_cell(r["in_ultimate_set"]),
-                      *("/".join(str(r[d][k]) for k in ("sent", "delivered", "dropped"))
-                        for d in ("uplink", "downlink")),
+                      *("/".join(str(c[k]) for k in ("sent", "delivered", "dropped")) for c in counts),
+                      *((format_cell(r["tick_lateness_ms"]["p99"]),
+                         f"{format_cell(r['latency_ms']['p50'])}/{format_cell(r['latency_ms']['p99'])}")
+                        if timed else ()),
                       diverged)
-    table.caption = "up, down: messages sent/delivered/dropped on the uplink and the downlink"
+    table.caption = "up, down: messages sent/delivered/dropped on the uplink and the downlink" + (
+        " (the relay's); wire: the monitor's count on the robot's keys" if wire else "")
     return table
 
 
@@ -75,3 +84,10 @@ def print_fleet_run(payload: dict[str, Any], command: str) -> None:
                   f"Proposition 1's set, {fleet['diverged']} diverged; messages {fleet['total']['sent']['total']}, "
                   f"dropped {fleet['total']['dropped']['total']}; wall {payload['wall_s']:.2f} s"
                   + (f"; results in {out}" if out is not None else ""))
+    timing = fleet.get("timing")
+    if timing:
+        late, latency = timing["tick_lateness_ms"], timing["latency_ms"]
+        console.print(f"worst robot (wall clock): tick lateness r{late['robot']} p50 {format_cell(late['p50'])} / "
+                      f"p99 {format_cell(late['p99'])} ms"
+                      + (f"; measurement → command latency r{latency['robot']} p50 {format_cell(latency['p50'])} / "
+                         f"p99 {format_cell(latency['p99'])} ms" if latency else "; no command came back"))

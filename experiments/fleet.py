@@ -39,10 +39,11 @@ from ncs.loop.tracefile import write_json_atomic, write_trace
 FleetProgress = Callable[[float, int], None]
 
 
-def robot_records(run: FleetRun, monitor: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+def robot_records(run: FleetRun, extras: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
     """The ``robots`` list of a fleet summary: each robot's metrics, link counts and receivers.
 
-    ``monitor``: per robot, what the monitor counted per direction (a distributed run's).
+    ``extras``: per robot, what a distributed run adds (``monitor``: the monitor's counts per
+    direction; realtime: ``latency_ms``, ``tick_lateness_ms``).
     """
     records = []
     for robot, (result, scenario) in enumerate(zip(run.robots, run.scenarios, strict=True)):
@@ -60,8 +61,8 @@ def robot_records(run: FleetRun, monitor: list[dict[str, Any]] | None = None) ->
                  for d in DIRECTIONS}
         records.append({"robot": robot, "trigger": scenario.trigger.kind, "law": scenario.controller.law,
                         "n_updates": n_updates, **figures, **links, "receivers": Receivers(**result.receivers)})
-        if monitor is not None:
-            records[-1]["monitor"] = monitor[robot]
+        if extras is not None:
+            records[-1].update(extras[robot])
     return records
 
 
@@ -87,17 +88,30 @@ def fleet_block(records: list[dict[str, Any]]) -> dict[str, Any]:
         "in_ultimate_set": inside,
         "all_in_ultimate_set": inside == len(records),
         "diverged": len(diverged),
+        **({"timing": worst_timing(records)} if records and records[0].get("tick_lateness_ms") else {}),
     }
+
+
+def worst_timing(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """A realtime fleet's worst robots: by p99 tick lateness, and by p99 measurement-to-command latency."""
+    def worst(key: str) -> dict[str, Any] | None:
+        timed = [r for r in records if (r.get(key) or {}).get("p99") is not None]
+        if not timed:
+            return None
+        robot = max(timed, key=lambda r: r[key]["p99"])
+        return {"robot": robot["robot"], "p50": robot[key]["p50"], "p99": robot[key]["p99"]}
+
+    return {"tick_lateness_ms": worst("tick_lateness_ms"), "latency_ms": worst("latency_ms")}
 
 
 def fleet_summary(config: ScenarioConfig, seed: int, run: FleetRun, wall_s: float, run_id: str,
                   clock: str = "in-process", **distributed: Any) -> dict[str, Any]:
     """The :class:`~loop.summary.FleetSummary` of ``run``, as plain JSON (what ``summary.json`` holds).
 
-    A distributed run's ``clock`` is its own, and ``distributed`` gives ``monitor`` (per robot,
-    the monitor's counts) and ``processes`` (each process's report).
+    A distributed run's ``clock`` is its own, and ``distributed`` gives ``extras`` (per robot,
+    what :func:`robot_records` adds) and ``processes`` (each process's report).
     """
-    records = robot_records(run, distributed.pop("monitor", None))
+    records = robot_records(run, distributed.pop("extras", None))
     return dump(FleetSummary(kind="fleet", clock=clock, run_id=run_id, **run_identity(config, seed),
                              created=now(),
                              wall_s=wall_s, n_samples=config.n_samples, robots=records,

@@ -62,6 +62,9 @@ class FleetOrchestrator(Orchestrator):
             command = [f"fleet-{side}", *common, "--clock", request.clock, "--robots", robots, "--worker", worker]
             if side == "plant":
                 command += ["--seed", str(request.seed)]
+                if request.faults is not None:
+                    command += ["--fault-deadline", repr(request.faults.deadline_s), "--failsafe",
+                                request.faults.failsafe, "--on-fault", request.faults.on_fault]
         return [*request.wrappers.get(role, ()), sys.executable, "-m", "ncs.cli.app", *command]
 
     def _full_reports(self) -> dict[str, dict[str, Any]]:
@@ -80,7 +83,7 @@ class FleetOrchestrator(Orchestrator):
         plants = {r: report for name in self.plants for r, report in reports[name]["robots"].items()}
         controllers = {r: report for name in self.roles if name.startswith("controller-")
                        for r, report in reports[name]["robots"].items()}
-        runs, scenarios, monitor = [], [], []
+        runs, scenarios, extras = [], [], []
         for robot in range(config.fleet.robots):
             scenario = config.robot_scenario(robot)
             folder = robot_dir(out, robot)
@@ -91,16 +94,21 @@ class FleetOrchestrator(Orchestrator):
             receivers = {"controller": controllers[str(robot)]["receiver"], "plant": plants[str(robot)]["receiver"]}
             runs.append(Run(trace, relay["robots"][str(robot)]["links"], receivers, {}))
             scenarios.append(scenario)
-            monitor.append(monitor_counts(reports["monitor"]["keys"], robot_name(robot)))
+            plant = plants[str(robot)]
+            extras.append({"monitor": monitor_counts(reports["monitor"]["keys"], robot_name(robot)),
+                            **({"latency_ms": plant["latency_ms"], "tick_lateness_ms": plant["tick_lateness_ms"]}
+                               if request.clock == "realtime" else {})})
         summary = fleet_summary(config, request.seed, FleetRun(runs, relay["channels"], scenarios, {}), wall,
-                                self.run_id, clock=request.clock, monitor=monitor, processes=self.reports)
+                                self.run_id, clock=request.clock, extras=extras, processes=self.reports)
         write_json_atomic(out / "summary.json", summary)
         return summary
 
 
 def fleet_request_ok(config: ScenarioConfig, clock: str, replay_fates: Any = None) -> None:
     """Refuse what a distributed fleet cannot do (before any process starts)."""
-    if clock != "lockstep":
-        raise ConfigError(f"--clock: expected lockstep for a fleet (--robots {config.fleet.robots}), got {clock!r}")
+    contention = [c.name for c in config.network.channels if c.access != "fifo"]
+    if clock == "realtime" and contention:
+        raise ConfigError(f"network.channels: expected no contention channel (csma, aloha) in a realtime fleet, "
+                          f"got {', '.join(contention)} (lockstep runs them)")
     if replay_fates is not None:
         raise ConfigError(f"--replay-fates: expected a single robot's run, got a fleet of {config.fleet.robots}")

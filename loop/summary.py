@@ -207,6 +207,10 @@ class RobotSummary(_Record):
     receivers: Receivers = Field(description="What its two sides did with what they received.")
     monitor: dict[str, MonitorCounters] | None = Field(
         None, description="A distributed run's: per direction, what the monitor counted on the robot's keys.")
+    latency_ms: Stats | None = Field(
+        None, description="Realtime: measurement-to-command latency at its plant (ms, wall).")
+    tick_lateness_ms: Stats | None = Field(
+        None, description="Realtime: how late its samples left after their deadlines t0 + k·dt (ms).")
 
 
 class FleetTotals(_Record):
@@ -230,6 +234,22 @@ class WorstRobot(_Record):
     diverged_at_s: OptionalFloat = Field(description="When it diverged (s), null when it did not.")
 
 
+class WorstTiming(_Record):
+    """The robot of a realtime fleet with the worst value of one timing statistic."""
+
+    robot: NonNegativeInt = Field(description="The robot.")
+    p50: OptionalFloat = Field(description="Its median (ms).")
+    p99: OptionalFloat = Field(description="Its 99th percentile (ms), the statistic that ranks the robots.")
+
+
+class FleetTiming(_Record):
+    """A realtime fleet's worst robots."""
+
+    tick_lateness_ms: WorstTiming = Field(description="The robot whose samples were latest (by p99).")
+    latency_ms: WorstTiming | None = Field(
+        description="The robot with the slowest measurement-to-command latency (by p99); null: no command came.")
+
+
 class FleetBlock(_Record):
     """The fleet as a whole."""
 
@@ -240,6 +260,7 @@ class FleetBlock(_Record):
     in_ultimate_set: NonNegativeInt = Field(description="Robots that stay in Proposition 1's set.")
     all_in_ultimate_set: bool = Field(description="Whether every robot does.")
     diverged: NonNegativeInt = Field(description="Robots whose loop diverged.")
+    timing: FleetTiming | None = Field(None, description="Realtime (ncs run): the worst robots' timing.")
 
 
 # -- summaries -----------------------------------------------------------------------------
@@ -331,8 +352,10 @@ class CompareSummary(_Record):
     created: AwareDatetime = Field(description="When the summary was made (ISO 8601 with offset).")
     reduction: OptionalFloat = Field(
         description="1 − messages(event) / messages(time), both directions, as the monitor counted.")
-    event: DistributedSummary = Field(description="The event-triggered run.")
-    time: DistributedSummary = Field(description="The time-triggered run.")
+    event: DistributedSummary | FleetSummary = Field(
+        discriminator="kind", description="The event-triggered run (a fleet's with --robots N).")
+    time: DistributedSummary | FleetSummary = Field(
+        discriminator="kind", description="The time-triggered run (a fleet's with --robots N).")
     out: str | None = Field(None, description="The compare directory.")
 
 

@@ -216,7 +216,7 @@ def write_trace(path: Path, trace: Trace) -> None:
     tail = np.column_stack([trace.w_norm, trace.rho, trace.v_r, trace.omega_r]).tolist()
     transmit = trace.transmit.astype(bool).tolist()
     with IncrementalCsv(path, TRACE_COLUMNS) as out:
-        out.write_rows([first + [sent] + last for first, sent, last in zip(head, transmit, tail, strict=True)])
+        out.write_rows([[*first, sent, *last] for first, sent, last in zip(head, transmit, tail, strict=True)])
 
 
 def read_fates(path: Path) -> dict[str, list[dict[str, Any]]]:

@@ -34,7 +34,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,16 +42,19 @@ from ncs.config.build import make_links
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError, ProcessFailure, WireError
 from ncs.core.grid import sample_time
+from ncs.core.stats import summary_stats
+from ncs.loop.clock import WallClock
+from ncs.loop.fleet import drive_together
 from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv, write_json_atomic
 from ncs.network.eventqueue import EventQueue
-from ncs.network.keys import RunKeys, worker_name
+from ncs.network.keys import RunKeys, role_of, worker_name
 from ncs.network.links import make_channels
 from ncs.network.wire import Ack, Advance, Grant, decode, encode
 from ncs.runtime.controller import ControllerProcess
 from ncs.runtime.plant import LOCKSTEP_SILENCE_S as PLANT_SILENCE_S
-from ncs.runtime.plant import PlantProcess
+from ncs.runtime.plant import FaultPolicy, PlantProcess
 from ncs.runtime.process import ProcessRuntime
-from ncs.runtime.relay import LOCKSTEP_SILENCE_S, Offered, WireGate, rx_frame
+from ncs.runtime.relay import LOCKSTEP_SILENCE_S, Offered, RelayProcess, Scheduler, WireGate, rx_frame
 from ncs.runtime.session import ZenohOptions
 
 
@@ -90,11 +93,16 @@ class FleetPlantWorker:
     """The plants of one group of robots, in lockstep with the fleet's relay."""
 
     def __init__(self, config: ScenarioConfig, seed: int, robots: Sequence[int], run: ProcessRuntime,
-                 out_dir: Path) -> None:
+                 out_dir: Path, worker: int = 0, faults: FaultPolicy | None = None) -> None:
         self.robots = _parse_robots(robots, config)
+        self.worker = worker
+        #: Realtime: each robot's uplink/rx key, to its shell (which names a silent relay by it).
+        self.forwarded: dict[str, PlantProcess] = {}
+        self.extra: dict[str, dict] = {}
+        self._t0_ns = 0
         self.run = run
         self.out_dir = out_dir
-        self.shells = [PlantProcess(config.robot_scenario(r), seed, r, run, robot_dir(out_dir, r))
+        self.shells = [PlantProcess(config.robot_scenario(r), seed, r, run, robot_dir(out_dir, r), faults)
                        for r in self.robots]
         for shell in self.shells[1:]:
             shell._last_progress = math.inf  # one robot's progress says the worker's
@@ -180,22 +188,80 @@ class FleetPlantWorker:
                     raise ProcessFailure(f"plant: the relay is silent: expected a grant for t < {self._awaiting} "
                                          f"within {PLANT_SILENCE_S:g} s")
 
-    def execute(self, clock: str) -> dict:
-        if clock != "lockstep":
-            raise ConfigError(f"--clock: expected lockstep for a fleet, got {clock!r}")
+    # -- realtime ----------------------------------------------------------------------
+    def _timed(self, body: Iterator[float], lateness_ms: list[float]) -> Iterator[float]:
+        """``body``, noting how late each of its samples left after its deadline t0 + t_k (ms)."""
+        deadline = 0.0
+        for t_next in body:
+            lateness_ms.append((time.time_ns() - self._t0_ns) / 1e6 - deadline * 1e3)
+            deadline = t_next
+            yield t_next
+
+    def _drain_realtime(self, timeout: float) -> None:
+        for shell in self.shells:
+            shell._check_loop()
         run = self.run
+        item = run.next_message(timeout)
+        while item is not None:
+            key, payload = item
+            shell = self.by_key.get(key)
+            if shell is not None:
+                arrival = time.time_ns()
+                # A command acts at its arrival, on the loop's simulated time axis.
+                shell._on_command(payload, arrival, (arrival - self._t0_ns) / 1e9)
+            elif key in self.forwarded:
+                self.forwarded[key]._on_forwarded(key, payload)
+            if run.stopped:
+                raise ProcessFailure("plant: stopped during the run")
+            item = run.next_message(0.0)
+
+    def _on_peer(self, name: str, alive: bool) -> None:
+        """The relay's or this group's controller worker's liveliness, as each robot's shell sees its peers'."""
+        if name in ("relay", worker_name("controller", self.worker)):
+            for shell in self.shells:
+                shell._on_peer(role_of(name), alive)
+
+    def run_realtime(self, t0_ns: int) -> None:
+        self._t0_ns = t0_ns
+        lateness = [[] for _ in self.shells]
+        bodies = []
+        for shell, late in zip(self.shells, lateness, strict=True):
+            shell._t0_ns = t0_ns
+            bodies.append(self._timed(shell._body, late))
+        side = self.shells[0].side
+        clock = WallClock(t0_ns, self._drain_realtime, t_last=side.plant.sample_time(side.n_samples - 1))
+        clock.wait_until(0.0)
+        drive_together(bodies, clock)
+        self.extra = {str(shell.robot_id): {"tick_lateness_ms": summary_stats(late)}
+                      for shell, late in zip(self.shells, lateness, strict=True)}
+
+    def execute(self, clock: str) -> dict:
+        run = self.run
+        lockstep = clock == "lockstep"
+        handler = self.on_message if lockstep else None
         for shell in self.shells:
             shell._meas_pub = run.declare_publisher(shell.keys.uplink_tx)
-            run.subscribe(shell.keys.downlink_rx, self.on_message)
+            run.subscribe(shell.keys.downlink_rx, handler)
             shell.out_dir.mkdir(parents=True, exist_ok=True)
+            if not lockstep:
+                run.subscribe(shell.keys.uplink_rx)
+                self.forwarded[shell.keys.uplink_rx] = shell
         self._adv_pub = run.declare_publisher(self.head.advance)
-        run.subscribe(self.head.grant, self.on_message)
+        if lockstep:
+            run.subscribe(self.head.grant, handler)
+        else:
+            run.watch_peers(self._on_peer)
         run.announce()
-        run.wait_for_start()
+        t0_ns = run.wait_for_start()
         started = time.perf_counter()
         with contextlib.ExitStack() as stack:
             traces = [stack.enter_context(IncrementalCsv(shell.out_dir / "plant_trace.csv", PLANT_COLUMNS))
                       for shell in self.shells]
+            if not lockstep:
+                for shell, trace in zip(self.shells, traces, strict=True):
+                    shell._start_body(trace)
+                self.run_realtime(t0_ns)
+                return self._report(clock, started)
             with self.lock:
                 for shell, trace in zip(self.shells, traces, strict=True):
                     shell._start_body(trace)
@@ -213,8 +279,12 @@ class FleetPlantWorker:
             raise self.failure
         if self.failure is not None:
             raise ProcessFailure(f"plant: {self.failure}") from self.failure
+        return self._report(clock, started)
+
+    def _report(self, clock: str, started: float) -> dict:
         return {"clock": clock, "wall_s": time.perf_counter() - started, "advances": self.advances,
-                "robots": {str(shell.robot_id): shell.report() for shell in self.shells}}
+                "robots": {str(shell.robot_id): {**shell.report(), **self.extra.get(str(shell.robot_id), {})}
+                           for shell in self.shells}}
 
 
 class FleetControllerWorker:
@@ -295,6 +365,8 @@ class FleetRelay:
         self.answering: int | None = None  # the robot whose controller owes an answer
         self.blocked_since: float | None = None
         self.blocked_on = ""
+        #: Realtime: one single relay's shell per robot (None in lockstep).
+        self.realtime: list[RelayProcess] | None = None
 
     # -- receiving (Zenoh's threads) ------------------------------------------------------
     def on_message(self, key: str, payload: bytes) -> None:
@@ -406,8 +478,45 @@ class FleetRelay:
                                  f"{LOCKSTEP_SILENCE_S:g} s, got nothing")
 
     def report(self) -> dict[str, Any]:
-        return {"robots": {str(r): {"links": self.queue.robot_report(r)} for r in self.queue.robots},
-                "channels": self.queue.channel_report(self.config.duration), "models": self.models}
+        if self.realtime is not None:
+            links = {str(relay.robot): {"links": relay.network.report()} for relay in self.realtime}
+        else:
+            links = {str(r): {"links": self.queue.robot_report(r)} for r in self.queue.robots}
+        return {"robots": links, "channels": self.queue.channel_report(self.config.duration), "models": self.models}
+
+    def execute_realtime(self) -> dict:
+        """Realtime: each robot's links forward as the single relay's do, under one lock (shared channels)."""
+        run = self.run
+        if self.queue.media:
+            raise ConfigError("network.channels: expected no contention channel (csma, aloha) in a realtime fleet, "
+                              f"got {', '.join(medium.name for medium in self.queue.media)}")
+        scheduler = Scheduler()
+        self.realtime = []
+        for robot, ports in self.queue.robots.items():
+            relay = RelayProcess(run, {d: port.link for d, port in ports.items()}, "realtime", self.dt, robot,
+                                 self.n_samples)
+            relay.lock, relay.scheduler = self.lock, scheduler
+            relay._up_pub = run.declare_publisher(relay.keys.uplink_rx)
+            relay._down_pub = run.declare_publisher(relay.keys.downlink_rx)
+            for key in (relay.keys.uplink_tx, relay.keys.downlink_tx):
+                run.subscribe(key, relay.on_message)
+            self.realtime.append(relay)
+        run.announce()
+        scheduler.start()
+        t0_ns = run.wait_for_start()
+        with self.lock:
+            for relay in self.realtime:
+                relay.t0_ns = t0_ns
+        while not run.stopped:
+            run.next_message(0.1)
+            with self.lock:
+                for relay in self.realtime:
+                    if relay.failure is not None:
+                        raise ProcessFailure(f"relay: {relay.failure}") from relay.failure
+        scheduler.close()
+        scheduler.join(timeout=2.0)
+        with self.lock:
+            return self.report()
 
     def execute(self) -> dict:
         run = self.run
@@ -448,12 +557,12 @@ def worker_peers(n_workers: int) -> tuple[str, ...]:
 
 
 def run_plant_worker(config: ScenarioConfig, seed: int, run_id: str, options: ZenohOptions, out_dir: Path,
-                     clock: str, robots: Sequence[int], worker: int) -> dict:
+                     clock: str, robots: Sequence[int], worker: int, faults: FaultPolicy | None = None) -> dict:
     """Entry point of ``ncs fleet-plant``: the plants of ``robots`` as plant worker ``worker``."""
     with ProcessRuntime("plant", RunKeys(run_id), options, peers=("relay", "monitor"),
                         name=worker_name("plant", worker)) as run:
-        return _serve_to_file(run, out_dir, lambda: FleetPlantWorker(config, seed, robots, run, out_dir)
-                              .execute(clock))
+        return _serve_to_file(run, out_dir, lambda: FleetPlantWorker(config, seed, robots, run, out_dir, worker,
+                                                                     faults).execute(clock))
 
 
 def run_controller_worker(config: ScenarioConfig, run_id: str, options: ZenohOptions, out_dir: Path,
@@ -468,8 +577,7 @@ def run_controller_worker(config: ScenarioConfig, run_id: str, options: ZenohOpt
 def run_fleet_relay(config: ScenarioConfig, seed: int, run_id: str, options: ZenohOptions, out_dir: Path,
                     clock: str, per_process: int) -> dict:
     """Entry point of ``ncs fleet-relay``: the network of the whole fleet, its workers of ``per_process`` robots."""
-    if clock != "lockstep":
-        raise ConfigError(f"--clock: expected lockstep for a fleet, got {clock!r}")
     groups = robot_groups(config.fleet.robots, per_process)
     with ProcessRuntime("relay", RunKeys(run_id), options, peers=worker_peers(len(groups))) as run:
-        return _serve_to_file(run, out_dir, FleetRelay(run, config, seed, groups).execute)
+        relay = FleetRelay(run, config, seed, groups)
+        return _serve_to_file(run, out_dir, relay.execute if clock == "lockstep" else relay.execute_realtime)

@@ -217,7 +217,7 @@ def test_bad_groups_are_refused(args, exc, match):
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--robots", "3", "--clock", "realtime"], "expected lockstep for a fleet"),
+    (["--robots", "3", "--clock", "realtime", "--profile", "wifi-fleet"], "expected no contention channel"),
     (["--robots", "3", "--robots-per-process", "0"], "--robots-per-process"),
 ])
 def test_run_refuses_what_a_fleet_cannot_do(args, message, tmp_path):
@@ -294,3 +294,32 @@ def test_a_fleet_runs_json_and_directory_are_the_in_process_fleets(tmp_path):
 def test_a_fleet_of_one_stays_the_single_robot_run(tmp_path):
     case = ("lambda", "cl_smc", "wifi-good")
     assert golden.distributed(*case, tmp_path / "run") == golden.in_process(*case)
+
+
+@pytest.mark.integration
+def test_compare_robots_compares_two_fleets_on_the_wire(tmp_path):
+    out = tmp_path / "cmp"
+    payload = json.loads(invoke_ok("compare", "--robots", "2", "--duration", "2", "--profile", "wifi-fleet",
+                                   "--json", "--out", str(out)).stdout)
+    sent = {kind: sum(r["monitor"][d]["sent"] for r in payload[kind]["robots"] for d in ("uplink", "downlink"))
+            for kind in ("event", "time")}
+    assert payload["event"]["kind"] == payload["time"]["kind"] == "fleet"
+    assert sent["time"] == payload["time"]["fleet"]["total"]["sent"]["total"]
+    assert payload["reduction"] == pytest.approx(1.0 - sent["event"] / sent["time"], rel=1e-12, abs=0.0)
+    assert (out / "event" / "robots" / "r1" / "trace.csv").is_file()
+
+
+@pytest.mark.integration
+def test_a_realtime_fleet_reports_each_robots_timing_and_the_worst(tmp_path):
+    payload = json.loads(invoke_ok("run", "--robots", "3", "--clock", "realtime", "--duration", "2", "--json",
+                                   "--out", str(tmp_path / "rt")).stdout)
+    assert payload["clock"] == "realtime"
+    for record in payload["robots"]:
+        assert record["tick_lateness_ms"]["n"] == payload["n_samples"]
+        assert record["latency_ms"]["n"] >= 1
+        for direction in ("uplink", "downlink"):
+            assert record["monitor"][direction]["sent"] == record[direction]["sent"]
+    timing = payload["fleet"]["timing"]
+    worst = max(payload["robots"], key=lambda r: r["tick_lateness_ms"]["p99"])
+    assert timing["tick_lateness_ms"]["robot"] == worst["robot"]
+    assert timing["tick_lateness_ms"]["p99"] == worst["tick_lateness_ms"]["p99"]
