@@ -192,6 +192,13 @@ class EventQueue:
         """A contention channel's request to be called at ``t`` (its ``version`` tells stale requests apart)."""
         heapq.heappush(self._heap, (t, next(self._order), TIMER, medium, version, 0, None, 0))
 
+    def peek_delivery(self) -> tuple[float, int, str] | None:
+        """(time, robot, direction) of the earliest event if it is a delivery, else None (nothing is handled)."""
+        if not self._heap:
+            return None
+        t, _, kind, port, *_ = self._heap[0]
+        return (t, port.robot, port.direction) if kind == DELIVERY else None
+
     @property
     def horizon(self) -> float:
         """The time of the earliest event still queued (inf when none)."""

@@ -362,7 +362,11 @@ class FleetRelay:
         self.received = [0] * len(self.groups)
         self.steps: list[Advance | None] = [None] * len(self.groups)
         self.cmds_delivered = [0] * len(self.groups)
-        self.answering: int | None = None  # the robot whose controller owes an answer
+        #: The robots whose controllers owe an answer, in delivery order, and the answers in so far
+        #: (a Command to offer, or None for an Ack); all were delivered at ``batch_t``.
+        self.awaiting: list[int] = []
+        self.answers: dict[int, Offered | None] = {}
+        self.batch_t = 0.0
         self.blocked_since: float | None = None
         self.blocked_on = ""
         #: Realtime: one single relay's shell per robot (None in lockstep).
@@ -389,12 +393,13 @@ class FleetRelay:
             elif kind == "downlink":
                 gate = self.gates[index]
                 message = gate.admit("downlink", payload)
-                self.queue.offer("downlink", message.t_sim, Offered(message, payload), len(payload), index)
-                self.answering = gate.answering = None
+                self.answers[index] = Offered(message, payload)
+                gate.answering = None
             elif kind == "ack":
                 gate = self.gates[index]
                 gate.check_answer(decode(payload, Ack))
-                self.answering = gate.answering = None
+                self.answers[index] = None
+                gate.answering = None
             else:
                 self._step(index, decode(payload, Advance))
         except WireError as exc:
@@ -430,8 +435,13 @@ class FleetRelay:
         """Serve the fleet's steps as far as the messages received so far allow."""
         queue = self.queue
         while self.k < self.n_samples:
-            if self.answering is not None:
-                return self._block(f"robot {self.answering}'s controller's answer")
+            if self.awaiting:
+                if self._extend_batch():
+                    continue
+                if len(self.answers) < len(self.awaiting):
+                    owing = next(r for r in self.awaiting if r not in self.answers)
+                    return self._block(f"robot {owing}'s controller's answer")
+                self._offer_answers()
             if self.window is None:
                 for worker, step in enumerate(self.steps):
                     if step is None:
@@ -455,16 +465,44 @@ class FleetRelay:
                 self.window = None
                 self.k += 1
                 continue
-            robot = delivery.robot
-            frame = rx_frame(delivery.message, delivery.t_deliver, delivery.fate)
-            if delivery.direction == "uplink":
-                self._up_pubs[robot].put(frame)
-                self.answering = robot
-                self.gates[robot].answering = (delivery.message.seq, delivery.t_deliver)
-            else:
-                self._down_pubs[robot].put(frame)
-                self.cmds_delivered[self.worker_of[robot]] += 1
+            self._forward(delivery)
         self.blocked_since = None
+
+    def _forward(self, delivery: Any) -> None:
+        robot = delivery.robot
+        frame = rx_frame(delivery.message, delivery.t_deliver, delivery.fate)
+        if delivery.direction == "uplink":
+            self._up_pubs[robot].put(frame)
+            self.awaiting.append(robot)
+            self.batch_t = delivery.t_deliver
+            self.gates[robot].answering = (delivery.message.seq, delivery.t_deliver)
+        else:
+            self._down_pubs[robot].put(frame)
+            self.cmds_delivered[self.worker_of[robot]] += 1
+
+    def _extend_batch(self) -> bool:
+        """Forward the next delivery too, while answers are owed, if that changes nothing the queue does.
+
+        An answer is offered at its measurement's delivery instant T, after every event already
+        queued at T: so deliveries at T queued before it may go out first (they push nothing),
+        as long as no robot is asked twice. Any other event waits for the answers, which are
+        then offered in delivery order: the queue sees what it sees when each answer is awaited
+        in turn (on an ideal network every measurement of a sample goes out at once).
+        """
+        top = self.queue.peek_delivery()
+        if top is None or top[0] != self.batch_t or top[0] >= self.window or \
+                (top[2] == "uplink" and top[1] in self.awaiting):
+            return False
+        self._forward(self.queue.next_delivery(self.window))
+        return True
+
+    def _offer_answers(self) -> None:
+        for robot in self.awaiting:
+            answer = self.answers[robot]
+            if answer is not None:
+                self.queue.offer("downlink", answer.message.t_sim, answer, len(answer.frame), robot)
+        self.awaiting = []
+        self.answers = {}
 
     def _block(self, what: str) -> None:
         if self.blocked_since is None:
@@ -473,7 +511,7 @@ class FleetRelay:
 
     def _check_silence(self) -> None:
         if self.blocked_since is not None and time.monotonic() - self.blocked_since > LOCKSTEP_SILENCE_S:
-            silent = "controller" if self.answering is not None else "plant"
+            silent = "controller" if self.awaiting else "plant"
             raise ProcessFailure(f"relay: the {silent} is silent: expected {self.blocked_on} within "
                                  f"{LOCKSTEP_SILENCE_S:g} s, got nothing")
 

@@ -166,7 +166,8 @@ def scripted_fleet(config, groups) -> tuple[list, FleetRelay]:
     (['network.profile="wifi-fleet"'], [(0,), (1,), (2,)]),
     (['network.profile="wifi-fleet"', 'trigger.kind="time"'], [(0, 1), (2,)]),
     (['network.profile="lossy-bursty"', 'fleet.robot.r1.trigger="time"'], [(0, 1, 2)]),
-], ids=["wifi-fleet-event-K1", "wifi-fleet-time-K2", "lossy-mixed-K3"])
+    (['trigger.kind="time"'], [(0, 1), (2,)]),  # ideal: every measurement of a sample goes out at once
+], ids=["wifi-fleet-event-K1", "wifi-fleet-time-K2", "lossy-mixed-K3", "ideal-time-K2"])
 def test_the_fleet_relay_steps_the_in_process_fleets_queue(sets, groups):
     config = fleet_config(3, *sets)
     robots, relay = scripted_fleet(config, groups)
@@ -248,12 +249,14 @@ CASES = [
     (2, ['network.profile="wifi-fleet"', 'trigger.kind="time"']),
     (2, ['network.profile="wifi-fleet"', 'trigger.kind="event"', 'fleet.robot.r1.trigger="time"']),
     (3, ['network.profile="lossy-bursty"', 'trigger.kind="event"']),
+    (2, ['network.profile="ideal"', 'trigger.kind="time"']),
 ]
 
 
 @pytest.mark.integration
 @pytest.mark.parametrize(("per_process", "sets"), CASES,
-                         ids=["K1-wifi-fleet-lambda", "K2-wifi-fleet-time", "K2-wifi-fleet-mixed", "K3-lossy-event"])
+                         ids=["K1-wifi-fleet-lambda", "K2-wifi-fleet-time", "K2-wifi-fleet-mixed", "K3-lossy-event",
+                              "K2-ideal-time"])
 def test_a_lockstep_fleet_run_is_the_in_process_fleet_bit_for_bit(per_process, sets, tmp_path):
     config = fleet_config(3, *sets)
     _, digests = distributed_fleet(config, tmp_path / "run", per_process)
