@@ -13,6 +13,7 @@ the monitor's counts per direction.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from typing import Any
@@ -29,15 +30,23 @@ from ncs.runtime.fleet import default_per_process, report_file, robot_dir, robot
 from ncs.runtime.session import ZenohOptions
 from ncs.runtime.supervisor import Orchestrator, RunRequest, monitor_counts
 
+#: Start-up time allowed per process of a fleet run (s); never less than a single run's.
+READY_S_PER_PROCESS = 4.0
+
 
 class FleetOrchestrator(Orchestrator):
     """One distributed fleet run: ``per_process`` robots per worker (None: the default)."""
 
     def __init__(self, request: RunRequest, per_process: int | None = None, progress: Any = None) -> None:
-        super().__init__(request, progress)
         n_robots = request.config.fleet.robots
-        self.per_process = per_process or default_per_process(n_robots)
-        self.groups = robot_groups(n_robots, self.per_process)
+        per_process = per_process or default_per_process(n_robots)
+        groups = robot_groups(n_robots, per_process)
+        # Many processes start on few cores: give them time to (every one imports the testbed).
+        request = dataclasses.replace(request, ready_timeout_s=max(request.ready_timeout_s,
+                                                                   READY_S_PER_PROCESS * (2 * len(groups) + 2)))
+        super().__init__(request, progress)
+        self.per_process = per_process
+        self.groups = groups
         self.plants = tuple(worker_name("plant", w) for w in range(len(self.groups)))
         controllers = tuple(worker_name("controller", w) for w in range(len(self.groups)))
         self.roles = ("relay", "monitor", *self.plants, *controllers)
@@ -50,7 +59,7 @@ class FleetOrchestrator(Orchestrator):
         request = self.request
         out = request.out_dir
         common = ["--run-id", self.keys.run_id, *options.as_args(), "--out", str(out),
-                  "--config", str(out / "config.toml")]
+                  "--config", str(out / "config.toml"), "--wait", repr(request.ready_timeout_s)]
         if role == "monitor":
             command = ["fleet-monitor", *common]
         elif role == "relay":
