@@ -43,26 +43,34 @@ def robot_records(run: FleetRun, extras: list[dict[str, Any]] | None = None) -> 
     """The ``robots`` list of a fleet summary: each robot's metrics, link counts and receivers.
 
     ``extras``: per robot, what a distributed run adds (``monitor``: the monitor's counts per
-    direction; realtime: ``latency_ms``, ``tick_lateness_ms``).
+    direction; realtime: ``latency_ms``, ``tick_lateness_ms``), and ``trace_figures`` where its
+    trace's figures were computed already (``n_updates``, ``iae_ss``, ``iac_ss``,
+    ``in_ultimate_set``, ``ultimate_set_violation``: then its ``trace`` is not read).
     """
     records = []
     for robot, (result, scenario) in enumerate(zip(run.robots, run.scenarios, strict=True)):
+        extra = dict(extras[robot]) if extras is not None else {}
+        given = extra.pop("trace_figures", None)
         diverged = run.diverged.get(robot)
-        n_updates = int(np.count_nonzero(result.trace.transmit))
-        if diverged is None:
+        if given is not None:
+            n_updates = given["n_updates"]
+            figures = {k: given[k] for k in ("iae_ss", "iac_ss", "in_ultimate_set", "ultimate_set_violation")}
+            figures["diverged_at_s"] = None
+        elif diverged is None:
+            n_updates = int(np.count_nonzero(result.trace.transmit))
             metrics = compute_metrics(result.trace, scenario)
             figures = {"iae_ss": metrics.iae_ss, "iac_ss": metrics.iac_ss,
                        "in_ultimate_set": metrics.in_ultimate_set,
                        "ultimate_set_violation": metrics.ultimate_set_violation, "diverged_at_s": None}
         else:
+            n_updates = int(np.count_nonzero(result.trace.transmit))
             figures = {"iae_ss": None, "iac_ss": None, "in_ultimate_set": False, "ultimate_set_violation": None,
                        "diverged_at_s": diverged[0]}
         links = {d: {k: result.links[d][k] for k in ("sent", "delivered", "dropped", "drops_by_cause")}
                  for d in DIRECTIONS}
         records.append({"robot": robot, "trigger": scenario.trigger.kind, "law": scenario.controller.law,
                         "n_updates": n_updates, **figures, **links, "receivers": Receivers(**result.receivers)})
-        if extras is not None:
-            records[-1].update(extras[robot])
+        records[-1].update(extra)
     return records
 
 

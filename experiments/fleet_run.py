@@ -32,6 +32,8 @@ from ncs.runtime.supervisor import Orchestrator, RunRequest, monitor_counts
 
 #: Start-up time allowed per process of a fleet run (s); never less than a single run's.
 READY_S_PER_PROCESS = 4.0
+#: Time allowed per robot and sample for a controller worker's report (it writes the robots' traces), s.
+REPORT_S_PER_ROBOT_SAMPLE = 2e-4
 
 
 class FleetOrchestrator(Orchestrator):
@@ -50,6 +52,8 @@ class FleetOrchestrator(Orchestrator):
         self.plants = tuple(worker_name("plant", w) for w in range(len(self.groups)))
         controllers = tuple(worker_name("controller", w) for w in range(len(self.groups)))
         self.roles = ("relay", "monitor", *self.plants, *controllers)
+        # After the stop each controller worker joins its robots' traces (the summary's main work).
+        self.report_timeout_s += REPORT_S_PER_ROBOT_SAMPLE * per_process * request.config.n_samples
 
     def _loop_finished(self) -> bool:
         return all(name in self.reports for name in self.plants)
@@ -96,17 +100,21 @@ class FleetOrchestrator(Orchestrator):
         for robot in range(config.fleet.robots):
             scenario = config.robot_scenario(robot)
             folder = robot_dir(out, robot)
-            trace = merge_trace(read_csv(folder / "plant_trace.csv"), read_csv(folder / "controller_log.csv"),
-                                scenario)
-            write_trace(folder / "trace.csv", trace)
+            controller, plant = controllers[str(robot)], plants[str(robot)]
+            figures = controller.get("trace_figures")
+            trace = None
+            if figures is None:  # its controller worker could not join the traces: join them here
+                trace = merge_trace(read_csv(folder / "plant_trace.csv"), read_csv(folder / "controller_log.csv"),
+                                    scenario)
+                write_trace(folder / "trace.csv", trace)
             write_config(folder, scenario)
-            receivers = {"controller": controllers[str(robot)]["receiver"], "plant": plants[str(robot)]["receiver"]}
+            receivers = {"controller": controller["receiver"], "plant": plant["receiver"]}
             runs.append(Run(trace, relay["robots"][str(robot)]["links"], receivers, {}))
             scenarios.append(scenario)
-            plant = plants[str(robot)]
             extras.append({"monitor": monitor_counts(reports["monitor"]["keys"], robot_name(robot)),
-                            **({"latency_ms": plant["latency_ms"], "tick_lateness_ms": plant["tick_lateness_ms"]}
-                               if request.clock == "realtime" else {})})
+                           **({"trace_figures": figures} if figures is not None else {}),
+                           **({"latency_ms": plant["latency_ms"], "tick_lateness_ms": plant["tick_lateness_ms"]}
+                              if request.clock == "realtime" else {})})
         summary = fleet_summary(config, request.seed, FleetRun(runs, relay["channels"], scenarios, {}), wall,
                                 self.run_id, clock=request.clock, extras=extras, processes=self.reports)
         write_json_atomic(out / "summary.json", summary)

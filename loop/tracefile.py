@@ -119,12 +119,12 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     header, body = rows[0], rows[1:]
     body = [r for r in body if len(r) == len(header)]
     out: dict[str, np.ndarray] = {}
-    for i, name in enumerate(header):
-        column = [r[i] for r in body]
+    columns = zip(*body, strict=True) if body else ([] for _ in header)
+    for name, column in zip(header, columns, strict=True):
         if name == "transmit":
             out[name] = np.array([c == "True" for c in column], dtype=bool)
         else:
-            out[name] = np.array([float(c) for c in column], dtype=float)
+            out[name] = np.array(list(map(float, column)), dtype=float)
     return out
 
 

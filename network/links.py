@@ -50,13 +50,26 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
-from scipy.special import ndtr, ndtri
 
 from ncs.core.errors import ConfigError, NetworkEmulationError
 from ncs.core.seeding import NETWORK, stream
 from ncs.core.units import format_duration, format_fraction, format_rate
 from ncs.network.linkconfig import ChannelConfig, LinkConfig, NetworkConfig
 from ncs.network.medium import AlohaChannel, ChannelStats, CsmaChannel, make_medium, station_of
+
+
+def ndtr(x: Any) -> Any:
+    """The standard normal CDF (scipy's, imported on first use: most processes never draw a Pareto-normal delay)."""
+    from scipy.special import ndtr as scipy_ndtr
+
+    return scipy_ndtr(x)
+
+
+def ndtri(p: Any) -> Any:
+    """The standard normal quantile (scipy's, imported on first use)."""
+    from scipy.special import ndtri as scipy_ndtri
+
+    return scipy_ndtri(p)
 
 
 class Fate(NamedTuple):

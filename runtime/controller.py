@@ -40,6 +40,7 @@ class ControllerProcess:
     """One robot's controller: a shell around the loop's controller side."""
 
     def __init__(self, config: ScenarioConfig, run: ProcessRuntime, clock: str, robot: int = 0) -> None:
+        self.scenario = config
         self.side = ControllerSide(make_law(config), Grid(config.dt, config.n_samples))
         self.run = run
         self.rejections = run.rejections

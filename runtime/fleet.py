@@ -38,6 +38,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ncs.config.build import make_links
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError, ProcessFailure, WireError
@@ -45,7 +47,8 @@ from ncs.core.grid import sample_time
 from ncs.core.stats import summary_stats
 from ncs.loop.clock import WallClock
 from ncs.loop.fleet import drive_together
-from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv, write_json_atomic
+from ncs.loop.metrics import compute_metrics
+from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv, merge_trace, read_csv, write_json_atomic, write_trace
 from ncs.network.eventqueue import EventQueue
 from ncs.network.keys import RunKeys, role_of, worker_name
 from ncs.network.links import make_channels
@@ -316,8 +319,29 @@ class FleetControllerWorker:
         reports = {}
         for shell in self.shells:
             with shell.lock:
-                reports[str(shell.robot)] = shell.report()
+                reports[str(shell.robot)] = {**shell.report(), **self._merged(shell)}
         return {"robots": reports}
+
+    def _merged(self, shell: ControllerProcess) -> dict[str, Any]:
+        """Write the robot's ``trace.csv`` (its plant's trace joined with this side's updates), return its figures.
+
+        The plants have finished when the stop comes, so their traces are complete; the workers do
+        this in parallel, the orchestrator only collects. ``{}`` when the plant's trace is not here
+        (a plant worker on another host): the orchestrator then joins the two itself.
+        """
+        folder = robot_dir(self.out_dir, shell.robot)
+        if not (folder / "plant_trace.csv").is_file():
+            return {}
+        side = shell.side
+        ks, w_norms, rhos = (np.array(c, dtype=float) for c in zip(*side.updates, strict=True)) \
+            if side.updates else (np.array([]),) * 3
+        trace = merge_trace(read_csv(folder / "plant_trace.csv"), {"k": ks, "w_norm": w_norms, "rho": rhos},
+                            shell.scenario)
+        write_trace(folder / "trace.csv", trace)
+        metrics = compute_metrics(trace, shell.scenario)
+        return {"trace_figures": {"n_updates": int(np.count_nonzero(trace.transmit)), "iae_ss": metrics.iae_ss,
+                                  "iac_ss": metrics.iac_ss, "in_ultimate_set": metrics.in_ultimate_set,
+                                  "ultimate_set_violation": metrics.ultimate_set_violation}}
 
 
 class FleetRelay:

@@ -175,6 +175,8 @@ class Orchestrator:
         self.edge: Edge | None = None
         #: The processes of the run, by name (a fleet's workers included).
         self.roles: tuple[str, ...] = ROLES
+        #: How long the final reports may take after the stop.
+        self.report_timeout_s = REPORT_TIMEOUT_S
 
     def _loop_finished(self) -> bool:
         """Whether the closed loop is over (the plant reported)."""
@@ -408,7 +410,7 @@ class Orchestrator:
                 self._wait(self._loop_finished, request.timeout_s, "the plant to finish")
                 wall = time.perf_counter() - started
                 control.put(encode(Control("stop", 0)))
-                self._wait(lambda: all(r in self.reports for r in self.roles), REPORT_TIMEOUT_S,
+                self._wait(lambda: all(r in self.reports for r in self.roles), self.report_timeout_s,
                            "the final reports", again=lambda: control.put(encode(Control("stop", 0))))
                 self._after_reports(session)
                 finished = True

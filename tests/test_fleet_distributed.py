@@ -20,6 +20,7 @@ import pytest
 from ncs.config.build import make_law, make_plant
 from ncs.config.loading import load_config
 from ncs.core.errors import ConfigError
+from ncs.experiments.fleet import simulate_fleet_to_dir
 from ncs.experiments.fleet_run import FleetOrchestrator
 from ncs.loop.controller_side import ControllerSide, Grid
 from ncs.loop.fleet import simulate_fleet
@@ -284,9 +285,15 @@ def test_a_fleet_runs_json_and_directory_are_the_in_process_fleets(tmp_path):
             assert monitor["dropped"] == monitor["sent"] - monitor["delivered"]
     assert set(payload["channel"]) == set(reference.channels)
     assert payload["fleet"]["robots"] == 3
+    in_process = simulate_fleet_to_dir(fleet_config(3, 'network.profile="wifi-fleet"'), SEED, tmp_path / "ref")[1]
     for r in range(3):
-        assert (out / "robots" / f"r{r}" / "trace.csv").is_file()
+        # Each robot's trace.csv (written by its controller worker) is the in-process fleet's, byte for byte.
+        written = (out / "robots" / f"r{r}" / "trace.csv").read_bytes()
+        assert written == (tmp_path / "ref" / "robots" / f"r{r}" / "trace.csv").read_bytes()
         assert (out / "robots" / f"r{r}" / "config.toml").is_file()
+        for figure in ("n_updates", "iae_ss", "iac_ss", "in_ultimate_set", "ultimate_set_violation"):
+            assert payload["robots"][r][figure] == in_process["robots"][r][figure]
+    assert payload["fleet"]["mean"] == in_process["fleet"]["mean"]
     shown = invoke_ok("show", str(out)).stdout
     assert "fleet" in shown
     listed = invoke_ok("ls", str(tmp_path)).stdout
