@@ -178,10 +178,7 @@ class FleetPlantWorker:
     def _watch(self, traces: Sequence[IncrementalCsv]) -> None:
         run = self.run
         while not self.done.wait(0.02):
-            while run.next_message(0.0) is not None:
-                pass
-            if run.stopped:
-                raise ProcessFailure("plant: stopped during the run")
+            run.drain()
             with self.lock:
                 if self.done.is_set():
                     break

@@ -265,10 +265,7 @@ class PlantProcess:
         """Wait for the loop to end, failing on stop, a dead parent or a relay that went quiet."""
         run = self.run
         while not self.done.wait(0.02):
-            while run.next_message(0.0) is not None:
-                pass
-            if run.stopped:
-                raise ProcessFailure("plant: stopped during the run")
+            run.drain()
             with self.lock:
                 if not self.done.is_set():
                     self._trace.flush_if_due()

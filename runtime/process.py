@@ -263,6 +263,13 @@ class ProcessRuntime:
             return None
         return message
 
+    def drain(self) -> None:
+        """Handle whatever the inbox holds now (start, stop); a stop during the run fails it."""
+        while self.next_message(0.0) is not None:
+            pass
+        if self.stopped:
+            raise ProcessFailure(f"{self.role}: stopped during the run")
+
     def next_message(self, timeout: float) -> tuple[str, bytes] | None:
         """The next inbox item, handling start/stop itself; None on timeout (0: don't wait)."""
         if self._held and self.started_at_ns is not None:

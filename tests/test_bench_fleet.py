@@ -11,12 +11,10 @@ Python work as the fleet, without the interleaving of 50 robots' state at every 
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
-
 import pytest
 
 from ncs.config.loading import load_config
+from ncs.core.stats import cpu_best
 from ncs.loop.fleet import simulate_fleet
 from ncs.loop.simulation import simulate
 
@@ -25,15 +23,6 @@ N = 50
 FAST_CSMA = ('network.channel="air"', 'network.channels=[{name="air", access="csma", rate="54mbit", overhead=64, '
              'preamble="20us", slot="9us", sifs="10us", difs="28us", cw_min=15, queue_limit=50}]')
 NETWORKS = {"ideal": (), "csma-54mbit": FAST_CSMA}
-
-
-def cpu_best(fn: Callable[[], object], rounds: int) -> float:
-    best = float("inf")
-    for _ in range(rounds):
-        started = time.process_time()
-        fn()
-        best = min(best, time.process_time() - started)
-    return best
 
 
 @pytest.mark.parametrize("network", list(NETWORKS))

@@ -22,19 +22,11 @@ import time
 from pathlib import Path
 
 from ncs.config.loading import load_config
+from ncs.core.stats import cpu_best
 from ncs.loop.fleet import simulate_fleet
 from ncs.loop.simulation import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def cpu_best(fn, rounds: int) -> float:
-    best = float("inf")
-    for _ in range(rounds):
-        started = time.process_time()
-        fn()
-        best = min(best, time.process_time() - started)
-    return best
 
 
 def distributed(robots: int, duration: float, per_process: int | None, profile: str | None) -> None:
