@@ -56,7 +56,7 @@ from ncs.network.wire import Ack, Advance, Grant, decode, encode
 from ncs.runtime.controller import ControllerProcess
 from ncs.runtime.plant import LOCKSTEP_SILENCE_S as PLANT_SILENCE_S
 from ncs.runtime.plant import FaultPolicy, PlantProcess
-from ncs.runtime.process import ProcessRuntime
+from ncs.runtime.process import ProcessRuntime, drain
 from ncs.runtime.relay import LOCKSTEP_SILENCE_S, Offered, RelayProcess, Scheduler, WireGate, rx_frame
 from ncs.runtime.session import ZenohOptions
 
@@ -178,7 +178,7 @@ class FleetPlantWorker:
     def _watch(self, traces: Sequence[IncrementalCsv]) -> None:
         run = self.run
         while not self.done.wait(0.02):
-            run.drain()
+            drain(run, "plant")
             with self.lock:
                 if self.done.is_set():
                     break

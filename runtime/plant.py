@@ -43,7 +43,7 @@ from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Advance, Command, Grant, Measurement, decode, encode
 from ncs.plant.robot import SampleOutcome
-from ncs.runtime.process import ProcessRuntime
+from ncs.runtime.process import ProcessRuntime, drain
 from ncs.runtime.session import ZenohOptions
 
 PEERS = ("relay", "controller", "monitor")
@@ -265,7 +265,7 @@ class PlantProcess:
         """Wait for the loop to end, failing on stop, a dead parent or a relay that went quiet."""
         run = self.run
         while not self.done.wait(0.02):
-            run.drain()
+            drain(run, "plant")
             with self.lock:
                 if not self.done.is_set():
                     self._trace.flush_if_due()

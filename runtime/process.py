@@ -263,13 +263,6 @@ class ProcessRuntime:
             return None
         return message
 
-    def drain(self) -> None:
-        """Handle whatever the inbox holds now (start, stop); a stop during the run fails it."""
-        while self.next_message(0.0) is not None:
-            pass
-        if self.stopped:
-            raise ProcessFailure(f"{self.role}: stopped during the run")
-
     def next_message(self, timeout: float) -> tuple[str, bytes] | None:
         """The next inbox item, handling start/stop itself; None on timeout (0: don't wait)."""
         if self._held and self.started_at_ns is not None:
@@ -307,3 +300,11 @@ class ProcessRuntime:
             if item is not None and item[0] != self.keys.command:
                 self._held.append(item)  # data before start: keep it, in order, for the main loop
         return self.started_at_ns
+
+
+def drain(run: Any, role: str) -> None:
+    """Handle whatever ``run``'s inbox holds now (start, stop); a stop during the run fails it, naming ``role``."""
+    while run.next_message(0.0) is not None:
+        pass
+    if run.stopped:
+        raise ProcessFailure(f"{role}: stopped during the run")
