@@ -39,24 +39,38 @@ from ncs.loop.tracefile import write_json_atomic, write_trace
 FleetProgress = Callable[[float, int], None]
 
 
-def robot_records(run: FleetRun) -> list[dict[str, Any]]:
-    """The ``robots`` list of a fleet summary: each robot's metrics, link counts and receivers."""
+def robot_records(run: FleetRun, extras: list[dict[str, Any]] | None = None) -> list[dict[str, Any]]:
+    """The ``robots`` list of a fleet summary: each robot's metrics, link counts and receivers.
+
+    ``extras``: per robot, what a distributed run adds (``monitor``: the monitor's counts per
+    direction; realtime: ``latency_ms``, ``tick_lateness_ms``), and ``trace_figures`` where its
+    trace's figures were computed already (``n_updates``, ``iae_ss``, ``iac_ss``,
+    ``in_ultimate_set``, ``ultimate_set_violation``: then its ``trace`` is not read).
+    """
     records = []
     for robot, (result, scenario) in enumerate(zip(run.robots, run.scenarios, strict=True)):
+        extra = dict(extras[robot]) if extras is not None else {}
+        given = extra.pop("trace_figures", None)
         diverged = run.diverged.get(robot)
-        n_updates = int(np.count_nonzero(result.trace.transmit))
-        if diverged is None:
+        if given is not None:
+            n_updates = given["n_updates"]
+            figures = {k: given[k] for k in ("iae_ss", "iac_ss", "in_ultimate_set", "ultimate_set_violation")}
+            figures["diverged_at_s"] = None
+        elif diverged is None:
+            n_updates = int(np.count_nonzero(result.trace.transmit))
             metrics = compute_metrics(result.trace, scenario)
             figures = {"iae_ss": metrics.iae_ss, "iac_ss": metrics.iac_ss,
                        "in_ultimate_set": metrics.in_ultimate_set,
                        "ultimate_set_violation": metrics.ultimate_set_violation, "diverged_at_s": None}
         else:
+            n_updates = int(np.count_nonzero(result.trace.transmit))
             figures = {"iae_ss": None, "iac_ss": None, "in_ultimate_set": False, "ultimate_set_violation": None,
                        "diverged_at_s": diverged[0]}
         links = {d: {k: result.links[d][k] for k in ("sent", "delivered", "dropped", "drops_by_cause")}
                  for d in DIRECTIONS}
         records.append({"robot": robot, "trigger": scenario.trigger.kind, "law": scenario.controller.law,
                         "n_updates": n_updates, **figures, **links, "receivers": Receivers(**result.receivers)})
+        records[-1].update(extra)
     return records
 
 
@@ -82,16 +96,34 @@ def fleet_block(records: list[dict[str, Any]]) -> dict[str, Any]:
         "in_ultimate_set": inside,
         "all_in_ultimate_set": inside == len(records),
         "diverged": len(diverged),
+        **({"timing": worst_timing(records)} if records and records[0].get("tick_lateness_ms") else {}),
     }
 
 
-def fleet_summary(config: ScenarioConfig, seed: int, run: FleetRun, wall_s: float, run_id: str) -> dict[str, Any]:
-    """The :class:`~loop.summary.FleetSummary` of ``run``, as plain JSON (what ``summary.json`` holds)."""
-    records = robot_records(run)
-    return dump(FleetSummary(kind="fleet", clock="in-process", run_id=run_id, **run_identity(config, seed),
+def worst_timing(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """A realtime fleet's worst robots: by p99 tick lateness, and by p99 measurement-to-command latency."""
+    def worst(key: str) -> dict[str, Any] | None:
+        timed = [r for r in records if (r.get(key) or {}).get("p99") is not None]
+        if not timed:
+            return None
+        robot = max(timed, key=lambda r: r[key]["p99"])
+        return {"robot": robot["robot"], "p50": robot[key]["p50"], "p99": robot[key]["p99"]}
+
+    return {"tick_lateness_ms": worst("tick_lateness_ms"), "latency_ms": worst("latency_ms")}
+
+
+def fleet_summary(config: ScenarioConfig, seed: int, run: FleetRun, wall_s: float, run_id: str,
+                  clock: str = "in-process", **distributed: Any) -> dict[str, Any]:
+    """The :class:`~loop.summary.FleetSummary` of ``run``, as plain JSON (what ``summary.json`` holds).
+
+    A distributed run's ``clock`` is its own, and ``distributed`` gives ``extras`` (per robot,
+    what :func:`robot_records` adds) and ``processes`` (each process's report).
+    """
+    records = robot_records(run, distributed.pop("extras", None))
+    return dump(FleetSummary(kind="fleet", clock=clock, run_id=run_id, **run_identity(config, seed),
                              created=now(),
                              wall_s=wall_s, n_samples=config.n_samples, robots=records,
-                             fleet=fleet_block(records), channel=run.channels))
+                             fleet=fleet_block(records), channel=run.channels, **distributed))
 
 
 def simulate_fleet_to_dir(config: ScenarioConfig, seed: int, out: Path | None,

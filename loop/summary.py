@@ -205,6 +205,12 @@ class RobotSummary(_Record):
     uplink: RobotLink = Field(description="Its uplink (measurements).")
     downlink: RobotLink = Field(description="Its downlink (commands).")
     receivers: Receivers = Field(description="What its two sides did with what they received.")
+    monitor: dict[str, MonitorCounters] | None = Field(
+        None, description="A distributed run's: per direction, what the monitor counted on the robot's keys.")
+    latency_ms: Stats | None = Field(
+        None, description="Realtime: measurement-to-command latency at its plant (ms, wall).")
+    tick_lateness_ms: Stats | None = Field(
+        None, description="Realtime: how late its samples left after their deadlines t0 + k·dt (ms).")
 
 
 class FleetTotals(_Record):
@@ -228,6 +234,22 @@ class WorstRobot(_Record):
     diverged_at_s: OptionalFloat = Field(description="When it diverged (s), null when it did not.")
 
 
+class WorstTiming(_Record):
+    """The robot of a realtime fleet with the worst value of one timing statistic."""
+
+    robot: NonNegativeInt = Field(description="The robot.")
+    p50: OptionalFloat = Field(description="Its median (ms).")
+    p99: OptionalFloat = Field(description="Its 99th percentile (ms), the statistic that ranks the robots.")
+
+
+class FleetTiming(_Record):
+    """A realtime fleet's worst robots."""
+
+    tick_lateness_ms: WorstTiming = Field(description="The robot whose samples were latest (by p99).")
+    latency_ms: WorstTiming | None = Field(
+        description="The robot with the slowest measurement-to-command latency (by p99); null: no command came.")
+
+
 class FleetBlock(_Record):
     """The fleet as a whole."""
 
@@ -238,6 +260,7 @@ class FleetBlock(_Record):
     in_ultimate_set: NonNegativeInt = Field(description="Robots that stay in Proposition 1's set.")
     all_in_ultimate_set: bool = Field(description="Whether every robot does.")
     diverged: NonNegativeInt = Field(description="Robots whose loop diverged.")
+    timing: FleetTiming | None = Field(None, description="Realtime (ncs run): the worst robots' timing.")
 
 
 # -- summaries -----------------------------------------------------------------------------
@@ -289,7 +312,8 @@ class FleetSummary(_Record):
 
     schema_version: Literal[1] = Field(description="Version of this schema.")
     kind: Literal["fleet"] = Field(description="What produced the summary.")
-    clock: Literal["in-process"] = Field(description="Simulated time in one process.")
+    clock: Literal["in-process", "lockstep", "realtime"] = Field(
+        description="Simulated time in one process (ncs simulate), or a distributed run's clock (ncs run).")
     run_id: str = Field(description="The run's id (the directory name, or in-process without --out).")
     seed: int = Field(description="Disturbance and network seed.")
     trigger: str = Field(description="The scenario's trigger kind (each robot's is in robots).")
@@ -304,6 +328,8 @@ class FleetSummary(_Record):
     fleet: FleetBlock = Field(description="Totals, means and the worst robot.")
     channel: dict[str, ChannelCounters] = Field(description="Each shared channel's counters, by name.")
     out: str | None = Field(None, description="The run directory (--json output only; null without --out).")
+    processes: dict[str, dict[str, Any]] | None = Field(
+        None, description="A distributed run's: each process's final report, by name (plant-w0, relay, …).")
 
 
 class DistributedSummary(_RunSummary):
@@ -326,8 +352,10 @@ class CompareSummary(_Record):
     created: AwareDatetime = Field(description="When the summary was made (ISO 8601 with offset).")
     reduction: OptionalFloat = Field(
         description="1 − messages(event) / messages(time), both directions, as the monitor counted.")
-    event: DistributedSummary = Field(description="The event-triggered run.")
-    time: DistributedSummary = Field(description="The time-triggered run.")
+    event: DistributedSummary | FleetSummary = Field(
+        discriminator="kind", description="The event-triggered run (a fleet's with --robots N).")
+    time: DistributedSummary | FleetSummary = Field(
+        discriminator="kind", description="The time-triggered run (a fleet's with --robots N).")
     out: str | None = Field(None, description="The compare directory.")
 
 

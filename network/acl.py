@@ -39,21 +39,29 @@ def run_root(run: str = "*") -> str:
     return f"{PREFIX}/{run if run == '*' else check_chunk('--run', run)}"
 
 
+def process_names(role: str) -> tuple[str, ...]:
+    """The names a process of ``role`` may go by: the role, and for plant and controller also a
+    fleet's worker names (``plant-w0``, …: :func:`network.keys.worker_name`), as a key chunk."""
+    check_chunk("role", role)
+    return (role, f"{role}-w$*") if role in ("plant", "controller") else (role,)
+
+
 def put_keys(role: str, run: str = "*") -> tuple[str, ...]:
     """The key expressions ``role`` puts on in run ``run`` (every robot's)."""
     root = run_root(run)
     robot = tuple(f"{root}/{plane}/{ANY_ROBOT}/{suffix}" for plane, suffix in robot_keys_written_by(role))
     command = (f"{root}/ctl/command",) if role == "orchestrator" else ()
-    return (*robot, *command, f"{root}/ctl/status/{check_chunk('role', role)}")
+    return (*robot, *command, *(f"{root}/ctl/status/{name}" for name in process_names(role)))
 
 
 def liveliness_keys(role: str, run: str = "*") -> tuple[str, ...]:
     root = run_root(run)
-    return f"{root}/alive/{role}", f"{root}/alive/{role}{FILES_SUFFIX}", f"{root}/instance/{role}/*"
+    return tuple(key for name in process_names(role) for key in
+                 (f"{root}/alive/{name}", f"{root}/alive/{name}{FILES_SUFFIX}", f"{root}/instance/{name}/*"))
 
 
 def file_keys(role: str, run: str = "*") -> tuple[str, ...]:
-    return (f"{run_root(run)}/ctl/files/{role}/*",)
+    return tuple(f"{run_root(run)}/ctl/files/{name}/*" for name in process_names(role))
 
 
 def _rule(rule_id: str, messages: tuple[str, ...], flow: str, keys: tuple[str, ...]) -> dict[str, Any]:

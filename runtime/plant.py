@@ -43,7 +43,7 @@ from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Advance, Command, Grant, Measurement, decode, encode
 from ncs.plant.robot import SampleOutcome
-from ncs.runtime.process import ProcessRuntime
+from ncs.runtime.process import ProcessRuntime, drain
 from ncs.runtime.session import ZenohOptions
 
 PEERS = ("relay", "controller", "monitor")
@@ -93,7 +93,7 @@ class PlantProcess:
         self._forwarded = -1  # the newest measurement the relay forwarded (seen on uplink/rx)
         self._peer_lost: str | None = None
         self.robot_id = robot
-        self.side = PlantSide(make_plant(config, seed), config.n_samples)
+        self.side = PlantSide(make_plant(config, seed, robot), config.n_samples)
         self.run = run
         self.keys = run.keys.robot(robot)
         self.out_dir = out_dir
@@ -265,10 +265,7 @@ class PlantProcess:
         """Wait for the loop to end, failing on stop, a dead parent or a relay that went quiet."""
         run = self.run
         while not self.done.wait(0.02):
-            while run.next_message(0.0) is not None:
-                pass
-            if run.stopped:
-                raise ProcessFailure("plant: stopped during the run")
+            drain(run, "plant")
             with self.lock:
                 if not self.done.is_set():
                     self._trace.flush_if_due()

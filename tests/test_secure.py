@@ -47,8 +47,10 @@ def _made(tmp_path: Path, **options) -> tuple[Path, int]:
 
 # -- the ACL, written out by hand ------------------------------------------------------------
 EXPECTED_PUTS = {
-    "plant": {"ncs/demo/data/r$*/uplink/tx", "ncs/demo/ctl/r$*/advance", "ncs/demo/ctl/status/plant"},
-    "controller": {"ncs/demo/data/r$*/downlink/tx", "ncs/demo/ctl/r$*/ack", "ncs/demo/ctl/status/controller"},
+    "plant": {"ncs/demo/data/r$*/uplink/tx", "ncs/demo/ctl/r$*/advance", "ncs/demo/ctl/status/plant",
+              "ncs/demo/ctl/status/plant-w$*"},
+    "controller": {"ncs/demo/data/r$*/downlink/tx", "ncs/demo/ctl/r$*/ack", "ncs/demo/ctl/status/controller",
+                   "ncs/demo/ctl/status/controller-w$*"},
     "relay": {"ncs/demo/data/r$*/uplink/rx", "ncs/demo/data/r$*/downlink/rx", "ncs/demo/ctl/r$*/grant",
               "ncs/demo/ctl/status/relay"},
     "monitor": {"ncs/demo/ctl/status/monitor"},
@@ -76,10 +78,13 @@ def test_the_acl_lets_each_role_put_only_on_its_own_keys(role: str) -> None:
     assert {"id": role, "cert_common_names": [role], "usernames": [role]} in acl["subjects"]
     assert _allowed(acl, role, "put") == EXPECTED_PUTS[role]
     assert _allowed(acl, role, "delete") == set()
-    assert _allowed(acl, role, "liveliness_token") == {f"ncs/demo/alive/{role}", f"ncs/demo/alive/{role}-files",
-                                                       f"ncs/demo/instance/{role}/*"}
+    # A fleet's plant and controller workers go by plant-w0, controller-w1, ...
+    names = [role, f"{role}-w$*"] if role in ("plant", "controller") else [role]
+    assert _allowed(acl, role, "liveliness_token") == {
+        key for name in names
+        for key in (f"ncs/demo/alive/{name}", f"ncs/demo/alive/{name}-files", f"ncs/demo/instance/{name}/*")}
     assert _allowed(acl, role, "declare_queryable") == _allowed(acl, role, "reply") == {
-        f"ncs/demo/ctl/files/{role}/*"}
+        f"ncs/demo/ctl/files/{name}/*" for name in names}
     for reading in ("declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"):
         assert _allowed(acl, role, reading) == {"ncs/demo/**"}
     for message in ("put", "delete", "reply", "liveliness_token", "query", "declare_subscriber"):
@@ -98,6 +103,7 @@ def test_each_key_of_a_run_is_put_on_only_by_its_writer_through_the_acl() -> Non
 
     keys = RunKeys("demo")
     concrete = [keys.command, *(keys.status(role) for role in ROLES), keys.all_status.replace("*", "nobody"),
+                keys.status("plant-w3"), keys.status("controller-w12"),
                 "ncs/demo/ctl/files/plant/plant_trace.csv", "ncs/other/ctl/command"]
     for robot in (0, 7, 123456):
         concrete += list(keys.robot(robot)[2:])
