@@ -522,3 +522,55 @@ def test_a_message_that_finishes_as_the_next_arrives_has_left_the_queue():
     assert limiter.admit(0.0, 100, 1) == (0.2,)
     assert limiter.admit(0.1, 100, 1) == pytest.approx((0.3,), abs=1e-15)
     assert limiter.admit(0.1, 100, 1) is None  # and a fourth overflows
+
+
+def test_draw_blocks_out_of_order_are_refused_by_name():
+    from ncs.network.links import LinkDraws
+
+    draws = LinkDraws(LinkConfig(loss=0.1), SEED, (0, 1))
+    draws.block(0)
+    with pytest.raises(NetworkEmulationError, match=r"^link \(0, 1\): draw blocks must be taken in order, "
+                                                    r"asked for 2$"):
+        draws.block(2)
+
+
+def test_a_channel_given_to_a_link_that_names_none_is_refused():
+    channel = SharedChannel(ChannelConfig(name="air", rate=8000.0))
+    with pytest.raises(ConfigError, match=r"^channel: link names 'no channel' but was given 'air'$"):
+        LinkEmulator(LinkConfig(), SEED, (0, 0), channel)
+
+
+def test_a_link_of_one_bit_per_second_is_rate_limited():
+    link = LinkEmulator(LinkConfig(rate=1.0), SEED, (0, 0))
+    assert link.offer(0.0, 1).queue_delay == 8.0  # one byte at 1 bit/s
+
+
+@pytest.mark.parametrize(("size", "match"), [(-1, r"^link \(0, 0\): size: expected >= 0 bytes, got -1$")])
+def test_a_negative_size_is_refused(size: int, match: str):
+    with pytest.raises(NetworkEmulationError, match=match):
+        LinkEmulator(LinkConfig(loss=0.5), SEED, (0, 0)).offer(0.0, size)
+
+
+def test_an_empty_frame_is_offered_and_never_corrupted():
+    link = LinkEmulator(LinkConfig(corrupt=1.0), SEED, (0, 0))
+    fates = [link.offer(0.01 * i, 0) for i in range(20)]
+    assert all(f.delivered and f.corrupt_bits == () for f in fates)
+
+
+def test_corruption_reaches_every_bit_of_a_one_byte_frame():
+    link = LinkEmulator(LinkConfig(corrupt=1.0), SEED, (0, 0))
+    bits = {bit for i in range(400) for bit in link.offer(0.01 * i, 1).corrupt_bits}
+    assert bits == set(range(8))
+
+
+def test_an_outage_fate_keeps_its_index():
+    link = LinkEmulator(LinkConfig(outages=((0.0, 1.0),)), SEED, (0, 0))
+    assert [link.offer(0.1 * i, 10) for i in range(3)] == [Fate(i, (), "outage") for i in range(3)]
+
+
+def test_a_duplicated_reordered_message_has_two_copies():
+    link = LinkEmulator(LinkConfig(duplicate=1.0, reorder=1.0), SEED, (0, 0))
+    assert [link.offer(0.01 * i, 10).delays for i in range(5)] == [(0.0, 0.0)] * 5
+    limited = LinkEmulator(LinkConfig(duplicate=1.0, reorder=1.0, rate=8000.0), SEED, (0, 1))
+    np.testing.assert_allclose(limited.offer(0.0, 100).delays, [0.1, 0.2], rtol=1e-12, atol=0)
+    assert limited.offer(0.0, 100).queue_delay == pytest.approx(0.3, abs=1e-12)  # the pair took two slots
