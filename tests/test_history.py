@@ -275,3 +275,13 @@ def test_by_default_a_point_two_percent_away_is_new_enough() -> None:
     stack = HistoryStack.empty(2, 5).record(np.array([1.0, 0.0]), np.zeros(2))
     assert stack.record(np.array([0.6, 0.8]), np.zeros(2)).size == 2
     assert stack.record(np.array([0.995, 0.0999]), np.zeros(2)).size == 1
+
+
+def test_a_stack_computes_its_decomposition_and_flow_once_per_pair_and_the_flow_uses_that_decomposition() -> None:
+    stack = diagonal()
+    values, vectors = stack.shifted_gram_eigh(0.8, 0.01)
+    assert stack.shifted_gram_eigh(0.8, 0.01)[1] is vectors  # remembered, not recomputed
+    flow = stack.concurrent_flow(0.8, 0.01)
+    assert stack.concurrent_flow(0.8, 0.01) is flow
+    assert flow.basis is vectors  # (20)'s flow is built on the stack's own decomposition
+    np.testing.assert_allclose(-flow.neg_rates[:, 0], np.maximum(values, 0.0), rtol=0, atol=0)
