@@ -375,9 +375,10 @@ def test_the_scheduler_waits_exactly_until_each_due_time(monkeypatch) -> None:
     ran: list[tuple[str, int]] = []
     scheduler.schedule(WALL + 400_000_000, lambda: (ran.append(("b", now[0])), scheduler.close()))
     scheduler.schedule(WALL + 250_000_000, lambda: ran.append(("a", now[0])))
+    scheduler.schedule(WALL + 400_000_000, lambda: ran.append(("c", now[0])))  # due as b closes: still sent
     scheduler.schedule(WALL + 900_000_000, lambda: ran.append(("never", now[0])))  # due after the close
     scheduler.run()  # on this thread: it returns once closed with nothing left due
-    assert ran == [("a", WALL + 250_000_000), ("b", WALL + 400_000_000)]
+    assert ran == [("a", WALL + 250_000_000), ("b", WALL + 400_000_000), ("c", WALL + 400_000_000)]
     assert scheduler._cv.waits == [0.25, 0.15]
 
 
