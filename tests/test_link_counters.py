@@ -78,7 +78,11 @@ def test_every_link_counter_equals_the_hand_count() -> None:
         "in_flight": 1,          # seq 5: 6 offered + 1 duplicate − 1 dropped − 5 delivered
         "drops_by_cause": {"loss": 1, "corruption": 1},
     }
-    assert queue.report()["downlink"]["sent"] == 0
+    # A link that was offered nothing spent no time queueing.
+    assert queue.report()["downlink"] == {
+        "sent": 0, "delivered": 0, "dropped": 0, "duplicated": 0, "reordered": 0, "corrupted": 0, "rejected": 0,
+        "bytes": 0, "in_flight": 0, "bytes_delivered": 0, "drops_by_cause": {},
+        "queue_delay_ms": {"mean": 0.0, "max": 0.0}}
 
 
 def test_the_horizon_is_the_earliest_event_still_held() -> None:
