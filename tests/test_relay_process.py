@@ -13,6 +13,7 @@ import pytest
 from ncs.core.errors import ProcessFailure, WireError
 from ncs.network.links import Fate
 from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
+from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.relay import RelayProcess
 from tests.test_plant_process import StandInRuntime
 
@@ -47,9 +48,9 @@ class StandInScheduler:
         self.due.clear()
 
 
-def measurement(seq: int, k: int, dt: float = 0.01) -> bytes:
+def measurement(seq: int, k: int, dt: float = 0.01, robot: int = 0) -> bytes:
     t = k * dt
-    return encode(Measurement(0, seq, k, t, t, WALL + seq, (0.1, 0.2, 0.3), (0.0, 0.0, 0.0), True, 0.3, 0.1, 0.0,
+    return encode(Measurement(robot, seq, k, t, t, WALL + seq, (0.1, 0.2, 0.3), (0.0, 0.0, 0.0), True, 0.3, 0.1, 0.0,
                               (0.0, 0.0)))
 
 
@@ -207,6 +208,8 @@ class ScriptedRuntime(StandInRuntime):
 
     def status(self, *args, **kwargs) -> None:
         self.statuses.append((args, kwargs))
+
+    serve = ProcessRuntime.serve  # the real one: "failed" or save-then-"done", around the stand-in
 
     def __enter__(self):
         return self
@@ -369,7 +372,7 @@ def test_the_scheduler_waits_exactly_until_each_due_time(monkeypatch) -> None:
     from ncs.runtime.relay import Scheduler
 
     now = [WALL]
-    monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(time_ns=lambda: now[0]))
+    monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(time_ns=lambda: now[0], monotonic=lambda: 0.0))
     scheduler = Scheduler()
     scheduler._cv = FakeClockCondition(now)
     ran: list[tuple[str, int]] = []
@@ -417,3 +420,196 @@ def test_the_relays_links_are_the_robots_own_for_the_seed() -> None:
     assert fates(build_links(config, 3)) == fates(make_links(config.network, 3, 0))
     assert fates(build_links(config, 3, robot=2)) == fates(make_links(config.network, 3, 2))
     assert fates(build_links(config, 3)) != fates(make_links(config.network, 4, 0))
+
+
+# -- rewritten against the hardened relay: authenticated peers, rejections by cause ---------------
+def relative(relay: RelayProcess, key: str) -> str:
+    return key[len(relay.run.keys.root) + 1:]
+
+
+def test_a_long_delay_is_scheduled_to_the_nanosecond(monkeypatch) -> None:
+    import types
+
+    import ncs.runtime.relay as relay_module
+
+    monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(time_ns=lambda: WALL, monotonic=lambda: 0.0))
+    relay = relay_for("realtime", [Fate(0, (3.0,)), Fate(1, (123.456789,))], [])
+    relay.scheduler = StandInScheduler()
+    relay.on_message(relay.keys.uplink_tx, measurement(0, 0))
+    relay.on_message(relay.keys.uplink_tx, measurement(1, 1))
+    assert [due for due, _ in relay.scheduler.due] == [WALL + 3_000_000_000, WALL + 123_456_789_000]
+
+
+@pytest.mark.parametrize(("key", "payload", "direction"), [
+    ("ack", measurement(0, 0), None),
+    ("advance", encode(Ack(0, 0, 0)), None),
+    ("uplink_tx", command(0, 0, 0, 0.0), "uplink"),
+    ("downlink_tx", measurement(0, 0), "downlink"),
+])
+def test_each_key_takes_only_its_own_kind(key: str, payload: bytes, direction: str | None) -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    relay.on_message(getattr(relay.keys, key), payload)
+    # A frame of another kind is refused as malformed (schema), counted on its key; the run goes on.
+    assert relay.failure is None
+    assert relay.rejections.report()["by_key"] == {relative(relay, getattr(relay.keys, key)): {"schema": 1}}
+    assert relay.rejections.total == 1
+    rejected = {d: relay.counters[d].rejected for d in ("uplink", "downlink")}
+    assert rejected == {d: int(d == direction) for d in ("uplink", "downlink")}
+    assert relay.run.sent == []  # nothing forwarded, no grant
+
+
+OFF_GRID = encode(Measurement(0, 0, 0, 0.005, 0.005, WALL, (0.1, 0.2, 0.3), (0.0,) * 3, True, 0.3, 0.1, 0.0,
+                              (0.0, 0.0)))
+
+
+@pytest.mark.parametrize(("key", "payload", "cause", "fails"), [
+    # Noise (a frame the network mangled) is counted and ignored, whoever the sender.
+    ("uplink_tx", b"\x00" * 12, "crc", None),
+    ("downlink_tx", measurement(0, 0)[:-1] + b"\x00", "crc", None),
+    ("ack", b"junk", "size", None),
+    ("advance", b"\x01" * 600, "size", None),
+    # An authenticated peer's valid frame out of place is a bug: it fails the lockstep run.
+    ("uplink_tx", measurement(1, 1), "range", r"^relay: expected measurement 0, got 1$"),
+    ("uplink_tx", OFF_GRID, "range", r"^relay: expected a sample after -1 on the grid, got k = 0$"),
+    ("downlink_tx", command(0, 0, 0, 0.0), "protocol", r"^relay: expected an answer to the measurement delivered "
+     r"\(None\), got one to 0 at t = 0\.0$"),
+    ("ack", encode(Ack(0, 0, 0)), "protocol", r"^relay: expected an answer to the measurement delivered \(None\), got "
+     r"an Ack of 0$"),
+    # A frame for another robot is refused by key, not a failure.
+    ("uplink_tx", measurement(0, 0, robot=1), "key", None),
+])
+def test_lockstep_fails_on_a_peers_frame_out_of_place_and_counts_noise(key: str, payload: bytes, cause: str,
+                                                                        fails: str | None) -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    relay.on_message(getattr(relay.keys, key), payload)
+    assert relay.rejections.report()["by_key"] == {relative(relay, getattr(relay.keys, key)): {cause: 1}}
+    if fails is None:
+        assert relay.failure is None
+    else:
+        with pytest.raises(ProcessFailure, match=fails):
+            raise relay.failure
+    tx = {"uplink_tx": "uplink", "downlink_tx": "downlink"}.get(key)
+    assert {d: relay.counters[d].rejected for d in ("uplink", "downlink")} == \
+        {d: int(d == tx) for d in ("uplink", "downlink")}
+    assert all(relay.counters[d].offered == 0 for d in ("uplink", "downlink"))
+
+
+def test_without_authentication_a_frame_out_of_place_is_only_counted() -> None:
+    relay = relay_for("lockstep", UP, DOWN)
+    relay.strict = False  # --insecure: anyone may have put it
+    relay.on_message(relay.keys.uplink_tx, measurement(1, 1))
+    relay.on_message(relay.keys.downlink_tx, command(0, 0, 0, 0.0))
+    assert relay.failure is None
+    assert relay.rejections.by_cause["range"] == 1 and relay.rejections.by_cause["protocol"] == 1
+    relay.on_message(relay.keys.uplink_tx, measurement(0, 0))  # the real one still gets through
+    assert [decode(f, Measurement).seq for f in sent_on(relay, relay.keys.uplink_rx)] == [0]
+
+
+@pytest.mark.parametrize(("script", "match"), [
+    ("out-of-place", r"^relay: expected measurement 0, got 1$"),
+    ("silent-controller", r"^relay: the controller is silent: expected the controller's answer within -1 s, "
+                          r"got nothing$"),
+])
+def test_execute_fails_once_with_the_cause(monkeypatch, script: str, match: str) -> None:
+    import ncs.runtime.relay as relay_module
+
+    monkeypatch.setattr(relay_module, "LOCKSTEP_SILENCE_S", -1.0)
+    keys = keys_of(StandInRuntime())
+    first = measurement(1, 1) if script == "out-of-place" else measurement(0, 0)
+    runtime = ScriptedRuntime([(keys.uplink_tx, b"\x00" * 12), (keys.uplink_tx, first),
+                               (keys.uplink_tx, measurement(5, 5))])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink(UP * 2), "downlink": ScriptedLink(DOWN)}, "lockstep", 0.01)
+    with pytest.raises(ProcessFailure, match=match):
+        relay.execute()
+    assert runtime.script == [(keys.uplink_tx, measurement(5, 5))]  # it stopped at the first failure
+    assert relay.rejections.by_cause["crc"] == 1
+
+
+def test_realtime_offers_at_the_seconds_since_the_start_never_backwards(monkeypatch) -> None:
+    import types
+
+    import ncs.runtime.relay as relay_module
+
+    now = [0]
+    monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(time_ns=lambda: now[0], monotonic=lambda: 0.0))
+    uplink = TimedLink([Fate(i, (0.02,)) for i in range(4)])
+    relay = relay_for("realtime", [], [])
+    relay.links["uplink"] = uplink
+    relay.scheduler = StandInScheduler()
+    keys = relay.keys
+    relay.on_message(keys.uplink_tx, measurement(0, 0))   # before the start: at 0
+    relay.t0_ns = WALL
+    for seq, at_ns in [(1, WALL + 2_500_000_000), (2, WALL + 1_000_000_000), (3, WALL + 3_000_000_000)]:
+        now[0] = at_ns
+        relay.on_message(keys.uplink_tx, measurement(seq, seq))
+    assert uplink.sent_at == [0.0, 2.5, 2.5, 3.0]  # the clock went back for m2: its send time did not
+    # Each copy is due its delay after it came in, on the wall clock.
+    assert [due for due, _ in relay.scheduler.due] == [20_000_000, WALL + 2_520_000_000, WALL + 1_020_000_000,
+                                                       WALL + 3_020_000_000]
+
+
+def test_run_relay_passes_on_its_options_clock_and_robot(monkeypatch) -> None:
+    import ncs.runtime.relay as relay_module
+    from ncs.config.loading import load_config
+    from ncs.runtime.session import ZenohOptions
+
+    robot = StandInRuntime().keys.robot(1)
+    runtime = ScriptedRuntime([(robot.uplink_tx, measurement(0, 0, robot=1)),
+                               (robot.uplink_tx, measurement(1, 1, robot=1)),
+                               (robot.uplink_tx, measurement(2, 2))])  # robot 0's: refused by key
+    options = ZenohOptions("client", ("tcp/127.0.0.1:7447",))
+    made = []
+    monkeypatch.setattr(relay_module, "ProcessRuntime", lambda *args, **kwargs: made.append(args[2]) or runtime)
+    report, _ = relay_module.run_relay("r1", options, "realtime", load_config(None), 0, robot=1)
+    assert made == [options]
+    # Both forwarded at once (realtime: no waiting for an answer, no grant)
+    assert [k for k, _ in runtime.sent] == [robot.uplink_rx] * 2
+    assert report["links"]["uplink"]["delivered"] == 2
+    assert report["rejected"]["key"] == 1 and report["rejected"]["total"] == 1
+
+
+def test_run_relay_replays_a_log_saves_before_it_says_done_and_returns_the_fates(monkeypatch) -> None:
+    import ncs.runtime.relay as relay_module
+    from ncs.config.loading import load_config
+    from ncs.runtime.session import ZenohOptions
+
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0)), (keys.downlink_tx, command(0, 0, 0, 0.0))])
+    made: list[tuple] = []
+
+    def runtime_for(role, run_keys, options, peers):
+        made.append((role, run_keys.run_id, peers))
+        return runtime
+
+    monkeypatch.setattr(relay_module, "ProcessRuntime", runtime_for)
+    saved: list[tuple] = []
+
+    def save(report, fates):
+        saved.append((report, fates, len(runtime.statuses)))
+
+    replay = replay_of([Fate(0, (0.0,))], [Fate(0, (0.002, 0.004), duplicated=True)])
+    report, fates = relay_module.run_relay("r1", ZenohOptions(), "lockstep", load_config(None), 9, 0, replay, save)
+    assert made == [("relay", "r1", ("plant", "controller", "monitor"))]
+    assert fates == replay  # what was met, recorded as it came
+    assert saved == [(report, fates, 0)]  # saved before any status
+    assert runtime.statuses == [(("done",), {"report": report})]
+    assert report["models"] == {"uplink": "replay of 1 recorded fates (recording)",
+                                "downlink": "replay of 1 recorded fates (recording)"}
+    assert report["links"]["downlink"]["delivered"] == 2
+    assert report["rejected"]["total"] == 0
+
+
+def test_run_relay_says_failed_and_raises(monkeypatch) -> None:
+    import ncs.runtime.relay as relay_module
+    from ncs.config.loading import load_config
+    from ncs.runtime.session import ZenohOptions
+
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(1, 1))])  # the plant's, but not its first
+    monkeypatch.setattr(relay_module, "ProcessRuntime", lambda *args, **kwargs: runtime)
+    saved = []
+    with pytest.raises(ProcessFailure, match=r"^relay: expected measurement 0, got 1$"):
+        relay_module.run_relay("r1", ZenohOptions(), "lockstep", load_config(None), 0,
+                               save=lambda *a: saved.append(a))
+    assert runtime.statuses == [(("failed", "relay: expected measurement 0, got 1"), {})]
+    assert saved == []

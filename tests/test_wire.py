@@ -185,12 +185,18 @@ CHECK_ERRORS = [  # (kind, field, value, match)
     (Measurement, "rate_valid", 1, r"^Measurement\.rate_valid: expected bool, got int$"),
     (Status, "role", 3, r"^Status\.role: expected str, got int$"),
     (Status, "report", [1], r"^Status\.report: expected map, got list$"),
-    (Measurement, "e", [0.1, 0.2], r"^Measurement\.e: expected 3 numbers, got \[0\.1, 0\.2\]$"),
-    (Measurement, "e", "abc", r"^Measurement\.e: expected 3 numbers, got 'abc'$"),
+    (Measurement, "e", [0.1, 0.2], r"^Measurement\.e: expected 3 numbers, got 2 items$"),
+    (Measurement, "e", "abc", r"^Measurement\.e: expected 3 numbers, got str$"),
     (Measurement, "e", [0.1, "x", 0.3], r"^Measurement\.e\[1\]: expected float, got str$"),
     (Measurement, "u_applied", [0.1, math.nan], r"^Measurement\.u_applied\[1\]: expected a number, got NaN$"),
     (Measurement, "u_applied", [0.1, 0.2, 0.3], r"^Measurement\.u_applied: expected 2 numbers"),
 ]
+
+
+@pytest.mark.parametrize(("cls", "name", "value", "match"), CHECK_ERRORS)
+def test_a_fields_checker_refuses_with_the_field_named(cls: type, name: str, value, match: str) -> None:
+    with pytest.raises(WireError, match=match):
+        _checker(cls, name)(value)
 
 
 
@@ -225,10 +231,29 @@ EXACT_ERRORS = [  # (frame, expected kind, the whole message)
     (frame_of([SCHEMA_VERSION, True, *measurement_items()[2:]]), None,
      r"^expected a known message kind, got True$"),  # a bool is not a kind, though True == 1
     (frame_of([SCHEMA_VERSION, Status.KIND, "relay", "done", 1, "", {1: 2}]), None, r"^expected a msgpack array, "
-     r"got undecodable bytes \(int is not allowed for map key"),
+     r"got undecodable bytes \(ValueError\)$"),  # names the type, never the bytes
     (encode(MEASUREMENT), (Command, Ack), r"^expected Command or Ack, got Measurement$"),
     (encode(MEASUREMENT), Advance, r"^expected Advance, got Measurement$"),
 ]
+
+
+@pytest.mark.parametrize(("frame", "expected", "match"), EXACT_ERRORS)
+def test_a_refused_frame_says_exactly_why(frame: bytes, expected, match: str) -> None:
+    with pytest.raises(WireError, match=match):
+        decode(frame, expected)
+
+
+def test_a_well_formed_frame_skips_the_per_field_checks(monkeypatch) -> None:
+    import ncs.network.wire as wire
+
+    def per_field(value):
+        raise AssertionError("the per-field checks ran")
+
+    monkeypatch.setitem(wire._VALIDATORS, Measurement, [(name, per_field) for name, _ in wire._VALIDATORS[Measurement]])
+    assert decode(encode(MEASUREMENT), Measurement) == MEASUREMENT
+    # An int for a float goes the slow way; decode turns the checker's failure into a WireError.
+    with pytest.raises(WireError, match=r"fails to decode \(AssertionError\)$"):
+        decode(frame_of(measurement_items(t_sim=1)), Measurement)
 
 
 
