@@ -367,6 +367,8 @@ class Orchestrator:
 
         request = self.request
         request.out_dir.mkdir(parents=True, exist_ok=True)
+        # An earlier run's summary would make a failed or half-written rerun look finished.
+        (request.out_dir / "summary.json").unlink(missing_ok=True)
         (request.out_dir / "config.toml").write_text(dumps_toml(config_to_dict(request.config)))
         own = request.zenoh
         children_options = request.zenoh

@@ -74,6 +74,8 @@ def test_a_writer_that_dies_leaves_the_previous_file_or_none(tmp_path: Path, mon
         assert not path.exists()
     else:
         assert json.loads(path.read_text()) == previous
+    # Nor is the temporary file left behind.
+    assert [p.name for p in tmp_path.iterdir()] == ([] if previous is None else ["summary.json"])
 
 
 def test_a_writer_that_lives_replaces_the_file_whole(tmp_path: Path) -> None:
@@ -94,6 +96,20 @@ def test_a_rerun_into_a_folder_drops_the_old_summary_before_it_runs(tmp_path: Pa
         simulate_to_dir(config, 1, out)
     # An old summary would make the half-rewritten folder look like a finished run.
     assert not (out / "summary.json").exists() and not is_complete_run(out)
+
+
+def test_a_distributed_rerun_into_a_folder_drops_the_old_summary_before_it_runs(tmp_path: Path,
+                                                                               monkeypatch) -> None:
+    from ncs.runtime.session import ZenohOptions
+    from ncs.runtime.supervisor import Orchestrator, RunRequest
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "summary.json").write_text(json.dumps(OLD))
+    monkeypatch.setattr(Orchestrator, "_run_key", _raise)  # the rerun dies before any process starts
+    with pytest.raises(Crash):
+        Orchestrator(RunRequest(load_config(None), 0, "lockstep", out, ZenohOptions())).execute()
+    assert not (out / "summary.json").exists()
 
 
 WRITER = """
