@@ -13,6 +13,7 @@ same on the wall clock as in simulated time. Time-triggered, dt = 10 ms, 31 samp
     m4          delay 0, one bit flipped          rejected
     m5          delay 85 ms (arrives 0.135)       stale (m8 … m13 used before): reordered
     m8 … m25    delay 0                           used -> c2 … c19 (c_j answers m_{j+6})
+                (m9, m10: 4 ms and 2 ms in the rate limiter: queue_delay_ms mean 6/31, max 4)
     m26         delay 100 s                       in flight at the end
     m27 … m30   lost                              (so no command is racing the end of the run)
 
@@ -22,7 +23,7 @@ same on the wall clock as in simulated time. Time-triggered, dt = 10 ms, 31 samp
     c2 (m8)     delay 0, one bit flipped          rejected
     c3 (m9)     lost
     c4 (m10)    delay 65 ms (arrives 0.165)       stale (c5 … c10 applied before): reordered
-    c5 … c19    delay 0                           applied
+    c5 … c19    delay 0                           applied (c6: 3 ms in the rate limiter)
 """
 
 from __future__ import annotations
@@ -42,9 +43,9 @@ N = 31
 
 
 def fate(index: int, size: int, delays: tuple[float, ...] = (0.0,), cause: str = "",
-         corrupt: bool = False) -> dict:
+         corrupt: bool = False, queue: float = 0.0) -> dict:
     return {"index": index, "size": size, "delays": list(delays), "cause": cause,
-            "corrupt_bits": [8 * size - 20] if corrupt else [], "queue_delay": 0.0,
+            "corrupt_bits": [8 * size - 20] if corrupt else [], "queue_delay": queue,
             "duplicated": len(delays) > 1, "reordered": False}
 
 
@@ -52,6 +53,7 @@ def uplink() -> list[dict]:
     special = {1: {"delays": (0.0, 0.0)}, 2: {"delays": (0.155,)}, 3: {"delays": (), "cause": "loss"},
                4: {"corrupt": True}, 5: {"delays": (0.085,)}, 6: {"delays": (), "cause": "outage"},
                7: {"delays": (), "cause": "queue"}, 26: {"delays": (100.0,)},
+               9: {"queue": 0.004}, 10: {"queue": 0.002},  # time in the rate limiter, counted apart
                **{i: {"delays": (), "cause": "loss"} for i in range(27, N)}}
     return [fate(i, measurement_size(0, i, i), **special.get(i, {})) for i in range(N)]
 
@@ -62,7 +64,7 @@ ANSWERS = [0, 1, *range(8, 26)]
 
 def downlink() -> list[dict]:
     special = {0: {"delays": (0.0, 0.0)}, 1: {"delays": (0.145,)}, 2: {"corrupt": True},
-               3: {"delays": (), "cause": "loss"}, 4: {"delays": (0.065,)}}
+               3: {"delays": (), "cause": "loss"}, 4: {"delays": (0.065,)}, 6: {"queue": 0.003}}
     return [fate(j, command_size(0, j, m, m), **special.get(j, {})) for j, m in enumerate(ANSWERS)]
 
 
@@ -78,7 +80,7 @@ def hand_counts() -> dict:
                 "relay": {"sent": N, "delivered": 24, "dropped": 7, "duplicated": 1, "reordered": 2, "corrupted": 1,
                           "rejected": 0, "in_flight": 1, "bytes": sum(up), "bytes_delivered": up_delivered,
                           "drops_by_cause": {"loss": 5, "outage": 1, "queue": 1, "corruption": 1},
-                          "queue_delay_ms": {"mean": 0.0, "max": 0.0}},
+                          "queue_delay_ms": {"mean": pytest.approx(6.0 / N, rel=1e-12, abs=0), "max": 4.0}},
                 "monitor": {"sent": N, "delivered": 24, "dropped": 7, "bytes": sum(up),
                             "bytes_delivered": up_delivered},
             },
@@ -86,7 +88,7 @@ def hand_counts() -> dict:
                 "relay": {"sent": 20, "delivered": 20, "dropped": 1, "duplicated": 1, "reordered": 2, "corrupted": 1,
                           "rejected": 0, "in_flight": 0, "bytes": sum(down), "bytes_delivered": down_delivered,
                           "drops_by_cause": {"loss": 1, "corruption": 1},
-                          "queue_delay_ms": {"mean": 0.0, "max": 0.0}},
+                          "queue_delay_ms": {"mean": pytest.approx(3.0 / 20, rel=1e-12, abs=0), "max": 3.0}},
                 "monitor": {"sent": 20, "delivered": 20, "dropped": 0, "bytes": sum(down),
                             "bytes_delivered": down_delivered},
             },

@@ -184,3 +184,30 @@ def test_a_lockstep_relay_drives_a_contention_channel_as_the_simulation_does(tri
     case = (trigger, "cl_smc", "wifi-fleet")
     assert golden.distributed(*case, tmp_path / "run") == golden.in_process(*case)
 
+
+
+def test_a_fleet_summarys_counters_are_each_robots_own_and_their_sums():
+    # Without a shared channel robot i's loop is the single-robot run of robot i, whose counters the
+    # closed-loop counter tests check against hand counts; the fleet summary must carry them unchanged.
+    scenario = config('network.profile="lossy-bursty"', "fleet.robots=3")
+    _, summary = simulate_fleet_to_dir(scenario, SEED, None)
+    sent = {"uplink": 0, "downlink": 0}
+    delivered = {"uplink": 0, "downlink": 0}
+    dropped = {"uplink": 0, "downlink": 0}
+    updates = 0
+    for robot, record in enumerate(summary["robots"]):
+        single = simulate(scenario, SEED, robot=robot)
+        for direction in ("uplink", "downlink"):
+            own = single.links[direction]
+            assert record[direction] == {k: own[k] for k in ("sent", "delivered", "dropped", "drops_by_cause")}
+            sent[direction] += own["sent"]
+            delivered[direction] += own["delivered"]
+            dropped[direction] += own["dropped"]
+        assert record["receivers"] == single.receivers
+        assert record["n_updates"] == int(np.count_nonzero(single.trace.transmit))
+        updates += record["n_updates"]
+    assert sum(dropped.values()) > 0  # the profile loses messages: the counters are not all equal by chance
+    total = summary["fleet"]["total"]
+    assert total["n_updates"] == updates
+    for name, counts in (("sent", sent), ("delivered", delivered), ("dropped", dropped)):
+        assert total[name] == {**counts, "total": counts["uplink"] + counts["downlink"]}, name
