@@ -473,6 +473,8 @@ def test_describe_names_the_shared_channel() -> None:
     assert channel.describe() == "channel air rate 8kbit overhead 0B limit 1"
     assert SharedChannel(ChannelConfig(name="b", rate=1e6, overhead=34)).describe() == \
         "channel b rate 1mbit overhead 34B"
+    with_preamble = ChannelConfig(name="c", rate=2e6, overhead=8, preamble=192e-6, queue_limit=4)
+    assert SharedChannel(with_preamble).describe() == "channel c rate 2mbit overhead 8B preamble 192us limit 4"
     link = LinkEmulator(LinkConfig(channel="air", loss=0.01), SEED, (0, 0), channel)
     assert link.describe() == "loss 1%, on channel air rate 8kbit overhead 0B limit 1"
 

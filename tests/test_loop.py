@@ -169,3 +169,29 @@ def test_a_body_on_a_side_that_has_sampled_runs_the_rest_and_stops_at_the_last_s
     assert [m.k for m in sent] == list(range(1, CONFIG.n_samples))
     # After the last sample nothing is integrated: the run ends at t_N, not at t_{N+1}.
     assert side.state.t == pytest.approx((CONFIG.n_samples - 1) * CONFIG.dt, abs=1e-12)
+
+
+def test_a_failsafe_holds_its_input_from_its_instant_and_a_latched_one_refuses_every_command() -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    rows, record = rows_of(side)
+    body = plant_process(side, lambda message: None, record)
+    next(body)
+    side.receive_command(0.002, Command(0, 0, 0, (0.3, 0.1)))
+    side.failsafe(0.006, (0.0, 0.0))                       # hold zero from 6 ms on
+    side.failsafe(0.007, None)                             # None: keep what is held, nothing queued
+    next(body)
+    # By hand: (0, 0) to 2 ms, (0.3, 0.1) to 6 ms, then zero to t_1.
+    plant = make_plant(CONFIG, 0)
+    state, _ = plant.sample(plant.initial_state())
+    for instant, u in ((0.002, (0.3, 0.1)), (0.006, (0.0, 0.0))):
+        state = plant.apply(plant.advance(state, instant), u)
+    state = plant.advance(state, 0.01)
+    assert rows == [(plant.initial_state().q, 0, (0.0, 0.0))] and side.state.q == state.q
+    assert not side.latched and side.receiver["applied"] == 1  # a failsafe is no command applied
+    assert side.accept_command(0.012, Command(1, 5, 1, (0.2, 0.0))) is False  # measurement 5 not sent yet
+    side.failsafe(0.013, (0.0, 0.0), latch=True)           # an emergency stop
+    assert side.latched
+    assert side.accept_command(0.014, Command(1, 0, 1, (0.5, 0.5))) is True  # taken, obeyed by no one
+    next(body)
+    assert rows[-1][2] == (0.0, 0.0)
+    assert side.receiver == {"received": 1, "applied": 1, "stale": 0, "rejected": 1}

@@ -260,3 +260,28 @@ def test_a_fifo_channel_counts_its_airtime_exactly():
     assert_allclose(report["utilization"], 0.5, rtol=1e-12, atol=0)
     assert report["queue_length"]["max"] == 1 and report["delivered"] == 50
     assert math.isclose(sum(report["utilization_series"]), 0.5, rel_tol=1e-12)
+
+
+def test_a_recording_link_on_a_contention_channel_logs_each_fate_as_the_queue_met_it():
+    # Lost by the link (decided at begin), tail-dropped at the station (begin too) and sent by the
+    # channel (finish): each record holds the message's size and the delays the queue delivered at.
+    network = NetworkConfig(uplink=LinkConfig(channel="air", delay=0.001, loss=0.3), downlink=LinkConfig(),
+                            channels=(DCF.replace(max_attempts=7, queue_limit=2),))
+    recording = RecordingLink(LinkEmulator(network.uplink, 0, (0, 0), make_channels(network, 0)["air"]))
+    queue = EventQueue({"uplink": recording, "downlink": LinkEmulator(LinkConfig(), 0, (0, 1))})
+    sizes = [SIZE + k for k in range(30)]
+    for k, size in enumerate(sizes):
+        queue.offer("uplink", 0.0001 * k, Message(k), size)
+    arrived: dict[int, list[float]] = {}
+    while (delivery := queue.next_delivery(1.0)) is not None:
+        arrived.setdefault(delivery.message.seq, []).append(delivery.t_deliver)
+    records = sorted(recording.log.records, key=lambda r: r["index"])
+    assert [(r["index"], r["size"]) for r in records] == list(enumerate(sizes))
+    causes = {r["cause"] for r in records if not r["delays"]}
+    assert {"loss", "queue"} <= causes
+    for record in records:
+        k = record["index"]
+        if record["delays"]:
+            assert_allclose([0.0001 * k + d for d in record["delays"]], arrived[k], rtol=0, atol=1e-12)
+        else:
+            assert k not in arrived
