@@ -129,8 +129,6 @@ def test_lockstep_counters_of_the_script() -> None:
     assert down["bytes_delivered"] == 2 * down_sizes[0] + down_sizes[1]
 
 
-
-
 # -- realtime -------------------------------------------------------------------------------------
 RT_UP = [Fate(0, (0.0,)), Fate(1, (0.0, 0.02), duplicated=True), Fate(2, (0.05,), corrupt_bits=(30,)),
          Fate(3, (), "queue")]
@@ -186,6 +184,7 @@ class ScriptedRuntime(StandInRuntime):
         self.handlers: dict[str, object] = {}
         self.calls: list[str] = []
         self.statuses: list[tuple] = []
+        self.timeouts: list[float] = []
 
     def subscribe(self, key: str, handler=None) -> None:
         self.calls.append(f"subscribe {key}")
@@ -199,6 +198,7 @@ class ScriptedRuntime(StandInRuntime):
         return WALL
 
     def next_message(self, timeout: float):
+        self.timeouts.append(timeout)
         if self.script:
             key, payload = self.script.pop(0)
             self.handlers[key](key, payload)
@@ -246,17 +246,11 @@ def test_execute_in_realtime_runs_the_scheduler_and_closes_it() -> None:
     assert [decode(f, Measurement).seq for f in sent_on(relay, keys.uplink_rx)] == [0]
 
 
-
-
 def replay_of(uplink: list[Fate], downlink: list[Fate]) -> dict:
     from ncs.network.links import FateLog
 
     return {"uplink": [FateLog.to_record(f, len(measurement(i, i))) for i, f in enumerate(uplink)],
             "downlink": [FateLog.to_record(f, len(command(i, i, i, 0.0))) for i, f in enumerate(downlink)]}
-
-
-
-
 
 
 def test_build_links_records_the_scenarios_links_or_a_replay() -> None:
@@ -310,8 +304,6 @@ class TimedLink(ScriptedLink):
         return super().offer(t_send, size)
 
 
-
-
 def test_the_clock_decides_whether_there_is_a_scheduler() -> None:
     from ncs.runtime.relay import Scheduler
 
@@ -331,8 +323,6 @@ def test_lockstep_knows_when_it_is_blocked_and_when_not() -> None:
     relay.on_message(keys.downlink_tx, command(0, 0, 0, 0.0))
     assert relay.blocked_since is None
     assert [decode(f, Grant).robot for f in sent_on(relay, keys.grant)] == [0, 0]
-
-
 
 
 def test_realtime_counts_every_frame_it_rejects() -> None:
@@ -385,8 +375,6 @@ def test_the_scheduler_waits_exactly_until_each_due_time(monkeypatch) -> None:
     assert scheduler._cv.waits == [0.25, 0.15]
 
 
-
-
 def test_execute_turns_any_other_error_into_a_relay_failure() -> None:
     class Broken(ScriptedLink):
         def offer(self, t_send: float, size: int) -> Fate:
@@ -405,8 +393,6 @@ def test_execute_publishes_each_direction_on_its_rx_key() -> None:
     relay = RelayProcess(runtime, {"uplink": ScriptedLink(UP), "downlink": ScriptedLink(DOWN)}, "lockstep", 0.01)
     relay.execute()
     assert [k for k, _ in runtime.sent] == [keys.uplink_rx, keys.downlink_rx, keys.downlink_rx, keys.grant]
-
-
 
 
 def test_the_relays_links_are_the_robots_own_for_the_seed() -> None:
@@ -613,3 +599,65 @@ def test_run_relay_says_failed_and_raises(monkeypatch) -> None:
                                save=lambda *a: saved.append(a))
     assert runtime.statuses == [(("failed", "relay: expected measurement 0, got 1"), {})]
     assert saved == []
+
+
+def test_a_lockstep_relay_that_hears_nothing_until_stopped_reports_nothing() -> None:
+    runtime = ScriptedRuntime([])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink([]), "downlink": ScriptedLink([])}, "lockstep", 0.01)
+    report = relay.execute()
+    assert runtime.timeouts == [0.1]  # it looks up from waiting every 0.1 s, to notice a silent peer
+    assert runtime.sent == [] and relay.failure is None
+    for direction in ("uplink", "downlink"):
+        assert report["links"][direction]["sent"] == report["links"][direction]["delivered"] == 0
+
+
+class StandInThread:
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def start(self) -> None:
+        self.calls.append(("start",))
+
+    def close(self) -> None:
+        self.calls.append(("close",))
+
+    def join(self, timeout: float | None = None) -> None:
+        self.calls.append(("join", timeout))
+
+
+def test_execute_in_realtime_waits_at_most_2_s_for_the_scheduler_once_closed() -> None:
+    runtime = ScriptedRuntime([])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink([]), "downlink": ScriptedLink([])}, "realtime", 0.01)
+    relay.scheduler = StandInThread()
+    relay.execute()
+    assert relay.scheduler.calls == [("start",), ("close",), ("join", 2.0)]
+
+
+@pytest.mark.parametrize(("blocked_for", "awaiting", "advances", "heard_ago", "match"), [
+    (3.0, True, 1, 0.0, None),   # exactly the limit: not yet
+    (3.001, True, 1, 0.0, r"^relay: the controller is silent: expected the controller's answer within 3 s, "
+                          r"got nothing$"),
+    (3.001, False, 1, 0.0, r"^relay: the plant is silent: expected measurement 4 within 3 s, got nothing$"),
+    (None, False, 0, 4.0, None),  # nothing owed, the plant heard exactly 4 s ago: not yet
+    (None, False, 0, 4.001, r"^relay: the plant is silent: expected its next step within 4 s, got nothing$"),
+    (None, False, 1, 9.0, None),  # an advance to serve: the relay is not waiting for the plant
+])
+def test_lockstep_names_the_silent_peer_after_its_limit(monkeypatch, blocked_for, awaiting, advances, heard_ago,
+                                                       match) -> None:
+    import types
+
+    import ncs.runtime.relay as relay_module
+
+    now = 1000.0
+    monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(monotonic=lambda: now))
+    relay = relay_for("lockstep", UP, DOWN)
+    relay.blocked_since = None if blocked_for is None else now - blocked_for
+    relay.blocked_on = "the controller's answer" if awaiting else "measurement 4"
+    relay.awaiting_answer = awaiting
+    relay.advances.extend([Advance(0, 3, 0.04, 4)] * advances)
+    relay.plant_heard = now - heard_ago
+    if match is None:
+        relay._check_silence()
+    else:
+        with pytest.raises(ProcessFailure, match=match):
+            relay._check_silence()
