@@ -285,3 +285,27 @@ def test_a_recording_link_on_a_contention_channel_logs_each_fate_as_the_queue_me
             assert_allclose([0.0001 * k + d for d in record["delays"]], arrived[k], rtol=0, atol=1e-12)
         else:
             assert k not in arrived
+
+
+def test_every_counter_of_a_fifo_channel_offered_pairs_equals_the_hand_count():
+    # 25 pairs of 100-byte frames (125 B with the overhead: 10 ms each at 100 kbit/s), one pair every
+    # 40 ms: the first of a pair waits 10 ms for its last bit, the second 20 ms; the channel holds 2
+    # frames for 10 ms and 1 for 10 ms of every 40 ms, over T = 1 s in bins of 0.5 s: 13 pairs start
+    # in the first bin (busy 13 · 20 ms, 13 · 30 frame·ms held), 12 in the second.
+    network = NetworkConfig(uplink=LinkConfig(channel="air"), channels=(ChannelConfig("air", 1e5, 25, window=0.5),))
+    channel = make_channels(network)["air"]
+    link = LinkEmulator(network.uplink, 0, (0, 0), channel)
+    delays = [link.offer(0.04 * (k // 2), SIZE).delays for k in range(50)]
+    assert_allclose(np.ravel(delays), [0.01, 0.02] * 25, rtol=1e-12, atol=1e-15)
+    report = channel.report(1.0)
+    floats = {"busy_s": 0.5, "utilization": 0.5, "throughput_bps": 50 * 125 * 8 / 1.0,
+              "access_delay_ms.mean": 15.0, "access_delay_ms.max": 20.0, "queue_length.mean": 0.75}
+    got = {name: report[name] if "." not in name else report[name.split(".")[0]][name.split(".")[1]] for name in floats}
+    assert_allclose([got[n] for n in floats], list(floats.values()), rtol=1e-12, atol=0)
+    assert_allclose(report["utilization_series"], [13 * 0.02 / 0.5, 12 * 0.02 / 0.5], rtol=1e-12, atol=0)
+    assert_allclose(report["queue_length_series"], [13 * 0.03 / 0.5, 12 * 0.03 / 0.5], rtol=1e-12, atol=0)
+    assert {k: report[k] for k in ("access", "rate_bps", "stations", "frames", "delivered", "dropped",
+                                   "drops_by_cause", "attempts", "collisions", "collided", "window_s")} == {
+        "access": "fifo", "rate_bps": 1e5, "stations": 0, "frames": 50, "delivered": 50, "dropped": 0,
+        "drops_by_cause": {}, "attempts": 50, "collisions": 0, "collided": 0, "window_s": 0.5}
+    assert report["queue_length"]["max"] == 2
