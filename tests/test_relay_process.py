@@ -661,3 +661,18 @@ def test_lockstep_names_the_silent_peer_after_its_limit(monkeypatch, blocked_for
     else:
         with pytest.raises(ProcessFailure, match=match):
             relay._check_silence()
+
+
+def test_run_relay_refuses_a_sample_past_the_scenarios_last(monkeypatch) -> None:
+    import ncs.runtime.relay as relay_module
+    from ncs.config.loading import load_config
+    from ncs.runtime.session import ZenohOptions
+
+    config = load_config(None, ["duration=0.02"])  # samples t_0, t_1, t_2 at dt = 10 ms
+    assert (config.dt, config.n_samples) == (0.01, 3)
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(k, k)) for k in range(4)])
+    monkeypatch.setattr(relay_module, "ProcessRuntime", lambda *args, **kwargs: runtime)
+    report, _ = relay_module.run_relay("r1", ZenohOptions(), "realtime", config, 0)
+    assert report["links"]["uplink"]["delivered"] == 3
+    assert report["rejected"]["range"] == 1 and report["links"]["uplink"]["rejected"] == 1
