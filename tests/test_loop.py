@@ -195,3 +195,18 @@ def test_a_failsafe_holds_its_input_from_its_instant_and_a_latched_one_refuses_e
     next(body)
     assert rows[-1][2] == (0.0, 0.0)
     assert side.receiver == {"received": 1, "applied": 1, "stale": 0, "rejected": 1}
+
+
+def test_failsafes_at_one_instant_apply_in_arrival_order_and_before_a_command_of_that_instant() -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    rows, record = rows_of(side)
+    body = plant_process(side, lambda message: None, record)
+    next(body)
+    side.failsafe(0.003, (0.3, 0.0))
+    side.failsafe(0.003, (0.0, 0.0))  # the later one is applied last: it holds
+    next(body)
+    assert rows[-1][2] == (0.0, 0.0)
+    side.failsafe(0.015, (0.0, 0.0))
+    side.receive_command(0.015, Command(0, 0, 1, (0.2, 0.1)))  # at the failsafe's instant: the command wins
+    next(body)
+    assert rows[-1][2] == (0.2, 0.1) and side.receiver["applied"] == 1
