@@ -278,7 +278,8 @@ def test_a_recording_link_on_a_contention_channel_logs_each_fate_as_the_queue_me
     records = sorted(recording.log.records, key=lambda r: r["index"])
     assert [(r["index"], r["size"]) for r in records] == list(enumerate(sizes))
     causes = {r["cause"] for r in records if not r["delays"]}
-    assert {"loss", "queue"} <= causes
+    assert causes == {"loss", "queue"}  # one station: nothing collides
+    assert any(r["delays"] for r in records)
     for record in records:
         k = record["index"]
         if record["delays"]:
@@ -309,3 +310,34 @@ def test_every_counter_of_a_fifo_channel_offered_pairs_equals_the_hand_count():
         "access": "fifo", "rate_bps": 1e5, "stations": 0, "frames": 50, "delivered": 50, "dropped": 0,
         "drops_by_cause": {}, "attempts": 50, "collisions": 0, "collided": 0, "window_s": 0.5}
     assert report["queue_length"]["max"] == 2
+
+
+def test_a_frame_that_collides_max_attempts_times_is_recorded_lost_to_collision():
+    # Two saturated stations, one attempt each: a frame that collides is given
+    # up at once, recorded with its index and size, no delays and cause "collision"; the others are
+    # delivered. The link records and the channel count the same losses.
+    network = NetworkConfig(uplink=LinkConfig(channel="air"), downlink=LinkConfig(),
+                            channels=(DCF.replace(max_attempts=1),))
+    channels = make_channels(network, 0)
+    recordings = [RecordingLink(LinkEmulator(network.uplink, 0, (robot, 0), channels["air"])) for robot in (0, 1)]
+    queue = EventQueue()
+    for robot, recording in enumerate(recordings):
+        queue.add_robot(robot, {"uplink": recording, "downlink": LinkEmulator(LinkConfig(), 0, (robot, 1))})
+    for k in range(40):
+        for robot in (0, 1):
+            queue.offer("uplink", 0.0, Message(k), SIZE + robot, robot)  # both saturated
+    arrived = set()
+    while (delivery := queue.next_delivery(1.0)) is not None:
+        arrived.add((delivery.robot, delivery.message.seq))
+    lost = 0
+    for robot, recording in enumerate(recordings):
+        records = recording.log.records
+        assert sorted((r["index"], r["size"]) for r in records) == [(k, SIZE + robot) for k in range(40)]
+        for record in records:
+            if (robot, record["index"]) in arrived:
+                assert len(record["delays"]) == 1 and record["cause"] == ""
+            else:
+                assert (record["delays"], record["cause"]) == ([], "collision")
+                lost += 1
+    assert 0 < lost < 80
+    assert queue.channel_report(1.0)["air"]["drops_by_cause"] == {"collision": lost}
