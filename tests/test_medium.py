@@ -341,3 +341,25 @@ def test_a_frame_that_collides_max_attempts_times_is_recorded_lost_to_collision(
                 lost += 1
     assert 0 < lost < 80
     assert queue.channel_report(1.0)["air"]["drops_by_cause"] == {"collision": lost}
+
+
+def test_a_fifo_channel_tail_drops_past_its_limit_and_counts_every_copy_it_sends():
+    # Three frames at once, every 40 ms, limit 1 waiting: the first is sent, the second waits, the
+    # third finds one waiting and is dropped (cause "queue"). Alone on a second channel, a link that
+    # duplicates everything sends two copies of each frame: both count in the throughput.
+    limited = NetworkConfig(uplink=LinkConfig(channel="air"), channels=(ChannelConfig("air", 1e5, 25, queue_limit=1),))
+    channel = make_channels(limited)["air"]
+    link = LinkEmulator(limited.uplink, 0, (0, 0), channel)
+    fates = [link.offer(0.04 * (k // 3), SIZE) for k in range(30)]
+    assert [f.cause for f in fates] == ["", "", "queue"] * 10
+    report = channel.report(1.0)
+    assert (report["frames"], report["delivered"], report["dropped"], report["drops_by_cause"]) == \
+        (30, 20, 10, {"queue": 10})
+    twice = NetworkConfig(uplink=LinkConfig(channel="air", duplicate=1.0), channels=(ChannelConfig("air", 1e5, 25),))
+    channel = make_channels(twice)["air"]
+    link = LinkEmulator(twice.uplink, 0, (0, 0), channel)
+    for k in range(10):
+        assert len(link.offer(0.04 * k, SIZE).delays) == 2
+    report = channel.report(1.0)
+    assert_allclose([report["throughput_bps"], report["busy_s"]], [10 * 2 * 125 * 8 / 1.0, 10 * 2 * 0.01],
+                    rtol=1e-12, atol=0)

@@ -7,6 +7,7 @@ every counter below is counted by hand from the script, not taken from the relay
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -676,3 +677,49 @@ def test_run_relay_refuses_a_sample_past_the_scenarios_last(monkeypatch) -> None
     report, _ = relay_module.run_relay("r1", ZenohOptions(), "realtime", config, 0)
     assert report["links"]["uplink"]["delivered"] == 3
     assert report["rejected"]["range"] == 1 and report["links"]["uplink"]["rejected"] == 1
+
+
+def cmd(robot: int = 0, seq: int = 0, meas_seq: int = 0, t: float = 0.0) -> Command:
+    return Command(robot, seq, meas_seq, 0, t, t, WALL, WALL, (0.1, 0.0))
+
+
+GRID = "expected an advance of robot 0 to the next sample on the grid, got one to t = {} at sample {}"
+
+
+@pytest.mark.parametrize(("check", "message", "answering", "next_seq", "match", "cause"), [
+    ("command", cmd(robot=1), (0, 0.0), 0, r"^expected robot 0, got 1$", "key"),
+    ("command", cmd(seq=1), (0, 0.0), 0, r"^expected command 0, got 1$", "range"),
+    ("command", cmd(seq=1), (0, 0.0), 2, r"^expected command 2, got 1$", "replay"),
+    ("command", cmd(seq=2, meas_seq=1), (0, 0.0), 2, r"^expected an answer to the measurement delivered "
+     r"\(\(0, 0\.0\)\), got one to 1 at t = 0\.0$", "protocol"),
+    ("command", cmd(seq=2, t=0.01), (0, 0.0), 2, r"^expected an answer to the measurement delivered "
+     r"\(\(0, 0\.0\)\), got one to 0 at t = 0\.01$", "protocol"),
+    ("command", cmd(seq=2), (0, 0.0), 2, None, None),
+    ("answer", Ack(1, 0, 0), (0, 0.0), 0, r"^expected robot 0, got 1$", "key"),
+    ("answer", Ack(0, 1, 0), (0, 0.0), 0, r"^expected an answer to the measurement delivered \(\(0, 0\.0\)\), "
+     r"got an Ack of 1$", "protocol"),
+    ("answer", Ack(0, 0, 0), (0, 0.0), 0, None, None),
+    ("answer", Ack(0, -1, 0), (0, 0.0), 0, None, None),  # -1: an Ack that answers no measurement in particular
+    ("advance", Advance(1, 1, 0.02, 1), None, 0, "^" + re.escape(GRID.format(0.02, 1)) + "$", "protocol"),
+    ("advance", Advance(0, 1, 0.02, -1), None, 0, "^" + re.escape(GRID.format(0.02, 1)) + "$", "protocol"),
+    ("advance", Advance(0, 1, 0.02, 3), None, 0, "^" + re.escape(GRID.format(0.02, 1)) + "$", "protocol"),
+    ("advance", Advance(0, 1, 0.03, 1), None, 0, "^" + re.escape(GRID.format(0.03, 1)) + "$", "protocol"),
+    ("advance", Advance(0, 5, 0.06, 1), None, 0, "^" + re.escape(GRID.format(0.06, 5)) + "$", "protocol"),
+    ("advance", Advance(0, 1, 0.02, 0), None, 0, None, None),   # nothing sent yet: fine
+    ("advance", Advance(0, 1, 0.02, 2), None, 0, None, None),   # every sample sent: fine
+    ("advance", Advance(0, 4, 0.05, 5), None, 0, None, None),   # the last sample of 5
+])
+def test_the_relay_refuses_a_frame_out_of_place_naming_why_and_the_cause(check, message, answering, next_seq,
+                                                                        match, cause) -> None:
+    run = StandInRuntime()
+    relay = RelayProcess(run, {"uplink": ScriptedLink([]), "downlink": ScriptedLink([])}, "lockstep", 0.01,
+                         n_samples=5)
+    relay._answering = answering
+    relay._next_seq["downlink"] = next_seq
+    method = getattr(relay, f"_check_{check}")
+    if match is None:
+        method(message)
+        return
+    with pytest.raises(WireError, match=match) as raised:
+        method(message)
+    assert raised.value.cause == cause
