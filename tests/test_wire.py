@@ -173,6 +173,13 @@ def test_a_fields_checker_accepts_and_normalises(cls: type, name: str, value, ex
     assert repr(_checker(cls, name)(value)) == repr(expected)
 
 
+def _nested(depth: int) -> dict:
+    value: dict = {}
+    for _ in range(depth - 1):
+        value = {"a": value}
+    return value
+
+
 CHECK_ERRORS = [  # (kind, field, value, match)
     (Measurement, "seq", True, r"^Measurement\.seq: expected int, got bool$"),
     (Measurement, "seq", 1.0, r"^Measurement\.seq: expected int, got float$"),
@@ -190,13 +197,21 @@ CHECK_ERRORS = [  # (kind, field, value, match)
     (Measurement, "e", [0.1, "x", 0.3], r"^Measurement\.e\[1\]: expected float, got str$"),
     (Measurement, "u_applied", [0.1, math.nan], r"^Measurement\.u_applied\[1\]: expected a number, got NaN$"),
     (Measurement, "u_applied", [0.1, 0.2, 0.3], r"^Measurement\.u_applied: expected 2 numbers"),
+    (Status, "report", {"a": {1: 2}}, r"^Status\.report: expected a JSON-like map \(string keys, at most 16 deep\)$"),
+    (Status, "report", _nested(17), r"^Status\.report: expected a JSON-like map \(string keys, at most 16 deep\)$"),
 ]
 
 
 @pytest.mark.parametrize(("cls", "name", "value", "match"), CHECK_ERRORS)
 def test_a_fields_checker_refuses_with_the_field_named(cls: type, name: str, value, match: str) -> None:
-    with pytest.raises(WireError, match=match):
+    with pytest.raises(WireError, match=match) as raised:
         _checker(cls, name)(value)
+    # A number that is no number, or infinite, is implausible (range); anything else malformed (schema).
+    assert raised.value.cause == ("range" if "a number" in match or "finite" in match else "schema")
+
+
+def test_a_map_16_deep_is_json_like() -> None:
+    assert _checker(Status, "report")(_nested(16)) == _nested(16)
 
 
 
