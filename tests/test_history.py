@@ -285,3 +285,10 @@ def test_a_stack_computes_its_decomposition_and_flow_once_per_pair_and_the_flow_
     assert stack.concurrent_flow(0.8, 0.01) is flow
     assert flow.basis is vectors  # (20)'s flow is built on the stack's own decomposition
     np.testing.assert_allclose(-flow.neg_rates[:, 0], np.maximum(values, 0.0), rtol=0, atol=0)
+
+
+def test_a_point_given_as_integers_is_kept_as_floats() -> None:
+    stack = HistoryStack.empty(3, 4).record([1, 0, 2], [3, 4])
+    assert stack.last.dtype == np.float64 and stack.regressors.dtype == np.float64
+    np.testing.assert_array_equal(stack.last, [1.0, 0.0, 2.0])
+    np.testing.assert_array_equal(stack.targets, [[3.0, 4.0]])
