@@ -210,3 +210,25 @@ def test_failsafes_at_one_instant_apply_in_arrival_order_and_before_a_command_of
     side.receive_command(0.015, Command(0, 0, 1, (0.2, 0.1)))  # at the failsafe's instant: the command wins
     next(body)
     assert rows[-1][2] == (0.2, 0.1) and side.receiver["applied"] == 1
+
+
+def _sample_at(k: int, t: float):
+    from ncs.core.signals import SensorSample
+
+    return SensorSample(k, t, (0.1, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0.3, 0.1, 0.0, (0.0, 0.0))
+
+
+@pytest.mark.parametrize(("seq", "k", "t", "why"), [
+    (0, 9, 9 * 0.01, None),                                                  # the last sample of 10
+    (0, 10, 10 * 0.01, "sample 10 at t = 0.1: expected t = k·dt within the run"),  # past the run
+    (0, 2, 0.025, "sample 2 at t = 0.025: expected t = k·dt within the run"),  # off the grid
+    (2, 3, 3 * 0.01, None),  # the last one used again, at an earlier sample: not ahead (stale, later)
+    (9, 6, 6 * 0.01, "measurement 9 at sample 6: expected 0 <= seq <= k"),
+    (4, 6, 6 * 0.01, "measurement 4 at sample 6: ran ahead of the samples since 2"),  # 2 more seqs in 1 sample
+])
+def test_the_controllers_plausibility_rule_on_a_grid(seq: int, k: int, t: float, why: str | None) -> None:
+    from ncs.loop.controller_side import Grid
+
+    side = ControllerSide(make_law(CONFIG), Grid(0.01, 10))
+    side._last_used, side._last_k = 2, 5  # measurement 2 at sample 5 was the last one used
+    assert side.implausible(Measurement(seq, k, _sample_at(k, t))) == why
