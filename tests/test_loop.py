@@ -7,6 +7,7 @@ rather than taken from the code under test.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import NamedTuple
 
@@ -232,3 +233,14 @@ def test_the_controllers_plausibility_rule_on_a_grid(seq: int, k: int, t: float,
     side = ControllerSide(make_law(CONFIG), Grid(0.01, 10))
     side._last_used, side._last_k = 2, 5  # measurement 2 at sample 5 was the last one used
     assert side.implausible(Measurement(seq, k, _sample_at(k, t))) == why
+
+
+def test_a_value_at_the_measurement_bound_is_plausible_and_beyond_it_not() -> None:
+    from ncs.core.signals import SensorSample
+    from ncs.loop.controller_side import MEASUREMENT_BOUND
+
+    side = ControllerSide(make_law(CONFIG))
+    for value, why in ((MEASUREMENT_BOUND, None), (-MEASUREMENT_BOUND, None),
+                       (math.nextafter(MEASUREMENT_BOUND, math.inf), f"a value beyond ±{MEASUREMENT_BOUND:g}")):
+        sample = SensorSample(0, 0.0, (value, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0.3, 0.1, 0.0, (0.0, 0.0))
+        assert side.implausible(Measurement(0, 0, sample)) == why
