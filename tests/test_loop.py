@@ -7,6 +7,7 @@ rather than taken from the code under test.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import NamedTuple
 
@@ -169,3 +170,77 @@ def test_a_body_on_a_side_that_has_sampled_runs_the_rest_and_stops_at_the_last_s
     assert [m.k for m in sent] == list(range(1, CONFIG.n_samples))
     # After the last sample nothing is integrated: the run ends at t_N, not at t_{N+1}.
     assert side.state.t == pytest.approx((CONFIG.n_samples - 1) * CONFIG.dt, abs=1e-12)
+
+
+def test_a_failsafe_holds_its_input_from_its_instant_and_a_latched_one_refuses_every_command() -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    rows, record = rows_of(side)
+    body = plant_process(side, lambda message: None, record)
+    next(body)
+    side.receive_command(0.002, Command(0, 0, 0, (0.3, 0.1)))
+    side.failsafe(0.006, (0.0, 0.0))                       # hold zero from 6 ms on
+    side.failsafe(0.007, None)                             # None: keep what is held, nothing queued
+    next(body)
+    # By hand: (0, 0) to 2 ms, (0.3, 0.1) to 6 ms, then zero to t_1.
+    plant = make_plant(CONFIG, 0)
+    state, _ = plant.sample(plant.initial_state())
+    for instant, u in ((0.002, (0.3, 0.1)), (0.006, (0.0, 0.0))):
+        state = plant.apply(plant.advance(state, instant), u)
+    state = plant.advance(state, 0.01)
+    assert rows == [(plant.initial_state().q, 0, (0.0, 0.0))] and side.state.q == state.q
+    assert not side.latched and side.receiver["applied"] == 1  # a failsafe is no command applied
+    assert side.accept_command(0.012, Command(1, 5, 1, (0.2, 0.0))) is False  # measurement 5 not sent yet
+    side.failsafe(0.013, (0.0, 0.0), latch=True)           # an emergency stop
+    assert side.latched
+    assert side.accept_command(0.014, Command(1, 0, 1, (0.5, 0.5))) is True  # taken, obeyed by no one
+    next(body)
+    assert rows[-1][2] == (0.0, 0.0)
+    assert side.receiver == {"received": 1, "applied": 1, "stale": 0, "rejected": 1}
+
+
+def test_failsafes_at_one_instant_apply_in_arrival_order_and_before_a_command_of_that_instant() -> None:
+    side = PlantSide(make_plant(CONFIG, 0), CONFIG.n_samples)
+    rows, record = rows_of(side)
+    body = plant_process(side, lambda message: None, record)
+    next(body)
+    side.failsafe(0.003, (0.3, 0.0))
+    side.failsafe(0.003, (0.0, 0.0))  # the later one is applied last: it holds
+    next(body)
+    assert rows[-1][2] == (0.0, 0.0)
+    side.failsafe(0.015, (0.0, 0.0))
+    side.receive_command(0.015, Command(0, 0, 1, (0.2, 0.1)))  # at the failsafe's instant: the command wins
+    next(body)
+    assert rows[-1][2] == (0.2, 0.1) and side.receiver["applied"] == 1
+
+
+def _sample_at(k: int, t: float):
+    from ncs.core.signals import SensorSample
+
+    return SensorSample(k, t, (0.1, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0.3, 0.1, 0.0, (0.0, 0.0))
+
+
+@pytest.mark.parametrize(("seq", "k", "t", "why"), [
+    (0, 9, 9 * 0.01, None),                                                  # the last sample of 10
+    (0, 10, 10 * 0.01, "sample 10 at t = 0.1: expected t = k·dt within the run"),  # past the run
+    (0, 2, 0.025, "sample 2 at t = 0.025: expected t = k·dt within the run"),  # off the grid
+    (2, 3, 3 * 0.01, None),  # the last one used again, at an earlier sample: not ahead (stale, later)
+    (9, 6, 6 * 0.01, "measurement 9 at sample 6: expected 0 <= seq <= k"),
+    (4, 6, 6 * 0.01, "measurement 4 at sample 6: ran ahead of the samples since 2"),  # 2 more seqs in 1 sample
+])
+def test_the_controllers_plausibility_rule_on_a_grid(seq: int, k: int, t: float, why: str | None) -> None:
+    from ncs.loop.controller_side import Grid
+
+    side = ControllerSide(make_law(CONFIG), Grid(0.01, 10))
+    side._last_used, side._last_k = 2, 5  # measurement 2 at sample 5 was the last one used
+    assert side.implausible(Measurement(seq, k, _sample_at(k, t))) == why
+
+
+def test_a_value_at_the_measurement_bound_is_plausible_and_beyond_it_not() -> None:
+    from ncs.core.signals import SensorSample
+    from ncs.loop.controller_side import MEASUREMENT_BOUND
+
+    side = ControllerSide(make_law(CONFIG))
+    for value, why in ((MEASUREMENT_BOUND, None), (-MEASUREMENT_BOUND, None),
+                       (math.nextafter(MEASUREMENT_BOUND, math.inf), f"a value beyond ±{MEASUREMENT_BOUND:g}")):
+        sample = SensorSample(0, 0.0, (value, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0.3, 0.1, 0.0, (0.0, 0.0))
+        assert side.implausible(Measurement(0, 0, sample)) == why

@@ -260,3 +260,106 @@ def test_a_fifo_channel_counts_its_airtime_exactly():
     assert_allclose(report["utilization"], 0.5, rtol=1e-12, atol=0)
     assert report["queue_length"]["max"] == 1 and report["delivered"] == 50
     assert math.isclose(sum(report["utilization_series"]), 0.5, rel_tol=1e-12)
+
+
+def test_a_recording_link_on_a_contention_channel_logs_each_fate_as_the_queue_met_it():
+    # Lost by the link (decided at begin), tail-dropped at the station (begin too) and sent by the
+    # channel (finish): each record holds the message's size and the delays the queue delivered at.
+    network = NetworkConfig(uplink=LinkConfig(channel="air", delay=0.001, loss=0.3), downlink=LinkConfig(),
+                            channels=(DCF.replace(max_attempts=7, queue_limit=2),))
+    recording = RecordingLink(LinkEmulator(network.uplink, 0, (0, 0), make_channels(network, 0)["air"]))
+    queue = EventQueue({"uplink": recording, "downlink": LinkEmulator(LinkConfig(), 0, (0, 1))})
+    sizes = [SIZE + k for k in range(30)]
+    for k, size in enumerate(sizes):
+        queue.offer("uplink", 0.0001 * k, Message(k), size)
+    arrived: dict[int, list[float]] = {}
+    while (delivery := queue.next_delivery(1.0)) is not None:
+        arrived.setdefault(delivery.message.seq, []).append(delivery.t_deliver)
+    records = sorted(recording.log.records, key=lambda r: r["index"])
+    assert [(r["index"], r["size"]) for r in records] == list(enumerate(sizes))
+    causes = {r["cause"] for r in records if not r["delays"]}
+    assert causes == {"loss", "queue"}  # one station: nothing collides
+    assert any(r["delays"] for r in records)
+    for record in records:
+        k = record["index"]
+        if record["delays"]:
+            assert_allclose([0.0001 * k + d for d in record["delays"]], arrived[k], rtol=0, atol=1e-12)
+        else:
+            assert k not in arrived
+
+
+def test_every_counter_of_a_fifo_channel_offered_pairs_equals_the_hand_count():
+    # 25 pairs of 100-byte frames (125 B with the overhead: 10 ms each at 100 kbit/s), one pair every
+    # 40 ms: the first of a pair waits 10 ms for its last bit, the second 20 ms; the channel holds 2
+    # frames for 10 ms and 1 for 10 ms of every 40 ms, over T = 1 s in bins of 0.5 s: 13 pairs start
+    # in the first bin (busy 13 · 20 ms, 13 · 30 frame·ms held), 12 in the second.
+    network = NetworkConfig(uplink=LinkConfig(channel="air"), channels=(ChannelConfig("air", 1e5, 25, window=0.5),))
+    channel = make_channels(network)["air"]
+    link = LinkEmulator(network.uplink, 0, (0, 0), channel)
+    delays = [link.offer(0.04 * (k // 2), SIZE).delays for k in range(50)]
+    assert_allclose(np.ravel(delays), [0.01, 0.02] * 25, rtol=1e-12, atol=1e-15)
+    report = channel.report(1.0)
+    floats = {"busy_s": 0.5, "utilization": 0.5, "throughput_bps": 50 * 125 * 8 / 1.0,
+              "access_delay_ms.mean": 15.0, "access_delay_ms.max": 20.0, "queue_length.mean": 0.75}
+    got = {name: report[name] if "." not in name else report[name.split(".")[0]][name.split(".")[1]] for name in floats}
+    assert_allclose([got[n] for n in floats], list(floats.values()), rtol=1e-12, atol=0)
+    assert_allclose(report["utilization_series"], [13 * 0.02 / 0.5, 12 * 0.02 / 0.5], rtol=1e-12, atol=0)
+    assert_allclose(report["queue_length_series"], [13 * 0.03 / 0.5, 12 * 0.03 / 0.5], rtol=1e-12, atol=0)
+    assert {k: report[k] for k in ("access", "rate_bps", "stations", "frames", "delivered", "dropped",
+                                   "drops_by_cause", "attempts", "collisions", "collided", "window_s")} == {
+        "access": "fifo", "rate_bps": 1e5, "stations": 0, "frames": 50, "delivered": 50, "dropped": 0,
+        "drops_by_cause": {}, "attempts": 50, "collisions": 0, "collided": 0, "window_s": 0.5}
+    assert report["queue_length"]["max"] == 2
+
+
+def test_a_frame_that_collides_max_attempts_times_is_recorded_lost_to_collision():
+    # Two saturated stations, one attempt each: a frame that collides is given
+    # up at once, recorded with its index and size, no delays and cause "collision"; the others are
+    # delivered. The link records and the channel count the same losses.
+    network = NetworkConfig(uplink=LinkConfig(channel="air"), downlink=LinkConfig(),
+                            channels=(DCF.replace(max_attempts=1),))
+    channels = make_channels(network, 0)
+    recordings = [RecordingLink(LinkEmulator(network.uplink, 0, (robot, 0), channels["air"])) for robot in (0, 1)]
+    queue = EventQueue()
+    for robot, recording in enumerate(recordings):
+        queue.add_robot(robot, {"uplink": recording, "downlink": LinkEmulator(LinkConfig(), 0, (robot, 1))})
+    for k in range(40):
+        for robot in (0, 1):
+            queue.offer("uplink", 0.0, Message(k), SIZE + robot, robot)  # both saturated
+    arrived = set()
+    while (delivery := queue.next_delivery(1.0)) is not None:
+        arrived.add((delivery.robot, delivery.message.seq))
+    lost = 0
+    for robot, recording in enumerate(recordings):
+        records = recording.log.records
+        assert sorted((r["index"], r["size"]) for r in records) == [(k, SIZE + robot) for k in range(40)]
+        for record in records:
+            if (robot, record["index"]) in arrived:
+                assert len(record["delays"]) == 1 and record["cause"] == ""
+            else:
+                assert (record["delays"], record["cause"]) == ([], "collision")
+                lost += 1
+    assert 0 < lost < 80
+    assert queue.channel_report(1.0)["air"]["drops_by_cause"] == {"collision": lost}
+
+
+def test_a_fifo_channel_tail_drops_past_its_limit_and_counts_every_copy_it_sends():
+    # Three frames at once, every 40 ms, limit 1 waiting: the first is sent, the second waits, the
+    # third finds one waiting and is dropped (cause "queue"). Alone on a second channel, a link that
+    # duplicates everything sends two copies of each frame: both count in the throughput.
+    limited = NetworkConfig(uplink=LinkConfig(channel="air"), channels=(ChannelConfig("air", 1e5, 25, queue_limit=1),))
+    channel = make_channels(limited)["air"]
+    link = LinkEmulator(limited.uplink, 0, (0, 0), channel)
+    fates = [link.offer(0.04 * (k // 3), SIZE) for k in range(30)]
+    assert [f.cause for f in fates] == ["", "", "queue"] * 10
+    report = channel.report(1.0)
+    assert (report["frames"], report["delivered"], report["dropped"], report["drops_by_cause"]) == \
+        (30, 20, 10, {"queue": 10})
+    twice = NetworkConfig(uplink=LinkConfig(channel="air", duplicate=1.0), channels=(ChannelConfig("air", 1e5, 25),))
+    channel = make_channels(twice)["air"]
+    link = LinkEmulator(twice.uplink, 0, (0, 0), channel)
+    for k in range(10):
+        assert len(link.offer(0.04 * k, SIZE).delays) == 2
+    report = channel.report(1.0)
+    assert_allclose([report["throughput_bps"], report["busy_s"]], [10 * 2 * 125 * 8 / 1.0, 10 * 2 * 0.01],
+                    rtol=1e-12, atol=0)
