@@ -15,7 +15,7 @@ from ncs.core.errors import ProcessFailure, WireError
 from ncs.network.links import Fate
 from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
 from ncs.runtime.process import ProcessRuntime
-from ncs.runtime.relay import RelayProcess
+from ncs.runtime.relay import RelayProcess, WireGate
 from tests.test_plant_process import StandInRuntime
 
 WALL = 1_700_000_000_000_000_000
@@ -711,12 +711,10 @@ GRID = "expected an advance of robot 0 to the next sample on the grid, got one t
 ])
 def test_the_relay_refuses_a_frame_out_of_place_naming_why_and_the_cause(check, message, answering, next_seq,
                                                                         match, cause) -> None:
-    run = StandInRuntime()
-    relay = RelayProcess(run, {"uplink": ScriptedLink([]), "downlink": ScriptedLink([])}, "lockstep", 0.01,
-                         n_samples=5)
-    relay._answering = answering
-    relay._next_seq["downlink"] = next_seq
-    method = getattr(relay, f"_check_{check}")
+    gate = WireGate(0, 0.01, n_samples=5, lockstep=True)  # the checks the lockstep relay makes of robot 0
+    gate.answering = answering
+    gate.next_seq["downlink"] = next_seq
+    method = getattr(gate, f"check_{check}")
     if match is None:
         method(message)
         return
