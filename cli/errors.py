@@ -28,6 +28,7 @@ from rich.markup import escape
 from typer.core import TyperGroup
 
 from ncs.core.errors import Interrupted, TestbedError
+from ncs.runtime.session import zenoh_error_text
 
 DEBUG_ENV = "NCS_DEBUG"
 DEBUG_FLAG = "--debug"
@@ -80,6 +81,8 @@ def error_line(exc: BaseException) -> tuple[str, int]:
         return message, getattr(exc, "exit_code", EXIT_USAGE)
     if isinstance(exc, TestbedError):
         return str(exc), EXIT_USAGE
+    if type(exc).__name__ == "ZError":  # zenoh's own: a peer or router unreachable, an address in use
+        return f"zenoh: {zenoh_error_text(exc)}", EXIT_FAILURE
     if isinstance(exc, MemoryError):
         return ("out of memory (a shorter --duration needs less: see the limits in ncs simulate --help)",
                 EXIT_FAILURE)

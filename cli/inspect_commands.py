@@ -24,6 +24,7 @@ from ncs.cli.output import (
 from ncs.cli.scenario_options import JsonOption, RunArgument
 from ncs.cli.sweep_commands import print_points
 from ncs.core.errors import ConfigError
+from ncs.experiments.fleet import headline
 from ncs.experiments.records import format_cell
 from ncs.experiments.rundir import (
     COMPARE_SIDES,
@@ -69,8 +70,9 @@ def compare_payload(path: Path) -> dict[str, Any]:
                               + unfinished_text(path / side))
     sides = {side: load_run(path / side).summary for side in COMPARE_SIDES}
     payload: dict[str, Any] = {"path": str(path), "kind": "compare", **sides}
-    n_time = sides["time"]["n_updates"]
-    payload["update_reduction"] = 1.0 - sides["event"]["n_updates"] / n_time if n_time else None
+    # headline: a fleet's N_up is per robot on average (the same robots on both sides).
+    n_event, n_time = (headline(sides[side])["n_updates"] for side in ("event", "time"))
+    payload["update_reduction"] = 1.0 - n_event / n_time if n_time else None
     if (path / "compare.json").is_file():
         payload["reduction"] = read_json(path / "compare.json").get("reduction")
     return payload

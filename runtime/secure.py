@@ -245,8 +245,22 @@ def write_secure_config(request: SecureRequest) -> dict[str, int]:
     parent = out.absolute().parent
     if not parent.is_dir():
         raise ConfigError(f"OUT_DIR: expected a folder whose parent exists, got {str(out)!r}")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"OUT_DIR: expected a folder that can be written, got {str(out)!r}")
     files = _files(request)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))  # mode 700
+    if out.is_dir():
+        # --force replaces an earlier output of this command, never a folder with anything else in it.
+        ours = set(files) | {f"{role}.{ext}" for role in ROLES for ext in ("pem", "key", "json5")}
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in ours)
+        if foreign:
+            more = f" and {len(foreign) - 1} more" if len(foreign) > 1 else ""
+            raise ConfigError(f"OUT_DIR: expected a folder written by ncs secure-config (--force replaces only "
+                              f"that), got {str(out)!r} holding {foreign[0]!r}{more}")
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))  # mode 700
+    except OSError as exc:
+        raise ConfigError(f"OUT_DIR: expected a folder that can be written, got {str(out)!r} "
+                          f"({exc.strerror})") from None
     old: Path | None = None
     try:
         for name, (data, mode) in files.items():

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import socket
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,9 +46,9 @@ class ZenohOptions:
     def __post_init__(self) -> None:
         if self.mode is not None and self.mode not in ("peer", "client", "router"):
             raise ConfigError(f"--mode: expected peer, client or router, got {self.mode!r}")
-        for endpoint in (*self.connect, *self.listen):
-            if "/" not in endpoint:
-                raise ConfigError(f"endpoint: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447, got {endpoint!r}")
+        for flag, endpoints in (("--connect", self.connect), ("--listen", self.listen)):
+            for endpoint in endpoints:
+                check_endpoint(flag, endpoint)
         if self.config_file is not None and ROLE_FIELD not in self.config_file:
             _check_file(self.config_file)
         elif self.config_file is not None and not _template_folder_may_exist(self.config_file):
@@ -107,7 +108,8 @@ class ZenohOptions:
             try:
                 conf = zenoh.Config.from_file(config_file)
             except Exception as exc:
-                raise ConfigError(f"--zenoh-config {config_file}: {exc}") from exc
+                raise ConfigError(f"--zenoh-config: expected a Zenoh configuration file (JSON5), got "
+                                  f"{config_file!r}: {zenoh_error_text(exc)}") from exc
         else:
             conf = zenoh.Config()
             conf.insert_json5("mode", json.dumps(self.mode or "peer"))
@@ -121,6 +123,34 @@ class ZenohOptions:
         return conf
 
 
+#: Zenoh's link protocols whose address is HOST:PORT.
+HOST_PORT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+#: Those whose address is something else (a path, a device, a vsock address): passed on unchecked.
+OTHER_PROTOCOLS = ("unixsock-stream", "unixpipe", "serial", "vsock")
+_HOST = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?)$")
+
+
+def check_endpoint(flag: str, endpoint: str) -> str:
+    """``endpoint`` if it is a Zenoh endpoint ``<proto>/<address>``, with HOST:PORT for IP protocols
+    (port 0, any free port, only to listen on)."""
+    form = f"<proto>/<host>:<port>, e.g. tcp/127.0.0.1:7447 (proto one of {', '.join(HOST_PORT_PROTOCOLS)})"
+    proto, _, address = endpoint.partition("/")
+    address = address.split("#", 1)[0].split("?", 1)[0]  # Zenoh's metadata and configuration suffixes
+    if proto in OTHER_PROTOCOLS and address:
+        return endpoint
+    host, _, port = address.rpartition(":")
+    if proto not in HOST_PORT_PROTOCOLS or not _HOST.match(host) or not port.isdigit() \
+            or not (0 if flag == "--listen" else 1) <= int(port) <= 65535 or _bad_ipv4(host):
+        raise ConfigError(f"{flag}: expected {form}, got {endpoint!r}")
+    return endpoint
+
+
+def _bad_ipv4(host: str) -> bool:
+    """Whether ``host`` looks like an IPv4 address (four numbers) with a part above 255."""
+    parts = host.split(".")
+    return len(parts) == 4 and all(p.isdigit() for p in parts) and any(int(p) > 255 for p in parts)
+
+
 def _template_folder_may_exist(template: str) -> bool:
     """Whether the folder of a ``{role}`` file name exists (or is itself a template)."""
     folder = Path(template).parent
@@ -131,6 +161,12 @@ def _check_file(path: str) -> str:
     if not Path(path).is_file():
         raise ConfigError(f"--zenoh-config: expected an existing file, got {path!r}")
     return path
+
+
+def zenoh_error_text(exc: BaseException) -> str:
+    """Zenoh's message in one line, without the Rust source location it ends with."""
+    text = " ".join(str(exc).split())
+    return re.sub(r"\s+at /\S+\.rs:\d+\.?$", "", text)
 
 
 def free_port(host: str = "127.0.0.1") -> int:

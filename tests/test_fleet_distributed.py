@@ -317,6 +317,9 @@ def test_compare_robots_compares_two_fleets_on_the_wire(tmp_path):
     assert sent["time"] == payload["time"]["fleet"]["total"]["sent"]["total"]
     assert payload["reduction"] == pytest.approx(1.0 - sent["event"] / sent["time"], rel=1e-12, abs=0.0)
     assert (out / "event" / "robots" / "r1" / "trace.csv").is_file()
+    shown = json.loads(invoke_ok("show", str(out), "--json").stdout)
+    n_up = {kind: sum(r["n_updates"] for r in payload[kind]["robots"]) for kind in ("event", "time")}
+    assert shown["update_reduction"] == pytest.approx(1.0 - n_up["event"] / n_up["time"], rel=1e-12, abs=0.0)
 
 
 @pytest.mark.integration

@@ -220,6 +220,18 @@ def test_an_existing_folder_is_kept_unless_force_and_an_error_leaves_nothing(tmp
     assert [p.name for p in tmp_path.iterdir()] == ["secure"]
 
 
+def test_force_replaces_only_a_folder_this_command_wrote(tmp_path: Path) -> None:
+    project = tmp_path / "project"
+    (project / "src").mkdir(parents=True)
+    (project / "notes.txt").write_text("mine")
+    with pytest.raises(ConfigError, match=r"^OUT_DIR: expected a folder written by ncs secure-config .*"
+                                          r"holding 'notes.txt' and 1 more$"):
+        write_secure_config(SecureRequest(project, force=True))
+    assert sorted(p.name for p in project.iterdir()) == ["notes.txt", "src"]
+    assert (project / "notes.txt").read_text() == "mine"
+    assert [p.name for p in tmp_path.iterdir()] == ["project"]
+
+
 def test_a_role_template_names_each_process_its_own_file(tmp_path: Path) -> None:
     out, _ = _made(tmp_path)
     options = ZenohOptions(config_file=str(out / "{role}.json5"))
