@@ -113,9 +113,6 @@ def _root(
 
 ForceOption = Annotated[bool, typer.Option(
     "--force", help="Replace the run already in --out (its files are removed first).")]
-RobotsOption = Annotated[int | None, typer.Option(
-    "--robots", show_default="fleet.robots (1)", parser=integer(1),
-    help="Run a fleet of N robots over one network (overrides fleet.robots; 1 is the single robot's run).")]
 PerProcessOption = Annotated[int | None, typer.Option(
     "--robots-per-process", metavar="K", parser=integer(1), show_default="about one worker per core on each side",
     help="A fleet: robots whose plants (and whose controllers) share one worker process; 1: a process per robot.")]
@@ -128,15 +125,8 @@ def wire_messages(summary: dict) -> int:
     return summary["messages"]["total"]
 
 
-def with_robots(scenario: ScenarioConfig, robots: int | None) -> ScenarioConfig:
-    """``scenario`` with ``--robots`` (None: as it is)."""
-    if robots is None:
-        return scenario
-    return scenario.replace(fleet=scenario.fleet.replace(robots=robots))
-
-
 @app.command()
-@scenario_options(*FLAGS, *NETWORK_FLAGS)
+@scenario_options(*FLAGS, *NETWORK_FLAGS, "robots")
 def simulate(
     scenario: ScenarioConfig,
     seed: SeedOption = 0,
@@ -145,12 +135,10 @@ def simulate(
         "--out", metavar="DIR", show_default="none: no files",
         help="Write a run directory (config.toml, trace.csv, summary.json, status.json).")] = None,
     force: ForceOption = False,
-    robots: RobotsOption = None,
 ) -> None:
     """Run the closed loop in one process over the in-memory network (the reference run)."""
     if out is not None:
         prepare_run_dir(out, force)
-    scenario = with_robots(scenario, robots)
     if scenario.fleet.robots > 1:
         simulate_fleet_command(scenario, seed, as_json, out)
         return
@@ -502,7 +490,7 @@ RunOutOption = Annotated[Path | None, typer.Option(
 
 @app.command()
 @zenoh_command
-@scenario_options(*FLAGS, *NETWORK_FLAGS)
+@scenario_options(*FLAGS, *NETWORK_FLAGS, "robots")
 def run(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
@@ -518,13 +506,11 @@ def run(
     fault_deadline: FaultDeadlineOption = 0.5,
     failsafe: FailsafeOption = "hold",
     on_fault: OnFaultOption = "continue",
-    robots: RobotsOption = None,
     per_process: PerProcessOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Run plant, controller, relay and monitor as separate processes over Zenoh (a fleet: worker processes)."""
     pinning = pin_loop_choice(pin_loop, no_pin_loop)
-    scenario = with_robots(scenario, robots)
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
     faults = FaultPolicy(fault_deadline, failsafe, on_fault)
@@ -596,7 +582,7 @@ def start(
 
 @app.command()
 @zenoh_command
-@scenario_options("law", "duration", "allow_violations", *NETWORK_FLAGS)
+@scenario_options("law", "duration", "allow_violations", *NETWORK_FLAGS, "robots")
 def compare(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
@@ -609,13 +595,11 @@ def compare(
     force: ForceOption = False,
     pin_loop: PinLoopOption = False,
     no_pin_loop: NoPinLoopOption = False,
-    robots: RobotsOption = None,
     per_process: PerProcessOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Event- vs time-triggered, back to back, same seed and network: messages counted on the wire."""
     pinning = pin_loop_choice(pin_loop, no_pin_loop)
-    scenario = with_robots(scenario, robots)
     out = out or new_run_dir("compare")
     prepare_run_dir(out, force)
     runs = {}

@@ -14,7 +14,7 @@ config_app = typer.Typer(no_args_is_help=True, help="The scenario configuration:
 
 
 @config_app.command("show")
-@scenario_options(*FLAGS, *NETWORK_FLAGS)
+@scenario_options(*FLAGS, *NETWORK_FLAGS, "robots")
 def show(scenario: ScenarioConfig) -> None:
     """Print the fully resolved scenario as TOML, every link value explicit (it loads back to the same)."""
     typer.echo(dumps_toml(config_to_dict(scenario)), nl=False)

@@ -75,9 +75,14 @@ LossOption = _link_option("--loss", "FRACTION", "0", "Random loss of both links,
 RateOption = _link_option("--rate", "RATE", "unlimited",
                           "Rate limit of both links, e.g. 64kbit (kbps is kilobytes/s, as in tc).")
 
+FleetRobotsOption = Annotated[int | None, typer.Option(
+    "--robots", metavar="N", parser=values.integer(1),
+    show_default=f"the scenario's fleet.robots, built in: {_DEFAULTS.fleet.robots}",
+    help="Robots of the fleet, over one network (sets fleet.robots; 1 is the single robot's run).")]
+
 #: The option that sets each scenario key, to name it in the key's errors.
 FLAG_KEYS = {"trigger.kind": "--trigger", "controller.law": "--law", "duration": "--duration",
-             "network.profile": "--profile"}
+             "network.profile": "--profile", "fleet.robots": "--robots"}
 
 
 def flag_overrides(trigger: str | None, law: str | None, duration: float | None,
@@ -119,13 +124,15 @@ def build_config(config: Path | None, sets: list[str] | None, trigger: str | Non
                  law: str | None = None, duration: float | None = None,
                  allow_violations: bool = False, *, profile: str | None = None, delay: str | None = None,
                  jitter: str | None = None, distribution: str | None = None, loss: str | None = None,
-                 rate: str | None = None) -> ScenarioConfig:
+                 rate: str | None = None, robots: int | None = None) -> ScenarioConfig:
     """Load the file, apply ``--profile``, the --set overrides, then the convenience flags."""
     # The profile first, so that --set network.… and the other flags refine it rather than vanish.
     overrides = [*network_overrides(profile), *(sets or []),
                  *flag_overrides(trigger, law, duration, allow_violations),
-                 *network_overrides(None, delay, jitter, distribution, loss, rate)]
-    given = {"trigger.kind": trigger, "controller.law": law, "duration": duration, "network.profile": profile}
+                 *network_overrides(None, delay, jitter, distribution, loss, rate),
+                 *([("fleet.robots", robots)] if robots is not None else [])]
+    given = {"trigger.kind": trigger, "controller.law": law, "duration": duration, "network.profile": profile,
+             "fleet.robots": robots}
     try:
         scenario = load_config(config, overrides)
     except ConfigError as exc:
@@ -144,6 +151,7 @@ SCENARIO_OPTIONS: dict[str, tuple[Any, Any]] = {
     "law": (LawOption, None), "duration": (DurationOption, None), "allow_violations": (AllowOption, False),
     "profile": (ProfileOption, None), "delay": (NetDelayOption, None), "jitter": (JitterOption, None),
     "distribution": (DistributionOption, None), "loss": (LossOption, None), "rate": (RateOption, None),
+    "robots": (FleetRobotsOption, None),
 }
 FLAGS = ("trigger", "law", "duration", "allow_violations")
 NETWORK_FLAGS = ("profile", "delay", "jitter", "distribution", "loss", "rate")

@@ -34,6 +34,10 @@ from pydantic import Field, model_validator
 
 from ncs.core.validation import ConfigModel, FieldError, Finite, NonNegative, PositiveCount, show
 
+#: The most robots a fleet may have: each is a loop with its own keys, links and trace, and a
+#: distributed fleet's workers take their robots' numbers on their command lines.
+MAX_ROBOTS = 1000
+
 #: The golden angle π(3 − √5) ≈ 2.39996 rad: successive robots' phases never line up.
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 #: The sections a robot may override with a table.
@@ -103,6 +107,8 @@ class FleetConfig(ConfigModel):
 
     @model_validator(mode="after")
     def _robots_of_the_fleet(self) -> FleetConfig:
+        if self.robots > MAX_ROBOTS:
+            raise FieldError("robots", f"expected at most {MAX_ROBOTS} robots, got {self.robots}")
         for name in self.robot:
             match = _ROBOT_KEY.match(name)
             if match is None or int(match.group(1)) >= self.robots:
