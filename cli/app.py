@@ -457,8 +457,9 @@ def _timing_table(runs: dict[str, dict]) -> Table | None:
                 rows.append((name, label, stats))
     if not rows:
         return None
+    lateness = any(label == "tick lateness" for _, label, _ in rows)  # realtime only
     table = new_table("Timing (wall clock, at the plant)", "tick lateness: how late each sample's deadline "
-                      "t0 + k·dt was met (realtime only)")
+                      "t0 + k·dt was met" if lateness else None)
     add_columns(table, ["run", "what", "n", "p50 [ms]", "p99 [ms]", "max [ms]"], {"n", "p50 [ms]", "p99 [ms]",
                                                                                  "max [ms]"})
     for name, label, stats in rows:

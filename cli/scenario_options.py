@@ -17,6 +17,7 @@ import typer
 
 from ncs.cli import values
 from ncs.config.loading import Override, load_config, scenario_overrides
+from ncs.config.profiles import list_profiles
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError
 from ncs.core.units import parse_duration, parse_fraction, parse_rate
@@ -57,8 +58,7 @@ JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON object 
 ProfileOption = Annotated[str | None, typer.Option(
     "--profile", metavar="NAME", parser=values.profile,
     show_default="the scenario's network.profile, built in: none, ideal links",
-    help="Network profile to start from (ideal, wifi-good, wifi-congested, lossy-bursty, satellite, lte); "
-         "overrides network.profile.")]
+    help=f"Network profile to start from ({', '.join(list_profiles())}); overrides network.profile.")]
 
 
 def _link_option(flag: str, metavar: str, built_in: str, help_text: str) -> Any:

@@ -12,18 +12,25 @@ import signal
 import threading
 from collections.abc import Callable
 
+from ncs.core.errors import Interrupted
 from ncs.runtime.session import ZenohOptions
 
 
 def run_router(options: ZenohOptions, ready: Callable[[list[str]], None]) -> None:
     """Open a router session with ``options`` (mode router whatever the file says), call ``ready`` with its
-    listen endpoints, and keep it open until SIGINT or SIGTERM."""
+    listen endpoints, and keep it open until SIGINT or SIGTERM, then raise :class:`Interrupted`."""
     import zenoh
 
     conf = options.build("router")
     conf.insert_json5("mode", json.dumps("router"))
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    received: list[int] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        received.append(signum)
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         with zenoh.open(conf):
             endpoints = json.loads(conf.get_json("listen/endpoints"))
@@ -33,3 +40,5 @@ def run_router(options: ZenohOptions, ready: Callable[[list[str]], None]) -> Non
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+    # Stopped as asked, the session closed: end the way every command a signal ends does (130 for Ctrl-C).
+    raise Interrupted(received[0], "the router stopped")

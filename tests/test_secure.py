@@ -340,7 +340,8 @@ def test_a_lockstep_run_through_the_tls_router_counts_as_on_loopback(tmp_path: P
                                              ZenohOptions(config_file=str(out / "{role}.json5"))))
     finally:
         router.terminate()
-        assert router.wait(10) == 0
+        assert router.wait(10) == 128 + 15  # SIGTERM, as every command a signal ends
+        assert router.stdout.read().strip().endswith("error: interrupted by signal 15 (SIGTERM): the router stopped")
     local = run_distributed(RunRequest(config, 4, "lockstep", tmp_path / "local", ZenohOptions()))
     assert secured["n_updates"] == local["n_updates"] > 0
     assert secured["links"] == local["links"]
