@@ -76,7 +76,7 @@ from ncs.experiments.table_export import write_table_files
 from ncs.loop.summary import SCHEMA_VERSION, CompareSummary, now
 from ncs.loop.tracefile import read_fates, write_json_atomic
 from ncs.network.auth import RunSecret
-from ncs.network.keys import RunKeys
+from ncs.network.keys import ROLES, RunKeys
 from ncs.runtime.attach import ATTACH_READY_TIMEOUT_S, run_attached
 from ncs.runtime.controller import run_controller
 from ncs.runtime.files import FileServer
@@ -515,6 +515,7 @@ def run(
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
     faults = FaultPolicy(fault_deadline, failsafe, on_fault)
+    zenoh.check(ROLES)
     out = out or new_run_dir(scenario.trigger.kind)
     prepare_run_dir(out, force)
     summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pinning,
@@ -601,6 +602,7 @@ def compare(
 ) -> None:
     """Event- vs time-triggered, back to back, same seed and network: messages counted on the wire."""
     pinning = pin_loop_choice(pin_loop, no_pin_loop)
+    zenoh.check(ROLES)
     out = out or new_run_dir("compare")
     prepare_run_dir(out, force)
     runs = {}

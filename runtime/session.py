@@ -71,6 +71,14 @@ class ZenohOptions:
             args += ["--insecure"]
         return args
 
+    def check(self, roles: tuple[str, ...]) -> None:
+        """Refuse now what a process of each of ``roles`` would refuse as it starts (its Zenoh
+        configuration, the key file), so that a bad one stops a run before anything is written."""
+        if self.key_file is not None and not self.insecure:
+            RunSecret.load(Path(self.key_file))
+        for role in roles:
+            self.build(role)
+
     def with_key(self, key_file: str | None, insecure: bool) -> ZenohOptions:
         """These options with the run's key file (or ``--insecure``) in place of their own."""
         return dataclasses.replace(self, key_file=None if insecure else key_file, insecure=insecure)

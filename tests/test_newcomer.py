@@ -114,6 +114,8 @@ BAD = [
     (["simulate", "--profile", "mars"], 2, r"--profile: expected one of ideal, .*got 'mars'"),
     (["run", "--clock", "sometimes"], 2, r"--clock: expected one of lockstep, realtime, got 'sometimes'"),
     (["run", "--mode", "p2p"], 2, r"--mode: expected one of peer, client, router, got 'p2p'"),
+    (["run", "--key-file", "nowhere.key"], 2, r"^error: --key-file: expected a readable key file, got nowhere\.key"),
+    (["compare", "--key-file", "nowhere.key"], 2, r"^error: --key-file: expected a readable key file"),
     (["run", "--robots", "100000"], 2, r"^error: --robots \(fleet\.robots\): expected at most 1000 robots, got 100000$"),
     (["run", "--connect", "nowhere"], 2, r"^error: --connect: expected <proto>/<host>:<port>.*got 'nowhere'$"),
     (["run", "--listen", "tcp/127.0.0.1:99999"], 2, r"^error: --listen: expected <proto>/<host>:<port>.*got 'tcp/127\.0\.0\.1:99999'$"),
