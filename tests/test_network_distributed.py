@@ -19,7 +19,7 @@ from ncs.loop.tracefile import merge_trace, read_csv
 from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.links import RecordingLink
-from ncs.network.wire import Control, Measurement, decode, encode
+from ncs.network.wire import Command, Control, Measurement, decode, encode
 from ncs.runtime.edge import Edge
 from ncs.runtime.session import ZenohOptions, free_port
 
@@ -100,7 +100,9 @@ def test_in_process_replay_matches_recorded_fates() -> None:
 
 
 def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
-    """A test process stamps what it sends through a realtime relay (20 ms ± 5 ms) and what comes back."""
+    """A test process stamps what it sends through a realtime relay and what comes back: the uplink
+    holds 20 ms ± 5 ms, the downlink nothing, so the downlink's copies, sent in between, measure the
+    path itself (two Zenoh hops, the relay's checks, its scheduler's wake-up) at the same moments."""
     import zenoh
 
     run_id = f"delay{int(time.time())}"
@@ -111,36 +113,44 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     secret = RunSecret.generate()
     secret.save(tmp_path / "run.key")
     relay = subprocess.Popen([sys.executable, "-m", "ncs.cli.app", "relay", "--run-id", run_id, "--clock", "realtime",
-                              "--delay", "20ms", "--jitter", "5ms", "--distribution", "normal", "--connect", endpoint,
+                              "--set", "network.uplink.delay=0.02", "--set", "network.uplink.jitter=0.005",
+                              "--set", 'network.uplink.distribution="normal"', "--connect", endpoint,
                               "--key-file", str(tmp_path / "run.key"), "--out", str(tmp_path)], cwd=ROOT,
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    arrivals: dict[int, int] = {}
+    arrivals: dict[str, dict[int, int]] = {"uplink": {}, "downlink": {}}
+    sent: dict[str, dict[int, int]] = {"uplink": {}, "downlink": {}}
     try:
         with zenoh.open(own.build()) as session:
             tokens = [session.liveliness().declare_token(keys.alive(r)) for r in ("plant", "controller", "monitor")]
             statuses: list[bytes] = []
             session.declare_subscriber(keys.all_status, lambda s: statuses.append(s.payload.to_bytes()))
-            session.declare_subscriber(robot.uplink_rx,
-                                       lambda s: arrivals.setdefault(decode(s.payload.to_bytes()).seq, time.time_ns()))
-            # The test signs as the plant and the orchestrator would (ncs.runtime.edge).
-            edge = Edge(secret, keys, "plant")
-            tx = edge.wrap(session.declare_publisher(robot.uplink_tx,
-                                                     congestion_control=zenoh.CongestionControl.BLOCK), robot.uplink_tx)
+            for direction, key in (("uplink", robot.uplink_rx), ("downlink", robot.downlink_rx)):
+                session.declare_subscriber(key, lambda s, got=arrivals[direction]:
+                                           got.setdefault(decode(s.payload.to_bytes()).seq, time.time_ns()))
+            # The test signs as the plant, the controller and the orchestrator would (ncs.runtime.edge).
+            block = zenoh.CongestionControl.BLOCK
+            up = Edge(secret, keys, "plant").wrap(session.declare_publisher(robot.uplink_tx, congestion_control=block),
+                                                  robot.uplink_tx)
+            down = Edge(secret, keys, "controller").wrap(
+                session.declare_publisher(robot.downlink_tx, congestion_control=block), robot.downlink_tx)
             control = Edge(secret, keys, "orchestrator").wrap(
-                session.declare_publisher(keys.command, congestion_control=zenoh.CongestionControl.BLOCK), keys.command)
+                session.declare_publisher(keys.command, congestion_control=block), keys.command)
             deadline = time.monotonic() + 30
             while not statuses and time.monotonic() < deadline:
                 time.sleep(0.02)
             assert statuses, "the relay never said ready"
             control.put(encode(Control("start", time.time_ns())))
-            sent: dict[int, int] = {}
             for seq in range(400):
-                sent[seq] = time.time_ns()
-                tx.put(encode(Measurement(0, seq, seq, seq * 0.01, seq * 0.01, sent[seq], (0.0, 0.0, 0.0),
+                sent["uplink"][seq] = time.time_ns()
+                up.put(encode(Measurement(0, seq, seq, seq * 0.01, seq * 0.01, sent["uplink"][seq], (0.0, 0.0, 0.0),
                                           (0.0, 0.0, 0.0), True, 0.0, 0.0, 0.0, (0.0, 0.0))))
-                time.sleep(0.005)
+                time.sleep(0.0025)
+                sent["downlink"][seq] = time.time_ns()
+                down.put(encode(Command(0, seq, seq, seq, seq * 0.01, seq * 0.01, sent["downlink"][seq],
+                                        sent["uplink"][seq], (0.0, 0.0))))
+                time.sleep(0.0025)
             deadline = time.monotonic() + 5
-            while len(arrivals) < len(sent) and time.monotonic() < deadline:
+            while sum(map(len, arrivals.values())) < 800 and time.monotonic() < deadline:
                 time.sleep(0.02)
             control.put(encode(Control("stop", 0)))
             relay.wait(timeout=10)
@@ -148,12 +158,15 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     finally:
         if relay.poll() is None:
             relay.kill()
-    one_way_ms = [(arrivals[s] - sent[s]) / 1e6 for s in sent if s in arrivals]
-    assert len(one_way_ms) == len(sent), relay.stdout.read().decode(errors="replace")[-2000:]
-    median = statistics.median(one_way_ms)
-    print(f"\nrealtime relay, 20 ms ± 5 ms normal: median one-way delay {median:.3f} ms over {len(one_way_ms)}")
-    assert abs(median - 20.0) <= 1.0, f"median one-way delay {median:.2f} ms"
-    assert np.std(one_way_ms) > 2.0  # the jitter is there
+    one_way_ms = {d: [(arrivals[d][s] - sent[d][s]) / 1e6 for s in sent[d] if s in arrivals[d]] for d in sent}
+    for direction, values in one_way_ms.items():
+        assert len(values) == 400, (direction, relay.stdout.read().decode(errors="replace")[-2000:])
+    held, path = statistics.median(one_way_ms["uplink"]), statistics.median(one_way_ms["downlink"])
+    print(f"\nrealtime relay, uplink 20 ms ± 5 ms normal: median one-way {held:.3f} ms; downlink (no delay) "
+          f"{path:.3f} ms")
+    assert path < 5.0  # the downlink holds nothing
+    assert abs(held - path - 20.0) <= 1.0, f"median one-way delay {held:.2f} ms against {path:.2f} ms without"
+    assert np.std(one_way_ms["uplink"]) > 2.0  # the jitter is there
 
 
 def test_a_shared_channel_behaves_the_same_distributed_and_in_process(tmp_path: Path) -> None:
