@@ -85,7 +85,9 @@ def test_a_realtime_plant_detects_a_stopped_relay_holds_and_recovers(tmp_path: P
     assert run.returncode == 0, stderr
     plant = json.loads(stdout)["processes"]["plant"]
     (fault,) = plant["faults"]
-    assert fault["peer"] == "relay" and fault["failsafe"] == "zero"
+    # The relay is named when it has not forwarded the measurement; stopped between forwarding a
+    # measurement and its command, it looks from the plant like a silent controller (see below).
+    assert fault["peer"] in ("relay", "controller") and fault["failsafe"] == "zero"
     assert 0.0 < fault["t"] - stopped_at <= 1.0 + 0.5  # detected within 1 s (+ the trace's flush lag)
     assert fault["recovered_t"] is not None and fault["recovered_t"] - fault["t"] >= 2.0
     trace = read_plant_trace(out)
