@@ -12,23 +12,31 @@ import pytest
 
 from tests.golden import digests as golden
 
-GOLDEN = golden.load()
 CASES = golden.cases()
 IDS = [golden.case_name(*case) for case in CASES]
 
 
-def test_every_case_has_a_golden_digest() -> None:
-    assert sorted(GOLDEN) == sorted(IDS)
+@pytest.mark.parametrize("cpu_class", sorted(golden.load_all()))
+def test_every_case_has_a_golden_digest(cpu_class: str) -> None:
+    recorded = golden.load_all()[cpu_class]
+    assert sorted(recorded) == sorted(IDS)
     # Every configuration must be a different run, or the digests would prove little.
-    assert len({d["u"] for d in GOLDEN.values()}) == len(GOLDEN)
+    assert len({d["u"] for d in recorded.values()}) == len(recorded)
+    # Only numpy's vector kernels differ between CPU classes: the counters and the time grid do not.
+    first = golden.load_all()[min(golden.load_all())]
+    assert all(recorded[name][key] == first[name][key] for name in IDS for key in ("links", "t", "transmit", "q_r"))
+
+
+def test_this_machine_has_golden_digests() -> None:
+    golden.load()
 
 
 @pytest.mark.parametrize("case", CASES, ids=IDS)
 def test_in_process_run_equals_its_golden_digest(case: tuple[str, str, str]) -> None:
-    assert golden.in_process(*case) == GOLDEN[golden.case_name(*case)]
+    assert golden.in_process(*case) == golden.load()[golden.case_name(*case)]
 
 
 @pytest.mark.integration
 @pytest.mark.parametrize("case", CASES, ids=IDS)
 def test_distributed_lockstep_run_equals_its_golden_digest(case: tuple[str, str, str], tmp_path: Path) -> None:
-    assert golden.distributed(*case, tmp_path / "run") == GOLDEN[golden.case_name(*case)]
+    assert golden.distributed(*case, tmp_path / "run") == golden.load()[golden.case_name(*case)]

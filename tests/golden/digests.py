@@ -5,6 +5,16 @@ and prove that behaviour did not change to the bit: ``tests/test_golden.py`` rec
 in process for every configuration and through real processes in lockstep.
 
     python -m tests.golden.digests --write      # record anew (only for an intended change)
+
+The last bits of numpy's vectorized ``exp``, ``tanh`` and friends depend on the instructions
+the CPU offers (numpy dispatches to AVX-512 or AVX2 kernels at run time), so a digest holds for
+one class of CPU (:func:`cpu_class`). ``digests.json`` keeps one set per class, each recorded by
+the pre-restructuring commit e4cb013 on a machine of that class: ``x86_64-avx512`` on the machine
+of 2026-12-15, ``x86_64-avx2`` on 2026-12-20 (where today's code gave the same 54 digests). On a
+class with no set the test fails, naming it; record one from that commit, never from today's code:
+
+    git worktree add /tmp/golden e4cb013 && cd /tmp/golden && pip install -e . \
+        && python -m tests.golden.digests --write   # then copy its set in under the class's name
 """
 
 from __future__ import annotations
@@ -12,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import platform
 import sys
 from pathlib import Path
 
@@ -78,15 +89,40 @@ def distributed(trigger: str, law: str, profile: str, out: Path) -> dict[str, st
     return {**trace_digests(trace), "links": counter_digest(links)}
 
 
-def load() -> dict[str, dict[str, str]]:
+def cpu_class() -> str:
+    """The machine and the widest vector instructions numpy's kernels use here, e.g. ``x86_64-avx2``."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:  # numpy < 2
+        from numpy.core._multiarray_umath import __cpu_features__ as features
+    machine = platform.machine()
+    if features.get("AVX512F") and features.get("AVX512_SKX"):
+        return f"{machine}-avx512"
+    if features.get("AVX2") and features.get("FMA3"):
+        return f"{machine}-avx2"
+    return f"{machine}-baseline"
+
+
+def load_all() -> dict[str, dict[str, dict[str, str]]]:
+    """Every CPU class's digests, by class."""
     return json.loads(GOLDEN.read_text())
+
+
+def load() -> dict[str, dict[str, str]]:
+    """This CPU class's digests; AssertionError naming the class where none were recorded."""
+    recorded = load_all()
+    here = cpu_class()
+    assert here in recorded, (f"no golden digests for this CPU class, {here} (recorded: {', '.join(sorted(recorded))});"
+                              " record them from the pre-restructuring commit (tests/golden/digests.py)")
+    return recorded[here]
 
 
 def main(argv: list[str]) -> int:
     digests = {case_name(*case): in_process(*case) for case in cases()}
     if "--write" in argv:
-        GOLDEN.write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
-        print(f"wrote {len(digests)} digests to {GOLDEN}")
+        recorded = load_all() if GOLDEN.exists() else {}
+        GOLDEN.write_text(json.dumps({**recorded, cpu_class(): digests}, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {len(digests)} digests for {cpu_class()} to {GOLDEN}")
         return 0
     golden = load()
     differ = sorted(name for name in digests if digests[name] != golden.get(name))
