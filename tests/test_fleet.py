@@ -65,6 +65,7 @@ def test_without_a_shared_channel_robot_i_does_not_depend_on_n(network):
     assert len({float(np.sum(r.trace.e)) for r in large.robots}) == 5
 
 
+@pytest.mark.slow
 def test_on_a_shared_channel_robots_interact_and_a_rerun_is_identical():
     scenario = config('network.profile="wifi-fleet"', "fleet.robots=4", 'trigger.kind="time"')
     first, second = simulate_fleet(scenario, SEED), simulate_fleet(scenario, SEED)

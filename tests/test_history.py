@@ -33,6 +33,7 @@ def _full_stack(rng: np.random.Generator, r: int = 5, capacity: int = 6) -> Hist
     novelty=st.floats(0.0, 0.05),
     r=st.integers(2, 6),
 )
+@pytest.mark.slow
 def test_recording_never_lowers_sigma_min(seed, capacity, novelty, r):
     capacity = max(capacity, r)
     rng = np.random.default_rng(seed)

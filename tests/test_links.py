@@ -61,6 +61,7 @@ def _loss_runs(lost: np.ndarray) -> np.ndarray:
     return edges[1::2] - edges[0::2]
 
 
+@pytest.mark.slow
 def test_gilbert_elliott_stationary_loss_matches_theory():
     """General 4-parameter chain: π_B = p/(p + r), loss = π_G(1 − k) + π_B(1 − h).
 
@@ -78,6 +79,7 @@ def test_gilbert_elliott_stationary_loss_matches_theory():
     np.testing.assert_allclose(lost, theory, rtol=0.05, atol=0)
 
 
+@pytest.mark.slow
 def test_simple_gilbert_mean_burst_is_one_over_r():
     """1 − h = 1, 1 − k = 0: losses are exactly the bad state, which lasts Geometric(r): mean 1/r."""
     p, r = 0.05, 0.25
@@ -113,6 +115,7 @@ def delays_of(config: LinkConfig, n: int = N, seed: int = SEED) -> np.ndarray:
 
 
 @pytest.mark.parametrize("distribution", ["uniform", "normal", "pareto", "paretonormal"])
+@pytest.mark.slow
 def test_delay_distribution_passes_ks(distribution):
     delays = delays_of(LinkConfig(delay=DELAY, jitter=JITTER, distribution=distribution))
     result = stats.kstest(delays, reference_cdf(distribution))
@@ -122,11 +125,13 @@ def test_delay_distribution_passes_ks(distribution):
 
 @pytest.mark.parametrize("drawn, reference", [("normal", "uniform"), ("paretonormal", "normal"),
                                               ("pareto", "paretonormal")])
+@pytest.mark.slow
 def test_ks_tells_the_distributions_apart(drawn, reference):
     delays = delays_of(LinkConfig(delay=DELAY, jitter=JITTER, distribution=drawn))
     assert stats.kstest(delays, reference_cdf(reference)).pvalue < 0.01
 
 
+@pytest.mark.slow
 def test_delays_are_clipped_at_zero():
     delays = delays_of(LinkConfig(delay=0.001, jitter=0.01, distribution="normal"))
     assert delays.min() == 0.0
@@ -134,6 +139,7 @@ def test_delays_are_clipped_at_zero():
 
 
 @pytest.mark.parametrize("distribution", ["uniform", "normal", "pareto", "paretonormal"])
+@pytest.mark.slow
 def test_correlation_keeps_the_marginal_and_correlates_successive_jitter(distribution):
     rho = 0.6
     n = 100_000
@@ -157,6 +163,7 @@ def _departures(fates: list[Fate], times: np.ndarray) -> np.ndarray:
     return np.array([t + f.queue_delay for f, t in zip(fates, times, strict=True) if f.delivered])
 
 
+@pytest.mark.slow
 def test_throughput_is_the_rate_above_it_and_tail_drop_starts():
     rate, size = 64e3, 100  # 12.5 ms per message
     link = LinkEmulator(LinkConfig(rate=rate, queue_limit=20), SEED, (0, 0))
@@ -171,6 +178,7 @@ def test_throughput_is_the_rate_above_it_and_tail_drop_starts():
     assert waits.max() <= 21 * 0.0125 + 1e-9  # never more than the queue plus the one in service
 
 
+@pytest.mark.slow
 def test_no_queue_drops_below_the_rate_and_throughput_is_the_offered_load():
     rate, size = 64e3, 100
     generator = np.random.default_rng(SEED)
@@ -187,6 +195,7 @@ def test_overhead_counts_towards_the_rate():
     np.testing.assert_allclose(link.offer(0.0, 75).queue_delay, 0.1, rtol=1e-12, atol=0)  # 100 B at 1 kB/s
 
 
+@pytest.mark.slow
 def test_shared_channel_gives_both_links_the_channel_rate_together():
     rate, size = 100e3, 125  # 10 ms per message on the channel
     network = NetworkConfig(uplink=LinkConfig(channel="air"), channels=(ChannelConfig("air", rate, queue_limit=30),))
@@ -223,6 +232,7 @@ def test_offers_must_not_go_back_in_time():
 
 
 # -- duplication, reordering, corruption ----------------------------------------------------------
+@pytest.mark.slow
 def test_duplicate_fraction_within_3_sigma_and_copies_get_their_own_jitter():
     fates = offer_all(LinkEmulator(LinkConfig(duplicate=0.1, delay=DELAY, jitter=JITTER), SEED, (0, 0)))
     duplicated = [f for f in fates if f.duplicated]
@@ -233,6 +243,7 @@ def test_duplicate_fraction_within_3_sigma_and_copies_get_their_own_jitter():
     assert not any(f.delays[0] == f.delays[1] for f in duplicated)
 
 
+@pytest.mark.slow
 def test_reorder_fraction_within_3_sigma_and_reordered_skip_the_delay():
     fates = offer_all(LinkEmulator(LinkConfig(reorder=0.1, delay=0.05), SEED, (0, 0)))
     reordered = [f for f in fates if f.reordered]
@@ -241,6 +252,7 @@ def test_reorder_fraction_within_3_sigma_and_reordered_skip_the_delay():
     assert all(f.delays == (0.05,) for f in fates if not f.reordered)
 
 
+@pytest.mark.slow
 def test_preserve_order_never_lets_a_message_overtake():
     config = LinkConfig(delay=0.05, jitter=0.04, distribution="normal")
     times = np.arange(N) * 0.005
@@ -253,6 +265,7 @@ def test_preserve_order_never_lets_a_message_overtake():
     np.testing.assert_array_equal(ordered, np.maximum.accumulate(unordered))
 
 
+@pytest.mark.slow
 def test_corruption_fraction_and_bit_positions():
     size = 142
     fates = offer_all(LinkEmulator(LinkConfig(corrupt=0.05, duplicate=0.2), SEED, (0, 0)), size=size)
@@ -312,6 +325,7 @@ def random_part(fate: Fate) -> tuple:
     return fate.index, fate.delays, fate.cause, bool(fate.corrupt_bits), fate.duplicated, fate.reordered
 
 
+@pytest.mark.slow
 def test_same_index_same_network_whatever_the_times_sizes_and_counts():
     time_triggered = LinkEmulator(CRN_CONFIG, SEED, (0, 0))
     event_triggered = LinkEmulator(CRN_CONFIG, SEED, (0, 0))
@@ -350,6 +364,7 @@ def test_make_links_gives_robots_and_directions_their_own_streams():
     assert links[1]["downlink"].link == (1, 1)
 
 
+@pytest.mark.slow
 def test_same_seed_twice_gives_identical_fates():
     config = CRN_CONFIG.replace(rate=64e3, queue_limit=5, outages=((10.0, 12.0),), outage_period=50.0)
     first = offer_all(LinkEmulator(config, SEED, (3, 1)), dt=0.01, size=100)
@@ -366,6 +381,7 @@ def test_offering_ten_thousand_messages_is_fast():
 
 
 # -- record and replay ----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_replay_reproduces_a_recorded_log_exactly_through_json():
     config = CRN_CONFIG.replace(rate=64e3, queue_limit=5)
     recorder = RecordingLink(LinkEmulator(config, SEED, (0, 0)))

@@ -93,6 +93,7 @@ def test_a_sparse_station_waits_difs_its_backoff_and_one_slot_of_alignment_at_mo
 
 
 @pytest.mark.parametrize("n", [2, 5, 10, 20])
+@pytest.mark.slow
 def test_saturated_stations_meet_bianchis_saturation_model(n):
     medium = CsmaChannel(DCF, seed=11, index=0)
     duration = 40.0
@@ -162,6 +163,7 @@ ALOHA = ChannelConfig("air", 1e6, 0, access="aloha", aloha_slot=SIZE * 8 / 1e6, 
 
 
 @pytest.mark.parametrize("load", [0.1, 0.2, 0.3])
+@pytest.mark.slow
 def test_slotted_aloha_successes_per_attempt_are_e_to_the_minus_g(load):
     # Poisson arrivals of `load` frames per slot spread over many stations, one-slot frames.
     slot, n_slots, n_stations = ALOHA.aloha_slot, 20000, 2000

@@ -53,12 +53,20 @@ def _main(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *
     return exited.value.code, out, err
 
 
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One finished run, made once for the module (a simulation per test was most of its time)."""
+    made = tmp_path_factory.mktemp("finished") / "made"
+    _invoke("simulate", "--duration", "0.5", "--out", made, "--json")
+    return made
+
+
 @pytest.fixture()
-def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """Run in an empty directory holding one file (for paths under a file) and one finished run."""
+def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) -> Path:
+    """Run in an empty directory holding one file (for paths under a file) and a copy of one finished run."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "a-file").write_text("x")
-    _invoke("simulate", "--duration", "0.5", "--out", tmp_path / "runs" / "made", "--json")
+    shutil.copytree(finished_run, tmp_path / "runs" / "made")
     return tmp_path
 
 
@@ -191,6 +199,7 @@ def test_a_bad_value_ends_as_one_line_and_exit_2_with_nothing_written(in_tmp, mo
     assert _tree(in_tmp) == before
 
 
+@pytest.mark.slow
 def test_a_read_only_file_system_is_refused_as_one_line(tmp_path):
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode:
         pytest.skip("no unprivileged mount namespace here to make a read-only file system")
@@ -268,6 +277,7 @@ def test_run_help_shows_every_default():
         assert "[default:" in lines[option] and default in lines[option], lines[option]
 
 
+@pytest.mark.slow
 def test_a_run_id_is_listed_by_ls_and_taken_by_show_and_plot(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     payload = json.loads(_invoke("simulate", "--duration", "1", "--out", "runs/first", "--json").stdout)
@@ -428,6 +438,7 @@ def test_fig4_title_names_the_scenario_not_the_folder(tmp_path, monkeypatch):
     assert "20261215" not in title and "(1 s, seed 0, in-process, network ideal)" in title
 
 
+@pytest.mark.slow
 def test_pareto_figure_draws_its_front_labels_inside_and_plain_ticks():
     panel = pareto_panel(["alpha=0.1", "alpha=0.2", "alpha=0.3"], np.array([20.0, 22.0, 25.0]),
                          np.array([0.5, 0.6, 0.4]), ["event"] * 3)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import pytest
+
 from ncs.config.scenario import ScenarioConfig
 from ncs.experiments.table import PAPER_TABLE_I, TableRow, improvement_verdicts, paired_differences, table_one
 from ncs.loop.metrics import compute_metrics
@@ -21,6 +23,7 @@ def test_the_default_sends_the_papers_number_of_updates_within_15_percent():
     assert metrics.reduction >= 0.94
 
 
+@pytest.mark.slow
 def test_concurrent_learning_lowers_every_table_i_metric_at_the_default():
     rows = table_one(PAPER, [0, 1, 2])
     assert improvement_verdicts(rows) == {"n_updates": True, "iae_ss": True, "iac_ss": True}

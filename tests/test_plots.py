@@ -20,6 +20,9 @@ from ncs.loop.tracefile import read_csv
 from tests.cli_helpers import ROOT, RUNNER
 from tests.cli_helpers import invoke_ok as _invoke
 
+# Every test here draws figures with matplotlib (seconds each): left out of the fast unit tests.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def compare_dir(tmp_path_factory) -> Path:

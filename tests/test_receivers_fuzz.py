@@ -126,6 +126,7 @@ def test_the_generator_makes_every_kind_of_bad_frame() -> None:
 
 
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+@pytest.mark.slow
 def test_the_relay_survives_anything_on_its_keys(clock: str) -> None:
     runtime = StandIn("relay")
     relay = RelayProcess(runtime, build_links(CONFIG, 0), clock, CONFIG.dt, 0, CONFIG.n_samples)
@@ -153,6 +154,7 @@ def test_the_controller_survives_anything_on_its_key() -> None:
     assert len(runtime.sent) == runtime.edge.admitted
 
 
+@pytest.mark.slow
 def test_the_plant_survives_anything_on_its_keys(tmp_path: Path) -> None:
     runtime = StandIn("plant")
     plant = PlantProcess(CONFIG, 0, 0, runtime, tmp_path)
@@ -187,6 +189,7 @@ def test_every_process_survives_anything_on_the_command_key() -> None:
     assert got["total"] == N - (1 if runtime.stopped else 0)
 
 
+@pytest.mark.slow
 def test_the_orchestrator_survives_anything_on_the_status_keys(tmp_path: Path) -> None:
     orchestrator = Orchestrator(RunRequest(CONFIG, 0, "lockstep", tmp_path, ZenohOptions(insecure=True)))
     orchestrator.keys = KEYS

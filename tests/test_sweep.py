@@ -112,6 +112,7 @@ def test_a_restarted_sweep_reruns_only_the_unfinished_run(tmp_path):
     assert [r["iae_ss"] for r in second["runs"]] == [r["iae_ss"] for r in first["runs"]]
 
 
+@pytest.mark.slow
 def test_sweep_in_spawned_workers_with_both_triggers_and_a_pareto_figure(tmp_path):
     out = tmp_path / "sw"
     payload = _sweep("alpha=0.1,0.3", "--trigger", "both", "--duration", "1", "--jobs", "2", "--out", out,

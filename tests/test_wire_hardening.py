@@ -53,6 +53,7 @@ def test_nothing_but_wire_error_leaves_decode_whatever_the_bytes(frame: bytes) -
 
 @settings(max_examples=200, deadline=None)
 @given(st.lists(json_like, max_size=16))
+@pytest.mark.slow
 def test_nothing_but_wire_error_leaves_decode_whatever_the_structure(items: list) -> None:
     try:
         frame = packed(items)
