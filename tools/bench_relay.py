@@ -1,0 +1,199 @@
+"""How fast the relay forwards, with impairments on (issue 13, must-show 9: at least 50,000 messages/s).
+
+    .venv/bin/python tools/bench_relay.py [--messages 100000] [--profile lossy-bursty] [--rounds 3]
+
+The relay of a realtime run, given a stream of valid, authenticated measurements of one robot on
+its uplink as fast as they come, prints two figures per round, best of the rounds:
+
+- ``relay code``: the relay's own work per frame, in one thread: the edge's admission (size and
+  MAC), the wire checks, the link model's fate, the rx frame (re-encoded, bits flipped where its
+  fate says), its signature, and a put on a publisher that only counts. A frame whose fate has a
+  delay is handed to the relay's scheduler thread, as in a run; the figure counts until the last
+  delivery is out.
+- ``through Zenoh``: the same relay in its own Zenoh session, as ``ncs relay`` runs it (each sample
+  handled in Zenoh's callback); a sender session puts the measurements (congestion control BLOCK)
+  and a receiver session counts what arrives on the rx key. Sender, relay and receiver share this
+  process and its two cores, so this is a floor for three separate processes.
+
+The link is the profile's uplink (loss, jitter, duplication, corruption as the profile sets
+them) with its delay and jitter scaled down by ``--delay-scale`` so that a round of 10⁵ frames
+takes seconds, not the profile's hours of wall clock at 100 Hz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from ncs.config.build import make_links
+from ncs.config.loading import load_config
+from ncs.network.auth import RunSecret, Signer
+from ncs.network.keys import RunKeys
+from ncs.network.wire import Measurement, encode
+from ncs.runtime.edge import Edge, Rejections
+from ncs.runtime.process import ProcessRuntime
+from ncs.runtime.relay import RelayProcess, Scheduler
+from ncs.runtime.session import ZenohOptions
+
+DT = 0.01
+
+
+def measurements(count: int, wall_ns: int) -> list[bytes]:
+    """``count`` valid measurements of robot 0, one per sample."""
+    return [encode(Measurement(0, k, k, k * DT, k * DT, wall_ns + k, (0.1, 0.2, 0.3), (0.0, 0.0, 0.0), True,
+                               0.3, 0.1, 0.0, (0.0, 0.0))) for k in range(count)]
+
+
+def uplink_of(profile: str, delay_scale: float):
+    config = load_config(None, [f'network.profile="{profile}"'])
+    uplink = config.network.uplink
+    scaled = uplink.model_copy(update={"delay": uplink.delay * delay_scale, "jitter": uplink.jitter * delay_scale})
+    network = config.network.model_copy(update={"uplink": scaled})
+    return make_links(network, 1, 0)["uplink"], scaled
+
+
+class CountingPublisher:
+    def __init__(self) -> None:
+        self.count = 0
+        self.done = threading.Event()
+        self.expected: int | None = None
+
+    def put(self, frame: bytes, attachment: bytes | None = None) -> None:
+        self.count += 1
+        if self.expected is not None and self.count >= self.expected:
+            self.done.set()
+
+
+class CodeOnlyRuntime:
+    """Just enough of a process runtime for the relay: keys, the edge, counting publishers."""
+
+    def __init__(self, secret: RunSecret, keys: RunKeys) -> None:
+        self.keys = keys
+        self.rejections = Rejections(keys)
+        self.edge = Edge(secret, keys, "relay", self.rejections)
+        self.publishers: dict[str, CountingPublisher] = {}
+
+    def declare_publisher(self, key: str):
+        publisher = self.publishers[key] = CountingPublisher()
+        return self.edge.wrap(publisher, key)
+
+
+def relay_code(count: int, profile: str, delay_scale: float) -> tuple[float, dict]:
+    secret, keys = RunSecret.generate(), RunKeys("bench")
+    link, _ = uplink_of(profile, delay_scale)
+    runtime = CodeOnlyRuntime(secret, keys)
+    relay = RelayProcess(runtime, {"uplink": link, "downlink": make_links(load_config(None, []).network, 1, 0)[
+        "downlink"]}, "realtime", DT)
+    relay._up_pub = runtime.declare_publisher(keys.robot(0).uplink_rx)
+    relay._down_pub = runtime.declare_publisher(keys.robot(0).downlink_rx)
+    key = keys.robot(0).uplink_tx
+    sign = Signer(secret, key, "plant").sign
+    frames = [(frame, sign(frame)) for frame in measurements(count, time.time_ns())]
+    admit, on_message = runtime.edge.admit, relay.on_message
+    scheduler = relay.scheduler
+    assert isinstance(scheduler, Scheduler)
+    scheduler.start()
+    relay.t0_ns = time.time_ns()
+    start = time.perf_counter()
+    for frame, tag in frames:
+        if admit(key, len(frame), frame, tag):
+            on_message(key, frame)
+    counters = relay.counters["uplink"]
+    sink = runtime.publishers[keys.robot(0).uplink_rx]
+    while True:  # until the scheduler has put every copy it holds
+        with relay.lock:
+            if counters.report()["in_flight"] == 0:
+                break
+        time.sleep(0.0005)
+    elapsed = time.perf_counter() - start
+    scheduler.close()
+    scheduler.join(timeout=2)
+    assert relay.failure is None, relay.failure
+    return count / elapsed, {"forwarded": sink.count, "rejected": runtime.rejections.total,
+                             **{k: v for k, v in counters.report().items() if k in ("sent", "delivered", "dropped",
+                                                                                   "duplicated", "corrupted")}}
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def through_zenoh(count: int, profile: str, delay_scale: float) -> tuple[float, dict]:
+    import zenoh
+
+    keys = RunKeys("bench")
+    link, _ = uplink_of(profile, delay_scale)
+    downlink = make_links(load_config(None, []).network, 1, 0)["downlink"]
+    with tempfile.TemporaryDirectory() as folder:
+        key_file = Path(folder) / "run.key"
+        secret = RunSecret.generate()
+        secret.save(key_file)
+        port = free_port()
+        relay_options = ZenohOptions(listen=(f"tcp/127.0.0.1:{port}",), key_file=str(key_file))
+        peer_options = ZenohOptions(connect=(f"tcp/127.0.0.1:{port}",), insecure=True)
+        with ProcessRuntime("relay", keys, relay_options) as run, \
+                zenoh.open(peer_options.build()) as sender, zenoh.open(peer_options.build()) as receiver:
+            relay = RelayProcess(run, {"uplink": link, "downlink": downlink}, "realtime", DT)
+            relay._up_pub = run.declare_publisher(keys.robot(0).uplink_rx)
+            relay._down_pub = run.declare_publisher(keys.robot(0).downlink_rx)
+            run.subscribe(keys.robot(0).uplink_tx, relay.on_message)
+            arrived = [0]
+            last = [time.perf_counter()]
+
+            def count_one(sample) -> None:
+                arrived[0] += 1
+                last[0] = time.perf_counter()
+
+            subscriber = receiver.declare_subscriber(keys.robot(0).uplink_rx, count_one)
+            publisher = sender.declare_publisher(keys.robot(0).uplink_tx, congestion_control=zenoh.CongestionControl.BLOCK,
+                                                 reliability=zenoh.Reliability.RELIABLE)
+            time.sleep(1.0)  # the three sessions find each other
+            sign = Signer(secret, keys.robot(0).uplink_tx, "plant").sign
+            frames = [(frame, sign(frame)) for frame in measurements(count, time.time_ns())]
+            relay.scheduler.start()
+            relay.t0_ns = time.time_ns()
+            start = time.perf_counter()
+            for frame, tag in frames:
+                publisher.put(frame, attachment=tag)
+            # Wait until nothing more arrives for 0.5 s (losses mean fewer arrive than were sent).
+            while time.perf_counter() - max(last[0], start) < 0.5:
+                time.sleep(0.05)
+            elapsed = last[0] - start
+            relay.scheduler.close()
+            relay.scheduler.join(timeout=2)
+            subscriber.undeclare()
+            with relay.lock:
+                counters = relay.counters["uplink"].report()
+            assert relay.failure is None, relay.failure
+            received = counters["sent"]
+            return received / elapsed, {"arrived": arrived[0], "rejected": run.rejections.total,
+                                        **{k: v for k, v in counters.items()
+                                           if k in ("sent", "delivered", "dropped", "duplicated", "corrupted")}}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--messages", type=int, default=100_000)
+    parser.add_argument("--profile", default="lossy-bursty")
+    parser.add_argument("--delay-scale", type=float, default=0.01)
+    parser.add_argument("--rounds", type=int, default=3)
+    args = parser.parse_args()
+    _, link = uplink_of(args.profile, args.delay_scale)
+    print(f"uplink of {args.profile}, delay and jitter x{args.delay_scale:g}: {link}")
+    for name, bench in (("relay code", relay_code), ("through Zenoh", through_zenoh)):
+        rates = []
+        for _ in range(args.rounds):
+            rate, counts = bench(args.messages, args.profile, args.delay_scale)
+            rates.append(rate)
+            print(f"  {name}: {rate:,.0f} measurements/s  {counts}", flush=True)
+        print(f"{name}: best {max(rates):,.0f} measurements/s over {args.rounds} rounds of {args.messages:,}")
+
+
+if __name__ == "__main__":
+    main()
