@@ -80,6 +80,7 @@ from ncs.network.keys import ROLES, RunKeys
 from ncs.runtime.attach import ATTACH_READY_TIMEOUT_S, run_attached
 from ncs.runtime.controller import run_controller
 from ncs.runtime.files import FileServer
+from ncs.runtime.fleet import robot_groups
 from ncs.runtime.monitor import run_monitor
 from ncs.runtime.plant import FaultPolicy, run_plant
 from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
@@ -401,6 +402,12 @@ def _run_timeout(scenario: ScenarioConfig, clock: str) -> float:
     return 60.0 + (1.5 * scenario.duration if clock == "realtime" else 0.005 * scenario.n_samples)
 
 
+def check_per_process(scenario: ScenarioConfig, per_process: int | None) -> None:
+    """Refuse a --robots-per-process that does not fit the fleet, before anything is written."""
+    if per_process is not None and scenario.fleet.robots > 1:
+        robot_groups(scenario.fleet.robots, per_process)
+
+
 def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts: ZenohOptions, quiet: bool,
               replay_fates: Path | None = None, pin_loop: bool | None = None,
               faults: FaultPolicy | None = None, per_process: int | None = None) -> dict:
@@ -516,6 +523,7 @@ def run(
         read_fates(replay_fates)  # refuse a bad log before any process starts
     faults = FaultPolicy(fault_deadline, failsafe, on_fault)
     zenoh.check(ROLES)
+    check_per_process(scenario, per_process)
     out = out or new_run_dir(scenario.trigger.kind)
     prepare_run_dir(out, force)
     summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pinning,
@@ -603,6 +611,7 @@ def compare(
     """Event- vs time-triggered, back to back, same seed and network: messages counted on the wire."""
     pinning = pin_loop_choice(pin_loop, no_pin_loop)
     zenoh.check(ROLES)
+    check_per_process(scenario, per_process)
     out = out or new_run_dir("compare")
     prepare_run_dir(out, force)
     runs = {}

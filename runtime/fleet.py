@@ -65,6 +65,9 @@ def robot_groups(n_robots: int, per_process: int) -> list[tuple[int, ...]]:
     """The robots of each worker: consecutive groups of ``per_process``, in robot order."""
     if n_robots < 1 or per_process < 1:
         raise ConfigError(f"--robots-per-process: expected robots >= 1 and K >= 1, got {n_robots} and {per_process}")
+    if per_process > n_robots:
+        # Harmless (one worker would host them all), but a K above N is most likely a slip.
+        raise ConfigError(f"--robots-per-process: expected at most the fleet's {n_robots} robots, got {per_process}")
     return [tuple(range(start, min(start + per_process, n_robots))) for start in range(0, n_robots, per_process)]
 
 
