@@ -533,7 +533,7 @@ def run(
         print_json(payload)
         return
     if summary["kind"] == "fleet":
-        print_fleet_run(payload, "ncs run")
+        print_fleet_run(payload, "ncs run", network_name(scenario))
         return
     _print_run(summary, scenario, seed, clock, out)
 
@@ -633,7 +633,7 @@ def compare(
                f"network {network_name(scenario)}")
     if scenario.fleet.robots > 1:
         for kind, summary in runs.items():
-            print_fleet_run({**summary, "out": str(out / kind)}, f"ncs compare ({kind})")
+            print_fleet_run({**summary, "out": str(out / kind)}, f"ncs compare ({kind})", network_name(scenario))
         console.print("[bold]The event-triggered fleet puts "
                       + (f"{100 * reduction:.2f} % fewer" if reduction is not None else "no fewer")
                       + f" messages on the wire[/] ({sent['event']} against {sent['time']}, as the monitor "

@@ -8,17 +8,19 @@ from typing import Any
 
 from rich.table import Table
 
-from ncs.cli.output import console, print_json
+from ncs.cli.output import console, network_name, print_json
 from ncs.cli.progress import simulation_progress
 from ncs.config.scenario import ScenarioConfig
 from ncs.experiments.fleet import simulate_fleet_to_dir
 from ncs.experiments.records import format_cell
 
 
-def robots_table(summary: dict[str, Any], command: str = "ncs simulate") -> Table:
-    """One row per robot: its trigger, metrics and messages per direction (the relay's, in a distributed run)."""
+def robots_table(summary: dict[str, Any], command: str, network: str) -> Table:
+    """One row per robot: its trigger, metrics and messages per direction (the relay's, in a distributed run).
+
+    ``network`` names the network in the heading (:func:`ncs.cli.output.network_name`)."""
     table = Table(title=f"{command}: fleet of {summary['fleet']['robots']} robots ({summary['law']}, seed "
-                        f"{summary['seed']}, {summary['clock']}, network {summary['network_profile'] or 'custom'})")
+                        f"{summary['seed']}, {summary['clock']}, network {network})")
     wire = bool(summary["robots"]) and summary["robots"][0].get("monitor") is not None
     timed = bool(summary["robots"]) and summary["robots"][0].get("tick_lateness_ms") is not None
     columns = ("robot", "trigger", "N_up", "IAE_ss", "IAC_ss", "in set", "up", "down",
@@ -78,13 +80,13 @@ def simulate_fleet_command(scenario: ScenarioConfig, seed: int, as_json: bool, o
     payload = simulated_payload(simulate_fleet_to_dir, scenario, seed, out, as_json)
     if payload is None:
         return
-    print_fleet_run(payload, "ncs simulate")
+    print_fleet_run(payload, "ncs simulate", network_name(scenario))
 
 
-def print_fleet_run(payload: dict[str, Any], command: str) -> None:
+def print_fleet_run(payload: dict[str, Any], command: str, network: str) -> None:
     """The tables and the closing line of a fleet run's summary (``payload["out"]``: its directory, if any)."""
     out = payload.get("out")
-    console.print(robots_table(payload, command))
+    console.print(robots_table(payload, command, network))
     if payload["channel"]:
         console.print(channel_table(payload))
     fleet = payload["fleet"]

@@ -212,3 +212,10 @@ def test_a_fleet_summarys_counters_are_each_robots_own_and_their_sums():
     assert total["n_updates"] == updates
     for name, counts in (("sent", sent), ("delivered", delivered), ("dropped", dropped)):
         assert total[name] == {**counts, "total": counts["uplink"] + counts["downlink"]}, name
+
+
+@pytest.mark.parametrize("args, network", [((), "ideal"), (("--delay", "20ms"), "custom"),
+                                           (("--profile", "wifi-fleet"), "wifi-fleet")])
+def test_a_fleets_table_names_its_network(args, network):
+    heading = invoke_ok("simulate", "--robots", "2", "--duration", "0.5", *args).stdout.splitlines()[0]
+    assert heading.strip().endswith(f"in-process, network {network})"), heading
