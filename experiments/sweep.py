@@ -22,6 +22,7 @@ import itertools
 import json
 import multiprocessing
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -34,7 +35,7 @@ import numpy as np
 
 from ncs.config.loading import config_to_dict, load_config, parse_value, scenario_overrides
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import ConfigError, ProcessFailure
+from ncs.core.errors import ConfigError, Interrupted, ProcessFailure
 from ncs.experiments.cluster import cluster_map, pack_dir, unpack_dir
 from ncs.experiments.figure_data import pareto_front
 from ncs.experiments.fleet import headline, simulate_fleet_to_dir
@@ -286,8 +287,52 @@ def worker_pool(jobs: int) -> Iterator[concurrent.futures.ProcessPoolExecutor | 
         yield None
         return
     context = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+    pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context,
+                                                  initializer=_ignore_ctrl_c)
+    # SIGTERM ends the sweep as Ctrl-C does, workers included (by default it would leave them running).
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
         yield pool
+    except BaseException as exc:
+        # Ctrl-C, or a point that failed: stop at once rather than let the running points finish
+        # (a point's directory left unfinished is run again by a resume). The workers ignore
+        # Ctrl-C, so that it ends the sweep here, as one line, and not as a traceback in each.
+        workers = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for worker in workers:
+            worker.join(timeout=0.2)  # an idle worker leaves on the pool's shutdown
+        for worker in workers:
+            if worker.is_alive():
+                worker.terminate()  # a busy one is told by SIGTERM, and records its point as interrupted
+        for worker in workers:
+            worker.join(timeout=5.0)
+        if isinstance(exc, KeyboardInterrupt):
+            raise Interrupted(signal.SIGINT, "the sweep was stopped") from None
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    pool.shutdown(wait=True)
+
+
+def _interrupt(signum: int, _frame: object) -> None:
+    raise Interrupted(signum, "the sweep was stopped")
+
+
+def _in_worker(fn: Callable[..., R], *args: Any) -> R:
+    """``fn(*args)`` in a sweep worker; one that SIGTERM interrupted has recorded its point as
+    interrupted by now, and leaves (the pool that would give it more work is shutting down)."""
+    try:
+        return fn(*args)
+    except Interrupted as exc:
+        sys.stderr.flush()
+        os._exit(128 + exc.signum)
+
+
+def _ignore_ctrl_c() -> None:
+    """A sweep worker's initializer: Ctrl-C (sent to the whole process group) is the parent's to handle;
+    the parent ends a busy worker with SIGTERM, which ends its point as interrupted."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _interrupt)
 
 
 def parallel_map(fn: Callable[..., R], arg_tuples: Sequence[tuple[Any, ...]],
@@ -305,7 +350,7 @@ def parallel_map(fn: Callable[..., R], arg_tuples: Sequence[tuple[Any, ...]],
             if on_done is not None:
                 on_done(i, results[i])
         return results
-    futures = {pool.submit(fn, *args): i for i, args in enumerate(arg_tuples)}
+    futures = {pool.submit(_in_worker, fn, *args): i for i, args in enumerate(arg_tuples)}
     try:
         for future in concurrent.futures.as_completed(futures):
             i = futures[future]

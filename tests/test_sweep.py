@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -174,3 +180,34 @@ def test_baseline_command_json_and_files(tmp_path: Path):
     np.testing.assert_allclose([float(r["iae_ss"]) for r in rows], [p["iae_ss"] for p in payload["curve"]],
                                rtol=0, atol=0)
     assert payload["stopped_by"] in ("max_period", "patience")
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_a_sweep_and_its_workers_at_once_as_one_line(tmp_path, signum):
+    """Ctrl-C reaches the whole process group (the sweep and its workers); SIGTERM only the sweep."""
+    out = tmp_path / "sweep"
+    sweep = subprocess.Popen([sys.executable, "-m", "ncs.cli.entry", "sweep", "alpha=0.1,0.2,0.3,0.4", "--seeds", "4",
+                              "--duration", "400", "--jobs", "2", "--out", str(out)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while not list(out.glob("*/status.json")):  # the workers have started their first points
+        assert time.monotonic() < deadline and sweep.poll() is None, sweep.communicate()
+        time.sleep(0.05)
+    time.sleep(0.5)
+    if signum == signal.SIGINT:
+        os.killpg(sweep.pid, signum)
+    else:
+        os.kill(sweep.pid, signum)
+    _, stderr = sweep.communicate(timeout=30)  # a 400-s point takes minutes: only the signal ends it sooner
+    assert sweep.returncode == 128 + signum, stderr
+    assert stderr.strip().splitlines()[-1].startswith(f"error: interrupted by signal {int(signum)}"), stderr
+    assert "Traceback" not in stderr
+    states = [json.loads(p.read_text())["state"] for p in out.glob("*/status.json")]
+    assert "interrupted" in states and "running" not in states, states
+    deadline = time.monotonic() + 10.0  # the workers and multiprocessing's resource tracker leave on their own
+    with contextlib.suppress(ProcessLookupError):
+        while time.monotonic() < deadline:
+            os.killpg(sweep.pid, 0)
+            time.sleep(0.1)
+        pytest.fail("a worker of the sweep outlived it by 10 s")

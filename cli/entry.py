@@ -1,0 +1,32 @@
+"""The ``ncs`` console script: imports the application, so that a Ctrl-C while it loads ends quietly.
+
+The command line pulls in numpy, pydantic, rich and Zenoh's bindings, which take a moment (more on a
+loaded machine); a Ctrl-C then ends it as one after: ``error: interrupted (Ctrl-C)`` and 130, no
+traceback. Kept free of heavy imports: worker processes spawned by ``ncs sweep`` re-run the
+console script as their main module, and this keeps that cheap.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+import sys
+
+if multiprocessing.parent_process() is not None:
+    # A worker of ncs sweep, importing this as its main module: Ctrl-C (sent to the whole process
+    # group) is the sweep's to handle, so the worker ignores it from here on, not only once its
+    # pool's initializer has run, which a Ctrl-C during its start-up would beat.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def main() -> None:
+    try:
+        from ncs.cli.app import main as run_command
+    except KeyboardInterrupt:
+        print("error: interrupted (Ctrl-C)", file=sys.stderr)
+        sys.exit(128 + signal.SIGINT)
+    run_command()
+
+
+if __name__ == "__main__":
+    main()
