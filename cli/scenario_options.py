@@ -35,20 +35,29 @@ SetOption = Annotated[list[str] | None, typer.Option(
     help="Override a key, e.g. --set controller.epsilon=0.3 (repeatable).")]
 SeedOption = Annotated[int, typer.Option("--seed", metavar="N", parser=values.integer(0),
                                          help="Disturbance (and network) seed, an integer ≥ 0.")]
-TriggerOption = Annotated[str | None, typer.Option(
-    "--trigger", metavar="KIND", parser=values.trigger_kind,
-    show_default=f"the scenario's trigger.kind, built in: {_DEFAULTS.trigger.kind}",
-    help="event (the paper's λ trigger), time (every sample), relative, periodic (every trigger.period "
-         "samples); also read: lambda, event-triggered, time-triggered.")]
-LawOption = Annotated[str | None, typer.Option(
-    "--law", metavar="LAW", parser=values.law,
-    show_default=f"the scenario's controller.law, built in: {_DEFAULTS.controller.law}",
-    help="Control law: cl_smc (with concurrent learning), smc or kanayama.")]
-DurationOption = Annotated[float | None, typer.Option(
-    "--duration", metavar="SECONDS", parser=values.seconds,
-    show_default=f"the scenario's duration, built in: {_DEFAULTS.duration:g}",
-    help="Simulated seconds, a whole number of dt; at most what fits in memory (about 4 kB per sample: "
-         "with 8 GB free, 20000 s at dt = 0.01 s), checked before anything runs.")]
+
+
+def _scenario_key_option(kind: Any, flag: str, metavar: str, parser: Callable[[str], Any], key: str,
+                         help_text: str) -> Any:
+    """A flag that sets the scenario key ``key``: its default is the scenario's, as --help says."""
+    built_in = _DEFAULTS
+    for part in key.split("."):
+        built_in = getattr(built_in, part)
+    shown = f"{built_in:g}" if isinstance(built_in, float) else built_in
+    return Annotated[kind | None, typer.Option(flag, metavar=metavar, parser=parser, help=help_text,
+                                               show_default=f"the scenario's {key}, built in: {shown}")]
+
+
+TriggerOption = _scenario_key_option(
+    str, "--trigger", "KIND", values.trigger_kind, "trigger.kind",
+    "event (the paper's λ trigger), time (every sample), relative, periodic (every trigger.period samples); also "
+    "read: lambda, event-triggered, time-triggered.")
+LawOption = _scenario_key_option(str, "--law", "LAW", values.law, "controller.law",
+                                 "Control law: cl_smc (with concurrent learning), smc or kanayama.")
+DurationOption = _scenario_key_option(
+    float, "--duration", "SECONDS", values.seconds, "duration",
+    "Simulated seconds, a whole number of dt; at most what fits in memory (about 4 kB per sample: with 8 GB free, "
+    "20000 s at dt = 0.01 s), checked before anything runs.")
 AllowOption = Annotated[bool, typer.Option(
     "--allow-violations", help="Run even if the paper's design constraints are violated.")]
 RunArgument = Annotated[str, typer.Argument(
@@ -75,10 +84,9 @@ LossOption = _link_option("--loss", "FRACTION", "0", "Random loss of both links,
 RateOption = _link_option("--rate", "RATE", "unlimited",
                           "Rate limit of both links, e.g. 64kbit (kbps is kilobytes/s, as in tc).")
 
-FleetRobotsOption = Annotated[int | None, typer.Option(
-    "--robots", metavar="N", parser=values.integer(1),
-    show_default=f"the scenario's fleet.robots, built in: {_DEFAULTS.fleet.robots}",
-    help="Robots of the fleet, over one network (sets fleet.robots; 1 is the single robot's run).")]
+FleetRobotsOption = _scenario_key_option(
+    int, "--robots", "N", values.integer(1), "fleet.robots",
+    "Robots of the fleet, over one network (sets fleet.robots; 1 is the single robot's run).")
 
 #: The option that sets each scenario key, to name it in the key's errors.
 FLAG_KEYS = {"trigger.kind": "--trigger", "controller.law": "--law", "duration": "--duration",

@@ -52,6 +52,11 @@ def robot_name(robot: int) -> str:
     return f"r{robot}"
 
 
+def _below_root(tail: str) -> cached_property[str]:
+    """The run's key ``<root>/<tail>``, built once per :class:`RunKeys`."""
+    return cached_property(lambda keys: f"{keys.root}/{tail}")
+
+
 @dataclass(frozen=True)
 class RunKeys:
     """Keys of one run (cached: processes compare keys on every message)."""
@@ -65,25 +70,15 @@ class RunKeys:
     def root(self) -> str:
         return f"{PREFIX}/{self.run_id}"
 
-    @cached_property
-    def data_plane(self) -> str:
-        """Every data-plane key of the run."""
-        return f"{self.root}/data/**"
-
-    @cached_property
-    def control_plane(self) -> str:
-        return f"{self.root}/ctl/**"
-
-    @cached_property
-    def command(self) -> str:
-        return f"{self.root}/ctl/command"
+    #: Every data-plane key of the run.
+    data_plane = _below_root("data/**")
+    control_plane = _below_root("ctl/**")
+    command = _below_root("ctl/command")
+    all_status = _below_root("ctl/status/*")
+    all_alive = _below_root("alive/*")
 
     def status(self, role: str) -> str:
         return f"{self.root}/ctl/status/{check_chunk('role', role)}"
-
-    @cached_property
-    def all_status(self) -> str:
-        return f"{self.root}/ctl/status/*"
 
     def alive(self, role: str) -> str:
         return f"{self.root}/alive/{check_chunk('role', role)}"
@@ -91,10 +86,6 @@ class RunKeys:
     def instance(self, role: str, stamp: str = "*") -> str:
         """The liveliness key of one process of ``role`` (``stamp``: its start, ns, and pid), or all of them."""
         return f"{self.root}/instance/{check_chunk('role', role)}/{stamp}"
-
-    @cached_property
-    def all_alive(self) -> str:
-        return f"{self.root}/alive/*"
 
     def robot(self, robot: int) -> RobotKeys:
         return RobotKeys.of(self, robot)
