@@ -28,6 +28,7 @@ import math
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -213,6 +214,14 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
         rows = by[trigger]
         return np.array([r["robots"] for r in rows], dtype=float), np.array([r[key] for r in rows], dtype=float)
 
+    def two_series(ax: Any, key: str, label: str, other: str, other_style: dict[str, Any], scale: float = 1.0) -> None:
+        """Per trigger, ``key`` (circles, labelled with the trigger) and ``other`` (``other_style``), × ``scale``."""
+        for t in TRIGGERS:
+            n, values = series(t, key)
+            _, others = series(t, other)
+            ax.plot(n, scale * values, color=COLORS[t], marker="o", markersize=4, label=f"{LABELS[t]}: {label}")
+            ax.plot(n, scale * others, color=COLORS[t], **other_style)
+
     ax = axes[0, 0]
     top = 700.0
     for t in TRIGGERS:
@@ -246,21 +255,14 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
     ax.set_title("(b) robots inside Proposition 1's set over 25–50 s, and diverged", fontsize=9.5)
 
     ax = axes[0, 2]
-    for t in TRIGGERS:
-        n, sent = series(t, "sent_per_s")
-        _, delivered = series(t, "delivered_per_s")
-        ax.plot(n, sent, color=COLORS[t], marker="o", markersize=4, label=f"{LABELS[t]}: offered")
-        ax.plot(n, delivered, color=COLORS[t], marker="s", markersize=3.5, linestyle="--", label="delivered")
+    two_series(ax, "sent_per_s", "offered", "delivered_per_s",
+               {"marker": "s", "markersize": 3.5, "linestyle": "--", "label": "delivered"})
     ax.set_yscale("log")
     ax.set_ylabel("messages per second, both directions, whole fleet")
     ax.set_title("(c) traffic: measurements and commands", fontsize=9.5)
 
     ax = axes[1, 0]
-    for t in TRIGGERS:
-        n, used = series(t, "utilization")
-        _, asked = series(t, "demand")
-        ax.plot(n, used, color=COLORS[t], marker="o", markersize=4, label=f"{LABELS[t]}: measured")
-        ax.plot(n, asked, color=COLORS[t], linestyle=":", label="N × one robot's (asked)")
+    two_series(ax, "utilization", "measured", "demand", {"linestyle": ":", "label": "N × one robot's (asked)"})
     ax.axhline(1.0, color="0.3", linewidth=0.8)
     ax.set_yscale("log")
     ax.yaxis.set_major_formatter(PercentFormatter(1.0))
@@ -268,12 +270,8 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
     ax.set_title("(d) the channel: busy time against the airtime asked", fontsize=9.5)
 
     ax = axes[1, 1]
-    for t in TRIGGERS:
-        n, queue = series(t, "dropped_queue_share")
-        _, collision = series(t, "dropped_collision_share")
-        ax.plot(n, 100 * queue, color=COLORS[t], marker="o", markersize=4, label=f"{LABELS[t]}: queue full")
-        ax.plot(n, 100 * collision, color=COLORS[t], marker="^", markersize=4, linestyle="--",
-                label="7 collisions (retry limit)")
+    two_series(ax, "dropped_queue_share", "queue full", "dropped_collision_share",
+               {"marker": "^", "markersize": 4, "linestyle": "--", "label": "7 collisions (retry limit)"}, scale=100)
     ax.set_yscale("symlog", linthresh=0.01)
     ax.set_ylim(-0.002, 100)
     ax.set_ylabel("frames dropped, % of frames offered\n(symmetric log scale, linear below 0.01 %)")
