@@ -23,7 +23,7 @@ import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from operator import attrgetter
-from typing import Any, ClassVar, get_type_hints
+from typing import Any, TypeVar, dataclass_transform, get_type_hints
 
 import msgpack
 
@@ -38,15 +38,32 @@ MAX_FRAME_BYTES = 64 * 1024
 #: (a Measurement is about 180 bytes), far below what would cost time to parse.
 MAX_SMALL_FRAME_BYTES = 512
 
+_T = TypeVar("_T")
 Vec2 = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
+#: Every message type by its kind, in the order they are declared below.
+_BY_KIND: dict[int, type] = {}
 
-@dataclass(frozen=True)
+
+@dataclass_transform(frozen_default=True)
+def _message(kind: int) -> Callable[[type[_T]], type[_T]]:
+    """Declare a message type of wire kind ``kind``: a frozen dataclass that encode and decode know."""
+    def declare(cls: type[_T]) -> type[_T]:
+        if kind in _BY_KIND:
+            raise TypeError(f"expected a new kind for {cls.__name__}, got {kind}, {_BY_KIND[kind].__name__}'s")
+        message = dataclass(frozen=True)(cls)
+        message.KIND = kind  # type: ignore[attr-defined]
+        _BY_KIND[kind] = message
+        return message
+
+    return declare
+
+
+@_message(1)
 class Measurement:
     """Sensor sample at an event, plant → controller (data plane, uplink)."""
 
-    KIND: ClassVar[int] = 1
     robot: int
     seq: int
     k: int
@@ -74,7 +91,7 @@ class Measurement:
                    sample.v_r, sample.omega_r, sample.v_r_dot, sample.u_applied)
 
 
-@dataclass(frozen=True)
+@_message(2)
 class Command:
     """Control input, controller → plant (data plane, downlink).
 
@@ -82,7 +99,6 @@ class Command:
     measurement's wall stamp, for the measurement-to-command latency.
     """
 
-    KIND: ClassVar[int] = 2
     robot: int
     seq: int
     meas_seq: int
@@ -94,44 +110,40 @@ class Command:
     u: Vec2
 
 
-@dataclass(frozen=True)
+@_message(10)
 class Advance:
     """Lockstep: the plant has sent ``meas_sent`` measurements; deliver all before ``t_until``."""
 
-    KIND: ClassVar[int] = 10
     robot: int
     k: int
     t_until: float
     meas_sent: int
 
 
-@dataclass(frozen=True)
+@_message(11)
 class Grant:
     """Lockstep: every command due before ``t_until`` is out (``cmds_delivered`` in all);
     nothing else is due before ``horizon`` unless the plant transmits again."""
 
-    KIND: ClassVar[int] = 11
     robot: int
     t_until: float
     horizon: float
     cmds_delivered: int
 
 
-@dataclass(frozen=True)
+@_message(12)
 class Ack:
     """Lockstep: the controller has handled measurement ``meas_seq`` and sent ``cmds_sent``."""
 
-    KIND: ClassVar[int] = 12
     robot: int
     meas_seq: int
     cmds_sent: int
 
 
-@dataclass(frozen=True)
+@_message(20)
 class Status:
     """A process's state (ready, running, done, failed) with an optional JSON-like report."""
 
-    KIND: ClassVar[int] = 20
     role: str
     state: str
     pid: int
@@ -139,17 +151,15 @@ class Status:
     report: dict
 
 
-@dataclass(frozen=True)
+@_message(21)
 class Control:
     """Orchestrator → all: ``start`` (with the wall-clock origin) or ``stop``."""
 
-    KIND: ClassVar[int] = 21
     action: str
     t0_wall_ns: int
 
 
-MESSAGE_TYPES: tuple[type, ...] = (Measurement, Command, Advance, Grant, Ack, Status, Control)
-_BY_KIND = {cls.KIND: cls for cls in MESSAGE_TYPES}
+MESSAGE_TYPES: tuple[type, ...] = tuple(_BY_KIND.values())
 _FIELDS = {cls: [(f.name, get_type_hints(cls)[f.name]) for f in fields(cls)] for cls in MESSAGE_TYPES}
 #: Float fields that may be ±inf on the wire (never NaN): a grant's horizon when nothing is queued.
 MAY_BE_INFINITE = frozenset({"horizon"})
