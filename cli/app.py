@@ -41,12 +41,10 @@ from ncs.cli.values import integer
 from ncs.cli.zenoh_options import (
     ClockOption,
     CpusOption,
-    NoPinLoopOption,
-    PinLoopOption,
     RunIdOption,
     WaitOption,
     pin_cpus,
-    pin_loop_choice,
+    pinning_options,
     zenoh_command,
 )
 from ncs.config.scenario import ScenarioConfig
@@ -492,6 +490,7 @@ RunOutOption = Annotated[Path | None, typer.Option(
 @app.command()
 @zenoh_command
 @scenario_options(*FLAGS, *NETWORK_FLAGS, "robots")
+@pinning_options
 def run(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
@@ -499,8 +498,7 @@ def run(
     clock: ClockOption = "lockstep",
     out: RunOutOption = None,
     force: ForceOption = False,
-    pin_loop: PinLoopOption = False,
-    no_pin_loop: NoPinLoopOption = False,
+    pinning: bool | None = None,
     replay_fates: Annotated[Path | None, typer.Option(
         "--replay-fates", metavar="FILE", show_default="none",
         help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
@@ -511,7 +509,6 @@ def run(
     as_json: JsonOption = False,
 ) -> None:
     """Run plant, controller, relay and monitor as separate processes over Zenoh (a fleet: worker processes)."""
-    pinning = pin_loop_choice(pin_loop, no_pin_loop)
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
     faults = FaultPolicy(fault_deadline, failsafe, on_fault)
@@ -585,6 +582,7 @@ def start(
 @app.command()
 @zenoh_command
 @scenario_options("law", "duration", "allow_violations", *NETWORK_FLAGS, "robots")
+@pinning_options
 def compare(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
@@ -595,13 +593,11 @@ def compare(
         help="Compare directory (its event/ and time/ runs, compare.json); its path under runs/ is its id.")]
     = None,
     force: ForceOption = False,
-    pin_loop: PinLoopOption = False,
-    no_pin_loop: NoPinLoopOption = False,
+    pinning: bool | None = None,
     per_process: PerProcessOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Event- vs time-triggered, back to back, same seed and network: messages counted on the wire."""
-    pinning = pin_loop_choice(pin_loop, no_pin_loop)
     zenoh.check(ROLES)
     out = out or new_run_dir("compare")
     prepare_run_dir(out, force)

@@ -166,15 +166,21 @@ NETWORK_FLAGS = ("profile", "delay", "jitter", "distribution", "loss", "rate")
 
 
 def takes_options(options: dict[str, tuple[Any, Any]], build: Callable[..., Any], into: str,
-                  names: tuple[str, ...]) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+                  names: tuple[str, ...], *, in_place: bool = False
+                  ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Give a command the options ``names`` of ``options`` in place of its parameter ``into``.
 
     The command is called with ``into=build(**those options)``; Typer sees the options in its
-    signature, so one declaration serves every command that takes them.
+    signature, so one declaration serves every command that takes them. They follow the
+    command's own options in --help, or with ``in_place`` stand where ``into`` stood.
     """
     def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
         signature = inspect.signature(command, eval_str=True)  # Typer reads the objects, not their names
-        own = [p for name, p in signature.parameters.items() if name != into]
+        # Keyword-only, all of them: Typer passes every value by name, and an option may then stand
+        # before one of the command's own that has no default.
+        own = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY)
+               for name, p in signature.parameters.items() if name != into]
+        at = list(signature.parameters).index(into) if in_place else len(own)
         added = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=options[name][1],
                                    annotation=options[name][0]) for name in names]
 
@@ -183,8 +189,9 @@ def takes_options(options: dict[str, tuple[Any, Any]], build: Callable[..., Any]
             built = build(**{name: kwargs.pop(name) for name in names})
             return command(**kwargs, **{into: built})
 
-        wrapper.__signature__ = signature.replace(parameters=[*own, *added])  # type: ignore[attr-defined]
-        wrapper.__annotations__ = {p.name: p.annotation for p in (*own, *added)}
+        parameters = [*own[:at], *added, *own[at:]]
+        wrapper.__signature__ = signature.replace(parameters=parameters)  # type: ignore[attr-defined]
+        wrapper.__annotations__ = {p.name: p.annotation for p in parameters}
         return wrapper
 
     return decorate

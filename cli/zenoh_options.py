@@ -43,11 +43,17 @@ NoPinLoopOption = Annotated[bool, typer.Option(
     "--no-pin-loop", help="Leave the processes where the system puts them; the default with the realtime clock.")]
 
 
-def pin_loop_choice(pin_loop: bool, no_pin_loop: bool) -> bool | None:
+def pin_loop_choice(pin_loop: bool = False, no_pin_loop: bool = False) -> bool | None:
     """--pin-loop, --no-pin-loop or neither (None: by the clock); both at once is an error."""
     if pin_loop and no_pin_loop:
         raise typer.BadParameter("expected --pin-loop or --no-pin-loop, got both", param_hint="--pin-loop")
     return True if pin_loop else (False if no_pin_loop else None)
+
+
+#: A command taking ``pinning: bool | None`` gets --pin-loop and --no-pin-loop there (see pin_loop_choice).
+pinning_options = takes_options({"pin_loop": (PinLoopOption, False), "no_pin_loop": (NoPinLoopOption, False)},
+                                pin_loop_choice, "pinning", ("pin_loop", "no_pin_loop"), in_place=True)
+
 CpusOption = Annotated[str | None, typer.Option(
     "--cpus", metavar="LIST", show_default="none: where the system puts it",
     help="Pin this process to these CPUs, e.g. 1 or 0,1, and in lockstep give it the SCHED_BATCH "
