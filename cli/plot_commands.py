@@ -11,15 +11,12 @@ import typer
 
 from ncs.cli.output import console, network_name, print_json
 from ncs.cli.scenario_options import (
-    AllowOption,
-    ConfigOption,
     DurationOption,
     JsonOption,
     RunArgument,
+    ScenarioRecipe,
     SeedOption,
-    SetOption,
-    TriggerOption,
-    build_config,
+    scenario_recipe,
 )
 from ncs.experiments.figure_data import (
     Panel,
@@ -160,13 +157,13 @@ def plot(
         console.print(f"wrote {file}")
 
 
-def fig5_runs(config_file: Path | None, sets: list[str] | None, trigger: str | None, duration: float | None,
-              allow_violations: bool, seed: int) -> tuple[list[RunData], float]:
-    """Simulate with concurrent learning (cl_smc) and without (smc); return both runs and dt."""
+def fig5_runs(recipe: ScenarioRecipe, seed: int) -> tuple[list[RunData], float]:
+    """Simulate with concurrent learning (cl_smc) and without (smc), event-triggered unless the recipe's
+    trigger says otherwise; return both runs and dt."""
     runs = []
     dt = 0.0
     for law, name in (("cl_smc", "with CL"), ("smc", "without CL")):
-        config = build_config(config_file, sets, trigger or "event", law, duration, allow_violations)
+        config = recipe.build(trigger=recipe.trigger or "event", law=law)
         trace = simulate(config, seed).trace
         columns = {"t": trace.t, "rho": trace.rho, "v": trace.u[:, 0], "omega": trace.u[:, 1],
                    "transmit": trace.transmit}
@@ -175,22 +172,21 @@ def fig5_runs(config_file: Path | None, sets: list[str] | None, trigger: str | N
     return runs, dt
 
 
+@scenario_recipe("trigger", "allow_violations")
 def plot_fig5(
     seed: SeedOption = 0,
     duration: DurationOption = None,
     out: Annotated[Path, typer.Option("--out", metavar="DIR", help="Directory for fig5.png / fig5.svg.")]
     = Path("."),
     formats: FormatOption = "png,svg",
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    trigger: TriggerOption = None,
-    allow_violations: AllowOption = False,
+    *,
+    recipe: ScenarioRecipe,
     as_json: JsonOption = False,
 ) -> None:
     """Fig. 5: ϱ̂ with and without concurrent learning, and the amplitude spectra of v and ω."""
     figure_formats = parse_formats(formats)
     check_writable_dir(out)
-    runs, dt = fig5_runs(config, set_, trigger, duration, allow_violations, seed)
+    runs, dt = fig5_runs(recipe._replace(duration=duration), seed)
     fig = draw_panels(fig5_panels(runs, dt), f"Fig. 5: concurrent learning against plain gradient (seed {seed})",
                       ncols=1, panel_size=(8.0, 2.8))
     files = save_figure(fig, out, "fig5", figure_formats)

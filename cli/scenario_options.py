@@ -11,7 +11,7 @@ import functools
 import inspect
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NamedTuple
 
 import typer
 
@@ -203,3 +203,26 @@ def scenario_options(*names: str) -> Callable[[Callable[..., Any]], Callable[...
         return build_config(config, set_, **flags)
 
     return takes_options(SCENARIO_OPTIONS, build, "scenario", ("config", "set_", *names))
+
+
+class ScenarioRecipe(NamedTuple):
+    """The scenario options of a command that builds its scenarios itself (e.g. with a law of its own)."""
+
+    config: Path | None = None
+    sets: list[str] | None = None
+    trigger: str | None = None
+    law: str | None = None
+    duration: float | None = None
+    allow_violations: bool = False
+
+    def build(self, **changes: Any) -> ScenarioConfig:
+        """The scenario, as :func:`build_config` makes it, with ``changes`` in place of the options given."""
+        return build_config(**self._replace(**changes)._asdict())
+
+
+def scenario_recipe(*names: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """A command taking ``recipe: ScenarioRecipe`` gets ``--config``, ``--set`` and the options ``names`` there."""
+    def recipe(config: Path | None = None, set_: list[str] | None = None, **flags: Any) -> ScenarioRecipe:
+        return ScenarioRecipe(config, set_, **flags)
+
+    return takes_options(SCENARIO_OPTIONS, recipe, "recipe", ("config", "set_", *names), in_place=True)

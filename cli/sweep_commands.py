@@ -13,14 +13,12 @@ from ncs.cli.output import METRIC_UNITS_NOTE, add_columns, console, new_table, p
 from ncs.cli.plot_commands import plot_directory
 from ncs.cli.progress import count_progress
 from ncs.cli.scenario_options import (
-    AllowOption,
-    ConfigOption,
     DurationOption,
     JsonOption,
     LawOption,
+    ScenarioRecipe,
     SeedOption,
-    SetOption,
-    build_config,
+    scenario_recipe,
 )
 from ncs.cli.values import choice, integer
 from ncs.experiments.baseline import find_baseline
@@ -83,6 +81,7 @@ def write_sweep_outputs(result: SweepResult, plot: bool, formats: tuple[str, ...
     return files
 
 
+@scenario_recipe("duration", "allow_violations")
 def sweep(
     params: Annotated[list[str] | None, typer.Argument(
         metavar="KEY=V1,V2,…",
@@ -109,10 +108,8 @@ def sweep(
     plot: Annotated[bool, typer.Option("--plot", help="Also draw the Pareto figure (pareto.png, .svg).")] = False,
     formats: Annotated[str, typer.Option("--format", metavar="LIST", help="Figure formats with --plot: png, svg.")]
     = "png,svg",
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    duration: DurationOption = None,
-    allow_violations: AllowOption = False,
+    *,
+    recipe: ScenarioRecipe,
     as_json: JsonOption = False,
 ) -> None:
     """Run the Cartesian product of parameter values (× triggers × seeds) in parallel; finished runs are kept."""
@@ -131,7 +128,7 @@ def sweep(
             raise typer.BadParameter("expected at least one KEY=V1,V2,… (or --resume SWEEP), got none",
                                      param_hint="KEY=V1,V2,…")
         spec = SweepSpec(tuple(parse_axis(p) for p in params), SWEEP_TRIGGERS[trigger], parse_seeds(seeds), backend,
-                         config, tuple(set_ or ()), duration, allow_violations)
+                         recipe.config, tuple(recipe.sets or ()), recipe.duration, recipe.allow_violations)
         directory = out or spec.default_dir()
     check_writable_dir(directory)
     points = spec.points()
@@ -152,6 +149,7 @@ def sweep(
                   f"(ncs show {run_id_of_dir(directory)})")
 
 
+@scenario_recipe("allow_violations")
 def baseline(
     seed: SeedOption = 0,
     duration: DurationOption = None,
@@ -164,15 +162,14 @@ def baseline(
     jobs: JobsOption = 0,
     out: Annotated[Path | None, typer.Option("--out", metavar="DIR", show_default="none: no files",
                                              help="Write baseline.json and baseline.csv here.")] = None,
-    config: ConfigOption = None,
-    set_: SetOption = None,
-    allow_violations: AllowOption = False,
+    *,
+    recipe: ScenarioRecipe,
     as_json: JsonOption = False,
 ) -> None:
     """Find the longest periodic sampling that tracks as well as event triggering (IAE_ss no worse)."""
     if out is not None:
         check_writable_dir(out)
-    scenario = build_config(config, set_, "event", law, duration, allow_violations)
+    scenario = recipe.build(trigger="event", law=law, duration=duration)
     with count_progress("periods scanned", max_period, console, enabled=not as_json) as progress:
         result = find_baseline(scenario, seed, jobs if jobs > 0 else (os.cpu_count() or 1), max_period, patience,
                                progress)

@@ -12,6 +12,7 @@ import pytest
 
 from ncs.cli.app import app
 from ncs.cli.plot_commands import fig4_for, fig5_runs, plot_directory
+from ncs.cli.scenario_options import ScenarioRecipe
 from ncs.config.loading import load_config
 from ncs.core.errors import ConfigError
 from ncs.experiments.figure_data import RHO_HAT, RunData, amplitude_spectrum, fig4_panels, fig5_panels, pareto_front
@@ -105,7 +106,7 @@ def test_pareto_front_keeps_only_undominated_points():
 
 
 def test_fig5_panels_hold_rho_and_steady_state_spectra(tmp_path):
-    runs, dt = fig5_runs(None, None, None, 2.0, False, 1)
+    runs, dt = fig5_runs(ScenarioRecipe(duration=2.0), 1)
     assert [r.name for r in runs] == ["with CL", "without CL"]
     for law, run in zip(("cl_smc", "smc"), runs, strict=True):
         config = load_config(overrides=[f'controller.law="{law}"', "duration=2.0"])
