@@ -75,12 +75,17 @@ def _from_curve(x: float, y: float, dx: float, dy: float, ddx: float, ddy: float
 
 
 @dataclass(frozen=True)
-class Ellipse:
-    """x_r = l1 cos ϖt, y_r = l2 sin ϖt (the paper's (32)–(33), ϖ = ``rate``)."""
+class _Periodic:
+    """A curve traced at the angular rate ϖ = ``rate`` with two lengths ``l1`` and ``l2``: the
+    :class:`ReferenceConfig` keys of both periodic curves, with the paper's values as defaults."""
 
     rate: float = 0.5
     l1: float = 0.5
     l2: float = 0.8
+
+
+class Ellipse(_Periodic):
+    """x_r = l1 cos ϖt, y_r = l2 sin ϖt (the paper's (32)–(33), ϖ = ``rate``)."""
 
     def evaluate(self, t: float) -> ReferenceSample:
         w = self.rate
@@ -155,31 +160,26 @@ class Circle:
         return self.rate
 
 
-@dataclass(frozen=True)
-class FigureEight:
-    """x_r = a sin ϖt, y_r = b sin ϖt cos ϖt (a lemniscate of Gerono); v_r > 0 throughout."""
-
-    rate: float = 0.5
-    a: float = 0.5
-    b: float = 0.8
+class FigureEight(_Periodic):
+    """x_r = l1 sin ϖt, y_r = l2 sin ϖt cos ϖt (a lemniscate of Gerono); v_r > 0 throughout."""
 
     def evaluate(self, t: float) -> ReferenceSample:
         w = self.rate
         s, c = math.sin(w * t), math.cos(w * t)
         s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
-        return _from_curve(self.a * s, 0.5 * self.b * s2, self.a * w * c, self.b * w * c2,
-                           -self.a * w * w * s, -2 * self.b * w * w * s2)
+        return _from_curve(self.l1 * s, 0.5 * self.l2 * s2, self.l1 * w * c, self.l2 * w * c2,
+                           -self.l1 * w * w * s, -2 * self.l2 * w * w * s2)
 
     def posture(self, t: float) -> tuple[float, float, float]:
         w = self.rate
         s, c = math.sin(w * t), math.cos(w * t)
         s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
-        return self.a * s, 0.5 * self.b * s2, math.atan2(self.b * w * c2, self.a * w * c)
+        return self.l1 * s, 0.5 * self.l2 * s2, math.atan2(self.l2 * w * c2, self.l1 * w * c)
 
     @property
     def v_max(self) -> float:
         # ẋ² + ẏ² peaks at ϖt = 0 where both cosines are one.
-        return self.rate * math.hypot(self.a, self.b)
+        return self.rate * math.hypot(self.l1, self.l2)
 
     @property
     def omega_max(self) -> float:

@@ -147,7 +147,7 @@ def test_circle_has_constant_speed_and_turn_rate():
 
 
 def test_figure_eight_speed_positive_and_bounded():
-    fig8 = FigureEight(rate=0.5, a=0.5, b=0.8)
+    fig8 = FigureEight(rate=0.5, l1=0.5, l2=0.8)
     samples = [fig8.evaluate(t) for t in np.linspace(0.0, 4 * math.pi, 2001)]
     assert min(r.v for r in samples) > 0.1
     np.testing.assert_allclose(fig8.v_max, max(r.v for r in samples), rtol=1e-9, atol=0)
@@ -156,7 +156,7 @@ def test_figure_eight_speed_positive_and_bounded():
 
 
 def test_integrating_the_figure_eight_inputs_reproduces_it():
-    fig8 = FigureEight(rate=0.5, a=0.5, b=0.8)
+    fig8 = FigureEight(rate=0.5, l1=0.5, l2=0.8)
     t_end = 2 * math.pi / 0.5
     t = np.linspace(0.0, t_end, 101)
     y = _integrate_unicycle(fig8, fig8.evaluate(0.0).theta, t_end, t)
