@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from importlib.metadata import version as package_version
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any, NamedTuple
 
 import typer
 from rich.markup import escape
@@ -36,7 +36,7 @@ from ncs.cli.output import (
     scenario_heading,
 )
 from ncs.cli.progress import loop_progress
-from ncs.cli.scenario_options import FLAGS, NETWORK_FLAGS, JsonOption, SeedOption, scenario_options
+from ncs.cli.scenario_options import FLAGS, NETWORK_FLAGS, JsonOption, SeedOption, scenario_options, takes_options
 from ncs.cli.values import integer
 from ncs.cli.zenoh_options import (
     ClockOption,
@@ -227,15 +227,41 @@ ServeFilesOption = Annotated[bool, typer.Option(
                           "ncs start on another host; it lingers until fetched, at most 30 s).")]
 
 
-def _process(cpus: str | None, clock: str, out: Path, wait: float, as_json: bool, serve: Callable[[], dict]) -> None:
-    """Pin the process, make its folder, serve, and print its report with --json."""
-    check_writable_dir(out)
-    pin_cpus(cpus, lockstep=clock == "lockstep")
-    out.mkdir(parents=True, exist_ok=True)
-    ProcessRuntime.connect_timeout_s = wait
-    report = serve()
-    if as_json:
-        print_json(report)
+class ProcessOptions(NamedTuple):
+    """How one process of a run runs: its folder, how long it waits for the others, its CPUs, its
+    clock (None: outside the loop, as the monitor is) and whether it serves its files to ncs start."""
+
+    out: Path
+    wait: float
+    cpus: str | None
+    clock: str | None = None
+    serve_files: bool = False
+
+    def run(self, role: str, run_id: str, zenoh: ZenohOptions, as_json: bool, work: Callable[[], dict]) -> None:
+        """Pin the process, make its folder, do ``work`` (with --serve-files, then serve its files to
+        ncs start), and print its report with --json."""
+        check_writable_dir(self.out)
+        pin_cpus(self.cpus, lockstep=self.clock == "lockstep")
+        self.out.mkdir(parents=True, exist_ok=True)
+        ProcessRuntime.connect_timeout_s = self.wait
+        if self.serve_files:
+            with FileServer(RunKeys(run_id), role, zenoh, self.out) as server:
+                report = work()
+                server.serve()
+        else:
+            report = work()
+        if as_json:
+            print_json(report)
+
+
+PROCESS_OPTIONS = {"clock": (ClockOption, "lockstep"), "out": (OutOption, Path(".")),
+                   "wait": (WaitOption, CONNECT_TIMEOUT_S), "serve_files": (ServeFilesOption, False),
+                   "cpus": (CpusOption, None)}
+
+
+def process_options(*names: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """A command taking ``process: ProcessOptions`` gets the options ``names`` of it there."""
+    return takes_options(PROCESS_OPTIONS, ProcessOptions, "process", names, in_place=True)
 
 
 FaultDeadlineOption = Annotated[float, typer.Option(
@@ -247,66 +273,54 @@ FailsafeOption = Annotated[str, typer.Option(
 OnFaultOption = Annotated[str, typer.Option(
     "--on-fault", help="Realtime: continue (failsafe, then recover at the next command) or fail the run, "
                        "naming the silent peer.")]
+_NO_FAULTS = FaultPolicy()
+FAULT_OPTIONS = {"fault_deadline": (FaultDeadlineOption, _NO_FAULTS.deadline_s),
+                 "failsafe": (FailsafeOption, _NO_FAULTS.failsafe), "on_fault": (OnFaultOption, _NO_FAULTS.on_fault)}
 
 
-def _serving(role: str, run_id: str, zenoh: ZenohOptions, out: Path, serve_files: bool,
-             work: Callable[[], dict]) -> Callable[[], dict]:
-    """``work``, and with --serve-files its files served to ncs start once it is done."""
-    if not serve_files:
-        return work
+def _fault_policy(fault_deadline: float, failsafe: str, on_fault: str) -> FaultPolicy:
+    return FaultPolicy(fault_deadline, failsafe, on_fault)
 
-    def served() -> dict:
-        with FileServer(RunKeys(run_id), role, zenoh, out) as server:
-            report = work()
-            server.serve()
-        return report
 
-    return served
+#: A command taking ``faults: FaultPolicy`` gets the realtime plant's fault options there.
+fault_options = takes_options(FAULT_OPTIONS, _fault_policy, "faults", tuple(FAULT_OPTIONS), in_place=True)
 
 
 @app.command()
 @zenoh_command
 @scenario_options()
+@process_options("clock", "out", "wait", "serve_files", "cpus")
+@fault_options
 def plant(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
     run_id: RunIdOption,
     seed: SeedOption = 0,
-    clock: ClockOption = "lockstep",
-    out: OutOption = Path("."),
-    wait: WaitOption = CONNECT_TIMEOUT_S,
-    serve_files: ServeFilesOption = False,
-    cpus: CpusOption = None,
-    fault_deadline: FaultDeadlineOption = 0.5,
-    failsafe: FailsafeOption = "hold",
-    on_fault: OnFaultOption = "continue",
+    *,
+    process: ProcessOptions,
+    faults: FaultPolicy,
     as_json: JsonOption = False,
 ) -> None:
     """Run the plant process (robot and sensor side) of run ID; writes plant_trace.csv into --out."""
-    faults = FaultPolicy(fault_deadline, failsafe, on_fault)
-    work = _serving("plant", run_id, zenoh, out, serve_files,
-                    lambda: run_plant(scenario, seed, run_id, zenoh, out, clock, faults=faults))
-    _process(cpus, clock, out, wait, as_json, work)
+    process.run("plant", run_id, zenoh, as_json,
+                lambda: run_plant(scenario, seed, run_id, zenoh, process.out, process.clock, faults=faults))
 
 
 @app.command()
 @zenoh_command
 @scenario_options()
+@process_options("clock", "out", "wait", "serve_files", "cpus")
 def controller(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
     run_id: RunIdOption,
-    clock: ClockOption = "lockstep",
-    out: OutOption = Path("."),
-    wait: WaitOption = CONNECT_TIMEOUT_S,
-    serve_files: ServeFilesOption = False,
-    cpus: CpusOption = None,
+    *,
+    process: ProcessOptions,
     as_json: JsonOption = False,
 ) -> None:
     """Run the controller process of run ID; writes controller_log.csv into --out."""
-    work = _serving("controller", run_id, zenoh, out, serve_files,
-                    lambda: run_controller(scenario, run_id, zenoh, out, clock))
-    _process(cpus, clock, out, wait, as_json, work)
+    process.run("controller", run_id, zenoh, as_json,
+                lambda: run_controller(scenario, run_id, zenoh, process.out, process.clock))
 
 
 @app.command()
@@ -352,31 +366,27 @@ def relay(
         replay = read_fates(replay_fates)
     if record_fates is not None:
         check_writable_dir(record_fates.parent, "--record-fates")
-    check_writable_dir(out)
-    pin_cpus(cpus, lockstep=clock == "lockstep")
-    out.mkdir(parents=True, exist_ok=True)
-    ProcessRuntime.connect_timeout_s = wait
 
     def save(report: dict, fates: dict) -> None:
         if record_fates is not None:
             write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates})
         write_json_atomic(out / "relay_report.json", report)
 
-    report, _ = run_relay(run_id, zenoh, clock, scenario, seed, replay=replay, save=save)
-    if as_json:
-        print_json(report)
+    ProcessOptions(out, wait, cpus, clock).run(
+        "relay", run_id, zenoh, as_json, lambda: run_relay(run_id, zenoh, clock, scenario, seed, replay=replay,
+                                                           save=save)[0])
 
 
 @app.command()
 @zenoh_command
 @scenario_options()
+@process_options("out", "wait", "cpus")
 def monitor(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
     run_id: RunIdOption,
-    out: OutOption = Path("."),
-    wait: WaitOption = CONNECT_TIMEOUT_S,
-    cpus: CpusOption = None,
+    *,
+    process: ProcessOptions,
     as_json: JsonOption = False,
 ) -> None:
     """Run the passive monitor of run ID: count data-plane messages and bytes per key (monitor_report.json).
@@ -384,14 +394,8 @@ def monitor(
     It takes --config like the others (and checks it), but needs nothing from it.
     """
     del scenario  # validated, so a bad shared scenario file fails here too; the monitor only counts
-    check_writable_dir(out)
-    pin_cpus(cpus)
-    out.mkdir(parents=True, exist_ok=True)
-    ProcessRuntime.connect_timeout_s = wait
-    report = run_monitor(run_id, zenoh,
-                         save=lambda report: write_json_atomic(out / "monitor_report.json", report))
-    if as_json:
-        print_json(report)
+    process.run("monitor", run_id, zenoh, as_json, lambda: run_monitor(
+        run_id, zenoh, save=lambda report: write_json_atomic(process.out / "monitor_report.json", report)))
 
 
 def _run_timeout(scenario: ScenarioConfig, clock: str) -> float:
@@ -491,6 +495,7 @@ RunOutOption = Annotated[Path | None, typer.Option(
 @zenoh_command
 @scenario_options(*FLAGS, *NETWORK_FLAGS, "robots")
 @pinning_options
+@fault_options
 def run(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
@@ -502,21 +507,18 @@ def run(
     replay_fates: Annotated[Path | None, typer.Option(
         "--replay-fates", metavar="FILE", show_default="none",
         help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
-    fault_deadline: FaultDeadlineOption = 0.5,
-    failsafe: FailsafeOption = "hold",
-    on_fault: OnFaultOption = "continue",
+    faults: FaultPolicy = _NO_FAULTS,
     per_process: PerProcessOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Run plant, controller, relay and monitor as separate processes over Zenoh (a fleet: worker processes)."""
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
-    faults = FaultPolicy(fault_deadline, failsafe, on_fault)
     zenoh.check(ROLES)
     out = out or new_run_dir(scenario.trigger.kind)
     prepare_run_dir(out, force)
     summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pinning,
-                        faults=faults if faults != FaultPolicy() else None, per_process=per_process)
+                        faults=faults if faults != _NO_FAULTS else None, per_process=per_process)
     payload = {**summary, "out": str(out)}
     if as_json:
         print_json(payload)
