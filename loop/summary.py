@@ -26,7 +26,7 @@ import sys
 from collections.abc import Mapping
 from datetime import datetime
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Generic, Literal, TypeVar
 
 from pydantic import AwareDatetime, BaseModel, BeforeValidator, ConfigDict, Field, NonNegativeInt, TypeAdapter
 
@@ -35,6 +35,7 @@ from ncs.config.scenario import ScenarioConfig
 SCHEMA_VERSION = 1
 SCHEMA_ID = f"ncs.summary/{SCHEMA_VERSION}"
 DIRECTIONS = ("uplink", "downlink")
+LinkT = TypeVar("LinkT")
 
 
 def _nan_to_none(value: Any) -> Any:
@@ -99,13 +100,19 @@ class MonitorCounters(_Record):
     bytes_delivered: NonNegativeInt = Field(description="Bytes seen on the rx key (B).")
 
 
+class _Directions(_Record, Generic[LinkT]):
+    """One ``LinkT`` per direction of the loop."""
+
+    uplink: LinkT = Field(description="Plant → controller (measurements).")
+    downlink: LinkT = Field(description="Controller → plant (commands).")
+
+
 class InProcessLink(_Record):
     emulator: LinkModelCounters = Field(description="The in-process network emulator's counters.")
 
 
-class InProcessLinks(_Record):
-    uplink: InProcessLink = Field(description="Plant → controller (measurements).")
-    downlink: InProcessLink = Field(description="Controller → plant (commands).")
+class InProcessLinks(_Directions[InProcessLink]):
+    pass
 
 
 class DistributedLink(_Record):
@@ -113,9 +120,8 @@ class DistributedLink(_Record):
     monitor: MonitorCounters = Field(description="The monitor's independent counts.")
 
 
-class DistributedLinks(_Record):
-    uplink: DistributedLink = Field(description="Plant → controller (measurements).")
-    downlink: DistributedLink = Field(description="Controller → plant (commands).")
+class DistributedLinks(_Directions[DistributedLink]):
+    pass
 
 
 class Messages(_Record):
