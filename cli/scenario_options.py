@@ -11,7 +11,7 @@ import functools
 import inspect
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NamedTuple
 
 import typer
 
@@ -35,20 +35,29 @@ SetOption = Annotated[list[str] | None, typer.Option(
     help="Override a key, e.g. --set controller.epsilon=0.3 (repeatable).")]
 SeedOption = Annotated[int, typer.Option("--seed", metavar="N", parser=values.integer(0),
                                          help="Disturbance (and network) seed, an integer ≥ 0.")]
-TriggerOption = Annotated[str | None, typer.Option(
-    "--trigger", metavar="KIND", parser=values.trigger_kind,
-    show_default=f"the scenario's trigger.kind, built in: {_DEFAULTS.trigger.kind}",
-    help="event (the paper's λ trigger), time (every sample), relative, periodic (every trigger.period "
-         "samples); also read: lambda, event-triggered, time-triggered.")]
-LawOption = Annotated[str | None, typer.Option(
-    "--law", metavar="LAW", parser=values.law,
-    show_default=f"the scenario's controller.law, built in: {_DEFAULTS.controller.law}",
-    help="Control law: cl_smc (with concurrent learning), smc or kanayama.")]
-DurationOption = Annotated[float | None, typer.Option(
-    "--duration", metavar="SECONDS", parser=values.seconds,
-    show_default=f"the scenario's duration, built in: {_DEFAULTS.duration:g}",
-    help="Simulated seconds, a whole number of dt; at most what fits in memory (about 4 kB per sample: "
-         "with 8 GB free, 20000 s at dt = 0.01 s), checked before anything runs.")]
+
+
+def _scenario_key_option(kind: Any, flag: str, metavar: str, parser: Callable[[str], Any], key: str,
+                         help_text: str) -> Any:
+    """A flag that sets the scenario key ``key``: its default is the scenario's, as --help says."""
+    built_in = _DEFAULTS
+    for part in key.split("."):
+        built_in = getattr(built_in, part)
+    shown = f"{built_in:g}" if isinstance(built_in, float) else built_in
+    return Annotated[kind | None, typer.Option(flag, metavar=metavar, parser=parser, help=help_text,
+                                               show_default=f"the scenario's {key}, built in: {shown}")]
+
+
+TriggerOption = _scenario_key_option(
+    str, "--trigger", "KIND", values.trigger_kind, "trigger.kind",
+    "event (the paper's λ trigger), time (every sample), relative, periodic (every trigger.period samples); also "
+    "read: lambda, event-triggered, time-triggered.")
+LawOption = _scenario_key_option(str, "--law", "LAW", values.law, "controller.law",
+                                 "Control law: cl_smc (with concurrent learning), smc or kanayama.")
+DurationOption = _scenario_key_option(
+    float, "--duration", "SECONDS", values.seconds, "duration",
+    "Simulated seconds, a whole number of dt; at most what fits in memory (about 4 kB per sample: with 8 GB free, "
+    "20000 s at dt = 0.01 s), checked before anything runs.")
 AllowOption = Annotated[bool, typer.Option(
     "--allow-violations", help="Run even if the paper's design constraints are violated.")]
 RunArgument = Annotated[str, typer.Argument(
@@ -75,10 +84,9 @@ LossOption = _link_option("--loss", "FRACTION", "0", "Random loss of both links,
 RateOption = _link_option("--rate", "RATE", "unlimited",
                           "Rate limit of both links, e.g. 64kbit (kbps is kilobytes/s, as in tc).")
 
-FleetRobotsOption = Annotated[int | None, typer.Option(
-    "--robots", metavar="N", parser=values.integer(1),
-    show_default=f"the scenario's fleet.robots, built in: {_DEFAULTS.fleet.robots}",
-    help="Robots of the fleet, over one network (sets fleet.robots; 1 is the single robot's run).")]
+FleetRobotsOption = _scenario_key_option(
+    int, "--robots", "N", values.integer(1), "fleet.robots",
+    "Robots of the fleet, over one network (sets fleet.robots; 1 is the single robot's run).")
 
 #: The option that sets each scenario key, to name it in the key's errors.
 FLAG_KEYS = {"trigger.kind": "--trigger", "controller.law": "--law", "duration": "--duration",
@@ -158,15 +166,21 @@ NETWORK_FLAGS = ("profile", "delay", "jitter", "distribution", "loss", "rate")
 
 
 def takes_options(options: dict[str, tuple[Any, Any]], build: Callable[..., Any], into: str,
-                  names: tuple[str, ...]) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+                  names: tuple[str, ...], *, in_place: bool = False
+                  ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Give a command the options ``names`` of ``options`` in place of its parameter ``into``.
 
     The command is called with ``into=build(**those options)``; Typer sees the options in its
-    signature, so one declaration serves every command that takes them.
+    signature, so one declaration serves every command that takes them. They follow the
+    command's own options in --help, or with ``in_place`` stand where ``into`` stood.
     """
     def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
         signature = inspect.signature(command, eval_str=True)  # Typer reads the objects, not their names
-        own = [p for name, p in signature.parameters.items() if name != into]
+        # Keyword-only, all of them: Typer passes every value by name, and an option may then stand
+        # before one of the command's own that has no default.
+        own = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY)
+               for name, p in signature.parameters.items() if name != into]
+        at = list(signature.parameters).index(into) if in_place else len(own)
         added = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=options[name][1],
                                    annotation=options[name][0]) for name in names]
 
@@ -175,8 +189,9 @@ def takes_options(options: dict[str, tuple[Any, Any]], build: Callable[..., Any]
             built = build(**{name: kwargs.pop(name) for name in names})
             return command(**kwargs, **{into: built})
 
-        wrapper.__signature__ = signature.replace(parameters=[*own, *added])  # type: ignore[attr-defined]
-        wrapper.__annotations__ = {p.name: p.annotation for p in (*own, *added)}
+        parameters = [*own[:at], *added, *own[at:]]
+        wrapper.__signature__ = signature.replace(parameters=parameters)  # type: ignore[attr-defined]
+        wrapper.__annotations__ = {p.name: p.annotation for p in parameters}
         return wrapper
 
     return decorate
@@ -188,3 +203,26 @@ def scenario_options(*names: str) -> Callable[[Callable[..., Any]], Callable[...
         return build_config(config, set_, **flags)
 
     return takes_options(SCENARIO_OPTIONS, build, "scenario", ("config", "set_", *names))
+
+
+class ScenarioRecipe(NamedTuple):
+    """The scenario options of a command that builds its scenarios itself (e.g. with a law of its own)."""
+
+    config: Path | None = None
+    sets: list[str] | None = None
+    trigger: str | None = None
+    law: str | None = None
+    duration: float | None = None
+    allow_violations: bool = False
+
+    def build(self, **changes: Any) -> ScenarioConfig:
+        """The scenario, as :func:`build_config` makes it, with ``changes`` in place of the options given."""
+        return build_config(**self._replace(**changes)._asdict())
+
+
+def scenario_recipe(*names: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """A command taking ``recipe: ScenarioRecipe`` gets ``--config``, ``--set`` and the options ``names`` there."""
+    def recipe(config: Path | None = None, set_: list[str] | None = None, **flags: Any) -> ScenarioRecipe:
+        return ScenarioRecipe(config, set_, **flags)
+
+    return takes_options(SCENARIO_OPTIONS, recipe, "recipe", ("config", "set_", *names), in_place=True)
