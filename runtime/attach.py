@@ -7,8 +7,9 @@ publishes ``stop``, collects the other reports and writes the run directory. Her
 spawned; instead
 
 - while it waits it says, every few seconds, which processes it has not heard from;
-- a process is gone when its liveliness token ``ncs/<run>/alive/<role>`` is withdrawn before its
-  final report (there is no child to poll), and the run fails at once naming it;
+- a process is gone when its liveliness token ``ncs/<run>/alive/<role>`` is withdrawn and no final
+  report follows within ``REPORT_GRACE_S`` (there is no child to poll; a report may trail the
+  withdrawal, which travels apart), and the run then fails naming it;
 - before it stops listening it fetches the trace files of the processes that serve theirs
   (``--serve-files``, :mod:`ncs.runtime.files`); the others must have written them into the
   same directory (``--out``) as ``ncs start``'s.
@@ -27,7 +28,7 @@ from ncs.loop.tracefile import write_json_atomic
 from ncs.network.keys import RunKeys
 from ncs.runtime.files import fetch_served_files
 from ncs.runtime.process import ANNOUNCE_EVERY_S
-from ncs.runtime.supervisor import ROLES, Orchestrator, RunRequest, run_distributed
+from ncs.runtime.supervisor import REPORT_GRACE_S, Orchestrator, RunRequest, run_distributed
 
 #: How long ``ncs start`` waits for the processes to be ready (they are started by hand).
 ATTACH_READY_TIMEOUT_S = 600.0
@@ -37,17 +38,24 @@ def _stderr(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
+def _and(names: tuple[str, ...]) -> str:
+    """"relay, monitor and plant-w0"."""
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
 class AttachedRun(Orchestrator):
     """One run of hand-started processes under the key prefix ``ncs/<key_id>/``."""
 
     def __init__(self, request: RunRequest, key_id: str, progress: Any = None,
-                 say: Callable[[str], None] = _stderr) -> None:
-        super().__init__(request, progress)
+                 say: Callable[[str], None] = _stderr, **more: Any) -> None:
+        # ``more``: what a run of other processes takes (a fleet's per_process), for the class it is mixed with.
+        super().__init__(request, progress=progress, **more)
         self.keys = RunKeys(key_id)
         self.say = say
         self._lock = threading.Lock()
         self._alive: set[str] = set()
-        self._gone: list[str] = []
+        #: When each process that went away was seen going (monotonic s).
+        self._gone: dict[str, float] = {}
         self._began = time.monotonic()
         self._announced = self._began
         self.fetched: list[str] = []
@@ -56,7 +64,7 @@ class AttachedRun(Orchestrator):
     def _spawn(self, options: Any) -> None:
         """Nothing to launch: say what is expected."""
         self._began = self._announced = time.monotonic()
-        self.say(f"ncs start: waiting for relay, controller, plant and monitor on {self.keys.root}/ "
+        self.say(f"ncs start: waiting for {_and(self.roles)} on {self.keys.root}/ "
                  f"(each started with --run-id {self.keys.run_id})")
 
     def _unused_run_id(self, session: Any) -> None:
@@ -71,18 +79,18 @@ class AttachedRun(Orchestrator):
     def _on_liveliness(self, sample: Any) -> None:
         """On Zenoh's thread: note who came and who went (no waiting)."""
         role = str(sample.key_expr).rsplit("/", 1)[-1]
-        if role not in ROLES:
+        if role not in self.roles:
             return
         with self._lock:
             if sample.kind == self._delete:
                 self._alive.discard(role)
-                self._gone.append(role)
+                self._gone.setdefault(role, time.monotonic())
             else:
                 self._alive.add(role)
 
     def _drain(self) -> None:
         super()._drain()
-        missing = [role for role in ROLES if role not in self.statuses]
+        missing = [role for role in self.roles if role not in self.statuses]
         now = time.monotonic()
         if missing and now - self._announced >= ANNOUNCE_EVERY_S:
             self._announced = now
@@ -94,7 +102,9 @@ class AttachedRun(Orchestrator):
 
     def _dead_child(self) -> str | None:
         with self._lock:
-            gone = [role for role in self._gone if role not in self.reports]
+            # Its "done" may trail the withdrawal of its token (they travel apart): fail once it is overdue.
+            gone = [role for role, when in self._gone.items()
+                    if role not in self.reports and time.monotonic() - when >= REPORT_GRACE_S]
         if gone:
             return (f"process '{gone[0]}' went away before its final report (its liveliness token "
                     f"{self.keys.alive(gone[0])} was withdrawn; see its own output)")
