@@ -50,7 +50,7 @@ from ncs.cli.zenoh_options import (
     zenoh_command,
 )
 from ncs.config.scenario import ScenarioConfig
-from ncs.experiments.fleet_run import FleetOrchestrator, fleet_request_ok
+from ncs.experiments.fleet_run import FleetOrchestrator, fleet_request_ok, run_attached_fleet
 from ncs.experiments.records import format_cell
 from ncs.experiments.rundir import (
     RUNS_ROOT,
@@ -534,12 +534,18 @@ START_HELP = (
     "Start, stop and collect run ID, whose plant, controller, relay and monitor were started by hand.\n\n"
     "Give it the same --config, --seed and --clock as the processes, and an endpoint to reach them (--connect to "
     "the relay's --listen). It waits for all four (saying which it misses), sends start, waits for the plant, "
-    "sends stop, collects every report and writes a complete run directory that ncs show and ncs plot read.")
+    "sends stop, collects every report and writes a complete run directory that ncs show and ncs plot read.\n\n"
+    "A fleet (--robots N, or fleet.robots in --config): its relay, monitor and workers (ncs fleet-relay, "
+    "fleet-monitor, fleet-plant, fleet-controller) were started by hand, all with the same --out on a directory "
+    "every host shares; give it the relay's --robots-per-process.")
+StartPerProcessOption = Annotated[int, typer.Option(
+    "--robots-per-process", metavar="K", parser=integer(1),
+    help="A fleet: the robots per worker, as given to ncs fleet-relay (its default is 1 too).")]
 
 
 @app.command(help=START_HELP)
 @zenoh_command
-@scenario_options(*FLAGS, *NETWORK_FLAGS)
+@scenario_options(*FLAGS, *NETWORK_FLAGS, "robots")
 def start(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
@@ -555,7 +561,8 @@ def start(
     = False,
     wait: Annotated[float, typer.Option(
         "--wait", metavar="SECONDS", parser=values.seconds,
-        help="How long to wait for the four processes to be ready.")] = ATTACH_READY_TIMEOUT_S,
+        help="How long to wait for the processes (the four, or a fleet's) to be ready.")] = ATTACH_READY_TIMEOUT_S,
+    per_process: StartPerProcessOption = 1,
     as_json: JsonOption = False,
 ) -> None:
     """Start, stop and collect a run of hand-started processes (see START_HELP)."""
@@ -570,8 +577,22 @@ def start(
                               f"the run {run_id_of_dir(out)!r} already (--force replaces its summary)")
         for name in (SUMMARY, STATUS, "trace.csv"):
             (out / name).unlink(missing_ok=True)
-    request = RunRequest(scenario, seed, clock, out, zenoh, timeout_s=_run_timeout(scenario, clock) + wait,
-                         run_id=run_id_of_dir(out), ready_timeout_s=wait)
+    fleet = scenario.fleet.robots > 1
+    if fleet:
+        fleet_request_ok(scenario, clock)
+    timeout = _run_timeout(scenario, clock) * scenario.fleet.robots + wait
+    request = RunRequest(scenario, seed, clock, out, zenoh, timeout_s=timeout, run_id=run_id_of_dir(out),
+                         ready_timeout_s=wait)
+    if fleet:
+        with recording_status(out, kind="fleet", clock=clock, seed=seed):
+            summary = run_attached_fleet(request, run_id, per_process,
+                                         say=lambda text: notes.print(text, style="dim"))
+        payload = {**summary, "out": str(out)}
+        if as_json:
+            print_json(payload)
+            return
+        print_fleet_run(payload, "ncs start")
+        return
     with recording_status(out, kind="run", clock=clock, seed=seed):
         summary = _with_progress(request, as_json, f"{run_id} / {clock}",
                                  lambda progress: run_attached(request, run_id, progress,

@@ -1,4 +1,4 @@
-"""The processes of a distributed fleet (``ncs run --robots N``): hidden commands its orchestrator starts.
+"""The processes of a distributed fleet: the commands ``ncs run --robots N`` starts, or a user on each host.
 
 ``ncs fleet-plant`` and ``ncs fleet-controller`` host the plants or controllers of the robots
 ``--robots`` (a worker, ``--worker``), ``ncs fleet-relay`` the whole fleet's network and
@@ -91,7 +91,8 @@ def fleet_monitor(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOp
 
 
 def register(app: typer.Typer) -> None:
-    """Add the fleet's process commands to ``app`` (hidden: ``ncs run --robots N`` starts them)."""
+    """Add the fleet's process commands to ``app`` (``ncs run --robots N`` starts them; ``ncs start --robots N``
+    collects them started by hand)."""
     for name, command in (("fleet-plant", fleet_plant), ("fleet-controller", fleet_controller),
                           ("fleet-relay", fleet_relay), ("fleet-monitor", fleet_monitor)):
-        app.command(name, hidden=True)(command)
+        app.command(name)(command)

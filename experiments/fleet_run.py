@@ -19,16 +19,17 @@ import sys
 from typing import Any
 
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import ConfigError
+from ncs.core.errors import ConfigError, ProcessFailure
 from ncs.experiments.fleet import fleet_summary
 from ncs.experiments.rundir import write_config
 from ncs.loop.fleet import FleetRun
 from ncs.loop.simulation import Run
 from ncs.loop.tracefile import merge_trace, read_csv, write_json_atomic, write_trace
 from ncs.network.keys import robot_name, worker_name
+from ncs.runtime.attach import AttachedRun
 from ncs.runtime.fleet import default_per_process, report_file, robot_dir, robot_groups
 from ncs.runtime.session import ZenohOptions
-from ncs.runtime.supervisor import Orchestrator, RunRequest, monitor_counts
+from ncs.runtime.supervisor import Orchestrator, RunRequest, monitor_counts, run_distributed
 
 #: Start-up time allowed per process of a fleet run (s); never less than a single run's.
 READY_S_PER_PROCESS = 4.0
@@ -119,6 +120,38 @@ class FleetOrchestrator(Orchestrator):
                                 self.run_id, clock=request.clock, extras=extras, processes=self.reports)
         write_json_atomic(out / "summary.json", summary)
         return summary
+
+
+class AttachedFleetRun(AttachedRun, FleetOrchestrator):
+    """``ncs start --robots N``: a fleet whose relay, monitor and workers were started by hand.
+
+    The hand-started single run's waiting and liveliness watch (:class:`~runtime.attach.AttachedRun`)
+    over the fleet's processes and summary (:class:`FleetOrchestrator`). The workers serve no
+    files: every process writes into the same run directory (``--out``), on a filesystem that
+    all hosts share.
+    """
+
+    def __init__(self, request: RunRequest, key_id: str, per_process: int, progress: Any = None,
+                 **say: Any) -> None:
+        super().__init__(request, key_id, progress, **say, per_process=per_process)
+
+    def _after_reports(self, session: Any) -> None:
+        """Check that every process's report and every robot's traces are in the run directory."""
+        del session
+        out = self.request.out_dir
+        wanted = [report_file(out, name) for name in self.roles]
+        for robot in range(self.request.config.fleet.robots):
+            wanted += [robot_dir(out, robot) / name for name in ("plant_trace.csv", "controller_log.csv")]
+        missing = [path for path in wanted if not path.is_file()]
+        if missing:
+            raise ProcessFailure(f"ncs start: expected {missing[0].relative_to(out)} in {out} (start every process "
+                                 f"of a fleet with the same --out, on a directory every host shares), got none")
+
+
+def run_attached_fleet(request: RunRequest, key_id: str, per_process: int, **say: Any) -> dict[str, Any]:
+    """Start, stop and collect the hand-started fleet ``key_id`` of ``per_process`` robots per worker
+    (``say``: where its notes go, as for :func:`runtime.attach.run_attached`); SIGINT/SIGTERM end it cleanly."""
+    return run_distributed(request, orchestrator=AttachedFleetRun(request, key_id, per_process, **say))
 
 
 def fleet_request_ok(config: ScenarioConfig, clock: str, replay_fates: Any = None) -> None:

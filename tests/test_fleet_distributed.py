@@ -222,8 +222,10 @@ def test_bad_groups_are_refused(args, exc, match):
     (["--robots", "3", "--clock", "realtime", "--profile", "wifi-fleet"], "expected no contention channel"),
     (["--robots", "3", "--robots-per-process", "0"], "--robots-per-process"),
 ])
-def test_run_refuses_what_a_fleet_cannot_do(args, message, tmp_path):
-    result = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", *args, "--duration", "1", "--out",
+@pytest.mark.parametrize("command", [["run"], ["start", "--run-id", "x", "--connect", "tcp/127.0.0.1:9"]],
+                         ids=["run", "start"])
+def test_run_refuses_what_a_fleet_cannot_do(command, args, message, tmp_path):
+    result = subprocess.run([sys.executable, "-m", "ncs.cli.app", *command, *args, "--duration", "1", "--out",
                              str(tmp_path / "x")], capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert result.stderr.startswith("error: ") and message in result.stderr
