@@ -1,0 +1,175 @@
+"""Across hosts: the README's fleet recipe with hosts A, B and C in three Linux network namespaces.
+
+The README's "Across hosts" block is run as written but for its addresses and run directory:
+host A's lines (robots 0 and 1) in one namespace, host B's (robots 2 and 3) in another, host
+C's (the relay and the monitor) in a third (:mod:`tests.netns`), and the router's and ``ncs
+start``'s in the root namespace, where the router listens on the end of each host's veth
+pair and on loopback. Each process of a host is checked to live in its namespace, and each
+veth to have carried at least the data-plane bytes its host's processes put (or, for the
+relay's host, took in). The lockstep fleet's every per-robot count, the shared channel's
+counters and the metrics must then equal those of the same fleet run by ``ncs run --robots 4``
+on loopback, and those of ``ncs simulate`` in one process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ncs.runtime.session import free_port
+from tests import netns
+
+pytestmark = pytest.mark.integration
+ROOT = Path(__file__).resolve().parent.parent
+BIN = Path(sys.executable).parent
+NAMESPACED = ("A", "B", "C")
+#: What must be equal between runs, per robot (the relay's counts per direction, the monitor's, the loop's).
+ROBOT_FIGURES = ("uplink", "downlink", "receivers", "n_updates", "iae_ss", "iac_ss", "in_ultimate_set")
+
+
+def readme_recipe() -> list[tuple[str, str]]:
+    """The command lines of the README's "Across hosts" block, each with its host ("" before the first)."""
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"```bash\n(.*?)```", text[text.index("### Across hosts"):], re.S)
+    assert block is not None
+    host, lines = "", []
+    for line in block.group(1).splitlines():
+        heading = re.match(r"# (?:host (\w+)|(any) host)\b", line)
+        if heading:
+            host = heading.group(1) or heading.group(2)
+            continue
+        command = line.split("#", 1)[0].strip()
+        if command:
+            lines.append((host, command))
+    return lines
+
+
+def placed(command: str, host: str, hosts: dict[str, netns.Host], port: int, out: Path) -> list[str]:
+    """``command`` of ``host`` here: HOST_R is the router's address as that host reaches it, the router
+    listens on every veth's root end and on loopback, and the shared run directory is ``out``."""
+    listen = " ".join(f"--listen tcp/{address}:{port}"
+                      for address in (*(h.gateway for h in hosts.values()), "127.0.0.1"))
+    router = hosts[host].gateway if host in hosts else "127.0.0.1"
+    command = command.replace("--listen tcp/0.0.0.0:7447", listen).replace("HOST_R:7447", f"{router}:{port}")
+    argv = shlex.split(command.replace("/shared/runs/fleet", str(out)))
+    return [*hosts[host].wrapper, *argv] if host in hosts else argv
+
+
+def _env() -> dict[str, str]:
+    """``ncs`` on the PATH, as after pip install."""
+    return {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", "COLUMNS": "200"}
+
+
+def _ncs(*args: str, cwd: Path) -> dict:
+    done = subprocess.run(["ncs", *args, "--json"], cwd=cwd, env=_env(), capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout)
+
+
+def _moved_in(host: netns.Host, pid: int, timeout: float = 20.0) -> bool:
+    """Whether process ``pid`` is in ``host``'s namespace within ``timeout`` (``ip netns exec`` moves
+    itself there, then becomes the command it runs)."""
+    deadline = time.monotonic() + timeout
+    while not host.holds(pid):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def _stop(children: list[subprocess.Popen]) -> None:
+    for child in children:
+        if child.poll() is None:
+            child.send_signal(signal.SIGTERM)
+    for child in children:
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+
+
+@pytest.fixture
+def hosts():
+    reason = netns.unavailable()
+    if reason:
+        pytest.skip(reason)
+    with netns.hosts(NAMESPACED, 214) as made:
+        yield made
+
+
+def robot_figures(summary: dict) -> list[dict]:
+    return [{name: robot[name] for name in ROBOT_FIGURES} for robot in summary["robots"]]
+
+
+def test_a_fleet_split_over_hosts_through_a_router_is_the_loopback_fleet(tmp_path: Path, hosts) -> None:
+    lines = readme_recipe()
+    assert {host for host, _ in lines} == {"", "R", *NAMESPACED, "any"}
+    port = free_port()
+    out = tmp_path / "shared" / "fleet"
+    started: dict[str, list[tuple[str, subprocess.Popen]]] = {}
+    background: list[subprocess.Popen] = []
+    router: list[subprocess.Popen] = []
+    summary: dict = {}
+    sent_out = {host: host_.bytes_out() for host, host_ in hosts.items()}
+    sent_in = {host: host_.bytes_in() for host, host_ in hosts.items()}
+    try:
+        for host, line in lines:
+            argv = placed(line, host, hosts, port, out)
+            if host == "":  # the key and the scenario, on the machine that copies them to every host
+                done = subprocess.run(line, shell=True, cwd=tmp_path, env=_env(), capture_output=True, text=True,
+                                      timeout=60)
+                assert done.returncode == 0, done.stderr
+            elif host == "R":
+                router.append(subprocess.Popen(argv, cwd=tmp_path, env=_env(), text=True, stdout=subprocess.PIPE,
+                                               stderr=subprocess.STDOUT))
+                first = router[0].stdout.readline()
+                assert first.startswith("router: listening on"), first + router[0].stdout.read()
+            elif host == "any":
+                done = subprocess.run([*argv, "--json"], cwd=tmp_path, env=_env(), capture_output=True,
+                                      text=True, timeout=120)
+                assert done.returncode == 0, done.stderr
+                summary = json.loads(done.stdout)
+            else:
+                log = open(tmp_path / f"{host}-{len(background)}.log", "wb")  # noqa: SIM115 (closed by the child)
+                child = subprocess.Popen(argv, cwd=tmp_path, env=_env(), stdout=log, stderr=subprocess.STDOUT)
+                log.close()
+                background.append(child)
+                started.setdefault(host, []).append((argv[argv.index("ncs") + 1], child))
+                assert _moved_in(hosts[host], child.pid), f"{argv}: not in namespace {hosts[host].namespace}"
+        for child in background:
+            assert child.wait(timeout=30) == 0, [p.read_text() for p in tmp_path.glob("*.log")]
+    finally:
+        _stop(background + router)
+    assert {host: sorted(name for name, _ in children) for host, children in started.items()} == {
+        "A": ["fleet-controller", "fleet-plant"], "B": ["fleet-controller", "fleet-plant"],
+        "C": ["fleet-monitor", "fleet-relay"]}
+    # The data plane crossed each veth: hosts A and B put their robots' measurements and commands on it
+    # (the monitor's bytes on their tx keys), host C's relay took every robot's in.
+    put = [sum(robot["monitor"][d]["bytes"] for d in ("uplink", "downlink")) for robot in summary["robots"]]
+    assert min(put) > 0
+    assert hosts["A"].bytes_out() - sent_out["A"] > put[0] + put[1]
+    assert hosts["B"].bytes_out() - sent_out["B"] > put[2] + put[3]
+    assert hosts["C"].bytes_in() - sent_in["C"] > sum(put)
+
+    loopback = _ncs("run", "--robots", "4", "--robots-per-process", "2", "--config", "fleet.toml", "--seed", "0",
+                    "--out", str(tmp_path / "loopback"), cwd=tmp_path)
+    simulated = _ncs("simulate", "--config", "fleet.toml", "--seed", "0", cwd=tmp_path)
+    assert summary["kind"] == loopback["kind"] == "fleet" and summary["clock"] == "lockstep"
+    assert [robot["robot"] for robot in summary["robots"]] == [0, 1, 2, 3]
+    assert summary["network_profile"] == "wifi-fleet" and summary["trigger"] == "event"
+    assert summary["channel"]["air"]["frames"] > 0
+    assert robot_figures(summary) == robot_figures(loopback) == robot_figures(simulated)
+    assert [r["monitor"] for r in summary["robots"]] == [r["monitor"] for r in loopback["robots"]]
+    assert summary["channel"] == loopback["channel"] == simulated["channel"]
+    assert summary["fleet"] == loopback["fleet"] == simulated["fleet"]
