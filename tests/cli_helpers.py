@@ -1,7 +1,10 @@
-"""Invoking the ``ncs`` application in-process for the command tests."""
+"""Invoking the ``ncs`` application in-process for the command tests, or as the processes a user starts."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -18,3 +21,22 @@ def invoke_ok(*args: object) -> Any:
     result = RUNNER.invoke(app, [str(a) for a in args])
     assert result.exit_code == 0, result.output
     return result
+
+
+def ncs_env() -> dict[str, str]:
+    """The environment with ``ncs`` on the PATH, as after pip install."""
+    return {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+            "COLUMNS": "200"}
+
+
+def stop_all(processes: list[subprocess.Popen]) -> None:
+    """Terminate the processes still running, then kill those that have not exited 10 s later."""
+    for process in processes:
+        if process.poll() is None:
+            process.terminate()
+    for process in processes:
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()

@@ -19,6 +19,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+import pytest
+
 
 def ip(*args: str) -> None:
     subprocess.run(["ip", *args], check=True, capture_output=True)
@@ -90,3 +92,13 @@ def hosts(names: Sequence[str], second_byte: int) -> Iterator[dict[str, Host]]:
         for host in made:
             subprocess.run(["ip", "link", "del", host.veth], capture_output=True)
             subprocess.run(["ip", "netns", "del", host.namespace], capture_output=True)
+
+
+@contextmanager
+def hosts_or_skip(names: Sequence[str], second_byte: int) -> Iterator[dict[str, Host]]:
+    """:func:`hosts`, or the test skipped with the reason namespaces cannot be made here."""
+    reason = unavailable()
+    if reason:
+        pytest.skip(reason)
+    with hosts(names, second_byte) as made:
+        yield made

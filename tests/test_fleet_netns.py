@@ -14,12 +14,9 @@ on loopback, and those of ``ncs simulate`` in one process.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shlex
-import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -27,10 +24,10 @@ import pytest
 
 from ncs.runtime.session import free_port
 from tests import netns
+from tests.cli_helpers import invoke_ok, ncs_env, stop_all
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parent.parent
-BIN = Path(sys.executable).parent
 NAMESPACED = ("A", "B", "C")
 #: What must be equal between runs, per robot (the relay's counts per direction, the monitor's, the loop's).
 ROBOT_FIGURES = ("uplink", "downlink", "receivers", "n_updates", "iae_ss", "iac_ss", "in_ultimate_set")
@@ -64,16 +61,9 @@ def placed(command: str, host: str, hosts: dict[str, netns.Host], port: int, out
     return [*hosts[host].wrapper, *argv] if host in hosts else argv
 
 
-def _env() -> dict[str, str]:
-    """``ncs`` on the PATH, as after pip install."""
-    return {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", "COLUMNS": "200"}
-
-
-def _ncs(*args: str, cwd: Path) -> dict:
-    done = subprocess.run(["ncs", *args, "--json"], cwd=cwd, env=_env(), capture_output=True, text=True,
-                          timeout=120)
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout)
+def _ncs(*args: object) -> dict:
+    """``ncs ARGS… --json`` in this process (no interpreter to start), its JSON."""
+    return json.loads(invoke_ok(*args, "--json").stdout)
 
 
 def _moved_in(host: netns.Host, pid: int, timeout: float = 20.0) -> bool:
@@ -87,24 +77,9 @@ def _moved_in(host: netns.Host, pid: int, timeout: float = 20.0) -> bool:
     return True
 
 
-def _stop(children: list[subprocess.Popen]) -> None:
-    for child in children:
-        if child.poll() is None:
-            child.send_signal(signal.SIGTERM)
-    for child in children:
-        try:
-            child.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
-
-
 @pytest.fixture
 def hosts():
-    reason = netns.unavailable()
-    if reason:
-        pytest.skip(reason)
-    with netns.hosts(NAMESPACED, 214) as made:
+    with netns.hosts_or_skip(NAMESPACED, 214) as made:
         yield made
 
 
@@ -127,22 +102,22 @@ def test_a_fleet_split_over_hosts_through_a_router_is_the_loopback_fleet(tmp_pat
         for host, line in lines:
             argv = placed(line, host, hosts, port, out)
             if host == "":  # the key and the scenario, on the machine that copies them to every host
-                done = subprocess.run(line, shell=True, cwd=tmp_path, env=_env(), capture_output=True, text=True,
+                done = subprocess.run(line, shell=True, cwd=tmp_path, env=ncs_env(), capture_output=True, text=True,
                                       timeout=60)
                 assert done.returncode == 0, done.stderr
             elif host == "R":
-                router.append(subprocess.Popen(argv, cwd=tmp_path, env=_env(), text=True, stdout=subprocess.PIPE,
+                router.append(subprocess.Popen(argv, cwd=tmp_path, env=ncs_env(), text=True, stdout=subprocess.PIPE,
                                                stderr=subprocess.STDOUT))
                 first = router[0].stdout.readline()
                 assert first.startswith("router: listening on"), first + router[0].stdout.read()
             elif host == "any":
-                done = subprocess.run([*argv, "--json"], cwd=tmp_path, env=_env(), capture_output=True,
+                done = subprocess.run([*argv, "--json"], cwd=tmp_path, env=ncs_env(), capture_output=True,
                                       text=True, timeout=120)
                 assert done.returncode == 0, done.stderr
                 summary = json.loads(done.stdout)
             else:
                 log = open(tmp_path / f"{host}-{len(background)}.log", "wb")  # noqa: SIM115 (closed by the child)
-                child = subprocess.Popen(argv, cwd=tmp_path, env=_env(), stdout=log, stderr=subprocess.STDOUT)
+                child = subprocess.Popen(argv, cwd=tmp_path, env=ncs_env(), stdout=log, stderr=subprocess.STDOUT)
                 log.close()
                 background.append(child)
                 started.setdefault(host, []).append((argv[argv.index("ncs") + 1], child))
@@ -150,7 +125,7 @@ def test_a_fleet_split_over_hosts_through_a_router_is_the_loopback_fleet(tmp_pat
         for child in background:
             assert child.wait(timeout=30) == 0, [p.read_text() for p in tmp_path.glob("*.log")]
     finally:
-        _stop(background + router)
+        stop_all(background + router)
     assert {host: sorted(name for name, _ in children) for host, children in started.items()} == {
         "A": ["fleet-controller", "fleet-plant"], "B": ["fleet-controller", "fleet-plant"],
         "C": ["fleet-monitor", "fleet-relay"]}
@@ -162,9 +137,10 @@ def test_a_fleet_split_over_hosts_through_a_router_is_the_loopback_fleet(tmp_pat
     assert hosts["B"].bytes_out() - sent_out["B"] > put[2] + put[3]
     assert hosts["C"].bytes_in() - sent_in["C"] > sum(put)
 
-    loopback = _ncs("run", "--robots", "4", "--robots-per-process", "2", "--config", "fleet.toml", "--seed", "0",
-                    "--out", str(tmp_path / "loopback"), cwd=tmp_path)
-    simulated = _ncs("simulate", "--config", "fleet.toml", "--seed", "0", cwd=tmp_path)
+    scenario = tmp_path / "fleet.toml"
+    loopback = _ncs("run", "--robots", "4", "--robots-per-process", "2", "--config", scenario, "--seed", "0",
+                    "--out", tmp_path / "loopback")
+    simulated = _ncs("simulate", "--config", scenario, "--seed", "0")
     assert summary["kind"] == loopback["kind"] == "fleet" and summary["clock"] == "lockstep"
     assert [robot["robot"] for robot in summary["robots"]] == [0, 1, 2, 3]
     assert summary["network_profile"] == "wifi-fleet" and summary["trigger"] == "event"

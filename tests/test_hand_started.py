@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import re
 import signal
 import subprocess
@@ -14,16 +13,11 @@ from pathlib import Path
 import pytest
 
 from ncs.runtime.session import free_port
+from tests.cli_helpers import ncs_env
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parent.parent
-BIN = Path(sys.executable).parent
 ROLES = ("relay", "controller", "plant", "monitor")
-
-
-def _env() -> dict[str, str]:
-    """``ncs`` on the PATH, as after pip install."""
-    return {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", "COLUMNS": "200"}
 
 
 def readme_recipe() -> list[str]:
@@ -48,7 +42,7 @@ def test_the_readme_recipe_runs_end_to_end_on_loopback(tmp_path: Path) -> None:
     assert all("--config scenario.toml" in line for line, role in zip(lines, roles, strict=True) if role)
     port = free_port()
     background: dict[str, subprocess.Popen] = {}
-    env = _env()
+    env = ncs_env()
     try:
         for line, role in zip(lines, roles, strict=True):
             command = on_loopback(line, port)
@@ -83,7 +77,7 @@ def test_the_readme_recipe_runs_end_to_end_on_loopback(tmp_path: Path) -> None:
 
 def test_a_lone_process_and_ncs_start_say_whom_they_wait_for(tmp_path: Path) -> None:
     port = free_port()
-    env = _env()
+    env = ncs_env()
     subprocess.run(["ncs", "keygen", "lone.key"], cwd=tmp_path, env=env, check=True, capture_output=True)
     relay = subprocess.Popen(["ncs", "relay", "--run-id", "lone", "--key-file", "lone.key", "--listen",
                               f"tcp/127.0.0.1:{port}", "--out", "relay", "--wait", "7"], cwd=tmp_path, env=env,
@@ -112,7 +106,7 @@ def test_a_lone_process_and_ncs_start_say_whom_they_wait_for(tmp_path: Path) -> 
 def test_ctrl_c_exits_130_and_marks_the_run_interrupted(tmp_path: Path) -> None:
     out = tmp_path / "runs" / "long"
     child = subprocess.Popen([sys.executable, "-m", "ncs.cli.app", "run", "--trigger", "time", "--out", str(out)],
-                             cwd=tmp_path, env=_env(), text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                             cwd=tmp_path, env=ncs_env(), text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 60
     while not (out / "plant_trace.csv").is_file() or (out / "plant_trace.csv").stat().st_size < 20_000:
         assert time.monotonic() < deadline and child.poll() is None, child.communicate()
@@ -124,11 +118,11 @@ def test_ctrl_c_exits_130_and_marks_the_run_interrupted(tmp_path: Path) -> None:
     status = json.loads((out / "status.json").read_text())
     assert status["state"] == "interrupted" and status["clock"] == "lockstep"
     assert not (out / "summary.json").exists()
-    listing = subprocess.run(["ncs", "ls", "--all", "--json"], cwd=tmp_path, env=_env(), capture_output=True,
+    listing = subprocess.run(["ncs", "ls", "--all", "--json"], cwd=tmp_path, env=ncs_env(), capture_output=True,
                              text=True, check=True)
     entry = {e["id"]: e for e in json.loads(listing.stdout)["runs"]}["long"]
     assert entry["state"] == "interrupted"
-    shown = subprocess.run(["ncs", "show", "long"], cwd=tmp_path, env=_env(), capture_output=True, text=True,
+    shown = subprocess.run(["ncs", "show", "long"], cwd=tmp_path, env=ncs_env(), capture_output=True, text=True,
                            check=True).stdout
     assert "run long was interrupted" in shown and re.search(r"plant_trace\.csv ends at t = [\d.]+ s", shown)
     leftovers = subprocess.run(["pgrep", "-af", str(out)], capture_output=True, text=True).stdout

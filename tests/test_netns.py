@@ -22,10 +22,7 @@ pytestmark = pytest.mark.integration
 
 @pytest.fixture
 def hosts():
-    reason = netns.unavailable()
-    if reason:
-        pytest.skip(reason)
-    with netns.hosts(ROLES, 213) as made:
+    with netns.hosts_or_skip(ROLES, 213) as made:
         yield {role: (host.namespace, host.gateway) for role, host in made.items()}
 
 

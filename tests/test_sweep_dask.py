@@ -19,7 +19,7 @@ from ncs.core.errors import ProcessFailure
 from ncs.experiments.cluster import ClusterError, connect, parse_scheduler, unpack_dir
 from ncs.experiments.sweep import SweepSpec, parse_axis, run_sweep
 from ncs.runtime.session import free_port
-from tests.cli_helpers import invoke_ok
+from tests.cli_helpers import invoke_ok, stop_all
 
 distributed = pytest.importorskip("distributed")
 
@@ -42,18 +42,6 @@ def _ncs(*args: object) -> subprocess.Popen:
                             env={**os.environ, "COLUMNS": "400"})
 
 
-def _stop(processes: list[subprocess.Popen]) -> None:
-    for process in processes:
-        if process.poll() is None:
-            process.terminate()
-    for process in processes:
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
 @pytest.fixture(scope="module")
 def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """``dask scheduler`` and two one-thread ``dask worker``s on loopback, from this venv; stopped always."""
@@ -74,7 +62,7 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
             client.wait_for_workers(2, timeout=60)
         yield address
     finally:
-        _stop(processes)
+        stop_all(processes)
 
 
 def _run_dirs(directory: Path) -> dict[str, Path]:
@@ -176,7 +164,7 @@ def test_a_worker_killed_mid_point_costs_a_rerun_not_a_record(scheduler, tmp_pat
             os.kill(client.run(os.getpid, workers=[victim])[victim], signal.SIGKILL)
         stdout, err = sweep.communicate(timeout=180)
     finally:
-        _stop([sweep])
+        stop_all([sweep])
     assert sweep.returncode == 0, err
     payload = json.loads(stdout)
     assert len(payload["ran"]) == 2 and all((out / r / "summary.json").is_file() for r in payload["ran"])
@@ -192,7 +180,7 @@ def test_ctrl_c_leaves_finished_points_only_and_a_resume_runs_the_rest(scheduler
         sweep.send_signal(signal.SIGINT)
         sweep.communicate(timeout=60)
     finally:
-        _stop([sweep])
+        stop_all([sweep])
     assert sweep.returncode == 130
     finished = sorted(_run_dirs(out))
     # Nothing half-written: every folder is a finished run (none hidden left over).
