@@ -79,7 +79,7 @@ from ncs.network.auth import RunSecret
 from ncs.network.keys import ROLES, RunKeys
 from ncs.runtime.attach import ATTACH_READY_TIMEOUT_S, run_attached
 from ncs.runtime.controller import run_controller
-from ncs.runtime.files import FileServer
+from ncs.runtime.files import serving
 from ncs.runtime.monitor import run_monitor
 from ncs.runtime.plant import FaultPolicy, run_plant
 from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
@@ -254,16 +254,7 @@ OnFaultOption = Annotated[str, typer.Option(
 def _serving(role: str, run_id: str, zenoh: ZenohOptions, out: Path, serve_files: bool,
              work: Callable[[], dict]) -> Callable[[], dict]:
     """``work``, and with --serve-files its files served to ncs start once it is done."""
-    if not serve_files:
-        return work
-
-    def served() -> dict:
-        with FileServer(RunKeys(run_id), role, zenoh, out) as server:
-            report = work()
-            server.serve()
-        return report
-
-    return served
+    return serving(work, RunKeys(run_id), role, zenoh, out) if serve_files else work
 
 
 @app.command()
@@ -536,8 +527,8 @@ START_HELP = (
     "the relay's --listen). It waits for all four (saying which it misses), sends start, waits for the plant, "
     "sends stop, collects every report and writes a complete run directory that ncs show and ncs plot read.\n\n"
     "A fleet (--robots N, or fleet.robots in --config): its relay, monitor and workers (ncs fleet-relay, "
-    "fleet-monitor, fleet-plant, fleet-controller) were started by hand, all with the same --out on a directory "
-    "every host shares; give it the relay's --robots-per-process.")
+    "fleet-monitor, fleet-plant, fleet-controller) were started by hand, each with --serve-files or with this "
+    "--out; give it the relay's --robots-per-process.")
 StartPerProcessOption = Annotated[int, typer.Option(
     "--robots-per-process", metavar="K", parser=integer(1),
     help="A fleet: the robots per worker, as given to ncs fleet-relay (its default is 1 too).")]

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,8 @@ LINGER_S = 30.0
 #: How long ``ncs start`` waits for one file.
 FETCH_TIMEOUT_S = 30.0
 SERVER_SUFFIX = "-files"
+#: How long a file server keeps its session open after the last file was fetched (its reply still leaving).
+FLUSH_S = 1.0
 
 
 def file_key(keys: RunKeys, role: str, name: str) -> str:
@@ -41,12 +43,17 @@ def file_key(keys: RunKeys, role: str, name: str) -> str:
 
 
 class FileServer:
-    """Serve ``names`` from ``directory`` for ``role`` of run ``keys`` (see the module); a context manager."""
+    """Serve ``names`` from ``directory`` for ``role`` of run ``keys`` (see the module); a context manager.
+
+    ``name``: the process's name on the keys if not its role (a fleet worker's, ``plant-w0``); its
+    names may then be paths under ``directory`` (``robots/r0/plant_trace.csv``).
+    """
 
     def __init__(self, keys: RunKeys, role: str, options: ZenohOptions, directory: Path,
-                 names: Iterable[str] | None = None) -> None:
+                 names: Iterable[str] | None = None, name: str | None = None) -> None:
         self.keys = keys
         self.role = role
+        self.name = name or role
         self.options = options
         self.directory = directory
         self.names = tuple(SERVED_FILES[role] if names is None else names)
@@ -55,9 +62,9 @@ class FileServer:
         import zenoh
 
         self.session = zenoh.open(self.options.build(self.role))
-        self._queryables = {name: self.session.declare_queryable(file_key(self.keys, self.role, name))
+        self._queryables = {name: self.session.declare_queryable(file_key(self.keys, self.name, name))
                             for name in self.names}
-        self._token = self.session.liveliness().declare_token(self.keys.alive(self.role + SERVER_SUFFIX))
+        self._token = self.session.liveliness().declare_token(self.keys.alive(self.name + SERVER_SUFFIX))
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -69,12 +76,23 @@ class FileServer:
             self.session.close()
 
     def serve(self, linger_s: float = LINGER_S) -> set[str]:
-        """Answer queries until every file has been fetched once or ``linger_s`` passes; the names fetched."""
+        """Answer queries until every file has been fetched once and ``FLUSH_S`` more have passed, or
+        ``linger_s`` passes; the names fetched.
+
+        The last reply is queued, not sent, when it returns: closing the session at once lost it
+        (a fleet worker's last trace, every time through a router here), so the server keeps
+        answering a little longer before it closes.
+        """
         fetched: set[str] = set()
         deadline = time.monotonic() + linger_s
-        print(f"{time.strftime('%H:%M:%S')} {self.role}: serving {', '.join(self.names)} to ncs start "
+        print(f"{time.strftime('%H:%M:%S')} {self.name}: serving {', '.join(self.names)} to ncs start "
               f"for up to {linger_s:.0f} s", file=sys.stderr, flush=True)
-        while len(fetched) < len(self.names) and time.monotonic() < deadline:
+        all_fetched: float | None = None
+        while time.monotonic() < deadline:
+            if all_fetched is None and len(fetched) == len(self.names):
+                all_fetched = time.monotonic()
+            if all_fetched is not None and time.monotonic() - all_fetched >= FLUSH_S:
+                break
             answered = False
             for name, queryable in self._queryables.items():
                 query = queryable.try_recv()
@@ -91,7 +109,7 @@ class FileServer:
         try:
             payload = (self.directory / name).read_bytes()
         except OSError as exc:
-            query.reply_err(f"{self.role}: cannot read {self.directory / name}: {exc.strerror}".encode())
+            query.reply_err(f"{self.name}: cannot read {self.directory / name}: {exc.strerror}".encode())
         else:
             query.reply(query.key_expr, payload)
         finally:
@@ -123,6 +141,19 @@ def fetch_file(session: Any, keys: RunKeys, role: str, name: str, target: Path,
         time.sleep(0.1)
     raise ProcessFailure(f"ncs start: expected {name} from the {role}'s file server within {timeout_s:.0f} s, "
                          f"got {last_error}")
+
+
+def serving(work: Callable[[], dict], keys: RunKeys, role: str, options: ZenohOptions, directory: Path,
+            names: Iterable[str] | None = None, name: str | None = None) -> Callable[[], dict]:
+    """``work``, with the files ``names`` (by default its role's) served to ``ncs start`` once it is done."""
+
+    def served() -> dict:
+        with FileServer(keys, role, options, directory, names, name) as server:
+            report = work()
+            server.serve()
+        return report
+
+    return served
 
 
 def fetch_served_files(session: Any, keys: RunKeys, directory: Path) -> list[Path]:
