@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Annotated
 
@@ -17,7 +18,9 @@ from ncs.cli.values import integer
 from ncs.cli.zenoh_options import ClockOption, RunIdOption, WaitOption, zenoh_command
 from ncs.config.scenario import ScenarioConfig
 from ncs.loop.tracefile import write_json_atomic
-from ncs.runtime.fleet import run_controller_worker, run_fleet_relay, run_plant_worker
+from ncs.network.keys import RunKeys, worker_name
+from ncs.runtime.files import serving
+from ncs.runtime.fleet import fleet_files, run_controller_worker, run_fleet_relay, run_plant_worker
 from ncs.runtime.monitor import run_monitor
 from ncs.runtime.plant import FaultPolicy
 from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
@@ -36,11 +39,23 @@ def _robots(text: str) -> list[int]:
 
 
 RobotsOption = Annotated[str, typer.Option("--robots", metavar="I,J,…", help="The robots this worker hosts.")]
+ServeFilesOption = Annotated[bool, typer.Option(
+    "--serve-files", help="After the run, serve this process's report (and its robots' traces) to ncs start over "
+                          "Zenoh (for an ncs start on a host without this --out; it lingers until fetched, at most "
+                          "30 s).")]
 
 
 def _prepare(out: Path, wait: float) -> None:
     out.mkdir(parents=True, exist_ok=True)
     ProcessRuntime.connect_timeout_s = wait
+
+
+def _run(work: Callable[[], dict], serve_files: bool, run_id: str, role: str, zenoh: ZenohOptions, out: Path,
+         name: str, robots: Sequence[int] = ()) -> None:
+    """Do ``work``; with --serve-files, serve process ``name``'s files once it is done."""
+    if serve_files:
+        work = serving(work, RunKeys(run_id), role, zenoh, out, fleet_files(name, robots), name)
+    work()
 
 
 @zenoh_command
@@ -50,21 +65,27 @@ def fleet_plant(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOpti
                 out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S,
                 fault_deadline: Annotated[float, typer.Option("--fault-deadline")] = 0.5,
                 failsafe: Annotated[str, typer.Option("--failsafe")] = "hold",
-                on_fault: Annotated[str, typer.Option("--on-fault")] = "continue") -> None:
+                on_fault: Annotated[str, typer.Option("--on-fault")] = "continue",
+                serve_files: ServeFilesOption = False) -> None:
     """Run the plants of --robots of a fleet (writes robots/r<i>/plant_trace.csv into --out)."""
     faults = FaultPolicy(fault_deadline, failsafe, on_fault)
+    group = _robots(robots)
     _prepare(out, wait)
-    run_plant_worker(scenario, seed, run_id, zenoh, out, clock, _robots(robots), worker, faults)
+    _run(lambda: run_plant_worker(scenario, seed, run_id, zenoh, out, clock, group, worker, faults), serve_files,
+         run_id, "plant", zenoh, out, worker_name("plant", worker), group)
 
 
 @zenoh_command
 @scenario_options()
 def fleet_controller(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOption, robots: RobotsOption,
                      worker: WorkerOption = 0, clock: ClockOption = "lockstep",
-                     out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S) -> None:
+                     out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S,
+                     serve_files: ServeFilesOption = False) -> None:
     """Run the controllers of --robots of a fleet (writes robots/r<i>/controller_log.csv into --out)."""
+    group = _robots(robots)
     _prepare(out, wait)
-    run_controller_worker(scenario, run_id, zenoh, out, clock, _robots(robots), worker)
+    _run(lambda: run_controller_worker(scenario, run_id, zenoh, out, clock, group, worker), serve_files,
+         run_id, "controller", zenoh, out, worker_name("controller", worker), group)
 
 
 @zenoh_command
@@ -73,21 +94,24 @@ def fleet_relay(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOpti
                 robots_per_process: Annotated[int, typer.Option(
                     "--robots-per-process", metavar="K", parser=integer(1), help="Robots per worker.")] = 1,
                 seed: SeedOption = 0, clock: ClockOption = "lockstep", out: OutOption = Path("."),
-                wait: WaitOption = CONNECT_TIMEOUT_S) -> None:
+                wait: WaitOption = CONNECT_TIMEOUT_S, serve_files: ServeFilesOption = False) -> None:
     """Run the relay of a whole fleet (writes relay_report.json into --out)."""
     _prepare(out, wait)
-    run_fleet_relay(scenario, seed, run_id, zenoh, out, clock, robots_per_process)
+    _run(lambda: run_fleet_relay(scenario, seed, run_id, zenoh, out, clock, robots_per_process), serve_files,
+         run_id, "relay", zenoh, out, "relay")
 
 
 @zenoh_command
 @scenario_options()
 def fleet_monitor(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOption,
-                  out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S) -> None:
+                  out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S,
+                  serve_files: ServeFilesOption = False) -> None:
     """Run the monitor of a fleet: count every robot's data-plane messages (monitor_report.json)."""
     del scenario  # validated like the others'; the monitor only counts
     _prepare(out, wait)
-    run_monitor(run_id, zenoh, save=lambda report: write_json_atomic(out / "monitor_report.json", report),
-                peers=("relay",))
+    _run(lambda: run_monitor(run_id, zenoh, save=lambda report: write_json_atomic(out / "monitor_report.json",
+                                                                                  report), peers=("relay",)),
+         serve_files, run_id, "monitor", zenoh, out, "monitor")
 
 
 def register(app: typer.Typer) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
+import time
 from typing import Any
 
 from ncs.config.scenario import ScenarioConfig
@@ -25,14 +26,17 @@ from ncs.experiments.rundir import write_config
 from ncs.loop.fleet import FleetRun
 from ncs.loop.simulation import Run
 from ncs.loop.tracefile import merge_trace, read_csv, write_json_atomic, write_trace
-from ncs.network.keys import robot_name, worker_name
+from ncs.network.keys import robot_name, role_of, worker_name
 from ncs.runtime.attach import AttachedRun
-from ncs.runtime.fleet import default_per_process, report_file, robot_dir, robot_groups
+from ncs.runtime.files import fetch_file, serving_roles
+from ncs.runtime.fleet import default_per_process, fleet_files, report_file, robot_dir, robot_groups
 from ncs.runtime.session import ZenohOptions
 from ncs.runtime.supervisor import Orchestrator, RunRequest, monitor_counts, run_distributed
 
 #: Start-up time allowed per process of a fleet run (s); never less than a single run's.
 READY_S_PER_PROCESS = 4.0
+#: How long ``ncs start`` looks for the file servers of a fleet's processes whose files it misses (s).
+SERVING_WAIT_S = 3.0
 #: Time allowed per robot and sample for a controller worker's report (it writes the robots' traces), s.
 REPORT_S_PER_ROBOT_SAMPLE = 2e-4
 
@@ -126,26 +130,57 @@ class AttachedFleetRun(AttachedRun, FleetOrchestrator):
     """``ncs start --robots N``: a fleet whose relay, monitor and workers were started by hand.
 
     The hand-started single run's waiting and liveliness watch (:class:`~runtime.attach.AttachedRun`)
-    over the fleet's processes and summary (:class:`FleetOrchestrator`). The workers serve no
-    files: every process writes into the same run directory (``--out``), on a filesystem that
-    all hosts share.
+    over the fleet's processes and summary (:class:`FleetOrchestrator`). Each process writes its
+    files into its own ``--out``; those started with ``--serve-files`` serve them over Zenoh once
+    the run is over, and those not here already are fetched; the others must share this run directory.
     """
 
     def __init__(self, request: RunRequest, key_id: str, per_process: int, progress: Any = None,
                  **say: Any) -> None:
         super().__init__(request, key_id, progress, **say, per_process=per_process)
 
+    def _files(self, name: str) -> tuple[str, ...]:
+        """The files of process ``name`` that the summary reads (:func:`runtime.fleet.fleet_files`)."""
+        robots = self.groups[int(name.rsplit("-w", 1)[1])] if role_of(name) in ("plant", "controller") else ()
+        return fleet_files(name, robots)
+
     def _after_reports(self, session: Any) -> None:
-        """Check that every process's report and every robot's traces are in the run directory."""
-        del session
+        """Fetch the files not here from the processes that serve them, then check that every file the
+        summary reads is here.
+
+        Who serves is asked again until each process with files missing is seen serving, for up to
+        ``SERVING_WAIT_S``: one liveliness query through a router here once answered with none.
+        """
         out = self.request.out_dir
-        wanted = [report_file(out, name) for name in self.roles]
-        for robot in range(self.request.config.fleet.robots):
-            wanted += [robot_dir(out, robot) / name for name in ("plant_trace.csv", "controller_log.csv")]
-        missing = [path for path in wanted if not path.is_file()]
-        if missing:
-            raise ProcessFailure(f"ncs start: expected {missing[0].relative_to(out)} in {out} (start every process "
-                                 f"of a fleet with the same --out, on a directory every host shares), got none")
+        missing = {name: [path for path in self._files(name) if not (out / path).is_file()] for name in self.roles}
+        wanted = {name for name, paths in missing.items() if paths}
+        serving: set[str] = set()
+        deadline = time.monotonic() + SERVING_WAIT_S
+        while wanted - serving and time.monotonic() < deadline:
+            serving |= serving_roles(session, self.keys)
+            if wanted - serving:
+                time.sleep(0.1)
+        for name in self.roles:
+            for path in missing[name] if name in serving else ():
+                (out / path).parent.mkdir(parents=True, exist_ok=True)
+                fetch_file(session, self.keys, name, path, out / path)
+                self.fetched.append(path)
+        absent = next((path for name in self.roles for path in self._files(name) if not (out / path).is_file()),
+                      None)
+        if absent is not None:
+            raise ProcessFailure(f"ncs start: expected {absent} in {out} (start every process of a fleet with "
+                                 f"the same --out, or with --serve-files when it runs on another host), got none")
+
+    def _full_reports(self) -> dict[str, dict[str, Any]]:
+        """The processes' reports; a robot's trace joined by its controller worker on another host is joined
+        here again (from the traces fetched), so that the run directory has it."""
+        reports = super()._full_reports()
+        for name in self.roles:
+            if role_of(name) == "controller":
+                for robot, report in reports[name]["robots"].items():
+                    if not (robot_dir(self.request.out_dir, int(robot)) / "trace.csv").is_file():
+                        report.pop("trace_figures", None)
+        return reports
 
 
 def run_attached_fleet(request: RunRequest, key_id: str, per_process: int, **say: Any) -> dict[str, Any]:

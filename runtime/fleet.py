@@ -84,6 +84,14 @@ def report_file(out_dir: Path, name: str) -> Path:
     return out_dir / f"{name}_report.json"
 
 
+def fleet_files(name: str, robots: Sequence[int] = ()) -> tuple[str, ...]:
+    """What fleet process ``name``, hosting ``robots``, writes for the summary: paths under the run directory
+    (its full report, and its robots' traces if it is a worker); what its ``--serve-files`` serves."""
+    trace = {"plant": "plant_trace.csv", "controller": "controller_log.csv"}.get(role_of(name) or "")
+    traces = [(robot_dir(Path(), r) / trace).as_posix() for r in robots] if trace else []
+    return (report_file(Path(), name).as_posix(), *traces)
+
+
 def _parse_robots(robots: Sequence[int], config: ScenarioConfig) -> tuple[int, ...]:
     group = tuple(robots)
     if not group or any(not 0 <= r < config.fleet.robots for r in group) or list(group) != sorted(set(group)):

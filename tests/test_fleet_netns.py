@@ -1,14 +1,16 @@
 """Across hosts: the README's fleet recipe with hosts A, B and C in three Linux network namespaces.
 
-The README's "Across hosts" block is run as written but for its addresses and run directory:
+The README's "Across hosts" block is run as written but for its addresses, each host in a
+folder of its own (holding its copy of the key and the scenario, and its own ``runs/fleet``):
 host A's lines (robots 0 and 1) in one namespace, host B's (robots 2 and 3) in another, host
 C's (the relay and the monitor) in a third (:mod:`tests.netns`), and the router's and ``ncs
 start``'s in the root namespace, where the router listens on the end of each host's veth
 pair and on loopback. Each process of a host is checked to live in its namespace, and each
 veth to have carried at least the data-plane bytes its host's processes put (or, for the
-relay's host, took in). The lockstep fleet's every per-robot count, the shared channel's
-counters and the metrics must then equal those of the same fleet run by ``ncs run --robots 4``
-on loopback, and those of ``ncs simulate`` in one process.
+relay's host, took in); ``ncs start`` has the files only because they were served to it. The
+lockstep fleet's every per-robot count, the shared channel's counters and the metrics must
+then equal those of the same fleet run by ``ncs run --robots 4`` on loopback, and those of
+``ncs simulate`` in one process, and each robot's trace the loopback run's byte for byte.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from __future__ import annotations
 import json
 import re
 import shlex
+import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -50,14 +53,13 @@ def readme_recipe() -> list[tuple[str, str]]:
     return lines
 
 
-def placed(command: str, host: str, hosts: dict[str, netns.Host], port: int, out: Path) -> list[str]:
-    """``command`` of ``host`` here: HOST_R is the router's address as that host reaches it, the router
-    listens on every veth's root end and on loopback, and the shared run directory is ``out``."""
+def placed(command: str, host: str, hosts: dict[str, netns.Host], port: int) -> list[str]:
+    """``command`` of ``host`` here: HOST_R is the router's address as that host reaches it, and the router
+    listens on every veth's root end and on loopback."""
     listen = " ".join(f"--listen tcp/{address}:{port}"
                       for address in (*(h.gateway for h in hosts.values()), "127.0.0.1"))
     router = hosts[host].gateway if host in hosts else "127.0.0.1"
-    command = command.replace("--listen tcp/0.0.0.0:7447", listen).replace("HOST_R:7447", f"{router}:{port}")
-    argv = shlex.split(command.replace("/shared/runs/fleet", str(out)))
+    argv = shlex.split(command.replace("--listen tcp/0.0.0.0:7447", listen).replace("HOST_R:7447", f"{router}:{port}"))
     return [*hosts[host].wrapper, *argv] if host in hosts else argv
 
 
@@ -91,7 +93,9 @@ def test_a_fleet_split_over_hosts_through_a_router_is_the_loopback_fleet(tmp_pat
     lines = readme_recipe()
     assert {host for host, _ in lines} == {"", "R", *NAMESPACED, "any"}
     port = free_port()
-    out = tmp_path / "shared" / "fleet"
+    folders = {host: tmp_path / (host or "setup") for host, _ in lines}
+    for folder in folders.values():
+        folder.mkdir()
     started: dict[str, list[tuple[str, subprocess.Popen]]] = {}
     background: list[subprocess.Popen] = []
     router: list[subprocess.Popen] = []
@@ -100,30 +104,39 @@ def test_a_fleet_split_over_hosts_through_a_router_is_the_loopback_fleet(tmp_pat
     sent_in = {host: host_.bytes_in() for host, host_ in hosts.items()}
     try:
         for host, line in lines:
-            argv = placed(line, host, hosts, port, out)
-            if host == "":  # the key and the scenario, on the machine that copies them to every host
-                done = subprocess.run(line, shell=True, cwd=tmp_path, env=ncs_env(), capture_output=True, text=True,
+            argv, here = placed(line, host, hosts, port), folders[host]
+            if host == "":  # the key and the scenario, then copied to every host
+                done = subprocess.run(line, shell=True, cwd=here, env=ncs_env(), capture_output=True, text=True,
                                       timeout=60)
                 assert done.returncode == 0, done.stderr
+                for folder in folders.values():
+                    for name in ("fleet.key", "fleet.toml"):
+                        if (here / name).is_file() and folder != here:
+                            shutil.copy2(here / name, folder / name)
             elif host == "R":
-                router.append(subprocess.Popen(argv, cwd=tmp_path, env=ncs_env(), text=True, stdout=subprocess.PIPE,
+                router.append(subprocess.Popen(argv, cwd=here, env=ncs_env(), text=True, stdout=subprocess.PIPE,
                                                stderr=subprocess.STDOUT))
                 first = router[0].stdout.readline()
                 assert first.startswith("router: listening on"), first + router[0].stdout.read()
             elif host == "any":
-                done = subprocess.run([*argv, "--json"], cwd=tmp_path, env=ncs_env(), capture_output=True,
-                                      text=True, timeout=120)
-                assert done.returncode == 0, done.stderr
-                summary = json.loads(done.stdout)
+                collect = argv[1] == "start"
+                done = subprocess.run([*argv, *(["--json"] if collect else [])], cwd=here, env=ncs_env(),
+                                      capture_output=True, text=True, timeout=120)
+                logs = [f"{p}:\n{p.read_text()}" for p in tmp_path.glob("*/*.log")]
+                assert done.returncode == 0, f"{line}\n{done.stderr}\n" + "\n".join(logs)
+                if collect:
+                    summary = json.loads(done.stdout)
+                else:
+                    assert "fleet" in done.stdout
             else:
-                log = open(tmp_path / f"{host}-{len(background)}.log", "wb")  # noqa: SIM115 (closed by the child)
-                child = subprocess.Popen(argv, cwd=tmp_path, env=ncs_env(), stdout=log, stderr=subprocess.STDOUT)
-                log.close()
+                log = open(here / f"{argv[argv.index('ncs') + 1]}-{len(background)}.log", "wb")  # noqa: SIM115
+                child = subprocess.Popen(argv, cwd=here, env=ncs_env(), stdout=log, stderr=subprocess.STDOUT)
+                log.close()  # the child has its own copy
                 background.append(child)
                 started.setdefault(host, []).append((argv[argv.index("ncs") + 1], child))
                 assert _moved_in(hosts[host], child.pid), f"{argv}: not in namespace {hosts[host].namespace}"
         for child in background:
-            assert child.wait(timeout=30) == 0, [p.read_text() for p in tmp_path.glob("*.log")]
+            assert child.wait(timeout=40) == 0, [p.read_text() for p in tmp_path.glob("*/*.log")]
     finally:
         stop_all(background + router)
     assert {host: sorted(name for name, _ in children) for host, children in started.items()} == {
@@ -137,9 +150,22 @@ def test_a_fleet_split_over_hosts_through_a_router_is_the_loopback_fleet(tmp_pat
     assert hosts["B"].bytes_out() - sent_out["B"] > put[2] + put[3]
     assert hosts["C"].bytes_in() - sent_in["C"] > sum(put)
 
-    scenario = tmp_path / "fleet.toml"
+    # Each host wrote only its own processes' files; ncs start's folder has them all, served to it.
+    collected = folders["any"] / "runs" / "fleet"
+    assert not (folders["A"] / "runs" / "fleet" / "robots" / "r2").exists()
+    for robot, host in enumerate("AABB"):
+        for name in ("plant_trace.csv", "controller_log.csv"):
+            served = folders[host] / "runs" / "fleet" / "robots" / f"r{robot}" / name
+            assert (collected / "robots" / f"r{robot}" / name).read_bytes() == served.read_bytes()
+    assert (collected / "relay_report.json").read_bytes() == \
+        (folders["C"] / "runs" / "fleet" / "relay_report.json").read_bytes()
+
+    scenario = folders["any"] / "fleet.toml"
     loopback = _ncs("run", "--robots", "4", "--robots-per-process", "2", "--config", scenario, "--seed", "0",
                     "--out", tmp_path / "loopback")
+    for robot in range(4):
+        trace = f"robots/r{robot}/trace.csv"
+        assert (collected / trace).read_bytes() == (tmp_path / "loopback" / trace).read_bytes()
     simulated = _ncs("simulate", "--config", scenario, "--seed", "0")
     assert summary["kind"] == loopback["kind"] == "fleet" and summary["clock"] == "lockstep"
     assert [robot["robot"] for robot in summary["robots"]] == [0, 1, 2, 3]
