@@ -48,7 +48,7 @@ from ncs.cli.zenoh_options import (
     zenoh_command,
 )
 from ncs.config.scenario import ScenarioConfig
-from ncs.experiments.fleet_run import FleetOrchestrator, fleet_request_ok
+from ncs.experiments.fleet_run import FleetOrchestrator, fleet_request_ok, run_attached_fleet
 from ncs.experiments.records import format_cell
 from ncs.experiments.rundir import (
     RUNS_ROOT,
@@ -77,7 +77,7 @@ from ncs.network.auth import RunSecret
 from ncs.network.keys import ROLES, RunKeys
 from ncs.runtime.attach import ATTACH_READY_TIMEOUT_S, run_attached
 from ncs.runtime.controller import run_controller
-from ncs.runtime.files import FileServer
+from ncs.runtime.files import serving
 from ncs.runtime.fleet import robot_groups
 from ncs.runtime.monitor import run_monitor
 from ncs.runtime.plant import FaultPolicy, run_plant
@@ -246,11 +246,8 @@ class ProcessOptions(NamedTuple):
         self.out.mkdir(parents=True, exist_ok=True)
         ProcessRuntime.connect_timeout_s = self.wait
         if self.serve_files:
-            with FileServer(RunKeys(run_id), role, zenoh, self.out) as server:
-                report = work()
-                server.serve()
-        else:
-            report = work()
+            work = serving(work, RunKeys(run_id), role, zenoh, self.out)
+        report = work()
         if as_json:
             print_json(report)
 
@@ -541,12 +538,18 @@ START_HELP = (
     "Start, stop and collect run ID, whose plant, controller, relay and monitor were started by hand.\n\n"
     "Give it the same --config, --seed and --clock as the processes, and an endpoint to reach them (--connect to "
     "the relay's --listen). It waits for all four (saying which it misses), sends start, waits for the plant, "
-    "sends stop, collects every report and writes a complete run directory that ncs show and ncs plot read.")
+    "sends stop, collects every report and writes a complete run directory that ncs show and ncs plot read.\n\n"
+    "A fleet (--robots N, or fleet.robots in --config): its relay, monitor and workers (ncs fleet-relay, "
+    "fleet-monitor, fleet-plant, fleet-controller) were started by hand, each with --serve-files or with this "
+    "--out; give it the relay's --robots-per-process.")
+StartPerProcessOption = Annotated[int, typer.Option(
+    "--robots-per-process", metavar="K", parser=integer(1),
+    help="A fleet: the robots per worker, as given to ncs fleet-relay (its default is 1 too).")]
 
 
 @app.command(help=START_HELP)
 @zenoh_command
-@scenario_options(*FLAGS, *NETWORK_FLAGS)
+@scenario_options(*FLAGS, *NETWORK_FLAGS, "robots")
 def start(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
@@ -562,7 +565,8 @@ def start(
     = False,
     wait: Annotated[float, typer.Option(
         "--wait", metavar="SECONDS", parser=values.seconds,
-        help="How long to wait for the four processes to be ready.")] = ATTACH_READY_TIMEOUT_S,
+        help="How long to wait for the processes (the four, or a fleet's) to be ready.")] = ATTACH_READY_TIMEOUT_S,
+    per_process: StartPerProcessOption = 1,
     as_json: JsonOption = False,
 ) -> None:
     """Start, stop and collect a run of hand-started processes (see START_HELP)."""
@@ -577,8 +581,22 @@ def start(
                               f"the run {run_id_of_dir(out)!r} already (--force replaces its summary)")
         for name in (SUMMARY, STATUS, "trace.csv"):
             (out / name).unlink(missing_ok=True)
-    request = RunRequest(scenario, seed, clock, out, zenoh, timeout_s=_run_timeout(scenario, clock) + wait,
-                         run_id=run_id_of_dir(out), ready_timeout_s=wait)
+    fleet = scenario.fleet.robots > 1
+    if fleet:
+        fleet_request_ok(scenario, clock)
+    timeout = _run_timeout(scenario, clock) * scenario.fleet.robots + wait
+    request = RunRequest(scenario, seed, clock, out, zenoh, timeout_s=timeout, run_id=run_id_of_dir(out),
+                         ready_timeout_s=wait)
+    if fleet:
+        with recording_status(out, kind="fleet", clock=clock, seed=seed):
+            summary = run_attached_fleet(request, run_id, per_process,
+                                         say=lambda text: notes.print(text, style="dim"))
+        payload = {**summary, "out": str(out)}
+        if as_json:
+            print_json(payload)
+            return
+        print_fleet_run(payload, "ncs start", network_name(scenario))
+        return
     with recording_status(out, kind="run", clock=clock, seed=seed):
         summary = _with_progress(request, as_json, f"{run_id} / {clock}",
                                  lambda progress: run_attached(request, run_id, progress,

@@ -151,7 +151,8 @@ def through_zenoh(count: int, profile: str, delay_scale: float) -> tuple[float, 
                 last[0] = time.perf_counter()
 
             subscriber = receiver.declare_subscriber(keys.robot(0).uplink_rx, count_one)
-            publisher = sender.declare_publisher(keys.robot(0).uplink_tx, congestion_control=zenoh.CongestionControl.BLOCK,
+            publisher = sender.declare_publisher(keys.robot(0).uplink_tx,
+                                                 congestion_control=zenoh.CongestionControl.BLOCK,
                                                  reliability=zenoh.Reliability.RELIABLE)
             time.sleep(1.0)  # the three sessions find each other
             sign = Signer(secret, keys.robot(0).uplink_tx, "plant").sign
