@@ -304,21 +304,30 @@ def plant(
                 lambda: run_plant(scenario, seed, run_id, zenoh, process.out, process.clock, faults=faults))
 
 
-@app.command()
-@zenoh_command
-@scenario_options()
-@process_options("clock", "out", "wait", "serve_files", "cpus")
-def controller(
-    scenario: ScenarioConfig,
-    zenoh: ZenohOptions,
-    run_id: RunIdOption,
-    *,
-    process: ProcessOptions,
-    as_json: JsonOption = False,
-) -> None:
-    """Run the controller process of run ID; writes controller_log.csv into --out."""
-    process.run("controller", run_id, zenoh, as_json,
-                lambda: run_controller(scenario, run_id, zenoh, process.out, process.clock))
+def process_command(role: str, options: tuple[str, ...], summary: str,
+                    work: Callable[[ScenarioConfig, str, ZenohOptions, ProcessOptions], dict]) -> None:
+    """Declare ``ncs ROLE``: a process of run ID with the ``options`` of :class:`ProcessOptions`,
+    doing ``work(scenario, run_id, zenoh, process)``."""
+
+    @app.command(role, help=summary)
+    @zenoh_command
+    @scenario_options()
+    @process_options(*options)
+    def command(
+        scenario: ScenarioConfig,
+        zenoh: ZenohOptions,
+        run_id: RunIdOption,
+        *,
+        process: ProcessOptions,
+        as_json: JsonOption = False,
+    ) -> None:
+        process.run(role, run_id, zenoh, as_json, lambda: work(scenario, run_id, zenoh, process))
+
+
+process_command(
+    "controller", ("clock", "out", "wait", "serve_files", "cpus"),
+    "Run the controller process of run ID; writes controller_log.csv into --out.",
+    lambda scenario, run_id, zenoh, process: run_controller(scenario, run_id, zenoh, process.out, process.clock))
 
 
 @app.command()
@@ -375,24 +384,13 @@ def relay(
                                                            save=save)[0])
 
 
-@app.command()
-@zenoh_command
-@scenario_options()
-@process_options("out", "wait", "cpus")
-def monitor(
-    scenario: ScenarioConfig,
-    zenoh: ZenohOptions,
-    run_id: RunIdOption,
-    *,
-    process: ProcessOptions,
-    as_json: JsonOption = False,
-) -> None:
-    """Run the passive monitor of run ID: count data-plane messages and bytes per key (monitor_report.json).
-
-    It takes --config like the others (and checks it), but needs nothing from it.
-    """
-    del scenario  # validated, so a bad shared scenario file fails here too; the monitor only counts
-    process.run("monitor", run_id, zenoh, as_json, lambda: run_monitor(
+# The monitor takes --config like the others (and checks it), but needs nothing from it: a bad
+# shared scenario file fails here too.
+process_command(
+    "monitor", ("out", "wait", "cpus"),
+    "Run the passive monitor of run ID: count data-plane messages and bytes per key (monitor_report.json).\n\n"
+    "It takes --config like the others (and checks it), but needs nothing from it.",
+    lambda scenario, run_id, zenoh, process: run_monitor(
         run_id, zenoh, save=lambda report: write_json_atomic(process.out / "monitor_report.json", report)))
 
 
