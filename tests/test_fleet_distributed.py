@@ -198,7 +198,7 @@ def test_the_fleet_relay_refuses_a_measurement_out_of_its_step():
 
 
 @pytest.mark.parametrize(("n", "k", "expected"), [
-    (5, 2, [(0, 1), (2, 3), (4,)]), (3, 1, [(0,), (1,), (2,)]), (3, 7, [(0, 1, 2)]),
+    (5, 2, [(0, 1), (2, 3), (4,)]), (3, 1, [(0,), (1,), (2,)]), (3, 3, [(0, 1, 2)]),
 ])
 def test_robot_groups_are_consecutive(n, k, expected):
     assert robot_groups(n, k) == expected
@@ -212,6 +212,7 @@ def test_the_default_keeps_about_one_worker_per_core(n, cores, expected):
 @pytest.mark.parametrize(("args", "exc", "match"), [
     ((0, 1), ConfigError, "expected robots >= 1 and K >= 1, got 0 and 1"),
     ((3, 0), ConfigError, "expected robots >= 1 and K >= 1, got 3 and 0"),
+    ((3, 7), ConfigError, "expected at most the fleet's 3 robots, got 7"),
 ])
 def test_bad_groups_are_refused(args, exc, match):
     with pytest.raises(exc, match=match):
