@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from importlib.metadata import version as package_version
 from pathlib import Path
 from typing import Annotated, Any, NamedTuple
 
 import typer
+import typer.main
 from rich.markup import escape
 from rich.table import Table
 
@@ -680,9 +682,16 @@ for _module in (inspect_commands, plot_commands, sweep_commands, config_commands
     _module.register(app)
 
 
+@functools.cache
+def click_command() -> Any:
+    """The click command tree of ``app``, built once per process: typer builds it from the commands'
+    signatures on every call (0.1 s for these 28 commands), which the in-process CLI tests paid each time."""
+    return typer.main.get_command(app)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: every error ends as one line and an exit code (see :mod:`ncs.cli.errors`)."""
-    app(args=argv, prog_name="ncs", one_line_errors=True)
+    click_command()(args=argv, prog_name="ncs", one_line_errors=True)
 
 
 if __name__ == "__main__":

@@ -7,12 +7,28 @@ import subprocess
 import sys
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
+import typer.main
+import typer.testing
 from typer.testing import CliRunner
 
-from ncs.cli.app import app
+from ncs.cli.app import app, click_command
 
-RUNNER = CliRunner()
+
+def _command_of(application: Any) -> Any:
+    return click_command() if application is app else typer.main.get_command(application)
+
+
+class _Runner(CliRunner):
+    """typer's CliRunner, given ncs's command tree built once (typer would build it anew per call)."""
+
+    def invoke(self, *args: Any, **kwargs: Any) -> Any:
+        with mock.patch.object(typer.testing, "_get_command", _command_of):
+            return super().invoke(*args, **kwargs)
+
+
+RUNNER = _Runner()
 ROOT = Path(__file__).resolve().parent.parent
 
 
