@@ -1,0 +1,24 @@
+"""EventQueue.peek_delivery, written for a mutant that survived the 2026-12-20 run.
+
+The fleet's batching only uses it as a shortcut (without it the fleet does the same, more
+slowly), so it is tested here on its own, against a scripted link whose one fate is known.
+"""
+
+from __future__ import annotations
+
+from ncs.network.eventqueue import EventQueue
+from ncs.network.links import Fate
+from tests.test_link_counters import Message, ScriptedLink
+
+
+def test_peek_shows_a_queued_delivery_and_nothing_else_without_handling_it() -> None:
+    queue = EventQueue({"uplink": ScriptedLink([Fate(0, (0.25,))]), "downlink": ScriptedLink([])}, robot=3)
+    assert queue.peek_delivery() is None                      # nothing queued
+    queue.offer("uplink", 0.5, Message(7), 100)
+    assert queue.peek_delivery() is None                      # the earliest event is an offer
+    assert queue.next_delivery(0.6) is None                   # handles the offer: a copy due at 0.75
+    assert queue.peek_delivery() == (0.75, 3, "uplink")
+    assert queue.peek_delivery() == (0.75, 3, "uplink")       # peeking handles nothing
+    delivery = queue.next_delivery(1.0)
+    assert (delivery.t_deliver, delivery.robot, delivery.direction, delivery.message.seq) == (0.75, 3, "uplink", 7)
+    assert queue.peek_delivery() is None
