@@ -8,6 +8,8 @@ kinds are expected, the frame may be as long as the most generous of them allows
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from ncs.core.errors import WireError
@@ -19,6 +21,7 @@ from ncs.network.wire import (
     Measurement,
     Status,
     decode,
+    encode,
     max_frame_bytes,
 )
 
@@ -31,7 +34,7 @@ from ncs.network.wire import (
     ((Status,), MAX_FRAME_BYTES),
     ((Measurement, Status), MAX_FRAME_BYTES),   # the most generous kind sets the limit
     ((Ack, Status, Command), MAX_FRAME_BYTES),
-])
+], ids=["none", "Measurement", "Status", "Measurement,Command", "Status,", "Measurement,Status", "Ack,Status,Command"])
 def test_the_limit_is_the_most_generous_of_the_kinds_expected(expected, limit: int) -> None:
     assert max_frame_bytes(expected) == limit
 
@@ -50,3 +53,44 @@ def test_a_small_kind_or_a_status_lets_the_same_frame_through_to_the_checksum() 
     with pytest.raises(WireError) as caught:
         decode(frame, (Measurement, Status))
     assert caught.value.cause == "crc"
+
+
+# -- what a Status report may hold ------------------------------------------------------------
+# JSON data: maps with string keys, lists, strings, integers, booleans, null and numbers other
+# than NaN, at most MAX_DEPTH (16) maps and lists deep, counting the report itself.
+def _status(report: dict) -> bytes:
+    return encode(Status("relay", "done", 1234, "", report))
+
+
+def _deep(containers: int, innermost: list | dict) -> dict:
+    """``containers`` maps and lists nested, the report a map, ``innermost`` the last of them."""
+    value: list | dict = innermost
+    for _ in range(containers - 1):
+        value = {"a": value}
+    return value
+
+
+REPORT_REFUSED = r"^Status\.report: expected a JSON-like map \(string keys, at most 16 deep\)$"
+
+
+@pytest.mark.parametrize("report", [
+    {"rate": 0.5, "delays": [1.5, -2.0], "worst": math.inf},
+    _deep(16, [0.25]),                       # the 16th container a list
+    {"a": [_deep(14, {})]},                  # a list with 14 maps below it: 16 in all
+    {"a": [[_deep(12, {"b": [1, "x", None, True]})]]},  # 3 + 12 + the innermost list
+], ids=["numbers", "list-16th", "list-over-14-maps", "scalars-16th"])
+def test_a_report_of_json_data_at_most_16_deep_is_taken(report: dict) -> None:
+    assert decode(_status(report), Status).report == report
+
+
+@pytest.mark.parametrize("report", [
+    {"rate": math.nan},
+    {"delays": [0.5, math.nan]},
+    {"blob": b"\x00"},                       # bytes are not JSON
+    _deep(17, []),                           # the 17th container a list
+    {"a": [_deep(15, {})]},                  # a list with 15 maps below it: 17 in all
+], ids=["nan", "nan-in-list", "bytes", "list-17th", "list-over-15-maps"])
+def test_a_report_that_is_not_json_data_or_too_deep_is_refused(report: dict) -> None:
+    with pytest.raises(WireError, match=REPORT_REFUSED) as caught:
+        decode(_status(report), Status)
+    assert caught.value.cause == "schema"
