@@ -8,8 +8,9 @@ import types
 
 import pytest
 
-from ncs.core.errors import ProcessFailure
-from ncs.network.wire import Ack, Advance, encode
+from ncs.core.errors import ProcessFailure, WireError
+from ncs.network.wire import Ack, Advance, Measurement, decode, encode
+from ncs.runtime.relay import WireGate
 from tests.test_relay_process import DOWN, UP, grants, measurement, relay_for
 
 
@@ -41,3 +42,31 @@ def test_an_explicit_advance_counts_as_hearing_from_the_plant(monkeypatch) -> No
     with pytest.raises(ProcessFailure, match=r"^relay: the plant is silent: expected its next step within 4 s, "
                                              r"got nothing$"):
         relay._check_silence()
+
+
+# -- the gate's rule for measurements ---------------------------------------------------------
+def test_a_measurement_of_another_robot_is_refused_by_key_naming_both() -> None:
+    gate = WireGate(0, 0.01, None, lockstep=True)
+    with pytest.raises(WireError, match=r"^expected robot 0, got 1$") as caught:
+        gate.check_measurement(decode(measurement(0, 0, robot=1), Measurement))
+    assert caught.value.cause == "key"
+
+
+def test_a_measurement_seen_before_is_a_replay_and_one_ahead_out_of_range() -> None:
+    gate = WireGate(0, 0.01, None, lockstep=True)
+    gate.admit("uplink", measurement(0, 0))
+    with pytest.raises(WireError, match=r"^expected measurement 1, got 0$") as caught:
+        gate.admit("uplink", measurement(0, 0))
+    assert caught.value.cause == "replay"
+    with pytest.raises(WireError, match=r"^expected measurement 1, got 2$") as caught:
+        gate.admit("uplink", measurement(2, 2))
+    assert caught.value.cause == "range"
+
+
+def test_a_second_measurement_of_the_same_sample_is_out_of_range() -> None:
+    gate = WireGate(0, 0.01, None, lockstep=True)
+    gate.admit("uplink", measurement(0, 1))      # sample 1 (sample 0 lost before the relay)
+    with pytest.raises(WireError, match=r"^expected a sample after 1 on the grid, got k = 1$") as caught:
+        gate.admit("uplink", measurement(1, 1))  # the next seq, but the same sample
+    assert caught.value.cause == "range"
+    gate.admit("uplink", measurement(1, 2))      # refused, it moved nothing on

@@ -24,6 +24,7 @@ from ncs.network.wire import (
     encode,
     max_frame_bytes,
 )
+from tests.fuzz_frames import packed
 
 
 @pytest.mark.parametrize(("expected", "limit"), [
@@ -94,3 +95,58 @@ def test_a_report_that_is_not_json_data_or_too_deep_is_refused(report: dict) -> 
     with pytest.raises(WireError, match=REPORT_REFUSED) as caught:
         decode(_status(report), Status)
     assert caught.value.cause == "schema"
+
+
+def test_a_frame_exactly_at_its_kinds_limit_passes_the_size_check() -> None:
+    frame = b"\x00" * MAX_SMALL_FRAME_BYTES
+    for expected in (Measurement, (Measurement, Command)):
+        with pytest.raises(WireError) as caught:
+            decode(frame, expected)
+        assert caught.value.cause == "crc"
+
+
+# -- what decode takes, and what it says ------------------------------------------------------
+MEASUREMENT = Measurement(0, 7, 12, 0.12, 0.135, 1_797_000_000_000_000_000, (0.1, -0.2, 0.3), (0.0, 0.5, -0.5),
+                          True, 0.4, 0.1, -0.01, (0.3, -0.2))
+
+
+def test_a_payload_that_only_converts_to_bytes_decodes_as_its_bytes() -> None:
+    import zenoh
+
+    frame = encode(MEASUREMENT)
+    for payload in (bytearray(frame), memoryview(frame), zenoh.ZBytes(frame)):  # Zenoh hands over ZBytes
+        assert decode(payload, Measurement) == MEASUREMENT
+
+
+def test_what_fails_in_an_unforeseen_way_is_a_decode_error() -> None:
+    with pytest.raises(WireError, match=r"^expected a well-formed frame, got one that fails to decode "
+                                        r"\(TypeError\)$") as caught:
+        decode("text, not bytes")  # bytes() of a str needs an encoding
+    assert caught.value.cause == "decode"
+
+
+@pytest.mark.parametrize(("items", "match"), [
+    ([None, 1], r"^expected schema version 1, got None$"),
+    ([2, 1], r"^expected schema version 1, got 2$"),
+    ([1.5, 1], r"^expected schema version 1, got 1\.5$"),
+    (["1", 1], r"^expected schema version 1, got a str$"),
+    ([1, 99], r"^expected a known message kind, got 99$"),
+    ([1, -2.2250738585072014e-308], r"^expected a known message kind, got -2\.2250738585072014e-308$"),
+    ([1, [1]], r"^expected a known message kind, got a list$"),
+], ids=["None", "int", "float", "str", "kind-int", "kind-24-chars", "kind-list"])  # 24 chars: -DBL_MIN
+def test_a_wrong_version_or_kind_is_named_in_the_error(items: list, match: str) -> None:
+    with pytest.raises(WireError, match=match) as caught:
+        decode(packed(items))
+    assert caught.value.cause == "schema"
+
+
+@pytest.mark.parametrize(("value", "text"), [
+    (None, "None"), (True, "True"), (-3, "-3"), (0.5, "0.5"),
+    (10**23, "1" + "0" * 23),                  # 24 characters: kept whole
+    (10**24, "1" + "0" * 20 + "..."),          # 25: cut to 21 and "..."
+    ("1", "a str"), (b"\x01", "a bytes"), ({"a": 1}, "a dict"),
+], ids=["None", "bool", "int", "float", "24-chars", "25-chars", "str", "bytes", "dict"])
+def test_a_value_in_an_error_message_is_at_most_24_characters_and_never_an_objects_repr(value, text: str) -> None:
+    from ncs.network.wire import _short
+
+    assert _short(value) == text
