@@ -1,12 +1,12 @@
-"""EventQueue.peek_delivery, written for a mutant that survived the 2026-12-20 run.
+"""EventQueue.peek_delivery and LinkCounters.count_sent, written for mutants that survived the 2026-12-20 run.
 
-The fleet's batching only uses it as a shortcut (without it the fleet does the same, more
-slowly), so it is tested here on its own, against a scripted link whose one fate is known.
+The fleet's batching only uses peek_delivery as a shortcut (without it the fleet does the same,
+more slowly), so it is tested here on its own, against a scripted link whose one fate is known.
 """
 
 from __future__ import annotations
 
-from ncs.network.eventqueue import EventQueue
+from ncs.network.eventqueue import EventQueue, LinkCounters
 from ncs.network.links import Fate
 from tests.test_link_counters import Message, ScriptedLink
 
@@ -22,3 +22,11 @@ def test_peek_shows_a_queued_delivery_and_nothing_else_without_handling_it() -> 
     delivery = queue.next_delivery(1.0)
     assert (delivery.t_deliver, delivery.robot, delivery.direction, delivery.message.seq) == (0.75, 3, "uplink", 7)
     assert queue.peek_delivery() is None
+
+
+def test_messages_whose_fate_comes_later_add_up_their_bytes() -> None:
+    counters = LinkCounters()
+    counters.count_sent(100)
+    counters.count_sent(60)
+    assert (counters.offered, counters.bytes_offered) == (2, 160)
+    assert counters.report()["bytes"] == 160
