@@ -6,6 +6,8 @@ more slowly), so it is tested here on its own, against a scripted link whose one
 
 from __future__ import annotations
 
+import pytest
+
 from ncs.network.eventqueue import EventQueue, LinkCounters
 from ncs.network.links import Fate
 from tests.test_link_counters import Message, ScriptedLink
@@ -30,3 +32,13 @@ def test_messages_whose_fate_comes_later_add_up_their_bytes() -> None:
     counters.count_sent(60)
     assert (counters.offered, counters.bytes_offered) == (2, 160)
     assert counters.report()["bytes"] == 160
+
+
+def test_the_report_gives_the_mean_and_the_largest_queueing_delay_in_ms() -> None:
+    counters = LinkCounters()
+    assert counters.report()["queue_delay_ms"] == {"mean": 0.0, "max": 0.0}   # nothing offered yet
+    counters.count_offer(100, Fate(0, (0.010,), queue_delay=0.004))
+    counters.count_offer(100, Fate(1, (0.020,), queue_delay=0.002))
+    counters.count_offer(100, Fate(2, (), cause="queue", queue_delay=0.0))   # tail-dropped, never queued
+    # (4 + 2 + 0) ms over the 3 messages offered; the largest, 4 ms.
+    assert counters.report()["queue_delay_ms"] == {"mean": pytest.approx(2.0, rel=1e-12), "max": pytest.approx(4.0)}
