@@ -1,0 +1,35 @@
+"""Both receivers' entries, written for mutants that survived the 2026-12-20 run.
+
+The plant's rule for commands and the controller's accept, driven directly (the runtime calls
+them in the distributed runs, which the unit tests do not start).
+"""
+
+from __future__ import annotations
+
+from ncs.config.build import make_law, make_plant
+from ncs.loop.controller_side import CommandOut, ControllerSide, Grid
+from ncs.loop.plant_side import PlantSide
+from tests.test_loop import CONFIG, Measurement, _sample_at
+
+
+def test_the_plant_refuses_a_command_for_a_measurement_not_sent_or_a_sample_not_taken() -> None:
+    side = PlantSide(make_plant(CONFIG, 1), CONFIG.n_samples)       # a time trigger: every sample is sent
+    assert side.implausible(CommandOut(0, 0, 0, (0.1, 0.0))) == "answers measurement 0, of 0 sent"
+    assert side.sample() is not None                                 # sample 0 taken and sent, in progress
+    assert side.implausible(CommandOut(0, 0, 0, (0.1, 0.0))) is None
+    assert side.implausible(CommandOut(0, 1, 0, (0.1, 0.0))) == "answers measurement 1, of 1 sent"
+    assert side.implausible(CommandOut(0, 0, 1, (0.1, 0.0))) == "answers sample 1, at sample 0"
+    assert side.implausible(CommandOut(0, 0, 0, (1e3, -1e3))) is None  # at the bound
+    assert side.implausible(CommandOut(0, 0, 0, (0.0, 1001.0))) == "asks for u beyond ±1000"
+
+
+def test_the_controller_counts_each_implausible_measurement_once_and_answers_none() -> None:
+    side = ControllerSide(make_law(CONFIG), Grid(0.01, 10))
+    for count in (1, 2):
+        assert side.accept(0.0, Measurement(1, 0, _sample_at(0, 0.0))) is None   # seq 1 at sample 0
+        assert side.last_refusal == "measurement 1 at sample 0: expected 0 <= seq <= k"
+        assert side.receiver == {"received": 0, "used": 0, "stale": 0, "rejected": count}
+    command = side.accept(0.002, Measurement(0, 0, _sample_at(0, 0.0)))
+    assert side.last_refusal is None
+    assert (command.seq, command.meas_seq, command.k) == (0, 0, 0)
+    assert side.receiver == {"received": 1, "used": 1, "stale": 0, "rejected": 2}
