@@ -21,6 +21,10 @@ def test_the_plant_refuses_a_command_for_a_measurement_not_sent_or_a_sample_not_
     assert side.implausible(CommandOut(0, 0, 1, (0.1, 0.0))) == "answers sample 1, at sample 0"
     assert side.implausible(CommandOut(0, 0, 0, (1e3, -1e3))) is None  # at the bound
     assert side.implausible(CommandOut(0, 0, 0, (0.0, 1001.0))) == "asks for u beyond ±1000"
+    side.finish_interval(lambda *row: None)                           # between samples: k is the next one, 1
+    assert side.k == 1
+    assert side.implausible(CommandOut(0, 0, 1, (0.1, 0.0))) is None
+    assert side.implausible(CommandOut(0, 0, 2, (0.1, 0.0))) == "answers sample 2, at sample 1"
 
 
 def test_the_controller_counts_each_implausible_measurement_once_and_answers_none() -> None:
