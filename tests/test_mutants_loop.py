@@ -6,6 +6,8 @@ them in the distributed runs, which the unit tests do not start).
 
 from __future__ import annotations
 
+import math
+
 from ncs.config.build import make_law, make_plant
 from ncs.loop.controller_side import CommandOut, ControllerSide, Grid
 from ncs.loop.plant_side import PlantSide
@@ -20,7 +22,8 @@ def test_the_plant_refuses_a_command_for_a_measurement_not_sent_or_a_sample_not_
     assert side.implausible(CommandOut(0, 1, 0, (0.1, 0.0))) == "answers measurement 1, of 1 sent"
     assert side.implausible(CommandOut(0, 0, 1, (0.1, 0.0))) == "answers sample 1, at sample 0"
     assert side.implausible(CommandOut(0, 0, 0, (1e3, -1e3))) is None  # at the bound
-    assert side.implausible(CommandOut(0, 0, 0, (0.0, 1001.0))) == "asks for u beyond ±1000"
+    for u in ((0.0, 1001.0), (-1001.0, 0.0), (math.nan, 0.0), (0.0, -math.inf)):
+        assert side.implausible(CommandOut(0, 0, 0, u)) == "asks for u beyond ±1000"
     side.finish_interval(lambda *row: None)                           # between samples: k is the next one, 1
     assert side.k == 1
     assert side.implausible(CommandOut(0, 0, 1, (0.1, 0.0))) is None
