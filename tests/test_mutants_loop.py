@@ -40,3 +40,17 @@ def test_the_controller_counts_each_implausible_measurement_once_and_answers_non
     assert side.last_refusal is None
     assert (command.seq, command.meas_seq, command.k) == (0, 0, 0)
     assert side.receiver == {"received": 1, "used": 1, "stale": 0, "rejected": 2}
+
+
+def test_the_plant_counts_each_implausible_command_once_and_a_latched_stop_obeys_none() -> None:
+    side = PlantSide(make_plant(CONFIG, 1), CONFIG.n_samples)
+    side.sample()                                                     # measurement 0 of sample 0 sent
+    for count in (1, 2):
+        assert side.accept_command(0.001, CommandOut(0, 1, 0, (0.1, 0.0))) is False  # measurement 1 not sent
+        assert side.receiver == {"received": 0, "applied": 0, "stale": 0, "rejected": count}
+    assert side.accept_command(0.002, CommandOut(0, 0, 0, (0.1, 0.0))) is True
+    assert side.receiver == {"received": 1, "applied": 0, "stale": 0, "rejected": 2}
+    side.failsafe(0.003, (0.0, 0.0), latch=True)
+    assert side.accept_command(0.004, CommandOut(1, 0, 0, (0.1, 0.0))) is True       # taken, and ignored
+    assert side.accept_command(0.004, CommandOut(2, 1, 0, (0.1, 0.0))) is True       # even an implausible one
+    assert side.receiver == {"received": 1, "applied": 0, "stale": 0, "rejected": 2}
