@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 from ncs.config.build import make_law, make_plant
+from ncs.config.loading import load_config
 from ncs.loop.controller_side import CommandOut, ControllerSide, Grid
 from ncs.loop.plant_side import PlantSide
 from tests.test_loop import CONFIG, Measurement, _sample_at
@@ -54,3 +55,28 @@ def test_the_plant_counts_each_implausible_command_once_and_a_latched_stop_obeys
     assert side.accept_command(0.004, CommandOut(1, 0, 0, (0.1, 0.0))) is True       # taken, and ignored
     assert side.accept_command(0.004, CommandOut(2, 1, 0, (0.1, 0.0))) is True       # even an implausible one
     assert side.receiver == {"received": 1, "applied": 0, "stale": 0, "rejected": 2}
+
+
+def test_the_plant_counts_each_command_beyond_an_actuator_limit() -> None:
+    config = load_config(None, ["duration=0.05", 'trigger.kind="time"', "plant.v_limit=0.5", "plant.w_limit=1.0"])
+    side = PlantSide(make_plant(config, 1), config.n_samples)
+    side.sample()
+    # At the limits: not saturated; beyond v, beyond ω, beyond both: one each.
+    for seq, u, saturated in [(0, (0.5, -1.0), 0), (1, (0.6, 0.0), 1), (2, (0.0, -1.5), 2), (3, (-0.7, 2.0), 3)]:
+        assert side.accept_command(0.001, CommandOut(seq, 0, 0, u)) is True
+        assert side.saturated == saturated
+    unlimited = PlantSide(make_plant(CONFIG, 1), CONFIG.n_samples)
+    unlimited.sample()
+    unlimited.accept_command(0.001, CommandOut(0, 0, 0, (900.0, -900.0)))
+    assert unlimited.saturated == 0
+
+
+def test_failsafes_at_one_instant_apply_in_arrival_order_with_a_command_received_between_them() -> None:
+    side = PlantSide(make_plant(CONFIG, 1), CONFIG.n_samples)
+    rows: list = []
+    side.sample()                                                      # sample 0; its interval ends at 0.01
+    side.failsafe(0.005, (0.3, 0.0))
+    assert side.accept_command(0.015, CommandOut(0, 0, 0, (0.2, 0.2)))  # due in the next interval
+    side.failsafe(0.005, (0.1, 0.0))                                  # the later failsafe of the instant wins
+    side.finish_interval(lambda q, outcome, u: rows.append(u))
+    assert rows == [(0.1, 0.0)]
