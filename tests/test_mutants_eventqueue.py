@@ -42,3 +42,26 @@ def test_the_report_gives_the_mean_and_the_largest_queueing_delay_in_ms() -> Non
     counters.count_offer(100, Fate(2, (), cause="queue", queue_delay=0.0))   # tail-dropped, never queued
     # (4 + 2 + 0) ms over the 3 messages offered; the largest, 4 ms.
     assert counters.report()["queue_delay_ms"] == {"mean": pytest.approx(2.0, rel=1e-12), "max": pytest.approx(4.0)}
+
+
+def test_count_fate_adds_up_queue_delays_corruptions_and_copies_by_hand() -> None:
+    counters = LinkCounters()
+    fates = [Fate(0, (0.01,), queue_delay=0.002),                        # delivered, waited 2 ms
+             Fate(1, (0.01,), corrupt_bits=(3,), queue_delay=0.003),     # corrupted, waited 3 ms
+             Fate(2, (0.01,), corrupt_bits=(5,)),                        # corrupted again
+             Fate(3, (0.01, 0.02, 0.03)),                                # three copies: two duplicates
+             Fate(4, (), "loss")]                                        # lost
+    for fate in fates:
+        counters.count_offer(100, fate)
+    assert counters.queue_delay_sum == pytest.approx(0.005, abs=1e-15)
+    assert (counters.corrupted, counters.duplicated, counters.dropped) == (2, 2, 1)
+    assert counters.drops_by_cause == {"corruption": 2, "loss": 1}
+
+
+def test_a_queue_for_one_robot_is_robot_0s_by_default() -> None:
+    queue = EventQueue({"uplink": ScriptedLink([Fate(0, (0.25,))]), "downlink": ScriptedLink([])})
+    assert sorted(queue.robots) == [0]
+    queue.offer("uplink", 0.5, Message(1), 100)
+    assert queue.next_delivery(0.6) is None
+    assert queue.next_delivery(1.0).robot == 0
+    assert queue.robot_report(0)["uplink"]["sent"] == 1
