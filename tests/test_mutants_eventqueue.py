@@ -65,3 +65,33 @@ def test_a_queue_for_one_robot_is_robot_0s_by_default() -> None:
     assert queue.next_delivery(0.6) is None
     assert queue.next_delivery(1.0).robot == 0
     assert queue.robot_report(0)["uplink"]["sent"] == 1
+
+
+class _Medium:
+    """A contention channel stand-in: records who bound it."""
+
+    def __init__(self) -> None:
+        self.bound: list[object] = []
+
+    def bind(self, wake) -> None:
+        self.bound.append(wake)
+
+
+class _OnMedium:
+    def __init__(self, medium: _Medium) -> None:
+        self.medium = medium
+
+
+def test_each_contention_channel_is_bound_once_whatever_the_links_on_it() -> None:
+    queue = EventQueue()
+    first, second = _Medium(), _Medium()
+    queue.add_robot(0, {"uplink": _OnMedium(first), "downlink": _OnMedium(first)})
+    queue.add_robot(1, {"uplink": _OnMedium(first), "downlink": _OnMedium(second)})
+    assert queue.media == [first, second]
+    assert (len(first.bound), len(second.bound)) == (1, 1)
+
+
+def test_a_robot_added_twice_is_refused_naming_it() -> None:
+    queue = EventQueue({"uplink": ScriptedLink([]), "downlink": ScriptedLink([])}, robot=4)
+    with pytest.raises(ValueError, match="robot: expected a robot not in the queue yet, got 4 again"):
+        queue.add_robot(4, {"uplink": ScriptedLink([]), "downlink": ScriptedLink([])})
