@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy import stats
 
 from ncs.network.linkconfig import LinkConfig
@@ -25,3 +26,15 @@ def test_paretonormal_is_normal_for_a_select_draw_below_three_quarters_and_paret
     below = np.nextafter(0.75, 0.0)
     values = standard_jitter("paretonormal", np.full(3, 0.5), np.array([0.0, below, 0.75]))
     np.testing.assert_allclose(values, [0.0, 0.0, 4.0 / 3.0 * (2.0 ** (1.0 / 3.0) - 1.5)], rtol=1e-12, atol=1e-15)
+
+
+def test_offer_on_a_contention_channel_is_refused_saying_why() -> None:
+    from ncs.config.build import make_links
+    from ncs.config.loading import load_config
+    from ncs.core.errors import NetworkEmulationError
+
+    link = make_links(load_config(None, ['network.profile="wifi-fleet"']).network, 0, 0)["uplink"]
+    with pytest.raises(NetworkEmulationError, match=r"^link \(0, 0\): expected begin and finish from an event queue "
+                       r"\(channel air, access csma, decides fates in simulated time, in process or lockstep\), "
+                       r"got offer$"):
+        link.offer(0.0, 100)
