@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import socket
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -48,24 +47,22 @@ def measurements(count: int, wall_ns: int) -> list[bytes]:
                                0.3, 0.1, 0.0, (0.0, 0.0))) for k in range(count)]
 
 
-def uplink_of(profile: str, delay_scale: float):
+def links_of(profile: str, delay_scale: float):
+    """The relay's links (the profile's uplink, delay and jitter scaled; an ideal downlink) and the uplink's config."""
     config = load_config(None, [f'network.profile="{profile}"'])
     uplink = config.network.uplink
     scaled = uplink.model_copy(update={"delay": uplink.delay * delay_scale, "jitter": uplink.jitter * delay_scale})
     network = config.network.model_copy(update={"uplink": scaled})
-    return make_links(network, 1, 0)["uplink"], scaled
+    ideal = load_config(None, []).network
+    return {"uplink": make_links(network, 1, 0)["uplink"], "downlink": make_links(ideal, 1, 0)["downlink"]}, scaled
 
 
 class CountingPublisher:
     def __init__(self) -> None:
         self.count = 0
-        self.done = threading.Event()
-        self.expected: int | None = None
 
     def put(self, frame: bytes, attachment: bytes | None = None) -> None:
         self.count += 1
-        if self.expected is not None and self.count >= self.expected:
-            self.done.set()
 
 
 class CodeOnlyRuntime:
@@ -84,10 +81,9 @@ class CodeOnlyRuntime:
 
 def relay_code(count: int, profile: str, delay_scale: float) -> tuple[float, dict]:
     secret, keys = RunSecret.generate(), RunKeys("bench")
-    link, _ = uplink_of(profile, delay_scale)
+    links, _ = links_of(profile, delay_scale)
     runtime = CodeOnlyRuntime(secret, keys)
-    relay = RelayProcess(runtime, {"uplink": link, "downlink": make_links(load_config(None, []).network, 1, 0)[
-        "downlink"]}, "realtime", DT)
+    relay = RelayProcess(runtime, links, "realtime", DT)
     relay._up_pub = runtime.declare_publisher(keys.robot(0).uplink_rx)
     relay._down_pub = runtime.declare_publisher(keys.robot(0).downlink_rx)
     key = keys.robot(0).uplink_tx
@@ -128,8 +124,7 @@ def through_zenoh(count: int, profile: str, delay_scale: float) -> tuple[float, 
     import zenoh
 
     keys = RunKeys("bench")
-    link, _ = uplink_of(profile, delay_scale)
-    downlink = make_links(load_config(None, []).network, 1, 0)["downlink"]
+    links, _ = links_of(profile, delay_scale)
     with tempfile.TemporaryDirectory() as folder:
         key_file = Path(folder) / "run.key"
         secret = RunSecret.generate()
@@ -139,7 +134,7 @@ def through_zenoh(count: int, profile: str, delay_scale: float) -> tuple[float, 
         peer_options = ZenohOptions(connect=(f"tcp/127.0.0.1:{port}",), insecure=True)
         with ProcessRuntime("relay", keys, relay_options) as run, \
                 zenoh.open(peer_options.build()) as sender, zenoh.open(peer_options.build()) as receiver:
-            relay = RelayProcess(run, {"uplink": link, "downlink": downlink}, "realtime", DT)
+            relay = RelayProcess(run, links, "realtime", DT)
             relay._up_pub = run.declare_publisher(keys.robot(0).uplink_rx)
             relay._down_pub = run.declare_publisher(keys.robot(0).downlink_rx)
             run.subscribe(keys.robot(0).uplink_tx, relay.on_message)
@@ -185,7 +180,7 @@ def main() -> None:
     parser.add_argument("--delay-scale", type=float, default=0.01)
     parser.add_argument("--rounds", type=int, default=3)
     args = parser.parse_args()
-    _, link = uplink_of(args.profile, args.delay_scale)
+    _, link = links_of(args.profile, args.delay_scale)
     print(f"uplink of {args.profile}, delay and jitter x{args.delay_scale:g}: {link}")
     for name, bench in (("relay code", relay_code), ("through Zenoh", through_zenoh)):
         rates = []
