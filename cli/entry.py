@@ -19,7 +19,18 @@ if multiprocessing.parent_process() is not None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+#: Commands that start processes: their fork server (ncs.runtime.launch) imports while this one does.
+LAUNCHING_COMMANDS = frozenset({"run", "compare"})
+#: The module every child runs (``python -m ncs.cli.app ROLE ...``).
+CHILD_MODULE = "ncs.cli.app"
+
+
 def main() -> None:
+    args = sys.argv[1:]
+    if args and args[0] in LAUNCHING_COMMANDS and "--help" not in args:
+        from ncs.runtime.launch import prestart
+
+        prestart(CHILD_MODULE)
     try:
         from ncs.cli.app import main as run_command
     except KeyboardInterrupt:

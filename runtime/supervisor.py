@@ -1,10 +1,10 @@
 """``ncs run``: launch plant, controller, relay and monitor, run, collect, clean up.
 
-Children are started with :mod:`subprocess` (never a fork after a session is open), each
-with its own log file. The orchestrator waits until every child reports ready (which
-they do only once they see each other's liveliness tokens), publishes ``start``, then
-watches: if any child exits before it is done, the run fails at once naming it, and every
-other child is terminated. Nothing outlives the run, whatever ends it.
+Children are forked from a preloaded fork server (:mod:`ncs.runtime.launch`; never from a
+process with a session open) or started with :mod:`subprocess`, each with its own log file.
+The orchestrator waits until every child reports ready (which they do only once they see each
+other's liveliness tokens), publishes ``start``, then watches: if any child exits before it is
+done, the run fails at once naming it, and every other child is terminated. Nothing outlives the run, whatever ends it.
 
 Authentication (:mod:`network.auth`): the orchestrator makes the run's key (or takes
 ``--key-file``), writes it to a file readable by its owner only in a private temporary
@@ -48,6 +48,7 @@ from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.edge import Edge
+from ncs.runtime.launch import Child, launch
 from ncs.runtime.plant import FaultPolicy
 from ncs.runtime.session import ZenohOptions, free_port
 
@@ -164,7 +165,7 @@ class Orchestrator:
         self.progress = progress
         self.run_id = request.run_id or new_run_id()
         self.keys = RunKeys(key_prefix(request.run_id) if request.run_id else self.run_id)
-        self.children: dict[str, subprocess.Popen] = {}
+        self.children: dict[str, Child] = {}
         self.statuses: dict[str, Status] = {}
         self.reports: dict[str, dict] = {}
         self._inbox: list[tuple[str, bytes]] = []
@@ -194,11 +195,7 @@ class Orchestrator:
         for role in self.roles:
             child_options = self.request.child_zenoh.get(role, options).with_key(self._key_file,
                                                                                  self.request.zenoh.insecure)
-            with open(logs / f"{role}.log", "wb") as log:
-                self.children[role] = subprocess.Popen(
-                    self._command(role, child_options, cpus),
-                    stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,
-                    start_new_session=True)
+            self.children[role] = launch(self._command(role, child_options, cpus), logs / f"{role}.log", env)
 
     def _command(self, role: str, options: ZenohOptions, cpus: tuple[int, int] | None) -> list[str]:
         """The command line of the child ``role``."""
