@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import sys
+
+if __name__ == "__main__":  # python -m ncs.cli.app run …: the children's fork server imports while this does
+    from ncs.cli.launching import prestart_children
+
+    prestart_children(sys.argv[1:])
+
 import functools
 from collections.abc import Callable
 from importlib.metadata import version as package_version

@@ -12,6 +12,8 @@ import multiprocessing
 import signal
 import sys
 
+from ncs.cli.launching import prestart_children
+
 if multiprocessing.parent_process() is not None:
     # A worker of ncs sweep, importing this as its main module: Ctrl-C (sent to the whole process
     # group) is the sweep's to handle, so the worker ignores it from here on, not only once its
@@ -19,18 +21,8 @@ if multiprocessing.parent_process() is not None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-#: Commands that start processes: their fork server (ncs.runtime.launch) imports while this one does.
-LAUNCHING_COMMANDS = frozenset({"run", "compare"})
-#: The module every child runs (``python -m ncs.cli.app ROLE ...``).
-CHILD_MODULE = "ncs.cli.app"
-
-
 def main() -> None:
-    args = sys.argv[1:]
-    if args and args[0] in LAUNCHING_COMMANDS and "--help" not in args:
-        from ncs.runtime.launch import prestart
-
-        prestart(CHILD_MODULE)
+    prestart_children(sys.argv[1:])
     try:
         from ncs.cli.app import main as run_command
     except KeyboardInterrupt:
