@@ -259,6 +259,7 @@ CASES = [
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 @pytest.mark.parametrize(("per_process", "sets"), CASES,
                          ids=["K1-wifi-fleet-lambda", "K2-wifi-fleet-time", "K2-wifi-fleet-mixed", "K3-lossy-event",
                               "K2-ideal-time"])
@@ -272,6 +273,7 @@ def test_a_lockstep_fleet_run_is_the_in_process_fleet_bit_for_bit(per_process, s
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_fleet_runs_json_and_directory_are_the_in_process_fleets(tmp_path):
     out = tmp_path / "fleet"
     text = invoke_ok("run", "--robots", "3", "--robots-per-process", "2", "--duration", "2", "--profile",
@@ -305,12 +307,14 @@ def test_a_fleet_runs_json_and_directory_are_the_in_process_fleets(tmp_path):
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_fleet_of_one_stays_the_single_robot_run(tmp_path):
     case = ("lambda", "cl_smc", "wifi-good")
     assert golden.distributed(*case, tmp_path / "run") == golden.in_process(*case)
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_compare_robots_compares_two_fleets_on_the_wire(tmp_path):
     out = tmp_path / "cmp"
     payload = json.loads(invoke_ok("compare", "--robots", "2", "--duration", "2", "--profile", "wifi-fleet",

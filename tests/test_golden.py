@@ -37,6 +37,7 @@ def test_in_process_run_equals_its_golden_digest(case: tuple[str, str, str]) -> 
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 @pytest.mark.parametrize("case", CASES, ids=IDS)
 def test_distributed_lockstep_run_equals_its_golden_digest(case: tuple[str, str, str], tmp_path: Path) -> None:
     assert golden.distributed(*case, tmp_path / "run") == golden.load()[golden.case_name(*case)]

@@ -44,6 +44,7 @@ def distributed_trace(out: Path):
     return config, merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"), config)
 
 
+@pytest.mark.lockstep
 @pytest.mark.parametrize("trigger", ["event", "time"])
 def test_lockstep_over_impaired_links_reproduces_simulate(tmp_path: Path, trigger: str) -> None:
     out = tmp_path / "run"
@@ -61,6 +62,7 @@ def test_lockstep_over_impaired_links_reproduces_simulate(tmp_path: Path, trigge
         assert summary["links"][direction]["monitor"]["delivered"] == relay["delivered"]
 
 
+@pytest.mark.lockstep
 def test_event_and_time_triggered_runs_meet_the_same_fates(tmp_path: Path) -> None:
     runs = {}
     for trigger in ("event", "time"):
@@ -75,6 +77,7 @@ def test_event_and_time_triggered_runs_meet_the_same_fates(tmp_path: Path) -> No
         assert mine["cause"] == theirs["cause"]
 
 
+@pytest.mark.lockstep
 def test_replaying_a_fate_log_reproduces_the_run_bit_for_bit(tmp_path: Path) -> None:
     first, second = tmp_path / "first", tmp_path / "second"
     run_json("--trigger", "event", "--duration", "5", "--seed", "5", *IMPAIRED, "--out", str(first))
@@ -169,6 +172,7 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     assert np.std(one_way_ms["uplink"]) > 2.0  # the jitter is there
 
 
+@pytest.mark.lockstep
 def test_a_shared_channel_behaves_the_same_distributed_and_in_process(tmp_path: Path) -> None:
     """Uplink and downlink share one 64 kbit/s medium: offers meet its queue in time order either way."""
     config_file = tmp_path / "air.toml"
@@ -186,6 +190,7 @@ def test_a_shared_channel_behaves_the_same_distributed_and_in_process(tmp_path: 
         assert relay["delivered"] == reference.links[direction]["delivered"]
 
 
+@pytest.mark.lockstep
 @pytest.mark.parametrize("profile", ["wifi-good", "wifi-congested", "lossy-bursty", "satellite", "lte"])
 def test_every_shipped_profile_reproduces_simulate(tmp_path: Path, profile: str) -> None:
     out = tmp_path / profile
