@@ -5,21 +5,31 @@ imports numpy, pydantic, Zenoh's bindings and the testbed again: about 0.75 s of
 run has four children or more on two cores. Here the first launch starts a fork server: a fresh
 interpreter (exec'd, so it never holds a Zenoh session or another thread) that imports ``MODULE``
 once and then forks on request. Each child is such a fork: it takes the command line as its
-process title (what ``ps`` and ``pgrep -f`` show), its own session (``setsid``), environment,
-working folder and log file, as :class:`subprocess.Popen` would give it, and calls
+process title (what ``ps`` and ``pgrep -f`` show), its own session (``setsid``), umask,
+environment, working folder and log file, as :class:`subprocess.Popen` would give it, and calls
 ``MODULE.main()`` with ``sys.argv = [MODULE, *ARGS]``. The server reaps its children and reports
 each exit code, as ``Popen.wait`` does (−N: killed by signal N). It exits when the process that
-started it does; children still running go on, as ``Popen``'s would.
+started it does; children still running go on, as ``Popen``'s would (and then end themselves:
+their parent, the server, is gone).
 
-Unlike :mod:`multiprocessing`'s fork server, it pickles nothing and does not import the caller's
-main module again in each child. :func:`launch` uses :class:`subprocess.Popen` for any other
-command line (a wrapper such as ``ip netns exec`` in front) and where ``NCS_LAUNCH=exec`` is set.
+Requests go to the server's stdin and replies come back on a pipe of their own (its stdout is
+/dev/null, so nothing a module prints at import can garble them), each request with an id that
+its reply echoes: a launch that gives up waiting (a timeout, a Ctrl-C) has its child killed when
+the reply comes. Each child's exit code is kept in a record of its own, so a pid the system
+reuses never inherits one. Unlike :mod:`multiprocessing`'s fork server, it pickles nothing and
+does not import the caller's main module again in each child.
+
+What an interpreter reads as it starts (``PYTHON*``, the locale) is the server's in a fork, so a
+launch whose environment differs there gets a fresh interpreter; so does any other command line
+(a wrapper such as ``ip netns exec`` in front) and every launch under ``NCS_LAUNCH=exec``. BLAS
+runs on one thread in forked children (``OPENBLAS_NUM_THREADS=1``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import importlib
+import itertools
 import json
 import os
 import select
@@ -38,6 +48,10 @@ LAUNCH_ENV = "NCS_LAUNCH"
 FORK_WAIT_S = 30.0
 #: The exit code of a child whose server died before reporting it (its code is lost with it).
 UNKNOWN_EXIT = 255
+#: With the server gone, how often a wait looks whether the child still runs, s.
+GONE_POLL_S = 0.05
+#: Besides PYTHON*: what an interpreter reads as it starts, so a child must see the server's.
+STARTUP_VARIABLES = frozenset({"LANG", "LC_ALL", "LC_CTYPE"})
 
 
 class Child(Protocol):
@@ -53,94 +67,152 @@ class Child(Protocol):
     def wait(self, timeout: float | None = None) -> int: ...
 
 
+class _Exit:
+    """One forked child's exit code, filled in by the reader thread (its own record, so that a pid the
+    system reuses for a later child never inherits it)."""
+
+    __slots__ = ("code",)
+
+    def __init__(self) -> None:
+        self.code: int | None = None
+
+
 class ForkServer:
-    """A fork server importing ``module``, and the exit codes it reports (one per process)."""
+    """A fork server importing ``module``, and the children it forked (one per module and process).
+
+    Requests and replies carry an id, so that a reply always reaches the launch that asked: a child
+    whose launch gave up waiting (a timeout, a Ctrl-C) is killed when its reply comes.
+    """
 
     def __init__(self, module: str) -> None:
         self.module = module
         self.owner = os.getpid()
+        self.startup_env = _startup_env(os.environ)
+        replies_r, replies_w = os.pipe()
         # The children's matrices are small: BLAS threads (numpy starts them at its import, in the
         # server) would only compete with the loop, and a process with threads should not fork.
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-        self._process = subprocess.Popen(
-            [sys.executable, "-c", "from ncs.runtime.launch import serve; serve()", module],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True, start_new_session=True)
+        try:
+            self._process = subprocess.Popen(
+                [sys.executable, "-c", "from ncs.runtime.launch import serve; serve()", module, str(replies_w)],
+                stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, pass_fds=(replies_w,),
+                start_new_session=True)
+        finally:
+            os.close(replies_w)
+        self._replies = os.fdopen(replies_r, "rb")
         self._changed = threading.Condition()
-        self._forked: list[int] = []
-        self._codes: dict[int, int] = {}
+        self._ids = itertools.count()
+        self._answers: dict[int, tuple[int, _Exit]] = {}
+        self._abandoned: set[int] = set()
+        self._children: dict[int, _Exit] = {}
         self._gone = False
         self._send = threading.Lock()
         threading.Thread(target=self._read_replies, name=f"fork-server-{module}", daemon=True).start()
 
     def _read_replies(self) -> None:
-        assert self._process.stdout is not None
-        for line in self._process.stdout:
-            kind, pid, *code = json.loads(line)
+        try:
+            for line in self._replies:
+                kind, *fields = json.loads(line)
+                with self._changed:
+                    if kind == "forked":
+                        request_id, pid = fields
+                        record = self._children[pid] = _Exit()
+                        if request_id in self._abandoned:
+                            self._abandoned.discard(request_id)
+                            _kill(pid)
+                        else:
+                            self._answers[request_id] = (pid, record)
+                    elif kind == "exited":
+                        pid, code = fields
+                        record = self._children.pop(pid, None)
+                        if record is not None:
+                            record.code = code
+                    self._changed.notify_all()
+        except (ValueError, TypeError):  # not the protocol: the server is no use any more
+            self._process.kill()
+        finally:
             with self._changed:
-                if kind == "forked":
-                    self._forked.append(pid)
-                else:
-                    self._codes[pid] = code[0]
+                self._gone = True
                 self._changed.notify_all()
-        with self._changed:
-            self._gone = True
-            self._changed.notify_all()
 
-    def fork(self, args: Sequence[str], log: Path, env: Mapping[str, str], title: str) -> int:
-        """Ask for one child; its pid."""
-        request = {"args": list(args), "log": str(log), "env": dict(env), "cwd": os.getcwd(), "title": title}
+    def fork(self, args: Sequence[str], log: Path, env: Mapping[str, str], title: str) -> tuple[int, _Exit]:
+        """Ask for one child: its pid and exit record."""
+        request_id = next(self._ids)
+        request = {"id": request_id, "args": list(args), "log": str(log), "env": dict(env), "cwd": os.getcwd(),
+                   "umask": _umask(), "title": title}
         assert self._process.stdin is not None
-        with self._send:  # one request at a time: its reply is the next "forked"
+        try:
+            with self._send:
+                self._process.stdin.write(json.dumps(request).encode() + b"\n")
+                self._process.stdin.flush()
             with self._changed:
-                self._forked.clear()
-            self._process.stdin.write(json.dumps(request).encode() + b"\n")
-            self._process.stdin.flush()
-            with self._changed:
-                if not self._changed.wait_for(lambda: self._forked or self._gone, FORK_WAIT_S):
+                if not self._changed.wait_for(lambda: request_id in self._answers or self._gone, FORK_WAIT_S):
                     raise OSError(f"the fork server for {self.module} did not fork within {FORK_WAIT_S:g} s")
-                if not self._forked:
+                if request_id not in self._answers:
                     raise OSError(f"the fork server for {self.module} exited (its error, if any, is above)")
-                return self._forked.pop()
+                return self._answers.pop(request_id)
+        except BaseException:
+            with self._changed:
+                answered = self._answers.pop(request_id, None)
+                if answered is None:
+                    self._abandoned.add(request_id)
+            if answered is not None:
+                _kill(answered[0])
+            raise
 
-    def returncode(self, pid: int) -> int | None:
+    def wait(self, pid: int, record: _Exit, timeout: float | None) -> int | None:
+        deadline = None if timeout is None else time.monotonic() + timeout
         with self._changed:
-            return self._code(pid)
+            while (code := self._code(pid, record)) is None:
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return None
+                # Once the server is gone, nothing notifies: look again every so often.
+                step = GONE_POLL_S if self._gone else remaining
+                if step is not None and remaining is not None:
+                    step = min(step, remaining)
+                self._changed.wait(step)
+            return code
 
-    def wait(self, pid: int, timeout: float | None) -> int | None:
+    def returncode(self, pid: int, record: _Exit) -> int | None:
         with self._changed:
-            self._changed.wait_for(lambda: self._code(pid) is not None, timeout)
-            return self._code(pid)
+            return self._code(pid, record)
 
-    def _code(self, pid: int) -> int | None:
-        if pid in self._codes:
-            return self._codes[pid]
-        if self._gone and not _alive(pid):
-            return UNKNOWN_EXIT
-        return None
+    def _code(self, pid: int, record: _Exit) -> int | None:
+        if record.code is None and self._gone and not _alive(pid):
+            record.code = UNKNOWN_EXIT  # reaped by the system instead, its code lost with the server
+        return record.code
 
     @property
     def running(self) -> bool:
         return not self._gone and self._process.poll() is None
 
+    def forget(self) -> None:
+        """In a forked copy of the owner: drop the server's pipes, so that it still ends with the owner."""
+        for stream in (self._process.stdin, self._replies):
+            with contextlib.suppress(OSError, AttributeError):
+                os.close(stream.fileno())
+
 
 class ForkedChild:
     """A child forked by the server, with :class:`subprocess.Popen`'s ``pid``, ``poll`` and ``wait``."""
 
-    def __init__(self, server: ForkServer, pid: int, args: Sequence[str]) -> None:
+    def __init__(self, server: ForkServer, pid: int, record: _Exit, args: Sequence[str]) -> None:
         self._server = server
+        self._record = record
         self.pid = pid
         self.args = list(args)
 
     @property
     def returncode(self) -> int | None:
         """The exit code, −N if killed by signal N, None while it runs."""
-        return self._server.returncode(self.pid)
+        return self._server.returncode(self.pid, self._record)
 
     def poll(self) -> int | None:
-        return self._server.returncode(self.pid)
+        return self._server.returncode(self.pid, self._record)
 
     def wait(self, timeout: float | None = None) -> int:
-        code = self._server.wait(self.pid, timeout)
+        code = self._server.wait(self.pid, self._record, timeout)
         if code is None:
             raise subprocess.TimeoutExpired(self.args, timeout or 0.0)
         return code
@@ -151,6 +223,13 @@ class Launcher:
 
     def __init__(self) -> None:
         self._servers: dict[str, ForkServer] = {}
+        self._lock = threading.Lock()
+        os.register_at_fork(after_in_child=self._forget)
+
+    def _forget(self) -> None:
+        for server in self._servers.values():
+            server.forget()
+        self._servers = {}
         self._lock = threading.Lock()
 
     def server(self, module: str) -> ForkServer:
@@ -163,13 +242,19 @@ class Launcher:
 
     def launch(self, cmd: Sequence[str], log: Path, env: Mapping[str, str]) -> Child:
         """Start ``cmd`` in a session of its own, stdout and stderr to ``log``, stdin from /dev/null."""
+        log = Path(log).absolute()
         parsed = module_command(cmd)
         if parsed is not None and env.get(LAUNCH_ENV, "fork") != "exec":
             module, args = parsed
             server = self.server(module)
-            child = ForkedChild(server, server.fork(args, log, env, " ".join(cmd)), cmd)
-            _await_session(child)
-            return child
+            # What Python reads at its own start (PYTHONPATH, PYTHONHASHSEED, the locale…) is the
+            # server's: a child asking for other values gets a fresh interpreter.
+            if _startup_env(env) == server.startup_env:
+                log.open("wb").close()  # a bad path fails here, as Popen's open would
+                pid, record = server.fork(args, log, env, " ".join(cmd))
+                child = ForkedChild(server, pid, record, cmd)
+                _await_session(child)
+                return child
         with open(log, "wb") as out:
             return subprocess.Popen(list(cmd), stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                     env=dict(env), start_new_session=True)
@@ -199,6 +284,17 @@ def module_command(cmd: Sequence[str]) -> tuple[str, list[str]] | None:
     return None
 
 
+def _startup_env(env: Mapping[str, str]) -> dict[str, str]:
+    """The variables an interpreter reads as it starts (OPENBLAS_NUM_THREADS aside: always 1 here)."""
+    return {k: v for k, v in env.items() if k.startswith("PYTHON") or k in STARTUP_VARIABLES}
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _await_session(child: ForkedChild) -> None:
     """Popen(start_new_session=True) returns with the child its own session leader; so does launch(),
     or a signal to its process group right after the launch could miss it."""
@@ -210,7 +306,20 @@ def _await_session(child: ForkedChild) -> None:
         time.sleep(0.0005)
 
 
+def _kill(pid: int) -> None:
+    """SIGKILL a child and its group (it may not have made its session yet)."""
+    for kill in (os.killpg, os.kill):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            kill(pid, signal.SIGKILL)
+
+
 def _alive(pid: int) -> bool:
+    """Whether ``pid`` still runs (a zombie does not)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as stat:
+            return stat.read().rsplit(b")", 1)[1].split()[0] != b"Z"
+    except (OSError, IndexError):
+        pass
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -222,10 +331,14 @@ def _alive(pid: int) -> bool:
 
 # -- the server's side -------------------------------------------------------------------------
 def serve() -> None:
-    """The fork server's main: import the module, then fork on each request line and report exits."""
-    module = sys.argv[1]
+    """The fork server's main (``argv``: MODULE, the reply fd): import, then fork on each request line."""
+    import setproctitle
+
+    module, replies = sys.argv[1], int(sys.argv[2])
+    # `pkill -f ncs.cli.app` is for the children, not for the server that forks them.
+    setproctitle.setproctitle(f"ncs fork server of pid {os.getppid()}")
     importlib.import_module(module)
-    requests, replies = sys.stdin.fileno(), sys.stdout.fileno()
+    requests = sys.stdin.fileno()
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_w, False)
     signal.set_wakeup_fd(wake_w)
@@ -247,17 +360,18 @@ def serve() -> None:
             pending += chunk
             while b"\n" in pending:
                 line, pending = pending.split(b"\n", 1)
+                request = json.loads(line)
                 pid = os.fork()
                 if pid == 0:
                     # The child leaves the server's loop for good: MODULE.main() then the exit, with
                     # its atexit handlers, traceback or SystemExit code, as `python -m` would.
                     signal.set_wakeup_fd(-1)
-                    os.close(wake_r)
-                    os.close(wake_w)
-                    _become_child(module, json.loads(line))
+                    for fd in (wake_r, wake_w, replies):
+                        os.close(fd)
+                    _become_child(module, request)
                     importlib.import_module(module).main()
                     sys.exit(0)
-                _reply(replies, ["forked", pid])
+                _reply(replies, ["forked", request["id"], pid])
         _reap(replies)
 
 
@@ -285,7 +399,9 @@ def _become_child(module: str, request: dict) -> None:
     # The title first: launch() returns once the child leads its session, and ps then shows it.
     setproctitle.setproctitle(request["title"])
     os.setsid()
-    # Over the server's request and reply pipes (0 and 1) and its stderr (2).
+    os.umask(request["umask"])
+    os.chdir(request["cwd"])
+    # Over the server's request pipe (0), its /dev/null stdout (1) and its stderr (2).
     out = os.open(request["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
     null = os.open(os.devnull, os.O_RDONLY)
     for fd, target in ((null, 0), (out, 1), (out, 2)):
@@ -294,5 +410,4 @@ def _become_child(module: str, request: dict) -> None:
     os.close(null)
     os.environ.clear()
     os.environ.update(request["env"])
-    os.chdir(request["cwd"])
     sys.argv = [module, *request["args"]]

@@ -75,3 +75,80 @@ def test_a_wrapped_command_or_ncs_launch_exec_is_started_with_subprocess(cmd: li
     assert isinstance(child, subprocess.Popen)
     assert child.wait(WAIT_S) == 0
     assert "runs" in (tmp_path / "child.log").read_text()
+
+
+CHILD_MODULE_TEXT = '''
+import sys
+import time
+
+print("printed at import, on the server's stdout")
+
+
+def main():
+    print("argv", " ".join(sys.argv[1:]), flush=True)
+    if len(sys.argv) > 1:
+        time.sleep(float(sys.argv[1]))
+    sys.exit(int(sys.argv[2]) if len(sys.argv) > 2 else 0)
+'''
+
+
+@pytest.fixture
+def child_module(tmp_path: Path, monkeypatch) -> str:
+    """A module of its own (so a fork server of its own) that prints at import, sleeps, then exits."""
+    name = f"launch_child_{tmp_path.name.replace('-', '_')}"
+    (tmp_path / f"{name}.py").write_text(CHILD_MODULE_TEXT)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    return name
+
+
+@pytest.mark.slow
+def test_a_module_that_prints_at_import_does_not_garble_the_replies(child_module: str, tmp_path: Path) -> None:
+    children = [launch([sys.executable, "-m", child_module, "0", str(code)], tmp_path / f"{code}.log",
+                       dict(os.environ)) for code in (0, 3, 7)]
+    assert all(isinstance(child, ForkedChild) for child in children)
+    assert [child.wait(WAIT_S) for child in children] == [0, 3, 7]
+    assert (tmp_path / "3.log").read_text() == "argv 0 3\n"
+
+
+@pytest.mark.slow
+def test_another_python_startup_environment_gets_a_fresh_interpreter(child_module: str, tmp_path: Path) -> None:
+    child = launch([sys.executable, "-m", child_module, "0"], tmp_path / "c.log",
+                   {**os.environ, "PYTHONHASHSEED": "123"})
+    assert isinstance(child, subprocess.Popen)
+    assert child.wait(WAIT_S) == 0
+
+
+@pytest.mark.slow
+def test_a_launch_that_gave_up_waiting_kills_its_child_and_the_next_gets_its_own(child_module: str, tmp_path: Path,
+                                                                                  monkeypatch) -> None:
+    from ncs.runtime import launch as launcher
+
+    first = launch([sys.executable, "-m", child_module, "0"], tmp_path / "first.log", dict(os.environ))
+    assert first.wait(WAIT_S) == 0
+    server = launcher.LAUNCHER.server(child_module)
+    monkeypatch.setattr(launcher, "FORK_WAIT_S", 0.5)
+    os.kill(server._process.pid, signal.SIGSTOP)
+    try:
+        with pytest.raises(OSError, match=r"did not fork within 0\.5 s"):
+            launch([sys.executable, "-m", child_module, "30", "11"], tmp_path / "abandoned.log", dict(os.environ))
+    finally:
+        os.kill(server._process.pid, signal.SIGCONT)
+    monkeypatch.setattr(launcher, "FORK_WAIT_S", WAIT_S)
+    second = launch([sys.executable, "-m", child_module, "0", "22"], tmp_path / "second.log", dict(os.environ))
+    assert b"-m %s 0 22" % child_module.encode() in Path(f"/proc/{second.pid}/cmdline").read_bytes()
+    assert second.wait(WAIT_S) == 22
+    # The abandoned child (30 s of sleep) was killed when its reply came.
+    leftover = subprocess.run(["pgrep", "-f", f"{child_module} 30 11"], capture_output=True, text=True).stdout
+    assert leftover == ""
+
+
+@pytest.mark.slow
+def test_a_child_outliving_its_server_is_waited_for_and_reported_unknown(child_module: str, tmp_path: Path) -> None:
+    from ncs.runtime import launch as launcher
+
+    child = launch([sys.executable, "-m", child_module, "1"], tmp_path / "c.log", dict(os.environ))
+    launcher.LAUNCHER.server(child_module)._process.kill()
+    # Its server gone, the child sees its parent die (a run's process ends then); whatever it does, the
+    # wait ends once it is gone, and its code, lost with the server, reads as UNKNOWN_EXIT.
+    assert child.wait(WAIT_S) == launcher.UNKNOWN_EXIT
+    assert launcher.LAUNCHER.server(child_module).running  # a new one on the next use
