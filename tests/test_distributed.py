@@ -38,6 +38,7 @@ def leftover_processes(run_dir: Path) -> list[str]:
     return [line for line in out.splitlines() if "pgrep" not in line]
 
 
+@pytest.mark.lockstep
 def test_lockstep_ideal_link_reproduces_simulate(tmp_path: Path) -> None:
     out = tmp_path / "run"
     summary = run_json("--trigger", "event", "--seed", "3", "--out", str(out))
@@ -49,6 +50,7 @@ def test_lockstep_ideal_link_reproduces_simulate(tmp_path: Path) -> None:
     assert summary["n_updates"] == int(np.count_nonzero(reference.transmit))
 
 
+@pytest.mark.lockstep
 def test_paper_scenario_counted_on_the_wire(tmp_path: Path) -> None:
     result = ncs("compare", "--json", "--out", str(tmp_path / "cmp"), timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr

@@ -154,6 +154,7 @@ def _ncs(*args: str, timeout: float = 180.0) -> str:
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_lockstep_run_summary_and_json_validate_and_equal_the_in_process_counts(tmp_path: Path) -> None:
     out = tmp_path / "run"
     printed = _validated(_ncs("run", "--json", *NASTY_RUN, "--out", str(out)), DistributedSummary)
@@ -182,6 +183,7 @@ def test_realtime_run_summary_validates(tmp_path: Path) -> None:
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_compare_json_and_compare_file_validate(tmp_path: Path) -> None:
     out = tmp_path / "cmp"
     printed = _validated(_ncs("compare", "--json", "--duration", "2", "--out", str(out)), CompareSummary)
