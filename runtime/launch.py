@@ -290,7 +290,16 @@ def _startup_env(env: Mapping[str, str]) -> dict[str, str]:
 
 
 def _umask() -> int:
-    mask = os.umask(0)
+    """This process's umask, read where the system shows it (setting it, even briefly, would race
+    with the threads that create files meanwhile)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o22)
     os.umask(mask)
     return mask
 

@@ -78,6 +78,7 @@ def test_a_wrapped_command_or_ncs_launch_exec_is_started_with_subprocess(cmd: li
 
 
 CHILD_MODULE_TEXT = '''
+import os
 import sys
 import time
 
@@ -85,7 +86,7 @@ print("printed at import, on the server's stdout")
 
 
 def main():
-    print("argv", " ".join(sys.argv[1:]), flush=True)
+    print("argv", " ".join(sys.argv[1:]), "umask", oct(os.umask(0)), flush=True)
     if len(sys.argv) > 1:
         time.sleep(float(sys.argv[1]))
     sys.exit(int(sys.argv[2]) if len(sys.argv) > 2 else 0)
@@ -107,7 +108,25 @@ def test_a_module_that_prints_at_import_does_not_garble_the_replies(child_module
                        dict(os.environ)) for code in (0, 3, 7)]
     assert all(isinstance(child, ForkedChild) for child in children)
     assert [child.wait(WAIT_S) for child in children] == [0, 3, 7]
-    assert (tmp_path / "3.log").read_text() == "argv 0 3\n"
+    assert (tmp_path / "3.log").read_text() == f"argv 0 3 umask {oct(_this_umask())}\n"
+
+
+def _this_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@pytest.mark.slow
+def test_a_forked_child_has_the_launchers_umask_not_the_servers(child_module: str, tmp_path: Path) -> None:
+    launch([sys.executable, "-m", child_module, "0"], tmp_path / "first.log", dict(os.environ)).wait(WAIT_S)
+    previous = os.umask(0o027)  # after the server started (with the umask before)
+    try:
+        child = launch([sys.executable, "-m", child_module, "0"], tmp_path / "c.log", dict(os.environ))
+        assert isinstance(child, ForkedChild) and child.wait(WAIT_S) == 0
+    finally:
+        os.umask(previous)
+    assert (tmp_path / "c.log").read_text() == "argv 0 umask 0o27\n"
 
 
 @pytest.mark.slow
