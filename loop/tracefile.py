@@ -25,6 +25,7 @@ import numpy as np
 from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
 from ncs.core.errors import ConfigError
+from ncs.core.filemode import umask
 from ncs.loop.trace import Trace, forward_fill
 
 #: ``fault`` is 1 for a sample taken while the plant's fault watch saw its loop silent (realtime), else 0.
@@ -126,20 +127,6 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
         else:
             out[name] = np.array(list(map(float, column)), dtype=float)
     return out
-
-
-def umask() -> int:
-    """The process's file-creation mask (from /proc/self/status where it says, without changing it)."""
-    try:
-        with open("/proc/self/status") as status:
-            for line in status:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    mask = os.umask(0o022)  # elsewhere: read it by setting it, and put it back at once
-    os.umask(mask)
-    return mask
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:

@@ -42,6 +42,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Protocol
 
+from ncs.core.filemode import umask
+
 #: ``NCS_LAUNCH=exec`` starts every child with ``subprocess`` (a fresh interpreter each).
 LAUNCH_ENV = "NCS_LAUNCH"
 #: How long a fork may take to be reported and to become its own session leader (it takes ms).
@@ -139,7 +141,7 @@ class ForkServer:
         """Ask for one child: its pid and exit record."""
         request_id = next(self._ids)
         request = {"id": request_id, "args": list(args), "log": str(log), "env": dict(env), "cwd": os.getcwd(),
-                   "umask": _umask(), "title": title}
+                   "umask": umask(), "title": title}
         assert self._process.stdin is not None
         try:
             with self._send:
@@ -287,21 +289,6 @@ def module_command(cmd: Sequence[str]) -> tuple[str, list[str]] | None:
 def _startup_env(env: Mapping[str, str]) -> dict[str, str]:
     """The variables an interpreter reads as it starts (OPENBLAS_NUM_THREADS aside: always 1 here)."""
     return {k: v for k, v in env.items() if k.startswith("PYTHON") or k in STARTUP_VARIABLES}
-
-
-def _umask() -> int:
-    """This process's umask, read where the system shows it (setting it, even briefly, would race
-    with the threads that create files meanwhile)."""
-    try:
-        with open("/proc/self/status") as status:
-            for line in status:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    mask = os.umask(0o22)
-    os.umask(mask)
-    return mask
 
 
 def _await_session(child: ForkedChild) -> None:
