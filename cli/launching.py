@@ -6,12 +6,10 @@ before they import the application, so that its imports (about 0.9 s) overlap th
 
 from __future__ import annotations
 
-from ncs.runtime.launch import prestart
+from ncs.runtime.launch import CHILD_MODULE, prestart
 
 #: Commands that start processes: their fork server (ncs.runtime.launch) imports while this one does.
 LAUNCHING_COMMANDS = frozenset({"run", "compare"})
-#: The module every child runs (``python -m ncs.cli.app ROLE ...``).
-CHILD_MODULE = "ncs.cli.app"
 
 
 def prestart_children(args: list[str]) -> None:

@@ -30,6 +30,7 @@ from ncs.network.keys import robot_name, role_of, worker_name
 from ncs.runtime.attach import AttachedRun
 from ncs.runtime.files import fetch_file, serving_roles
 from ncs.runtime.fleet import default_per_process, fleet_files, report_file, robot_dir, robot_groups
+from ncs.runtime.launch import CHILD_MODULE
 from ncs.runtime.session import ZenohOptions
 from ncs.runtime.supervisor import Orchestrator, RunRequest, monitor_counts, run_distributed
 
@@ -83,7 +84,7 @@ class FleetOrchestrator(Orchestrator):
                 if request.faults is not None:
                     command += ["--fault-deadline", repr(request.faults.deadline_s), "--failsafe",
                                 request.faults.failsafe, "--on-fault", request.faults.on_fault]
-        return [*request.wrappers.get(role, ()), sys.executable, "-m", "ncs.cli.app", *command]
+        return [*request.wrappers.get(role, ()), sys.executable, "-m", CHILD_MODULE, *command]
 
     def _full_reports(self) -> dict[str, dict[str, Any]]:
         out = self.request.out_dir

@@ -44,6 +44,8 @@ from typing import Protocol
 
 from ncs.core.filemode import umask
 
+#: The module every child of a run runs: ``python -m CHILD_MODULE ROLE ...`` (the command line).
+CHILD_MODULE = "ncs.cli.app"
 #: ``NCS_LAUNCH=exec`` starts every child with ``subprocess`` (a fresh interpreter each).
 LAUNCH_ENV = "NCS_LAUNCH"
 #: How long a fork may take to be reported and to become its own session leader (it takes ms).

@@ -4,7 +4,8 @@ Children are forked from a preloaded fork server (:mod:`ncs.runtime.launch`; nev
 process with a session open) or started with :mod:`subprocess`, each with its own log file.
 The orchestrator waits until every child reports ready (which they do only once they see each
 other's liveliness tokens), publishes ``start``, then watches: if any child exits before it is
-done, the run fails at once naming it, and every other child is terminated. Nothing outlives the run, whatever ends it.
+done, the run fails at once naming it, and every other child is terminated. Nothing outlives the
+run, whatever ends it.
 
 Authentication (:mod:`network.auth`): the orchestrator makes the run's key (or takes
 ``--key-file``), writes it to a file readable by its owner only in a private temporary
@@ -48,7 +49,7 @@ from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.edge import Edge
-from ncs.runtime.launch import Child, launch
+from ncs.runtime.launch import CHILD_MODULE, Child, launch
 from ncs.runtime.plant import FaultPolicy
 from ncs.runtime.session import ZenohOptions, free_port
 
@@ -136,7 +137,7 @@ def key_prefix(run_id: str) -> str:
 
 def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOptions,
                    cpus: tuple[int, int] | None = None) -> list[str]:
-    cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", "ncs.cli.app", role, "--run-id", run_id,
+    cmd = [*request.wrappers.get(role, ()), sys.executable, "-m", CHILD_MODULE, role, "--run-id", run_id,
            *options.as_args()]
     cmd += ["--out", str(request.out_dir)]
     if role in ("plant", "controller", "relay"):
