@@ -50,10 +50,12 @@ from ncs.cli.values import integer
 from ncs.cli.zenoh_options import (
     ClockOption,
     CpusOption,
+    NoPinLoopOption,
+    PinLoopOption,
     RunIdOption,
     WaitOption,
     pin_cpus,
-    pinning_options,
+    pin_loop_choice,
     zenoh_command,
 )
 from ncs.config.scenario import ScenarioConfig
@@ -124,6 +126,28 @@ ForceOption = Annotated[bool, typer.Option(
 PerProcessOption = Annotated[int | None, typer.Option(
     "--robots-per-process", metavar="K", parser=integer(1), show_default="about one worker per core on each side",
     help="A fleet: robots whose plants (and whose controllers) share one worker process; 1: a process per robot.")]
+
+
+class RunChoices(NamedTuple):
+    """How ``ncs run`` and ``ncs compare`` run their scenario: the options both take."""
+
+    seed: int
+    clock: str
+    pin_loop: bool | None  # None: by the clock (see pin_loop_choice)
+    per_process: int | None  # a fleet's robots per worker; None: the orchestrator's default
+
+
+def _run_choices(seed: int = 0, clock: str = "lockstep", pin_loop: bool = False, no_pin_loop: bool = False,
+                 per_process: int | None = None) -> RunChoices:
+    return RunChoices(seed, clock, pin_loop_choice(pin_loop, no_pin_loop), per_process)
+
+
+RUN_CHOICE_OPTIONS = {"seed": (SeedOption, 0), "clock": (ClockOption, "lockstep"), "pin_loop": (PinLoopOption, False),
+                      "no_pin_loop": (NoPinLoopOption, False), "per_process": (PerProcessOption, None)}
+#: A command taking ``choices: RunChoices`` gets --seed, --clock, --pin-loop, --no-pin-loop and
+#: --robots-per-process there.
+run_choice_options = takes_options(RUN_CHOICE_OPTIONS, _run_choices, "choices", tuple(RUN_CHOICE_OPTIONS),
+                                   in_place=True)
 
 
 def wire_messages(summary: dict) -> int:
@@ -414,18 +438,18 @@ def check_per_process(scenario: ScenarioConfig, per_process: int | None) -> None
         robot_groups(scenario.fleet.robots, per_process)
 
 
-def _run_once(scenario: ScenarioConfig, seed: int, clock: str, out: Path, zopts: ZenohOptions, quiet: bool,
-              replay_fates: Path | None = None, pin_loop: bool | None = None,
-              faults: FaultPolicy | None = None, per_process: int | None = None) -> dict:
+def _run_once(scenario: ScenarioConfig, choices: RunChoices, out: Path, zopts: ZenohOptions, quiet: bool,
+              replay_fates: Path | None = None, faults: FaultPolicy | None = None) -> dict:
+    seed, clock = choices.seed, choices.clock
     fleet = scenario.fleet.robots > 1
     if fleet:
         fleet_request_ok(scenario, clock, replay_fates)
     timeout = _run_timeout(scenario, clock) * (scenario.fleet.robots if fleet else 1)
-    request = RunRequest(scenario, seed, clock, out, zopts, replay_fates=replay_fates, pin_loop=pin_loop,
+    request = RunRequest(scenario, seed, clock, out, zopts, replay_fates=replay_fates, pin_loop=choices.pin_loop,
                          timeout_s=timeout, run_id=run_id_of_dir(out), faults=faults)
     if fleet:
         with recording_status(out, kind="fleet", clock=clock, seed=seed):
-            return run_distributed(request, orchestrator=FleetOrchestrator(request, per_process))
+            return run_distributed(request, orchestrator=FleetOrchestrator(request, choices.per_process))
     with recording_status(out, kind="run", clock=clock, seed=seed):
         return _with_progress(request, quiet, f"{scenario.trigger.kind} / {clock}",
                               lambda progress: run_distributed(request, progress))
@@ -505,32 +529,29 @@ RunOutOption = Annotated[Path | None, typer.Option(
 @app.command()
 @zenoh_command
 @scenario_options(*FLAGS, *NETWORK_FLAGS, "robots")
-@pinning_options
+@run_choice_options
 @fault_options
 def run(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
-    seed: SeedOption = 0,
-    clock: ClockOption = "lockstep",
+    choices: RunChoices,
     out: RunOutOption = None,
     force: ForceOption = False,
-    pinning: bool | None = None,
     replay_fates: Annotated[Path | None, typer.Option(
         "--replay-fates", metavar="FILE", show_default="none",
         help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
     faults: FaultPolicy = _NO_FAULTS,
-    per_process: PerProcessOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Run plant, controller, relay and monitor as separate processes over Zenoh (a fleet: worker processes)."""
     if replay_fates is not None:
         read_fates(replay_fates)  # refuse a bad log before any process starts
     zenoh.check(ROLES)
-    check_per_process(scenario, per_process)
+    check_per_process(scenario, choices.per_process)
     out = out or new_run_dir(scenario.trigger.kind)
     prepare_run_dir(out, force)
-    summary = _run_once(scenario, seed, clock, out, zenoh, as_json, replay_fates, pinning,
-                        faults=faults if faults != _NO_FAULTS else None, per_process=per_process)
+    summary = _run_once(scenario, choices, out, zenoh, as_json, replay_fates,
+                        faults=faults if faults != _NO_FAULTS else None)
     payload = {**summary, "out": str(out)}
     if as_json:
         print_json(payload)
@@ -538,7 +559,7 @@ def run(
     if summary["kind"] == "fleet":
         print_fleet_run(payload, "ncs run", network_name(scenario))
         return
-    _print_run(summary, scenario, seed, clock, out)
+    _print_run(summary, scenario, choices.seed, choices.clock, out)
 
 
 START_HELP = (
@@ -617,32 +638,29 @@ def start(
 @app.command()
 @zenoh_command
 @scenario_options("law", "duration", "allow_violations", *NETWORK_FLAGS, "robots")
-@pinning_options
+@run_choice_options
 def compare(
     scenario: ScenarioConfig,
     zenoh: ZenohOptions,
-    seed: SeedOption = 0,
-    clock: ClockOption = "lockstep",
+    choices: RunChoices,
     out: Annotated[Path | None, typer.Option(
         "--out", metavar="DIR", show_default="a new folder in runs/ named by date, time and compare",
         help="Compare directory (its event/ and time/ runs, compare.json); its path under runs/ is its id.")]
     = None,
     force: ForceOption = False,
-    pinning: bool | None = None,
-    per_process: PerProcessOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Event- vs time-triggered, back to back, same seed and network: messages counted on the wire."""
     zenoh.check(ROLES)
-    check_per_process(scenario, per_process)
+    check_per_process(scenario, choices.per_process)
     out = out or new_run_dir("compare")
     prepare_run_dir(out, force)
+    seed, clock = choices.seed, choices.clock
     runs = {}
     with recording_status(out, kind="compare", clock=clock, seed=seed):
         for kind in ("event", "time"):
             side = scenario.replace(trigger=scenario.trigger.replace(kind=kind))
-            runs[kind] = _run_once(side, seed, clock, out / kind, zenoh, as_json, pin_loop=pinning,
-                                   per_process=per_process)
+            runs[kind] = _run_once(side, choices, out / kind, zenoh, as_json)
         sent = {k: wire_messages(runs[k]) for k in runs}
         reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else None
         sides = {k: {**runs[k], "out": str(out / k)} for k in runs}

@@ -50,10 +50,6 @@ def pin_loop_choice(pin_loop: bool = False, no_pin_loop: bool = False) -> bool |
     return True if pin_loop else (False if no_pin_loop else None)
 
 
-#: A command taking ``pinning: bool | None`` gets --pin-loop and --no-pin-loop there (see pin_loop_choice).
-pinning_options = takes_options({"pin_loop": (PinLoopOption, False), "no_pin_loop": (NoPinLoopOption, False)},
-                                pin_loop_choice, "pinning", ("pin_loop", "no_pin_loop"), in_place=True)
-
 CpusOption = Annotated[str | None, typer.Option(
     "--cpus", metavar="LIST", show_default="none: where the system puts it",
     help="Pin this process to these CPUs, e.g. 1 or 0,1, and in lockstep give it the SCHED_BATCH "
