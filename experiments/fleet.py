@@ -52,20 +52,18 @@ def robot_records(run: FleetRun, extras: list[dict[str, Any]] | None = None) -> 
         extra = dict(extras[robot]) if extras is not None else {}
         given = extra.pop("trace_figures", None)
         diverged = run.diverged.get(robot)
-        if given is not None:
-            n_updates = given["n_updates"]
+        n_updates = given["n_updates"] if given is not None else int(np.count_nonzero(result.trace.transmit))
+        if diverged is not None:
+            figures = {"iae_ss": None, "iac_ss": None, "in_ultimate_set": False, "ultimate_set_violation": None,
+                       "diverged_at_s": diverged[0]}
+        elif given is not None:
             figures = {k: given[k] for k in ("iae_ss", "iac_ss", "in_ultimate_set", "ultimate_set_violation")}
             figures["diverged_at_s"] = None
-        elif diverged is None:
-            n_updates = int(np.count_nonzero(result.trace.transmit))
+        else:
             metrics = compute_metrics(result.trace, scenario)
             figures = {"iae_ss": metrics.iae_ss, "iac_ss": metrics.iac_ss,
                        "in_ultimate_set": metrics.in_ultimate_set,
                        "ultimate_set_violation": metrics.ultimate_set_violation, "diverged_at_s": None}
-        else:
-            n_updates = int(np.count_nonzero(result.trace.transmit))
-            figures = {"iae_ss": None, "iac_ss": None, "in_ultimate_set": False, "ultimate_set_violation": None,
-                       "diverged_at_s": diverged[0]}
         links = {d: {k: result.links[d][k] for k in ("sent", "delivered", "dropped", "drops_by_cause")}
                  for d in DIRECTIONS}
         records.append({"robot": robot, "trigger": scenario.trigger.kind, "law": scenario.controller.law,

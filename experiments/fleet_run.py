@@ -25,7 +25,7 @@ from ncs.experiments.fleet import fleet_summary
 from ncs.experiments.rundir import write_config
 from ncs.loop.fleet import FleetRun
 from ncs.loop.simulation import Run
-from ncs.loop.tracefile import merge_trace, read_csv, write_json_atomic, write_trace
+from ncs.loop.tracefile import merge_trace, pad_rows, read_csv, write_json_atomic, write_trace
 from ncs.network.keys import robot_name, role_of, worker_name
 from ncs.runtime.attach import AttachedRun
 from ncs.runtime.files import fetch_file, serving_roles
@@ -110,8 +110,8 @@ class FleetOrchestrator(Orchestrator):
             figures = controller.get("trace_figures")
             trace = None
             if figures is None:  # its controller worker could not join the traces: join them here
-                trace = merge_trace(read_csv(folder / "plant_trace.csv"), read_csv(folder / "controller_log.csv"),
-                                    scenario)
+                trace = merge_trace(pad_rows(read_csv(folder / "plant_trace.csv"), scenario.n_samples),
+                                    read_csv(folder / "controller_log.csv"), scenario)
                 write_trace(folder / "trace.csv", trace)
             write_config(folder, scenario)
             receivers = {"controller": controller["receiver"], "plant": plant["receiver"]}
@@ -121,7 +121,10 @@ class FleetOrchestrator(Orchestrator):
                            **({"trace_figures": figures} if figures is not None else {}),
                            **({"latency_ms": plant["latency_ms"], "tick_lateness_ms": plant["tick_lateness_ms"]}
                               if request.clock == "realtime" else {})})
-        summary = fleet_summary(config, request.seed, FleetRun(runs, relay["channels"], scenarios, {}), wall,
+        diverged = {int(r): (p["diverged_at_s"], p["divergence"]) for r, p in plants.items()
+                    if p.get("diverged_at_s") is not None}
+        summary = fleet_summary(config, request.seed, FleetRun(runs, relay["channels"], scenarios,
+                                                               dict(sorted(diverged.items()))), wall,
                                 self.run_id, clock=request.clock, extras=extras, processes=self.reports)
         write_json_atomic(out / "summary.json", summary)
         return summary

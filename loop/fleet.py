@@ -26,6 +26,7 @@ What holds (``tests/test_fleet.py``):
 
 A robot whose loop diverges (:class:`~core.errors.DivergenceError`) stops there; the others go
 on. Its trace holds NaN from the sample where it stopped, and :attr:`FleetRun.diverged` says when.
+Nothing is handed to its controller after that (what was in flight still counts on the links).
 """
 
 from __future__ import annotations
@@ -42,9 +43,9 @@ from ncs.core.grid import sample_time
 from ncs.loop.clock import Clock
 from ncs.loop.controller_side import ControllerSide, Grid
 from ncs.loop.plant_side import MeasurementOut, PlantSide, plant_process
-from ncs.loop.simulation import Run, TraceRecorder
+from ncs.loop.simulation import Run, TraceRecorder, hand_over
 from ncs.network.eventqueue import EventQueue
-from ncs.network.frame_size import command_size, measurement_size
+from ncs.network.frame_size import measurement_size
 from ncs.network.links import make_channels
 
 #: Told (simulated time s of the sample just made, events so far over the fleet) after every step.
@@ -137,27 +138,13 @@ class FleetNetwork:
     def wait_until(self, t_until: float) -> None:
         queue, plants, controllers, diverged = self.queue, self.plants, self.controllers, self.diverged
         while (delivery := queue.next_delivery(t_until)) is not None:
-            robot, message = delivery.robot, delivery.message
-            if delivery.direction == "downlink":
-                if delivery.fate.corrupt_bits:
-                    plants[robot].reject_command()
-                else:
-                    plants[robot].receive_command(delivery.t_deliver, message)
-                continue
-            controller = controllers[robot]
-            if delivery.fate.corrupt_bits:
-                controller.reject()
-                continue
-            if robot in diverged:
-                continue  # its loop is over; what was in flight still counts on the links
+            robot = delivery.robot
+            if delivery.direction == "uplink" and robot in diverged:
+                continue  # its loop is over: its controller gets nothing more (what was in flight still counts)
             try:
-                reply = controller.receive(delivery.t_deliver, message)
+                hand_over(queue, delivery, plants[robot], controllers[robot], robot)
             except DivergenceError as exc:
                 diverged[robot] = (delivery.t_deliver, str(exc))
-                continue
-            if reply is not None:
-                queue.offer("downlink", delivery.t_deliver, reply,
-                            command_size(robot, reply.seq, reply.meas_seq, reply.k), robot)
 
 
 def _guarded(robot: int, side: PlantSide, body: Iterator[float], network: FleetNetwork) -> Iterator[float]:

@@ -21,7 +21,7 @@ from ncs.loop.clock import drive
 from ncs.loop.controller_side import ControllerSide, Grid
 from ncs.loop.plant_side import MeasurementOut, PlantSide, plant_process
 from ncs.loop.trace import Trace, forward_fill
-from ncs.network.eventqueue import EventQueue, Link
+from ncs.network.eventqueue import Delivery, EventQueue, Link
 from ncs.network.frame_size import command_size, measurement_size
 from ncs.plant.robot import SampleOutcome
 
@@ -113,22 +113,33 @@ class InMemoryNetwork:
         self.queue.offer("uplink", message.sample.t, message, measurement_size(self.robot, message.seq, message.k))
 
     def wait_until(self, t_until: float) -> None:
-        queue, plant, controller = self.queue, self.plant, self.controller
+        queue, plant, controller, robot = self.queue, self.plant, self.controller, self.robot
         while (delivery := queue.next_delivery(t_until)) is not None:
-            message = delivery.message
-            if delivery.direction == "downlink":
-                if delivery.fate.corrupt_bits:
-                    plant.reject_command()
-                else:
-                    plant.accept_command(delivery.t_deliver, message)
-                continue
-            if delivery.fate.corrupt_bits:
-                controller.reject()
-                continue
-            reply = controller.accept(delivery.t_deliver, message)
-            if reply is not None:
-                queue.offer("downlink", delivery.t_deliver, reply,
-                            command_size(self.robot, reply.seq, reply.meas_seq, reply.k))
+            hand_over(queue, delivery, plant, controller, robot)
+
+
+def hand_over(queue: EventQueue, delivery: Delivery, plant: PlantSide, controller: ControllerSide,
+              robot: int = 0) -> None:
+    """Hand one delivery to its receiver, as the relay's rx frame would (``robot``: the loop's robot id).
+
+    A corrupted copy is rejected; a command goes to the plant's receiver, a measurement to the
+    controller's, whose answer is offered to the downlink at the delivery instant. The
+    in-process transports (one robot, a fleet) both deliver through here.
+    """
+    message = delivery.message
+    if delivery.direction == "downlink":
+        if delivery.fate.corrupt_bits:
+            plant.reject_command()
+        else:
+            plant.accept_command(delivery.t_deliver, message)
+        return
+    if delivery.fate.corrupt_bits:
+        controller.reject()
+        return
+    reply = controller.accept(delivery.t_deliver, message)
+    if reply is not None:
+        queue.offer("downlink", delivery.t_deliver, reply, command_size(robot, reply.seq, reply.meas_seq, reply.k),
+                    delivery.robot)
 
 
 def simulate(config: ScenarioConfig, seed: int = 0, observer: SampleObserver | None = None,

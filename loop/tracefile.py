@@ -160,6 +160,18 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(value).__name__}")
 
 
+def pad_rows(columns: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+    """``columns`` extended to ``n`` rows as the in-process fleet leaves a stopped robot's: NaN, and no
+    transmission."""
+    def padded(column: np.ndarray) -> np.ndarray:
+        if column.size >= n:
+            return column
+        fill = np.zeros(n - column.size, dtype=bool) if column.dtype == bool else np.full(n - column.size, np.nan)
+        return np.concatenate([column, fill])
+
+    return {name: padded(column) for name, column in columns.items()}
+
+
 def merge_trace(plant: dict[str, np.ndarray], controller: dict[str, np.ndarray],
                 config: ScenarioConfig, initial_w_norm: float = 0.0,
                 initial_rho: float | None = None) -> Trace:

@@ -140,6 +140,15 @@ class Ack:
     cmds_sent: int
 
 
+@_message(13)
+class Stopped:
+    """Lockstep, a fleet's plant worker → relay, before its Advance: robot ``robot``'s loop diverged
+    at ``t_sim`` and has stopped; nothing more is delivered to its controller."""
+
+    robot: int
+    t_sim: float
+
+
 @_message(20)
 class Status:
     """A process's state (ready, running, done, failed) with an optional JSON-like report."""

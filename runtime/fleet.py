@@ -20,6 +20,10 @@ to every worker (``cmds_delivered``: the commands delivered to that worker's rob
 The queue thus sees the same offers in the same order as the in-process fleet, so a lockstep
 fleet run reproduces it bit for bit (``tests/test_fleet_distributed.py``).
 
+A robot whose loop diverges stops there, as in process: its plant worker puts ``Stopped``
+before its Advance, and the relay forwards nothing more to that robot's controller; a worker
+whose robots have all stopped keeps stepping, for what is still in flight to them.
+
 Strangers are refused as by the single relay (:class:`~runtime.relay.WireGate` per robot,
 rejections counted by cause); with authentication on, a frame out of place is a bug that
 fails the run. A worker or the relay waiting on a silent peer for ``LOCKSTEP_SILENCE_S``
@@ -42,17 +46,25 @@ import numpy as np
 
 from ncs.config.build import make_links
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import ConfigError, ProcessFailure, WireError
+from ncs.core.errors import ConfigError, DivergenceError, ProcessFailure, WireError
 from ncs.core.grid import sample_time
 from ncs.core.stats import summary_stats
 from ncs.loop.clock import WallClock
 from ncs.loop.fleet import drive_together
 from ncs.loop.metrics import compute_metrics
-from ncs.loop.tracefile import PLANT_COLUMNS, IncrementalCsv, merge_trace, read_csv, write_json_atomic, write_trace
+from ncs.loop.tracefile import (
+    PLANT_COLUMNS,
+    IncrementalCsv,
+    merge_trace,
+    pad_rows,
+    read_csv,
+    write_json_atomic,
+    write_trace,
+)
 from ncs.network.eventqueue import EventQueue
 from ncs.network.keys import RunKeys, role_of, worker_name
 from ncs.network.links import make_channels
-from ncs.network.wire import Ack, Advance, Grant, decode, encode
+from ncs.network.wire import Ack, Advance, Grant, Stopped, decode, encode
 from ncs.runtime.controller import ControllerProcess
 from ncs.runtime.plant import LOCKSTEP_SILENCE_S as PLANT_SILENCE_S
 from ncs.runtime.plant import FaultPolicy, PlantProcess
@@ -118,6 +130,9 @@ class FleetPlantWorker:
         self.out_dir = out_dir
         self.shells = [PlantProcess(config.robot_scenario(r), seed, r, run, robot_dir(out_dir, r), faults)
                        for r in self.robots]
+        self.dt, self.n_samples = config.dt, config.n_samples
+        #: Robots whose loop diverged here: the simulated time and the error's text.
+        self.diverged: dict[int, tuple[float, str]] = {}
         for shell in self.shells[1:]:
             shell._last_progress = math.inf  # one robot's progress says the worker's
         self.head = run.keys.robot(self.robots[0])
@@ -133,20 +148,38 @@ class FleetPlantWorker:
         self._waiting_since = time.monotonic()
 
     def _resume(self) -> None:
-        """Resume every robot's body once (finish the interval, sample, send), then ask for the next window."""
+        """Resume every robot's body once (finish the interval, sample, send), then ask for the next window.
+
+        A robot whose loop diverges stops there, as in the in-process fleet: the relay is told
+        (``Stopped``, before the Advance) so that nothing more reaches its controller. The
+        worker keeps stepping to the end of the grid even when all its robots have stopped,
+        so that the relay serves what is still in flight to them at the same instants.
+        """
         t_next = None
+        stopped = []
         for shell in self.shells:
-            t = next(shell._body, None)
+            if shell.robot_id in self.diverged:
+                continue
+            try:
+                t = next(shell._body, None)
+            except DivergenceError as exc:
+                self.diverged[shell.robot_id] = (shell.side.state.t, str(exc))
+                stopped.append(shell.robot_id)
+                continue
             if t is None:
                 continue
             if t_next is not None and t != t_next:
                 raise ProcessFailure(f"plant: expected one sampling grid, got t = {t!r} and {t_next!r}")
             t_next = t
+        if t_next is None and self.diverged and self.advances < self.n_samples:
+            t_next = sample_time(self.advances + 1, self.dt)  # every robot here has stopped; the fleet goes on
+        for robot in stopped:
+            self._adv_pub.put(encode(Stopped(robot, self.diverged[robot][0])))
         if t_next is None:
             self.done.set()
             return
         sent = sum(shell.side.measurements_sent for shell in self.shells)
-        self._adv_pub.put(encode(Advance(self.head.robot, self.shells[0].side.k, t_next, sent)))
+        self._adv_pub.put(encode(Advance(self.head.robot, self.advances, t_next, sent)))
         self.advances += 1
         self._awaiting = t_next
         self._waiting_since = time.monotonic()
@@ -208,6 +241,13 @@ class FleetPlantWorker:
             deadline = t_next
             yield t_next
 
+    def _stops_at_divergence(self, shell: PlantProcess, body: Iterator[float]) -> Iterator[float]:
+        """Realtime: ``body``, ended where its loop diverges (noted in :attr:`diverged`); the others go on."""
+        try:
+            yield from body
+        except DivergenceError as exc:
+            self.diverged[shell.robot_id] = (shell.side.state.t, str(exc))
+
     def _drain_realtime(self, timeout: float) -> None:
         for shell in self.shells:
             shell._check_loop()
@@ -238,7 +278,7 @@ class FleetPlantWorker:
         bodies = []
         for shell, late in zip(self.shells, lateness, strict=True):
             shell._t0_ns = t0_ns
-            bodies.append(self._timed(shell._body, late))
+            bodies.append(self._stops_at_divergence(shell, self._timed(shell._body, late)))
         side = self.shells[0].side
         clock = WallClock(t0_ns, self._drain_realtime, t_last=side.plant.sample_time(side.n_samples - 1))
         clock.wait_until(0.0)
@@ -293,8 +333,13 @@ class FleetPlantWorker:
         return self._report(clock, started)
 
     def _report(self, clock: str, started: float) -> dict:
+        def diverged(robot: int) -> dict[str, Any]:
+            t, error = self.diverged.get(robot, (None, None))
+            return {"diverged_at_s": t, "divergence": error}
+
         return {"clock": clock, "wall_s": time.perf_counter() - started, "advances": self.advances,
-                "robots": {str(shell.robot_id): {**shell.report(), **self.extra.get(str(shell.robot_id), {})}
+                "robots": {str(shell.robot_id): {**shell.report(), **self.extra.get(str(shell.robot_id), {}),
+                                                 **diverged(shell.robot_id)}
                            for shell in self.shells}}
 
 
@@ -343,11 +388,16 @@ class FleetControllerWorker:
         side = shell.side
         ks, w_norms, rhos = (np.array(c, dtype=float) for c in zip(*side.updates, strict=True)) \
             if side.updates else (np.array([]),) * 3
-        trace = merge_trace(read_csv(folder / "plant_trace.csv"), {"k": ks, "w_norm": w_norms, "rho": rhos},
+        plant = read_csv(folder / "plant_trace.csv")
+        stopped = plant["t"].size < shell.scenario.n_samples  # its loop diverged (the plants are done)
+        trace = merge_trace(pad_rows(plant, shell.scenario.n_samples), {"k": ks, "w_norm": w_norms, "rho": rhos},
                             shell.scenario)
         write_trace(folder / "trace.csv", trace)
+        n_updates = int(np.count_nonzero(trace.transmit))
+        if stopped:  # no metric of a diverged loop (the summary says when it stopped)
+            return {"trace_figures": {"n_updates": n_updates}}
         metrics = compute_metrics(trace, shell.scenario)
-        return {"trace_figures": {"n_updates": int(np.count_nonzero(trace.transmit)), "iae_ss": metrics.iae_ss,
+        return {"trace_figures": {"n_updates": n_updates, "iae_ss": metrics.iae_ss,
                                   "iac_ss": metrics.iac_ss, "in_ultimate_set": metrics.in_ultimate_set,
                                   "ultimate_set_violation": metrics.ultimate_set_violation}}
 
@@ -391,6 +441,8 @@ class FleetRelay:
         self.k = 0
         self.window: float | None = None
         self.held: dict[int, Offered] = {}
+        #: Robots whose loop diverged, and when (s, simulated), as their plant workers said.
+        self.stopped: dict[int, float] = {}
         self.received = [0] * len(self.groups)
         self.steps: list[Advance | None] = [None] * len(self.groups)
         self.cmds_delivered = [0] * len(self.groups)
@@ -433,7 +485,11 @@ class FleetRelay:
                 self.answers[index] = None
                 gate.answering = None
             else:
-                self._step(index, decode(payload, Advance))
+                message = decode(payload, (Advance, Stopped))
+                if type(message) is Stopped:
+                    self._stopped(index, message)
+                else:
+                    self._step(index, message)
         except WireError as exc:
             self.rejections.count(key, exc.cause)
             if kind in ("uplink", "downlink"):
@@ -461,6 +517,15 @@ class FleetRelay:
                             f"(robot {head}), got one of robot {advance.robot} to t = {advance.t_until!r}",
                             "protocol")
         self.steps[worker] = advance
+
+    def _stopped(self, worker: int, stopped: Stopped) -> None:
+        """A robot of ``worker`` whose loop diverged: nothing more goes to its controller."""
+        if stopped.robot not in self.groups[worker] or stopped.robot in self.stopped or \
+                self.steps[worker] is not None or not 0.0 <= stopped.t_sim <= self.config.duration:
+            raise WireError(f"expected a robot of worker {worker} still running, before its step {self.k}, "
+                            f"stopped within the run, got robot {stopped.robot} at t = {stopped.t_sim!r}",
+                            "protocol")
+        self.stopped[stopped.robot] = stopped.t_sim
 
     # -- lockstep -------------------------------------------------------------------------
     def _serve(self) -> None:
@@ -504,6 +569,8 @@ class FleetRelay:
         robot = delivery.robot
         frame = rx_frame(delivery.message, delivery.t_deliver, delivery.fate)
         if delivery.direction == "uplink":
+            if robot in self.stopped:
+                return  # delivered (and counted) on the link; its controller is done, as in process
             self._up_pubs[robot].put(frame)
             self.awaiting.append(robot)
             self.batch_t = delivery.t_deliver
@@ -552,7 +619,8 @@ class FleetRelay:
             links = {str(relay.robot): {"links": relay.network.report()} for relay in self.realtime}
         else:
             links = {str(r): {"links": self.queue.robot_report(r)} for r in self.queue.robots}
-        return {"robots": links, "channels": self.queue.channel_report(self.config.duration), "models": self.models}
+        return {"robots": links, "channels": self.queue.channel_report(self.config.duration), "models": self.models,
+                "stopped": {str(r): t for r, t in sorted(self.stopped.items())}}
 
     def execute_realtime(self) -> dict:
         """Realtime: each robot's links forward as the single relay's do, under one lock (shared channels)."""

@@ -28,7 +28,7 @@ from ncs.loop.plant_side import PlantSide
 from ncs.loop.summary import FleetSummary, parse_summary
 from ncs.loop.tracefile import merge_trace, read_csv
 from ncs.network.keys import RunKeys
-from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
+from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, Stopped, decode, encode
 from ncs.runtime.edge import Rejections
 from ncs.runtime.fleet import FleetRelay, default_per_process, robot_dir, robot_groups
 from ncs.runtime.session import ZenohOptions
@@ -197,6 +197,23 @@ def test_the_fleet_relay_refuses_a_measurement_out_of_its_step():
     assert relay.held == {}
 
 
+def test_the_fleet_relay_takes_a_stop_only_from_the_robots_worker_before_its_step():
+    config = fleet_config(2, 'trigger.kind="time"', duration=0.5)
+    run = _Run([])
+    relay = FleetRelay(run, config, SEED, [(0,), (1,)])
+    advance = relay.keys[0].advance  # worker 0's, which hosts robot 0 only
+    for forged in (Stopped(1, 0.1), Stopped(0, 0.6), Stopped(0, -0.01)):  # not its robot; outside the run
+        relay.dispatch(advance, encode(forged))
+    assert run.rejections.by_cause["protocol"] == 3 and relay.stopped == {}
+    relay.dispatch(advance, encode(Stopped(0, 0.1)))
+    assert relay.stopped == {0: 0.1}
+    relay.dispatch(advance, encode(Stopped(0, 0.2)))  # stopped already
+    relay.dispatch(advance, encode(Advance(0, 0, 0.01, 0)))
+    relay.dispatch(relay.keys[1].advance, encode(Stopped(1, 0.1)))
+    relay.dispatch(advance, encode(Stopped(0, 0.1)))
+    assert run.rejections.by_cause["protocol"] == 5 and relay.stopped == {0: 0.1, 1: 0.1}
+
+
 @pytest.mark.parametrize(("n", "k", "expected"), [
     (5, 2, [(0, 1), (2, 3), (4,)]), (3, 1, [(0,), (1,), (2,)]), (3, 3, [(0, 1, 2)]),
 ])
@@ -344,3 +361,27 @@ def test_a_realtime_fleet_reports_each_robots_timing_and_the_worst(tmp_path):
     worst = max(payload["robots"], key=lambda r: r["tick_lateness_ms"]["p99"])
     assert timing["tick_lateness_ms"]["robot"] == worst["robot"]
     assert timing["tick_lateness_ms"]["p99"] == worst["tick_lateness_ms"]["p99"]
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
+@pytest.mark.parametrize(("per_process", "profile"), [(1, "wifi-fleet"), (2, "lossy-bursty")],
+                         ids=["K1-wifi-fleet", "K2-lossy-bursty"])
+def test_a_diverging_robot_stops_and_the_fleet_goes_on_as_in_process(per_process, profile, tmp_path):
+    # Robot 1's 0.5 s delay each way loses it near t = 7 s; with K = 1 its worker has no robot left
+    # and must keep stepping, since the shared channel still carries what is in flight to it.
+    config = fleet_config(3, f'network.profile="{profile}"', 'fleet.robot.r1.network.delay="0.5s"', duration=10.0)
+    summary, _ = distributed_fleet(config, tmp_path / "run", per_process)
+    reference, in_process = simulate_fleet_to_dir(config, SEED, tmp_path / "ref")
+    assert list(reference.diverged) == [1]
+    assert [r["diverged_at_s"] for r in summary["robots"]] == [None, reference.diverged[1][0], None]
+    for r in range(3):
+        written = (tmp_path / "run" / "robots" / f"r{r}" / "trace.csv").read_bytes()
+        assert written == (tmp_path / "ref" / "robots" / f"r{r}" / "trace.csv").read_bytes()
+        for figure in ("n_updates", "iae_ss", "iac_ss", "in_ultimate_set", "uplink", "downlink", "receivers"):
+            assert summary["robots"][r][figure] == json.loads(json.dumps(in_process["robots"][r][figure]))
+    assert summary["fleet"]["worst"] == in_process["fleet"]["worst"]
+    assert summary["fleet"]["diverged"] == 1
+    relay = json.loads((tmp_path / "run" / "relay_report.json").read_text())
+    assert relay["channels"] == json.loads(json.dumps(reference.channels))
+    assert relay["stopped"] == {"1": reference.diverged[1][0]}

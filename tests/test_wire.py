@@ -21,6 +21,7 @@ from ncs.network.wire import (
     Grant,
     Measurement,
     Status,
+    Stopped,
     decode,
     encode,
 )
@@ -33,6 +34,7 @@ MESSAGES = [
     Advance(0, 12, 0.13, 8),
     Grant(0, 0.13, math.inf, 4),
     Ack(0, -1, 4),
+    Stopped(3, 7.52),
     Status("relay", "done", 1234, "", {"links": {"uplink": {"sent": 3}}}),
     Control("start", 1_797_000_000_000_000_000),
 ]
@@ -278,7 +280,7 @@ def test_one_of_several_expected_kinds_is_accepted() -> None:
 
 
 def test_encode_refuses_what_is_no_message() -> None:
-    with pytest.raises(WireError, match=r"^expected one of Measurement, Command, Advance, Grant, Ack, Status, "
+    with pytest.raises(WireError, match=r"^expected one of Measurement, Command, Advance, Grant, Ack, Stopped, Status, "
                                          r"Control, got object$"):
         encode(object())
 
