@@ -250,7 +250,8 @@ class FleetPlantWorker:
 
     def _drain_realtime(self, timeout: float) -> None:
         for shell in self.shells:
-            shell._check_loop()
+            if shell.robot_id not in self.diverged:  # a stopped robot's loop is watched no more
+                shell._check_loop()
         run = self.run
         item = run.next_message(timeout)
         while item is not None:
@@ -283,6 +284,8 @@ class FleetPlantWorker:
         clock = WallClock(t0_ns, self._drain_realtime, t_last=side.plant.sample_time(side.n_samples - 1))
         clock.wait_until(0.0)
         drive_together(bodies, clock)
+        if self.diverged:  # robots here stopped early: take in what is still sent to them until the end
+            clock.wait_until(clock.t_last)
         self.extra = {str(shell.robot_id): {"tick_lateness_ms": summary_stats(late)}
                       for shell, late in zip(self.shells, lateness, strict=True)}
 
@@ -501,6 +504,9 @@ class FleetRelay:
 
     def _measurement(self, robot: int, payload: bytes) -> None:
         gate = self.gates[robot]
+        if robot in self.stopped:  # a stopped plant sends nothing more: a forged Stop, or a forged frame
+            raise WireError(f"expected no measurement of robot {robot}, which stopped at "
+                            f"t = {self.stopped[robot]!r}", "protocol")
         if self.window is not None or robot in self.held:
             raise WireError(f"expected no measurement of robot {robot} while sample {self.k} is served", "protocol")
         message = gate.admit("uplink", payload)
@@ -520,11 +526,13 @@ class FleetRelay:
 
     def _stopped(self, worker: int, stopped: Stopped) -> None:
         """A robot of ``worker`` whose loop diverged: nothing more goes to its controller."""
+        # Its body stopped while finishing the interval before t_k or sampling t_k (k = self.k).
+        earliest, latest = sample_time(max(self.k - 1, 0), self.dt), sample_time(self.k, self.dt)
         if stopped.robot not in self.groups[worker] or stopped.robot in self.stopped or \
-                self.steps[worker] is not None or not 0.0 <= stopped.t_sim <= self.config.duration:
-            raise WireError(f"expected a robot of worker {worker} still running, before its step {self.k}, "
-                            f"stopped within the run, got robot {stopped.robot} at t = {stopped.t_sim!r}",
-                            "protocol")
+                self.steps[worker] is not None or not earliest <= stopped.t_sim <= latest:
+            raise WireError(f"expected a robot of worker {worker} still running, stopped in "
+                            f"[{earliest!r}, {latest!r}] before its step {self.k}, got robot {stopped.robot} "
+                            f"at t = {stopped.t_sim!r}", "protocol")
         self.stopped[stopped.robot] = stopped.t_sim
 
     # -- lockstep -------------------------------------------------------------------------
@@ -617,10 +625,12 @@ class FleetRelay:
     def report(self) -> dict[str, Any]:
         if self.realtime is not None:
             links = {str(relay.robot): {"links": relay.network.report()} for relay in self.realtime}
+            stopped = {}  # in realtime no one tells the relay: the plant workers' reports say
         else:
             links = {str(r): {"links": self.queue.robot_report(r)} for r in self.queue.robots}
+            stopped = {"stopped": {str(r): t for r, t in sorted(self.stopped.items())}}
         return {"robots": links, "channels": self.queue.channel_report(self.config.duration), "models": self.models,
-                "stopped": {str(r): t for r, t in sorted(self.stopped.items())}}
+                **stopped}
 
     def execute_realtime(self) -> dict:
         """Realtime: each robot's links forward as the single relay's do, under one lock (shared channels)."""

@@ -197,21 +197,35 @@ def test_the_fleet_relay_refuses_a_measurement_out_of_its_step():
     assert relay.held == {}
 
 
-def test_the_fleet_relay_takes_a_stop_only_from_the_robots_worker_before_its_step():
+def test_the_fleet_relay_takes_a_stop_only_from_the_robots_worker_within_its_step():
     config = fleet_config(2, 'trigger.kind="time"', duration=0.5)
     run = _Run([])
     relay = FleetRelay(run, config, SEED, [(0,), (1,)])
     advance = relay.keys[0].advance  # worker 0's, which hosts robot 0 only
-    for forged in (Stopped(1, 0.1), Stopped(0, 0.6), Stopped(0, -0.01)):  # not its robot; outside the run
+    # Step 0: a body can only have stopped at t = 0. Not its robot; later than its step; before the run.
+    for forged in (Stopped(1, 0.0), Stopped(0, 0.01), Stopped(0, -0.01)):
         relay.dispatch(advance, encode(forged))
     assert run.rejections.by_cause["protocol"] == 3 and relay.stopped == {}
-    relay.dispatch(advance, encode(Stopped(0, 0.1)))
-    assert relay.stopped == {0: 0.1}
-    relay.dispatch(advance, encode(Stopped(0, 0.2)))  # stopped already
+    relay.dispatch(advance, encode(Stopped(0, 0.0)))
+    assert relay.stopped == {0: 0.0}
+    relay.dispatch(advance, encode(Stopped(0, 0.0)))  # stopped already
     relay.dispatch(advance, encode(Advance(0, 0, 0.01, 0)))
-    relay.dispatch(relay.keys[1].advance, encode(Stopped(1, 0.1)))
-    relay.dispatch(advance, encode(Stopped(0, 0.1)))
-    assert run.rejections.by_cause["protocol"] == 5 and relay.stopped == {0: 0.1, 1: 0.1}
+    relay.dispatch(relay.keys[1].advance, encode(Stopped(1, 0.0)))
+    relay.dispatch(advance, encode(Stopped(0, 0.0)))  # after its step, and stopped already
+    assert run.rejections.by_cause["protocol"] == 5 and relay.stopped == {0: 0.0, 1: 0.0}
+
+
+def test_a_measurement_of_a_stopped_robot_is_refused_as_out_of_protocol():
+    # A stopped plant sends nothing more, so the measurement or the Stop was forged: counted either way.
+    config = fleet_config(2, 'trigger.kind="time"', duration=0.5)
+    run = _Run([])
+    relay = FleetRelay(run, config, SEED, [(0,), (1,)])
+    relay.dispatch(relay.keys[0].advance, encode(Stopped(0, 0.0)))
+    side = PlantSide(make_plant(config, SEED, 0), config.n_samples)
+    message = side.sample()
+    relay.dispatch(relay.keys[0].uplink_tx, encode(Measurement.of(0, 0, message.sample, message.sample.t, 0)))
+    assert run.rejections.by_cause["protocol"] == 1
+    assert relay.queue.robot_report(0)["uplink"]["rejected"] == 1 and relay.held == {}
 
 
 @pytest.mark.parametrize(("n", "k", "expected"), [
@@ -365,12 +379,14 @@ def test_a_realtime_fleet_reports_each_robots_timing_and_the_worst(tmp_path):
 
 @pytest.mark.integration
 @pytest.mark.lockstep
-@pytest.mark.parametrize(("per_process", "profile"), [(1, "wifi-fleet"), (2, "lossy-bursty")],
-                         ids=["K1-wifi-fleet", "K2-lossy-bursty"])
-def test_a_diverging_robot_stops_and_the_fleet_goes_on_as_in_process(per_process, profile, tmp_path):
-    # Robot 1's 0.5 s delay each way loses it near t = 7 s; with K = 1 its worker has no robot left
-    # and must keep stepping, since the shared channel still carries what is in flight to it.
-    config = fleet_config(3, f'network.profile="{profile}"', 'fleet.robot.r1.network.delay="0.5s"', duration=10.0)
+@pytest.mark.parametrize(("per_process", "profile", "duration"),
+                         [(1, "wifi-fleet", 10.0), (2, "lossy-bursty", 10.0), (3, "ideal", 7.52)],
+                         ids=["K1-wifi-fleet", "K2-lossy-bursty", "K3-ideal-at-the-last-sample"])
+def test_a_diverging_robot_stops_and_the_fleet_goes_on_as_in_process(per_process, profile, duration, tmp_path):
+    # Robot 1's 0.5 s delay each way loses it near t = 7 s (on the ideal network at 7.52 s, the last
+    # sample of a 7.52-s run); with K = 1 its worker has no robot left and must keep stepping, since
+    # the shared channel still carries what is in flight to it.
+    config = fleet_config(3, f'network.profile="{profile}"', 'fleet.robot.r1.network.delay="0.5s"', duration=duration)
     summary, _ = distributed_fleet(config, tmp_path / "run", per_process)
     reference, in_process = simulate_fleet_to_dir(config, SEED, tmp_path / "ref")
     assert list(reference.diverged) == [1]
@@ -385,3 +401,21 @@ def test_a_diverging_robot_stops_and_the_fleet_goes_on_as_in_process(per_process
     relay = json.loads((tmp_path / "run" / "relay_report.json").read_text())
     assert relay["channels"] == json.loads(json.dumps(reference.channels))
     assert relay["stopped"] == {"1": reference.diverged[1][0]}
+
+
+@pytest.mark.integration
+def test_a_realtime_fleet_goes_on_past_a_diverging_robot_and_watches_it_no_more(tmp_path):
+    # Its last measurements are implausible and go unanswered: were the stopped robot still watched,
+    # --on-fault fail would end the run 1.5 s after it stopped (its worker stays up to the end; its
+    # round trip is 1 s).
+    payload = json.loads(invoke_ok("run", "--robots", "3", "--robots-per-process", "1", "--clock", "realtime",
+                                   "--duration", "11", "--set", 'fleet.robot.r1.network.delay="0.5s"',
+                                   "--fault-deadline", "1.5", "--on-fault", "fail", "--json",
+                                   "--out", str(tmp_path / "rt")).stdout)
+    robots = payload["robots"]
+    assert robots[1]["diverged_at_s"] is not None and 6.0 < robots[1]["diverged_at_s"] < 9.0
+    assert robots[0]["diverged_at_s"] is None and robots[2]["diverged_at_s"] is None
+    assert robots[0]["tick_lateness_ms"]["n"] == payload["n_samples"]
+    assert payload["fleet"]["diverged"] == 1 and payload["fleet"]["worst"]["robot"] == 1
+    # Its worker took in every command still sent to it after it stopped.
+    assert robots[1]["receivers"]["plant"]["received"] == robots[1]["downlink"]["delivered"]
