@@ -251,6 +251,9 @@ def keygen(
         RunSecret.generate().save(path)
     except FileExistsError:
         raise typer.BadParameter(f"expected a new file, got an existing {path}", param_hint="PATH") from None
+    except OSError as exc:
+        raise typer.BadParameter(f"expected a new file in a folder that can be written, got {path} "
+                                 f"({exc.strerror or exc})", param_hint="PATH") from None
     console.print(f"wrote a run key to {escape(str(path))} (mode 600); copy it to each host over a secure channel")
 
 
@@ -296,14 +299,15 @@ def process_options(*names: str) -> Callable[[Callable[..., Any]], Callable[...,
 
 
 FaultDeadlineOption = Annotated[float, typer.Option(
-    "--fault-deadline", help="Realtime: seconds a measurement may wait for its command before the loop is "
-                             "called silent.")]
+    "--fault-deadline", metavar="SECONDS", parser=values.seconds,
+    help="Realtime: seconds a measurement may wait for its command before the loop is called silent.")]
 FailsafeOption = Annotated[str, typer.Option(
-    "--failsafe", help="Realtime: what the plant does on a fault: hold the input, zero it, or stop (zero it and "
-                       "obey no command again).")]
+    "--failsafe", metavar="ACTION", parser=values.choice(("hold", "zero", "stop")),
+    help="Realtime: what the plant does on a fault: hold the input, zero it, or stop (zero it and "
+         "obey no command again).")]
 OnFaultOption = Annotated[str, typer.Option(
-    "--on-fault", help="Realtime: continue (failsafe, then recover at the next command) or fail the run, "
-                       "naming the silent peer.")]
+    "--on-fault", metavar="POLICY", parser=values.choice(("continue", "fail")),
+    help="Realtime: continue (failsafe, then recover at the next command) or fail the run, naming the silent peer.")]
 _NO_FAULTS = FaultPolicy()
 FAULT_OPTIONS = {"fault_deadline": (FaultDeadlineOption, _NO_FAULTS.deadline_s),
                  "failsafe": (FailsafeOption, _NO_FAULTS.failsafe), "on_fault": (OnFaultOption, _NO_FAULTS.on_fault)}
@@ -434,7 +438,7 @@ def _run_timeout(scenario: ScenarioConfig, clock: str) -> float:
 
 def check_per_process(scenario: ScenarioConfig, per_process: int | None) -> None:
     """Refuse a --robots-per-process that does not fit the fleet, before anything is written."""
-    if per_process is not None and scenario.fleet.robots > 1:
+    if per_process is not None:  # a single robot takes 1 (it is a fleet of one), nothing more
         robot_groups(scenario.fleet.robots, per_process)
 
 

@@ -42,10 +42,10 @@ def parse_value(raw: str) -> Any:
 def parse_override(text: str) -> tuple[str, Any]:
     """Parse ``section.key=value``; the value is read as a TOML value, else as a string."""
     if "=" not in text:
-        raise ConfigError(f"override: expected key=value, got {text!r}")
+        raise ConfigError(f"--set: expected key=value, got {text!r}")
     key, raw = (part.strip() for part in text.split("=", 1))
     if not key:
-        raise ConfigError(f"override: expected a key before '=', got {text!r}")
+        raise ConfigError(f"--set: expected a key before '=', got {text!r}")
     return key, parse_value(raw)
 
 
@@ -83,7 +83,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Iterable[Override]) -> d
         for part in parts[:-1]:
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
-                raise ConfigError(f"override {key}: {part} is not a table")
+                raise ConfigError(f"--set {key}: expected {part} to be a table, got a value")
             node = child
         node[parts[-1]] = value
     return merged
@@ -94,13 +94,21 @@ def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """The plain data of a TOML file, with one-line errors."""
+    """The plain data of a TOML file (``--config``), with one-line errors."""
     try:
-        return tomllib.loads(Path(path).read_text())
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
-        raise ConfigError(f"config file: expected an existing file, got {str(path)!r}") from exc
+        raise ConfigError(f"--config: expected an existing TOML file, got {str(path)!r}") from exc
+    except IsADirectoryError as exc:
+        raise ConfigError(f"--config: expected a TOML file, got {str(path)!r}, a directory") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"--config: expected a TOML file (UTF-8 text), got {str(path)!r}, which is not text "
+                          f"(byte {exc.start})") from exc
+    except OSError as exc:
+        raise ConfigError(f"--config: expected a readable TOML file, got {str(path)!r} "
+                          f"({exc.strerror or exc})") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path}: invalid TOML: {exc}") from exc
+        raise ConfigError(f"--config {path}: expected valid TOML, got an error: {exc}") from exc
 
 
 def load_config(path: str | Path | None = None, overrides: Iterable[Override] = ()) -> ScenarioConfig:

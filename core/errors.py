@@ -53,5 +53,6 @@ class Interrupted(ProcessFailure):
 
     def __init__(self, signum: int, detail: str = "") -> None:
         self.signum = signum
+        self.detail = detail
         name = {2: "SIGINT, Ctrl-C", 15: "SIGTERM"}.get(signum, f"signal {signum}")
         super().__init__(f"interrupted by signal {signum} ({name})" + (f": {detail}" if detail else ""))

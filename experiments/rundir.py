@@ -54,7 +54,7 @@ RUNS_ROOT = Path("runs")
 #: What a run writes (``ncs run --force`` removes them before it starts; config.toml is rewritten).
 RUN_FILES = ("trace.csv", "plant_trace.csv", "controller_log.csv", SUMMARY, STATUS, "fates.json",
              "relay_report.json", "monitor_report.json", "compare.json")
-RUN_SUBDIRS = ("logs", *COMPARE_SIDES)
+RUN_SUBDIRS = ("logs", "robots", *COMPARE_SIDES)
 #: What marks a directory as holding a run already (the files a run writes first, and its end).
 RUN_MARKS = ("trace.csv", "plant_trace.csv", "controller_log.csv", SUMMARY, STATUS, "compare.json")
 
@@ -98,9 +98,17 @@ def new_run_dir(kind: str, root: Path = RUNS_ROOT) -> Path:
 
 
 # -- before a run: where it goes ---------------------------------------------------------------
+#: The longest name of one file or folder (bytes), as on Linux's file systems.
+NAME_MAX = 255
+
+
 def check_writable_dir(path: Path, option: str = "--out") -> None:
     """Refuse a directory that cannot be created or written, without leaving anything behind."""
     path = Path(path)
+    too_long = next((part for part in path.parts if len(os.fsencode(part)) > NAME_MAX), None)
+    if too_long is not None:
+        raise RunDirError(f"{option}: expected names of at most {NAME_MAX} bytes in the path, got one of "
+                          f"{len(os.fsencode(too_long))}: {too_long[:24]!r}…")
     probe = path
     while not probe.exists() and probe.parent != probe:
         probe = probe.parent
@@ -111,7 +119,7 @@ def check_writable_dir(path: Path, option: str = "--out") -> None:
         os.rmdir(tempfile.mkdtemp(prefix=".ncs-write-test-", dir=probe))
     except OSError as exc:
         raise RunDirError(f"{option}: expected a directory that can be written, got {str(path)!r} "
-                          f"({probe}: {exc.strerror or exc})") from None
+                          f"(nothing can be created in {probe}: {exc.strerror or exc})") from None
 
 
 def holds_run(path: Path) -> bool:
@@ -128,6 +136,9 @@ def prepare_run_dir(path: Path, force: bool, option: str = "--out") -> None:
     """
     check_writable_dir(path, option)
     if not holds_run(path):
+        if path.is_dir() and any(path.iterdir()):  # the user's own files: never mixed with a run's
+            raise RunDirError(f"{option}: expected a new or empty directory, or an earlier run's, got "
+                              f"{str(path)!r}, which holds files that are not a run's (choose another {option})")
         return
     if not force:
         raise RunDirError(f"{option}: expected a new or empty run directory, got {str(path)!r}, which holds "
@@ -138,6 +149,9 @@ def prepare_run_dir(path: Path, force: bool, option: str = "--out") -> None:
     for name in RUN_SUBDIRS:
         if (path / name).is_dir():
             shutil.rmtree(path / name)
+    # A fleet's workers' reports (plant-w0_report.json, …), and what an interrupted trace join left.
+    for leftover in (*path.glob("*-w*_report.json"), *path.glob(".*.partial")):
+        leftover.unlink()
 
 
 # -- while it runs: its status ------------------------------------------------------------------
@@ -169,12 +183,15 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
     write_status(path, "running", **about)
     try:
         yield
-    except Interrupted as exc:
-        write_status(path, "interrupted", str(exc), **about)
-        raise
-    except KeyboardInterrupt:
-        write_status(path, "interrupted", "interrupted by signal 2 (SIGINT, Ctrl-C)", **about)
-        raise Interrupted(2) from None
+    except (Interrupted, KeyboardInterrupt) as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else 2
+        if isinstance(exc, Interrupted) and exc.detail:  # an inner run's (a compare's side) said where already
+            interrupted = exc
+        else:
+            interrupted = Interrupted(signum, f"{where_it_stopped(path)}; what it wrote is in {path} "
+                                              f"(ncs show {run_id_of_dir(path)})")
+        write_status(path, "interrupted", str(interrupted), **about)
+        raise interrupted from None
     except BaseException as exc:
         detail = str(exc) if isinstance(exc, TestbedError) else f"{type(exc).__name__}: {exc}"
         write_status(path, "failed", detail, **about)
@@ -213,6 +230,16 @@ def trace_ends(path: Path) -> dict[str, Any]:
             ends[name] = None if row is None else {"t": float(row[t_column]),
                                                     "k": int(float(row["k"])) if "k" in row else None}
     return ends
+
+
+def where_it_stopped(path: Path) -> str:
+    """Where an unfinished run's trace ends, in words (its plant's trace, or its first robot's)."""
+    for folder in (path, path / "robots" / "r0"):
+        ends = trace_ends(folder)
+        end = ends.get("plant_trace.csv") or ends.get("trace.csv")
+        if end is not None:
+            return f"its trace ends at t = {end['t']:.2f} s" + (" (robot 0's)" if folder != path else "")
+    return "it had written no trace yet"
 
 
 def unfinished_payload(path: Path) -> dict[str, Any]:

@@ -214,8 +214,11 @@ def write_trace(path: Path, trace: Trace) -> None:
     head = np.column_stack([trace.t, trace.q, trace.q_r, trace.e, trace.s, trace.u, trace.lam]).tolist()
     tail = np.column_stack([trace.w_norm, trace.rho, trace.v_r, trace.omega_r]).tolist()
     transmit = trace.transmit.astype(bool).tolist()
-    with IncrementalCsv(path, TRACE_COLUMNS) as out:
+    # Written whole or not at all: an interrupted join must not leave a trace that reads as a shorter run.
+    partial = path.with_name(f".{path.name}.partial")
+    with IncrementalCsv(partial, TRACE_COLUMNS) as out:
         out.write_rows([[*first, sent, *last] for first, sent, last in zip(head, transmit, tail, strict=True)])
+    os.replace(partial, path)
 
 
 def read_fates(path: Path) -> dict[str, list[dict[str, Any]]]:

@@ -88,7 +88,7 @@ class RunSecret:
         path = Path(path)
         try:
             mode = path.stat().st_mode
-            text = path.read_text().strip()
+            text = path.read_text(encoding="ascii", errors="replace").strip()
         except OSError as exc:
             raise ConfigError(f"--key-file: expected a readable key file, got {path} ({exc.strerror})") from None
         if mode & (stat.S_IRWXG | stat.S_IRWXO):

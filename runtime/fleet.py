@@ -79,7 +79,7 @@ def robot_groups(n_robots: int, per_process: int) -> list[tuple[int, ...]]:
         raise ConfigError(f"--robots-per-process: expected robots >= 1 and K >= 1, got {n_robots} and {per_process}")
     if per_process > n_robots:
         # Harmless (one worker would host them all), but a K above N is most likely a slip.
-        raise ConfigError(f"--robots-per-process: expected at most the fleet's {n_robots} robots, got {per_process}")
+        raise ConfigError(f"--robots-per-process: expected at most {n_robots} (the fleet's robots), got {per_process}")
     return [tuple(range(start, min(start + per_process, n_robots))) for start in range(0, n_robots, per_process)]
 
 

@@ -104,7 +104,7 @@ def test_error_classes():
         # malformed overrides
         (["nonsense"], ConfigError, r"expected key=value"),
         (["=3"], ConfigError, r"expected a key"),
-        (["dt=0.01", "dt.x=1"], ConfigError, r"dt is not a table"),
+        (["dt=0.01", "dt.x=1"], ConfigError, r"--set dt.x: expected dt to be a table, got a value"),
         # (19) with the paper's L = 2.75
         (["trigger.c1=1.0"], ConstraintViolation, r"\(19\) expected trigger\.c1 >= 2\.1"),
         (["trigger.c3=1.05"], ConstraintViolation, r"\(19\) expected trigger\.c3 >= 1\.1"),
@@ -202,7 +202,7 @@ def test_load_from_toml_file_with_overrides(tmp_path):
 @pytest.mark.parametrize(
     "text, match",
     [
-        ("[trigger]\nalpha = \n", r"invalid TOML"),
+        ("[trigger]\nalpha = \n", r"expected valid TOML"),
         ("[trigger]\ngain = 2.0\n", r"^trigger\.gain: unknown key"),
         ('[surface]\nk1 = "one"\n', r"surface\.k1: expected float"),
     ],
@@ -215,7 +215,7 @@ def test_load_from_bad_toml_file(tmp_path, text, match):
 
 
 def test_load_missing_file(tmp_path):
-    with pytest.raises(ConfigError, match="expected an existing file"):
+    with pytest.raises(ConfigError, match="expected an existing TOML file"):
         load_config(tmp_path / "nope.toml")
 
 

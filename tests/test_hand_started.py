@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from ncs.experiments.rundir import last_row
 from ncs.runtime.session import free_port
 from tests.cli_helpers import ncs_env
 
@@ -114,9 +115,17 @@ def test_ctrl_c_exits_130_and_marks_the_run_interrupted(tmp_path: Path) -> None:
     child.send_signal(signal.SIGINT)
     _, stderr = child.communicate(timeout=30)
     assert child.returncode == 130, stderr
-    assert stderr.strip().splitlines() == ["error: interrupted by signal 2 (SIGINT, Ctrl-C)"]
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr
+    # It says where the run stopped (the plant's trace, complete rows only) and where its files are.
+    stopped = re.fullmatch(r"error: interrupted by signal 2 \(SIGINT, Ctrl-C\): its trace ends at t = ([\d.]+) s; "
+                           r"what it wrote is in (.+) \(ncs show long\)", lines[0])
+    assert stopped, lines[0]
+    assert Path(stopped[2]) == out
+    assert float(stopped[1]) == pytest.approx(float(last_row(out / "plant_trace.csv")["t"]), abs=0.005)
     status = json.loads((out / "status.json").read_text())
     assert status["state"] == "interrupted" and status["clock"] == "lockstep"
+    assert status["detail"] == lines[0].removeprefix("error: ")
     assert not (out / "summary.json").exists()
     listing = subprocess.run(["ncs", "ls", "--all", "--json"], cwd=tmp_path, env=ncs_env(), capture_output=True,
                              text=True, check=True)

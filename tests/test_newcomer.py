@@ -63,9 +63,17 @@ def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture()
 def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) -> Path:
-    """Run in an empty directory holding one file (for paths under a file) and a copy of one finished run."""
+    """Run in an empty directory holding one file (for paths under a file), a folder of the user's own,
+    files that are not what they claim (binary TOML and key, a folder named .toml) and a copy of one
+    finished run."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "a-file").write_text("x")
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("the user's own")
+    (tmp_path / "binary.toml").write_bytes(b"\xff\xfe\x00[trigger]")
+    (tmp_path / "folder.toml").mkdir()
+    (tmp_path / "binary.key").write_bytes(b"\xff\x00\x13\x37\x99")
+    (tmp_path / "binary.key").chmod(0o600)
     shutil.copytree(finished_run, tmp_path / "runs" / "made")
     return tmp_path
 
@@ -79,6 +87,14 @@ BAD = [
                                            r"\(a-file is a file\)"),
     (["run", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written, got '/proc/x'"),
     (["run", "--out", "a-file/x"], 2, r"--out: expected a directory that can be created"),
+    # --out into the user's own files, or a path no file system takes
+    (["run", "--out", "mine"], 2, r"--out: expected a new or empty directory, or an earlier run's, got 'mine', "
+                                  r"which holds files that are not a run's"),
+    (["run", "--out", "mine", "--force"], 2, r"--out: expected a new or empty directory, or an earlier run's"),
+    (["simulate", "--out", "."], 2, r"--out: expected a new or empty directory, or an earlier run's, got '\.'"),
+    (["compare", "--out", "runs"], 2, r"--out: expected a new or empty directory, or an earlier run's, got 'runs'"),
+    (["run", "--out", "runs/" + "a" * 300], 2, r"--out: expected names of at most 255 bytes in the path, got one "
+                                               r"of 300"),
     (["compare", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
     (["table", "--seeds", "1", "--duration", "1", "--out", "/proc/x"], 2, r"--out: expected a directory that"),
     (["plot", "made", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
@@ -125,9 +141,15 @@ BAD = [
     (["run", "--key-file", "nowhere.key"], 2, r"^error: --key-file: expected a readable key file, got nowhere\.key"),
     (["compare", "--key-file", "nowhere.key"], 2, r"^error: --key-file: expected a readable key file"),
     (["run", "--robots", "2", "--robots-per-process", "5"], 2,
-     r"--robots-per-process: expected at most the fleet's 2 robots, got 5"),
+     r"--robots-per-process: expected at most 2 \(the fleet's robots\), got 5"),
     (["compare", "--robots", "3", "--robots-per-process", "4"], 2,
-     r"--robots-per-process: expected at most the fleet's 3 robots, got 4"),
+     r"--robots-per-process: expected at most 3 \(the fleet's robots\), got 4"),
+    (["run", "--robots-per-process", "5"], 2, r"--robots-per-process: expected at most 1 \(the fleet's robots\), "
+                                              r"got 5"),
+    (["run", "--fault-deadline", "abc"], 2, r"--fault-deadline: expected a number of seconds > 0, e\.g\. 50 or 2\.5, "
+                                            r"got 'abc'"),
+    (["run", "--failsafe", "brake"], 2, r"--failsafe: expected one of hold, zero, stop, got 'brake'"),
+    (["run", "--on-fault", "ignore"], 2, r"--on-fault: expected one of continue, fail, got 'ignore'"),
     (["run", "--robots", "100000"], 2,
      r"^error: --robots \(fleet\.robots\): expected at most 1000 robots, got 100000$"),
     (["run", "--connect", "nowhere"], 2, r"^error: --connect: expected <proto>/<host>:<port>.*got 'nowhere'$"),
@@ -146,8 +168,14 @@ BAD = [
     (["simulate", "--rate", "fast"], 2, r"--rate: expected a rate"),
     (["simulate", "--distribution", "cauchy"], 2, r"--distribution: expected one of uniform"),
     # files and keys
-    (["simulate", "--config", "nofile.toml"], 2, r"config file: expected an existing file, got 'nofile\.toml'"),
-    (["simulate", "--set", "foo"], 2, r"override: expected key=value, got 'foo'"),
+    (["simulate", "--config", "nofile.toml"], 2, r"--config: expected an existing TOML file, got 'nofile\.toml'"),
+    (["simulate", "--set", "foo"], 2, r"--set: expected key=value, got 'foo'"),
+    (["run", "--config", "binary.toml"], 2, r"--config: expected a TOML file \(UTF-8 text\), got 'binary\.toml', "
+                                            r"which is not text"),
+    (["config", "show", "--config", "binary.toml"], 2, r"--config: expected a TOML file \(UTF-8 text\)"),
+    (["compare", "--config", "folder.toml"], 2, r"--config: expected a TOML file, got 'folder\.toml', a directory"),
+    (["run", "--key-file", "binary.key"], 2, r"--key-file: expected 64 hex digits in binary\.key"),
+    (["keygen", "/proc/x"], 2, r"PATH: expected a new file in a folder that can be written, got /proc/x"),
     (["run", "--replay-fates", "nofile.json"], 2, r"--replay-fates: expected a fates\.json file"),
     (["run", "--zenoh-config", "nofile.json5"], 2, r"--zenoh-config: expected an existing file"),
     (["run", "--zenoh-config", "nowhere/{role}.json5"], 2, r"--zenoh-config: expected a file name in an existing "
@@ -213,7 +241,7 @@ def test_a_read_only_file_system_is_refused_as_one_line(tmp_path):
     assert done.returncode == 2, done.stderr
     assert done.stderr.strip().splitlines() == [
         f"error: --out: expected a directory that can be written, got '{tmp_path}/ro/run' "
-        f"({tmp_path}/ro: Read-only file system)"]
+        f"(nothing can be created in {tmp_path}/ro: Read-only file system)"]
 
 
 def test_debug_and_ncs_debug_let_the_traceback_through(in_tmp, monkeypatch):
