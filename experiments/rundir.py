@@ -270,7 +270,7 @@ def unfinished_text(path: Path, sep: str = "; ") -> str:
         if end is None:
             lines.append(f"{name}: no complete row")
         else:
-            samples = f" ({end['k'] + 1} of {p['n_samples']} samples)" \
+            samples = f" (its last row: sample k = {end['k']} of 0 … {p['n_samples'] - 1})" \
                 if end.get("k") is not None and p["n_samples"] else ""
             lines.append(f"{name} ends at t = {end['t']:g} s{samples}")
     if not p["trace_ends"]:

@@ -59,7 +59,8 @@ def test_a_killed_process_loses_at_most_a_second_of_its_trace(tmp_path: Path, vi
     assert shown.returncode == 0, shown.stderr
     assert f"'{victim}' (pid {pid}) died: killed by signal 9" in shown.stdout
     for trace in ("plant_trace.csv", "controller_log.csv"):
-        assert re.search(rf"{trace} ends at t = [\d.]+ s \(\d+ of \d+ samples\)", shown.stdout), shown.stdout
+        assert re.search(rf"{trace} ends at t = [\d.]+ s \(its last row: sample k = \d+ of 0 … \d+\)", shown.stdout), \
+            shown.stdout
 
 
 def wait_rows(out: Path, rows: int, timeout: float = 60.0) -> None:
