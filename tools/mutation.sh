@@ -10,7 +10,7 @@
 # Workers: 2 at most (MUTATION_WORKERS), the machine has 2 cores. Results: .mutation/results.txt.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-"$root/tools/bootstrap.sh"
+"$root/tools/bootstrap.sh" test
 py="$root/.venv/bin/python"
 "$py" -c "import mutmut" 2>/dev/null || "$py" -m pip install --quiet "mutmut>=3.10,<4"
 
