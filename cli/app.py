@@ -700,9 +700,11 @@ def compare(
         console.print(f"The time-triggered run sent no message: no reduction to report. "
                       f"Compare {compare_id} in {out}")
         return
+    papers = scenario.duration == 50.0 and scenario.controller.law == "cl_smc" and network_name(scenario) == "ideal"
+    paper = "the paper: 94.54 %" if papers else "the paper's 94.54 % is for its 50-s cl_smc run on an ideal network"
     console.print(f"[bold]Event-triggered puts {100 * reduction:.2f} % fewer messages on the wire[/] "
-                  f"(the paper: 94.54 %). Compare {escape(compare_id)} in {escape(str(out))} "
-                  f"(ncs show {escape(compare_id)})", markup=True)
+                  f"({sent['event']} against {sent['time']}; {paper}). Saved as compare {escape(compare_id)} in "
+                  f"{escape(str(out))} (ncs show {escape(compare_id)})", markup=True)
 
 
 # Results, figures, experiments and the configuration: their commands live in their own modules
