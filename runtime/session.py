@@ -17,12 +17,13 @@ own copy of the path; the key never appears on a command line), or not at all wi
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import re
 import socket
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from ncs.core.errors import ConfigError
 from ncs.network.auth import RunSecret
@@ -78,6 +79,10 @@ class ZenohOptions:
             RunSecret.load(Path(self.key_file))
         for role in roles:
             self.build(role)
+        for endpoint in self.listen:
+            _check_free(endpoint)
+        if self.mode == "client" and self.connect:
+            _check_reachable(self.connect)
 
     def with_key(self, key_file: str | None, insecure: bool) -> ZenohOptions:
         """These options with the run's key file (or ``--insecure``) in place of their own."""
@@ -151,6 +156,55 @@ def check_endpoint(flag: str, endpoint: str) -> str:
             or not (0 if flag == "--listen" else 1) <= int(port) <= 65535 or _bad_ipv4(host):
         raise ConfigError(f"{flag}: expected {form}, got {endpoint!r}")
     return endpoint
+
+
+def _socket_address(endpoint: str) -> tuple[str, socket.SocketKind, tuple[Any, ...], int] | None:
+    """(proto, socket type, address, family) of a tcp or udp endpoint, None for any other or unresolved."""
+    proto, _, address = endpoint.partition("/")
+    kind = {"tcp": socket.SOCK_STREAM, "udp": socket.SOCK_DGRAM}.get(proto)
+    if kind is None:
+        return None
+    host, _, port = address.split("#", 1)[0].split("?", 1)[0].rpartition(":")
+    try:
+        family, _, _, _, resolved = socket.getaddrinfo(host.strip("[]"), int(port), type=kind)[0]
+    except (OSError, ValueError, IndexError):
+        return None
+    return proto, kind, resolved, family
+
+
+def _check_free(endpoint: str) -> None:
+    """Refuse a --listen endpoint that this host cannot listen on now (a port in use, an address not here)."""
+    found = _socket_address(endpoint)
+    if found is None or found[2][1] == 0:
+        return
+    _, kind, address, family = found
+    with socket.socket(family, kind) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as Zenoh's listener binds
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            if exc.errno in (errno.EADDRINUSE, errno.EADDRNOTAVAIL, errno.EACCES):
+                raise ConfigError(f"--listen: expected an endpoint this host can listen on now, got {endpoint!r} "
+                                  f"({exc.strerror})") from None
+
+
+def _check_reachable(endpoints: tuple[str, ...], timeout_s: float = 1.0) -> None:
+    """Refuse a client's --connect when none of its tcp endpoints takes a connection (a router down, a wrong port)."""
+    reasons = []
+    for endpoint in endpoints:
+        found = _socket_address(endpoint)
+        if found is None or found[0] != "tcp":
+            return  # another protocol: left to Zenoh
+        _, kind, address, family = found
+        with socket.socket(family, kind) as probe:
+            probe.settimeout(timeout_s)
+            try:
+                probe.connect(address)
+                return
+            except OSError as exc:
+                reasons.append(f"{endpoint}: {exc.strerror or 'no answer'}")
+    raise ConfigError(f"--connect: expected a Zenoh router to connect to in client mode, got none reachable "
+                      f"({'; '.join(reasons)})")
 
 
 def _bad_ipv4(host: str) -> bool:

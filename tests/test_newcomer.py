@@ -6,6 +6,7 @@ import json
 import os
 import re
 import shutil
+import socket
 import stat
 import subprocess
 import sys
@@ -229,6 +230,25 @@ def test_a_bad_value_ends_as_one_line_and_exit_2_with_nothing_written(in_tmp, mo
     assert re.search(pattern, lines[0]), lines[0]
     assert "Traceback" not in out + err
     assert _tree(in_tmp) == before
+
+
+@pytest.mark.parametrize("command", ["run", "compare"])
+def test_an_endpoint_in_use_or_unreachable_is_refused_before_anything_starts(in_tmp, monkeypatch, capsys, command):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        cases = [(["--listen", f"tcp/127.0.0.1:{port}"],
+                  rf"^error: --listen: expected an endpoint this host can listen on now, got 'tcp/127\.0\.0\.1:{port}' "
+                  r"\(Address already in use\)$"),
+                 (["--mode", "client", "--connect", "tcp/127.0.0.1:1"],
+                  r"^error: --connect: expected a Zenoh router to connect to in client mode, got none reachable "
+                  r"\(tcp/127\.0\.0\.1:1: Connection refused\)$")]
+        for args, pattern in cases:
+            before = _tree(in_tmp)
+            status, _, err = _main(monkeypatch, capsys, command, "--duration", "1", *args)
+            assert status == 2 and re.match(pattern, err.strip()), err
+            assert _tree(in_tmp) == before
 
 
 @pytest.mark.slow
