@@ -64,10 +64,13 @@ def summary_rows(summary: dict[str, Any]) -> dict[str, Any]:
 
 def compare_payload(path: Path) -> dict[str, Any]:
     """Both sides of a compare directory and the reduction of control updates (and of messages if counted)."""
-    for side in COMPARE_SIDES:
-        if not (path / side / SUMMARY).is_file():
-            raise RunDirError(f"{path}: expected a finished compare, but its {side} run has no summary: "
-                              + unfinished_text(path / side))
+    if not all((path / side / SUMMARY).is_file() for side in COMPARE_SIDES):
+        # Interrupted or failed: what its status says, and each side's summary or where it stopped.
+        status = read_status(path) or {}
+        return {"path": str(path), "kind": "compare", "finished": False, "state": status.get("state", "unknown"),
+                "detail": status.get("detail", ""),
+                **{side: load_run(path / side).summary if (path / side / SUMMARY).is_file()
+                   else unfinished_payload(path / side) for side in COMPARE_SIDES}}
     sides = {side: load_run(path / side).summary for side in COMPARE_SIDES}
     payload: dict[str, Any] = {"path": str(path), "kind": "compare", **sides}
     # headline: a fleet's N_up is per robot on average (the same robots on both sides).
@@ -137,7 +140,17 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
     if as_json:
         print_json(payload)
         return
-    if payload["kind"] == "compare":
+    if payload["kind"] == "compare" and payload.get("finished") is False:
+        console.print(escape(f"compare {run_id_of_dir(path)} {payload['state']}, unfinished"
+                             + (f": {payload['detail']}" if payload["detail"] else "")))
+        for side in COMPARE_SIDES:
+            if "trace_ends" in payload[side]:
+                console.print(escape(f"  {side}: " + unfinished_text(path / side, "\n    ")))
+            else:
+                figures = headline(payload[side])
+                console.print(escape(f"  {side}: finished, N_up {figures['n_updates']:g}, IAE_ss "
+                                     + (f"{figures['iae_ss']:.4g} ‖e‖·s" if figures["iae_ss"] is not None else "–")))
+    elif payload["kind"] == "compare":
         sides = [summary_rows(payload[s]) for s in COMPARE_SIDES]
         rows = {k: [side.get(k) for side in sides] for k in sides[0]}
         console.print(_metric_table(f"compare {run_id_of_dir(path)}", list(COMPARE_SIDES), rows))

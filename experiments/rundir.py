@@ -185,11 +185,15 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
         yield
     except (Interrupted, KeyboardInterrupt) as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else 2
-        if isinstance(exc, Interrupted) and exc.detail:  # an inner run's (a compare's side) said where already
-            interrupted = exc
+        if about.get("kind") == "compare":  # where its side under way stopped, and the compare's own directory
+            side = next((side for side in reversed(COMPARE_SIDES) if (path / side).is_dir()), None)
+            where = f"its {side} run: {where_it_stopped(path / side)}" if side else "it had run no side yet"
+        elif isinstance(exc, Interrupted) and exc.detail:  # said already (e.g. the sweep's own words)
+            where = None
         else:
-            interrupted = Interrupted(signum, f"{where_it_stopped(path)}; what it wrote is in {path} "
-                                              f"(ncs show {run_id_of_dir(path)})")
+            where = where_it_stopped(path)
+        interrupted = exc if where is None else Interrupted(
+            signum, f"{where}; what it wrote is in {path} (ncs show {run_id_of_dir(path)})")
         write_status(path, "interrupted", str(interrupted), **about)
         raise interrupted from None
     except BaseException as exc:

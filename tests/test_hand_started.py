@@ -136,3 +136,29 @@ def test_ctrl_c_exits_130_and_marks_the_run_interrupted(tmp_path: Path) -> None:
     assert "run long was interrupted" in shown and re.search(r"plant_trace\.csv ends at t = [\d.]+ s", shown)
     leftovers = subprocess.run(["pgrep", "-af", str(out)], capture_output=True, text=True).stdout
     assert not [line for line in leftovers.splitlines() if "pgrep" not in line]
+
+
+def test_an_interrupted_compare_says_where_each_side_stopped(tmp_path: Path) -> None:
+    out = tmp_path / "runs" / "cut"
+    child = subprocess.Popen([sys.executable, "-m", "ncs.cli.app", "compare", "--duration", "30", "--out", str(out)],
+                             cwd=tmp_path, env=ncs_env(), text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 90
+    trace = out / "time" / "plant_trace.csv"
+    while not trace.is_file() or trace.stat().st_size < 20_000:  # the event side done, the time side under way
+        assert time.monotonic() < deadline and child.poll() is None, child.communicate()
+        time.sleep(0.1)
+    child.send_signal(signal.SIGINT)
+    _, stderr = child.communicate(timeout=30)
+    assert child.returncode == 130, stderr
+    assert re.fullmatch(r"error: interrupted by signal 2 \(SIGINT, Ctrl-C\): its time run: its trace ends at "
+                        r"t = [\d.]+ s; what it wrote is in .+/runs/cut \(ncs show cut\)", stderr.strip()), stderr
+    shown = subprocess.run([sys.executable, "-m", "ncs.cli.app", "show", str(out)], cwd=tmp_path,
+                           env={**ncs_env(), "COLUMNS": "400"}, capture_output=True, text=True, timeout=60)
+    assert shown.returncode == 0, shown.stderr
+    lines = shown.stdout.splitlines()
+    assert lines[0].startswith("compare cut interrupted, unfinished: interrupted by signal 2"), shown.stdout
+    assert re.match(r"  event: finished, N_up \d+, IAE_ss [\d.]+ ‖e‖·s$", lines[1]), shown.stdout
+    assert lines[2].startswith("  time: run cut/time was interrupted"), shown.stdout
+    assert json.loads(subprocess.run([sys.executable, "-m", "ncs.cli.app", "show", str(out), "--json"],
+                                     cwd=tmp_path, env=ncs_env(), capture_output=True, text=True,
+                                     timeout=60).stdout)["finished"] is False
