@@ -27,8 +27,9 @@ ZenohConfigOption = Annotated[Path | None, typer.Option(
     help="Zenoh configuration file (JSON5); explicit options win over it. {role} in the name is replaced by each "
          "process's role (ncs run --zenoh-config 'secure/{role}.json5', from ncs secure-config).")]
 KeyFileOption = Annotated[Path | None, typer.Option(
-    "--key-file", help="The run's secret key (mode 600; ncs keygen FILE makes one). Every frame is authenticated "
-                       "with it; ncs run makes a fresh one per run unless given one.")]
+    "--key-file", metavar="FILE", show_default="none",
+    help="The run's secret key (mode 600; ncs keygen FILE makes one). Every frame is authenticated with it; "
+         "ncs run makes a fresh one per run unless given one.")]
 InsecureOption = Annotated[bool, typer.Option(
     "--insecure", help="Do not authenticate frames (anyone on the Zenoh network can then forge them).")]
 RunIdOption = Annotated[str, typer.Option(
