@@ -18,13 +18,15 @@ import math
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, TypeAdapter, ValidationError
 
 from ncs.config.network import apply_network_override
 from ncs.config.profiles import list_profiles
 from ncs.config.scenario import ScenarioConfig
 from ncs.core.errors import ConfigError
-from ncs.core.validation import ConfigModel
+from ncs.core.validation import ConfigModel, config_error
 from ncs.plant.triggers import canonical_trigger_kind
 
 #: ``"section.key=value"`` text, or a typed ``(dotted key, value)`` pair.
@@ -117,7 +119,43 @@ def load_config(path: str | Path | None = None, overrides: Iterable[Override] = 
     Keys absent from the file keep the paper's defaults.
     """
     data = read_toml(path) if path is not None else {}
-    return config_from_dict(apply_overrides(data, overrides))
+    overrides = list(overrides)
+    scenario = config_from_dict(apply_overrides(data, overrides))
+    if data:
+        _check_replaced_values(data, overrides, path)
+    return scenario
+
+
+def _check_replaced_values(data: Mapping[str, Any], overrides: list[Override], path: str | Path) -> None:
+    """A value of the file that an override replaces is still a bad input: check it against its own
+    field's type (not against the other fields: the override may be what makes them agree).
+
+    ``network.…`` keys are left to :mod:`config.network` (they may stand for both links).
+    """
+    for override in overrides:
+        key = (parse_override(override) if isinstance(override, str) else override)[0]
+        parts = key.split(".")
+        value: Any = data
+        model: type[BaseModel] = ScenarioConfig
+        for depth, part in enumerate(parts):
+            if parts[0] == "network" or not isinstance(value, Mapping) or part not in value:
+                break
+            value = value[part]
+            field = model.model_fields.get(part)
+            if field is None:
+                break
+            if depth < len(parts) - 1:
+                if not (isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel)):
+                    break
+                model = field.annotation
+                continue
+            annotation = Annotated[field.annotation, *field.metadata] if field.metadata else field.annotation
+            adapter = TypeAdapter(annotation, config=ConfigDict(strict=True))
+            try:
+                adapter.validate_python(value)
+            except ValidationError as exc:
+                raise ConfigError(f"--config {path}: {config_error(exc, key)} (replaced on the command line, but "
+                                  f"a bad value all the same)") from exc
 
 
 def config_from_dict(data: Mapping[str, Any]) -> ScenarioConfig:

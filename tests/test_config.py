@@ -313,3 +313,26 @@ def test_sections_are_frozen_and_replace_validates():
     with pytest.raises(ConfigError, match=r"^controller\.K: expected a finite value > 0, got -1\.0$"):
         cfg.controller.replace(K=-1.0)
     assert ControllerConfig(law="smc") == ControllerConfig().replace(law="smc")
+
+
+@pytest.mark.parametrize(("text", "overrides", "match"), [
+    ('duration = "five"\n', [("duration", 1.0)], r'^--config .*: duration: expected float, got "five" \(replaced on '
+                                                 r"the command line, but a bad value all the same\)$"),
+    ('[trigger]\nkind = "sometimes"\n', ['trigger.kind="time"'],
+     r"--config .*: trigger\.kind: expected one of event"),
+    ('[fleet]\nrobots = 0\n', [("fleet.robots", 2)], r"--config .*: fleet\.robots: expected int >= 1, got 0"),
+])
+def test_a_bad_value_in_the_file_is_refused_even_where_an_override_replaces_it(tmp_path, text, overrides, match):
+    path = tmp_path / "scenario.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_config(path, overrides)
+
+
+def test_a_file_value_that_only_its_override_makes_consistent_is_taken(tmp_path):
+    # Three centres need a history of at least 3: the file's 2 is a good integer that its override repairs.
+    path = tmp_path / "scenario.toml"
+    path.write_text("[controller]\nrbf_centres = [-1.0, 0.0, 1.0]\nhistory_capacity = 2\n")
+    with pytest.raises(ConfigError, match="history_capacity"):
+        load_config(path)
+    assert load_config(path, [("controller.history_capacity", 3)]).controller.history_capacity == 3
