@@ -80,6 +80,9 @@ class ZenohOptions:
         for role in roles:
             self.build(role)
         for endpoint in self.listen:
+            if endpoint.split("#", 1)[0].split("?", 1)[0].endswith(":0") and not self.connect:
+                raise ConfigError(f"--listen: expected a port of its own (the run's processes connect to it), got "
+                                  f"{endpoint!r}")
             _check_free(endpoint)
         if self.mode == "client" and self.connect:
             _check_reachable(self.connect)
@@ -156,6 +159,15 @@ def check_endpoint(flag: str, endpoint: str) -> str:
             or not (0 if flag == "--listen" else 1) <= int(port) <= 65535 or _bad_ipv4(host):
         raise ConfigError(f"{flag}: expected {form}, got {endpoint!r}")
     return endpoint
+
+
+def reachable(endpoint: str) -> str:
+    """The endpoint to connect to a process listening on ``endpoint`` from this host (0.0.0.0: loopback)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto not in HOST_PORT_PROTOCOLS or not host:
+        return endpoint
+    return f"{proto}/{ {'0.0.0.0': '127.0.0.1', '[::]': '[::1]'}.get(host, host)}:{port}"
 
 
 def _socket_address(endpoint: str) -> tuple[str, socket.SocketKind, tuple[Any, ...], int] | None:

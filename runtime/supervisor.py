@@ -51,7 +51,7 @@ from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.edge import Edge
 from ncs.runtime.launch import CHILD_MODULE, Child, launch
 from ncs.runtime.plant import FaultPolicy
-from ncs.runtime.session import ZenohOptions, free_port
+from ncs.runtime.session import ZenohOptions, free_port, reachable
 
 ROLES = ("relay", "controller", "monitor", "plant")
 READY_TIMEOUT_S = 40.0
@@ -382,11 +382,12 @@ class Orchestrator:
         (request.out_dir / "config.toml").write_text(dumps_toml(config_to_dict(request.config)))
         own = request.zenoh
         children_options = request.zenoh
-        if request.zenoh.config_file is None and not request.zenoh.connect and not request.zenoh.listen:
-            endpoint = f"tcp/127.0.0.1:{free_port()}"
-            own = ZenohOptions(request.zenoh.mode, (), (endpoint,))
-            # Children listen on loopback too (not on every interface), for each other's direct links.
-            children_options = ZenohOptions(request.zenoh.mode, (endpoint,), ("tcp/127.0.0.1:0",))
+        if request.zenoh.config_file is None and not request.zenoh.connect:
+            # The orchestrator listens (on --listen, or on a loopback port of its own) and the children
+            # connect to it; they listen on loopback too (not on every interface), for each other's links.
+            listen = request.zenoh.listen or (f"tcp/127.0.0.1:{free_port()}",)
+            own = ZenohOptions(request.zenoh.mode, (), listen)
+            children_options = ZenohOptions(request.zenoh.mode, tuple(map(reachable, listen)), ("tcp/127.0.0.1:0",))
         finished = False
         secret, self._key_file = self._run_key()
         with contextlib.ExitStack() as cleanup:

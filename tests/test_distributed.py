@@ -193,3 +193,14 @@ def test_a_process_that_fails_after_its_report_fails_the_run(tmp_path: Path) -> 
     assert result.returncode != 0
     assert "relay" in result.stderr
     assert not leftover_processes(out)
+
+
+@pytest.mark.lockstep
+def test_run_listens_on_its_listen_endpoint_and_its_processes_connect_there(tmp_path: Path) -> None:
+    # Every process used to get the same --listen, so all but the first failed to bind it.
+    from ncs.runtime.session import free_port
+
+    endpoint = f"tcp/0.0.0.0:{free_port()}"
+    summary = run_json("--duration", "2", "--listen", endpoint, "--out", str(tmp_path / "run"))
+    reference = run_json("--duration", "2", "--out", str(tmp_path / "default"))
+    assert summary["n_updates"] == reference["n_updates"] and summary["messages"] == reference["messages"]
