@@ -135,10 +135,12 @@ def _check_replaced_values(data: Mapping[str, Any], overrides: list[Override], p
     for override in overrides:
         key = (parse_override(override) if isinstance(override, str) else override)[0]
         parts = key.split(".")
+        if parts[0] == "network":
+            continue
         value: Any = data
         model: type[BaseModel] = ScenarioConfig
         for depth, part in enumerate(parts):
-            if parts[0] == "network" or not isinstance(value, Mapping) or part not in value:
+            if not isinstance(value, Mapping) or part not in value:
                 break
             value = value[part]
             field = model.model_fields.get(part)

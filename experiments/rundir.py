@@ -130,8 +130,12 @@ def holds_run(path: Path) -> bool:
 
 def _a_runs(name: str) -> bool:
     """Whether a file or folder of this name is one a run writes in its directory."""
-    return (name in (*RUN_FILES, *RUN_SUBDIRS, "config.toml") or name.endswith(".partial")
-            or (name.endswith("_report.json") and "-w" in name))
+    return name in (*RUN_FILES, *RUN_SUBDIRS, "config.toml") or _a_runs_leftover(name)
+
+
+def _a_runs_leftover(name: str) -> bool:
+    """A fleet's workers' reports (plant-w0_report.json, …), and what an interrupted trace join left."""
+    return name.endswith(".partial") or (name.endswith("_report.json") and "-w" in name)
 
 
 def prepare_run_dir(path: Path, force: bool, option: str = "--out") -> None:
@@ -156,9 +160,9 @@ def prepare_run_dir(path: Path, force: bool, option: str = "--out") -> None:
     for name in RUN_SUBDIRS:
         if (path / name).is_dir():
             shutil.rmtree(path / name)
-    # A fleet's workers' reports (plant-w0_report.json, …), and what an interrupted trace join left.
-    for leftover in (*path.glob("*-w*_report.json"), *path.glob(".*.partial")):
-        leftover.unlink()
+    for leftover in path.iterdir():
+        if leftover.is_file() and _a_runs_leftover(leftover.name):
+            leftover.unlink()
 
 
 # -- while it runs: its status ------------------------------------------------------------------

@@ -147,12 +147,16 @@ class FleetNetwork:
                 diverged[robot] = (delivery.t_deliver, str(exc))
 
 
-def _guarded(robot: int, side: PlantSide, body: Iterator[float], network: FleetNetwork) -> Iterator[float]:
-    """``body``, ended at a divergence of its plant (noted in ``network.diverged``)."""
+def stopping_at_divergence(robot: int, side: PlantSide, body: Iterator[float],
+                           diverged: dict[int, tuple[float, str]]) -> Iterator[float]:
+    """``body``, ended at a divergence of its plant, noted in ``diverged[robot]`` (simulated time, error text).
+
+    The in-process fleet and the distributed fleet's plant workers stop a robot with it alike.
+    """
     try:
         yield from body
     except DivergenceError as exc:
-        network.diverged.setdefault(robot, (side.state.t, str(exc)))
+        diverged.setdefault(robot, (side.state.t, str(exc)))
 
 
 def simulate_fleet(config: ScenarioConfig, seed: int = 0, progress: FleetProgress | None = None) -> FleetRun:
@@ -181,8 +185,8 @@ def simulate_fleet(config: ScenarioConfig, seed: int = 0, progress: FleetProgres
         controllers.append(controller)
         recorders.append(TraceRecorder(n, controller, fill=float("nan")))
     network = FleetNetwork(queue, plants, controllers)
-    bodies = [_guarded(robot, plants[robot], plant_process(plants[robot], network.sender(robot),
-                                                           recorders[robot].record), network)
+    bodies = [stopping_at_divergence(robot, plants[robot], plant_process(plants[robot], network.sender(robot),
+                                                                         recorders[robot].record), network.diverged)
               for robot in range(n_robots)]
     after_step = None
     if progress is not None:

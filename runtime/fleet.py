@@ -46,11 +46,11 @@ import numpy as np
 
 from ncs.config.build import make_links
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import ConfigError, DivergenceError, ProcessFailure, WireError
+from ncs.core.errors import ConfigError, ProcessFailure, WireError
 from ncs.core.grid import sample_time
 from ncs.core.stats import summary_stats
 from ncs.loop.clock import WallClock
-from ncs.loop.fleet import drive_together
+from ncs.loop.fleet import drive_together, stopping_at_divergence
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.tracefile import (
     PLANT_COLUMNS,
@@ -133,6 +133,8 @@ class FleetPlantWorker:
         self.dt, self.n_samples = config.dt, config.n_samples
         #: Robots whose loop diverged here: the simulated time and the error's text.
         self.diverged: dict[int, tuple[float, str]] = {}
+        #: Lockstep: each robot's plant body, ended at a divergence (set once the run starts).
+        self._bodies: dict[int, Iterator[float]] = {}
         for shell in self.shells[1:]:
             shell._last_progress = math.inf  # one robot's progress says the worker's
         self.head = run.keys.robot(self.robots[0])
@@ -158,13 +160,12 @@ class FleetPlantWorker:
         t_next = None
         stopped = []
         for shell in self.shells:
-            if shell.robot_id in self.diverged:
+            robot = shell.robot_id
+            if robot in self.diverged:
                 continue
-            try:
-                t = next(shell._body, None)
-            except DivergenceError as exc:
-                self.diverged[shell.robot_id] = (shell.side.state.t, str(exc))
-                stopped.append(shell.robot_id)
+            t = next(self._bodies[robot], None)
+            if robot in self.diverged:  # it diverged just now
+                stopped.append(robot)
                 continue
             if t is None:
                 continue
@@ -241,13 +242,6 @@ class FleetPlantWorker:
             deadline = t_next
             yield t_next
 
-    def _stops_at_divergence(self, shell: PlantProcess, body: Iterator[float]) -> Iterator[float]:
-        """Realtime: ``body``, ended where its loop diverges (noted in :attr:`diverged`); the others go on."""
-        try:
-            yield from body
-        except DivergenceError as exc:
-            self.diverged[shell.robot_id] = (shell.side.state.t, str(exc))
-
     def _drain_realtime(self, timeout: float) -> None:
         for shell in self.shells:
             if shell.robot_id not in self.diverged:  # a stopped robot's loop is watched no more
@@ -279,7 +273,8 @@ class FleetPlantWorker:
         bodies = []
         for shell, late in zip(self.shells, lateness, strict=True):
             shell._t0_ns = t0_ns
-            bodies.append(self._stops_at_divergence(shell, self._timed(shell._body, late)))
+            bodies.append(stopping_at_divergence(shell.robot_id, shell.side, self._timed(shell._body, late),
+                                                 self.diverged))
         side = self.shells[0].side
         clock = WallClock(t0_ns, self._drain_realtime, t_last=side.plant.sample_time(side.n_samples - 1))
         clock.wait_until(0.0)
@@ -319,6 +314,8 @@ class FleetPlantWorker:
             with self.lock:
                 for shell, trace in zip(self.shells, traces, strict=True):
                     shell._start_body(trace)
+                self._bodies = {shell.robot_id: stopping_at_divergence(shell.robot_id, shell.side, shell._body,
+                                                                       self.diverged) for shell in self.shells}
                 try:
                     self._resume()
                 except BaseException as exc:

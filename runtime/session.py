@@ -80,7 +80,7 @@ class ZenohOptions:
         for role in roles:
             self.build(role)
         for endpoint in self.listen:
-            if endpoint.split("#", 1)[0].split("?", 1)[0].endswith(":0") and not self.connect:
+            if _parts(endpoint)[3] == "0" and not self.connect:
                 raise ConfigError(f"--listen: expected a port of its own (the run's processes connect to it), got "
                                   f"{endpoint!r}")
             _check_free(endpoint)
@@ -146,15 +146,22 @@ OTHER_PROTOCOLS = ("unixsock-stream", "unixpipe", "serial", "vsock")
 _HOST = re.compile(r"^(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?)$")
 
 
+def _parts(endpoint: str) -> tuple[str, str, str, str]:
+    """(proto, address, host, port) of ``proto/host:port``, Zenoh's ``#metadata`` and ``?configuration``
+    left out of the address."""
+    proto, _, address = endpoint.partition("/")
+    address = address.split("#", 1)[0].split("?", 1)[0]
+    host, _, port = address.rpartition(":")
+    return proto, address, host, port
+
+
 def check_endpoint(flag: str, endpoint: str) -> str:
     """``endpoint`` if it is a Zenoh endpoint ``<proto>/<address>``, with HOST:PORT for IP protocols
     (port 0, any free port, only to listen on)."""
     form = f"<proto>/<host>:<port>, e.g. tcp/127.0.0.1:7447 (proto one of {', '.join(HOST_PORT_PROTOCOLS)})"
-    proto, _, address = endpoint.partition("/")
-    address = address.split("#", 1)[0].split("?", 1)[0]  # Zenoh's metadata and configuration suffixes
+    proto, address, host, port = _parts(endpoint)
     if proto in OTHER_PROTOCOLS and address:
         return endpoint
-    host, _, port = address.rpartition(":")
     if proto not in HOST_PORT_PROTOCOLS or not _HOST.match(host) or not port.isdigit() \
             or not (0 if flag == "--listen" else 1) <= int(port) <= 65535 or _bad_ipv4(host):
         raise ConfigError(f"{flag}: expected {form}, got {endpoint!r}")
@@ -172,11 +179,10 @@ def reachable(endpoint: str) -> str:
 
 def _socket_address(endpoint: str) -> tuple[str, socket.SocketKind, tuple[Any, ...], int] | None:
     """(proto, socket type, address, family) of a tcp or udp endpoint, None for any other or unresolved."""
-    proto, _, address = endpoint.partition("/")
+    proto, _, host, port = _parts(endpoint)
     kind = {"tcp": socket.SOCK_STREAM, "udp": socket.SOCK_DGRAM}.get(proto)
     if kind is None:
         return None
-    host, _, port = address.split("#", 1)[0].split("?", 1)[0].rpartition(":")
     try:
         family, _, _, _, resolved = socket.getaddrinfo(host.strip("[]"), int(port), type=kind)[0]
     except (OSError, ValueError, IndexError):
