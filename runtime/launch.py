@@ -7,7 +7,8 @@ interpreter (exec'd, so it never holds a Zenoh session or another thread) that i
 once and then forks on request. Each child is such a fork: it takes the command line as its
 process title (what ``ps`` and ``pgrep -f`` show), its own session (``setsid``), umask,
 environment, working folder and log file, as :class:`subprocess.Popen` would give it, and calls
-``MODULE.main()`` with ``sys.argv = [MODULE, *ARGS]``. The server reaps its children and reports
+``MODULE.main()`` with ``sys.argv = [MODULE, *ARGS]``, ending as ``python -m`` would but without
+the interpreter's teardown (:func:`run_as_main`). The server reaps its children and reports
 each exit code, as ``Popen.wait`` does (−N: killed by signal N). It exits when the process that
 started it does; children still running go on, as ``Popen``'s would (and then end themselves:
 their parent, the server, is gone).
@@ -27,6 +28,7 @@ runs on one thread in forked children (``OPENBLAS_NUM_THREADS=1``).
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import importlib
 import itertools
@@ -38,7 +40,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Mapping, Sequence
+import traceback
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Protocol
 
@@ -367,10 +370,53 @@ def serve() -> None:
                     for fd in (wake_r, wake_w, replies):
                         os.close(fd)
                     _become_child(module, request)
-                    importlib.import_module(module).main()
-                    sys.exit(0)
+                    os._exit(run_as_main(importlib.import_module(module).main))
                 _reply(replies, ["forked", request["id"], pid])
         _reap(replies)
+
+
+def run_as_main(main: Callable[[], object]) -> int:
+    """Run a forked child's ``main`` as ``python -m`` would end it, and return its exit code.
+
+    A ``SystemExit`` gives its code (a message is printed, code 1), any other exception its
+    traceback and 1, a ``KeyboardInterrupt`` ends the process by SIGINT; then the atexit
+    handlers run and stdout and stderr are flushed. The caller then leaves with ``os._exit``:
+    the interpreter's own teardown, which frees every object of every module one by one, took
+    0.5–0.8 s of CPU in a run's child with numpy, pydantic and Zenoh loaded, while nothing of a
+    child's is left to it (sessions and files are closed by ``with``; no thread but daemons),
+    as :mod:`multiprocessing`'s forked children also skip it.
+    """
+    interrupted = False
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = _exit_code(exc.code)
+    except KeyboardInterrupt:
+        traceback.print_exc()
+        code, interrupted = 128 + signal.SIGINT, True
+    except BaseException:
+        traceback.print_exc()
+        code = 1
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    if interrupted:  # as Python itself ends on an uncaught KeyboardInterrupt: killed by SIGINT
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGINT)
+    return code
+
+
+def _exit_code(code: object) -> int:
+    """The process exit code of ``sys.exit(code)``: None is 0, an int itself, anything else printed, 1."""
+    if code is None:
+        return 0
+    if isinstance(code, int):
+        return code & 0xFF
+    with contextlib.suppress(Exception):
+        print(code, file=sys.stderr)
+    return 1
 
 
 def _reap(replies: int) -> None:

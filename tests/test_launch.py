@@ -171,3 +171,53 @@ def test_a_child_outliving_its_server_is_waited_for_and_reported_unknown(child_m
     # wait ends once it is gone, and its code, lost with the server, reads as UNKNOWN_EXIT.
     assert child.wait(WAIT_S) == launcher.UNKNOWN_EXIT
     assert launcher.LAUNCHER.server(child_module).running  # a new one on the next use
+
+
+ENDINGS_MODULE_TEXT = '''
+import atexit
+import sys
+
+
+def main():
+    atexit.register(print, "atexit ran")
+    print("unflushed output")  # no flush: the exit must flush it
+    how = sys.argv[1]
+    if how == "message":
+        sys.exit("a message instead of a code")
+    if how == "raise":
+        raise ValueError("boom")
+    if how == "interrupt":
+        raise KeyboardInterrupt
+    if how == "code":
+        sys.exit(300)  # as the system keeps it: 300 & 0xff
+
+
+if __name__ == "__main__":
+    main()
+'''
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("how", "code", "logged"), [
+    ("return", 0, ["unflushed output", "atexit ran"]),
+    ("code", 300 & 0xFF, ["unflushed output", "atexit ran"]),
+    ("message", 1, ["a message instead of a code", "atexit ran"]),
+    ("raise", 1, ["Traceback", "ValueError: boom", "atexit ran"]),
+    ("interrupt", -signal.SIGINT, ["Traceback", "KeyboardInterrupt", "atexit ran"]),
+])
+def test_a_forked_child_ends_as_a_fresh_interpreter_would(tmp_path: Path, monkeypatch, how: str, code: int,
+                                                          logged: list[str]) -> None:
+    """The fork's exit skips the interpreter's teardown (os._exit): its code, output and atexit handlers
+    must still be what ``python -m`` gives."""
+    name = f"launch_endings_{tmp_path.name.replace('-', '_')}"
+    (tmp_path / f"{name}.py").write_text(ENDINGS_MODULE_TEXT)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    monkeypatch.delenv("PYTHONUNBUFFERED", raising=False)  # so that output waits in a buffer for the exit
+    cmd = [sys.executable, "-m", name, how]
+    forked = launch(cmd, tmp_path / "forked.log", dict(os.environ))
+    fresh = launch(cmd, tmp_path / "fresh.log", {**os.environ, LAUNCH_ENV: "exec"})
+    assert isinstance(forked, ForkedChild) and isinstance(fresh, subprocess.Popen)
+    assert (forked.wait(WAIT_S), fresh.wait(WAIT_S)) == (code, code)
+    for log in ("forked.log", "fresh.log"):
+        text = (tmp_path / log).read_text()
+        assert all(line in text for line in logged), (log, text)
