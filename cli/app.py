@@ -726,4 +726,6 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from ncs.cli.launching import exit_after
+
+    exit_after(main)

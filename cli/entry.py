@@ -12,7 +12,7 @@ import multiprocessing
 import signal
 import sys
 
-from ncs.cli.launching import prestart_children
+from ncs.cli.launching import exit_after, prestart_children
 
 if multiprocessing.parent_process() is not None:
     # A worker of ncs sweep, importing this as its main module: Ctrl-C (sent to the whole process
@@ -28,7 +28,7 @@ def main() -> None:
     except KeyboardInterrupt:
         print("error: interrupted (Ctrl-C)", file=sys.stderr)
         sys.exit(128 + signal.SIGINT)
-    run_command()
+    exit_after(run_command)
 
 
 if __name__ == "__main__":

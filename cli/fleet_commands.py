@@ -110,7 +110,8 @@ def fleet_monitor(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOp
     del scenario  # validated like the others'; the monitor only counts
     _prepare(out, wait)
     _run(lambda: run_monitor(run_id, zenoh, save=lambda report: write_json_atomic(out / "monitor_report.json",
-                                                                                  report), peers=("relay",)),
+                                                                                  report), peers=("relay",),
+                             writers=None),
          serve_files, run_id, "monitor", zenoh, out, "monitor")
 
 

@@ -7,8 +7,11 @@ every data-plane message and on two cores its CPU share slows the loop it watche
 It trusts no one's counts, but it does check who wrote each frame: with authentication on,
 only frames whose MAC verifies for their key's writer are counted; anything else (injected,
 replayed, moved to another key) is counted apart in the report's ``rejected``. After the
-stop it counts on until the authenticated traffic has been quiet for ``DRAIN_S``, and never
-longer than ``DRAIN_MAX_S``, so that no trickle of junk can keep it from finishing.
+stop it counts on until every process that writes on the data plane has said "done" (each
+says so on its own session after its last frame, and a session's frames reach the monitor in
+order, so then all of theirs are in), or else until the authenticated traffic has been quiet
+for ``DRAIN_S``; never longer than ``DRAIN_MAX_S``, so that no trickle of junk can keep it
+from finishing.
 """
 
 from __future__ import annotations
@@ -18,14 +21,17 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from ncs.core.errors import ConfigError
+from ncs.core.errors import ConfigError, WireError
 from ncs.network.keys import RunKeys, parse_data_key
+from ncs.network.wire import Status, decode
 from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.session import ZenohOptions
 
 PEERS = ("plant", "controller", "relay")
 DRAIN_S = 0.2
 DRAIN_MAX_S = 2.0
+#: How often the monitor looks whether it may finish, after the stop.
+FINISH_POLL_S = 0.005
 
 
 class DataPlaneCounter:
@@ -60,27 +66,57 @@ class DataPlaneCounter:
         return counts
 
 
+class WritersDone:
+    """Which of the data plane's writers have said "done" (``writers`` None: never all of them)."""
+
+    def __init__(self, keys: RunKeys, writers: tuple[str, ...] | None, rejections: Any) -> None:
+        self.keys = keys
+        self.writers = writers
+        self.rejections = rejections
+        self.finished: set[str] = set()
+
+    def on_status(self, key: str, payload: bytes) -> None:
+        """An admitted status frame (the edge checked its MAC): a "done" on its own role's key counts."""
+        try:
+            status = decode(payload, Status)
+        except WireError as exc:
+            self.rejections.count(key, exc.cause)
+            return
+        if status.state == "done" and status.role in (self.writers or ()) and key == self.keys.status(status.role):
+            self.finished.add(status.role)
+
+    @property
+    def all_in(self) -> bool:
+        return self.writers is not None and self.finished.issuperset(self.writers)
+
+
 def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None] | None = None,
-                peers: tuple[str, ...] = PEERS) -> dict:
+                peers: tuple[str, ...] = PEERS, writers: tuple[str, ...] | None = PEERS) -> dict:
     """Entry point of ``ncs monitor``: count until the orchestrator says stop.
 
     ``save(report)`` runs before the monitor says it is done; ``peers``: whom it waits for
-    (a fleet's monitor, only for the relay, which waits for every worker).
+    (a fleet's monitor, only for the relay, which waits for every worker); ``writers``: the
+    processes that write on the data plane, whose "done" ends the count (None: the quiet rule
+    only, as for a fleet's monitor, which does not know its workers' names).
     """
     counter = DataPlaneCounter()
     with ProcessRuntime("monitor", RunKeys(run_id), options, peers=peers) as run:
         run.subscribe_samples(run.keys.data_plane, counter.on_sample)
+        done = WritersDone(run.keys, writers, run.rejections)
+        for writer in writers or ():
+            run.subscribe(run.keys.status(writer), done.on_status)
         run.announce()
 
         def count() -> dict:
             run.wait_for_start()
             while not run.stopped:
                 run.next_message(0.1)
-            # The stop may overtake data from other publishers: count on until quiet (admitted
-            # frames only update last_ns), within a bound.
+            # The stop may overtake data from other publishers: count on until every writer is done or
+            # the traffic is quiet (admitted frames only update last_ns), within a bound.
             give_up = time.monotonic() + DRAIN_MAX_S
-            while (time.monotonic_ns() - counter.last_ns) / 1e9 < DRAIN_S and time.monotonic() < give_up:
-                time.sleep(0.05)
+            while not done.all_in and (time.monotonic_ns() - counter.last_ns) / 1e9 < DRAIN_S \
+                    and time.monotonic() < give_up:
+                time.sleep(FINISH_POLL_S)
             return {"keys": counter.report()}
 
         return run.serve(count, save)

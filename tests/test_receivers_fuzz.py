@@ -34,7 +34,7 @@ from ncs.network.wire import (
 )
 from ncs.runtime.controller import ControllerProcess
 from ncs.runtime.edge import Edge, Rejections
-from ncs.runtime.monitor import DataPlaneCounter
+from ncs.runtime.monitor import PEERS, DataPlaneCounter, WritersDone
 from ncs.runtime.plant import PlantProcess
 from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.relay import RelayProcess, build_links
@@ -228,6 +228,37 @@ def test_the_monitor_counts_apart_whatever_is_not_authenticated() -> None:
     assert counter.report() == {"r0/uplink/tx": {"messages": 50, "bytes": 50 * len(frame)}}
     got = runtime.rejections.report()
     assert got["replay"] == 10 and got["key"] == 1 and got["auth"] + got["size"] == N
+
+
+def _done(role: str, state: str = "done") -> bytes:
+    return encode(Status(role, state, 4242, "", {}))
+
+
+@pytest.mark.parametrize(("statuses", "all_in"), [
+    ([(KEYS.status(r), _done(r)) for r in PEERS], True),
+    ([(KEYS.status(r), _done(r)) for r in PEERS[:-1]], False),  # one writer still going
+    ([(KEYS.status(r), _done(r, "ready" if r == "relay" else "done")) for r in PEERS], False),
+    ([(KEYS.status(r), _done(r, "running" if r == "plant" else "done")) for r in PEERS], False),
+    # The relay's key saying the plant is done stands for neither.
+    ([(KEYS.status("relay"), _done("plant"))] + [(KEYS.status(r), _done(r)) for r in PEERS if r != "plant"],
+     False),
+    ([(KEYS.status(r), _done(r)) for r in PEERS] + [(KEYS.status("relay"), b"\x00junk")], True),
+    ([(KEYS.status("monitor"), _done("monitor"))], False),  # not a writer
+])
+def test_the_monitor_ends_its_count_only_once_every_writer_said_done_on_its_own_key(statuses, all_in: bool) -> None:
+    rejections = Rejections(KEYS)
+    done = WritersDone(KEYS, PEERS, rejections)
+    for key, payload in statuses:
+        done.on_status(key, payload)
+    assert done.all_in is all_in
+    assert rejections.total == sum(1 for _, payload in statuses if payload == b"\x00junk")
+
+
+def test_a_monitor_that_knows_no_writers_keeps_to_the_quiet_rule() -> None:
+    done = WritersDone(KEYS, None, Rejections(KEYS))
+    for role in PEERS:
+        done.on_status(KEYS.status(role), _done(role))
+    assert not done.all_in
 
 
 @pytest.mark.parametrize("key", sorted(VALID))
