@@ -97,6 +97,11 @@ from ncs.runtime.relay import describe_links, run_relay
 from ncs.runtime.session import ZenohOptions
 from ncs.runtime.supervisor import RunRequest, run_distributed
 
+#: What every child of a run imports only once it runs (Zenoh's bindings; numpy's random and masked
+#: arrays, which numpy loads on first use): the fork server imports them once for all (ncs.runtime.launch).
+FORK_PRELOAD = ("zenoh", "numpy.random", "numpy.ma", "typer._adapters", "typer._click.decorators")
+
+
 #: The distribution that installs the ncs command (pyproject.toml).
 DISTRIBUTION = "zenoh-ncs-testbed"
 

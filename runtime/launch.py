@@ -332,13 +332,18 @@ def _alive(pid: int) -> bool:
 
 # -- the server's side -------------------------------------------------------------------------
 def serve() -> None:
-    """The fork server's main (``argv``: MODULE, the reply fd): import, then fork on each request line."""
+    """The fork server's main (``argv``: MODULE, the reply fd): import, then fork on each request line.
+
+    Besides MODULE it imports the modules MODULE names in ``FORK_PRELOAD``: those its children
+    import only when they run (once in the server, rather than once in every child).
+    """
     import setproctitle
 
     module, replies = sys.argv[1], int(sys.argv[2])
     # `pkill -f ncs.cli.app` is for the children, not for the server that forks them.
     setproctitle.setproctitle(f"ncs fork server of pid {os.getppid()}")
-    importlib.import_module(module)
+    for name in (module, *getattr(importlib.import_module(module), "FORK_PRELOAD", ())):
+        importlib.import_module(name)
     requests = sys.stdin.fileno()
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_w, False)
