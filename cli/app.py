@@ -418,7 +418,8 @@ def relay(
 
     def save(report: dict, fates: dict) -> None:
         if record_fates is not None:
-            write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates})
+            # One line: a time-triggered run's 10,000 records took 0.2 s to indent, before the relay said done.
+            write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates}, indent=None)
         write_json_atomic(out / "relay_report.json", report)
 
     ProcessOptions(out, wait, cpus, clock).run(

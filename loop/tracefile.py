@@ -148,9 +148,10 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
         raise
 
 
-def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    """Write JSON atomically (see :func:`write_bytes_atomic`)."""
-    text = json.dumps(payload, indent=2, sort_keys=True, default=_json_default)
+def write_json_atomic(path: Path, payload: dict[str, Any], indent: int | None = 2) -> None:
+    """Write JSON atomically (see :func:`write_bytes_atomic`); ``indent`` None writes it on one line,
+    for a large file (json's indenting encoder is pure Python, four times slower than its compact one)."""
+    text = json.dumps(payload, indent=indent, sort_keys=True, default=_json_default)
     write_bytes_atomic(Path(path), text.encode())
 
 
