@@ -69,11 +69,6 @@ class IncrementalCsv:
         else:
             self.flush_if_due()
 
-    def write_rows(self, rows: Sequence[Sequence[Any]]) -> None:
-        """Many rows at once (a whole file's), flushed to the OS."""
-        self._writer.writerows(rows)
-        self._flush_to_os(time.monotonic())
-
     def flush_if_due(self) -> None:
         """Flush if rows have waited ``flush_s`` of wall time (cheap when nothing is due)."""
         now = time.monotonic()
@@ -215,10 +210,17 @@ def write_trace(path: Path, trace: Trace) -> None:
     head = np.column_stack([trace.t, trace.q, trace.q_r, trace.e, trace.s, trace.u, trace.lam]).tolist()
     tail = np.column_stack([trace.w_norm, trace.rho, trace.v_r, trace.omega_r]).tolist()
     transmit = trace.transmit.astype(bool).tolist()
+    # The lines csv.writer would make (floats by repr, no field needs quoting, \r\n), a third faster
+    # joined here: a 50-robot fleet writes 50 of these after its loop.
+    text = "".join([",".join(TRACE_COLUMNS), "\r\n",
+                    *[",".join(map(repr, [*first, sent, *last])) + "\r\n"
+                      for first, sent, last in zip(head, transmit, tail, strict=True)]])
     # Written whole or not at all: an interrupted join must not leave a trace that reads as a shorter run.
     partial = path.with_name(f".{path.name}.partial")
-    with IncrementalCsv(partial, TRACE_COLUMNS) as out:
-        out.write_rows([[*first, sent, *last] for first, sent, last in zip(head, transmit, tail, strict=True)])
+    with open(partial, "w", newline="") as out:
+        out.write(text)
+        out.flush()
+        os.fsync(out.fileno())
     os.replace(partial, path)
 
 

@@ -156,3 +156,50 @@ def test_a_writer_killed_at_random_points_never_leaves_a_torn_file(tmp_path: Pat
             seen.add(n)
     assert mid_write >= 6, "the kills should mostly land inside a write"
     assert seen, "some writes should have completed"
+
+
+def _a_trace():
+    """A short run's trace with what a CSV writer must get right: NaN rows (a stopped robot's), −0.0,
+    ±inf, and floats that need all 17 digits."""
+    import dataclasses
+
+    import numpy as np
+
+    from ncs.loop.simulation import simulate
+
+    trace = simulate(load_config(None, ["duration=0.5"]), 0).trace
+    q = trace.q.copy()
+    q[-3:] = np.nan
+    q[0] = (-0.0, np.inf, -np.inf)
+    q[1] = (0.1 + 0.2, 1e-310, 2.0 ** 60)
+    return dataclasses.replace(trace, q=q)
+
+
+def test_the_trace_is_what_a_csv_writer_makes_of_its_rows(tmp_path: Path) -> None:
+    """write_trace joins the lines itself, for speed: they must be the csv module's, byte for byte."""
+    import csv
+    import io
+
+    from ncs.loop.tracefile import TRACE_COLUMNS, read_csv, trace_row, write_trace
+
+    trace = _a_trace()
+    write_trace(tmp_path / "trace.csv", trace)
+    expected = io.StringIO(newline="")
+    writer = csv.writer(expected)
+    writer.writerow(TRACE_COLUMNS)
+    writer.writerows(trace_row(trace, k) for k in range(trace.t.size))
+    assert (tmp_path / "trace.csv").read_bytes() == expected.getvalue().encode()
+    assert read_csv(tmp_path / "trace.csv")["x"].tobytes() == trace.q[:, 0].tobytes()
+
+
+def test_a_trace_join_that_dies_leaves_the_previous_trace(tmp_path: Path, monkeypatch) -> None:
+    from ncs.loop import tracefile
+
+    path = tmp_path / "trace.csv"
+    path.write_text("the previous run's trace\n")
+    monkeypatch.setattr(tracefile.os, "fsync", _raise)
+    with pytest.raises(Crash):
+        tracefile.write_trace(path, _a_trace())
+    assert path.read_text() == "the previous run's trace\n"
+    assert [p.name for p in tmp_path.iterdir() if p.name != "trace.csv"] == [".trace.csv.partial"]
+    assert rundir._a_runs_leftover(".trace.csv.partial")
