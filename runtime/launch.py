@@ -8,7 +8,7 @@ once and then forks on request. Each child is such a fork: it takes the command 
 process title (what ``ps`` and ``pgrep -f`` show), its own session (``setsid``), umask,
 environment, working folder and log file, as :class:`subprocess.Popen` would give it, and calls
 ``MODULE.main()`` with ``sys.argv = [MODULE, *ARGS]``, ending as ``python -m`` would but without
-the interpreter's teardown (:func:`run_as_main`). The server reaps its children and reports
+the interpreter's teardown (:func:`end_as_main`). The server reaps its children and reports
 each exit code, as ``Popen.wait`` does (−N: killed by signal N). It exits when the process that
 started it does; children still running go on, as ``Popen``'s would (and then end themselves:
 their parent, the server, is gone).
@@ -342,8 +342,10 @@ def serve() -> None:
     module, replies = sys.argv[1], int(sys.argv[2])
     # `pkill -f ncs.cli.app` is for the children, not for the server that forks them.
     setproctitle.setproctitle(f"ncs fork server of pid {os.getppid()}")
-    for name in (module, *getattr(importlib.import_module(module), "FORK_PRELOAD", ())):
-        importlib.import_module(name)
+    for name in getattr(importlib.import_module(module), "FORK_PRELOAD", ()):
+        # Only to save the children the import: one this Python lacks is theirs to miss (or not).
+        with contextlib.suppress(ImportError):
+            importlib.import_module(name)
     requests = sys.stdin.fileno()
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_w, False)
@@ -375,50 +377,76 @@ def serve() -> None:
                     for fd in (wake_r, wake_w, replies):
                         os.close(fd)
                     _become_child(module, request)
-                    os._exit(run_as_main(importlib.import_module(module).main))
+                    end_as_main(importlib.import_module(module).main)
                 _reply(replies, ["forked", request["id"], pid])
         _reap(replies)
 
 
-def run_as_main(main: Callable[[], object]) -> int:
-    """Run a forked child's ``main`` as ``python -m`` would end it, and return its exit code.
+def end_as_main(main: Callable[[], object]) -> None:
+    """Run the process's ``main`` and end the process as ``python -m`` would, without the teardown.
 
-    A ``SystemExit`` gives its code (a message is printed, code 1), any other exception its
-    traceback and 1, a ``KeyboardInterrupt`` ends the process by SIGINT; then the atexit
-    handlers run and stdout and stderr are flushed. The caller then leaves with ``os._exit``:
-    the interpreter's own teardown, which frees every object of every module one by one, took
-    0.5–0.8 s of CPU in a run's child with numpy, pydantic and Zenoh loaded, while nothing of a
-    child's is left to it (sessions and files are closed by ``with``; no thread but daemons),
-    as :mod:`multiprocessing`'s forked children also skip it.
+    A ``SystemExit`` gives its code (a message is printed, code 1), any other exception goes to
+    ``sys.excepthook`` and gives 1, an uncaught ``KeyboardInterrupt`` ends the process by
+    SIGINT; the atexit handlers run, and stdout and stderr are flushed (a failed flush is
+    reported and gives 120, as Python's own exit does). Then the process leaves with
+    ``os._exit``: the interpreter's own teardown, which frees every object of every module one
+    by one, took 0.5–0.8 s of CPU in a run's child with numpy, pydantic and Zenoh loaded, and
+    0.2–0.3 s at the end of ``ncs``, while nothing is left to it (sessions and files are closed
+    by ``with``), as :mod:`multiprocessing`'s forked children also skip it. With a thread still
+    running that is not a daemon, the normal exit is kept: Python waits for such threads before
+    its atexit handlers.
     """
-    interrupted = False
+    code, interrupted = _call_main(main)
+    if any(thread.is_alive() and not thread.daemon for thread in threading.enumerate()
+           if thread is not threading.main_thread()):
+        sys.exit(code)
+    os._exit(_finish_as_main(code, interrupted))
+
+
+def _call_main(main: Callable[[], object]) -> tuple[int, bool]:
+    """``main``'s exit code as ``python -m`` would make it, and whether a KeyboardInterrupt ended it."""
     try:
         main()
-        code = 0
     except SystemExit as exc:
-        code = _exit_code(exc.code)
+        return _exit_code(exc.code), False
     except KeyboardInterrupt:
-        traceback.print_exc()
-        code, interrupted = 128 + signal.SIGINT, True
+        sys.excepthook(*sys.exc_info())
+        return 128 + signal.SIGINT, True
     except BaseException:
-        traceback.print_exc()
-        code = 1
+        sys.excepthook(*sys.exc_info())
+        return 1, False
+    return 0, False
+
+
+def _finish_as_main(code: int, interrupted: bool) -> int:
+    """What Python does after ``main``: atexit, the flush of stdout and stderr; the final exit code."""
     atexit._run_exitfuncs()
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(Exception):
-            stream.flush()
+    for name in ("stdout", "stderr"):
+        try:
+            getattr(sys, name).flush()
+        except Exception:  # as Python's exit: reported, and the exit code becomes 120
+            with contextlib.suppress(Exception):
+                print(f"Exception ignored on flushing sys.{name}:", file=sys.__stderr__)
+                traceback.print_exc(file=sys.__stderr__)
+                sys.__stderr__.flush()
+            code = 120
     if interrupted:  # as Python itself ends on an uncaught KeyboardInterrupt: killed by SIGINT
         signal.signal(signal.SIGINT, signal.SIG_DFL)
         os.kill(os.getpid(), signal.SIGINT)
     return code
 
 
+#: The range of a C long, which Python's exit converts a SystemExit code to (else 255: -1 & 0xff).
+_C_LONG = range(-(2 ** 63), 2 ** 63)
+
+
 def _exit_code(code: object) -> int:
-    """The process exit code of ``sys.exit(code)``: None is 0, an int itself, anything else printed, 1."""
+    """The process exit code of ``sys.exit(code)``: None is 0, an int itself (its low byte), anything
+    else printed, 1."""
     if code is None:
         return 0
     if isinstance(code, int):
-        return code & 0xFF
+        return (code if code in _C_LONG else -1) & 0xFF
     with contextlib.suppress(Exception):
         print(code, file=sys.stderr)
     return 1

@@ -177,6 +177,8 @@ ENDINGS_MODULE_TEXT = '''
 import atexit
 import sys
 
+FORK_PRELOAD = ("no_such_module_to_preload",)  # the server skips what it cannot import
+
 
 def main():
     atexit.register(print, "atexit ran")
@@ -190,6 +192,8 @@ def main():
         raise KeyboardInterrupt
     if how == "code":
         sys.exit(300)  # as the system keeps it: 300 & 0xff
+    if how == "huge":
+        sys.exit(2 ** 70)  # beyond a C long: Python's exit makes it -1, so 255
 
 
 if __name__ == "__main__":
@@ -201,6 +205,7 @@ if __name__ == "__main__":
 @pytest.mark.parametrize(("how", "code", "logged"), [
     ("return", 0, ["unflushed output", "atexit ran"]),
     ("code", 300 & 0xFF, ["unflushed output", "atexit ran"]),
+    ("huge", 255, ["unflushed output", "atexit ran"]),
     ("message", 1, ["a message instead of a code", "atexit ran"]),
     ("raise", 1, ["Traceback", "ValueError: boom", "atexit ran"]),
     ("interrupt", -signal.SIGINT, ["Traceback", "KeyboardInterrupt", "atexit ran"]),
@@ -221,3 +226,17 @@ def test_a_forked_child_ends_as_a_fresh_interpreter_would(tmp_path: Path, monkey
     for log in ("forked.log", "fresh.log"):
         text = (tmp_path / log).read_text()
         assert all(line in text for line in logged), (log, text)
+
+
+@pytest.mark.slow
+def test_output_lost_at_the_exit_gives_120_as_python_does(tmp_path: Path, monkeypatch) -> None:
+    """stdout on a full device: the flush at the exit fails, which Python reports with exit code 120."""
+    name = f"launch_full_{tmp_path.name.replace('-', '_')}"
+    (tmp_path / f"{name}.py").write_text(ENDINGS_MODULE_TEXT)
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    monkeypatch.delenv("PYTHONUNBUFFERED", raising=False)
+    cmd = [sys.executable, "-m", name, "return"]
+    forked = launch(cmd, Path("/dev/full"), dict(os.environ))
+    fresh = launch(cmd, Path("/dev/full"), {**os.environ, LAUNCH_ENV: "exec"})
+    assert isinstance(forked, ForkedChild) and isinstance(fresh, subprocess.Popen)
+    assert (forked.wait(WAIT_S), fresh.wait(WAIT_S)) == (120, 120)
