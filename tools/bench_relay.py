@@ -1,6 +1,7 @@
 """How fast the relay forwards, with impairments on (issue 13, must-show 9: at least 50,000 messages/s).
 
     .venv/bin/python tools/bench_relay.py [--messages 100000] [--profile lossy-bursty] [--rounds 3]
+    .venv/bin/python tools/bench_relay.py --lockstep     # the lockstep relay's own work per step
 
 The relay of a realtime run, given a stream of valid, authenticated measurements of one robot on
 its uplink as fast as they come, prints two figures per round, best of the rounds:
@@ -114,6 +115,41 @@ def relay_code(count: int, profile: str, delay_scale: float) -> tuple[float, dic
                                                                                    "duplicated", "corrupted")}}
 
 
+def lockstep_step_us(steps: int) -> float:
+    """The lockstep relay's own work per time-triggered step, without Zenoh, in µs: the measurement
+    (admitted, checked, forwarded to the controller) and the controller's command (admitted,
+    checked, forwarded to the plant, then the plant's grant), on the default ideal network."""
+    from ncs.core.grid import sample_time
+    from ncs.network.wire import Command
+
+    secret, keys = RunSecret.generate(), RunKeys("bench")
+    runtime = CodeOnlyRuntime(secret, keys)
+    relay = RelayProcess(runtime, make_links(load_config(None, []).network, 1, 0), "lockstep", DT, 0, steps + 1)
+    robot = keys.robot(0)
+    relay._up_pub = runtime.declare_publisher(robot.uplink_rx)
+    relay._down_pub = runtime.declare_publisher(robot.downlink_rx)
+    relay._grant_pub = runtime.declare_publisher(robot.grant)
+    wall_ns = time.time_ns()
+    sign_up = Signer(secret, robot.uplink_tx, "plant").sign
+    sign_down = Signer(secret, robot.downlink_tx, "controller").sign
+    commands = [encode(Command(0, k, k, k, sample_time(k, DT), sample_time(k, DT), wall_ns + k, wall_ns + k,
+                               (0.1, 0.2))) for k in range(steps)]
+    frames = [((m, sign_up(m)), (c, sign_down(c))) for m, c in zip(measurements(steps, wall_ns), commands,
+                                                                   strict=True)]
+    admit, on_message = runtime.edge.admit, relay.on_message
+    start = time.perf_counter()
+    for (meas, meas_tag), (command, command_tag) in frames:
+        if admit(robot.uplink_tx, len(meas), meas, meas_tag):
+            on_message(robot.uplink_tx, meas)
+        if admit(robot.downlink_tx, len(command), command, command_tag):
+            on_message(robot.downlink_tx, command)
+    elapsed = time.perf_counter() - start
+    forwarded = {key.rsplit("/", 2)[-2]: publisher.count for key, publisher in runtime.publishers.items()}
+    assert relay.failure is None and runtime.rejections.total == 0, (relay.failure, runtime.rejections.report())
+    assert set(forwarded.values()) == {steps}, forwarded  # every frame forwarded and every step granted
+    return elapsed / steps * 1e6
+
+
 def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
@@ -179,7 +215,14 @@ def main() -> None:
     parser.add_argument("--profile", default="lossy-bursty")
     parser.add_argument("--delay-scale", type=float, default=0.01)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--lockstep", action="store_true",
+                        help="instead: the lockstep relay's own work per time-triggered step, without Zenoh")
     args = parser.parse_args()
+    if args.lockstep:
+        best = min(lockstep_step_us(5001) for _ in range(args.rounds))
+        print(f"lockstep relay code: {best:.1f} us per time-triggered step (measurement, command, grant), "
+              f"best of {args.rounds} rounds of 5001 steps")
+        return
     _, link = links_of(args.profile, args.delay_scale)
     print(f"uplink of {args.profile}, delay and jitter x{args.delay_scale:g}: {link}")
     for name, bench in (("relay code", relay_code), ("through Zenoh", through_zenoh)):
