@@ -732,6 +732,6 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    from ncs.cli.launching import exit_after
+    from ncs.runtime.launch import end_as_main
 
-    exit_after(main)
+    end_as_main(main)

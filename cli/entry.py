@@ -12,7 +12,8 @@ import multiprocessing
 import signal
 import sys
 
-from ncs.cli.launching import exit_after, prestart_children
+from ncs.cli.launching import prestart_children
+from ncs.runtime.launch import end_as_main
 
 if multiprocessing.parent_process() is not None:
     # A worker of ncs sweep, importing this as its main module: Ctrl-C (sent to the whole process
@@ -28,7 +29,8 @@ def main() -> None:
     except KeyboardInterrupt:
         print("error: interrupted (Ctrl-C)", file=sys.stderr)
         sys.exit(128 + signal.SIGINT)
-    exit_after(run_command)
+    # Exits as Python would, without its teardown (0.2-0.3 s at the end of every command).
+    end_as_main(run_command)
 
 
 if __name__ == "__main__":

@@ -6,9 +6,7 @@ before they import the application, so that its imports (about 0.9 s) overlap th
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
-from ncs.runtime.launch import CHILD_MODULE, end_as_main, prestart
+from ncs.runtime.launch import CHILD_MODULE, prestart
 
 #: Commands that start processes: their fork server (ncs.runtime.launch) imports while this one does.
 LAUNCHING_COMMANDS = frozenset({"run", "compare"})
@@ -18,9 +16,3 @@ def prestart_children(args: list[str]) -> None:
     """For a command that starts processes, start their fork server now: it imports while we do."""
     if args and args[0] in LAUNCHING_COMMANDS and "--help" not in args:
         prestart(CHILD_MODULE)
-
-
-def exit_after(main: Callable[[], object]) -> None:
-    """Run the process's ``main`` and exit as Python would, without the interpreter's teardown
-    (:func:`ncs.runtime.launch.end_as_main`): 0.2–0.3 s at the end of every ``ncs`` command."""
-    end_as_main(main)
