@@ -8,13 +8,15 @@ Prints
   (start-up of every process, the loop, the summary; target ≤ 20 s for N = 50 and 50 s), with the
   loop's own wall time from the summary and the processes it used;
 - the CPU time of the in-process fleet of N robots against one robot's run (target ≤ N×),
-  best of 2, since the machine is shared.
+  best of 2, since the machine is shared; and, interleaved with single runs (``--rounds``), the
+  median of the fleet against the single runs beside it.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -53,13 +55,26 @@ def distributed(robots: int, duration: float, per_process: int | None, profile: 
           f"{fleet['total']['sent']['total']} messages, N_up {fleet['total']['n_updates']}")
 
 
-def in_process(robots: int, duration: float) -> None:
+def in_process(robots: int, duration: float, rounds: int) -> None:
+    """The in-process fleet's CPU time against one robot's, two ways: best against best (a short run's
+    best of 3 is luckier than a long run's best of 2 on a shared machine), and, round by round, the
+    fleet against the mean of the single runs just before and after it, whose median is the figure
+    the machine's drift moves least."""
     one = load_config(None, [f"duration={duration!r}"])
     many = load_config(None, [f"duration={duration!r}", f"fleet.robots={robots}"])
     single_s = cpu_best(lambda: simulate(one, 0), 3)
     fleet_s = cpu_best(lambda: simulate_fleet(many, 0), 2)
     print(f"in-process fleet: one robot {single_s:.3f} s CPU, {robots} robots {fleet_s:.2f} s: "
-          f"{fleet_s / single_s:.1f}x (target <= {robots}x)")
+          f"{fleet_s / single_s:.1f}x best against best (target <= {robots}x)")
+    singles = [cpu_best(lambda: simulate(one, 0), 1)]
+    ratios = []
+    for _ in range(rounds):
+        fleet = cpu_best(lambda: simulate_fleet(many, 0), 1)
+        singles.append(cpu_best(lambda: simulate(one, 0), 1))
+        ratios.append(fleet / ((singles[-2] + singles[-1]) / 2))
+    print(f"in-process fleet, interleaved: {robots} robots against the single runs beside each, "
+          f"{' '.join(f'{r:.1f}x' for r in ratios)}: median {statistics.median(ratios):.1f}x over {rounds} rounds "
+          f"(single runs {min(singles):.3f}-{max(singles):.3f} s CPU)")
 
 
 def main() -> None:
@@ -69,10 +84,13 @@ def main() -> None:
     parser.add_argument("--per-process", type=int, default=None)
     parser.add_argument("--profile", default=None)
     parser.add_argument("--skip-in-process", action="store_true")
+    parser.add_argument("--skip-distributed", action="store_true")
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved in-process rounds")
     args = parser.parse_args()
-    distributed(args.robots, args.duration, args.per_process, args.profile)
+    if not args.skip_distributed:
+        distributed(args.robots, args.duration, args.per_process, args.profile)
     if not args.skip_in_process:
-        in_process(args.robots, args.duration)
+        in_process(args.robots, args.duration, args.rounds)
 
 
 if __name__ == "__main__":
