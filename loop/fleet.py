@@ -11,7 +11,10 @@ of :mod:`network.medium` run inside the same queue.
 Stepping. Every robot samples on the same grid t_k = k·dt. At each step the driver
 (:func:`drive_together`) resumes every robot's body in robot order (each finishes its last
 interval, samples t_k and offers what it sends at t_k), then the queue delivers everything due
-before t_{k+1}, in time order and, at equal times, in the order it was offered. A distributed
+before t_{k+1}, in time order and, at equal times, in the order it was offered. Before the
+bodies are resumed, :func:`finish_together` finishes every robot's interval as its body would,
+integrating robots of one form together (:class:`~plant.batch.BatchIntegrator`, the scalar
+floats to the bit), which is most of a fleet's CPU time. A distributed
 fleet can keep these pieces: the per-robot sides as they are, and one queue (the relay's) for
 all robots' links.
 
@@ -42,11 +45,12 @@ from ncs.core.errors import DivergenceError
 from ncs.core.grid import sample_time
 from ncs.loop.clock import Clock
 from ncs.loop.controller_side import ControllerSide, Grid
-from ncs.loop.plant_side import MeasurementOut, PlantSide, plant_process
+from ncs.loop.plant_side import MeasurementOut, PlantSide, RowSink, plant_process
 from ncs.loop.simulation import Run, TraceRecorder, hand_over
 from ncs.network.eventqueue import EventQueue
 from ncs.network.frame_size import measurement_size
 from ncs.network.links import make_channels
+from ncs.plant.batch import BatchIntegrator
 
 #: Told (simulated time s of the sample just made, events so far over the fleet) after every step.
 FleetProgress = Callable[[float, int], None]
@@ -75,7 +79,8 @@ class FleetRun(NamedTuple):
 
 def drive_together(bodies: Sequence[Iterator[float]], clock: Clock,
                    stopped: Callable[[int], bool] = lambda _robot: False,
-                   after_step: Callable[[float], None] | None = None) -> None:
+                   after_step: Callable[[float], None] | None = None,
+                   before_resume: Callable[[], None] | None = None) -> None:
     """Run process bodies in lockstep on one clock: resume each once, then wait for their common instant.
 
     Parameters
@@ -88,6 +93,9 @@ def drive_together(bodies: Sequence[Iterator[float]], clock: Clock,
         Told a body's index before it is resumed; True ends that body (a diverged robot).
     after_step
         Optional; told the instant waited for after every step.
+    before_resume
+        Optional; called after every wait, before the bodies are resumed (the in-process fleet
+        finishes its robots' intervals together there: :func:`finish_together`).
     """
     active = list(enumerate(bodies))
     while active:
@@ -109,6 +117,8 @@ def drive_together(bodies: Sequence[Iterator[float]], clock: Clock,
         clock.wait_until(t_next)
         if after_step is not None:
             after_step(t_next)
+        if before_resume is not None:
+            before_resume()
         active = still
 
 
@@ -145,6 +155,31 @@ class FleetNetwork:
                 hand_over(queue, delivery, plants[robot], controllers[robot], robot)
             except DivergenceError as exc:
                 diverged[robot] = (delivery.t_deliver, str(exc))
+
+
+def finish_together(sides: Sequence[PlantSide], records: Sequence[RowSink], integrator: BatchIntegrator,
+                    diverged: dict[int, tuple[float, str]]) -> None:
+    """Finish every running robot's interval as its body would, integrating the robots together.
+
+    Each robot's commands apply and its row is recorded (:meth:`PlantSide.settle`), in robot
+    order; then ``integrator`` takes all of them to t_{k+1} at once. Robots only meet in the
+    event queue, which none of this touches, so each robot's numbers are its body's own. A robot
+    the integrator leaves out is integrated by its body, as without this. A divergence while
+    applying a command stops the robot as :func:`stopping_at_divergence` would.
+    """
+    items = []
+    for robot, side in enumerate(sides):
+        if robot in diverged or side.settled is not None or not side.in_interval:
+            continue
+        try:
+            state = side.settle(records[robot])
+        except DivergenceError as exc:
+            diverged.setdefault(robot, (side.state.t, str(exc)))
+            continue
+        if state is not None:
+            items.append((robot, state, side.t_next))
+    for robot, state in integrator.advance(items).items():
+        sides[robot].integrated(state)
 
 
 def stopping_at_divergence(robot: int, side: PlantSide, body: Iterator[float],
@@ -188,13 +223,19 @@ def simulate_fleet(config: ScenarioConfig, seed: int = 0, progress: FleetProgres
     bodies = [stopping_at_divergence(robot, plants[robot], plant_process(plants[robot], network.sender(robot),
                                                                          recorders[robot].record), network.diverged)
               for robot in range(n_robots)]
+    integrator = BatchIntegrator([plant.plant for plant in plants])
+    rows = [recorder.record for recorder in recorders]
+
+    def before_resume() -> None:
+        finish_together(plants, rows, integrator, network.diverged)
+
     after_step = None
     if progress is not None:
         def after_step(t_next: float) -> None:
             progress(t_next - config.dt, sum(plant.measurements_sent for plant in plants))
 
     with np.errstate(over="ignore", invalid="ignore"):  # a diverging robot's numbers, before it stops
-        drive_together(bodies, network, lambda robot: robot in network.diverged, after_step)
+        drive_together(bodies, network, lambda robot: robot in network.diverged, after_step, before_resume)
         # The network runs on to the end when robots stopped early (what they sent still counts).
         network.wait_until(sample_time(n, config.dt))
     runs = []

@@ -97,6 +97,13 @@ class PlantSide:
         self._dt = plant.dt
         #: t_{k+1} of the sample in progress: commands due before it belong to its interval.
         self.t_next = 0.0
+        #: The state that :meth:`settle` left to integrate to :attr:`t_next` (None: nothing left).
+        self.settled: PlantState | None = None
+
+    @property
+    def in_interval(self) -> bool:
+        """Whether a sample is in progress: taken, its interval not yet finished."""
+        return self._step is not None
 
     @property
     def k(self) -> int:
@@ -176,8 +183,21 @@ class PlantSide:
         """Apply the commands due before t_{k+1} at their instants, record the row, integrate.
 
         This is the one place where a command due at its instant takes effect. After the
-        last sample nothing is integrated: only commands due by t_N apply.
+        last sample nothing is integrated: only commands due by t_N apply. An interval that a
+        driver has already finished (:meth:`settle`, then :meth:`integrated`) is not finished again.
         """
+        if self._step is None:
+            return
+        if self.settled is None and self.settle(record) is None:
+            return
+        self.state = self.plant.advance(self.settled, self.t_next)
+        self.settled = None
+        self._step = None
+
+    def settle(self, record: RowSink) -> PlantState | None:
+        """:meth:`finish_interval` but its last integration: the state to integrate to t_{k+1}
+        (kept as :attr:`settled` until :meth:`integrated` or :meth:`finish_interval`), or None after
+        the last sample, when the interval is finished."""
         q, outcome = self._step
         plant, pending = self.plant, self._pending
         t_next = self.t_next
@@ -200,7 +220,17 @@ class PlantSide:
             self.aoi_ms.append((state.t - sample_time(command.k, self._dt)) * 1e3)
             state = plant.apply(state, command.u)
         record(q, outcome, state.u)
-        self.state = state if last else plant.advance(state, t_next)
+        if last:
+            self.state = state
+            self._step = None
+            return None
+        self.settled = state  # the sample stays in progress until the state reaches t_{k+1}
+        return state
+
+    def integrated(self, state: PlantState) -> None:
+        """The :attr:`settled` state, integrated to t_{k+1} by the driver (``plant.advance`` to the bit)."""
+        self.state = state
+        self.settled = None
         self._step = None
 
 

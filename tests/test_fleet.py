@@ -25,6 +25,7 @@ from ncs.experiments.sweep import SweepSpec, parse_axis, run_sweep
 from ncs.loop.fleet import simulate_fleet
 from ncs.loop.simulation import Run, simulate
 from ncs.loop.summary import FleetSummary, SimulateSummary, parse_summary
+from ncs.plant import batch
 from ncs.plant.disturbances import realise_disturbances
 from tests.cli_helpers import invoke_ok
 from tests.golden import digests as golden
@@ -53,9 +54,17 @@ def test_a_fleet_of_one_is_the_single_robot_run(network):
     assert fleet.channels == single.channels and fleet.diverged == {}
 
 
+@pytest.fixture(params=["robot by robot", "batched"])
+def integration(request, monkeypatch):
+    """The fleet's integration of its robots: robot by robot (small fleets), or batched however few there are."""
+    if request.param == "batched":
+        monkeypatch.setattr(batch, "MIN_BATCH", 2)
+    return request.param
+
+
 @pytest.mark.parametrize("network", [[], ['network.profile="lossy-bursty"'], ['network.profile="wifi-good"']],
                          ids=["ideal", "lossy-bursty", "wifi-good (own rate limit per link)"])
-def test_without_a_shared_channel_robot_i_does_not_depend_on_n(network):
+def test_without_a_shared_channel_robot_i_does_not_depend_on_n(network, integration):
     small, large = (simulate_fleet(config(*network, f"fleet.robots={n}"), SEED) for n in (3, 5))
     assert identical(small.robots[0], simulate(config(*network), SEED))  # robot 0 is the single robot
     for robot in range(3):
@@ -123,7 +132,7 @@ def test_bad_fleet_sections_are_refused_naming_the_key(sets, message):
         config(*sets)
 
 
-def test_a_diverging_robot_stops_and_the_others_go_on():
+def test_a_diverging_robot_stops_and_the_others_go_on(integration):
     scenario = load_config(None, ["duration=10.0", "fleet.robots=3", 'fleet.robot.r1.network.delay="0.5s"'])
     fleet = simulate_fleet(scenario, 0)
     assert list(fleet.diverged) == [1] and 7.0 < fleet.diverged[1][0] < 8.0
@@ -219,3 +228,13 @@ def test_a_fleet_summarys_counters_are_each_robots_own_and_their_sums():
 def test_a_fleets_table_names_its_network(args, network):
     heading = invoke_ok("simulate", "--robots", "2", "--duration", "0.5", *args).stdout.splitlines()[0]
     assert heading.strip().endswith(f"in-process, network {network})"), heading
+
+
+def test_batched_and_robot_by_robot_fleets_are_identical_a_diverging_robot_included(monkeypatch):
+    scenario = load_config(None, ["duration=10.0", "fleet.robots=4", 'fleet.robot.r1.network.delay="0.5s"',
+                                  'network.profile="lossy-bursty"'])
+    alone = simulate_fleet(scenario, 0)
+    monkeypatch.setattr(batch, "MIN_BATCH", 2)
+    together = simulate_fleet(scenario, 0)
+    assert together.diverged == alone.diverged and list(alone.diverged) == [1]
+    assert all(identical(a, b) for a, b in zip(alone.robots, together.robots, strict=True))

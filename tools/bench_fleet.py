@@ -9,7 +9,9 @@ Prints
   loop's own wall time from the summary and the processes it used;
 - the CPU time of the in-process fleet of N robots against one robot's run (target ≤ N×),
   best of 2, since the machine is shared; and, interleaved with single runs (``--rounds``), the
-  median of the fleet against the single runs beside it.
+  median of the fleet against the single runs beside it;
+- with ``--batch``, one sample's integration of robots 1..N−1 by :class:`ncs.plant.batch.BatchIntegrator`
+  against robot-by-robot :meth:`RobotPlant.advance`, for N = 8, 13, 17, 25, 50 (where batching pays).
 """
 
 from __future__ import annotations
@@ -77,6 +79,33 @@ def in_process(robots: int, duration: float, rounds: int) -> None:
           f"(single runs {min(singles):.3f}-{max(singles):.3f} s CPU)")
 
 
+def batch_against_scalar(sizes: tuple[int, ...] = (8, 13, 17, 25, 50), repeats: int = 200) -> None:
+    """Wall time of one sample's integration of a fleet's placed robots, batched and robot by robot."""
+    from ncs.config.build import make_plant
+    from ncs.plant.batch import BatchIntegrator
+
+    for size in sizes:
+        config = load_config(None, ["duration=6.0", f"fleet.robots={size}"])
+        plants = [make_plant(config.robot_scenario(robot), 0, robot) for robot in range(size)]
+        integrator = BatchIntegrator(plants, min_batch=2)
+        states = [plant.apply(plant.initial_state(), (0.3, 0.1)) for plant in plants]
+        items = [(robot, state, config.dt) for robot, state in enumerate(states)]
+        best_batch = best_scalar = float("inf")
+        for _ in range(3):
+            started = time.perf_counter()
+            for _ in range(repeats):
+                done = integrator.advance(items)
+            best_batch = min(best_batch, (time.perf_counter() - started) / repeats)
+            started = time.perf_counter()
+            for _ in range(repeats):
+                alone = [plant.advance(state, config.dt) for plant, state in zip(plants, states, strict=True)]
+            best_scalar = min(best_scalar, (time.perf_counter() - started) / repeats)
+        if any(done[robot].q != alone[robot].q for robot in done) or len(done) != size - 1:
+            raise SystemExit("batched integration differs from the scalar one")
+        print(f"one sample, {size - 1} placed robots: batched {best_batch * 1e6:.0f} us, robot by robot "
+              f"{best_scalar * 1e6:.0f} us: {best_batch / best_scalar:.2f}x (best of 3 x {repeats})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--robots", type=int, default=50)
@@ -86,7 +115,11 @@ def main() -> None:
     parser.add_argument("--skip-in-process", action="store_true")
     parser.add_argument("--skip-distributed", action="store_true")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved in-process rounds")
+    parser.add_argument("--batch", action="store_true", help="only the batched integration against the scalar")
     args = parser.parse_args()
+    if args.batch:
+        batch_against_scalar()
+        return
     if not args.skip_distributed:
         distributed(args.robots, args.duration, args.per_process, args.profile)
     if not args.skip_in_process:
