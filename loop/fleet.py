@@ -164,8 +164,9 @@ def finish_together(sides: Sequence[PlantSide], records: Sequence[RowSink], inte
     Each robot's commands apply and its row is recorded (:meth:`PlantSide.settle`), in robot
     order; then ``integrator`` takes all of them to t_{k+1} at once. Robots only meet in the
     event queue, which none of this touches, so each robot's numbers are its body's own. A robot
-    the integrator leaves out is integrated by its body, as without this. A divergence while
-    applying a command stops the robot as :func:`stopping_at_divergence` would.
+    the integrator leaves out (alone in its form, or not finite) is integrated by its body, as
+    without this. A divergence while applying a command stops the robot as
+    :func:`stopping_at_divergence` would.
     """
     items = []
     for robot, side in enumerate(sides):
@@ -226,8 +227,10 @@ def simulate_fleet(config: ScenarioConfig, seed: int = 0, progress: FleetProgres
     integrator = BatchIntegrator([plant.plant for plant in plants])
     rows = [recorder.record for recorder in recorders]
 
-    def before_resume() -> None:
+    def finish_all() -> None:
         finish_together(plants, rows, integrator, network.diverged)
+
+    before_resume = finish_all if integrator.batches else None  # else each body finishes its own
 
     after_step = None
     if progress is not None:

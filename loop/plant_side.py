@@ -112,6 +112,8 @@ class PlantSide:
 
     def sample(self) -> MeasurementOut | None:
         """Sample at t_k; the measurement to send when the trigger fires, else None."""
+        if self.settled is not None:
+            raise RuntimeError("sample: expected the last interval finished, got its state not yet integrated")
         q = self.state.q
         self.state, outcome = self.plant.sample(self.state)
         self._step = (q, outcome)
@@ -198,6 +200,9 @@ class PlantSide:
         """:meth:`finish_interval` but its last integration: the state to integrate to t_{k+1}
         (kept as :attr:`settled` until :meth:`integrated` or :meth:`finish_interval`), or None after
         the last sample, when the interval is finished."""
+        if self._step is None or self.settled is not None:
+            raise RuntimeError("settle: expected a sample in progress whose commands are not yet applied, got "
+                               + ("none" if self._step is None else "one settled already"))
         q, outcome = self._step
         plant, pending = self.plant, self._pending
         t_next = self.t_next

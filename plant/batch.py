@@ -9,13 +9,15 @@ Every float is the one :func:`~plant.kinematics.integrate_zoh` computes for that
 array operation is the scalar operation, elementwise, in the scalar code's order (sums of
 tones column by column, never ``np.sum``; sin² as ``float_power``, which is the ``**`` of the
 scalar code, not ``x * x``). That needs numpy's elementwise sin, cos, arctan2, sqrt and
-float_power to return exactly what the math module returns; :data:`AGREES` checks this on
-this machine at import, and without it nothing is batched. A robot whose result is not finite
-is left to the scalar code, which raises where a diverging robot must stop.
+float_power to return exactly what the math module returns; :func:`agrees` checks this on
+this machine, and without it nothing is batched. A robot whose result is not finite
+is left to the scalar code, so that a diverging robot stops exactly where it would alone (its
+step raises, or its next sample does).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from operator import itemgetter
@@ -28,13 +30,16 @@ from ncs.plant.robot import PlantState, RobotPlant
 
 TWO_PI = 2.0 * math.pi
 
-#: Fewer robots than this in one call are stepped by the scalar code: arrays cost more there (on 2
+#: Fewer robots than this (of one form and one step count) are stepped by the scalar code: arrays cost more there (on 2
 #: cores here, 24 robots took 0.84× the scalar time, 16 took 1.4×: tools/bench_fleet.py --batch).
 MIN_BATCH = 24
 
 
-def _agrees() -> bool:
-    """Whether numpy's elementwise functions give the math module's floats here, bit for bit."""
+@functools.cache
+def agrees() -> bool:
+    """Whether numpy's elementwise functions give the math module's floats here, bit for bit.
+
+    Asked once, when the first fleet is built (not at import: every command imports this)."""
     probe = np.random.default_rng(0).uniform(-50.0, 50.0, 512)
     other = probe[::-1].copy()
     values = probe.tolist()
@@ -43,12 +48,11 @@ def _agrees() -> bool:
     ok &= np.cos(probe).tolist() == [math.cos(a) for a in values]
     ok &= np.arctan2(probe, other).tolist() == [math.atan2(a, b) for a, b in pairs]
     ok &= np.sqrt(np.abs(probe)).tolist() == [math.sqrt(abs(a)) for a in values]
-    small = np.sin(probe)
+    # x ** 2 and x * x differ in about 0.09 % of values here: enough of them that a float_power
+    # that squared would be found (11 differences with this probe).
+    small = np.sin(np.random.default_rng(1).uniform(-50.0, 50.0, 16384))
     return ok and np.float_power(small, 2.0).tolist() == [a ** 2 for a in small.tolist()]
 
-
-#: numpy agrees with the math module on this machine (else every robot is stepped alone).
-AGREES = _agrees()
 
 
 def signature(plant: RobotPlant) -> tuple | None:
@@ -145,16 +149,17 @@ class _Family:
         # tone by tone, as Multisine sums them.
         waves = c.amplitude * np.sin(c.angular * t + c.phase)
         n_dv, n_dw, _ = self.tones
-        dv = c.dv_bias
+        # Each sum starts from its bias at every stage (a multisine without tones is its bias).
+        dv = np.broadcast_to(c.dv_bias, t.shape)
         for j in range(n_dv):
             dv = dv + waves[j]
-        dw = c.dw_bias
+        dw = np.broadcast_to(c.dw_bias, t.shape)
         for j in range(n_dv, n_dv + n_dw):
             dw = dw + waves[j]
         v_total, w_total = v + (c.dv_scale * v + dv), w + (c.dw_scale * w + dw)
         if not self.skids:
             return v_total, w_total, None, None, None, None
-        m = c.m_bias
+        m = np.broadcast_to(c.m_bias, t.shape)
         for j in range(n_dv + n_dw, len(waves)):
             m = m + waves[j]
         angle = c.rate * (t + c.shift) if self.placed else c.rate * t
@@ -220,8 +225,8 @@ class BatchIntegrator:
     plants
         Robot ``i``'s plant is ``plants[i]``.
     min_batch
-        Fewer robots of one form than this, in a family or in one call, are left to the scalar code
-        (default :data:`MIN_BATCH`).
+        A family of fewer robots than this, and in one call a family's group of one step count
+        smaller than this, is left to the scalar code (default :data:`MIN_BATCH`).
     """
 
     def __init__(self, plants: Sequence[RobotPlant], min_batch: int | None = None) -> None:
@@ -230,17 +235,22 @@ class BatchIntegrator:
         self._steps = [plant._step for plant in self.plants]
         groups: dict[tuple, list[int]] = {}
         for robot, plant in enumerate(self.plants):
-            key = signature(plant) if AGREES else None
+            key = signature(plant)
             if key is not None:
                 groups.setdefault(key, []).append(robot)
         #: Per robot: (its family, its row there), or None (stepped alone).
         self.member: list[tuple[_Family, int] | None] = [None] * len(self.plants)
         for key, robots in groups.items():
-            if len(robots) < min_batch:
+            if len(robots) < min_batch or not agrees():  # (asked only of a fleet that would batch)
                 continue
             family = _Family(key, [self.plants[r] for r in robots])
             for row, robot in enumerate(robots):
                 self.member[robot] = (family, row)
+
+    @property
+    def batches(self) -> bool:
+        """Whether any robot is in a family, so that :meth:`advance` may integrate anything."""
+        return any(member is not None for member in self.member)
 
     def advance(self, items: Sequence[tuple[int, PlantState, float]]) -> dict[int, PlantState]:
         """Integrate each ``(robot, state, t_end)`` to ``t_end`` with its held input.
@@ -249,13 +259,23 @@ class BatchIntegrator:
         -------
         dict
             By robot, the state at ``t_end`` of each robot integrated here. A robot left out
-            (stepped alone, or whose result is not finite) is for :meth:`RobotPlant.advance`.
+            (stepped alone, with an empty or a non-finite interval, or whose result is not
+            finite) is for :meth:`RobotPlant.advance`, which raises or returns what it would alone.
+
+        Raises
+        ------
+        ValueError
+            If a robot is listed twice.
         """
         batches: dict[tuple[int, int], list[tuple[int, int, PlantState, float]]] = {}
         member, steps = self.member, self._steps
+        seen: set[int] = set()
         for robot, state, t_end in items:
+            if robot in seen:
+                raise ValueError(f"items: expected each robot once, got robot {robot} twice")
+            seen.add(robot)
             span = t_end - state.t
-            if member[robot] is None or span <= 0.0:
+            if member[robot] is None or not 0.0 < span < math.inf:  # nothing to do, or a time not finite
                 continue
             family, row = member[robot]
             # integrate_zoh's count of steps, from the same floats.

@@ -10,7 +10,9 @@ substeps.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -18,8 +20,11 @@ import pytest
 from ncs.config.build import make_plant
 from ncs.config.loading import load_config
 from ncs.core.errors import DivergenceError
+from ncs.loop.plant_side import PlantSide
 from ncs.plant import batch
 from ncs.plant.batch import BatchIntegrator
+from ncs.plant.disturbances import no_disturbances
+from ncs.plant.kinematics import PlantParams
 
 ROBOTS = 7
 
@@ -27,6 +32,11 @@ ROBOTS = 7
 def fleet_plants(*sets: str, robots: int = ROBOTS):
     config = load_config(None, ["duration=6.0", f"fleet.robots={robots}", *sets])
     return config, [make_plant(config.robot_scenario(robot), 5, robot) for robot in range(robots)]
+
+
+def bits(state) -> bytes:
+    """A state's floats as bytes: −0.0 is not 0.0 here."""
+    return np.array([*state.q, state.t, *state.u]).tobytes()
 
 
 def random_items(plants, rng, dt):
@@ -45,7 +55,7 @@ def random_items(plants, rng, dt):
 
 def test_numpy_agrees_with_the_math_module_here():
     # Without this every robot is stepped alone and the tests below would hold vacuously.
-    assert batch.AGREES
+    assert batch.agrees()
 
 
 @pytest.mark.parametrize("sets", [[], ["disturbance.skid_gain=0.0"], ["fleet.robot.r3.plant.substeps=5"],
@@ -62,7 +72,7 @@ def test_batched_integration_is_robot_by_robot_integration_to_the_bit(sets):
         for robot, state, t_end in items:
             alone = plants[robot].advance(state, t_end)
             if robot in done:
-                assert done[robot] == alone  # posture, time, input: every float, exactly
+                assert bits(done[robot]) == bits(alone) and done[robot][:2] == alone[:2]
         batched += len(done)
     assert batched >= 20 * (ROBOTS - 1)  # most robots batch (one alone in its step count is left out)
 
@@ -76,7 +86,7 @@ def test_a_robot_alone_in_its_form_or_in_its_step_count_is_left_to_the_scalar_co
     items[4] = (4, items[4][1], 0.025)  # three steps where the others take two
     done = integrator.advance(items)
     assert sorted(done) == [1, 3, 5, 6]
-    assert done[1] == plants[1].advance(state, 0.01)
+    assert bits(done[1]) == bits(plants[1].advance(state, 0.01))
 
 
 def test_a_non_finite_result_is_left_to_the_scalar_code_which_raises():
@@ -119,3 +129,54 @@ def test_the_wrap_over_robots_is_wrap_angle_to_the_bit_next_to_odd_multiples_of_
     angles = np.concatenate([np.nextafter(odd, np.inf), odd, np.nextafter(odd, -np.inf),
                              np.random.default_rng(2).uniform(-100.0, 100.0, 200)])
     assert batch._wrap(angles).tolist() == [wrap_angle(a) for a in angles.tolist()]
+
+
+def test_robots_without_tones_integrate_together_too():
+    # The unperturbed plant: every multisine is its bias alone.
+    _, plants = fleet_plants()
+    plants = [dataclasses.replace(p, params=PlantParams(p.params.reference, no_disturbances())) for p in plants]
+    integrator = BatchIntegrator(plants, min_batch=2)
+    items = random_items(plants, np.random.default_rng(8), 0.01)
+    items = [(robot, state, state.t + 0.01) for robot, state, _ in items]
+    done = integrator.advance(items)
+    assert len(done) == ROBOTS - 1
+    for robot, state, t_end in items:
+        assert bits(done[robot]) == bits(plants[robot].advance(state, t_end))
+
+
+def test_a_robot_listed_twice_is_refused_and_times_not_finite_are_left_alone():
+    _, plants = fleet_plants()
+    integrator = BatchIntegrator(plants, min_batch=2)
+    items = [(robot, plants[robot].apply(plants[robot].initial_state(), (0.3, 0.1)), 0.01) for robot in range(ROBOTS)]
+    with pytest.raises(ValueError, match="expected each robot once, got robot 1 twice"):
+        integrator.advance([items[1], *items[1:]])
+    odd = [(2, items[2][1], math.nan), (3, items[3][1], math.inf), (4, items[4][1]._replace(t=-math.inf), 0.01)]
+    done = integrator.advance([items[1], *odd, items[5], items[6]])
+    assert sorted(done) == [1, 5, 6]
+
+
+class Command(NamedTuple):
+    seq: int
+    meas_seq: int
+    k: int
+    u: tuple[float, float]
+
+
+def test_a_sample_settles_once_and_is_integrated_before_the_next():
+    config = load_config(None, ["duration=1.0"])
+    side = PlantSide(make_plant(config, 0), config.n_samples)
+    side.sample()
+    assert side.accept_command(0.005, Command(0, 0, 0, (0.3, 0.1)))
+    rows = []
+    settled = side.settle(lambda *row: rows.append(row))
+    assert settled.u == (0.3, 0.1) and settled.t == 0.005 and len(rows) == 1
+    with pytest.raises(RuntimeError, match=r"settle: expected a sample in progress .* got one settled already"):
+        side.settle(lambda *row: rows.append(row))
+    with pytest.raises(RuntimeError, match="sample: expected the last interval finished"):
+        side.sample()
+    side.finish_interval(lambda *row: rows.append(row))  # integrates the settled state, records nothing more
+    assert len(rows) == 1 and side.state.t == config.dt and side.receiver["applied"] == 1
+    assert bits(side.state) == bits(side.plant.advance(settled, config.dt))
+    side.finish_interval(lambda *row: rows.append(row))  # finished: nothing to do
+    side.sample()
+    assert len(rows) == 1 and side.k == 1

@@ -18,7 +18,7 @@ from numpy.testing import assert_allclose
 from ncs.config.build import make_plant
 from ncs.config.fleet import GOLDEN_ANGLE, FleetConfig
 from ncs.config.loading import load_config
-from ncs.core.errors import ConfigError
+from ncs.core.errors import ConfigError, DivergenceError
 from ncs.core.seeding import DISTURBANCE
 from ncs.experiments.fleet import headline, simulate_fleet_to_dir
 from ncs.experiments.sweep import SweepSpec, parse_axis, run_sweep
@@ -27,6 +27,7 @@ from ncs.loop.simulation import Run, simulate
 from ncs.loop.summary import FleetSummary, SimulateSummary, parse_summary
 from ncs.plant import batch
 from ncs.plant.disturbances import realise_disturbances
+from ncs.plant.robot import RobotPlant
 from tests.cli_helpers import invoke_ok
 from tests.golden import digests as golden
 
@@ -39,9 +40,9 @@ def config(*sets: str):
 
 
 def identical(a: Run, b: Run) -> bool:
-    """Every trace array equal to the bit (NaN where NaN), and the same counters."""
+    """Every trace array equal to the bit (−0.0 is not 0.0, NaN where NaN), and the same counters."""
     arrays = zip(a.trace.arrays().values(), b.trace.arrays().values(), strict=True)
-    return all(np.array_equal(x, y, equal_nan=True) for x, y in arrays) and (a.links, a.receivers) == (
+    return all(x.shape == y.shape and x.tobytes() == y.tobytes() for x, y in arrays) and (a.links, a.receivers) == (
         b.links, b.receivers)
 
 
@@ -235,6 +236,32 @@ def test_batched_and_robot_by_robot_fleets_are_identical_a_diverging_robot_inclu
                                   'network.profile="lossy-bursty"'])
     alone = simulate_fleet(scenario, 0)
     monkeypatch.setattr(batch, "MIN_BATCH", 2)
+    integrated = []
+    advance = batch.BatchIntegrator.advance
+    monkeypatch.setattr(batch.BatchIntegrator, "advance", lambda self, items: integrated.append(
+        len(done := advance(self, items))) or done)
     together = simulate_fleet(scenario, 0)
     assert together.diverged == alone.diverged and list(alone.diverged) == [1]
+    assert all(identical(a, b) for a, b in zip(alone.robots, together.robots, strict=True))
+    assert sum(integrated) > 2 * scenario.n_samples  # robots 1-3 mostly batched (not vacuous)
+
+
+def test_a_divergence_while_applying_a_command_stops_the_robot_alike_batched_or_not(monkeypatch):
+    # Robot 2's step to a command's instant inside a sample raises from 3 s on: finish_together
+    # must stop it as its own body would have.
+    scenario = load_config(None, ["duration=5.0", "fleet.robots=4", 'network.delay="3ms"'])
+    advance = RobotPlant.advance
+
+    def failing(plant, state, t_end):
+        if getattr(plant.params.reference, "shift", 0.0) == scenario.fleet.placement(2, scenario.reference.rate)[0] \
+                and state.t >= 3.0 and t_end < plant.sample_time(state.k):
+            raise DivergenceError(f"injected at t = {state.t:.3f} s")
+        return advance(plant, state, t_end)
+
+    monkeypatch.setattr(RobotPlant, "advance", failing)
+    alone = simulate_fleet(scenario, 0)  # 4 robots: no batching, each body finishes its own intervals
+    monkeypatch.setattr(batch, "MIN_BATCH", 2)
+    together = simulate_fleet(scenario, 0)
+    assert list(alone.diverged) == [2] and alone.diverged[2][1].startswith("injected at t = 3.0")
+    assert together.diverged == alone.diverged
     assert all(identical(a, b) for a, b in zip(alone.robots, together.robots, strict=True))
