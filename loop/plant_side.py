@@ -192,9 +192,7 @@ class PlantSide:
             return
         if self.settled is None and self.settle(record) is None:
             return
-        self.state = self.plant.advance(self.settled, self.t_next)
-        self.settled = None
-        self._step = None
+        self.integrated(self.plant.advance(self.settled, self.t_next))
 
     def settle(self, record: RowSink) -> PlantState | None:
         """:meth:`finish_interval` but its last integration: the state to integrate to t_{k+1}

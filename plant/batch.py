@@ -232,7 +232,6 @@ class BatchIntegrator:
     def __init__(self, plants: Sequence[RobotPlant], min_batch: int | None = None) -> None:
         self.min_batch = min_batch = MIN_BATCH if min_batch is None else min_batch
         self.plants = list(plants)
-        self._steps = [plant._step for plant in self.plants]
         groups: dict[tuple, list[int]] = {}
         for robot, plant in enumerate(self.plants):
             key = signature(plant)
@@ -268,7 +267,7 @@ class BatchIntegrator:
             If a robot is listed twice.
         """
         batches: dict[tuple[int, int], list[tuple[int, int, PlantState, float]]] = {}
-        member, steps = self.member, self._steps
+        member, plants = self.member, self.plants
         seen: set[int] = set()
         for robot, state, t_end in items:
             if robot in seen:
@@ -279,7 +278,7 @@ class BatchIntegrator:
                 continue
             family, row = member[robot]
             # integrate_zoh's count of steps, from the same floats.
-            n = max(1, math.ceil(span / steps[robot] - 1e-9))
+            n = max(1, math.ceil(span / plants[robot]._step - 1e-9))
             batches.setdefault((id(family), n), []).append((row, robot, state, t_end))
         done: dict[int, PlantState] = {}
         with np.errstate(all="ignore"):  # a diverging robot's numbers: the scalar code judges them
