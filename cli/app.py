@@ -53,7 +53,9 @@ from ncs.cli.zenoh_options import (
     NoPinLoopOption,
     PinLoopOption,
     RunIdOption,
+    TxCpusOption,
     WaitOption,
+    parse_cpus,
     pin_cpus,
     pin_loop_choice,
     zenoh_command,
@@ -278,12 +280,15 @@ class ProcessOptions(NamedTuple):
     cpus: str | None
     clock: str | None = None
     serve_files: bool = False
+    tx_cpus: str | None = None
 
     def run(self, role: str, run_id: str, zenoh: ZenohOptions, as_json: bool, work: Callable[[], dict]) -> None:
         """Pin the process, make its folder, do ``work`` (with --serve-files, then serve its files to
         ncs start), and print its report with --json."""
         check_writable_dir(self.out)
+        tx_cpus = parse_cpus(self.tx_cpus, "--tx-cpus")
         pin_cpus(self.cpus, lockstep=self.clock == "lockstep")
+        ProcessRuntime.tx_cpus = tx_cpus
         self.out.mkdir(parents=True, exist_ok=True)
         ProcessRuntime.connect_timeout_s = self.wait
         if self.serve_files:
@@ -295,7 +300,7 @@ class ProcessOptions(NamedTuple):
 
 PROCESS_OPTIONS = {"clock": (ClockOption, "lockstep"), "out": (OutOption, Path(".")),
                    "wait": (WaitOption, CONNECT_TIMEOUT_S), "serve_files": (ServeFilesOption, False),
-                   "cpus": (CpusOption, None)}
+                   "cpus": (CpusOption, None), "tx_cpus": (TxCpusOption, None)}
 
 
 def process_options(*names: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
@@ -329,7 +334,7 @@ fault_options = takes_options(FAULT_OPTIONS, _fault_policy, "faults", tuple(FAUL
 @app.command()
 @zenoh_command
 @scenario_options()
-@process_options("clock", "out", "wait", "serve_files", "cpus")
+@process_options("clock", "out", "wait", "serve_files", "cpus", "tx_cpus")
 @fault_options
 def plant(
     scenario: ScenarioConfig,
@@ -367,7 +372,7 @@ def process_command(role: str, options: tuple[str, ...], summary: str,
 
 
 process_command(
-    "controller", ("clock", "out", "wait", "serve_files", "cpus"),
+    "controller", ("clock", "out", "wait", "serve_files", "cpus", "tx_cpus"),
     "Run the controller process of run ID; writes controller_log.csv into --out.",
     lambda scenario, run_id, zenoh, process: run_controller(scenario, run_id, zenoh, process.out, process.clock))
 
@@ -395,6 +400,7 @@ def relay(
     wait: WaitOption = CONNECT_TIMEOUT_S,
     as_json: JsonOption = False,
     cpus: CpusOption = None,
+    tx_cpus: TxCpusOption = None,
 ) -> None:
     """Run the relay (network emulator) of run ID, or --describe its links; writes relay_report.json."""
     if describe:
@@ -422,7 +428,7 @@ def relay(
             write_json_atomic(record_fates, {"seed": seed, "links": report["models"], **fates}, indent=None)
         write_json_atomic(out / "relay_report.json", report)
 
-    ProcessOptions(out, wait, cpus, clock).run(
+    ProcessOptions(out, wait, cpus, clock, tx_cpus=tx_cpus).run(
         "relay", run_id, zenoh, as_json, lambda: run_relay(run_id, zenoh, clock, scenario, seed, replay=replay,
                                                            save=save)[0])
 

@@ -38,8 +38,8 @@ RunIdOption = Annotated[str, typer.Option(
 ClockOption = Annotated[str, typer.Option("--clock", metavar="CLOCK", parser=values.clock,
                                           help="lockstep (simulated time) or realtime (wall clock).")]
 PinLoopOption = Annotated[bool, typer.Option(
-    "--pin-loop", help="Put plant, relay and controller on one CPU and the monitor on another (Linux); "
-                       "the default with the lockstep clock.")]
+    "--pin-loop", help="Put plant, relay and controller on one CPU and the monitor on another, with their "
+                       "Zenoh transmit threads (Linux); the default with the lockstep clock.")]
 NoPinLoopOption = Annotated[bool, typer.Option(
     "--no-pin-loop", help="Leave the processes where the system puts them; the default with the realtime clock.")]
 
@@ -55,6 +55,10 @@ CpusOption = Annotated[str | None, typer.Option(
     "--cpus", metavar="LIST", show_default="none: where the system puts it",
     help="Pin this process to these CPUs, e.g. 1 or 0,1, and in lockstep give it the SCHED_BATCH "
          "policy (Linux; see ncs run --pin-loop).")]
+TxCpusOption = Annotated[str | None, typer.Option(
+    "--tx-cpus", metavar="LIST", show_default="none: where --cpus puts the process",
+    help="Move Zenoh's transmit threads to these CPUs once the run starts (Linux), e.g. 0 beside --cpus 1: "
+         "ncs run --pin-loop gives the loop's processes the monitor's CPU, so that socket writes leave the loop's.")]
 WaitOption = Annotated[float, typer.Option(
     "--wait", metavar="SECONDS", parser=values.seconds,
     help="How long to wait for the other processes, and then for the start (ncs run or ncs start).")]
@@ -77,6 +81,20 @@ ZENOH_OPTIONS = {"mode": (ModeOption, None), "connect": (ConnectOption, None), "
 zenoh_command = takes_options(ZENOH_OPTIONS, zenoh_options, "zenoh", tuple(ZENOH_OPTIONS))
 
 
+def parse_cpus(spec: str | None, flag: str) -> frozenset[int] | None:
+    """The CPUs of ``spec`` (``0`` or ``0,1``), each one this process may use; None for None."""
+    if spec is None:
+        return None
+    try:
+        cpus = frozenset(int(part) for part in spec.split(",") if part.strip())
+    except ValueError:
+        raise typer.BadParameter(f"expected CPU numbers like 0 or 0,1, got {spec!r}", param_hint=flag) from None
+    allowed = os.sched_getaffinity(0)
+    if not cpus or not cpus <= allowed:
+        raise typer.BadParameter(f"expected CPUs among {sorted(allowed)}, got {spec!r}", param_hint=flag)
+    return cpus
+
+
 def pin_cpus(spec: str | None, lockstep: bool = False) -> None:
     """Restrict this process to the CPUs in ``spec``: its main thread and every thread it starts
     later (Zenoh's included; ``ncs run`` also asks pinned children for one BLAS thread).
@@ -87,15 +105,9 @@ def pin_cpus(spec: str | None, lockstep: bool = False) -> None:
     thread to finish its callback later: batch threads wait for the running one to yield,
     which here cut the time-triggered run by about a tenth.
     """
-    if spec is None:
+    cpus = parse_cpus(spec, "--cpus")
+    if cpus is None:
         return
-    try:
-        cpus = {int(part) for part in spec.split(",") if part.strip()}
-    except ValueError:
-        raise typer.BadParameter(f"expected CPU numbers like 0 or 0,1, got {spec!r}", param_hint="--cpus") from None
-    allowed = os.sched_getaffinity(0)
-    if not cpus or not cpus <= allowed:
-        raise typer.BadParameter(f"expected CPUs among {sorted(allowed)}, got {spec!r}", param_hint="--cpus")
     os.sched_setaffinity(0, cpus)
     if lockstep:
         with contextlib.suppress(OSError):  # a speed-up only; the policy is reported either way

@@ -33,6 +33,7 @@ from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.callbacks import direct_callback
 from ncs.runtime.edge import Edge, Rejections
 from ncs.runtime.session import ZenohOptions
+from ncs.runtime.threads import TX_PREFIX, move_threads
 
 #: How long a process waits for its peers before it gives up.
 CONNECT_TIMEOUT_S = 30.0
@@ -67,6 +68,8 @@ class ProcessRuntime:
     inbox: queue.Queue = field(default_factory=queue.Queue)
     #: How long announce() waits for the peers and wait_for_start() for the start (``--wait``).
     connect_timeout_s: ClassVar[float] = CONNECT_TIMEOUT_S
+    #: The CPUs that Zenoh's transmit threads move to at the start (``--tx-cpus``; None: they stay).
+    tx_cpus: ClassVar[frozenset[int] | None] = None
 
     def __enter__(self) -> ProcessRuntime:
         import zenoh
@@ -83,6 +86,7 @@ class ProcessRuntime:
         self._subscribers = [self.session.declare_subscriber(self.keys.command, self._enqueue)]
         self.started_at_ns: int | None = None
         self.stopped = False
+        self.tx_threads: dict[str, list[int]] = {}
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -207,6 +211,8 @@ class ProcessRuntime:
             times = os.times()
             report = {**(report or {}), "cpu_s": {"user": times.user, "system": times.system},
                       "cpus": sorted(os.sched_getaffinity(0)),
+                      "tx_cpus": sorted(self.tx_cpus) if self.tx_cpus else None,
+                      "tx_threads": self.tx_threads,
                       "policy": "batch" if os.sched_getscheduler(0) == os.SCHED_BATCH else "other"}
         self._status.put(encode(Status(self.name, state, os.getpid(), detail, report or {})))
         if state != "running":
@@ -299,6 +305,9 @@ class ProcessRuntime:
             item = self.next_message(0.05)
             if item is not None and item[0] != self.keys.command:
                 self._held.append(item)  # data before start: keep it, in order, for the main loop
+        if self.tx_cpus:
+            # Every link is up by now (ready waited for the peers), so its transmit threads exist.
+            self.tx_threads = move_threads(TX_PREFIX, self.tx_cpus)
         return self.started_at_ns
 
 

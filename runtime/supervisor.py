@@ -148,6 +148,9 @@ def _child_command(role: str, request: RunRequest, run_id: str, options: ZenohOp
         cmd += ["--seed", str(request.seed)]
     if cpus is not None:
         cmd += ["--cpus", str(cpus[1] if role == "monitor" else cpus[0])]
+        if role != "monitor" and cpus[1] != cpus[0]:
+            # The loop's socket writes go to the monitor's CPU (ncs.runtime.threads).
+            cmd += ["--tx-cpus", str(cpus[1])]
     if role == "plant" and request.faults is not None:
         cmd += ["--fault-deadline", repr(request.faults.deadline_s), "--failsafe", request.faults.failsafe,
                 "--on-fault", request.faults.on_fault]

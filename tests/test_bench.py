@@ -73,27 +73,60 @@ def test_bench_distributed_lockstep(benchmark, tmp_path: Path, trigger: str, pin
     benchmark.extra_info["ratio_to_in_process"] = best / base
 
 
-@pytest.mark.parametrize("pinned", [False, True], ids=["default", "one-cpu"])
-def test_bench_bare_zenoh_chain(benchmark, pinned: bool) -> None:
-    """The transport's floor: four hops per round (tools/zenoh_chain.py), with a passive monitor."""
+CHAIN_VARIANTS = {"default": "", "one-cpu": "on one CPU", "one-cpu-tx": "on one CPU, transmit threads off it"}
+
+
+def _chain_round_ms(variant: str, rounds: int = 5001) -> float:
+    """One run of tools/zenoh_chain.py (with a passive monitor, as ncs run has): mean ms per round."""
     import os
 
     cpus = sorted(os.sched_getaffinity(0))
-    args = ["--rounds", "5001"]
-    if pinned and len(cpus) > 1:
+    args = ["--rounds", str(rounds)]
+    if variant != "default" and len(cpus) > 1:
         args += ["--cpus", str(cpus[-1]), "--monitor-cpus", str(cpus[0])]
+        if variant == "one-cpu-tx":
+            args += ["--tx-cpus", str(cpus[0])]  # as ncs run --pin-loop moves the loop's
     else:
         args += ["--monitor-cpus", ",".join(map(str, cpus))]
+    result = subprocess.run([sys.executable, str(ROOT / "tools" / "zenoh_chain.py"), *args], cwd=ROOT,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)["mean_round_ms"]
+
+
+@pytest.mark.parametrize("variant", list(CHAIN_VARIANTS))
+def test_bench_bare_zenoh_chain(benchmark, variant: str) -> None:
+    """The transport's floor: four hops per round (tools/zenoh_chain.py), with a passive monitor."""
     means: list[float] = []
-
-    def once() -> None:
-        result = subprocess.run([sys.executable, str(ROOT / "tools" / "zenoh_chain.py"), *args], cwd=ROOT,
-                                capture_output=True, text=True, timeout=120)
-        assert result.returncode == 0, result.stderr
-        means.append(json.loads(result.stdout)["mean_round_ms"])
-
-    benchmark.pedantic(once, rounds=3, iterations=1)
+    benchmark.pedantic(lambda: means.append(_chain_round_ms(variant)), rounds=3, iterations=1)
     best = min(means)
-    print(f"\nbare four-hop Zenoh chain{' on one CPU' if pinned else ''}: {best:.3f} ms per round (best of 3), "
+    where = f" {CHAIN_VARIANTS[variant]}" if CHAIN_VARIANTS[variant] else ""
+    print(f"\nbare four-hop Zenoh chain{where}: {best:.3f} ms per round (best of 3), "
           f"{best * 5001 / 1e3:.2f} s for 5001 rounds")
     benchmark.extra_info["mean_round_ms"] = best
+
+
+def test_bench_time_triggered_lockstep_against_the_chain(benchmark, tmp_path: Path) -> None:
+    """Issue 13's target: the time-triggered lockstep run within 2x the bare four-hop chain.
+
+    Rounds alternate the loop (``ncs run``'s own wall time, 5001 steps) with every variant of
+    the chain (5001 rounds each), so both see the same machine; the ratio is the best loop
+    against the fastest chain variant, and each round's own ratio is printed too.
+    """
+    loops: list[float] = []
+    chains: dict[str, list[float]] = {variant: [] for variant in CHAIN_VARIANTS}
+
+    def once() -> None:
+        loops.append(_distributed_wall("time", tmp_path / f"run{len(loops)}"))
+        for variant, means in chains.items():
+            means.append(_chain_round_ms(variant) * 5001 / 1e3)
+
+    benchmark.pedantic(once, rounds=3, iterations=1)
+    for i, loop in enumerate(loops):
+        fastest = min(means[i] for means in chains.values())
+        print(f"\nround {i + 1}: lockstep {loop:.2f} s, fastest chain {fastest:.2f} s, ratio {loop / fastest:.2f}x"
+              f"  ({', '.join(f'{v} {m[i]:.2f} s' for v, m in chains.items())})", end="")
+    best_chain = min(min(means) for means in chains.values())
+    print(f"\ntime-triggered lockstep against the bare chain: {min(loops):.2f} s against {best_chain:.2f} s "
+          f"(best of 3 each), ratio {min(loops) / best_chain:.2f}x (target 2x)")
+    benchmark.extra_info["ratio_to_chain"] = min(loops) / best_chain

@@ -176,6 +176,13 @@ def test_lockstep_puts_the_loop_on_one_cpu_and_the_monitor_on_another(tmp_path: 
     # Sharing a CPU, the loop's processes do not preempt each other on every put.
     assert {processes[r]["policy"] for r in ("plant", "relay", "controller")} == {"batch"}
     assert processes["monitor"]["policy"] == "other"
+    # Their Zenoh transmit threads write to the sockets from the monitor's CPU (ncs.runtime.threads).
+    for role in ("plant", "relay", "controller"):
+        assert processes[role]["tx_cpus"] == processes["monitor"]["cpus"]
+        moved = processes[role]["tx_threads"]
+        assert moved and all(name.startswith("tx-") and cpus == processes["monitor"]["cpus"]
+                             for name, cpus in moved.items()), (role, moved)
+    assert processes["monitor"]["tx_cpus"] is None and processes["monitor"]["tx_threads"] == {}
     assert summary["links"]["uplink"]["monitor"]["sent"] == 101
 
 
@@ -184,6 +191,7 @@ def test_no_pin_loop_leaves_the_processes_where_the_system_puts_them(tmp_path: P
     processes = json.loads((tmp_path / "run" / "summary.json").read_text())["processes"]
     allowed = sorted(os.sched_getaffinity(0))
     assert all(processes[r]["cpus"] == allowed and processes[r]["policy"] == "other" for r in processes)
+    assert all(processes[r]["tx_cpus"] is None and processes[r]["tx_threads"] == {} for r in processes)
 
 
 def test_a_process_that_fails_after_its_report_fails_the_run(tmp_path: Path) -> None:

@@ -133,6 +133,10 @@ BAD = [
     (["baseline", "--max-period", "0"], 2, r"--max-period: expected an integer ≥ 1, got '0'"),
     (["baseline", "--patience", "-1"], 2, r"--patience: expected an integer ≥ 1, got '-1'"),
     (["relay", "--run-id", "x", "--wait", "0"], 2, r"--wait: expected a number of seconds > 0.*got '0'"),
+    (["plant", "--run-id", "x", "--cpus", "abc"], 2, r"--cpus: expected CPU numbers like 0 or 0,1, got 'abc'$"),
+    (["controller", "--run-id", "x", "--tx-cpus", "0,x"], 2,
+     r"--tx-cpus: expected CPU numbers like 0 or 0,1, got '0,x'$"),
+    (["relay", "--run-id", "x", "--tx-cpus", "9999"], 2, r"--tx-cpus: expected CPUs among \[[0-9, ]+\], got '9999'$"),
     # names
     (["simulate", "--trigger", "foo"], 2, r"--trigger: expected one of event, time, relative, periodic .*got 'foo'"),
     (["simulate", "--law", "pid"], 2, r"--law: expected one of cl_smc, smc, kanayama, got 'pid'"),

@@ -3,9 +3,11 @@
 ``driver`` → ``forwarder`` → ``echo`` → ``forwarder`` → ``driver``, like plant → relay →
 controller → relay → plant, with the testbed's publisher settings (BLOCK, reliable,
 express), its way of receiving (callbacks on Zenoh's network thread; the driver's main
-thread waits on a queue) and, with ``--cpus``, its scheduling (SCHED_BATCH).
-``python tools/zenoh_chain.py [--rounds N] [--cpus C]`` prints the mean time per round;
-``tests/test_bench.py`` runs it beside the real loop.
+thread waits on a queue), with ``--cpus``, its scheduling (SCHED_BATCH), and with
+``--tx-cpus``, Zenoh's transmit threads moved there once the chain answers, as ``ncs run
+--pin-loop`` moves the loop's (:mod:`ncs.runtime.threads`).
+``python tools/zenoh_chain.py [--rounds N] [--cpus C] [--tx-cpus T]`` prints the mean time per
+round; ``tests/test_bench.py`` runs it beside the real loop.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import os
 import queue
 import subprocess
 import sys
+import threading
 import time
 
 ROLES = ("forwarder", "echo", "monitor")
@@ -38,8 +41,26 @@ def _publisher(session, key: str):
                                      reliability=zenoh.Reliability.RELIABLE, express=True)
 
 
-def serve(role: str, endpoint: str, seconds: float) -> None:
-    """Run ``forwarder`` or ``echo`` for ``seconds``."""
+def _tx_cpus(spec: str | None) -> frozenset[int] | None:
+    return frozenset(int(c) for c in spec.split(",")) if spec else None
+
+
+def _keep_moving_tx(cpus: frozenset[int], seconds: float = 5.0) -> None:
+    """Move this process's transmit threads to ``cpus`` now and for ``seconds`` more, in case a
+    link comes up later (from a thread of its own; the move is idempotent)."""
+    from ncs.runtime.threads import TX_PREFIX, move_threads
+
+    def again() -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            move_threads(TX_PREFIX, cpus)
+            time.sleep(0.25)
+
+    threading.Thread(target=again, daemon=True).start()
+
+
+def serve(role: str, endpoint: str, seconds: float, tx_cpus: frozenset[int] | None = None) -> None:
+    """Run ``forwarder`` or ``echo`` (or ``monitor``) for ``seconds``."""
     from ncs.runtime.callbacks import direct_callback
 
     with _session(endpoint, listen=False) as session:
@@ -58,13 +79,16 @@ def serve(role: str, endpoint: str, seconds: float) -> None:
         else:
             reply = _publisher(session, "chain/down/tx")
             session.declare_subscriber("chain/up/rx", direct_callback(lambda s: reply.put(s.payload.to_bytes())))
+        if tx_cpus:
+            _keep_moving_tx(tx_cpus)
         time.sleep(seconds)
 
 
-def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None) -> float:
+def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None, tx_cpus: str | None = None) -> float:
     """Start the chain, run ``rounds`` round trips, return the mean seconds per round.
 
-    With ``monitor_cpus``, a passive subscriber to every key runs there, as ``ncs run``'s monitor.
+    With ``monitor_cpus``, a passive subscriber to every key runs there, as ``ncs run``'s monitor;
+    with ``tx_cpus``, the transmit threads of driver, forwarder and echo move there.
     """
     from ncs.runtime.session import free_port
 
@@ -77,8 +101,10 @@ def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None) -> flo
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
     budget = 20.0 + rounds * 0.002
     roles = [r for r in ROLES if r != "monitor" or monitor_cpus]
+    moves = ["--tx-cpus", tx_cpus] if tx_cpus else []
     children = [subprocess.Popen([*(["taskset", "-c", monitor_cpus] if role == "monitor" else pin), sys.executable,
-                                  __file__, "--serve", role, "--endpoint", endpoint, "--seconds", str(budget)])
+                                  __file__, "--serve", role, "--endpoint", endpoint, "--seconds", str(budget),
+                                  *(moves if role != "monitor" else [])])
                 for role in roles]
     try:
         with _session(endpoint, listen=True) as session:
@@ -94,6 +120,11 @@ def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None) -> flo
                     break
                 except queue.Empty:
                     continue
+            if tx_cpus:
+                from ncs.runtime.threads import TX_PREFIX, move_threads
+
+                move_threads(TX_PREFIX, _tx_cpus(tx_cpus))
+                time.sleep(0.5)  # the others move theirs every 0.25 s
             while not inbox.empty():
                 inbox.get_nowait()
             started = time.perf_counter()
@@ -112,16 +143,17 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5000)
     parser.add_argument("--cpus", help="pin the whole chain to these CPUs, e.g. 1")
     parser.add_argument("--monitor-cpus", help="also run a passive subscriber to every key on these CPUs")
+    parser.add_argument("--tx-cpus", help="move the transmit threads of the chain (not the monitor's) to these CPUs")
     parser.add_argument("--serve", choices=ROLES, help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
     parser.add_argument("--seconds", type=float, default=60.0, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.serve:
-        serve(args.serve, args.endpoint, args.seconds)
+        serve(args.serve, args.endpoint, args.seconds, _tx_cpus(args.tx_cpus))
         return
-    mean = drive(args.rounds, args.cpus, args.monitor_cpus)
+    mean = drive(args.rounds, args.cpus, args.monitor_cpus, args.tx_cpus)
     print(json.dumps({"rounds": args.rounds, "cpus": args.cpus, "monitor_cpus": args.monitor_cpus,
-                      "mean_round_ms": mean * 1e3}))
+                      "tx_cpus": args.tx_cpus, "mean_round_ms": mean * 1e3}))
 
 
 if __name__ == "__main__":
