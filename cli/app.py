@@ -288,12 +288,16 @@ class ProcessOptions(NamedTuple):
         check_writable_dir(self.out)
         tx_cpus = parse_cpus(self.tx_cpus, "--tx-cpus")
         pin_cpus(self.cpus, lockstep=self.clock == "lockstep")
-        ProcessRuntime.tx_cpus = tx_cpus
         self.out.mkdir(parents=True, exist_ok=True)
-        ProcessRuntime.connect_timeout_s = self.wait
         if self.serve_files:
             work = serving(work, RunKeys(run_id), role, zenoh, self.out)
-        report = work()
+        # The process's settings, for this command only (a test may run several in one interpreter).
+        previous = ProcessRuntime.connect_timeout_s, ProcessRuntime.tx_cpus
+        ProcessRuntime.connect_timeout_s, ProcessRuntime.tx_cpus = self.wait, tx_cpus
+        try:
+            report = work()
+        finally:
+            ProcessRuntime.connect_timeout_s, ProcessRuntime.tx_cpus = previous
         if as_json:
             print_json(report)
 

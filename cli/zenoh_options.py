@@ -38,8 +38,8 @@ RunIdOption = Annotated[str, typer.Option(
 ClockOption = Annotated[str, typer.Option("--clock", metavar="CLOCK", parser=values.clock,
                                           help="lockstep (simulated time) or realtime (wall clock).")]
 PinLoopOption = Annotated[bool, typer.Option(
-    "--pin-loop", help="Put plant, relay and controller on one CPU and the monitor on another, with their "
-                       "Zenoh transmit threads (Linux); the default with the lockstep clock.")]
+    "--pin-loop", help="Put plant, relay and controller on one CPU and the monitor on another (Linux); their "
+                       "Zenoh transmit threads go to the monitor's CPU. The default with the lockstep clock.")]
 NoPinLoopOption = Annotated[bool, typer.Option(
     "--no-pin-loop", help="Leave the processes where the system puts them; the default with the realtime clock.")]
 

@@ -45,16 +45,15 @@ def _tx_cpus(spec: str | None) -> frozenset[int] | None:
     return frozenset(int(c) for c in spec.split(",")) if spec else None
 
 
-def _keep_moving_tx(cpus: frozenset[int], seconds: float = 5.0) -> None:
-    """Move this process's transmit threads to ``cpus`` now and for ``seconds`` more, in case a
-    link comes up later (from a thread of its own; the move is idempotent)."""
+def _keep_moving_tx(cpus: frozenset[int], seconds: float = 10.0) -> None:
+    """Move this process's transmit threads to ``cpus`` as soon as they exist (Zenoh starts them
+    with the first link), looking every 0.1 s for at most ``seconds``, from a thread of its own."""
     from ncs.runtime.threads import TX_PREFIX, move_threads
 
     def again() -> None:
         deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            move_threads(TX_PREFIX, cpus)
-            time.sleep(0.25)
+        while time.monotonic() < deadline and not move_threads(TX_PREFIX, cpus):
+            time.sleep(0.1)
 
     threading.Thread(target=again, daemon=True).start()
 
@@ -123,8 +122,10 @@ def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None, tx_cpu
             if tx_cpus:
                 from ncs.runtime.threads import TX_PREFIX, move_threads
 
-                move_threads(TX_PREFIX, _tx_cpus(tx_cpus))
-                time.sleep(0.5)  # the others move theirs every 0.25 s
+                moved = move_threads(TX_PREFIX, _tx_cpus(tx_cpus))
+                if not moved:
+                    raise SystemExit("expected Zenoh transmit threads (tx-*) to move, found none")
+                time.sleep(0.5)  # the others look for theirs every 0.1 s
             while not inbox.empty():
                 inbox.get_nowait()
             started = time.perf_counter()
@@ -143,7 +144,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5000)
     parser.add_argument("--cpus", help="pin the whole chain to these CPUs, e.g. 1")
     parser.add_argument("--monitor-cpus", help="also run a passive subscriber to every key on these CPUs")
-    parser.add_argument("--tx-cpus", help="move the transmit threads of the chain (not the monitor's) to these CPUs")
+    parser.add_argument("--tx-cpus", type=lambda spec: ",".join(str(int(c)) for c in spec.split(",")),
+                        help="move the transmit threads of the chain (not the monitor's) to these CPUs, e.g. 0")
     parser.add_argument("--serve", choices=ROLES, help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
     parser.add_argument("--seconds", type=float, default=60.0, help=argparse.SUPPRESS)
