@@ -36,14 +36,16 @@ def test_the_named_threads_move_and_no_other_does() -> None:
     allowed = sorted(os.sched_getaffinity(0))
     target = frozenset({allowed[-1]})
     started, done, tids = [threading.Event(), threading.Event()], threading.Event(), {}
-    threads = [_named_thread(name, event, done, tids) for name, event in zip(("tx-7", "rx-7"), started, strict=True)]
+    # Names of their own: a Zenoh session that an earlier test opened leaves its real tx-0 here.
+    names = ("ncstest-tx-7", "ncstest-rx-7")
+    threads = [_named_thread(name, event, done, tids) for name, event in zip(names, started, strict=True)]
     for thread in threads:
         thread.start()
     try:
         assert all(event.wait(5) for event in started)
-        moved = move_threads("tx-", target)
-        assert moved == {"tx-7": [allowed[-1]]}
-        tx, rx = tids["tx-7"], tids["rx-7"]
+        moved = move_threads("ncstest-tx-", target)
+        assert moved == {"ncstest-tx-7": [allowed[-1]]}
+        tx, rx = tids["ncstest-tx-7"], tids["ncstest-rx-7"]
         assert os.sched_getaffinity(tx) == target
         assert sorted(os.sched_getaffinity(rx)) == allowed
         assert sorted(os.sched_getaffinity(0)) == allowed  # the calling thread stays
