@@ -6,8 +6,10 @@ still wakes the sender's Zenoh transmit thread (``tx-0``), which writes the fram
 socket per subscriber (the receiver and the monitor) on that same CPU, in the critical path.
 Moved to the monitor's CPU, those writes run beside the loop. In runs alternating with and
 without the move on 2 shared cores, the loop's wall time fell 9–16 % time-triggered (means of
-8 and 10 runs: 4.65 against 5.54 s, 5.73 against 6.30 s) and 8–21 % event-triggered (means of
-8 to 16 runs). The bare chain of ``tools/zenoh_chain.py`` gains alike (its ``--tx-cpus``).
+8 and 10 runs: 4.65 against 5.54 s, 5.73 against 6.30 s). Event-triggered, with far fewer
+puts, the difference was within the machine's noise (8–21 % less in such runs, 12 % more when
+the two checkouts alternated). The bare chain of ``tools/zenoh_chain.py`` gains alike (its
+``--tx-cpus``).
 
 The threads are found by name (``/proc/self/task/*/comm``), once the run starts, when every
 link is up and the threads exist; where none is found (another Zenoh, another system) nothing
