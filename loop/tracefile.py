@@ -28,7 +28,8 @@ from ncs.core.errors import ConfigError
 from ncs.core.filemode import umask
 from ncs.loop.trace import Trace, forward_fill
 
-#: ``fault`` is 1 for a sample taken while the plant's fault watch saw its loop silent (realtime), else 0.
+#: ``fault`` is 1 for a sample whose interval ended with the plant's fault watch seeing its loop silent
+#: (realtime; its input v, ω is then the failsafe's), else 0.
 PLANT_COLUMNS = ("k", "t", "x", "y", "theta", "x_r", "y_r", "theta_r", "x_e", "y_e", "theta_e",
                  "v", "omega", "lam", "transmit", "v_r", "omega_r", "fault")
 CONTROLLER_COLUMNS = ("meas_seq", "k", "t_sim", "t_deliver", "v", "omega", "w_norm", "rho")

@@ -56,6 +56,23 @@ LOCKSTEP_SILENCE_S = 4.0
 FAILSAFES = {"hold": None, "zero": (0.0, 0.0), "stop": (0.0, 0.0)}
 
 
+def faulty_at(faults: list[dict], t: float) -> int:
+    """1 if the fault watch had seen the loop silent just before the instant ``t``, else 0.
+
+    ``faults`` are the plant's fault records in the order they began, each with ``t`` (the
+    instant it was seen, where the failsafe acts) and ``recovered_t`` (where the command that
+    ended it acts; None while it lasts). A sample's row is asked at the end of its interval
+    t_{k+1}: its input (``v``, ``ω``) is the last one applied before then, so a row is flagged
+    exactly when that input is the failsafe's.
+    """
+    for fault in reversed(faults):
+        if fault["recovered_t"] is not None and fault["recovered_t"] < t:
+            return 0  # this one and every earlier one were over before t
+        if fault["t"] < t:
+            return 1
+    return 0
+
+
 @dataclass(frozen=True)
 class FaultPolicy:
     """What the realtime plant does when its loop goes silent."""
@@ -136,12 +153,16 @@ class PlantProcess:
     def _record(self, q: tuple[float, float, float], outcome: SampleOutcome, u: tuple[float, float]) -> None:
         s, ref = outcome.sample, outcome.reference
         self._trace.write([s.k, s.t, *q, ref.x, ref.y, ref.theta, *s.e, *u, outcome.lam, outcome.transmit,
-                           ref.v, ref.omega, 0 if self._fault is None else 1], s.t)
+                           ref.v, ref.omega, self._faulty(s.k)], s.t)
         now = time.monotonic()
         if now - self._last_progress >= PROGRESS_EVERY_S:
             self._last_progress = now
             self.run.status("running", report={"k": s.k, "n": self.config.n_samples,
                                                "sent": self.side.measurements_sent, "received": self.cmds_seen})
+
+    def _faulty(self, k: int) -> int:
+        """The ``fault`` flag of sample k's row: the loop seen silent at the end of its interval."""
+        return faulty_at(self.faults, self.side.plant.sample_time(k + 1)) if self.faults else 0
 
     def _on_command(self, payload: bytes, arrival_ns: int, instant: float | None = None) -> None:
         """A frame on downlink/rx: validated at the edge, then the loop's command receiver."""
@@ -159,15 +180,17 @@ class PlantProcess:
         if not self.side.accept_command(command.t_deliver if instant is None else instant, command):
             self.rejections.count(key, "range")
             return
-        self._answered(command.meas_seq)
+        self._answered(command.meas_seq, instant)
         sent_ns = self._sent_wall_ns.get(command.meas_seq)
         latency_ms = (arrival_ns - sent_ns) / 1e6 if sent_ns is not None else -1.0
         if 0.0 <= latency_ms <= MAX_LATENCY_MS:
             self.latencies_ms.append(latency_ms)
 
     # -- the fault watch (realtime) --------------------------------------------------------
-    def _answered(self, meas_seq: int) -> None:
-        """A command answered ``meas_seq``: the loop is alive; watch the next unanswered measurement."""
+    def _answered(self, meas_seq: int, instant: float | None = None) -> None:
+        """A command answered ``meas_seq``: the loop is alive; watch the next unanswered measurement.
+
+        A fault ends at ``instant``, where the command takes effect (None: now)."""
         watch = self._unanswered
         if watch is not None and meas_seq >= watch[0]:
             nxt = meas_seq + 1
@@ -177,7 +200,7 @@ class PlantProcess:
                 if nxt in self._sent_wall_ns else None
         fault = self._fault
         if fault is not None and not self.side.latched:
-            fault["recovered_t"] = self._now_sim()
+            fault["recovered_t"] = self._now_sim() if instant is None else instant
             self._fault = None
             print(f"plant: recovered from the {fault['peer']}'s fault at t = {fault['recovered_t']:.3f} s",
                   flush=True)

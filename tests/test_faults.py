@@ -93,8 +93,11 @@ def test_a_realtime_plant_detects_a_stopped_relay_holds_and_recovers(tmp_path: P
     assert fault["recovered_t"] is not None and fault["recovered_t"] - fault["t"] >= 2.0
     trace = read_plant_trace(out)
     faulty = trace["fault"] == 1
-    assert faulty.any() and abs(trace["t"][faulty][0] - fault["t"]) <= 0.02
-    assert (trace["v"][faulty][1:-1] == 0.0).all()  # the failsafe held the robot still while the relay was away
+    # A row is flagged when its interval ends with the fault on, so its input is the failsafe's: the
+    # first is the interval the fault was seen in, the last the one before the command that ended it.
+    t = trace["t"][faulty]
+    assert faulty.any() and 0.0 <= fault["t"] - t[0] < 0.01 and t[-1] + 0.01 <= fault["recovered_t"] + 1e-9
+    assert (trace["v"][faulty] == 0.0).all()  # the failsafe held the robot still while the relay was away
 
 
 def read_plant_trace(out: Path):

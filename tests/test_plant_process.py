@@ -142,3 +142,19 @@ def test_a_grant_that_overtakes_its_command_waits_for_it(tmp_path: Path) -> None
     rows = read_csv(tmp_path / "plant_trace.csv")
     # Each command is due at its own sample, so it is the input held over that sample's interval.
     np.testing.assert_allclose(rows["v"], 0.1 * np.arange(1, 7), rtol=1e-15, atol=0)
+
+
+FAULTS = [{"t": 1.0, "recovered_t": 2.0}, {"t": 3.0, "recovered_t": None}]
+
+
+@pytest.mark.parametrize(("faults", "t", "flag"), [
+    ([], 1.5, 0),
+    (FAULTS[:1], 1.0, 0), (FAULTS[:1], 1.001, 1), (FAULTS[:1], 2.0, 1), (FAULTS[:1], 2.001, 0), (FAULTS[:1], 9.0, 0),
+    (FAULTS, 1.5, 1), (FAULTS, 2.5, 0), (FAULTS, 3.0, 0), (FAULTS, 3.001, 1), (FAULTS, 9.0, 1),
+])
+def test_a_row_is_faulty_when_its_interval_ends_with_the_fault_on(faults: list[dict], t: float, flag: int) -> None:
+    """``t`` is the end of the row's interval: a failsafe or a command acting exactly there belongs
+    to the next interval (PlantSide applies only what is due before t_{k+1})."""
+    from ncs.runtime.plant import faulty_at
+
+    assert faulty_at(faults, t) == flag
