@@ -54,7 +54,6 @@ def agrees() -> bool:
     return ok and np.float_power(small, 2.0).tolist() == [a ** 2 for a in small.tolist()]
 
 
-
 def signature(plant: RobotPlant) -> tuple | None:
     """The form of ``plant``'s right-hand side; robots of one signature integrate together (None: never)."""
     reference = plant.params.reference
@@ -266,7 +265,7 @@ class BatchIntegrator:
         ValueError
             If a robot is listed twice.
         """
-        batches: dict[tuple[int, int], list[tuple[int, int, PlantState, float]]] = {}
+        batches: dict[tuple[_Family, int], list[tuple[int, int, PlantState, float]]] = {}
         member, plants = self.member, self.plants
         seen: set[int] = set()
         for robot, state, t_end in items:
@@ -279,13 +278,12 @@ class BatchIntegrator:
             family, row = member[robot]
             # integrate_zoh's count of steps, from the same floats.
             n = max(1, math.ceil(span / plants[robot]._step - 1e-9))
-            batches.setdefault((id(family), n), []).append((row, robot, state, t_end))
+            batches.setdefault((family, n), []).append((row, robot, state, t_end))
         done: dict[int, PlantState] = {}
         with np.errstate(all="ignore"):  # a diverging robot's numbers: the scalar code judges them
-            for (_, n), batch in batches.items():
+            for (family, n), batch in batches.items():
                 if len(batch) < self.min_batch:
                     continue
-                family = member[batch[0][1]][0]
                 batch.sort(key=itemgetter(0))
                 columns = np.array([(*state.q, *state.u, state.t, end) for _, _, state, end in batch]).T
                 t0 = columns[5]

@@ -37,15 +37,17 @@ def move_threads(prefix: str, cpus: frozenset[int], tasks: Path = TASKS) -> dict
         Each thread moved, by name (``tx-0``), with the CPUs the system then reports for it;
         empty where there is no /proc or no such thread.
     """
-    moved = {}
-    with contextlib.suppress(OSError):
+    try:
         entries = sorted(tasks.iterdir())
-        for entry in entries:
-            # A thread may end between the listing and the move: it needs no CPU any more.
-            with contextlib.suppress(OSError, ValueError):
-                name = (entry / "comm").read_text().strip()
-                if name.startswith(prefix):
-                    tid = int(entry.name)
-                    os.sched_setaffinity(tid, cpus)
-                    moved[name if name not in moved else f"{name} ({tid})"] = sorted(os.sched_getaffinity(tid))
+    except OSError:
+        return {}
+    moved = {}
+    for entry in entries:
+        # A thread may end between the listing and the move: it needs no CPU any more.
+        with contextlib.suppress(OSError, ValueError):
+            name = (entry / "comm").read_text().strip()
+            if name.startswith(prefix):
+                tid = int(entry.name)
+                os.sched_setaffinity(tid, cpus)
+                moved[name if name not in moved else f"{name} ({tid})"] = sorted(os.sched_getaffinity(tid))
     return moved
