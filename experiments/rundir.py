@@ -191,8 +191,9 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
     Ctrl-C (KeyboardInterrupt) leaves the block as :class:`~ncs.core.errors.Interrupted`, so that
     the command exits with 130 and says so. ``about`` goes into every status (:func:`write_status`).
     """
-    write_status(path, "running", **about)
     try:
+        # In the block: a signal that comes while "running" is written still ends as "interrupted".
+        write_status(path, "running", **about)
         yield
     except (Interrupted, KeyboardInterrupt) as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else 2

@@ -305,7 +305,7 @@ def worker_pool(jobs: int) -> Iterator[concurrent.futures.ProcessPoolExecutor | 
             if worker.is_alive():
                 worker.terminate()  # a busy one is told by SIGTERM, and records its point as interrupted
         for worker in workers:
-            worker.join(timeout=5.0)
+            worker.join(timeout=30.0)  # it records its point as interrupted first; a loaded machine is slow
         if isinstance(exc, KeyboardInterrupt):
             raise Interrupted(signal.SIGINT, "the sweep was stopped") from None
         raise
@@ -332,7 +332,15 @@ def _ignore_ctrl_c() -> None:
     """A sweep worker's initializer: Ctrl-C (sent to the whole process group) is the parent's to handle;
     the parent ends a busy worker with SIGTERM, which ends its point as interrupted."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt_once)
+
+
+def _interrupt_once(signum: int, frame: object) -> None:
+    """A worker's SIGTERM: the first interrupts its point; any later one is ignored. The pool, seeing
+    another worker gone, terminates every worker again (``terminate_broken``), and a second
+    interruption inside the first's handling would leave the point's status saying running."""
+    signal.signal(signum, signal.SIG_IGN)
+    _interrupt(signum, frame)
 
 
 def parallel_map(fn: Callable[..., R], arg_tuples: Sequence[tuple[Any, ...]],

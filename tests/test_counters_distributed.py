@@ -99,7 +99,7 @@ def hand_counts() -> dict:
     }
 
 
-@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+@pytest.mark.parametrize("clock", [pytest.param("lockstep", marks=pytest.mark.lockstep), "realtime"])
 def test_every_counter_of_a_scripted_distributed_run_equals_the_hand_count(tmp_path: Path, clock: str) -> None:
     fates = tmp_path / "script.json"
     fates.write_text(json.dumps({"uplink": uplink(), "downlink": downlink()}))

@@ -189,6 +189,7 @@ def test_a_sweep_over_fleet_robots_tabulates_one_and_many_robots(tmp_path):
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 @pytest.mark.parametrize("trigger", ["lambda", "time"])
 def test_a_lockstep_relay_drives_a_contention_channel_as_the_simulation_does(trigger, tmp_path):
     # One robot through real processes over the CSMA/CA channel: the same bits as in process.

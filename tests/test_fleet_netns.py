@@ -29,7 +29,7 @@ from ncs.runtime.session import free_port
 from tests import netns
 from tests.cli_helpers import invoke_ok, ncs_env, stop_all
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.lockstep]
 ROOT = Path(__file__).resolve().parent.parent
 NAMESPACED = ("A", "B", "C")
 #: What must be equal between runs, per robot (the relay's counts per direction, the monitor's, the loop's).

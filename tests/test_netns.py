@@ -17,7 +17,7 @@ from ncs.runtime.session import ZenohOptions, free_port
 from ncs.runtime.supervisor import ROLES, RunRequest, run_distributed
 from tests import netns
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.lockstep]
 
 
 @pytest.fixture

@@ -118,7 +118,8 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     relay = subprocess.Popen([sys.executable, "-m", "ncs.cli.app", "relay", "--run-id", run_id, "--clock", "realtime",
                               "--set", "network.uplink.delay=0.02", "--set", "network.uplink.jitter=0.005",
                               "--set", 'network.uplink.distribution="normal"', "--connect", endpoint,
-                              "--key-file", str(tmp_path / "run.key"), "--out", str(tmp_path)], cwd=ROOT,
+                              "--key-file", str(tmp_path / "run.key"), "--out", str(tmp_path),
+                              "--record-fates", str(tmp_path / "fates.json")], cwd=ROOT,
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     arrivals: dict[str, dict[int, int]] = {"uplink": {}, "downlink": {}}
     sent: dict[str, dict[int, int]] = {"uplink": {}, "downlink": {}}
@@ -165,10 +166,19 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     for direction, values in one_way_ms.items():
         assert len(values) == 400, (direction, relay.stdout.read().decode(errors="replace")[-2000:])
     held, path = statistics.median(one_way_ms["uplink"]), statistics.median(one_way_ms["downlink"])
-    print(f"\nrealtime relay, uplink 20 ms ± 5 ms normal: median one-way {held:.3f} ms; downlink (no delay) "
-          f"{path:.3f} ms")
+    # What each uplink frame was held beyond the delay its fate drew, less the path measured by the
+    # downlink frame sent 2.5 ms after it: the scheduler's lateness (the median of 400 draws of
+    # 20 ± 5 ms alone strays by 0.3 ms, one standard error, from 20).
+    drawn_ms = {record["index"]: record["delays"][0] * 1e3 for record in json.loads(
+        (tmp_path / "fates.json").read_text())["uplink"]}
+    assert sorted(drawn_ms) == list(range(400))
+    late = [(arrivals["uplink"][s] - sent["uplink"][s]) / 1e6 - drawn_ms[s]
+            - (arrivals["downlink"][s] - sent["downlink"][s]) / 1e6 for s in range(400)]
+    print(f"\nrealtime relay, uplink 20 ms ± 5 ms normal: median one-way {held:.3f} ms (drawn "
+          f"{statistics.median(drawn_ms.values()):.3f}); downlink (no delay) {path:.3f} ms; held beyond the "
+          f"draw and the path: median {statistics.median(late):.3f} ms, p90 {np.percentile(late, 90):.3f} ms")
     assert path < 5.0  # the downlink holds nothing
-    assert abs(held - path - 20.0) <= 1.0, f"median one-way delay {held:.2f} ms against {path:.2f} ms without"
+    assert abs(statistics.median(late)) <= 1.0, f"median lateness {statistics.median(late):.2f} ms"
     assert np.std(one_way_ms["uplink"]) > 2.0  # the jitter is there
 
 

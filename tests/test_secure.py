@@ -325,6 +325,7 @@ def test_only_the_relay_may_put_on_downlink_rx(router) -> None:
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_lockstep_run_through_the_tls_router_counts_as_on_loopback(tmp_path: Path) -> None:
     from ncs.config.loading import load_config
     from ncs.runtime.supervisor import RunRequest, run_distributed

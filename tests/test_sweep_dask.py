@@ -105,6 +105,7 @@ def _same_sweep_both_ways(scheduler: str, root: Path, *args: object) -> list[str
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_sweep_on_the_cluster_equals_the_local_pool_bit_for_bit(scheduler, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # under runs/, where a run's id is its path: local/<id> and remote/<id>
     compared = _same_sweep_both_ways(scheduler, tmp_path, *SWEEP)
@@ -112,6 +113,7 @@ def test_a_sweep_on_the_cluster_equals_the_local_pool_bit_for_bit(scheduler, tmp
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_sweep_of_fleets_on_the_cluster_equals_the_local_pool(scheduler, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     compared = _same_sweep_both_ways(scheduler, tmp_path, "robots=2,3", "--duration", "1")
@@ -119,6 +121,7 @@ def test_a_sweep_of_fleets_on_the_cluster_equals_the_local_pool(scheduler, tmp_p
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_sweep_started_here_resumes_on_the_cluster_without_recomputing(scheduler, tmp_path):
     out = tmp_path / "sw"
     part = _sweep("alpha=0.1", "--duration", "1", "--jobs", "1", "--out", out)
@@ -133,6 +136,7 @@ def test_a_sweep_started_here_resumes_on_the_cluster_without_recomputing(schedul
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_point_that_fails_on_a_worker_writes_nothing_and_ends_the_sweep(scheduler, tmp_path):
     out = tmp_path / "sw"
     sweep = _ncs("sweep", "fleet.robots=2", "--backend", "distributed", "--duration", "1", "--scheduler", scheduler,
@@ -152,6 +156,7 @@ def _wait_for(what: str, condition, timeout_s: float = 60.0) -> None:
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_worker_killed_mid_point_costs_a_rerun_not_a_record(scheduler, tmp_path):
     out = tmp_path / "sw"
     sweep = _ncs("sweep", "alpha=0.1,0.3", "--duration", "60", "--scheduler", scheduler, "--out", out, "--json")
@@ -171,6 +176,7 @@ def test_a_worker_killed_mid_point_costs_a_rerun_not_a_record(scheduler, tmp_pat
 
 
 @pytest.mark.integration
+@pytest.mark.lockstep
 def test_ctrl_c_leaves_finished_points_only_and_a_resume_runs_the_rest(scheduler, tmp_path):
     out = tmp_path / "sw"
     sweep = _ncs("sweep", "alpha=0.1,0.3", "epsilon=0.3,0.5", "--duration", "30", "--scheduler", scheduler,
