@@ -298,6 +298,7 @@ def worker_pool(jobs: int) -> Iterator[concurrent.futures.ProcessPoolExecutor | 
         # (a point's directory left unfinished is run again by a resume). The workers ignore
         # Ctrl-C, so that it ends the sweep here, as one line, and not as a traceback in each.
         workers = list((getattr(pool, "_processes", None) or {}).values())
+        manager = getattr(pool, "_executor_manager_thread", None)
         pool.shutdown(wait=False, cancel_futures=True)
         for worker in workers:
             worker.join(timeout=0.2)  # an idle worker leaves on the pool's shutdown
@@ -306,6 +307,11 @@ def worker_pool(jobs: int) -> Iterator[concurrent.futures.ProcessPoolExecutor | 
                 worker.terminate()  # a busy one is told by SIGTERM, and records its point as interrupted
         for worker in workers:
             worker.join(timeout=30.0)  # it records its point as interrupted first; a loaded machine is slow
+        if manager is not None:
+            # The pool's own thread closes its queues once its workers are gone: before the sweep ends,
+            # not beside the exit, where a semaphore could be unlinked and never unregistered (and
+            # multiprocessing's resource tracker then warns on stderr after the sweep's last line).
+            manager.join(timeout=10.0)
         if isinstance(exc, KeyboardInterrupt):
             raise Interrupted(signal.SIGINT, "the sweep was stopped") from None
         raise

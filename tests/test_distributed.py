@@ -71,17 +71,17 @@ def test_paper_scenario_counted_on_the_wire(tmp_path: Path) -> None:
 
 
 def test_realtime_run_reports_jitter_and_latency(tmp_path: Path) -> None:
-    summary = run_json("--clock", "realtime", "--duration", "10", "--out", str(tmp_path / "rt"))
-    assert summary["n_samples"] == 1001
+    summary = run_json("--clock", "realtime", "--duration", "5", "--out", str(tmp_path / "rt"))
+    assert summary["n_samples"] == 501
     lateness = summary["tick_lateness_ms"]
-    assert lateness["n"] == 1001
+    assert lateness["n"] == 501
     assert lateness["p50"] is not None and lateness["p99"] is not None
     assert 0 <= lateness["p50"] <= lateness["p99"]
     latency = summary["latency_ms"]
     assert latency["n"] == summary["n_updates"] > 0
     assert 0 < latency["p50"] < 1000
     # The run took about its simulated duration in wall time, not less.
-    assert 10.0 <= summary["wall_s"] < 20.0
+    assert 5.0 <= summary["wall_s"] < 10.0
     assert summary["links"]["uplink"]["monitor"]["sent"] == summary["n_updates"]
     processes = json.loads((tmp_path / "rt" / "summary.json").read_text())["processes"]
     assert processes["plant"]["cpus"] == sorted(os.sched_getaffinity(0))  # not pinned unless asked

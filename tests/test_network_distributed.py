@@ -201,8 +201,10 @@ def test_a_shared_channel_behaves_the_same_distributed_and_in_process(tmp_path: 
 
 
 @pytest.mark.lockstep
-@pytest.mark.parametrize("profile", ["wifi-good", "wifi-congested", "lossy-bursty", "satellite", "lte"])
-def test_every_shipped_profile_reproduces_simulate(tmp_path: Path, profile: str) -> None:
+def test_a_profile_named_on_the_command_line_reproduces_simulate(tmp_path: Path) -> None:
+    # Every recorded profile runs through real processes in tests/test_golden.py; this is the
+    # --profile flag of ncs run reaching them.
+    profile = "lossy-bursty"
     out = tmp_path / profile
     run_json("--trigger", "time", "--duration", "3", "--seed", "1", "--profile", profile, "--out", str(out))
     config, trace = distributed_trace(out)

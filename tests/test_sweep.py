@@ -211,3 +211,22 @@ def test_a_signal_stops_a_sweep_and_its_workers_at_once_as_one_line(tmp_path, si
             os.killpg(sweep.pid, 0)
             time.sleep(0.1)
         pytest.fail("a worker of the sweep outlived it by 10 s")
+
+
+def test_a_workers_first_sigterm_interrupts_its_point_and_a_second_is_ignored(tmp_path):
+    """The pool terminates every worker again once one has left (a broken pool): that second SIGTERM
+    must not interrupt the worker while it writes its point's status as interrupted."""
+    from ncs.core.errors import Interrupted
+    from ncs.experiments import sweep
+    from ncs.experiments.rundir import read_status, recording_status
+
+    previous = signal.signal(signal.SIGTERM, sweep._interrupt_once)
+    try:
+        with pytest.raises(Interrupted, match="the sweep was stopped"), recording_status(tmp_path / "p", kind="run"):
+            signal.raise_signal(signal.SIGTERM)
+            pytest.fail("the first SIGTERM did not interrupt")
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+        signal.raise_signal(signal.SIGTERM)  # ignored now
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert read_status(tmp_path / "p")["state"] == "interrupted"

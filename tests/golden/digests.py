@@ -2,7 +2,8 @@
 
 They were recorded before the restructuring of issue 10 (``digests.json`` beside this file)
 and prove that behaviour did not change to the bit: ``tests/test_golden.py`` recomputes them,
-in process for every configuration and through real processes in lockstep.
+in process for every configuration, and through real processes in lockstep for the 18 of
+:func:`distributed_cases`.
 
     python -m tests.golden.digests --write      # record anew (only for an intended change)
 
@@ -50,6 +51,17 @@ LINK_COUNTERS = ("sent", "delivered", "dropped", "duplicated", "reordered", "cor
 def cases() -> list[tuple[str, str, str]]:
     """(trigger, law, profile) for every configuration with a digest."""
     return list(itertools.product(TRIGGERS, LAWS, PROFILES))
+
+
+def distributed_cases() -> list[tuple[str, str, str]]:
+    """The cases run through real processes: three per profile, a Latin square of trigger and law.
+
+    Each profile meets every trigger and every law, and every (trigger, law) pair meets three
+    profiles: each pair of the three factors is covered, in 18 runs of the 54 (a distributed run
+    costs a second or more of process start-up; the in-process test takes all 54).
+    """
+    return [(trigger, LAWS[(i + j) % len(LAWS)], profile)
+            for j, profile in enumerate(PROFILES) for i, trigger in enumerate(TRIGGERS)]
 
 
 def case_name(trigger: str, law: str, profile: str) -> str:
