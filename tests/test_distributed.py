@@ -78,7 +78,10 @@ def test_realtime_run_reports_jitter_and_latency(tmp_path: Path) -> None:
     assert lateness["p50"] is not None and lateness["p99"] is not None
     assert 0 <= lateness["p50"] <= lateness["p99"]
     latency = summary["latency_ms"]
-    assert latency["n"] == summary["n_updates"] > 0
+    # Every measurement is answered, but one sent at the last sample: the plant stops there, before
+    # the answer comes (4 % of its samples transmit, so about one run in 25 ends on one).
+    last_sent = read_csv(tmp_path / "rt" / "plant_trace.csv")["transmit"][-1]
+    assert latency["n"] == summary["n_updates"] - int(last_sent) > 0
     assert 0 < latency["p50"] < 1000
     # The run took about its simulated duration in wall time, not less.
     assert 5.0 <= summary["wall_s"] < 10.0
