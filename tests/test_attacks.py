@@ -100,11 +100,18 @@ def test_a_realtime_run_under_attack_applies_no_forged_frame(tmp_path: Path) -> 
     assert rejected(summary, "plant")["by_key"]["data/r0/downlink/rx"]["auth"] > 0
     assert rejected(summary, "controller")["by_key"]["data/r0/uplink/rx"]["auth"] > 0
     assert summary["latency_ms"]["max"] < 1000
-    # Clean realtime runs of this scenario measured here: IAE_ss 6 % to 10 % above the in-process value
-    # (commands act a few ms late); under attack it stays in that spread, with room for a loaded machine.
-    config = load_config(tmp_path / "run" / "config.toml")
+    # Every command the plant applied, sample by sample, is one the controller sent (to the bit), or
+    # the zero command of a fault's failsafe: no forged frame reached the wheels.
+    out = tmp_path / "run"
+    applied, sent = read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv")
+    commands = set(zip(sent["v"].tolist(), sent["omega"].tolist(), strict=True)) | {(0.0, 0.0)}
+    assert plant["counters"]["saturated"] == 0
+    assert set(zip(applied["v"].tolist(), applied["omega"].tolist(), strict=True)) <= commands
+    # And it tracked: IAE_ss 6 % to 10 % above the in-process value in clean realtime runs (commands act
+    # a few ms late), 10 % below in one attacked run that applied only the controller's commands.
+    config = load_config(out / "config.toml")
     reference = compute_metrics(simulate(config, 0).trace, config).iae_ss
-    assert 0.95 * reference <= summary["iae_ss"] <= 1.25 * reference
+    assert 0.75 * reference <= summary["iae_ss"] <= 1.25 * reference
 
 
 def test_a_second_process_of_a_role_in_a_live_run_refuses_to_start(tmp_path: Path) -> None:
