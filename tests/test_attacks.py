@@ -20,7 +20,8 @@ from ncs.config.loading import load_config
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.loop.tracefile import merge_trace, read_csv
-from ncs.runtime.session import free_port
+from ncs.network.keys import RunKeys
+from ncs.runtime.session import ZenohOptions, free_port
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parent.parent
@@ -92,7 +93,10 @@ def test_a_realtime_run_under_attack_applies_no_forged_frame(tmp_path: Path) -> 
     plant, controller = summary["processes"]["plant"], summary["processes"]["controller"]
     # Everything the plant took in came from the relay, which forwarded only the controller's commands.
     downlink = summary["links"]["downlink"]["relay"]
-    assert summary["receivers"]["plant"]["received"] <= downlink["delivered"] == controller["counters"]["commands_sent"]
+    # The answer to the last measurement may still be on its way to the relay when the run stops.
+    sent = controller["counters"]["commands_sent"]
+    assert summary["receivers"]["plant"]["received"] <= downlink["delivered"]
+    assert sent - 1 <= downlink["delivered"] <= sent
     # The last measurement the relay forwarded may still be on its way when the realtime run stops.
     delivered = summary["links"]["uplink"]["relay"]["delivered"]
     assert delivered - 1 <= summary["receivers"]["controller"]["received"] <= delivered
@@ -124,7 +128,15 @@ def test_a_second_process_of_a_role_in_a_live_run_refuses_to_start(tmp_path: Pat
     first = subprocess.Popen([sys.executable, *common, "--listen", endpoint], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True)
     try:
-        time.sleep(1.5)  # its token is up (it now waits for its peers)
+        import zenoh
+
+        # Its instance token is up (it then waits for its peers): seen from a session of our own.
+        with zenoh.open(ZenohOptions(None, (endpoint,), ()).build()) as session:
+            deadline = time.monotonic() + 30
+            while not any(reply.ok is not None
+                          for reply in session.liveliness().get(RunKeys("twice").instance("relay"), timeout=1.0)):
+                assert time.monotonic() < deadline and first.poll() is None, "the first relay's token never came"
+                time.sleep(0.05)
         second = subprocess.run([sys.executable, *common, "--connect", endpoint], cwd=ROOT, capture_output=True,
                                 text=True, timeout=60)
         assert second.returncode == 2

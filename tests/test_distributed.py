@@ -78,15 +78,20 @@ def test_realtime_run_reports_jitter_and_latency(tmp_path: Path) -> None:
     assert lateness["p50"] is not None and lateness["p99"] is not None
     assert 0 <= lateness["p50"] <= lateness["p99"]
     latency = summary["latency_ms"]
-    # Every measurement is answered, but one sent at the last sample: the plant stops there, before
-    # the answer comes (4 % of its samples transmit, so about one run in 25 ends on one).
-    last_sent = read_csv(tmp_path / "rt" / "plant_trace.csv")["transmit"][-1]
-    assert latency["n"] == summary["n_updates"] - int(last_sent) > 0
+    # One latency per command the plant took, and every measurement answered but those sent just
+    # before the end: the plant stops at its last sample, and an answer on its way then is not taken
+    # (4 % of samples transmit, so about one run in 25 sends at the last one). None missed longer
+    # than the fault deadline (0.5 s), or the plant would have reported a fault.
+    assert latency["n"] == summary["receivers"]["plant"]["received"] > 0
+    processes = json.loads((tmp_path / "rt" / "summary.json").read_text())["processes"]
+    assert processes["plant"]["faults"] == []
+    trace = read_csv(tmp_path / "rt" / "plant_trace.csv")
+    at_the_end = int(trace["transmit"][trace["t"] > trace["t"][-1] - 0.5].sum())
+    assert 0 <= summary["n_updates"] - latency["n"] <= at_the_end
     assert 0 < latency["p50"] < 1000
     # The run took about its simulated duration in wall time, not less.
     assert 5.0 <= summary["wall_s"] < 10.0
     assert summary["links"]["uplink"]["monitor"]["sent"] == summary["n_updates"]
-    processes = json.loads((tmp_path / "rt" / "summary.json").read_text())["processes"]
     assert processes["plant"]["cpus"] == sorted(os.sched_getaffinity(0))  # not pinned unless asked
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from ncs.loop.tracefile import trace_extent
+from ncs.runtime.supervisor import FAILED_EXIT_GRACE_S, ROLES
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parent.parent
@@ -137,10 +138,20 @@ def test_a_silent_peer_ends_a_lockstep_run_within_5_s_naming_it(tmp_path: Path, 
     wait_rows(out, 300)
     os.kill(pid, signal.SIGSTOP)
     stopped = time.monotonic()
+    detected = None  # when a process's log first says it failed on the silent victim
     try:
+        deadline = stopped + 30
+        while run.poll() is None and time.monotonic() < deadline:
+            if detected is None and any(f"failed: {role}: the {victim} is silent" in log.read_text(errors="replace")
+                                        for log in (out / "logs").glob("*.log") for role in ROLES):
+                detected = time.monotonic() - stopped
+            time.sleep(0.02)
         _, stderr = run.communicate(timeout=30)
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGCONT)
+    ended = time.monotonic() - stopped
     assert run.returncode == 2 and f"the {victim} is silent" in stderr, stderr
-    assert time.monotonic() - stopped < 5.0 + 1.0  # + the orchestrator's clean-up of the others
+    assert detected is not None and detected < 5.0, (detected, ended)
+    # Then the orchestrator's clean-up: the others' grace to exit, and the stopped one's SIGTERM wait.
+    assert ended - detected < FAILED_EXIT_GRACE_S + 2.0 + 0.5, (detected, ended)

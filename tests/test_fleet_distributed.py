@@ -369,8 +369,10 @@ def test_a_realtime_fleet_reports_each_robots_timing_and_the_worst(tmp_path):
     for record in payload["robots"]:
         assert record["tick_lateness_ms"]["n"] == payload["n_samples"]
         assert record["latency_ms"]["n"] >= 1
-        for direction in ("uplink", "downlink"):
-            assert record["monitor"][direction]["sent"] == record[direction]["sent"]
+        assert record["monitor"]["uplink"]["sent"] == record["uplink"]["sent"]
+        # The relay stops counting at the stop; the monitor, on quiet after it, may see one more
+        # command: the answer to a measurement sent at the last sample.
+        assert 0 <= record["monitor"]["downlink"]["sent"] - record["downlink"]["sent"] <= 1
     timing = payload["fleet"]["timing"]
     worst = max(payload["robots"], key=lambda r: r["tick_lateness_ms"]["p99"])
     assert timing["tick_lateness_ms"]["robot"] == worst["robot"]

@@ -191,10 +191,9 @@ def test_a_signal_stops_a_sweep_and_its_workers_at_once_as_one_line(tmp_path, si
                               "--duration", "400", "--jobs", "2", "--out", str(out)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 60
-    while not list(out.glob("*/status.json")):  # the workers have started their first points
+    while len(list(out.glob("*/status.json"))) < 2:  # both workers are past their start-up, in a point
         assert time.monotonic() < deadline and sweep.poll() is None, sweep.communicate()
         time.sleep(0.05)
-    time.sleep(0.5)
     if signum == signal.SIGINT:
         os.killpg(sweep.pid, signum)
     else:
