@@ -308,9 +308,10 @@ def worker_pool(jobs: int) -> Iterator[concurrent.futures.ProcessPoolExecutor | 
         for worker in workers:
             worker.join(timeout=30.0)  # it records its point as interrupted first; a loaded machine is slow
         if manager is not None:
-            # The pool's own thread closes its queues once its workers are gone: before the sweep ends,
-            # not beside the exit, where a semaphore could be unlinked and never unregistered (and
-            # multiprocessing's resource tracker then warns on stderr after the sweep's last line).
+            # The pool's own thread closes its queues once its workers are gone: let it finish before
+            # the sweep exits, not beside the exit. (Before this, once in about 24 signalled sweeps on
+            # a loaded machine, multiprocessing's resource tracker warned of a leaked semaphore on
+            # stderr after the sweep's last line; the exact race was not pinned down.)
             manager.join(timeout=10.0)
         if isinstance(exc, KeyboardInterrupt):
             raise Interrupted(signal.SIGINT, "the sweep was stopped") from None
