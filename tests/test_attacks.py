@@ -107,8 +107,8 @@ def test_a_realtime_run_under_attack_applies_no_forged_frame(tmp_path: Path) -> 
     # Every command the plant applied, sample by sample, is one the controller sent (to the bit), or
     # the zero command of a fault's failsafe: no forged frame reached the wheels.
     out = tmp_path / "run"
-    applied, sent = read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv")
-    commands = set(zip(sent["v"].tolist(), sent["omega"].tolist(), strict=True)) | {(0.0, 0.0)}
+    applied, answers = read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv")
+    commands = set(zip(answers["v"].tolist(), answers["omega"].tolist(), strict=True)) | {(0.0, 0.0)}
     assert plant["counters"]["saturated"] == 0
     assert set(zip(applied["v"].tolist(), applied["omega"].tolist(), strict=True)) <= commands
     # And it tracked: IAE_ss 6 % to 10 % above the in-process value in clean realtime runs (commands act

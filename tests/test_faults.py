@@ -139,11 +139,12 @@ def test_a_silent_peer_ends_a_lockstep_run_within_5_s_naming_it(tmp_path: Path, 
     os.kill(pid, signal.SIGSTOP)
     stopped = time.monotonic()
     detected = None  # when a process's log first says it failed on the silent victim
+    named = re.compile(rf"failed: ({'|'.join(ROLES)}): the {victim} is silent")
     try:
         deadline = stopped + 30
         while run.poll() is None and time.monotonic() < deadline:
-            if detected is None and any(f"failed: {role}: the {victim} is silent" in log.read_text(errors="replace")
-                                        for log in (out / "logs").glob("*.log") for role in ROLES):
+            if detected is None and any(named.search(log.read_text(errors="replace"))
+                                        for log in (out / "logs").glob("*.log")):
                 detected = time.monotonic() - stopped
             time.sleep(0.02)
         _, stderr = run.communicate(timeout=30)
