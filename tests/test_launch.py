@@ -153,8 +153,9 @@ def test_a_launch_that_gave_up_waiting_kills_its_child_and_the_next_gets_its_own
     finally:
         os.kill(server._process.pid, signal.SIGCONT)
     monkeypatch.setattr(launcher, "FORK_WAIT_S", WAIT_S)
-    second = launch([sys.executable, "-m", child_module, "0", "22"], tmp_path / "second.log", dict(os.environ))
-    assert b"-m %s 0 22" % child_module.encode() in Path(f"/proc/{second.pid}/cmdline").read_bytes()
+    # It sleeps 2 s, so that its command line can still be read (an exited child's reads empty).
+    second = launch([sys.executable, "-m", child_module, "2", "22"], tmp_path / "second.log", dict(os.environ))
+    assert b"-m %s 2 22" % child_module.encode() in Path(f"/proc/{second.pid}/cmdline").read_bytes()
     assert second.wait(WAIT_S) == 22
     # The abandoned child (30 s of sleep) was killed when its reply came.
     leftover = subprocess.run(["pgrep", "-f", f"{child_module} 30 11"], capture_output=True, text=True).stdout
