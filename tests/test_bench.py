@@ -18,6 +18,8 @@ import pytest
 
 from ncs.config.scenario import ScenarioConfig
 from ncs.loop.simulation import simulate
+from ncs.network.linkconfig import LinkConfig
+from ncs.network.links import LinkEmulator
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ScenarioConfig()
@@ -35,6 +37,22 @@ def test_bench_in_process_time_triggered(benchmark) -> None:
     run = benchmark.pedantic(simulate, args=(TIME_TRIGGERED, 0), rounds=3, iterations=1)
     _measured["in_process_time"] = benchmark.stats.stats.min
     assert run.trace.transmit.all()
+
+
+def test_bench_link_emulator_offers(benchmark) -> None:
+    """The relay's per-frame model cost: 10,000 offers to a link with every netem-class effect on."""
+    config = LinkConfig(delay=0.02, jitter=0.005, distribution="paretonormal", correlation=0.3, loss=0.05,
+                        ge_p=0.02, ge_r=0.3, ge_loss_bad=0.8, duplicate=0.05, reorder=0.05, corrupt=0.05,
+                        rate=1e6, queue_limit=50)
+
+    def offer_10k() -> int:
+        link = LinkEmulator(config, 7, (0, 0))
+        return sum(1 for i in range(10_000) if link.offer(i * 0.01, 100).delays)
+
+    delivered = benchmark.pedantic(offer_10k, rounds=5, iterations=1, warmup_rounds=1)
+    best = benchmark.stats.stats.min
+    print(f"\nlink emulator: 10,000 offers in {best * 1e3:.1f} ms (best of 5), {10_000 / best:,.0f} offers/s")
+    assert 0 < delivered < 10_000  # losses and outages took some, not all
 
 
 def _time_in_process() -> float:

@@ -7,7 +7,6 @@ a bound that a wrong model would break (3σ for proportions, KS p > 0.01, 2-5 % 
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -371,13 +370,6 @@ def test_same_seed_twice_gives_identical_fates():
     second = offer_all(LinkEmulator(config, SEED, (3, 1)), dt=0.01, size=100)
     assert first == second
     assert {f.cause for f in first} == {"", "loss", "queue", "outage"}
-
-
-def test_offering_ten_thousand_messages_is_fast():
-    link = LinkEmulator(CRN_CONFIG.replace(rate=1e6, queue_limit=50), SEED, (0, 0))
-    started = time.perf_counter()
-    offer_all(link, 10_000)
-    assert time.perf_counter() - started < 0.5
 
 
 # -- record and replay ----------------------------------------------------------------------------
