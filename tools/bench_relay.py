@@ -15,6 +15,10 @@ its uplink as fast as they come, prints two figures per round, best of the round
   handled in Zenoh's callback); a sender session puts the measurements (congestion control BLOCK)
   and a receiver session counts what arrives on the rx key. Sender, relay and receiver share this
   process and its two cores, so this is a floor for three separate processes.
+- ``bare forwarder`` and ``bare forwarder, hand-off``: Zenoh's own floor in the same three
+  sessions, with the relay replaced by a callback that puts each payload on the rx key at once
+  (no checks, no link model), or hands it to a thread that puts it (as the relay's scheduler
+  does for a delayed frame). What the relay adds is the gap between these and ``through Zenoh``.
 
 The link is the profile's uplink (loss, jitter, duplication, corruption as the profile sets
 them) with its delay and jitter scaled down by ``--delay-scale`` so that a round of 10⁵ frames
@@ -209,6 +213,58 @@ def through_zenoh(count: int, profile: str, delay_scale: float) -> tuple[float, 
                                            if k in ("sent", "delivered", "dropped", "duplicated", "corrupted")}}
 
 
+def bare_forwarder(count: int, hand_off: bool) -> float:
+    """Zenoh's floor: sender → a forwarding callback (or a thread it hands to) → receiver, in messages/s."""
+    import queue
+    import threading
+
+    import zenoh
+
+    keys = RunKeys("bench")
+    tx, rx = keys.robot(0).uplink_tx, keys.robot(0).uplink_rx
+    port = free_port()
+    listen = ZenohOptions(listen=(f"tcp/127.0.0.1:{port}",), insecure=True)
+    peer = ZenohOptions(connect=(f"tcp/127.0.0.1:{port}",), insecure=True)
+    frames = measurements(count, time.time_ns())
+    with zenoh.open(listen.build()) as forwarder, zenoh.open(peer.build()) as sender, \
+            zenoh.open(peer.build()) as receiver:
+        out = forwarder.declare_publisher(rx, congestion_control=zenoh.CongestionControl.BLOCK)
+        handed: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+
+        def pump() -> None:
+            while (frame := handed.get()) is not None:
+                out.put(frame)
+
+        pumper = threading.Thread(target=pump, daemon=True)
+        if hand_off:
+            pumper.start()
+        forward = (lambda sample: handed.put(sample.payload.to_bytes())) if hand_off else \
+            (lambda sample: out.put(sample.payload.to_bytes()))
+        forwarding = forwarder.declare_subscriber(tx, forward)
+        arrived, last = [0], [time.perf_counter()]
+
+        def count_one(sample) -> None:
+            arrived[0] += 1
+            last[0] = time.perf_counter()
+
+        counting = receiver.declare_subscriber(rx, count_one)
+        publisher = sender.declare_publisher(tx, congestion_control=zenoh.CongestionControl.BLOCK,
+                                             reliability=zenoh.Reliability.RELIABLE)
+        time.sleep(1.0)  # the three sessions find each other
+        start = time.perf_counter()
+        for frame in frames:
+            publisher.put(frame)
+        while arrived[0] < count and time.perf_counter() - max(last[0], start) < 2.0:
+            time.sleep(0.05)
+        handed.put(None)
+        if hand_off:
+            pumper.join(timeout=2)
+        forwarding.undeclare()
+        counting.undeclare()
+        assert arrived[0] == count, f"{arrived[0]} of {count} arrived"
+        return count / (last[0] - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--messages", type=int, default=100_000)
@@ -232,6 +288,10 @@ def main() -> None:
             rates.append(rate)
             print(f"  {name}: {rate:,.0f} measurements/s  {counts}", flush=True)
         print(f"{name}: best {max(rates):,.0f} measurements/s over {args.rounds} rounds of {args.messages:,}")
+    for name, hand_off in (("bare forwarder", False), ("bare forwarder, hand-off", True)):
+        rates = [bare_forwarder(args.messages, hand_off) for _ in range(args.rounds)]
+        print(f"{name}: best {max(rates):,.0f} messages/s over {args.rounds} rounds of {args.messages:,} "
+              f"(Zenoh's floor: {', '.join(f'{rate:,.0f}' for rate in rates)})")
 
 
 if __name__ == "__main__":
