@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, fields
 from operator import attrgetter
 from typing import Any, TypeVar, dataclass_transform, get_type_hints
@@ -261,6 +261,7 @@ _VALIDATORS = {cls: [(name, _validator(cls, name, tp)) for name, tp in spec] for
 if any(len(spec) < 2 for spec in _FIELDS.values()):  # attrgetter of one name gives a value, not a tuple
     raise TypeError("every message kind needs at least two fields")
 _GETTERS = {cls: attrgetter(*(name for name, _ in spec)) for cls, spec in _FIELDS.items()}
+_POSITIONS = {cls: {name: i for i, (name, _) in enumerate(spec)} for cls, spec in _FIELDS.items()}
 
 
 @dataclass(frozen=True)
@@ -323,10 +324,28 @@ def encode(message: Any) -> bytes:
     if getter is None:
         raise WireError(f"expected one of {', '.join(c.__name__ for c in MESSAGE_TYPES)}, "
                         f"got {type(message).__name__}")
-    values = getter(message)
+    return _frame(message.KIND, getter(message))
+
+
+def _frame(kind: int, values: Iterable[Any]) -> bytes:
     # msgpack writes tuples as arrays, as it does lists.
-    body = msgpack.packb([SCHEMA_VERSION, message.KIND, *values], use_bin_type=True)
+    body = msgpack.packb([SCHEMA_VERSION, kind, *values], use_bin_type=True)
     return body + zlib.crc32(body).to_bytes(CRC_BYTES, "big")
+
+
+def encode_with(message: Any, **changes: Any) -> bytes:
+    """The frame of ``message`` with ``changes`` to its fields: ``encode(dataclasses.replace(message,
+    **changes))`` without building the changed message (the realtime relay re-times every delayed frame)."""
+    getter = _GETTERS.get(type(message))
+    if getter is None:
+        return encode(message)  # raises WireError, naming the types it expected
+    values = list(getter(message))
+    positions = _POSITIONS[type(message)]
+    for name, value in changes.items():
+        if name not in positions:
+            raise TypeError(f"{type(message).__name__}: expected one of its fields, got {name!r}")
+        values[positions[name]] = value
+    return _frame(message.KIND, values)
 
 
 def max_frame_bytes(expected: type | tuple[type, ...] | None = None) -> int:

@@ -27,7 +27,6 @@ one out of place there is a bug that fails the run.
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
 import itertools
 import threading
@@ -43,7 +42,7 @@ from ncs.core.grid import sample_time
 from ncs.network.eventqueue import DIRECTIONS, EventQueue, Link, LinkCounters
 from ncs.network.keys import RunKeys
 from ncs.network.links import Fate, RecordingLink, ReplayLink, flip_bits
-from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode
+from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, decode, encode, encode_with
 from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.session import ZenohOptions
 
@@ -176,7 +175,7 @@ def rx_frame(offered: Offered, t_deliver: float, fate: Fate) -> bytes:
     if t_deliver == offered.message.t_deliver and not fate.corrupt_bits:
         # The sender's frame says the same (validated) thing: forward it as it came.
         return offered.frame
-    frame = encode(dataclasses.replace(offered.message, t_deliver=t_deliver))
+    frame = encode_with(offered.message, t_deliver=t_deliver)
     return flip_bits(frame, fate.corrupt_bits)
 
 

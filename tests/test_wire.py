@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import zlib
 
@@ -24,6 +25,7 @@ from ncs.network.wire import (
     Stopped,
     decode,
     encode,
+    encode_with,
 )
 
 MEASUREMENT = Measurement(0, 7, 12, 0.12, 0.135, 1_797_000_000_000_000_000, (0.1, -0.2, 0.3), (0.0, 0.5, -0.5),
@@ -277,6 +279,27 @@ def test_a_well_formed_frame_skips_the_per_field_checks(monkeypatch) -> None:
 
 def test_one_of_several_expected_kinds_is_accepted() -> None:
     assert decode(encode(MEASUREMENT), (Command, Measurement)) == MEASUREMENT
+
+
+@pytest.mark.parametrize("message", MESSAGES, ids=lambda m: type(m).__name__)
+def test_encode_with_changes_one_field_and_nothing_else(message) -> None:
+    def other(value):  # a different value of the same type
+        return value + ("x" if isinstance(value, str) else 1)
+
+    changed = {field.name: other(getattr(message, field.name)) for field in dataclasses.fields(message)[:2]}
+    frame = encode_with(message, **changed)
+    assert frame == encode(dataclasses.replace(message, **changed))
+    assert decode(frame, type(message)) == dataclasses.replace(message, **changed)
+    assert encode_with(message) == encode(message)
+
+
+@pytest.mark.parametrize(("message", "changes", "exc", "match"), [
+    (MEASUREMENT, {"t_delivered": 1.0}, TypeError, "Measurement: expected one of its fields, got 't_delivered'"),
+    (object(), {}, WireError, "^expected one of Measurement, .*, got object$"),
+])
+def test_encode_with_refuses_what_is_no_field_or_no_message(message, changes, exc, match) -> None:
+    with pytest.raises(exc, match=match):
+        encode_with(message, **changes)
 
 
 def test_encode_refuses_what_is_no_message() -> None:
