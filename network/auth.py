@@ -161,6 +161,10 @@ class Verifier:
 
     def check(self, payload: bytes, attachment: bytes | None) -> None:
         """Return if the frame is authentic and new here; raise WireError (auth, key, replay) if not."""
+        self.accept(self.authenticate(payload, attachment))
+
+    def authenticate(self, payload: bytes, attachment: bytes | None) -> int:
+        """The frame's counter if it is authentic (its writer's, unaltered); raise WireError (auth, key) if not."""
         if attachment is None or len(attachment) != ATTACHMENT_BYTES or attachment[0] != VERSION:
             raise WireError("expected an authenticated frame, got no valid attachment", "auth")
         header, tag = attachment[:HEADER_BYTES], attachment[HEADER_BYTES:]
@@ -172,6 +176,10 @@ class Verifier:
         mac.update(payload)
         if not hmac.compare_digest(mac.digest(), tag):
             raise WireError("expected an authenticated frame, got a tag that does not verify", "auth")
+        return int.from_bytes(header[2:], "big")
+
+    def accept(self, counter: int) -> None:
+        """Return if an authentic frame's ``counter`` is new here; raise WireError (replay) if not."""
         with self._lock:
-            if not self._window.accept(int.from_bytes(header[2:], "big")):
+            if not self._window.accept(counter):
                 raise WireError("expected a new frame, got a replay", "replay")

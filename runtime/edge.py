@@ -15,13 +15,17 @@ import sys
 import threading
 from typing import Any
 
+from ncs.config.fleet import MAX_ROBOTS
 from ncs.core.errors import WireError
 from ncs.network.auth import RunSecret, Signer, Verifier
 from ncs.network.keys import RunKeys, writer_of
 from ncs.network.wire import MAX_FRAME_BYTES, MAX_SMALL_FRAME_BYTES
 
-#: At most this many keys get a verifier of their own (a flood of made-up keys cannot grow it).
-MAX_VERIFIERS = 256
+#: At most this many keys get a verifier of their own, each once it has carried an authentic frame:
+#: room for every key the largest fleet's processes write (7 per robot) and the run's own.
+MAX_VERIFIERS = 8 * MAX_ROBOTS + 64
+#: At most this many keys are named in a process's rejections (the rest are counted as "other").
+MAX_REPORTED_KEYS = 256
 INSECURE_WARNING = ("warning: --insecure: frames are not authenticated; anyone who can reach the Zenoh network "
                     "can forge, replay or inject them")
 
@@ -41,7 +45,7 @@ class Rejections:
             self.by_cause[cause] = self.by_cause.get(cause, 0) + 1
             per_key = self.by_key.get(name)
             if per_key is None:
-                if len(self.by_key) >= MAX_VERIFIERS:
+                if len(self.by_key) >= MAX_REPORTED_KEYS:
                     name, per_key = "other", self.by_key.setdefault("other", {})
                 else:
                     per_key = self.by_key[name] = {}
@@ -107,19 +111,33 @@ class Edge:
     def wrap(self, publisher: Any, key: str) -> SignedPublisher:
         return SignedPublisher(publisher, self.signer(key))
 
-    def _verifier(self, key: str) -> Verifier | None:
+    def _verify(self, key: str, body: bytes, tag: bytes | None) -> WireError | None:
         verifier = self._verifiers.get(key)
-        if verifier is None:
-            writer = writer_of(key)
-            if writer is None or not key.startswith(self.keys.root + "/"):
-                return None
+        if verifier is not None:
+            try:
+                verifier.check(body, tag)
+            except WireError as exc:
+                return exc
+            return None
+        writer = writer_of(key)
+        if writer is None or not key.startswith(self.keys.root + "/"):
+            return WireError(f"expected a key of run {self.keys.run_id} with a writer, got {key}", "key")
+        # A key earns its place in the table (and its replay window) only with an authentic
+        # frame: frames on made-up keys, which need no secret, can then never fill it.
+        candidate = Verifier(self.secret, key, writer)
+        try:
+            counter = candidate.authenticate(body, tag)
             with self._lock:
                 verifier = self._verifiers.get(key)
                 if verifier is None:
                     if len(self._verifiers) >= MAX_VERIFIERS:
-                        return None
-                    verifier = self._verifiers[key] = Verifier(self.secret, key, writer)
-        return verifier
+                        return WireError(f"expected at most {MAX_VERIFIERS} keys with authentic frames, got "
+                                         f"one more: {key}", "key")
+                    verifier = self._verifiers[key] = candidate
+            verifier.accept(counter)
+        except WireError as exc:
+            return exc
+        return None
 
     def check(self, key: str, size: int, payload: Any, attachment: Any) -> WireError | None:
         """Why a frame on ``key`` is refused (None: admitted). ``payload`` and ``attachment``
@@ -129,16 +147,9 @@ class Edge:
             return WireError(f"expected at most {limit} bytes, got {size}", "size")
         if self.secret is None:
             return None
-        verifier = self._verifier(key)
-        if verifier is None:
-            return WireError(f"expected a key of run {self.keys.run_id} with a writer, got {key}", "key")
         body = payload if type(payload) is bytes else payload.to_bytes()
         tag = attachment if attachment is None or type(attachment) is bytes else attachment.to_bytes()
-        try:
-            verifier.check(body, tag)
-        except WireError as exc:
-            return exc
-        return None
+        return self._verify(key, body, tag)
 
     def admit(self, key: str, size: int, payload: Any, attachment: Any) -> bool:
         """Whether the frame may go on to the process's handler; a refusal is counted."""

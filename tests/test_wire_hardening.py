@@ -190,3 +190,43 @@ def test_the_key_file_is_its_owners_only(tmp_path: Path) -> None:
     os.chmod(bad, 0o600)
     with pytest.raises(ConfigError, match="hex digits"):
         RunSecret.load(bad)
+
+
+def test_frames_on_made_up_keys_never_lock_a_process_out_of_its_own_keys(monkeypatch) -> None:
+    from ncs.runtime import edge as edge_module
+
+    monkeypatch.setattr(edge_module, "MAX_VERIFIERS", 4)
+    secret = RunSecret.generate()
+    edge = edge_module.Edge(secret, KEYS, "monitor")
+    junk = encode(MEASUREMENT)
+    made_up = [KEYS.robot(robot).uplink_tx for robot in range(1, 40)] + [KEYS.status(f"plant-w{i}") for i in range(40)]
+    for key in made_up:  # as an outsider can: keys that name a writer, frames without the run's key
+        assert not edge.admit(key, len(junk), junk, bytes(ATTACHMENT_BYTES))
+    assert edge.rejections.by_cause["auth"] == len(made_up)
+
+    signers: dict[str, Signer] = {}
+
+    def signed(key: str, writer: str, frame: bytes = junk) -> tuple[str, int, bytes, bytes]:
+        signer = signers.setdefault(key, Signer(secret, key, writer))
+        return key, len(frame), frame, signer.sign(frame)
+
+    genuine = signed(KEYS.status("plant"), "plant")
+    assert edge.admit(*genuine)
+    assert not edge.admit(*genuine)  # the first frame on a key already opens its replay window
+    assert edge.rejections.by_cause["replay"] == 1
+    for key, writer in ((ROBOT.uplink_tx, "plant"), (ROBOT.downlink_tx, "controller"), (ROBOT.uplink_rx, "relay")):
+        assert edge.admit(*signed(key, writer))
+    # Only the run's own writers can fill the table; one key beyond it is refused, and counted.
+    error = edge.check(*signed(ROBOT.downlink_rx, "relay"))
+    assert error is not None and error.cause == "key"
+    assert str(error) == f"expected at most 4 keys with authentic frames, got one more: {ROBOT.downlink_rx}"
+    assert edge.admit(*signed(KEYS.status("plant"), "plant", b"later"))  # the keys in the table still verify
+
+
+def test_the_verifier_table_holds_every_key_of_the_largest_fleet() -> None:
+    from ncs.config.fleet import MAX_ROBOTS
+    from ncs.network.keys import robot_keys_written_by
+    from ncs.runtime.edge import MAX_VERIFIERS
+
+    per_robot = sum(len(robot_keys_written_by(role)) for role in ("plant", "controller", "relay"))
+    assert per_robot * MAX_ROBOTS + len(("command", "status", "monitor")) * 8 <= MAX_VERIFIERS
