@@ -33,10 +33,17 @@ from typing import NamedTuple
 from ncs.core.errors import ConfigError
 
 PREFIX = "ncs"
+#: The last chunk of a process's instance key: its start (ns since the epoch) and its pid.
+INSTANCE_STAMP = re.compile(r"[0-9]{1,20}-[0-9]{1,10}")
 _CHUNK = re.compile(r"^[A-Za-z0-9_-]+$")
 ROLES = ("plant", "controller", "relay", "monitor", "orchestrator")
 DIRECTIONS = ("uplink", "downlink")
 SIDES = ("tx", "rx")
+
+
+def is_concrete(key_expr: str) -> bool:
+    """Whether ``key_expr`` names keys, not a pattern (``*``, ``**``, ``$*``): what a process of a run declares."""
+    return "*" not in key_expr
 
 
 def check_chunk(name: str, value: str) -> str:

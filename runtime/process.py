@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from ncs.core.errors import ProcessFailure, WireError
-from ncs.network.keys import RunKeys
+from ncs.network.keys import INSTANCE_STAMP, RunKeys, is_concrete
 from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.callbacks import direct_callback
 from ncs.runtime.edge import Edge, Rejections
@@ -148,15 +148,20 @@ class ProcessRuntime:
         put = self._zenoh.SampleKind.PUT
 
         def changed(sample: Any) -> None:
-            on_change(str(sample.key_expr)[len(prefix):], sample.kind == put)
+            key = str(sample.key_expr)
+            if key.startswith(prefix) and is_concrete(key):  # not an outsider's wildcard token
+                on_change(key[len(prefix):], sample.kind == put)
         self._subscribers.append(self.session.liveliness().declare_subscriber(self.keys.all_alive, changed))
 
     def _live_instances(self) -> list[str]:
         """The stamps of the live processes of this role in this run (liveliness tokens)."""
         prefix = self.keys.instance(self.name, "")
-        return sorted(str(reply.ok.key_expr)[len(prefix):]
-                      for reply in self.session.liveliness().get(self.keys.instance(self.name))
-                      if reply.ok is not None)
+        keys = (str(reply.ok.key_expr) for reply in self.session.liveliness().get(self.keys.instance(self.name))
+                if reply.ok is not None)
+        # Only a token a process of ours would declare counts: one wildcard token (ncs/**) would
+        # otherwise match every run's instance keys and keep every process from starting.
+        return sorted(key[len(prefix):] for key in keys if key.startswith(prefix)
+                      and INSTANCE_STAMP.fullmatch(key[len(prefix):]))
 
     def claim_role(self) -> None:
         """Refuse to start beside a live process of this role in this run (one run id, two sets of processes).

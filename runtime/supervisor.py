@@ -46,7 +46,7 @@ from ncs.loop.summary import (
 )
 from ncs.loop.tracefile import merge_trace, read_csv, trace_extent, write_json_atomic, write_trace
 from ncs.network.auth import RunSecret
-from ncs.network.keys import RunKeys
+from ncs.network.keys import RunKeys, is_concrete
 from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.edge import Edge
 from ncs.runtime.launch import CHILD_MODULE, Child, launch
@@ -262,7 +262,9 @@ class Orchestrator:
         The run keeps the id people see (its directory's); only its key prefix changes.
         """
         for _ in range(5):
-            if not any(reply.ok is not None for reply in session.liveliness().get(f"{self.keys.root}/**")):
+            # A wildcard token (ncs/**) matches every id: only concrete tokens are live processes.
+            if not any(reply.ok is not None and is_concrete(str(reply.ok.key_expr))
+                       for reply in session.liveliness().get(f"{self.keys.root}/**")):
                 return
             self.keys = RunKeys(key_prefix(self.run_id))
         raise ProcessFailure("expected an unused run id, got live processes under five fresh ones")

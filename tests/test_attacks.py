@@ -145,3 +145,23 @@ def test_a_second_process_of_a_role_in_a_live_run_refuses_to_start(tmp_path: Pat
     finally:
         first.kill()
         first.wait()
+
+
+@pytest.mark.lockstep
+def test_a_wildcard_liveliness_token_keeps_no_run_from_starting(tmp_path: Path) -> None:
+    """One token on ``ncs/**`` matches every run's instance and alive keys; a run must still start."""
+    import zenoh
+
+    port = free_port()
+    with zenoh.open(ZenohOptions("router", (), (f"tcp/127.0.0.1:{port}",)).build()) as router:
+        tokens = [router.liveliness().declare_token(key) for key in ("ncs/**", "ncs/*/instance/*/*", "ncs/*/alive/*")]
+        client = tmp_path / "client.json5"
+        client.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+                                      "scouting": {"multicast": {"enabled": False}}}))
+        result = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--json", "--trigger", "time",
+                                 "--duration", "1", "--zenoh-config", str(client), "--out", str(tmp_path / "run")],
+                                cwd=ROOT, capture_output=True, text=True, timeout=180)
+        for token in tokens:
+            token.undeclare()
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert json.loads(result.stdout)["n_updates"] == 101
