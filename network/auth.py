@@ -18,9 +18,13 @@ and rejects, with the cause counted:
 - ``key``: a frame whose role is not the key's writer (e.g. a measurement moved from
   ``uplink/tx`` to ``downlink/rx``; moved with its role intact, it fails ``auth``, since
   the tag covers the key);
-- ``replay``: a counter seen before on this key, or older than the window of the last
-  :data:`WINDOW` counters (one counter per publisher, so every put is unique, duplicates
-  the relay makes on purpose included).
+- ``replay``: a counter seen before on this key, older than the last :data:`WINDOW`
+  counters accepted there, or not of now: the counter is the writer's clock when it signed
+  (ns since the epoch, strictly increasing per publisher, so every put is unique, duplicates
+  the relay makes on purpose included), and a frame signed more than :data:`FRESH_S` ago
+  (or :data:`AHEAD_S` ahead: clocks of hosts differ) is refused. So a frame recorded in an
+  earlier run with the same key and run id cannot be replayed into a later one once it is
+  :data:`FRESH_S` old, though each receiver's window starts empty.
 
 Keyed BLAKE2b is stdlib (:mod:`hashlib`), one C call per frame and faster than HMAC-SHA256
 here; 128-bit tags are what IPsec and TLS truncate to. All processes of a run share the one
@@ -31,13 +35,14 @@ outside Zenoh client), not a compromised process of the run; Zenoh's ACL
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import hmac
-import itertools
 import os
 import secrets
 import stat
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 from ncs.core.errors import ConfigError, WireError
@@ -48,8 +53,12 @@ TAG_BYTES = 16
 VERSION = 1
 HEADER_BYTES = 10
 ATTACHMENT_BYTES = HEADER_BYTES + TAG_BYTES
-#: How many counters behind the newest one a receiver still accepts (once each).
+#: How many of the newest counters on a key a receiver remembers (older ones are refused).
 WINDOW = 64
+#: A frame signed longer ago than this is refused as a replay (a run's frames arrive within ms).
+FRESH_S = 30.0
+#: A frame signed up to this far ahead of the receiver's clock is accepted (clocks of hosts differ).
+AHEAD_S = 10.0
 _PERSON = b"ncs-frame-v1"
 _ROLE_CODE = {role: i for i, role in enumerate(ROLES)}
 
@@ -112,15 +121,23 @@ def _base(secret: RunSecret, key_expr: str) -> hashlib.blake2b:
 
 
 class Signer:
-    """Makes the attachment of every frame one publisher puts on ``key_expr`` as ``role``."""
+    """Makes the attachment of every frame one publisher puts on ``key_expr`` as ``role``.
 
-    def __init__(self, secret: RunSecret, key_expr: str, role: str) -> None:
+    ``clock()`` gives the time in ns since the epoch (``time.time_ns``): each frame's counter is
+    the time it was signed, made strictly increasing.
+    """
+
+    def __init__(self, secret: RunSecret, key_expr: str, role: str, clock: Callable[[], int]) -> None:
         self._base = _base(secret, key_expr)
         self._prefix = bytes((VERSION, _ROLE_CODE[role]))
-        self._counter = itertools.count()  # next() is atomic: puts from several threads get distinct counters
+        self._clock = clock
+        self._last = 0
+        self._lock = threading.Lock()  # puts from several threads get distinct counters
 
     def sign(self, payload: bytes) -> bytes:
-        header = self._prefix + next(self._counter).to_bytes(8, "big")
+        with self._lock:
+            counter = self._last = max(self._last + 1, self._clock())
+        header = self._prefix + counter.to_bytes(8, "big")
         mac = self._base.copy()
         mac.update(header)
         mac.update(payload)
@@ -128,34 +145,35 @@ class Signer:
 
 
 class ReplayWindow:
-    """Counters accepted once each, within :data:`WINDOW` of the newest (as IPsec's anti-replay window)."""
+    """Counters accepted once each, if newer than the oldest of the last :data:`WINDOW` accepted
+    (IPsec's anti-replay window, counted in frames since the counters are clock readings)."""
 
-    __slots__ = ("bits", "newest")
+    __slots__ = ("newest",)
 
     def __init__(self) -> None:
-        self.newest = -1
-        self.bits = 0  # bit i: newest − i was seen
+        self.newest: list[int] = []  # the last WINDOW counters accepted, ascending
 
     def accept(self, counter: int) -> bool:
-        if counter > self.newest:
-            shift = counter - self.newest
-            self.bits = ((self.bits << shift) | 1) & ((1 << WINDOW) - 1) if shift < WINDOW else 1
-            self.newest = counter
-            return True
-        age = self.newest - counter
-        if age >= WINDOW or self.bits >> age & 1:
+        newest = self.newest
+        if len(newest) == WINDOW and counter <= newest[0]:
             return False
-        self.bits |= 1 << age
+        at = bisect.bisect_left(newest, counter)
+        if at < len(newest) and newest[at] == counter:
+            return False
+        newest.insert(at, counter)
+        if len(newest) > WINDOW:
+            del newest[0]
         return True
 
 
 class Verifier:
     """Checks the frames put on ``key_expr``, whose only writer is ``writer``."""
 
-    def __init__(self, secret: RunSecret, key_expr: str, writer: str) -> None:
+    def __init__(self, secret: RunSecret, key_expr: str, writer: str, clock: Callable[[], int]) -> None:
         self._base = _base(secret, key_expr)
         self._writer = _ROLE_CODE[writer]
         self.writer = writer
+        self._clock = clock
         self._window = ReplayWindow()
         self._lock = threading.Lock()
 
@@ -180,6 +198,10 @@ class Verifier:
 
     def accept(self, counter: int) -> None:
         """Return if an authentic frame's ``counter`` is new here; raise WireError (replay) if not."""
+        age_s = (self._clock() - counter) / 1e9
+        if not -AHEAD_S <= age_s <= FRESH_S:
+            raise WireError(f"expected a frame signed within the last {FRESH_S:g} s, got one signed "
+                            f"{age_s:.3g} s ago", "replay")
         with self._lock:
             if not self._window.accept(counter):
                 raise WireError("expected a new frame, got a replay", "replay")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 from typing import Any
 
 from ncs.config.fleet import MAX_ROBOTS
@@ -106,7 +107,7 @@ class Edge:
             print(INSECURE_WARNING, file=sys.stderr, flush=True)
 
     def signer(self, key: str) -> Signer | None:
-        return Signer(self.secret, key, self.role) if self.secret is not None else None
+        return Signer(self.secret, key, self.role, time.time_ns) if self.secret is not None else None
 
     def wrap(self, publisher: Any, key: str) -> SignedPublisher:
         return SignedPublisher(publisher, self.signer(key))
@@ -124,7 +125,7 @@ class Edge:
             return WireError(f"expected a key of run {self.keys.run_id} with a writer, got {key}", "key")
         # A key earns its place in the table (and its replay window) only with an authentic
         # frame: frames on made-up keys, which need no secret, can then never fill it.
-        candidate = Verifier(self.secret, key, writer)
+        candidate = Verifier(self.secret, key, writer, time.time_ns)
         try:
             counter = candidate.authenticate(body, tag)
             with self._lock:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 import timeit
 
 from ncs.network.auth import ATTACHMENT_BYTES, RunSecret, Signer
@@ -22,12 +23,12 @@ def main() -> None:
               "controller"))
     for name, message, key, writer in cases:
         frame = encode(message)
-        signer = Signer(secret, key, writer)
+        signer = Signer(secret, key, writer, time.time_ns)
         enc = timeit.timeit(lambda m=message: encode(m), number=N) / N * 1e6
         kind = type(message)
         dec = timeit.timeit(lambda f=frame, t=kind: decode(f, t), number=N) / N * 1e6
         sign = timeit.timeit(lambda f=frame, s=signer: s.sign(f), number=N) / N * 1e6
-        tags = iter([Signer(secret, key, writer).sign(frame) for _ in range(N)])
+        tags = iter([Signer(secret, key, writer, time.time_ns).sign(frame) for _ in range(N)])
         edge = Edge(secret, keys, "relay")
         admit = timeit.timeit(lambda f=frame, k=key, e=edge, t=tags: e.admit(k, len(f), f, next(t)), number=N) / N * 1e6
         ratio = (len(frame) + ATTACHMENT_BYTES) / len(frame)

@@ -10,6 +10,7 @@ frame is counted exactly once: refused under its cause, or taken as a valid mess
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 from pathlib import Path
 from types import SimpleNamespace
@@ -216,7 +217,7 @@ def test_the_monitor_counts_apart_whatever_is_not_authenticated() -> None:
     secret = RunSecret.generate()
     runtime = StandIn("monitor", secret)
     counter = DataPlaneCounter()
-    real = Signer(secret, ROBOT.uplink_tx, "plant")
+    real = Signer(secret, ROBOT.uplink_tx, "plant", time.time_ns)
     frame = encode(VALID[ROBOT.uplink_tx])
     samples = [(ROBOT.uplink_tx, frame, real.sign(frame)) for _ in range(50)]
     samples += [(ROBOT.uplink_tx, junk, None) for junk in malformed(VALID[ROBOT.uplink_tx], N)]
@@ -276,7 +277,7 @@ def _attachments():
     import random
 
     rng = random.Random(1)
-    other = Signer(RunSecret.generate(), ROBOT.uplink_tx, "plant")
+    other = Signer(RunSecret.generate(), ROBOT.uplink_tx, "plant", time.time_ns)
     while True:
         yield None
         yield rng.randbytes(rng.choice([0, 1, 26, 27, 100]))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import stat
+import time
 from pathlib import Path
 
 import msgpack
@@ -115,6 +116,14 @@ def test_non_finite_numbers_are_range_errors(field: str, value) -> None:
 
 
 # -- authentication -------------------------------------------------------------------------
+#: The clock of these tests' signers and verifiers: a fixed instant, 2027-01-15 (counters still increase).
+NOW_NS = 1_800_000_000_000_000_000
+
+
+def CLOCK() -> int:  # noqa: N802 - passed where time.time_ns would be
+    return NOW_NS
+
+
 KEYS = RunKeys("auth")
 ROBOT = KEYS.robot(0)
 
@@ -131,18 +140,18 @@ def test_every_key_has_one_writer() -> None:
 def test_a_signed_frame_verifies_once_and_only_where_it_was_put() -> None:
     secret = RunSecret.generate()
     frame = encode(MEASUREMENT)
-    attachment = Signer(secret, ROBOT.uplink_tx, "plant").sign(frame)
+    attachment = Signer(secret, ROBOT.uplink_tx, "plant", CLOCK).sign(frame)
     assert len(attachment) == ATTACHMENT_BYTES
-    Verifier(secret, ROBOT.uplink_tx, "plant").check(frame, attachment)
+    Verifier(secret, ROBOT.uplink_tx, "plant", CLOCK).check(frame, attachment)
     causes = {}
     for name, (verifier, payload, tag) in {
-        "tampered": (Verifier(secret, ROBOT.uplink_tx, "plant"), frame[:-1] + b"\x00", attachment),
-        "moved": (Verifier(secret, ROBOT.uplink_rx, "relay"), frame, attachment),
-        "moved as relay": (Verifier(secret, ROBOT.uplink_rx, "relay"), frame,
+        "tampered": (Verifier(secret, ROBOT.uplink_tx, "plant", CLOCK), frame[:-1] + b"\x00", attachment),
+        "moved": (Verifier(secret, ROBOT.uplink_rx, "relay", CLOCK), frame, attachment),
+        "moved as relay": (Verifier(secret, ROBOT.uplink_rx, "relay", CLOCK), frame,
                            attachment[:1] + bytes([2]) + attachment[2:]),
-        "other run's key": (Verifier(RunSecret.generate(), ROBOT.uplink_tx, "plant"), frame, attachment),
-        "none": (Verifier(secret, ROBOT.uplink_tx, "plant"), frame, None),
-        "short": (Verifier(secret, ROBOT.uplink_tx, "plant"), frame, attachment[:-1]),
+        "other run's key": (Verifier(RunSecret.generate(), ROBOT.uplink_tx, "plant", CLOCK), frame, attachment),
+        "none": (Verifier(secret, ROBOT.uplink_tx, "plant", CLOCK), frame, None),
+        "short": (Verifier(secret, ROBOT.uplink_tx, "plant", CLOCK), frame, attachment[:-1]),
     }.items():
         with pytest.raises(WireError) as caught:
             verifier.check(payload, tag)
@@ -153,8 +162,8 @@ def test_a_signed_frame_verifies_once_and_only_where_it_was_put() -> None:
 
 def test_a_replay_is_refused_but_reordering_within_the_window_is_not() -> None:
     secret = RunSecret.generate()
-    signer = Signer(secret, ROBOT.downlink_rx, "relay")
-    verifier = Verifier(secret, ROBOT.downlink_rx, "relay")
+    signer = Signer(secret, ROBOT.downlink_rx, "relay", CLOCK)
+    verifier = Verifier(secret, ROBOT.downlink_rx, "relay", CLOCK)
     frames = [(f"{i}".encode(), signer.sign(f"{i}".encode())) for i in range(WINDOW + 5)]
     verifier.check(*frames[1])
     verifier.check(*frames[0])  # overtaken, still new
@@ -166,11 +175,40 @@ def test_a_replay_is_refused_but_reordering_within_the_window_is_not() -> None:
         verifier.check(*frames[2])  # fell out of the window
 
 
-def test_a_counter_far_ahead_does_not_lock_out_the_window() -> None:
+def test_the_window_remembers_the_newest_counters_however_far_apart() -> None:
     window = ReplayWindow()
-    assert window.accept(0) and window.accept(10**12)
-    assert not window.accept(1)  # one forged counter far ahead costs what is behind it: so the MAC comes first
-    assert window.accept(10**12 + 1)
+    assert window.accept(10**12) and window.accept(1)  # counters are clock readings: gaps say nothing
+    assert not window.accept(1) and not window.accept(10**12)
+    for counter in range(2 * 10**12, 2 * 10**12 + WINDOW - 1):
+        assert window.accept(counter)
+    assert not window.accept(1)  # the oldest of the 64 + 1 accepted has left the window
+    assert window.accept(10**12 + 5)  # newer than the oldest one remembered (10**12), and new
+    assert not window.accept(10**12 + 2)  # that pushed 10**12 out: now older than every one remembered
+
+
+@pytest.mark.parametrize(("signed_ago_s", "admitted"), [
+    (0.0, True), (29.9, True), (30.1, False), (3600.0, False), (-9.9, True), (-10.1, False)])
+def test_a_frame_is_refused_unless_signed_within_the_last_30_s(signed_ago_s: float, admitted: bool) -> None:
+    """What keeps a frame recorded in an earlier run (same key, same run id) out of a later one."""
+    secret = RunSecret.generate()
+    signed_at = NOW_NS - round(signed_ago_s * 1e9)
+    frame = encode(MEASUREMENT)
+    attachment = Signer(secret, ROBOT.uplink_tx, "plant", lambda: signed_at).sign(frame)
+    verifier = Verifier(secret, ROBOT.uplink_tx, "plant", CLOCK)
+    if admitted:
+        verifier.check(frame, attachment)
+    else:
+        with pytest.raises(WireError, match=r"expected a frame signed within the last 30 s, got one signed "
+                                             r"-?[0-9.e+]+ s ago") as caught:
+            verifier.check(frame, attachment)
+        assert caught.value.cause == "replay"
+
+
+def test_counters_increase_even_when_the_clock_stands_still_or_steps_back() -> None:
+    readings = iter([100, 100, 90, 200])
+    signer = Signer(RunSecret.generate(), ROBOT.uplink_tx, "plant", lambda: next(readings))
+    counters = [int.from_bytes(signer.sign(b"x")[2:10], "big") for _ in range(4)]
+    assert counters == [100, 101, 102, 200]
 
 
 def test_the_key_file_is_its_owners_only(tmp_path: Path) -> None:
@@ -207,7 +245,7 @@ def test_frames_on_made_up_keys_never_lock_a_process_out_of_its_own_keys(monkeyp
     signers: dict[str, Signer] = {}
 
     def signed(key: str, writer: str, frame: bytes = junk) -> tuple[str, int, bytes, bytes]:
-        signer = signers.setdefault(key, Signer(secret, key, writer))
+        signer = signers.setdefault(key, Signer(secret, key, writer, time.time_ns))  # the edge's clock
         return key, len(frame), frame, signer.sign(frame)
 
     genuine = signed(KEYS.status("plant"), "plant")

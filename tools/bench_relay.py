@@ -92,7 +92,7 @@ def relay_code(count: int, profile: str, delay_scale: float) -> tuple[float, dic
     relay._up_pub = runtime.declare_publisher(keys.robot(0).uplink_rx)
     relay._down_pub = runtime.declare_publisher(keys.robot(0).downlink_rx)
     key = keys.robot(0).uplink_tx
-    sign = Signer(secret, key, "plant").sign
+    sign = Signer(secret, key, "plant", time.time_ns).sign
     frames = [(frame, sign(frame)) for frame in measurements(count, time.time_ns())]
     admit, on_message = runtime.edge.admit, relay.on_message
     scheduler = relay.scheduler
@@ -134,8 +134,8 @@ def lockstep_step_us(steps: int) -> float:
     relay._down_pub = runtime.declare_publisher(robot.downlink_rx)
     relay._grant_pub = runtime.declare_publisher(robot.grant)
     wall_ns = time.time_ns()
-    sign_up = Signer(secret, robot.uplink_tx, "plant").sign
-    sign_down = Signer(secret, robot.downlink_tx, "controller").sign
+    sign_up = Signer(secret, robot.uplink_tx, "plant", time.time_ns).sign
+    sign_down = Signer(secret, robot.downlink_tx, "controller", time.time_ns).sign
     commands = [encode(Command(0, k, k, k, sample_time(k, DT), sample_time(k, DT), wall_ns + k, wall_ns + k,
                                (0.1, 0.2))) for k in range(steps)]
     frames = [((m, sign_up(m)), (c, sign_down(c))) for m, c in zip(measurements(steps, wall_ns), commands,
@@ -190,7 +190,7 @@ def through_zenoh(count: int, profile: str, delay_scale: float) -> tuple[float, 
                                                  congestion_control=zenoh.CongestionControl.BLOCK,
                                                  reliability=zenoh.Reliability.RELIABLE)
             time.sleep(1.0)  # the three sessions find each other
-            sign = Signer(secret, keys.robot(0).uplink_tx, "plant").sign
+            sign = Signer(secret, keys.robot(0).uplink_tx, "plant", time.time_ns).sign
             frames = [(frame, sign(frame)) for frame in measurements(count, time.time_ns())]
             relay.scheduler.start()
             relay.t0_ns = time.time_ns()
