@@ -73,6 +73,7 @@ from ncs.experiments.rundir import (
     prepare_run_dir,
     recording_status,
     run_id_of_dir,
+    run_ref,
     simulate_to_dir,
 )
 from ncs.experiments.table import (
@@ -538,7 +539,7 @@ def _print_run(summary: dict, scenario: ScenarioConfig, seed: int, clock: str, o
     timing = _timing_table({scenario.trigger.kind: summary})
     if timing is not None:
         console.print(timing)
-    console.print(f"{_run_line(summary)}; run {run_id} in {out} (ncs show {run_id})")
+    console.print(f"{_run_line(summary)}; run {run_id} in {out} (ncs show {run_ref(out)})")
 
 
 RunOutOption = Annotated[Path | None, typer.Option(
@@ -720,7 +721,7 @@ def compare(
     paper = "the paper: 94.54 %" if papers else "the paper's 94.54 % is for its 50-s cl_smc run on an ideal network"
     console.print(f"[bold]Event-triggered puts {100 * reduction:.2f} % fewer messages on the wire[/] "
                   f"({sent['event']} against {sent['time']}; {paper}). Saved as compare {escape(compare_id)} in "
-                  f"{escape(str(out))} (ncs show {escape(compare_id)})", markup=True)
+                  f"{escape(str(out))} (ncs show {escape(run_ref(out))})", markup=True)
 
 
 # Results, figures, experiments and the configuration: their commands live in their own modules

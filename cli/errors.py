@@ -27,7 +27,7 @@ from rich.console import Console
 from rich.markup import escape
 from typer.core import TyperGroup
 
-from ncs.core.errors import Interrupted, TestbedError
+from ncs.core.errors import ConfigError, DivergenceError, Interrupted, ProcessFailure, TestbedError
 from ncs.runtime.session import zenoh_error_text
 
 DEBUG_ENV = "NCS_DEBUG"
@@ -79,6 +79,9 @@ def error_line(exc: BaseException) -> tuple[str, int]:
         if message.startswith("got unexpected extra argument"):
             message += " (flags such as --json take no value)"
         return message, getattr(exc, "exit_code", EXIT_USAGE)
+    if isinstance(exc, ProcessFailure | DivergenceError) and not isinstance(exc, ConfigError):
+        # A process died or timed out, the loop diverged: not the input's fault.
+        return str(exc), EXIT_FAILURE
     if isinstance(exc, TestbedError):
         return str(exc), EXIT_USAGE
     if type(exc).__name__ == "ZError":  # zenoh's own: a peer or router unreachable, an address in use

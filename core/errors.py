@@ -48,6 +48,10 @@ class ProcessFailure(TestbedError, RuntimeError):
     """A process of a distributed run died, timed out or reported an error."""
 
 
+class RunIdInUse(ProcessFailure, ConfigError):
+    """A process was given a run id that live processes of its role already use (bad input: exit code 2)."""
+
+
 class Interrupted(ProcessFailure):
     """A signal (SIGINT, SIGTERM) ended a run before it finished; ``signum`` says which."""
 

@@ -37,7 +37,7 @@ import numpy as np
 from ncs.config.loading import config_to_dict, dumps_toml, load_config
 from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
-from ncs.core.errors import ConfigError, Interrupted, TestbedError
+from ncs.core.errors import ConfigError, DivergenceError, Interrupted, ProcessFailure, TestbedError
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.loop.summary import DIRECTIONS, Receivers, SimulateSummary, dump, messages_of, now, run_identity
@@ -73,6 +73,14 @@ def run_id_of_dir(path: Path, root: Path = RUNS_ROOT) -> str:
         return Path(os.path.abspath(path)).relative_to(os.path.abspath(root)).as_posix()
     except ValueError:
         return Path(os.path.abspath(path)).name
+
+
+def run_ref(path: Path, root: Path = RUNS_ROOT) -> str:
+    """What names ``path`` to ``ncs show`` and ``--resume``: its id under ``root``, else the path itself."""
+    try:
+        return Path(os.path.abspath(path)).relative_to(os.path.abspath(root)).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def resolve_run(text: str | Path, root: Path = RUNS_ROOT, option: str = "RUN") -> Path:
@@ -197,22 +205,32 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
         yield
     except (Interrupted, KeyboardInterrupt) as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else 2
-        if about.get("kind") == "compare":  # where its side under way stopped, and the compare's own directory
-            side = next((side for side in reversed(COMPARE_SIDES) if (path / side).is_dir()), None)
-            where = f"its {side} run: {where_it_stopped(path / side)}" if side else "it had run no side yet"
-        elif isinstance(exc, Interrupted) and exc.detail:  # said already (e.g. the sweep's own words)
-            where = None
+        if isinstance(exc, Interrupted) and exc.detail and about.get("kind") != "compare":
+            where = None  # said already (e.g. the sweep's own words)
         else:
-            where = where_it_stopped(path)
+            where = _where_unfinished(path, about)
         interrupted = exc if where is None else Interrupted(
-            signum, f"{where}; what it wrote is in {path} (ncs show {run_id_of_dir(path)})")
+            signum, f"{where}; what it wrote is in {path} (ncs show {run_ref(path)})")
         write_status(path, "interrupted", str(interrupted), **about)
         raise interrupted from None
+    except (ProcessFailure, DivergenceError) as exc:  # not the input's fault: say where the run got to
+        failure = type(exc)(f"{exc}; {_where_unfinished(path, about)}; what it wrote is in {path} "
+                            f"(ncs show {run_ref(path)})")
+        write_status(path, "failed", str(failure), **about)
+        raise failure from exc
     except BaseException as exc:
         detail = str(exc) if isinstance(exc, TestbedError) else f"{type(exc).__name__}: {exc}"
         write_status(path, "failed", detail, **about)
         raise
     write_status(path, "finished", **about)
+
+
+def _where_unfinished(path: Path, about: dict[str, Any]) -> str:
+    """Where an unfinished run got to, in words; for a compare, its side under way."""
+    if about.get("kind") == "compare":
+        side = next((side for side in reversed(COMPARE_SIDES) if (path / side).is_dir()), None)
+        return f"its {side} run: {where_it_stopped(path / side)}" if side else "it had run no side yet"
+    return where_it_stopped(path)
 
 
 def last_row(path: Path) -> dict[str, str] | None:

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from ncs.core.errors import ProcessFailure, WireError
+from ncs.core.errors import ProcessFailure, RunIdInUse, WireError
 from ncs.network.keys import INSTANCE_STAMP, RunKeys, is_concrete
 from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.callbacks import direct_callback
@@ -171,13 +171,13 @@ class ProcessRuntime:
         """
         others = self._live_instances()
         if others:
-            raise ProcessFailure(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
+            raise RunIdInUse(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
                                  f"(pid {others[0].rsplit('-', 1)[-1]}); expected a new run id")
         stamp = f"{time.time_ns()}-{os.getpid()}"
         self._instance = self.session.liveliness().declare_token(self.keys.instance(self.name, stamp))
         earlier = [other for other in self._live_instances() if other < stamp]
         if earlier:
-            raise ProcessFailure(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
+            raise RunIdInUse(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
                                  f"(pid {earlier[0].rsplit('-', 1)[-1]}); expected a new run id")
 
     def announce(self) -> None:

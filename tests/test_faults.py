@@ -48,7 +48,9 @@ def test_a_killed_process_loses_at_most_a_second_of_its_trace(tmp_path: Path, vi
 
     os.kill(pid, signal.SIGKILL)
     _, stderr = run.communicate(timeout=60)
-    assert run.returncode == 2 and f"process '{victim}' (pid {pid}) died: killed by signal 9" in stderr
+    assert run.returncode == 1 and f"process '{victim}' (pid {pid}) died: killed by signal 9" in stderr
+    assert re.search(rf"; its trace ends at t = [0-9.]+ s; what it wrote is in {re.escape(str(out))} "
+                     rf"\(ncs show {re.escape(str(out))}\)$", stderr.strip()), stderr
     failure = json.loads((out / "failure.json").read_text())
     assert failure["process"]["role"] == victim and failure["process"]["how"] == "killed by signal 9"
     plant, controller = failure["traces"]["plant_trace.csv"], failure["traces"]["controller_log.csv"]
@@ -124,7 +126,7 @@ def test_on_fault_fail_ends_a_realtime_run_naming_the_silent_peer(tmp_path: Path
             os.kill(relay, signal.SIGCONT)
     # The plant names the relay when it has not forwarded the measurement; a relay stopped between
     # forwarding a measurement and its command looks, from the plant, like a silent controller.
-    assert run.returncode == 2 and re.search(r"the (relay|controller) is silent", stderr), stderr
+    assert run.returncode == 1 and re.search(r"the (relay|controller) is silent", stderr), stderr
     assert time.monotonic() - stopped < 5.0
 
 
@@ -152,7 +154,7 @@ def test_a_silent_peer_ends_a_lockstep_run_within_5_s_naming_it(tmp_path: Path, 
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGCONT)
     ended = time.monotonic() - stopped
-    assert run.returncode == 2 and f"the {victim} is silent" in stderr, stderr
+    assert run.returncode == 1 and f"the {victim} is silent" in stderr, stderr
     assert detected is not None and detected < 5.0, (detected, ended)
     # Then the orchestrator's clean-up: the others' grace to exit, and the stopped one's SIGTERM wait.
     assert ended - detected < FAILED_EXIT_GRACE_S + 2.0 + 0.5, (detected, ended)

@@ -93,10 +93,10 @@ def test_a_lone_process_and_ncs_start_say_whom_they_wait_for(tmp_path: Path) -> 
             relay.kill()
             relay.wait()
     assert re.search(r"relay: waiting for controller, monitor, plant on ncs/lone/", relay_out), relay_out
-    assert relay.returncode == 2 and "error: relay: expected peers controller, monitor, plant" in relay_out
+    assert relay.returncode == 1 and "error: relay: expected peers controller, monitor, plant" in relay_out
     assert re.search(r"ncs start: waiting for relay, controller, monitor, plant \(relay connected", start.stderr), \
         start.stderr
-    assert start.returncode == 2, start.stderr
+    assert start.returncode == 1, start.stderr
     last = start.stderr.strip().splitlines()[-1]
     assert last.startswith("error: ") and "waiting for every process to be ready" in last
     assert "Traceback" not in start.stderr + relay_out

@@ -20,7 +20,14 @@ from ncs.cli.app import app, main
 from ncs.cli.errors import error_line
 from ncs.cli.plot_commands import fig4_for
 from ncs.config.loading import load_config
-from ncs.core.errors import ConfigError, Interrupted
+from ncs.core.errors import (
+    ConfigError,
+    ConstraintViolation,
+    DivergenceError,
+    Interrupted,
+    ProcessFailure,
+    RunIdInUse,
+)
 from ncs.experiments.figure_data import RunData, fig4_panels, pareto_panel
 from ncs.experiments.plots import draw_panels
 from ncs.experiments.rundir import (
@@ -295,6 +302,27 @@ def test_error_lines_of_signals_memory_and_files():
     assert error_line(MemoryError())[1] == 1
     assert error_line(PermissionError(13, "Permission denied", "/x/y")) == ("/x/y: permission denied", 1)
     assert error_line(ConfigError("a.b: expected c, got d")) == ("a.b: expected c, got d", 2)
+
+
+@pytest.mark.parametrize(("exc", "code"), [
+    (ProcessFailure("process 'relay' (pid 7) died: killed by signal 9"), 1),
+    (DivergenceError("the loop diverged at t = 3.2 s"), 1),
+    (RunIdInUse("relay: run x already has a live relay (pid 7); expected a new run id"), 2),
+    (ConstraintViolation("controller.epsilon: expected > 0, got -1"), 2),
+    (Interrupted(15, "its trace ends at t = 1.00 s"), 143),
+])
+def test_a_failure_that_is_not_the_inputs_fault_exits_1(exc, code):
+    assert error_line(exc) == (str(exc), code)
+
+
+def test_a_failed_run_says_where_its_trace_ends_and_where_it_is(tmp_path):
+    out = tmp_path / "elsewhere"
+    with pytest.raises(ProcessFailure) as caught, recording_status(out, kind="run"):
+        (out / "plant_trace.csv").write_text("k,t\n0,0.0\n1,0.01\n")
+        raise ProcessFailure("process 'controller' (pid 7) died: killed by signal 9")
+    expected = (f"process 'controller' (pid 7) died: killed by signal 9; its trace ends at t = 0.01 s; what it wrote "
+                f"is in {out} (ncs show {out})")  # outside runs/: the path, which ncs show takes
+    assert str(caught.value) == expected and read_status(out)["detail"] == expected
 
 
 def test_version_and_completion(monkeypatch, capsys):
