@@ -51,6 +51,9 @@ PEERS = ("plant", "controller", "monitor")
 #: plant's next step, before it names the silent one and fails the run.
 LOCKSTEP_SILENCE_S = 3.0
 PLANT_SILENCE_S = 4.0
+#: ... and for the plant's first step after the start, which it must receive and act on first
+#: (3.4 s was measured on 2 cores loaded nine deep, where steps then came within 1 s).
+FIRST_STEP_S = 30.0
 KINDS = {"uplink": Measurement, "downlink": Command}
 
 
@@ -206,6 +209,7 @@ class RelayProcess:
         self.blocked_since: float | None = None
         self.blocked_on = ""
         self.plant_heard = time.monotonic()  # the last valid frame from the plant (lockstep)
+        self.plant_stepped = False  # an Advance has come (a measurement is counted apart)
 
     @property
     def _next_seq(self) -> dict[str, int]:
@@ -243,6 +247,7 @@ class RelayProcess:
             elif key == keys.advance:
                 self.advances.append(self.gate.check_advance(decode(payload, Advance)))
                 self.plant_heard = time.monotonic()
+                self.plant_stepped = True
         except WireError as exc:
             self.rejections.count(key, exc.cause)
             if key == keys.uplink_tx or key == keys.downlink_tx:
@@ -332,9 +337,12 @@ class RelayProcess:
             silent = "controller" if self.awaiting_answer else "plant"
             raise ProcessFailure(f"relay: the {silent} is silent: expected {self.blocked_on} within "
                                  f"{LOCKSTEP_SILENCE_S:g} s, got nothing")
-        if self.blocked_since is None and not self.advances and now - self.plant_heard > PLANT_SILENCE_S:
-            raise ProcessFailure(f"relay: the plant is silent: expected its next step within {PLANT_SILENCE_S:g} s, "
-                                 "got nothing")
+        if self.blocked_since is None and not self.advances:
+            first = self.measurements_received == 0 and not self.plant_stepped
+            bound, what = (FIRST_STEP_S, "first step after the start") if first else (PLANT_SILENCE_S, "next step")
+            if now - self.plant_heard > bound:
+                raise ProcessFailure(f"relay: the plant is silent: expected its {what} within {bound:g} s, "
+                                     "got nothing")
 
     def _block(self, what: str) -> None:
         if self.blocked_since is None:

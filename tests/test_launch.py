@@ -166,10 +166,11 @@ def test_a_launch_that_gave_up_waiting_kills_its_child_and_the_next_gets_its_own
 def test_a_child_outliving_its_server_is_waited_for_and_reported_unknown(child_module: str, tmp_path: Path) -> None:
     from ncs.runtime import launch as launcher
 
-    child = launch([sys.executable, "-m", child_module, "1"], tmp_path / "c.log", dict(os.environ))
+    child = launch([sys.executable, "-m", child_module, "3"], tmp_path / "c.log", dict(os.environ))
     launcher.LAUNCHER.server(child_module)._process.kill()
-    # Its server gone, the child sees its parent die (a run's process ends then); whatever it does, the
-    # wait ends once it is gone, and its code, lost with the server, reads as UNKNOWN_EXIT.
+    # Its server gone (killed well within the child's 3 s), the child sees its parent die (a run's process
+    # ends then); whatever it does, the wait ends once it is gone, and its code, lost with the server,
+    # reads as UNKNOWN_EXIT.
     assert child.wait(WAIT_S) == launcher.UNKNOWN_EXIT
     assert launcher.LAUNCHER.server(child_module).running  # a new one on the next use
 

@@ -634,17 +634,20 @@ def test_execute_in_realtime_waits_at_most_2_s_for_the_scheduler_once_closed() -
     assert relay.scheduler.calls == [("start",), ("close",), ("join", 2.0)]
 
 
-@pytest.mark.parametrize(("blocked_for", "awaiting", "advances", "heard_ago", "match"), [
-    (3.0, True, 1, 0.0, None),   # exactly the limit: not yet
-    (3.001, True, 1, 0.0, r"^relay: the controller is silent: expected the controller's answer within 3 s, "
-                          r"got nothing$"),
-    (3.001, False, 1, 0.0, r"^relay: the plant is silent: expected measurement 4 within 3 s, got nothing$"),
-    (None, False, 0, 4.0, None),  # nothing owed, the plant heard exactly 4 s ago: not yet
-    (None, False, 0, 4.001, r"^relay: the plant is silent: expected its next step within 4 s, got nothing$"),
-    (None, False, 1, 9.0, None),  # an advance to serve: the relay is not waiting for the plant
+@pytest.mark.parametrize(("blocked_for", "awaiting", "advances", "heard_ago", "stepped", "match"), [
+    (3.0, True, 1, 0.0, True, None),   # exactly the limit: not yet
+    (3.001, True, 1, 0.0, True, r"^relay: the controller is silent: expected the controller's answer within 3 s, "
+                                r"got nothing$"),
+    (3.001, False, 1, 0.0, True, r"^relay: the plant is silent: expected measurement 4 within 3 s, got nothing$"),
+    (None, False, 0, 4.0, True, None),  # nothing owed, the plant heard exactly 4 s ago: not yet
+    (None, False, 0, 4.001, True, r"^relay: the plant is silent: expected its next step within 4 s, got nothing$"),
+    (None, False, 1, 9.0, True, None),  # an advance to serve: the relay is not waiting for the plant
+    (None, False, 0, 29.9, False, None),  # no step yet since the start: it has 30 s to take its first
+    (None, False, 0, 30.001, False, r"^relay: the plant is silent: expected its first step after the start within "
+                                    r"30 s, got nothing$"),
 ])
 def test_lockstep_names_the_silent_peer_after_its_limit(monkeypatch, blocked_for, awaiting, advances, heard_ago,
-                                                       match) -> None:
+                                                       stepped, match) -> None:
     import types
 
     import ncs.runtime.relay as relay_module
@@ -657,6 +660,7 @@ def test_lockstep_names_the_silent_peer_after_its_limit(monkeypatch, blocked_for
     relay.awaiting_answer = awaiting
     relay.advances.extend([Advance(0, 3, 0.04, 4)] * advances)
     relay.plant_heard = now - heard_ago
+    relay.plant_stepped = stepped
     if match is None:
         relay._check_silence()
     else:

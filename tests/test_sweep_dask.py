@@ -58,8 +58,8 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
             processes.append(subprocess.Popen([DASK, "worker", address, "--nworkers", "1", "--nthreads", "1",
                                                "--no-dashboard", "--local-directory", str(here / f"w{n}")],
                                               cwd=here, stdout=log, stderr=log))
-        with distributed.Client(address, timeout=30, set_as_default=False) as client:
-            client.wait_for_workers(2, timeout=60)
+        with distributed.Client(address, timeout=120, set_as_default=False) as client:
+            client.wait_for_workers(2, timeout=180)
         yield address
     finally:
         stop_all(processes)
@@ -179,7 +179,7 @@ def test_a_worker_killed_mid_point_costs_a_rerun_not_a_record(scheduler, tmp_pat
 @pytest.mark.lockstep
 def test_ctrl_c_leaves_finished_points_only_and_a_resume_runs_the_rest(scheduler, tmp_path):
     out = tmp_path / "sw"
-    sweep = _ncs("sweep", "alpha=0.1,0.3", "epsilon=0.3,0.5", "--duration", "30", "--scheduler", scheduler,
+    sweep = _ncs("sweep", "alpha=0.1,0.3", "epsilon=0.3,0.5", "--duration", "300", "--scheduler", scheduler,
                  "--out", out)
     try:
         _wait_for("a finished point", lambda: (out.is_dir() and _run_dirs(out)) or sweep.poll() is not None)
