@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ncs.config.scenario import ScenarioConfig
-from ncs.experiments.rundir import SUMMARY, write_config
+from ncs.experiments.rundir import SUMMARY, recording_status, write_config
 from ncs.loop.fleet import FleetRun, simulate_fleet
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.summary import (
@@ -130,10 +130,17 @@ def simulate_fleet_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
 
     Returns the run and its summary.
     """
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / SUMMARY).unlink(missing_ok=True)  # a stale summary would make the directory look finished
-        write_config(out, config)
+    if out is None:
+        return _simulate_fleet(config, seed, None, progress)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / SUMMARY).unlink(missing_ok=True)  # a stale summary would make the directory look finished
+    write_config(out, config)
+    with recording_status(out, kind="fleet", clock="in-process", seed=seed):
+        return _simulate_fleet(config, seed, out, progress)
+
+
+def _simulate_fleet(config: ScenarioConfig, seed: int, out: Path | None,
+                    progress: FleetProgress | None) -> tuple[FleetRun, dict[str, Any]]:
     started = time.perf_counter()
     run = simulate_fleet(config, seed, progress)
     wall = time.perf_counter() - started

@@ -266,3 +266,22 @@ def test_a_divergence_while_applying_a_command_stops_the_robot_alike_batched_or_
     assert list(alone.diverged) == [2] and alone.diverged[2][1].startswith("injected at t = 3.0")
     assert together.diverged == alone.diverged
     assert all(identical(a, b) for a, b in zip(alone.robots, together.robots, strict=True))
+
+
+def test_an_in_process_fleet_directory_says_how_its_run_ended(tmp_path):
+    from ncs.core.errors import Interrupted
+    from ncs.experiments.rundir import read_status
+
+    scenario = config("fleet.robots=2", "duration=1.0")
+    simulate_fleet_to_dir(scenario, 0, tmp_path / "done")
+    assert read_status(tmp_path / "done")["state"] == "finished"
+
+    def ctrl_c(t: float, events: int) -> None:
+        if t >= 0.5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(Interrupted, match=r"^interrupted by signal 2 \(SIGINT, Ctrl-C\): .*; what it wrote is in "):
+        simulate_fleet_to_dir(scenario, 0, tmp_path / "stopped", ctrl_c)
+    status = read_status(tmp_path / "stopped")
+    assert status["state"] == "interrupted" and status["kind"] == "fleet"
+    assert not (tmp_path / "stopped" / "summary.json").exists()
