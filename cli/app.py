@@ -423,7 +423,7 @@ def relay(
         raise typer.BadParameter("expected an id (or --describe), got none", param_hint="--run-id")
     replay = None
     if replay_fates is not None:
-        replay = read_fates(replay_fates)
+        replay = read_fates(replay_fates, seed)
     if record_fates is not None:
         check_writable_dir(record_fates.parent, "--record-fates")
 
@@ -566,7 +566,7 @@ def run(
 ) -> None:
     """Run plant, controller, relay and monitor as separate processes over Zenoh (a fleet: worker processes)."""
     if replay_fates is not None:
-        read_fates(replay_fates)  # refuse a bad log before any process starts
+        read_fates(replay_fates, choices.seed)  # refuse a bad log before any process starts
     zenoh.check(ROLES)
     check_per_process(scenario, choices.per_process)
     out = out or new_run_dir(scenario.trigger.kind)

@@ -225,14 +225,23 @@ def write_trace(path: Path, trace: Trace) -> None:
     os.replace(partial, path)
 
 
-def read_fates(path: Path) -> dict[str, list[dict[str, Any]]]:
-    """The per-link fate records of a ``fates.json`` written by ``ncs relay --record-fates``."""
+def read_fates(path: Path, seed: int | None = None) -> dict[str, list[dict[str, Any]]]:
+    """The per-link fate records of a ``fates.json`` written by ``ncs relay --record-fates``.
+
+    With ``seed``, the log must have been recorded with it: a replay needs the recorded run's
+    messages, byte for byte, and another seed sends others.
+    """
     try:
         payload = json.loads(Path(path).read_text())
     except (OSError, ValueError) as exc:
-        raise ConfigError(f"--replay-fates: expected a fates.json file, got {path} ({exc})") from exc
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else "not JSON"
+        raise ConfigError(f"--replay-fates: expected a fates.json file, got {path} ({why})") from exc
     if not isinstance(payload, dict) or not all(isinstance(payload.get(d), list) for d in ("uplink", "downlink")):
         raise ConfigError(f"--replay-fates: expected uplink and downlink fate lists in {path}")
+    recorded = payload.get("seed")
+    if seed is not None and type(recorded) is int and recorded != seed:
+        raise ConfigError(f"--replay-fates: expected a log recorded with this run's seed {seed}, got one of seed "
+                          f"{recorded} ({path}; --seed {recorded} replays it)")
     return {d: payload[d] for d in ("uplink", "downlink")}
 
 

@@ -650,7 +650,8 @@ class ReplayLink:
         if fate.index != index:
             raise NetworkEmulationError(f"replay: record {index} is for message {fate.index}")
         if size != recorded_size:
-            raise NetworkEmulationError(f"replay: message {index} is {size} bytes, the log recorded {recorded_size}")
+            raise NetworkEmulationError(f"replay: message {index} is {size} bytes, the log recorded {recorded_size} "
+                                        "(a log of another scenario or trigger?)")
         self._count += 1
         return fate
 

@@ -82,6 +82,7 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
     (tmp_path / "folder.toml").mkdir()
     (tmp_path / "binary.key").write_bytes(b"\xff\x00\x13\x37\x99")
     (tmp_path / "binary.key").chmod(0o600)
+    (tmp_path / "seed0.json").write_text('{"seed": 0, "uplink": [], "downlink": []}')
     shutil.copytree(finished_run, tmp_path / "runs" / "made")
     return tmp_path
 
@@ -188,7 +189,15 @@ BAD = [
     (["compare", "--config", "folder.toml"], 2, r"--config: expected a TOML file, got 'folder\.toml', a directory"),
     (["run", "--key-file", "binary.key"], 2, r"--key-file: expected 64 hex digits in binary\.key"),
     (["keygen", "/proc/x"], 2, r"PATH: expected a new file in a folder that can be written, got /proc/x"),
-    (["run", "--replay-fates", "nofile.json"], 2, r"--replay-fates: expected a fates\.json file"),
+    (["run", "--replay-fates", "nofile.json"], 2, r"--replay-fates: expected a fates\.json file, got nofile\.json "
+                                                  r"\(No such file or directory\)$"),
+    (["run", "--replay-fates", "binary.key"], 2, r"--replay-fates: expected a fates\.json file, got binary\.key "
+                                                 r"\(not JSON\)$"),
+    (["run", "--replay-fates", "seed0.json", "--seed", "3"], 2, r"--replay-fates: expected a log recorded with this "
+                                                                r"run's seed 3, got one of seed 0 \(seed0\.json; "
+                                                                r"--seed 0 replays it\)$"),
+    (["relay", "--run-id", "x", "--replay-fates", "seed0.json", "--seed", "3"], 2,
+     r"--replay-fates: expected a log recorded with this run's seed 3"),
     (["run", "--zenoh-config", "nofile.json5"], 2, r"--zenoh-config: expected an existing file"),
     (["run", "--zenoh-config", "nowhere/{role}.json5"], 2, r"--zenoh-config: expected a file name in an existing "
                                                            r"folder, got 'nowhere/\{role\}\.json5'"),
