@@ -153,6 +153,14 @@ class SweepSpec:
         bad = [t for t in self.triggers if t not in TRIGGER_KINDS and t not in TRIGGER_ALIASES]
         if bad or not self.triggers:
             raise SweepError(f"--trigger: expected event, time or both, got {self.triggers!r}")
+        keys = [axis.key for axis in self.axes]
+        twice = next((key for key in keys if keys.count(key) > 1), None)
+        if twice is not None:
+            # The later axis would overwrite the earlier one's value in every point: only one would run.
+            alias = next((name for name, key in ALIASES.items() if key == twice), None)
+            given = " and ".join(f"{twice}={','.join(axis.texts)}" for axis in self.axes if axis.key == twice)
+            raise SweepError(f"sweep parameter {twice}{f' ({alias})' if alias else ''}: expected it once, all its "
+                             f"values in one KEY=v1,v2,…, got it {keys.count(twice)} times: {given}")
 
     def points(self) -> list[SweepPoint]:
         """Every run: the Cartesian product of the axes, then triggers, then seeds."""

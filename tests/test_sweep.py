@@ -50,6 +50,19 @@ def test_axes_take_dotted_keys_and_aliases():
         parse_seeds("x")
 
 
+@pytest.mark.parametrize(("params", "match"), [
+    (("alpha=0.1", "alpha=0.2"), r"^sweep parameter trigger\.alpha \(alpha\): expected it once, .* got it 2 times: "
+                                 r"trigger\.alpha=0\.1 and trigger\.alpha=0\.2$"),
+    (("alpha=0.1", "trigger.alpha=0.2,0.3"), r"trigger\.alpha \(alpha\): .* 2 times: trigger\.alpha=0\.1 and "
+                                             r"trigger\.alpha=0\.2,0\.3$"),
+    (("surface.k2=1", "epsilon=0.2", "surface.k2=2", "surface.k2=3"), r"^sweep parameter surface\.k2: .* 3 times"),
+])
+def test_a_parameter_swept_twice_is_refused(params, match):
+    """Before: the later axis overwrote the earlier's value in every point, so only its values ran."""
+    with pytest.raises(SweepError, match=match):
+        SweepSpec(tuple(parse_axis(p) for p in params), ("event",), (0,))
+
+
 def test_points_set_typed_values_parsed_once():
     spec = SweepSpec((parse_axis("delay=20ms,0.05"), parse_axis("law=smc")), ("event", "time"), (0,),
                      sets=("network.loss=2%",), duration=1.0)
