@@ -32,6 +32,8 @@ from ncs.experiments.sweep import (
     SweepError,
     SweepResult,
     SweepSpec,
+    check_sweep_dir,
+    clear_entries,
     parse_axis,
     parse_seeds,
     run_sweep,
@@ -105,6 +107,10 @@ def sweep(
         "--scheduler", metavar=SCHEDULER_FORM, show_default="none: worker processes here",
         help="Run the points on the Dask cluster of this scheduler (needs the dask extra); results are "
              "written here.")] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace what --out holds: an earlier run, or a sweep of other arguments (its tables and "
+                        "runs are removed first). A rerun of the same sweep needs none: it runs what is missing.")]
+    = False,
     plot: Annotated[bool, typer.Option("--plot", help="Also draw the Pareto figure (pareto.png, .svg).")] = False,
     formats: Annotated[str, typer.Option("--format", metavar="LIST", help="Figure formats with --plot: png, svg.")]
     = "png,svg",
@@ -134,10 +140,12 @@ def sweep(
     points = spec.points()
     for point in points:
         check_run_size(point.config)
+    replaced = check_sweep_dir(directory, spec, force)
     total = len(points)
     # Connected before anything is written, so that a scheduler that does not answer leaves nothing.
     with connect(address) if address is not None else contextlib.nullcontext() as client, \
             count_progress(f"sweep {directory.name}", total, console, enabled=not as_json) as progress:
+        clear_entries(replaced)
         result = run_sweep(spec, directory, jobs if jobs > 0 else (os.cpu_count() or 1), progress, client)
     files = write_sweep_outputs(result, plot, figure_formats)
     if as_json:

@@ -128,7 +128,7 @@ def holds_run(path: Path) -> bool:
                               or all((path / side).is_dir() for side in COMPARE_SIDES))
 
 
-def _a_runs(name: str) -> bool:
+def a_runs_name(name: str) -> bool:
     """Whether a file or folder of this name is one a run writes in its directory."""
     return name in (*RUN_FILES, *RUN_SUBDIRS, "config.toml") or _a_runs_leftover(name)
 
@@ -146,7 +146,7 @@ def prepare_run_dir(path: Path, force: bool, option: str = "--out") -> None:
     """
     check_writable_dir(path, option)
     if not holds_run(path):
-        if path.is_dir() and any(not _a_runs(entry.name) for entry in path.iterdir()):
+        if path.is_dir() and any(not a_runs_name(entry.name) for entry in path.iterdir()):
             # The user's own files, never mixed with a run's (what a run left, e.g. logs/, may stay).
             raise RunDirError(f"{option}: expected a new or empty directory, or an earlier run's, got "
                               f"{str(path)!r}, which holds files that are not a run's (choose another {option})")

@@ -22,6 +22,7 @@ import itertools
 import json
 import multiprocessing
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -42,6 +43,10 @@ from ncs.experiments.fleet import headline, simulate_fleet_to_dir
 from ncs.experiments.rundir import (
     SUMMARY,
     SWEEP_SPEC,
+    SWEEP_SUMMARY,
+    RunDirError,
+    a_runs_name,
+    directory_kind,
     is_complete_run,
     read_json,
     run_id_of_dir,
@@ -229,6 +234,67 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
         raise SweepError(f"--seeds: expected {expected}, got {text!r}")
     return seeds
+
+
+#: What a sweep writes in its directory besides its runs (and what ``ncs sweep --force`` removes).
+SWEEP_FILES = (SWEEP_SPEC, SWEEP_SUMMARY, "sweep.csv", "sweep.md", "sweep_runs.csv",
+               *(f"{figure}.{ext}" for figure in ("pareto", "grid") for ext in ("png", "svg")))
+RUN_ID_DIGITS = frozenset("0123456789abcdef")
+
+
+def _a_sweeps(entry: Path) -> bool:
+    """Whether ``entry`` is one a sweep writes: its tables, a run (its id: 12 hex digits), or a run's
+    files gathered from a cluster's worker before their rename (``.<id>.incoming-…``)."""
+    name = entry.name
+    if entry.is_dir() and not entry.is_symlink():
+        return (len(name) == 12 and set(name) <= RUN_ID_DIGITS) or (name.startswith(".") and ".incoming-" in name)
+    return entry.is_file() and name in SWEEP_FILES
+
+
+def check_sweep_dir(directory: Path, spec: SweepSpec, force: bool = False, option: str = "--out") -> list[Path]:
+    """Refuse a sweep directory that holds anything but this sweep, before anything is written.
+
+    New, empty, or this sweep's own (its ``sweep_spec.json`` is ``spec``: a rerun runs only what is
+    missing): nothing to do. Another sweep's, or an earlier run's (or compare's), is refused unless
+    ``force``; a folder of other files always is, as it is for ``ncs run``. Returns what ``force``
+    is to remove (:func:`clear_entries`, once everything else is checked): that sweep's tables
+    and runs, or that run's files.
+    """
+    if not directory.is_dir():
+        return []
+    entries = sorted(directory.iterdir())
+    if not entries:
+        return []
+    kind = directory_kind(directory)
+    expected = f"{option}: expected a new or empty directory, or this sweep's own, got {str(directory)!r}"
+    if kind == "sweep":
+        try:
+            same = read_json(directory / SWEEP_SPEC) == json.loads(json.dumps(spec.as_dict()))
+        except RunDirError:
+            same = False
+        if same:
+            return []
+        what, ours = "another sweep (of other arguments, or an unreadable sweep_spec.json)", _a_sweeps
+    elif kind in ("run", "compare"):
+        what, ours = f"the {kind} {run_id_of_dir(directory)!r}", lambda entry: a_runs_name(entry.name)
+    else:
+        raise RunDirError(f"{expected}, which holds files that are not a sweep's (choose another {option})")
+    foreign = [entry.name for entry in entries if not ours(entry)]
+    if foreign:
+        raise RunDirError(f"{expected}, which holds {what} and files that are not its "
+                          f"({', '.join(foreign[:3])}{', …' if len(foreign) > 3 else ''}; choose another {option})")
+    if not force:
+        raise RunDirError(f"{expected}, which holds {what} already (--force replaces it, or choose another {option})")
+    return entries
+
+
+def clear_entries(entries: Sequence[Path]) -> None:
+    """Remove what :func:`check_sweep_dir` found to replace (a run's files, another sweep's tables and runs)."""
+    for entry in entries:
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink(missing_ok=True)
 
 
 def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path,

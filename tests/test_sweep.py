@@ -17,10 +17,12 @@ import pytest
 from typer.testing import CliRunner
 
 from ncs.cli.app import app
+from ncs.cli.errors import error_line
 from ncs.config.loading import load_config
 from ncs.core.errors import ConfigError
 from ncs.experiments.baseline import find_baseline, metrics_of, with_trigger
-from ncs.experiments.sweep import SweepError, SweepSpec, parse_axis, parse_seeds, run_id_of
+from ncs.experiments.rundir import RunDirError
+from ncs.experiments.sweep import SweepError, SweepSpec, check_sweep_dir, parse_axis, parse_seeds, run_id_of
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.plant.triggers import PeriodicTrigger
@@ -129,6 +131,82 @@ def test_a_restarted_sweep_reruns_only_the_unfinished_run(tmp_path):
     for run_id, mtime in kept.items():
         assert (out / run_id / "summary.json").stat().st_mtime_ns == mtime
     assert [r["iae_ss"] for r in second["runs"]] == [r["iae_ss"] for r in first["runs"]]
+
+
+def _spec(*params: str) -> SweepSpec:
+    return SweepSpec(tuple(parse_axis(p) for p in params), ("event",), (0,), duration=1.0)
+
+
+def _lay_out(path: Path, layout: str) -> None:
+    """A directory as a user may give to --out: what is in it, by name."""
+    files = {"empty": [], "own files": ["notes.txt"],
+             "run": ["config.toml", "trace.csv", "status.json", "summary.json"],
+             "compare": ["compare.json", "status.json", "event/summary.json", "time/summary.json"],
+             "run and own files": ["trace.csv", "summary.json", "notes.txt"],
+             "same sweep": ["sweep_spec.json", "sweep.csv", "8d7442548739/summary.json"],
+             "other sweep": ["sweep_spec.json", "sweep.csv", "sweep.json", "pareto.png", "4cfa9932a829/summary.json",
+                             ".4cfa9932a829.incoming-x/trace.csv"],
+             "other sweep and own files": ["sweep_spec.json", "sweep.csv", "4cfa9932a829/summary.json", "notes.md"],
+             "unreadable sweep": ["sweep_spec.json", "sweep.csv"]}[layout]
+    path.mkdir()
+    for name in files:
+        (path / name).parent.mkdir(parents=True, exist_ok=True)
+        (path / name).write_text("{}")
+    if "sweep" in layout and layout != "unreadable sweep":
+        spec = _spec("alpha=0.1") if layout == "same sweep" else _spec("alpha=0.2")
+        (path / "sweep_spec.json").write_text(json.dumps(spec.as_dict()))
+
+
+@pytest.mark.parametrize(("layout", "force", "match"), [
+    ("empty", False, None),
+    ("same sweep", False, None),  # a rerun: it runs what is missing
+    ("same sweep", True, None),  # and keeps what is finished, --force or not
+    ("own files", False, r"^--out: expected a new or empty directory, or this sweep's own, got '.*/out', which "
+                         r"holds files that are not a sweep's \(choose another --out\)$"),
+    ("own files", True, r"holds files that are not a sweep's"),
+    ("run", False, r"^--out: .*, which holds the run 'out' already \(--force replaces it, or choose another --out\)$"),
+    ("run", True, None),
+    ("compare", False, r"which holds the compare 'out' already \(--force replaces it"),
+    ("compare", True, None),
+    ("run and own files", True, r"which holds the run 'out' and files that are not its \(notes\.txt; choose another"),
+    ("other sweep", False, r"which holds another sweep \(of other arguments.*\) already \(--force replaces it"),
+    ("other sweep", True, None),
+    ("other sweep and own files", True, r"which holds another sweep .* files that are not its \(notes\.md;"),
+    ("unreadable sweep", False, r"which holds another sweep \(of other arguments, or an unreadable sweep_spec"),
+])
+def test_a_sweep_goes_into_a_new_directory_its_own_or_with_force_a_replaced_one(tmp_path, layout, force, match):
+    out = tmp_path / "out"
+    _lay_out(out, layout)
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    if match is not None:
+        with pytest.raises(RunDirError, match=match):
+            check_sweep_dir(out, _spec("alpha=0.1"), force)
+        assert sorted(p.relative_to(out) for p in out.rglob("*")) == before  # nothing touched
+        return
+    replaced = check_sweep_dir(out, _spec("alpha=0.1"), force)
+    assert sorted(replaced) == (sorted(out.iterdir()) if layout not in ("empty", "same sweep") else [])
+
+
+@pytest.mark.parametrize(("layout", "args", "left"), [
+    ("own files", (), ["notes.txt"]),
+    ("run", (), ["config.toml", "status.json", "summary.json", "trace.csv"]),
+    ("other sweep", (), [".4cfa9932a829.incoming-x", "4cfa9932a829", "pareto.png", "sweep.csv", "sweep.json",
+                         "sweep_spec.json"]),
+    ("other sweep", ("--force",), ["8d7442548739", "sweep.csv", "sweep.json", "sweep.md", "sweep_runs.csv",
+                                   "sweep_spec.json"]),
+    ("run", ("--force",), ["8d7442548739", "sweep.csv", "sweep.json", "sweep.md", "sweep_runs.csv", "sweep_spec.json"]),
+])
+def test_sweep_out_refuses_what_is_not_its_own_before_writing_and_force_replaces_it(tmp_path, layout, args, left):
+    """Before: every one ran, mixing the sweep's files into the folder (a run then listed as a sweep)."""
+    out = tmp_path / "out"
+    _lay_out(out, layout)
+    result = RUNNER.invoke(app, ["sweep", "alpha=0.1", "--duration", "1", "--jobs", "1", "--out", str(out), *args])
+    if args:
+        assert result.exit_code == 0, result.output
+        assert json.loads((out / "sweep_spec.json").read_text()) == _spec("alpha=0.1").as_dict()
+    else:
+        assert isinstance(result.exception, RunDirError) and error_line(result.exception)[1] == 2, result.output
+    assert sorted(p.name for p in out.iterdir()) == left
 
 
 @pytest.mark.slow
