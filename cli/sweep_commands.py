@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shlex
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -25,7 +26,15 @@ from ncs.experiments.baseline import find_baseline
 from ncs.experiments.cluster import SCHEDULER_FORM, connect, parse_scheduler
 from ncs.experiments.plots import parse_formats
 from ncs.experiments.records import format_cell, records_markdown, write_records_csv
-from ncs.experiments.rundir import SWEEP_SPEC, SWEEP_SUMMARY, check_writable_dir, read_json, resolve_run, run_id_of_dir
+from ncs.experiments.rundir import (
+    SWEEP_SPEC,
+    SWEEP_SUMMARY,
+    check_writable_dir,
+    read_json,
+    resolve_run,
+    run_id_of_dir,
+    run_ref,
+)
 from ncs.experiments.sweep import (
     BACKENDS,
     SWEEP_TRIGGERS,
@@ -154,7 +163,7 @@ def sweep(
     print_points(result.point_rows(), f"sweep {run_id_of_dir(directory)} (means over {len(spec.seeds)} "
                                       "seed(s); bold: Pareto front of N_up and IAE_ss)")
     console.print(f"ran {len(result.ran)}, kept {len(result.skipped)} finished run(s); results in {directory} "
-                  f"(ncs show {run_id_of_dir(directory)})")
+                  f"(ncs show {shlex.quote(run_ref(directory))})")
 
 
 @scenario_recipe("allow_violations")

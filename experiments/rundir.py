@@ -75,6 +75,15 @@ def run_id_of_dir(path: Path, root: Path = RUNS_ROOT) -> str:
         return Path(os.path.abspath(path)).name
 
 
+def run_ref(path: Path, root: Path = RUNS_ROOT) -> str:
+    """What names ``path`` to ``ncs show``, ``ncs plot`` and ``ncs sweep --resume``: its id when it is
+    under ``root``, else its path (a folder's name alone would be looked up under ``root``)."""
+    try:
+        return Path(os.path.abspath(path)).relative_to(os.path.abspath(root)).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def resolve_run(text: str | Path, root: Path = RUNS_ROOT, option: str = "RUN") -> Path:
     """The directory a run id or path names: the path itself if it exists, else ``root/text``."""
     path = Path(text)

@@ -22,6 +22,7 @@ import itertools
 import json
 import multiprocessing
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -50,6 +51,7 @@ from ncs.experiments.rundir import (
     is_complete_run,
     read_json,
     run_id_of_dir,
+    run_ref,
     simulate_to_dir,
     write_config,
 )
@@ -571,20 +573,31 @@ def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
         if progress is not None:
             progress(finished)
 
-    if client is not None:
-        def arrived(i: int, files: dict[str, bytes]) -> None:
-            write_point(directory / pending[i].run_id, files)
-            done(i, {})
+    try:
+        if client is not None:
+            def arrived(i: int, files: dict[str, bytes]) -> None:
+                write_point(directory / pending[i].run_id, files)
+                done(i, {})
 
-        cluster_map(client, execute_point_packed, [(p.config, p.seed, p.backend, p.run_id) for p in pending],
-                    [p.run_id for p in pending], arrived)
-        return _result(spec, directory, points, pending, skipped)
-    workers = min(jobs, len(pending))
-    with worker_pool(workers) as pool:
-        parallel_map(execute_point, [(p.config, p.seed, p.backend, directory / p.run_id, workers > 1)
-                                     for p in pending], pool,
-                     done)
+            cluster_map(client, execute_point_packed, [(p.config, p.seed, p.backend, p.run_id) for p in pending],
+                        [p.run_id for p in pending], arrived)
+        else:
+            workers = min(jobs, len(pending))
+            with worker_pool(workers) as pool:
+                parallel_map(execute_point, [(p.config, p.seed, p.backend, directory / p.run_id, workers > 1)
+                                             for p in pending], pool,
+                             done)
+    except (Interrupted, KeyboardInterrupt) as exc:
+        # Said here, whatever ran the points (this process, the pool, a cluster), with where to go on from.
+        signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+        raise Interrupted(signum, stopped_text(directory, finished, len(points))) from None
     return _result(spec, directory, points, pending, skipped)
+
+
+def stopped_text(directory: Path, finished: int, total: int) -> str:
+    """What an interrupted sweep says: how far it got, where its results are and how to go on."""
+    return (f"the sweep was stopped with {finished} of {total} runs finished; what it wrote is in {directory} "
+            f"(ncs sweep --resume {shlex.quote(run_ref(directory))} runs the rest)")
 
 
 def _result(spec: SweepSpec, directory: Path, points: list[SweepPoint], pending: list[SweepPoint],

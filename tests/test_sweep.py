@@ -6,6 +6,7 @@ import contextlib
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -209,6 +210,34 @@ def test_sweep_out_refuses_what_is_not_its_own_before_writing_and_force_replaces
     assert sorted(p.name for p in out.iterdir()) == left
 
 
+@pytest.mark.parametrize("under_runs", [True, False])
+def test_an_interrupted_sweep_says_how_far_it_got_and_the_resume_it_prints_works(tmp_path, monkeypatch, under_runs):
+    """Before: only 'interrupted by signal 2 (SIGINT, Ctrl-C): the sweep was stopped'."""
+    from ncs.core.errors import Interrupted
+    from ncs.experiments import sweep
+
+    monkeypatch.chdir(tmp_path)
+    spec = _spec("alpha=0.1,0.2,0.3")
+    directory = spec.default_dir() if under_runs else tmp_path / "elsewhere" / "sw"
+    real, calls = sweep.execute_point, []
+
+    def ctrl_c_in_the_second(*args):
+        calls.append(args)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(sweep, "execute_point", ctrl_c_in_the_second)
+    with pytest.raises(Interrupted) as stopped:
+        sweep.run_sweep(spec, directory, jobs=1)
+    ref = str(directory) if not under_runs else directory.name
+    assert str(stopped.value) == (f"interrupted by signal 2 (SIGINT, Ctrl-C): the sweep was stopped with 1 of 3 runs "
+                                  f"finished; what it wrote is in {directory} (ncs sweep --resume {ref} runs the rest)")
+    monkeypatch.setattr(sweep, "execute_point", real)
+    resumed = _sweep("--resume", ref, "--jobs", "1")
+    assert len(resumed["ran"]) == 2 and resumed["skipped"] == [calls[0][3].name]
+
+
 @pytest.mark.slow
 def test_sweep_in_spawned_workers_with_both_triggers_and_a_pareto_figure(tmp_path):
     out = tmp_path / "sw"
@@ -291,7 +320,9 @@ def test_a_signal_stops_a_sweep_and_its_workers_at_once_as_one_line(tmp_path, si
         os.kill(sweep.pid, signum)
     _, stderr = sweep.communicate(timeout=30)  # a 400-s point takes minutes: only the signal ends it sooner
     assert sweep.returncode == 128 + signum, stderr
-    assert stderr.strip().splitlines()[-1].startswith(f"error: interrupted by signal {int(signum)}"), stderr
+    assert re.fullmatch(rf"error: interrupted by signal {int(signum)} \(.*\): the sweep was stopped with [0-2] of 16 "
+                        rf"runs finished; what it wrote is in {re.escape(str(out))} \(ncs sweep --resume "
+                        rf"{re.escape(str(out))} runs the rest\)", stderr.strip().splitlines()[-1]), stderr
     assert "Traceback" not in stderr
     states = [json.loads(p.read_text())["state"] for p in out.glob("*/status.json")]
     assert "interrupted" in states and "running" not in states, states
