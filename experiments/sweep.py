@@ -317,14 +317,42 @@ def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path
     root = Path(__file__).resolve().parent.parent
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     # --force: the point's directory is the sweep's, and a failed attempt may have left files in it.
-    done = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--config", str(run_dir / "config.toml"),
-                           "--seed", str(seed), "--out", str(run_dir), "--json", "--force",
-                           *(["--no-pin-loop"] if side_by_side else [])],
-                          capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL, check=False)
-    if done.returncode != 0:
-        raise ProcessFailure(f"run {run_dir.name}: expected exit code 0, got {done.returncode}: "
-                             f"{done.stderr.strip()[-500:]}")
+    returncode, stderr = run_point_process(
+        [sys.executable, "-m", "ncs.cli.app", "run", "--config", str(run_dir / "config.toml"), "--seed", str(seed),
+         "--out", str(run_dir), "--json", "--force", *(["--no-pin-loop"] if side_by_side else [])], env)
+    if returncode != 0:
+        raise ProcessFailure(f"run {run_dir.name}: expected exit code 0, got {returncode}: {stderr.strip()[-500:]}")
     return read_json(run_dir / SUMMARY)
+
+
+#: How long an interrupted point's ``ncs run`` has to stop its processes and record its run as interrupted.
+POINT_STOP_S = 30.0
+
+
+def run_point_process(command: list[str], env: dict[str, str]) -> tuple[int, str]:
+    """Run a distributed point's ``ncs run``: its exit code and its stderr.
+
+    It runs in a session of its own, so that a Ctrl-C at the terminal reaches the sweep and not it:
+    whatever ends the wait here (Ctrl-C, SIGTERM, a worker told to stop) tells it with one SIGINT,
+    and leaves it the time to stop its processes and record its run as interrupted. (Before, the
+    wait's end killed it at once, and its status.json kept saying running.)
+    """
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                             text=True, env=env, start_new_session=True)
+    try:
+        _, stderr = child.communicate()
+    except BaseException:
+        try:
+            child.send_signal(signal.SIGINT)
+            child.communicate(timeout=POINT_STOP_S)
+        except subprocess.TimeoutExpired:
+            pass
+        finally:
+            if child.poll() is None:  # too slow, or a second Ctrl-C here
+                child.kill()
+                child.wait()
+        raise
+    return child.returncode, stderr
 
 
 def execute_point_packed(config: ScenarioConfig, seed: int, backend: str, run_id: str) -> dict[str, bytes]:

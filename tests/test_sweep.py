@@ -351,3 +351,33 @@ def test_a_workers_first_sigterm_interrupts_its_point_and_a_second_is_ignored(tm
     finally:
         signal.signal(signal.SIGTERM, previous)
     assert read_status(tmp_path / "p")["state"] == "interrupted"
+
+
+POINT_CHILD = """
+import os, pathlib, signal, sys
+out = pathlib.Path(sys.argv[1])
+def stop(signum, frame):
+    out.write_text(f"{signum} {os.getsid(0) == os.getpid()}")  # what a run records as interrupted
+    sys.exit(130)
+signal.signal(signal.SIGINT, stop)
+os.kill(os.getppid(), signal.SIGUSR1)  # the sweep is interrupted while it waits for this point
+signal.pause()
+"""
+
+
+def test_an_interrupted_distributed_point_is_told_and_given_the_time_to_record_it(tmp_path):
+    """Before: the wait's end killed ``ncs run`` at once (its status.json kept saying running)."""
+    from ncs.core.errors import Interrupted
+    from ncs.experiments.sweep import run_point_process
+
+    def interrupt(signum, _frame):
+        raise Interrupted(signum)
+
+    previous = signal.signal(signal.SIGUSR1, interrupt)
+    try:
+        with pytest.raises(Interrupted, match=f"signal {int(signal.SIGUSR1)}"):
+            run_point_process([sys.executable, "-c", POINT_CHILD, str(tmp_path / "said")], dict(os.environ))
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+    # Told once, with SIGINT, in a session of its own (a Ctrl-C at the terminal reaches the sweep only).
+    assert (tmp_path / "said").read_text() == f"{int(signal.SIGINT)} True"
