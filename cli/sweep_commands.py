@@ -118,7 +118,8 @@ def sweep(
              "written here.")] = None,
     force: Annotated[bool, typer.Option(
         "--force", help="Replace what --out holds: an earlier run, or a sweep of other arguments (its tables and "
-                        "runs are removed first). A rerun of the same sweep needs none: it runs what is missing.")]
+                        "the runs this sweep does not share are removed first). A rerun of the same sweep needs "
+                        "none: it runs what is missing.")]
     = False,
     plot: Annotated[bool, typer.Option("--plot", help="Also draw the Pareto figure (pareto.png, .svg).")] = False,
     formats: Annotated[str, typer.Option("--format", metavar="LIST", help="Figure formats with --plot: png, svg.")]

@@ -259,8 +259,9 @@ def check_sweep_dir(directory: Path, spec: SweepSpec, force: bool = False, optio
     New, empty, or this sweep's own (its ``sweep_spec.json`` is ``spec``: a rerun runs only what is
     missing): nothing to do. Another sweep's, or an earlier run's (or compare's), is refused unless
     ``force``; a folder of other files always is, as it is for ``ncs run``. Returns what ``force``
-    is to remove (:func:`clear_entries`, once everything else is checked): that sweep's tables
-    and runs, or that run's files.
+    is to remove (:func:`clear_entries`, once everything else is checked): that run's files, or
+    that sweep's tables and those of its runs that ``spec`` does not run (a run of the same id is
+    the same run, so a sweep extended with --force keeps what it shares).
     """
     if not directory.is_dir():
         return []
@@ -287,6 +288,10 @@ def check_sweep_dir(directory: Path, spec: SweepSpec, force: bool = False, optio
                           f"({', '.join(foreign[:3])}{', …' if len(foreign) > 3 else ''}; choose another {option})")
     if not force:
         raise RunDirError(f"{expected}, which holds {what} already (--force replaces it, or choose another {option})")
+    if kind == "sweep":
+        # A run of the same id is the same run (config, seed and backend): kept, as a rerun keeps it.
+        shared = {point.run_id for point in spec.points()}
+        return [entry for entry in entries if entry.name not in shared]
     return entries
 
 

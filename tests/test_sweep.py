@@ -188,6 +188,14 @@ def test_a_sweep_goes_into_a_new_directory_its_own_or_with_force_a_replaced_one(
     assert sorted(replaced) == (sorted(out.iterdir()) if layout not in ("empty", "same sweep") else [])
 
 
+def test_a_sweep_extended_with_force_keeps_the_runs_it_shares(tmp_path):
+    out = tmp_path / "out"
+    _lay_out(out, "same sweep")  # alpha=0.1, its run 8d7442548739
+    with pytest.raises(RunDirError, match="which holds another sweep"):
+        check_sweep_dir(out, _spec("alpha=0.1,0.2"))
+    assert check_sweep_dir(out, _spec("alpha=0.1,0.2"), force=True) == [out / "sweep.csv", out / "sweep_spec.json"]
+
+
 @pytest.mark.parametrize(("layout", "args", "left"), [
     ("own files", (), ["notes.txt"]),
     ("run", (), ["config.toml", "status.json", "summary.json", "trace.csv"]),

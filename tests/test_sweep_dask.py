@@ -127,7 +127,8 @@ def test_a_sweep_started_here_resumes_on_the_cluster_without_recomputing(schedul
     part = _sweep("alpha=0.1", "--duration", "1", "--jobs", "1", "--out", out)
     (kept,) = part["ran"]
     mtime = (out / kept / "summary.json").stat().st_mtime_ns
-    whole = _sweep("alpha=0.1,0.2", "--duration", "1", "--scheduler", scheduler, "--out", out)
+    # Other arguments than the sweep in --out: --force, which keeps the run both sweeps share.
+    whole = _sweep("alpha=0.1,0.2", "--duration", "1", "--scheduler", scheduler, "--out", out, "--force")
     assert whole["skipped"] == [kept] and len(whole["ran"]) == 1 and kept not in whole["ran"]
     again = _sweep("--resume", out, "--scheduler", scheduler)
     assert again["ran"] == [] and sorted(again["skipped"]) == sorted(r["run_id"] for r in whole["runs"])
