@@ -47,7 +47,8 @@ def run_sweep(runs: Path, seeds: int, jobs: int, robots: tuple[int, ...]) -> lis
     """``ncs sweep`` over N × trigger × seed; each run's summary, with its seed and trigger."""
     command = [str(ROOT / ".venv" / "bin" / "ncs"), "sweep", "fleet.robots=" + ",".join(map(str, robots)),
                "--trigger", "both", "--seeds", str(seeds), "--jobs", str(jobs),
-               "--set", f'network.profile="{PROFILE}"', "--out", str(runs), "--json"]
+               "--set", f'network.profile="{PROFILE}"', "--out", str(runs), "--json",
+               "--force"]  # the tool's own directory: another --seeds or N keeps the runs it shares
     print("running:", " ".join(command[1:]), file=sys.stderr, flush=True)
     subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
     rows = json.loads((runs / "sweep.json").read_text())["runs"]

@@ -53,7 +53,8 @@ def default_epsilon() -> float:
 def run_sweep(runs: Path, seeds: int, jobs: int) -> list[dict]:
     """``ncs sweep`` over ε × law; the per-run rows of its ``sweep.json``."""
     command = [str(ROOT / ".venv" / "bin" / "ncs"), "sweep", "epsilon=" + ",".join(map(str, EPSILONS)),
-               "law=" + ",".join(LAWS), "--seeds", str(seeds), "--jobs", str(jobs), "--out", str(runs), "--json"]
+               "law=" + ",".join(LAWS), "--seeds", str(seeds), "--jobs", str(jobs), "--out", str(runs), "--json",
+               "--force"]  # the tool's own directory: another --seeds keeps the runs it shares
     print("running:", " ".join(command[1:]), file=sys.stderr, flush=True)
     subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
     return json.loads((runs / "sweep.json").read_text())["runs"]
