@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shlex
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -25,13 +26,23 @@ from ncs.experiments.baseline import find_baseline
 from ncs.experiments.cluster import SCHEDULER_FORM, connect, parse_scheduler
 from ncs.experiments.plots import parse_formats
 from ncs.experiments.records import format_cell, records_markdown, write_records_csv
-from ncs.experiments.rundir import SWEEP_SPEC, SWEEP_SUMMARY, check_writable_dir, read_json, resolve_run, run_id_of_dir
+from ncs.experiments.rundir import (
+    SWEEP_SPEC,
+    SWEEP_SUMMARY,
+    check_writable_dir,
+    read_json,
+    resolve_run,
+    run_id_of_dir,
+    run_ref,
+)
 from ncs.experiments.sweep import (
     BACKENDS,
     SWEEP_TRIGGERS,
     SweepError,
     SweepResult,
     SweepSpec,
+    check_sweep_dir,
+    clear_entries,
     parse_axis,
     parse_seeds,
     run_sweep,
@@ -105,6 +116,11 @@ def sweep(
         "--scheduler", metavar=SCHEDULER_FORM, show_default="none: worker processes here",
         help="Run the points on the Dask cluster of this scheduler (needs the dask extra); results are "
              "written here.")] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Replace what --out holds: an earlier run, or a sweep of other arguments (its tables and "
+                        "the runs this sweep does not share are removed first). A rerun of the same sweep needs "
+                        "none: it runs what is missing.")]
+    = False,
     plot: Annotated[bool, typer.Option("--plot", help="Also draw the Pareto figure (pareto.png, .svg).")] = False,
     formats: Annotated[str, typer.Option("--format", metavar="LIST", help="Figure formats with --plot: png, svg.")]
     = "png,svg",
@@ -134,10 +150,12 @@ def sweep(
     points = spec.points()
     for point in points:
         check_run_size(point.config)
+    replaced = check_sweep_dir(directory, spec, force)
     total = len(points)
     # Connected before anything is written, so that a scheduler that does not answer leaves nothing.
     with connect(address) if address is not None else contextlib.nullcontext() as client, \
             count_progress(f"sweep {directory.name}", total, console, enabled=not as_json) as progress:
+        clear_entries(replaced)
         result = run_sweep(spec, directory, jobs if jobs > 0 else (os.cpu_count() or 1), progress, client)
     files = write_sweep_outputs(result, plot, figure_formats)
     if as_json:
@@ -146,7 +164,7 @@ def sweep(
     print_points(result.point_rows(), f"sweep {run_id_of_dir(directory)} (means over {len(spec.seeds)} "
                                       "seed(s); bold: Pareto front of N_up and IAE_ss)")
     console.print(f"ran {len(result.ran)}, kept {len(result.skipped)} finished run(s); results in {directory} "
-                  f"(ncs show {run_id_of_dir(directory)})")
+                  f"(ncs show {shlex.quote(run_ref(directory))})")
 
 
 @scenario_recipe("allow_violations")

@@ -76,7 +76,8 @@ def run_id_of_dir(path: Path, root: Path = RUNS_ROOT) -> str:
 
 
 def run_ref(path: Path, root: Path = RUNS_ROOT) -> str:
-    """What names ``path`` to ``ncs show`` and ``--resume``: its id under ``root``, else the path itself."""
+    """What names ``path`` to ``ncs show``, ``ncs plot`` and ``ncs sweep --resume``: its id when it is
+    under ``root``, else its path (a folder's name alone would be looked up under ``root``)."""
     try:
         return Path(os.path.abspath(path)).relative_to(os.path.abspath(root)).as_posix()
     except ValueError:
@@ -136,7 +137,7 @@ def holds_run(path: Path) -> bool:
                               or all((path / side).is_dir() for side in COMPARE_SIDES))
 
 
-def _a_runs(name: str) -> bool:
+def a_runs_name(name: str) -> bool:
     """Whether a file or folder of this name is one a run writes in its directory."""
     return name in (*RUN_FILES, *RUN_SUBDIRS, "config.toml") or _a_runs_leftover(name)
 
@@ -154,7 +155,7 @@ def prepare_run_dir(path: Path, force: bool, option: str = "--out") -> None:
     """
     check_writable_dir(path, option)
     if not holds_run(path):
-        if path.is_dir() and any(not _a_runs(entry.name) for entry in path.iterdir()):
+        if path.is_dir() and any(not a_runs_name(entry.name) for entry in path.iterdir()):
             # The user's own files, never mixed with a run's (what a run left, e.g. logs/, may stay).
             raise RunDirError(f"{option}: expected a new or empty directory, or an earlier run's, got "
                               f"{str(path)!r}, which holds files that are not a run's (choose another {option})")

@@ -22,6 +22,8 @@ import itertools
 import json
 import multiprocessing
 import os
+import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -42,9 +44,14 @@ from ncs.experiments.fleet import headline, simulate_fleet_to_dir
 from ncs.experiments.rundir import (
     SUMMARY,
     SWEEP_SPEC,
+    SWEEP_SUMMARY,
+    RunDirError,
+    a_runs_name,
+    directory_kind,
     is_complete_run,
     read_json,
     run_id_of_dir,
+    run_ref,
     simulate_to_dir,
     write_config,
 )
@@ -153,6 +160,14 @@ class SweepSpec:
         bad = [t for t in self.triggers if t not in TRIGGER_KINDS and t not in TRIGGER_ALIASES]
         if bad or not self.triggers:
             raise SweepError(f"--trigger: expected event, time or both, got {self.triggers!r}")
+        keys = [axis.key for axis in self.axes]
+        twice = next((key for key in keys if keys.count(key) > 1), None)
+        if twice is not None:
+            # The later axis would overwrite the earlier one's value in every point: only one would run.
+            alias = next((name for name, key in ALIASES.items() if key == twice), None)
+            given = " and ".join(f"{twice}={','.join(axis.texts)}" for axis in self.axes if axis.key == twice)
+            raise SweepError(f"sweep parameter {twice}{f' ({alias})' if alias else ''}: expected it once, all its "
+                             f"values in one KEY=v1,v2,…, got it {keys.count(twice)} times: {given}")
 
     def points(self) -> list[SweepPoint]:
         """Every run: the Cartesian product of the axes, then triggers, then seeds."""
@@ -223,6 +238,72 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     return seeds
 
 
+#: What a sweep writes in its directory besides its runs (and what ``ncs sweep --force`` removes).
+SWEEP_FILES = (SWEEP_SPEC, SWEEP_SUMMARY, "sweep.csv", "sweep.md", "sweep_runs.csv",
+               *(f"{figure}.{ext}" for figure in ("pareto", "grid") for ext in ("png", "svg")))
+RUN_ID_DIGITS = frozenset("0123456789abcdef")
+
+
+def _a_sweeps(entry: Path) -> bool:
+    """Whether ``entry`` is one a sweep writes: its tables, a run (its id: 12 hex digits), or a run's
+    files gathered from a cluster's worker before their rename (``.<id>.incoming-…``)."""
+    name = entry.name
+    if entry.is_dir() and not entry.is_symlink():
+        return (len(name) == 12 and set(name) <= RUN_ID_DIGITS) or (name.startswith(".") and ".incoming-" in name)
+    return entry.is_file() and name in SWEEP_FILES
+
+
+def check_sweep_dir(directory: Path, spec: SweepSpec, force: bool = False, option: str = "--out") -> list[Path]:
+    """Refuse a sweep directory that holds anything but this sweep, before anything is written.
+
+    New, empty, or this sweep's own (its ``sweep_spec.json`` is ``spec``: a rerun runs only what is
+    missing): nothing to do. Another sweep's, or an earlier run's (or compare's), is refused unless
+    ``force``; a folder of other files always is, as it is for ``ncs run``. Returns what ``force``
+    is to remove (:func:`clear_entries`, once everything else is checked): that run's files, or
+    that sweep's tables and those of its runs that ``spec`` does not run (a run of the same id is
+    the same run, so a sweep extended with --force keeps what it shares).
+    """
+    if not directory.is_dir():
+        return []
+    entries = sorted(directory.iterdir())
+    if not entries:
+        return []
+    kind = directory_kind(directory)
+    expected = f"{option}: expected a new or empty directory, or this sweep's own, got {str(directory)!r}"
+    if kind == "sweep":
+        try:
+            same = read_json(directory / SWEEP_SPEC) == json.loads(json.dumps(spec.as_dict()))
+        except RunDirError:
+            same = False
+        if same:
+            return []
+        what, ours = "another sweep (of other arguments, or an unreadable sweep_spec.json)", _a_sweeps
+    elif kind in ("run", "compare"):
+        what, ours = f"the {kind} {run_id_of_dir(directory)!r}", lambda entry: a_runs_name(entry.name)
+    else:
+        raise RunDirError(f"{expected}, which holds files that are not a sweep's (choose another {option})")
+    foreign = [entry.name for entry in entries if not ours(entry)]
+    if foreign:
+        raise RunDirError(f"{expected}, which holds {what} and files that are not its "
+                          f"({', '.join(foreign[:3])}{', …' if len(foreign) > 3 else ''}; choose another {option})")
+    if not force:
+        raise RunDirError(f"{expected}, which holds {what} already (--force replaces it, or choose another {option})")
+    if kind == "sweep":
+        # A run of the same id is the same run (config, seed and backend): kept, as a rerun keeps it.
+        shared = {point.run_id for point in spec.points()}
+        return [entry for entry in entries if entry.name not in shared]
+    return entries
+
+
+def clear_entries(entries: Sequence[Path]) -> None:
+    """Remove what :func:`check_sweep_dir` found to replace (a run's files, another sweep's tables and runs)."""
+    for entry in entries:
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink(missing_ok=True)
+
+
 def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path,
                   side_by_side: bool = False) -> dict[str, Any]:
     """Run one point into ``run_dir`` and return its summary (a top-level function, so spawn can pickle it).
@@ -241,14 +322,42 @@ def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path
     root = Path(__file__).resolve().parent.parent
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     # --force: the point's directory is the sweep's, and a failed attempt may have left files in it.
-    done = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--config", str(run_dir / "config.toml"),
-                           "--seed", str(seed), "--out", str(run_dir), "--json", "--force",
-                           *(["--no-pin-loop"] if side_by_side else [])],
-                          capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL, check=False)
-    if done.returncode != 0:
-        raise ProcessFailure(f"run {run_dir.name}: expected exit code 0, got {done.returncode}: "
-                             f"{done.stderr.strip()[-500:]}")
+    returncode, stderr = run_point_process(
+        [sys.executable, "-m", "ncs.cli.app", "run", "--config", str(run_dir / "config.toml"), "--seed", str(seed),
+         "--out", str(run_dir), "--json", "--force", *(["--no-pin-loop"] if side_by_side else [])], env)
+    if returncode != 0:
+        raise ProcessFailure(f"run {run_dir.name}: expected exit code 0, got {returncode}: {stderr.strip()[-500:]}")
     return read_json(run_dir / SUMMARY)
+
+
+#: How long an interrupted point's ``ncs run`` has to stop its processes and record its run as interrupted.
+POINT_STOP_S = 30.0
+
+
+def run_point_process(command: list[str], env: dict[str, str]) -> tuple[int, str]:
+    """Run a distributed point's ``ncs run``: its exit code and its stderr.
+
+    It runs in a session of its own, so that a Ctrl-C at the terminal reaches the sweep and not it:
+    whatever ends the wait here (Ctrl-C, SIGTERM, a worker told to stop) tells it with one SIGINT,
+    and leaves it the time to stop its processes and record its run as interrupted. (Before, the
+    wait's end killed it at once, and its status.json kept saying running.)
+    """
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                             text=True, env=env, start_new_session=True)
+    try:
+        _, stderr = child.communicate()
+    except BaseException:
+        try:
+            child.send_signal(signal.SIGINT)
+            child.communicate(timeout=POINT_STOP_S)
+        except subprocess.TimeoutExpired:
+            pass
+        finally:
+            if child.poll() is None:  # too slow, or a second Ctrl-C here
+                child.kill()
+                child.wait()
+        raise
+    return child.returncode, stderr
 
 
 def execute_point_packed(config: ScenarioConfig, seed: int, backend: str, run_id: str) -> dict[str, bytes]:
@@ -497,20 +606,31 @@ def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
         if progress is not None:
             progress(finished)
 
-    if client is not None:
-        def arrived(i: int, files: dict[str, bytes]) -> None:
-            write_point(directory / pending[i].run_id, files)
-            done(i, {})
+    try:
+        if client is not None:
+            def arrived(i: int, files: dict[str, bytes]) -> None:
+                write_point(directory / pending[i].run_id, files)
+                done(i, {})
 
-        cluster_map(client, execute_point_packed, [(p.config, p.seed, p.backend, p.run_id) for p in pending],
-                    [p.run_id for p in pending], arrived)
-        return _result(spec, directory, points, pending, skipped)
-    workers = min(jobs, len(pending))
-    with worker_pool(workers) as pool:
-        parallel_map(execute_point, [(p.config, p.seed, p.backend, directory / p.run_id, workers > 1)
-                                     for p in pending], pool,
-                     done)
+            cluster_map(client, execute_point_packed, [(p.config, p.seed, p.backend, p.run_id) for p in pending],
+                        [p.run_id for p in pending], arrived)
+        else:
+            workers = min(jobs, len(pending))
+            with worker_pool(workers) as pool:
+                parallel_map(execute_point, [(p.config, p.seed, p.backend, directory / p.run_id, workers > 1)
+                                             for p in pending], pool,
+                             done)
+    except (Interrupted, KeyboardInterrupt) as exc:
+        # Said here, whatever ran the points (this process, the pool, a cluster), with where to go on from.
+        signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+        raise Interrupted(signum, stopped_text(directory, finished, len(points))) from None
     return _result(spec, directory, points, pending, skipped)
+
+
+def stopped_text(directory: Path, finished: int, total: int) -> str:
+    """What an interrupted sweep says: how far it got, where its results are and how to go on."""
+    return (f"the sweep was stopped with {finished} of {total} runs finished; what it wrote is in {directory} "
+            f"(ncs sweep --resume {shlex.quote(run_ref(directory))} runs the rest)")
 
 
 def _result(spec: SweepSpec, directory: Path, points: list[SweepPoint], pending: list[SweepPoint],

@@ -6,6 +6,7 @@ import contextlib
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -17,10 +18,12 @@ import pytest
 from typer.testing import CliRunner
 
 from ncs.cli.app import app
+from ncs.cli.errors import error_line
 from ncs.config.loading import load_config
 from ncs.core.errors import ConfigError
 from ncs.experiments.baseline import find_baseline, metrics_of, with_trigger
-from ncs.experiments.sweep import SweepError, SweepSpec, parse_axis, parse_seeds, run_id_of
+from ncs.experiments.rundir import RunDirError
+from ncs.experiments.sweep import SweepError, SweepSpec, check_sweep_dir, parse_axis, parse_seeds, run_id_of
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.plant.triggers import PeriodicTrigger
@@ -48,6 +51,19 @@ def test_axes_take_dotted_keys_and_aliases():
         parse_axis("alpha")
     with pytest.raises(SweepError, match="expected N, A-B or a,b,c"):
         parse_seeds("x")
+
+
+@pytest.mark.parametrize(("params", "match"), [
+    (("alpha=0.1", "alpha=0.2"), r"^sweep parameter trigger\.alpha \(alpha\): expected it once, .* got it 2 times: "
+                                 r"trigger\.alpha=0\.1 and trigger\.alpha=0\.2$"),
+    (("alpha=0.1", "trigger.alpha=0.2,0.3"), r"trigger\.alpha \(alpha\): .* 2 times: trigger\.alpha=0\.1 and "
+                                             r"trigger\.alpha=0\.2,0\.3$"),
+    (("surface.k2=1", "epsilon=0.2", "surface.k2=2", "surface.k2=3"), r"^sweep parameter surface\.k2: .* 3 times"),
+])
+def test_a_parameter_swept_twice_is_refused(params, match):
+    """Before: the later axis overwrote the earlier's value in every point, so only its values ran."""
+    with pytest.raises(SweepError, match=match):
+        SweepSpec(tuple(parse_axis(p) for p in params), ("event",), (0,))
 
 
 def test_points_set_typed_values_parsed_once():
@@ -116,6 +132,118 @@ def test_a_restarted_sweep_reruns_only_the_unfinished_run(tmp_path):
     for run_id, mtime in kept.items():
         assert (out / run_id / "summary.json").stat().st_mtime_ns == mtime
     assert [r["iae_ss"] for r in second["runs"]] == [r["iae_ss"] for r in first["runs"]]
+
+
+def _spec(*params: str) -> SweepSpec:
+    return SweepSpec(tuple(parse_axis(p) for p in params), ("event",), (0,), duration=1.0)
+
+
+def _lay_out(path: Path, layout: str) -> None:
+    """A directory as a user may give to --out: what is in it, by name."""
+    files = {"empty": [], "own files": ["notes.txt"],
+             "run": ["config.toml", "trace.csv", "status.json", "summary.json"],
+             "compare": ["compare.json", "status.json", "event/summary.json", "time/summary.json"],
+             "run and own files": ["trace.csv", "summary.json", "notes.txt"],
+             "same sweep": ["sweep_spec.json", "sweep.csv", "8d7442548739/summary.json"],
+             "other sweep": ["sweep_spec.json", "sweep.csv", "sweep.json", "pareto.png", "4cfa9932a829/summary.json",
+                             ".4cfa9932a829.incoming-x/trace.csv"],
+             "other sweep and own files": ["sweep_spec.json", "sweep.csv", "4cfa9932a829/summary.json", "notes.md"],
+             "unreadable sweep": ["sweep_spec.json", "sweep.csv"]}[layout]
+    path.mkdir()
+    for name in files:
+        (path / name).parent.mkdir(parents=True, exist_ok=True)
+        (path / name).write_text("{}")
+    if "sweep" in layout and layout != "unreadable sweep":
+        spec = _spec("alpha=0.1") if layout == "same sweep" else _spec("alpha=0.2")
+        (path / "sweep_spec.json").write_text(json.dumps(spec.as_dict()))
+
+
+@pytest.mark.parametrize(("layout", "force", "match"), [
+    ("empty", False, None),
+    ("same sweep", False, None),  # a rerun: it runs what is missing
+    ("same sweep", True, None),  # and keeps what is finished, --force or not
+    ("own files", False, r"^--out: expected a new or empty directory, or this sweep's own, got '.*/out', which "
+                         r"holds files that are not a sweep's \(choose another --out\)$"),
+    ("own files", True, r"holds files that are not a sweep's"),
+    ("run", False, r"^--out: .*, which holds the run 'out' already \(--force replaces it, or choose another --out\)$"),
+    ("run", True, None),
+    ("compare", False, r"which holds the compare 'out' already \(--force replaces it"),
+    ("compare", True, None),
+    ("run and own files", True, r"which holds the run 'out' and files that are not its \(notes\.txt; choose another"),
+    ("other sweep", False, r"which holds another sweep \(of other arguments.*\) already \(--force replaces it"),
+    ("other sweep", True, None),
+    ("other sweep and own files", True, r"which holds another sweep .* files that are not its \(notes\.md;"),
+    ("unreadable sweep", False, r"which holds another sweep \(of other arguments, or an unreadable sweep_spec"),
+])
+def test_a_sweep_goes_into_a_new_directory_its_own_or_with_force_a_replaced_one(tmp_path, layout, force, match):
+    out = tmp_path / "out"
+    _lay_out(out, layout)
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    if match is not None:
+        with pytest.raises(RunDirError, match=match):
+            check_sweep_dir(out, _spec("alpha=0.1"), force)
+        assert sorted(p.relative_to(out) for p in out.rglob("*")) == before  # nothing touched
+        return
+    replaced = check_sweep_dir(out, _spec("alpha=0.1"), force)
+    assert sorted(replaced) == (sorted(out.iterdir()) if layout not in ("empty", "same sweep") else [])
+
+
+def test_a_sweep_extended_with_force_keeps_the_runs_it_shares(tmp_path):
+    out = tmp_path / "out"
+    _lay_out(out, "same sweep")  # alpha=0.1, its run 8d7442548739
+    with pytest.raises(RunDirError, match="which holds another sweep"):
+        check_sweep_dir(out, _spec("alpha=0.1,0.2"))
+    assert check_sweep_dir(out, _spec("alpha=0.1,0.2"), force=True) == [out / "sweep.csv", out / "sweep_spec.json"]
+
+
+@pytest.mark.parametrize(("layout", "args", "left"), [
+    ("own files", (), ["notes.txt"]),
+    ("run", (), ["config.toml", "status.json", "summary.json", "trace.csv"]),
+    ("other sweep", (), [".4cfa9932a829.incoming-x", "4cfa9932a829", "pareto.png", "sweep.csv", "sweep.json",
+                         "sweep_spec.json"]),
+    ("other sweep", ("--force",), ["8d7442548739", "sweep.csv", "sweep.json", "sweep.md", "sweep_runs.csv",
+                                   "sweep_spec.json"]),
+    ("run", ("--force",), ["8d7442548739", "sweep.csv", "sweep.json", "sweep.md", "sweep_runs.csv", "sweep_spec.json"]),
+])
+def test_sweep_out_refuses_what_is_not_its_own_before_writing_and_force_replaces_it(tmp_path, layout, args, left):
+    """Before: every one ran, mixing the sweep's files into the folder (a run then listed as a sweep)."""
+    out = tmp_path / "out"
+    _lay_out(out, layout)
+    result = RUNNER.invoke(app, ["sweep", "alpha=0.1", "--duration", "1", "--jobs", "1", "--out", str(out), *args])
+    if args:
+        assert result.exit_code == 0, result.output
+        assert json.loads((out / "sweep_spec.json").read_text()) == _spec("alpha=0.1").as_dict()
+    else:
+        assert isinstance(result.exception, RunDirError) and error_line(result.exception)[1] == 2, result.output
+    assert sorted(p.name for p in out.iterdir()) == left
+
+
+@pytest.mark.parametrize("under_runs", [True, False])
+def test_an_interrupted_sweep_says_how_far_it_got_and_the_resume_it_prints_works(tmp_path, monkeypatch, under_runs):
+    """Before: only 'interrupted by signal 2 (SIGINT, Ctrl-C): the sweep was stopped'."""
+    from ncs.core.errors import Interrupted
+    from ncs.experiments import sweep
+
+    monkeypatch.chdir(tmp_path)
+    spec = _spec("alpha=0.1,0.2,0.3")
+    directory = spec.default_dir() if under_runs else tmp_path / "elsewhere" / "sw"
+    real, calls = sweep.execute_point, []
+
+    def ctrl_c_in_the_second(*args):
+        calls.append(args)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(sweep, "execute_point", ctrl_c_in_the_second)
+    with pytest.raises(Interrupted) as stopped:
+        sweep.run_sweep(spec, directory, jobs=1)
+    ref = str(directory) if not under_runs else directory.name
+    assert str(stopped.value) == (f"interrupted by signal 2 (SIGINT, Ctrl-C): the sweep was stopped with 1 of 3 runs "
+                                  f"finished; what it wrote is in {directory} (ncs sweep --resume {ref} runs the rest)")
+    monkeypatch.setattr(sweep, "execute_point", real)
+    resumed = _sweep("--resume", ref, "--jobs", "1")
+    assert len(resumed["ran"]) == 2 and resumed["skipped"] == [calls[0][3].name]
 
 
 @pytest.mark.slow
@@ -200,7 +328,9 @@ def test_a_signal_stops_a_sweep_and_its_workers_at_once_as_one_line(tmp_path, si
         os.kill(sweep.pid, signum)
     _, stderr = sweep.communicate(timeout=30)  # a 400-s point takes minutes: only the signal ends it sooner
     assert sweep.returncode == 128 + signum, stderr
-    assert stderr.strip().splitlines()[-1].startswith(f"error: interrupted by signal {int(signum)}"), stderr
+    assert re.fullmatch(rf"error: interrupted by signal {int(signum)} \(.*\): the sweep was stopped with [0-2] of 16 "
+                        rf"runs finished; what it wrote is in {re.escape(str(out))} \(ncs sweep --resume "
+                        rf"{re.escape(str(out))} runs the rest\)", stderr.strip().splitlines()[-1]), stderr
     assert "Traceback" not in stderr
     states = [json.loads(p.read_text())["state"] for p in out.glob("*/status.json")]
     assert "interrupted" in states and "running" not in states, states
@@ -229,3 +359,33 @@ def test_a_workers_first_sigterm_interrupts_its_point_and_a_second_is_ignored(tm
     finally:
         signal.signal(signal.SIGTERM, previous)
     assert read_status(tmp_path / "p")["state"] == "interrupted"
+
+
+POINT_CHILD = """
+import os, pathlib, signal, sys
+out = pathlib.Path(sys.argv[1])
+def stop(signum, frame):
+    out.write_text(f"{signum} {os.getsid(0) == os.getpid()}")  # what a run records as interrupted
+    sys.exit(130)
+signal.signal(signal.SIGINT, stop)
+os.kill(os.getppid(), signal.SIGUSR1)  # the sweep is interrupted while it waits for this point
+signal.pause()
+"""
+
+
+def test_an_interrupted_distributed_point_is_told_and_given_the_time_to_record_it(tmp_path):
+    """Before: the wait's end killed ``ncs run`` at once (its status.json kept saying running)."""
+    from ncs.core.errors import Interrupted
+    from ncs.experiments.sweep import run_point_process
+
+    def interrupt(signum, _frame):
+        raise Interrupted(signum)
+
+    previous = signal.signal(signal.SIGUSR1, interrupt)
+    try:
+        with pytest.raises(Interrupted, match=f"signal {int(signal.SIGUSR1)}"):
+            run_point_process([sys.executable, "-c", POINT_CHILD, str(tmp_path / "said")], dict(os.environ))
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+    # Told once, with SIGINT, in a session of its own (a Ctrl-C at the terminal reaches the sweep only).
+    assert (tmp_path / "said").read_text() == f"{int(signal.SIGINT)} True"
