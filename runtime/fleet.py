@@ -69,7 +69,7 @@ from ncs.runtime.controller import ControllerProcess
 from ncs.runtime.plant import LOCKSTEP_SILENCE_S as PLANT_SILENCE_S
 from ncs.runtime.plant import FaultPolicy, PlantProcess
 from ncs.runtime.process import ProcessRuntime, drain
-from ncs.runtime.relay import LOCKSTEP_SILENCE_S, Offered, RelayProcess, Scheduler, WireGate, rx_frame
+from ncs.runtime.relay import FIRST_STEP_S, LOCKSTEP_SILENCE_S, Offered, RelayProcess, Scheduler, WireGate, rx_frame
 from ncs.runtime.session import ZenohOptions
 
 
@@ -614,10 +614,12 @@ class FleetRelay:
         self.blocked_on = what
 
     def _check_silence(self) -> None:
-        if self.blocked_since is not None and time.monotonic() - self.blocked_since > LOCKSTEP_SILENCE_S:
+        # The first step comes once every worker has the start and has taken its first samples.
+        bound = FIRST_STEP_S if self.k == 0 and not self.awaiting else LOCKSTEP_SILENCE_S
+        if self.blocked_since is not None and time.monotonic() - self.blocked_since > bound:
             silent = "controller" if self.awaiting else "plant"
             raise ProcessFailure(f"relay: the {silent} is silent: expected {self.blocked_on} within "
-                                 f"{LOCKSTEP_SILENCE_S:g} s, got nothing")
+                                 f"{bound:g} s, got nothing")
 
     def report(self) -> dict[str, Any]:
         if self.realtime is not None:

@@ -19,7 +19,7 @@ import pytest
 
 from ncs.config.build import make_law, make_plant
 from ncs.config.loading import load_config
-from ncs.core.errors import ConfigError
+from ncs.core.errors import ConfigError, ProcessFailure
 from ncs.experiments.fleet import simulate_fleet_to_dir
 from ncs.experiments.fleet_run import FleetOrchestrator
 from ncs.loop.controller_side import ControllerSide, Grid
@@ -78,6 +78,31 @@ class _Run:
 
     def declare_publisher(self, key: str) -> _Publisher:
         return _Publisher(self.sent, key)
+
+
+@pytest.mark.parametrize(("k", "awaiting", "blocked_for", "match"), [
+    (0, False, 29.9, None),  # the first step: every worker must have the start and its first samples
+    (0, False, 30.001, r"^relay: the plant is silent: expected plant worker 1's step 0 within 30 s, got nothing$"),
+    (5, False, 3.0, None),
+    (5, False, 3.001, r"^relay: the plant is silent: expected plant worker 1's step 5 within 3 s, got nothing$"),
+    (0, True, 3.001, r"^relay: the controller is silent: expected robot 2's controller's answer within 3 s"),
+])
+def test_the_fleet_relay_names_a_silent_peer_after_its_limit(monkeypatch, k, awaiting, blocked_for, match):
+    import types
+
+    import ncs.runtime.fleet as fleet_module
+
+    now = 1000.0
+    monkeypatch.setattr(fleet_module, "time", types.SimpleNamespace(monotonic=lambda: now))
+    relay = FleetRelay(_Run([]), fleet_config(3), SEED, [(0,), (1, 2)])
+    relay.k, relay.awaiting = k, [2] if awaiting else []
+    relay.blocked_since = now - blocked_for
+    relay.blocked_on = "robot 2's controller's answer" if awaiting else f"plant worker 1's step {k}"
+    if match is None:
+        relay._check_silence()
+    else:
+        with pytest.raises(ProcessFailure, match=match):
+            relay._check_silence()
 
 
 def scripted_fleet(config, groups) -> tuple[list, FleetRelay]:
