@@ -40,6 +40,7 @@ from ncs.experiments.rundir import (
     read_json,
     resolve_run,
     run_id_of_dir,
+    run_ref,
     unfinished_text,
 )
 from ncs.loop.simulation import simulate
@@ -57,11 +58,18 @@ TRIGGER_NAMES = {"event": "event-triggered", "time": "time-triggered", "periodic
 def run_data(path: Path, name: str | None = None) -> RunData:
     """A run directory's trace and α (from its ``config.toml``)."""
     if not (path / "trace.csv").is_file():
+        if (path / "robots" / "r0").is_dir():  # a fleet: each robot is a run of its own
+            raise RunDirError(f"RUN: expected a run to plot, got the fleet {run_id_of_dir(path)}; plot one robot: "
+                              f"ncs plot {run_ref(path)}/robots/rI, I = 0 … {_robots(path) - 1}")
         raise RunDirError(f"RUN: expected a finished run to plot, got {run_id_of_dir(path)}, which has no "
                           f"trace.csv ({unfinished_text(path)})")
     config = load_config_of(path)
     return RunData(name or TRIGGER_NAMES.get(config.trigger.kind, config.trigger.kind), load_trace_columns(path),
                    config.trigger.alpha)
+
+
+def _robots(fleet: Path) -> int:
+    return sum(1 for folder in (fleet / "robots").iterdir() if folder.is_dir() and folder.name[:1] == "r")
 
 
 def _scenario_of(path: Path) -> str:

@@ -290,7 +290,15 @@ def unfinished_payload(path: Path) -> dict[str, Any]:
     return {"path": str(path), "kind": status.get("kind", "run"), "id": run_id_of_dir(path),
             "state": status.get("state"), "detail": status.get("detail", ""), "updated": status.get("updated"),
             "clock": status.get("clock"), "seed": status.get("seed"), "n_samples": expected,
-            "trace_ends": trace_ends(path)}
+            "trace_ends": trace_ends(path) or _first_robots_trace_ends(path)}
+
+
+def _first_robots_trace_ends(path: Path) -> dict[str, Any]:
+    """A fleet's: where robot 0's traces end (``robots/r0/plant_trace.csv``: …), the other robots' beside them."""
+    robots = path / "robots"
+    if not robots.is_dir():
+        return {}
+    return {f"robots/r0/{name}": end for name, end in trace_ends(robots / "r0").items()}
 
 
 def unfinished_text(path: Path, sep: str = "; ") -> str:

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from ncs.cli.app import app
 from ncs.config.build import make_plant
 from ncs.config.fleet import GOLDEN_ANGLE, FleetConfig
 from ncs.config.loading import load_config
@@ -28,7 +29,7 @@ from ncs.loop.summary import FleetSummary, SimulateSummary, parse_summary
 from ncs.plant import batch
 from ncs.plant.disturbances import realise_disturbances
 from ncs.plant.robot import RobotPlant
-from tests.cli_helpers import invoke_ok
+from tests.cli_helpers import RUNNER, invoke_ok
 from tests.golden import digests as golden
 
 SEED = 3
@@ -285,3 +286,18 @@ def test_an_in_process_fleet_directory_says_how_its_run_ended(tmp_path):
     status = read_status(tmp_path / "stopped")
     assert status["state"] == "interrupted" and status["kind"] == "fleet"
     assert not (tmp_path / "stopped" / "summary.json").exists()
+
+
+def test_plotting_a_fleet_names_its_robots_and_an_unfinished_one_says_where_robot_0_got(tmp_path):
+    from ncs.experiments.rundir import unfinished_text, write_status
+
+    out = tmp_path / "fleet"
+    simulate_fleet_to_dir(config("fleet.robots=3", "duration=1.0"), 0, out)
+    refused = RUNNER.invoke(app, ["plot", str(out)])
+    assert refused.exit_code != 0
+    assert str(refused.exception) == (f"RUN: expected a run to plot, got the fleet fleet; plot one robot: ncs plot "
+                                      f"{out}/robots/rI, I = 0 … 2")
+    (out / "summary.json").unlink()
+    (out / "robots" / "r0" / "trace.csv").rename(out / "robots" / "r0" / "plant_trace.csv")
+    write_status(out, "interrupted", "by signal 2", kind="fleet")
+    assert "robots/r0/plant_trace.csv ends at t = 1 s" in unfinished_text(out)
