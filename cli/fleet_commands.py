@@ -20,7 +20,14 @@ from ncs.config.scenario import ScenarioConfig
 from ncs.loop.tracefile import write_json_atomic
 from ncs.network.keys import RunKeys, worker_name
 from ncs.runtime.files import serving
-from ncs.runtime.fleet import fleet_files, run_controller_worker, run_fleet_relay, run_plant_worker
+from ncs.runtime.fleet import (
+    brief_pointing_to,
+    fleet_files,
+    report_file,
+    run_controller_worker,
+    run_fleet_relay,
+    run_plant_worker,
+)
 from ncs.runtime.monitor import run_monitor
 from ncs.runtime.plant import FaultPolicy
 from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
@@ -109,9 +116,9 @@ def fleet_monitor(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOp
     """Run the monitor of a fleet: count every robot's data-plane messages (monitor_report.json)."""
     del scenario  # validated like the others'; the monitor only counts
     _prepare(out, wait)
-    _run(lambda: run_monitor(run_id, zenoh, save=lambda report: write_json_atomic(out / "monitor_report.json",
-                                                                                  report), peers=("relay",),
-                             writers=None),
+    path = report_file(out, "monitor")
+    _run(lambda: run_monitor(run_id, zenoh, save=lambda report: write_json_atomic(path, report), peers=("relay",),
+                             writers=None, brief=brief_pointing_to(path)),
          serve_files, run_id, "monitor", zenoh, out, "monitor")
 
 

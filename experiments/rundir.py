@@ -215,8 +215,10 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
         write_status(path, "interrupted", str(interrupted), **about)
         raise interrupted from None
     except (ProcessFailure, DivergenceError) as exc:  # not the input's fault: say where the run got to
-        failure = type(exc)(f"{exc}; {_where_unfinished(path, about)}; what it wrote is in {path} "
-                            f"(ncs show {run_ref(path)})")
+        # After the first line: what follows it is the failed process's last log lines.
+        first, _, log = str(exc).partition("\n")
+        failure = type(exc)(f"{first}; {_where_unfinished(path, about)}; what it wrote is in {path} "
+                            f"(ncs show {run_ref(path)})" + (f"\n{log}" if log else ""))
         write_status(path, "failed", str(failure), **about)
         raise failure from exc
     except BaseException as exc:

@@ -38,7 +38,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -694,8 +694,12 @@ class FleetRelay:
 def _serve_to_file(run: ProcessRuntime, out_dir: Path, work: Any) -> dict:
     """Serve ``work``, its full report written to ``<name>_report.json`` before "done" (which says where)."""
     path = report_file(out_dir, run.name)
-    return run.serve(work, lambda report: write_json_atomic(path, report),
-                     brief=lambda report: {"report_file": path.name, "rejected": report["rejected"]})
+    return run.serve(work, lambda report: write_json_atomic(path, report), brief=brief_pointing_to(path))
+
+
+def brief_pointing_to(path: Path) -> Callable[[dict], dict]:
+    """What "done" carries of a report written to ``path``: where it is, and the rejections."""
+    return lambda report: {"report_file": path.name, "rejected": report["rejected"]}
 
 
 def worker_peers(n_workers: int) -> tuple[str, ...]:

@@ -91,10 +91,12 @@ class WritersDone:
 
 
 def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None] | None = None,
-                peers: tuple[str, ...] = PEERS, writers: tuple[str, ...] | None = PEERS) -> dict:
+                peers: tuple[str, ...] = PEERS, writers: tuple[str, ...] | None = PEERS,
+                brief: Callable[[dict], dict] | None = None) -> dict:
     """Entry point of ``ncs monitor``: count until the orchestrator says stop.
 
-    ``save(report)`` runs before the monitor says it is done; ``peers``: whom it waits for
+    ``save(report)`` runs before the monitor says it is done (with ``brief(report)`` only, if given:
+    a fleet's counts outgrow a status frame); ``peers``: whom it waits for
     (a fleet's monitor, only for the relay, which waits for every worker); ``writers``: the
     processes that write on the data plane, whose "done" ends the count (None: the quiet rule
     only, as for a fleet's monitor, which does not know its workers' names).
@@ -119,4 +121,4 @@ def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None]
                 time.sleep(FINISH_POLL_S)
             return {"keys": counter.report()}
 
-        return run.serve(count, save)
+        return run.serve(count, save, brief)

@@ -50,7 +50,7 @@ def test_a_killed_process_loses_at_most_a_second_of_its_trace(tmp_path: Path, vi
     _, stderr = run.communicate(timeout=60)
     assert run.returncode == 1 and f"process '{victim}' (pid {pid}) died: killed by signal 9" in stderr
     assert re.search(rf"; its trace ends at t = [0-9.]+ s; what it wrote is in {re.escape(str(out))} "
-                     rf"\(ncs show {re.escape(str(out))}\)$", stderr.strip()), stderr
+                     rf"\(ncs show {re.escape(str(out))}\)$", stderr.splitlines()[0]), stderr
     failure = json.loads((out / "failure.json").read_text())
     assert failure["process"]["role"] == victim and failure["process"]["how"] == "killed by signal 9"
     plant, controller = failure["traces"]["plant_trace.csv"], failure["traces"]["controller_log.csv"]

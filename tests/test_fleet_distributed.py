@@ -330,6 +330,20 @@ def test_a_lockstep_fleet_run_is_the_in_process_fleet_bit_for_bit(per_process, s
 
 @pytest.mark.integration
 @pytest.mark.lockstep
+def test_a_fleet_too_large_for_one_status_frame_runs_and_is_counted_per_robot(tmp_path):
+    """500 robots: the monitor's counts (about 150 B a robot) outgrow a 64-KiB status frame, and the
+    relay and the monitor more than 256 keys each (both once ended the run)."""
+    text = invoke_ok("run", "--robots", "500", "--robots-per-process", "250", "--duration", "0.1", "--json",
+                     "--out", str(tmp_path / "fleet")).stdout
+    robots = json.loads(text)["robots"]
+    assert len(robots) == 500
+    for record in robots:
+        for direction in ("uplink", "downlink"):
+            assert record["monitor"][direction]["sent"] == record[direction]["sent"] > 0
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_fleet_runs_json_and_directory_are_the_in_process_fleets(tmp_path):
     out = tmp_path / "fleet"
     text = invoke_ok("run", "--robots", "3", "--robots-per-process", "2", "--duration", "2", "--profile",

@@ -332,6 +332,11 @@ def test_a_failed_run_says_where_its_trace_ends_and_where_it_is(tmp_path):
     expected = (f"process 'controller' (pid 7) died: killed by signal 9; its trace ends at t = 0.01 s; what it wrote "
                 f"is in {out} (ncs show {out})")  # outside runs/: the path, which ncs show takes
     assert str(caught.value) == expected and read_status(out)["detail"] == expected
+    with pytest.raises(ProcessFailure) as caught, recording_status(out, kind="run"):
+        raise ProcessFailure("process 'relay' (pid 8) died: exit code 1\n  relay: 10:00:00 relay: failed")
+    assert str(caught.value).splitlines() == [f"process 'relay' (pid 8) died: exit code 1; its trace ends at "
+                                              f"t = 0.01 s; what it wrote is in {out} (ncs show {out})",
+                                              "  relay: 10:00:00 relay: failed"]
 
 
 def test_version_and_completion(monkeypatch, capsys):
