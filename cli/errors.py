@@ -118,6 +118,12 @@ def quiet_flag_placeholders(command: Any) -> None:
 class OneLineErrors(TyperGroup):
     """The application's group: every error ends as one line and an exit code (see the module)."""
 
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt as exc:  # typer would end it as a silent 130: say so, in one line
+            raise Interrupted(signal.SIGINT) from exc
+
     def main(self, args: Sequence[str] | None = None, prog_name: str | None = None,
              complete_var: str | None = None, standalone_mode: bool = True, one_line_errors: bool = False,
              **extra: Any) -> Any:

@@ -313,6 +313,17 @@ def test_error_lines_of_signals_memory_and_files():
     assert error_line(ConfigError("a.b: expected c, got d")) == ("a.b: expected c, got d", 2)
 
 
+def test_a_ctrl_c_no_command_words_itself_still_ends_as_one_line(monkeypatch, capsys):
+    import ncs.cli.app as app_module
+
+    def ctrl_c(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(app_module, "simulate_to_dir", ctrl_c)
+    status, _, err = _main(monkeypatch, capsys, "simulate", "--duration", "1")
+    assert (status, err) == (130, "error: interrupted by signal 2 (SIGINT, Ctrl-C)\n")  # typer's own: 130, silent
+
+
 @pytest.mark.parametrize(("exc", "code"), [
     (ProcessFailure("process 'relay' (pid 7) died: killed by signal 9"), 1),
     (DivergenceError("the loop diverged at t = 3.2 s"), 1),
