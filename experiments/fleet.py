@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ncs.config.scenario import ScenarioConfig
-from ncs.experiments.rundir import SUMMARY, recording_status, write_config
+from ncs.experiments.rundir import SUMMARY, TraceBlocks, recording_status, write_config
 from ncs.loop.fleet import FleetRun, simulate_fleet
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.summary import (
@@ -33,7 +33,7 @@ from ncs.loop.summary import (
     now,
     run_identity,
 )
-from ncs.loop.tracefile import write_json_atomic, write_trace
+from ncs.loop.tracefile import write_json_atomic
 
 #: Told (simulated time s, events so far over the fleet) after every step.
 FleetProgress = Callable[[float, int], None]
@@ -141,15 +141,24 @@ def simulate_fleet_to_dir(config: ScenarioConfig, seed: int, out: Path | None,
 
 def _simulate_fleet(config: ScenarioConfig, seed: int, out: Path | None,
                     progress: FleetProgress | None) -> tuple[FleetRun, dict[str, Any]]:
+    traces: list[TraceBlocks] = []
+    if out is not None:  # each robot's trace is written as the run goes, as a single run's
+        for robot in range(config.fleet.robots):
+            folder = out / "robots" / f"r{robot}"
+            write_config(folder, config.robot_scenario(robot))  # the robot's own scenario: ncs plot reads it
+            traces.append(TraceBlocks(folder / "trace.csv", config.robot_scenario(robot)))
     started = time.perf_counter()
-    run = simulate_fleet(config, seed, progress)
+    try:
+        run = simulate_fleet(config, seed, progress, traces or None)
+    except BaseException:
+        for trace in traces:
+            trace.close()
+        raise
     wall = time.perf_counter() - started
     summary = fleet_summary(config, seed, run, wall, out.name if out is not None else "in-process")
     if out is not None:
-        for robot, result in enumerate(run.robots):
-            folder = out / "robots" / f"r{robot}"
-            write_config(folder, run.scenarios[robot])  # the robot's own scenario: ncs plot reads it
-            write_trace(folder / "trace.csv", result.trace)
+        for trace, result in zip(traces, run.robots, strict=True):
+            trace.finish(result.trace)
         write_json_atomic(out / SUMMARY, summary)
     return run, summary
 

@@ -42,7 +42,15 @@ from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.loop.summary import DIRECTIONS, Receivers, SimulateSummary, dump, messages_of, now, run_identity
 from ncs.loop.trace import Trace
-from ncs.loop.tracefile import TRACE_COLUMNS, IncrementalCsv, read_csv, trace_row, write_json_atomic, write_trace
+from ncs.loop.tracefile import (
+    TRACE_COLUMNS,
+    IncrementalCsv,
+    read_csv,
+    trace_lines,
+    trace_row,
+    write_json_atomic,
+    write_trace,
+)
 
 SUMMARY = "summary.json"
 STATUS = "status.json"
@@ -362,13 +370,13 @@ def _simulate(config: ScenarioConfig, seed: int, out: Path | None,
         writer = IncrementalCsv(out / "trace.csv", TRACE_COLUMNS)
     events = 0
 
+    write_row = rows_to(writer, config) if writer is not None else None
+
     def observe(k: int, buffers: Trace) -> None:
         nonlocal events
         events += bool(buffers.transmit[k])
-        if writer is not None:
-            # s is computed for the whole trace at the end; the same formula row by row gives the same bits.
-            s_k = sliding_variable(buffers.e[k], buffers.v_r[k], config.surface)
-            writer.write(trace_row(buffers, k, s_k))
+        if write_row is not None:
+            write_row(k, buffers)
         if progress is not None:
             progress(float(buffers.t[k]), events)
 
@@ -399,6 +407,57 @@ def _simulate(config: ScenarioConfig, seed: int, out: Path | None,
         _rewrite_trace_if_different(out / "trace.csv", trace)
         write_json_atomic(out / SUMMARY, summary)
     return trace, summary
+
+
+def rows_to(writer: IncrementalCsv, config: ScenarioConfig) -> Callable[[int, Trace], None]:
+    """A sample observer that writes each row of the trace to ``writer`` as it is made."""
+    def write_row(k: int, buffers: Trace) -> None:
+        # s is computed for the whole trace at the end; the same formula row by row gives the same bits.
+        writer.write(trace_row(buffers, k, sliding_variable(buffers.e[k], buffers.v_r[k], config.surface)))
+    return write_row
+
+
+class TraceBlocks:
+    """Writes a trace to ``path`` ``every`` samples at a time as the run goes (an observer of its
+    samples), then completes it: a fleet's robots, for which a row at a time cost as much as the run.
+
+    The rows written early may miss what is known only later (‖Ŵ‖ and ϱ̂ behind a delayed link,
+    a diverged robot's NaN rows): :meth:`finish` appends the rest if they match the result, or
+    rewrites the file whole.
+    """
+
+    def __init__(self, path: Path, config: ScenarioConfig, every: int = 100) -> None:
+        self.path = path
+        self.surface = config.surface
+        self.every = every
+        self.written = 0
+        self._early: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (s, ‖Ŵ‖, ϱ̂) as written
+        self._writer = IncrementalCsv(path, TRACE_COLUMNS)
+
+    def __call__(self, k: int, buffers: Trace) -> None:
+        start = self.written
+        if k + 1 - start >= self.every:
+            rows = slice(start, k + 1)
+            s = sliding_variable(buffers.e[rows], buffers.v_r[rows], self.surface)
+            self._early.append((s, buffers.w_norm[rows].copy(), buffers.rho[rows].copy()))
+            self._writer.write_lines(trace_lines(buffers, start, k + 1, s))
+            self.written = k + 1
+
+    def close(self) -> None:
+        self._writer.close()
+
+    def finish(self, trace: Trace) -> None:
+        """The file as :func:`write_trace` of ``trace`` would make it."""
+        early = slice(0, self.written)
+        same = all(np.array_equal(np.concatenate(column), final[early], equal_nan=True)
+                   for column, final in zip(zip(*self._early, strict=True), (trace.s, trace.w_norm, trace.rho),
+                                            strict=True)) if self._early else True
+        if same:
+            self._writer.write_lines(trace_lines(trace, self.written, trace.t.size, trace.s[self.written:]))
+            self._writer.close()
+        else:
+            self._writer.close()
+            write_trace(self.path, trace)
 
 
 def _rewrite_trace_if_different(path: Path, trace: Trace) -> None:

@@ -46,7 +46,7 @@ from ncs.core.grid import sample_time
 from ncs.loop.clock import Clock
 from ncs.loop.controller_side import ControllerSide, Grid
 from ncs.loop.plant_side import MeasurementOut, PlantSide, RowSink, plant_process
-from ncs.loop.simulation import Run, TraceRecorder, hand_over
+from ncs.loop.simulation import Run, SampleObserver, TraceRecorder, hand_over
 from ncs.network.eventqueue import EventQueue
 from ncs.network.frame_size import measurement_size
 from ncs.network.links import make_channels
@@ -195,7 +195,8 @@ def stopping_at_divergence(robot: int, side: PlantSide, body: Iterator[float],
         diverged.setdefault(robot, (side.state.t, str(exc)))
 
 
-def simulate_fleet(config: ScenarioConfig, seed: int = 0, progress: FleetProgress | None = None) -> FleetRun:
+def simulate_fleet(config: ScenarioConfig, seed: int = 0, progress: FleetProgress | None = None,
+                   observers: Sequence[SampleObserver | None] | None = None) -> FleetRun:
     """Run the ``config.fleet.robots`` closed loops of ``config`` together in one process.
 
     Parameters
@@ -205,6 +206,8 @@ def simulate_fleet(config: ScenarioConfig, seed: int = 0, progress: FleetProgres
         and the run seed.
     progress
         Optional; told the simulated time and the fleet's events so far after every step.
+    observers
+        Optional; robot i's is told each of its samples as it is produced (as :func:`simulate`'s).
     """
     n_robots = config.fleet.robots
     n = config.n_samples
@@ -219,7 +222,7 @@ def simulate_fleet(config: ScenarioConfig, seed: int = 0, progress: FleetProgres
         scenarios.append(scenario)
         plants.append(plant)
         controllers.append(controller)
-        recorders.append(TraceRecorder(n, controller, fill=float("nan")))
+        recorders.append(TraceRecorder(n, controller, observers[robot] if observers else None, fill=float("nan")))
     network = FleetNetwork(queue, plants, controllers)
     bodies = [stopping_at_divergence(robot, plants[robot], plant_process(plants[robot], network.sender(robot),
                                                                          recorders[robot].record), network.diverged)

@@ -70,6 +70,12 @@ class IncrementalCsv:
         else:
             self.flush_if_due()
 
+    def write_lines(self, text: str) -> None:
+        """Rows already made into CSV lines (``\\r\\n``-ended, as the writer's), handed to the OS with them."""
+        self._file.write(text)
+        self._dirty = True
+        self._flush_to_os(time.monotonic())
+
     def flush_if_due(self) -> None:
         """Flush if rows have waited ``flush_s`` of wall time (cheap when nothing is due)."""
         now = time.monotonic()
@@ -206,16 +212,23 @@ def trace_row(trace: Trace, k: int, s_k: np.ndarray | None = None) -> list[Any]:
             float(trace.rho[k]), float(trace.v_r[k]), float(trace.omega_r[k])]
 
 
+def trace_lines(trace: Trace, start: int, stop: int, s: np.ndarray) -> str:
+    """Rows ``start`` … ``stop − 1`` of ``trace`` as the CSV lines of :func:`trace_row`, with ``s``
+    (shape (stop − start, 2)) for their sliding variable, made a column block at a time."""
+    rows = slice(start, stop)
+    head = np.column_stack([trace.t[rows], trace.q[rows], trace.q_r[rows], trace.e[rows], s, trace.u[rows],
+                            trace.lam[rows]]).tolist()
+    tail = np.column_stack([trace.w_norm[rows], trace.rho[rows], trace.v_r[rows], trace.omega_r[rows]]).tolist()
+    transmit = trace.transmit[rows].astype(bool).tolist()
+    # The lines csv.writer would make (floats by repr, no field needs quoting, \r\n), a third faster
+    # joined here: a 50-robot fleet writes 50 of these.
+    return "".join([",".join(map(repr, [*first, sent, *last])) + "\r\n"
+                    for first, sent, last in zip(head, transmit, tail, strict=True)])
+
+
 def write_trace(path: Path, trace: Trace) -> None:
     """The merged trace as CSV (the rows of :func:`trace_row`, made a column block at a time)."""
-    head = np.column_stack([trace.t, trace.q, trace.q_r, trace.e, trace.s, trace.u, trace.lam]).tolist()
-    tail = np.column_stack([trace.w_norm, trace.rho, trace.v_r, trace.omega_r]).tolist()
-    transmit = trace.transmit.astype(bool).tolist()
-    # The lines csv.writer would make (floats by repr, no field needs quoting, \r\n), a third faster
-    # joined here: a 50-robot fleet writes 50 of these after its loop.
-    text = "".join([",".join(TRACE_COLUMNS), "\r\n",
-                    *[",".join(map(repr, [*first, sent, *last])) + "\r\n"
-                      for first, sent, last in zip(head, transmit, tail, strict=True)]])
+    text = ",".join(TRACE_COLUMNS) + "\r\n" + trace_lines(trace, 0, trace.t.size, trace.s)
     # Written whole or not at all: an interrupted join must not leave a trace that reads as a shorter run.
     partial = path.with_name(f".{path.name}.partial")
     with open(partial, "w", newline="") as out:

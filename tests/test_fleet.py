@@ -26,6 +26,7 @@ from ncs.experiments.sweep import SweepSpec, parse_axis, run_sweep
 from ncs.loop.fleet import simulate_fleet
 from ncs.loop.simulation import Run, simulate
 from ncs.loop.summary import FleetSummary, SimulateSummary, parse_summary
+from ncs.loop.tracefile import read_csv, write_trace
 from ncs.plant import batch
 from ncs.plant.disturbances import realise_disturbances
 from ncs.plant.robot import RobotPlant
@@ -273,19 +274,32 @@ def test_an_in_process_fleet_directory_says_how_its_run_ended(tmp_path):
     from ncs.core.errors import Interrupted
     from ncs.experiments.rundir import read_status
 
-    scenario = config("fleet.robots=2", "duration=1.0")
-    simulate_fleet_to_dir(scenario, 0, tmp_path / "done")
+    scenario = config("fleet.robots=2", "duration=3.0")
+    run, _ = simulate_fleet_to_dir(scenario, 0, tmp_path / "done")
     assert read_status(tmp_path / "done")["state"] == "finished"
+    for robot in (0, 1):  # written a block at a time, then completed: the file write_trace makes
+        write_trace(tmp_path / f"whole{robot}.csv", run.robots[robot].trace)
+        assert (tmp_path / "done" / "robots" / f"r{robot}" / "trace.csv").read_bytes() == \
+            (tmp_path / f"whole{robot}.csv").read_bytes()
 
     def ctrl_c(t: float, events: int) -> None:
-        if t >= 0.5:
+        if t >= 2.5:
             raise KeyboardInterrupt
 
-    with pytest.raises(Interrupted, match=r"^interrupted by signal 2 \(SIGINT, Ctrl-C\): .*; what it wrote is in "):
+    stopped = r"^interrupted by signal 2 \(SIGINT, Ctrl-C\): its trace ends at t = 1\.99 s \(robot 0's\); what it"
+    with pytest.raises(Interrupted, match=stopped):
         simulate_fleet_to_dir(scenario, 0, tmp_path / "stopped", ctrl_c)
     status = read_status(tmp_path / "stopped")
     assert status["state"] == "interrupted" and status["kind"] == "fleet"
     assert not (tmp_path / "stopped" / "summary.json").exists()
+    # Each robot's rows were written as the run went, a second (100 samples) at a time, the same as
+    # the finished run's to the bit.
+    for robot in (0, 1):
+        rows = read_csv(tmp_path / "stopped" / "robots" / f"r{robot}" / "trace.csv")
+        whole = read_csv(tmp_path / "done" / "robots" / f"r{robot}" / "trace.csv")
+        assert rows["t"].size == 200
+        for column in ("t", "x", "y", "theta", "s1", "s2", "v", "omega", "transmit"):
+            assert np.array_equal(rows[column], whole[column][:200]), column
 
 
 def test_plotting_a_fleet_names_its_robots_and_an_unfinished_one_says_where_robot_0_got(tmp_path):
@@ -301,3 +315,15 @@ def test_plotting_a_fleet_names_its_robots_and_an_unfinished_one_says_where_robo
     (out / "robots" / "r0" / "trace.csv").rename(out / "robots" / "r0" / "plant_trace.csv")
     write_status(out, "interrupted", "by signal 2", kind="fleet")
     assert "robots/r0/plant_trace.csv ends at t = 1 s" in unfinished_text(out)
+
+
+@pytest.mark.parametrize("sets", [['network.profile="lossy-bursty"'], ['network.profile="satellite"', "duration=20.0"]],
+                         ids=["late-answers", "diverging"])
+def test_a_fleet_trace_written_as_it_went_is_completed_to_the_file_of_the_result(tmp_path, sets):
+    run, _ = simulate_fleet_to_dir(config("fleet.robots=2", *sets), 0, tmp_path / "fleet")
+    for robot in (0, 1):
+        write_trace(tmp_path / "whole.csv", run.robots[robot].trace)
+        assert (tmp_path / "fleet" / "robots" / f"r{robot}" / "trace.csv").read_bytes() == \
+            (tmp_path / "whole.csv").read_bytes()
+    if "diverging" in str(sets) and not run.diverged:
+        pytest.fail("expected the satellite fleet to diverge within 20 s")
