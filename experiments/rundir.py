@@ -446,13 +446,18 @@ class TraceBlocks:
     def close(self) -> None:
         self._writer.close()
 
+    def _early_rows_hold(self, trace: Trace) -> bool:
+        if not self._early:
+            return True
+        early = slice(0, self.written)
+        s, w_norm, rho = (np.concatenate(parts) for parts in zip(*self._early, strict=True))
+        return (np.array_equal(s, trace.s[early], equal_nan=True)
+                and np.array_equal(w_norm, trace.w_norm[early], equal_nan=True)
+                and np.array_equal(rho, trace.rho[early], equal_nan=True))
+
     def finish(self, trace: Trace) -> None:
         """The file as :func:`write_trace` of ``trace`` would make it."""
-        early = slice(0, self.written)
-        same = all(np.array_equal(np.concatenate(column), final[early], equal_nan=True)
-                   for column, final in zip(zip(*self._early, strict=True), (trace.s, trace.w_norm, trace.rho),
-                                            strict=True)) if self._early else True
-        if same:
+        if self._early_rows_hold(trace):
             self._writer.write_lines(trace_lines(trace, self.written, trace.t.size, trace.s[self.written:]))
             self._writer.close()
         else:
