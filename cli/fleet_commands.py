@@ -17,16 +17,14 @@ from ncs.cli.scenario_options import SeedOption, scenario_options
 from ncs.cli.values import integer
 from ncs.cli.zenoh_options import ClockOption, RunIdOption, WaitOption, zenoh_command
 from ncs.config.scenario import ScenarioConfig
-from ncs.loop.tracefile import write_json_atomic
 from ncs.network.keys import RunKeys, worker_name
 from ncs.runtime.files import serving
 from ncs.runtime.fleet import (
-    brief_pointing_to,
     fleet_files,
-    report_file,
     run_controller_worker,
     run_fleet_relay,
     run_plant_worker,
+    to_report_file,
 )
 from ncs.runtime.monitor import run_monitor
 from ncs.runtime.plant import FaultPolicy
@@ -116,9 +114,8 @@ def fleet_monitor(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOp
     """Run the monitor of a fleet: count every robot's data-plane messages (monitor_report.json)."""
     del scenario  # validated like the others'; the monitor only counts
     _prepare(out, wait)
-    path = report_file(out, "monitor")
-    _run(lambda: run_monitor(run_id, zenoh, save=lambda report: write_json_atomic(path, report), peers=("relay",),
-                             writers=None, brief=brief_pointing_to(path)),
+    save, brief = to_report_file(out, "monitor")
+    _run(lambda: run_monitor(run_id, zenoh, save=save, peers=("relay",), writers=None, brief=brief),
          serve_files, run_id, "monitor", zenoh, out, "monitor")
 
 

@@ -75,21 +75,23 @@ class RunDirError(ConfigError):
 
 
 # -- ids ---------------------------------------------------------------------------------------
-def run_id_of_dir(path: Path, root: Path = RUNS_ROOT) -> str:
-    """A run's id: its path under ``root`` (``cmp/event``), or its folder's name when elsewhere."""
+def _id_under(path: Path, root: Path) -> str | None:
+    """``path`` relative to ``root`` (``cmp/event``), or None when it is elsewhere."""
     try:
         return Path(os.path.abspath(path)).relative_to(os.path.abspath(root)).as_posix()
     except ValueError:
-        return Path(os.path.abspath(path)).name
+        return None
+
+
+def run_id_of_dir(path: Path, root: Path = RUNS_ROOT) -> str:
+    """A run's id: its path under ``root`` (``cmp/event``), or its folder's name when elsewhere."""
+    return _id_under(path, root) or Path(os.path.abspath(path)).name
 
 
 def run_ref(path: Path, root: Path = RUNS_ROOT) -> str:
     """What names ``path`` to ``ncs show``, ``ncs plot`` and ``ncs sweep --resume``: its id when it is
     under ``root``, else its path (a folder's name alone would be looked up under ``root``)."""
-    try:
-        return Path(os.path.abspath(path)).relative_to(os.path.abspath(root)).as_posix()
-    except ValueError:
-        return str(path)
+    return _id_under(path, root) or str(path)
 
 
 def resolve_run(text: str | Path, root: Path = RUNS_ROOT, option: str = "RUN") -> Path:

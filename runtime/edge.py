@@ -113,32 +113,32 @@ class Edge:
         return SignedPublisher(publisher, self.signer(key))
 
     def _verify(self, key: str, body: bytes, tag: bytes | None) -> WireError | None:
-        verifier = self._verifiers.get(key)
-        if verifier is not None:
-            try:
-                verifier.check(body, tag)
-            except WireError as exc:
-                return exc
-            return None
-        writer = writer_of(key)
-        if writer is None or not key.startswith(self.keys.root + "/"):
-            return WireError(f"expected a key of run {self.keys.run_id} with a writer, got {key}", "key")
-        # A key earns its place in the table (and its replay window) only with an authentic
-        # frame: frames on made-up keys, which need no secret, can then never fill it.
-        candidate = Verifier(self.secret, key, writer, time.time_ns)
         try:
-            counter = candidate.authenticate(body, tag)
-            with self._lock:
-                verifier = self._verifiers.get(key)
-                if verifier is None:
-                    if len(self._verifiers) >= MAX_VERIFIERS:
-                        return WireError(f"expected at most {MAX_VERIFIERS} keys with authentic frames, got "
-                                         f"one more: {key}", "key")
-                    verifier = self._verifiers[key] = candidate
-            verifier.accept(counter)
+            verifier = self._verifiers.get(key)
+            if verifier is not None:
+                verifier.check(body, tag)
+            else:
+                self._first_frame(key, body, tag)
         except WireError as exc:
             return exc
         return None
+
+    def _first_frame(self, key: str, body: bytes, tag: bytes | None) -> None:
+        """A frame on a key without a verifier: the key gets one (and its replay window) only with an
+        authentic frame, so frames on made-up keys, which need no secret, can never fill the table."""
+        writer = writer_of(key)
+        if writer is None or not key.startswith(self.keys.root + "/"):
+            raise WireError(f"expected a key of run {self.keys.run_id} with a writer, got {key}", "key")
+        candidate = Verifier(self.secret, key, writer, time.time_ns)
+        counter = candidate.authenticate(body, tag)
+        with self._lock:
+            verifier = self._verifiers.get(key)
+            if verifier is None:
+                if len(self._verifiers) >= MAX_VERIFIERS:
+                    raise WireError(f"expected at most {MAX_VERIFIERS} keys with authentic frames, got one more: "
+                                    f"{key}", "key")
+                verifier = self._verifiers[key] = candidate
+        verifier.accept(counter)
 
     def check(self, key: str, size: int, payload: Any, attachment: Any) -> WireError | None:
         """Why a frame on ``key`` is refused (None: admitted). ``payload`` and ``attachment``

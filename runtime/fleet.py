@@ -693,13 +693,16 @@ class FleetRelay:
 # -- entry points ----------------------------------------------------------------------------
 def _serve_to_file(run: ProcessRuntime, out_dir: Path, work: Any) -> dict:
     """Serve ``work``, its full report written to ``<name>_report.json`` before "done" (which says where)."""
-    path = report_file(out_dir, run.name)
-    return run.serve(work, lambda report: write_json_atomic(path, report), brief=brief_pointing_to(path))
+    save, brief = to_report_file(out_dir, run.name)
+    return run.serve(work, save, brief)
 
 
-def brief_pointing_to(path: Path) -> Callable[[dict], dict]:
-    """What "done" carries of a report written to ``path``: where it is, and the rejections."""
-    return lambda report: {"report_file": path.name, "rejected": report["rejected"]}
+def to_report_file(out_dir: Path, name: str) -> tuple[Callable[[dict], None], Callable[[dict], dict]]:
+    """``save`` and ``brief`` for :meth:`ProcessRuntime.serve`: the full report goes to
+    :func:`report_file`, and "done" carries where it is and the rejections (a fleet's outgrow a status frame)."""
+    path = report_file(out_dir, name)
+    return (lambda report: write_json_atomic(path, report),
+            lambda report: {"report_file": path.name, "rejected": report["rejected"]})
 
 
 def worker_peers(n_workers: int) -> tuple[str, ...]:

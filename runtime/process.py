@@ -172,13 +172,13 @@ class ProcessRuntime:
         others = self._live_instances()
         if others:
             raise RunIdInUse(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
-                                 f"(pid {others[0].rsplit('-', 1)[-1]}); expected a new run id")
+                             f"(pid {others[0].rsplit('-', 1)[-1]}); expected a new run id")
         stamp = f"{time.time_ns()}-{os.getpid()}"
         self._instance = self.session.liveliness().declare_token(self.keys.instance(self.name, stamp))
         earlier = [other for other in self._live_instances() if other < stamp]
         if earlier:
             raise RunIdInUse(f"{self.role}: run {self.keys.run_id} already has a live {self.role} "
-                                 f"(pid {earlier[0].rsplit('-', 1)[-1]}); expected a new run id")
+                             f"(pid {earlier[0].rsplit('-', 1)[-1]}); expected a new run id")
 
     def announce(self) -> None:
         """Declare the liveliness token (after every subscriber), then wait for the peers'.

@@ -209,7 +209,7 @@ class RelayProcess:
         self.blocked_since: float | None = None
         self.blocked_on = ""
         self.plant_heard = time.monotonic()  # the last valid frame from the plant (lockstep)
-        self.plant_stepped = False  # an Advance has come (a measurement is counted apart)
+        self.plant_stepped = False  # a measurement or an Advance has come since the start
 
     @property
     def _next_seq(self) -> dict[str, int]:
@@ -236,6 +236,7 @@ class RelayProcess:
             if key == keys.uplink_tx:
                 self._receive("uplink", payload)
                 self.plant_heard = time.monotonic()
+                self.plant_stepped = True
             elif key == keys.downlink_tx:
                 self._receive("downlink", payload)
                 self.awaiting_answer = False
@@ -338,8 +339,8 @@ class RelayProcess:
             raise ProcessFailure(f"relay: the {silent} is silent: expected {self.blocked_on} within "
                                  f"{LOCKSTEP_SILENCE_S:g} s, got nothing")
         if self.blocked_since is None and not self.advances:
-            first = self.measurements_received == 0 and not self.plant_stepped
-            bound, what = (FIRST_STEP_S, "first step after the start") if first else (PLANT_SILENCE_S, "next step")
+            bound, what = (PLANT_SILENCE_S, "next step") if self.plant_stepped else \
+                (FIRST_STEP_S, "first step after the start")
             if now - self.plant_heard > bound:
                 raise ProcessFailure(f"relay: the plant is silent: expected its {what} within {bound:g} s, "
                                      "got nothing")
