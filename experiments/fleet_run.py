@@ -25,7 +25,7 @@ from ncs.experiments.fleet import fleet_summary
 from ncs.experiments.rundir import write_config
 from ncs.loop.fleet import FleetRun
 from ncs.loop.simulation import Run
-from ncs.loop.tracefile import merge_trace, pad_rows, read_csv, write_json_atomic, write_trace
+from ncs.loop.tracefile import join_traces, read_csv, write_json_atomic
 from ncs.network.keys import robot_name, role_of, worker_name
 from ncs.runtime.attach import AttachedRun
 from ncs.runtime.files import fetch_file, serving_roles
@@ -110,9 +110,8 @@ class FleetOrchestrator(Orchestrator):
             figures = controller.get("trace_figures")
             trace = None
             if figures is None:  # its controller worker could not join the traces: join them here
-                trace = merge_trace(pad_rows(read_csv(folder / "plant_trace.csv"), scenario.n_samples),
-                                    read_csv(folder / "controller_log.csv"), scenario)
-                write_trace(folder / "trace.csv", trace)
+                trace = join_traces(folder / "plant_trace.csv", read_csv(folder / "controller_log.csv"), scenario,
+                                    folder / "trace.csv", scenario.n_samples)
             write_config(folder, scenario)
             receivers = {"controller": controller["receiver"], "plant": plant["receiver"]}
             runs.append(Run(trace, relay["robots"][str(robot)]["links"], receivers, {}))

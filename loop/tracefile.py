@@ -14,6 +14,7 @@ import csv
 import json
 import math
 import os
+import re
 import tempfile
 import time
 from collections.abc import Sequence
@@ -228,7 +229,10 @@ def trace_lines(trace: Trace, start: int, stop: int, s: np.ndarray) -> str:
 
 def write_trace(path: Path, trace: Trace) -> None:
     """The merged trace as CSV (the rows of :func:`trace_row`, made a column block at a time)."""
-    text = ",".join(TRACE_COLUMNS) + "\r\n" + trace_lines(trace, 0, trace.t.size, trace.s)
+    _write_whole(path, ",".join(TRACE_COLUMNS) + "\r\n" + trace_lines(trace, 0, trace.t.size, trace.s))
+
+
+def _write_whole(path: Path, text: str) -> None:
     # Written whole or not at all: an interrupted join must not leave a trace that reads as a shorter run.
     partial = path.with_name(f".{path.name}.partial")
     with open(partial, "w", newline="") as out:
@@ -236,6 +240,77 @@ def write_trace(path: Path, trace: Trace) -> None:
         out.flush()
         os.fsync(out.fileno())
     os.replace(partial, path)
+
+
+#: A field of a bare integer among a plant row's float fields (a float's repr always has '.', 'e', 'inf'
+#: or 'nan'): such a row's text would not be what the merged trace writes for it.
+_BARE_INTEGER_FIELD = re.compile(r",-?[0-9]+,")
+_PLANT_FLOAT_COLUMNS = tuple(i for i, name in enumerate(PLANT_COLUMNS) if name != "transmit")
+
+
+def join_traces(plant_path: Path, controller: dict[str, np.ndarray], config: ScenarioConfig, out_path: Path,
+                n_samples: int | None = None) -> Trace:
+    """Write the merged trace of the plant's trace file and the controller's updates to ``out_path``; return it.
+
+    The same bytes and arrays as ``write_trace(out_path, merge_trace(pad_rows(read_csv(plant_path), n),
+    controller, config))`` (``n`` = ``n_samples``, default no padding), in a third of the time: the
+    plant's numbers go into the merged lines as the plant wrote them (a float's repr read back is
+    its own repr, so formatting them again would give the same text), only s, ‖Ŵ‖ and ϱ̂ are
+    formatted, and the numbers are parsed by numpy's reader (Python's own string-to-double, so
+    every bit is float()'s). A file this does not recognise (another header, a field no float's
+    repr makes, no rows) is joined the plain way.
+
+    Parameters
+    ----------
+    controller
+        The controller's updates: ``k``, ``w_norm`` and ``rho``, shape (M,) each.
+    """
+    rows = _plant_rows(plant_path)
+    if rows is None:
+        trace = merge_trace(pad_rows(read_csv(plant_path), n_samples or 0), controller, config)
+        write_trace(out_path, trace)
+        return trace
+    numbers, heads, middles, tails, sent = rows
+    columns = {name: np.ascontiguousarray(numbers[:, j]) for j, name in
+               enumerate(PLANT_COLUMNS[i] for i in _PLANT_FLOAT_COLUMNS)}
+    columns["transmit"] = np.array(sent, dtype=bool)
+    trace = merge_trace(pad_rows(columns, n_samples or 0), controller, config)
+    n_rows = len(heads)
+    added = zip(trace.s[:n_rows].tolist(), trace.w_norm[:n_rows].tolist(), trace.rho[:n_rows].tolist(), strict=True)
+    joined = "".join([f"{head},{s1!r},{s2!r},{middle},{w_norm!r},{rho!r},{tail}\r\n"
+                      for head, middle, tail, ((s1, s2), w_norm, rho) in zip(heads, middles, tails, added,
+                                                                            strict=True)])
+    padded = trace_lines(trace, n_rows, trace.t.size, trace.s[n_rows:]) if trace.t.size > n_rows else ""
+    _write_whole(out_path, ",".join(TRACE_COLUMNS) + "\r\n" + joined + padded)
+    return trace
+
+
+def _plant_rows(path: Path) -> tuple[np.ndarray, list[str], list[str], list[str], list[bool]] | None:
+    """A plant trace's complete rows as :func:`join_traces` reuses them, None if the file is not as the
+    plant writes it: the float columns, shape (rows, 17), and each row's text cut where the merged line
+    adds its fields (t … θ_e; v, ω, λ, transmit; v_r, ω_r) and its transmit flag."""
+    with open(path, newline="") as handle:
+        text = handle.read()
+    lines = text.split("\n")[:-1]  # whatever follows the last newline is torn or empty (as read_csv)
+    body = [line for line in lines[1:] if line.count(",") == len(PLANT_COLUMNS) - 1]
+    if not body or lines[0] != ",".join(PLANT_COLUMNS) + "\r" or _BARE_INTEGER_FIELD.search(text) is not None:
+        return None
+    heads, middles, tails, sent = [], [], [], []
+    for line in body:
+        fields = line.split(",", 11)
+        middle, v_r, omega_r, _fault = fields[11].rsplit(",", 3)
+        flag = middle.rpartition(",")[2]
+        if flag not in ("True", "False"):
+            return None
+        heads.append(",".join(fields[1:11]))
+        middles.append(middle)
+        tails.append(f"{v_r},{omega_r}")
+        sent.append(flag == "True")
+    try:
+        numbers = np.loadtxt(body, delimiter=",", usecols=_PLANT_FLOAT_COLUMNS, dtype=float, comments=None, ndmin=2)
+    except ValueError:
+        return None
+    return numbers, heads, middles, tails, sent
 
 
 def read_fates(path: Path, seed: int | None = None) -> dict[str, list[dict[str, Any]]]:

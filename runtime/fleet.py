@@ -55,11 +55,8 @@ from ncs.loop.metrics import compute_metrics
 from ncs.loop.tracefile import (
     PLANT_COLUMNS,
     IncrementalCsv,
-    merge_trace,
-    pad_rows,
-    read_csv,
+    join_traces,
     write_json_atomic,
-    write_trace,
 )
 from ncs.network.eventqueue import EventQueue
 from ncs.network.keys import RunKeys, role_of, worker_name
@@ -388,11 +385,10 @@ class FleetControllerWorker:
         side = shell.side
         ks, w_norms, rhos = (np.array(c, dtype=float) for c in zip(*side.updates, strict=True)) \
             if side.updates else (np.array([]),) * 3
-        plant = read_csv(folder / "plant_trace.csv")
-        stopped = plant["t"].size < shell.scenario.n_samples  # its loop diverged (the plants are done)
-        trace = merge_trace(pad_rows(plant, shell.scenario.n_samples), {"k": ks, "w_norm": w_norms, "rho": rhos},
-                            shell.scenario)
-        write_trace(folder / "trace.csv", trace)
+        n = shell.scenario.n_samples
+        trace = join_traces(folder / "plant_trace.csv", {"k": ks, "w_norm": w_norms, "rho": rhos}, shell.scenario,
+                            folder / "trace.csv", n)
+        stopped = bool(np.isnan(trace.t[-1]))  # padded: its loop diverged (the plants are done)
         n_updates = int(np.count_nonzero(trace.transmit))
         if stopped:  # no metric of a diverged loop (the summary says when it stopped)
             return {"trace_figures": {"n_updates": n_updates}}

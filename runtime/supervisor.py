@@ -44,7 +44,7 @@ from ncs.loop.summary import (
     now,
     run_identity,
 )
-from ncs.loop.tracefile import merge_trace, read_csv, trace_extent, write_json_atomic, write_trace
+from ncs.loop.tracefile import join_traces, read_csv, trace_extent, write_json_atomic
 from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys, is_concrete
 from ncs.network.wire import Control, Status, decode, encode
@@ -442,9 +442,8 @@ class Orchestrator:
     def _summarise(self, wall: float) -> dict[str, Any]:
         request = self.request
         out = request.out_dir
-        trace = merge_trace(read_csv(out / "plant_trace.csv"), read_csv(out / "controller_log.csv"),
-                            request.config)
-        write_trace(out / "trace.csv", trace)
+        trace = join_traces(out / "plant_trace.csv", read_csv(out / "controller_log.csv"), request.config,
+                            out / "trace.csv")
         summary = dump(distributed_summary(self.run_id, request.config, request.seed, request.clock, wall,
                                            compute_metrics(trace, request.config), self.reports))
         write_json_atomic(out / "summary.json", summary)
