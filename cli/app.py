@@ -69,6 +69,7 @@ from ncs.experiments.rundir import (
     SUMMARY,
     RunDirError,
     check_writable_dir,
+    kept_only_if_started,
     new_run_dir,
     prepare_run_dir,
     recording_status,
@@ -637,7 +638,7 @@ def start(
     request = RunRequest(scenario, seed, clock, out, zenoh, timeout_s=timeout, run_id=run_id_of_dir(out),
                          ready_timeout_s=wait)
     if fleet:
-        with recording_status(out, kind="fleet", clock=clock, seed=seed):
+        with kept_only_if_started(out, run_id), recording_status(out, kind="fleet", clock=clock, seed=seed):
             summary = run_attached_fleet(request, run_id, per_process,
                                          say=lambda text: notes.print(text, style="dim"))
         payload = {**summary, "out": str(out)}
@@ -646,7 +647,7 @@ def start(
             return
         print_fleet_run(payload, "ncs start", network_name(scenario))
         return
-    with recording_status(out, kind="run", clock=clock, seed=seed):
+    with kept_only_if_started(out, run_id), recording_status(out, kind="run", clock=clock, seed=seed):
         summary = _with_progress(request, as_json, f"{run_id} / {clock}",
                                  lambda progress: run_attached(request, run_id, progress,
                                                                say=lambda text: notes.print(text, style="dim")))

@@ -48,6 +48,10 @@ class ProcessFailure(TestbedError, RuntimeError):
     """A process of a distributed run died, timed out or reported an error."""
 
 
+class NeverStarted(ProcessFailure):
+    """A distributed run whose processes were not all ready in time (or one died first): it never started."""
+
+
 class RunIdInUse(ProcessFailure, ConfigError):
     """A process was given a run id that live processes of its role already use (bad input: exit code 2)."""
 

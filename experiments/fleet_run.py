@@ -141,6 +141,9 @@ class AttachedFleetRun(AttachedRun, FleetOrchestrator):
     def __init__(self, request: RunRequest, key_id: str, per_process: int, progress: Any = None,
                  **say: Any) -> None:
         super().__init__(request, key_id, progress, **say, per_process=per_process)
+        # Started by hand, the processes are up or not: wait as long as --wait says, not as long as
+        # a fleet that is still importing on few cores needs.
+        self.request = dataclasses.replace(self.request, ready_timeout_s=request.ready_timeout_s)
 
     def _files(self, name: str) -> tuple[str, ...]:
         """The files of process ``name`` that the summary reads (:func:`runtime.fleet.fleet_files`)."""

@@ -37,7 +37,7 @@ import numpy as np
 from ncs.config.loading import config_to_dict, dumps_toml, load_config
 from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
-from ncs.core.errors import ConfigError, DivergenceError, Interrupted, ProcessFailure, TestbedError
+from ncs.core.errors import ConfigError, DivergenceError, Interrupted, NeverStarted, ProcessFailure, TestbedError
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.loop.summary import DIRECTIONS, Receivers, SimulateSummary, dump, messages_of, now, run_identity
@@ -236,6 +236,27 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
         write_status(path, "failed", detail, **about)
         raise
     write_status(path, "finished", **about)
+
+
+@contextlib.contextmanager
+def kept_only_if_started(path: Path, run_id: str) -> Iterator[None]:
+    """Around :func:`recording_status` of a run of hand-started processes: if the run never started (they
+    were not all ready in time), take away what the attempt wrote in ``path`` (and ``path``, if it made it),
+    so that the same ``ncs start`` can be given again once they are up."""
+    made = not path.exists()
+    before = set() if made else {entry.name for entry in path.iterdir()}
+    try:
+        yield
+    except NeverStarted as exc:
+        with contextlib.suppress(OSError):
+            for entry in path.iterdir():
+                if entry.name not in before and entry.is_file():
+                    entry.unlink()
+            if made:
+                path.rmdir()  # only if the attempt left it empty
+        first = str(exc.__cause__ or exc).partition("\n")[0]
+        raise NeverStarted(f"{first}; the run never started, so nothing was kept in {path} (start every "
+                           f"process with --run-id {run_id}, then give the same command again)") from None
 
 
 def _where_unfinished(path: Path, about: dict[str, Any]) -> str:

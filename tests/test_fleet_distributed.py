@@ -31,7 +31,7 @@ from ncs.network.keys import RunKeys
 from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, Stopped, decode, encode
 from ncs.runtime.edge import Rejections
 from ncs.runtime.fleet import FleetRelay, default_per_process, robot_dir, robot_groups
-from ncs.runtime.session import ZenohOptions
+from ncs.runtime.session import ZenohOptions, free_port
 from ncs.runtime.supervisor import RunRequest, run_distributed
 from tests.cli_helpers import invoke_ok
 from tests.golden import digests as golden
@@ -288,6 +288,30 @@ def test_run_refuses_what_a_fleet_cannot_do(command, args, message, tmp_path):
     assert result.returncode == 2
     assert result.stderr.startswith("error: ") and message in result.stderr
     assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("fleet", [[], ["--robots", "3"]], ids=["single", "fleet"])
+@pytest.mark.parametrize("existing", [False, True], ids=["new-dir", "existing-dir"])
+@pytest.mark.slow
+def test_a_start_whose_processes_never_come_keeps_nothing_and_can_be_given_again(fleet, existing, tmp_path):
+    """No process answers: ncs start gives up after --wait, says so, and leaves the directory as it found it
+    (a failed status there would refuse the same command once the processes are up)."""
+    out = tmp_path / "run"
+    if existing:
+        out.mkdir()
+        (out / "notes.txt").write_text("mine\n")
+    command = [sys.executable, "-m", "ncs.cli.app", "start", "--run-id", "nobody", "--connect",
+               f"tcp/127.0.0.1:{free_port()}", "--wait", "1", "--out", str(out), *fleet]
+    for _ in range(2):
+        result = subprocess.run(command, capture_output=True, text=True, timeout=120)
+        assert result.returncode == 1, result.stderr
+        assert "error: timed out after 1 s waiting for every process to be ready" in result.stderr
+        assert f"the run never started, so nothing was kept in {out}" in result.stderr
+        assert "Traceback" not in result.stderr
+        if existing:
+            assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+        else:
+            assert not out.exists()
 
 
 # -- through real processes ---------------------------------------------------------------------

@@ -100,8 +100,9 @@ def test_a_lone_process_and_ncs_start_say_whom_they_wait_for(tmp_path: Path) -> 
     last = start.stderr.strip().splitlines()[-1]
     assert last.startswith("error: ") and "waiting for every process to be ready" in last
     assert "Traceback" not in start.stderr + relay_out
-    status = json.loads((tmp_path / "runs" / "lone" / "status.json").read_text())
-    assert status["state"] == "failed"
+    # It never started: nothing is kept, so the same ncs start may be given again once the others are up.
+    assert "the run never started, so nothing was kept in runs/lone" in last
+    assert not (tmp_path / "runs" / "lone").exists()
 
 
 def test_ctrl_c_exits_130_and_marks_the_run_interrupted(tmp_path: Path) -> None:
