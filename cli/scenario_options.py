@@ -76,8 +76,8 @@ def _link_option(flag: str, metavar: str, built_in: str, help_text: str) -> Any:
                                               show_default=f"the scenario's, built in: {built_in}")]
 
 
-NetDelayOption = _link_option("--delay", "TIME", "0", "One-way delay of both links, e.g. 20ms (a bare number is in s).")
-JitterOption = _link_option("--jitter", "TIME", "0", "Delay jitter of both links, e.g. 5ms (netem's sigma).")
+NetDelayOption = _link_option("--delay", "TIME", "0", "One-way delay of both links, with its unit: 20ms, 0.02s.")
+JitterOption = _link_option("--jitter", "TIME", "0", "Delay jitter of both links, with its unit: 5ms (netem's sigma).")
 DistributionOption = _link_option("--distribution", "SHAPE", "uniform",
                                   "Jitter shape: uniform, normal, pareto or paretonormal.")
 LossOption = _link_option("--loss", "FRACTION", "0", "Random loss of both links, e.g. 2% (or 0.02).")
@@ -119,6 +119,10 @@ def network_overrides(profile: str | None = None, delay: str | None = None, jitt
                               ("loss", loss, parse_fraction), ("rate", rate, parse_rate)):
         if text is None:
             continue
+        if flag in ("delay", "jitter") and _bare_nonzero_number(text):
+            # 20 is 20 s to Python, 20 µs to tc and most likely 20 ms to whoever typed it.
+            raise typer.BadParameter(f"expected a time with its unit, e.g. 20ms or 0.02s (a bare number is "
+                                     f"read as s here, as µs by tc), got {text!r}", param_hint=f"--{flag}")
         try:
             out.append((f"network.{flag}", parse(text)))
         except ConfigError as exc:
@@ -126,6 +130,13 @@ def network_overrides(profile: str | None = None, delay: str | None = None, jitt
     if distribution is not None:
         out.append(("network.distribution", distribution))
     return out
+
+
+def _bare_nonzero_number(text: str) -> bool:
+    try:
+        return float(text) != 0.0
+    except ValueError:
+        return False
 
 
 def build_config(config: Path | None, sets: list[str] | None, trigger: str | None = None,

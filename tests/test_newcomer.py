@@ -177,6 +177,8 @@ BAD = [
     (["plot", "made", "--format", "gif"], 2, r"--format: expected a comma-separated subset of png, svg, got 'gif'"),
     # network values
     (["simulate", "--delay", "abc"], 2, r'--delay: expected a duration like "20ms", got "abc"'),
+    (["simulate", "--delay", "20"], 2, r"--delay: expected a time with its unit, e.g. 20ms or 0\.02s .*got '20'$"),
+    (["run", "--jitter", "0.005"], 2, r"--jitter: expected a time with its unit, e.g. 20ms .*got '0\.005'$"),
     (["simulate", "--loss", "200%"], 2, r"--loss: expected a fraction"),
     (["simulate", "--rate", "fast"], 2, r"--rate: expected a rate"),
     (["simulate", "--distribution", "cauchy"], 2, r"--distribution: expected one of uniform"),
