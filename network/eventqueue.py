@@ -200,6 +200,11 @@ class EventQueue:
         t, _, kind, port, *_ = self._heap[0]
         return (t, port.robot, port.direction) if kind == DELIVERY else None
 
+    def idle_before(self, t_until: float) -> bool:
+        """Whether nothing at all (no offer, channel event or delivery) is queued before ``t_until``, so
+        that :meth:`next_delivery` would return None and leave :attr:`horizon` as it is."""
+        return not self._heap or self._heap[0][0] >= t_until
+
     @property
     def horizon(self) -> float:
         """The time of the earliest event still queued (inf when none)."""

@@ -323,12 +323,20 @@ class RelayProcess:
             self.blocked_since = None
             publisher, frame = self._frame(delivery.direction, delivery.message, delivery.t_deliver,
                                            delivery.fate)
-            publisher.put(frame)
             if delivery.direction == "uplink":
+                publisher.put(frame)
                 self.awaiting_answer = True
                 self.gate.answering = (delivery.message.seq, delivery.t_deliver)
-            else:
-                self.cmds_delivered += 1
+                continue
+            self.cmds_delivered += 1
+            if network.idle_before(request.t_until):
+                # The window's last delivery: its grant is known already, and goes first. The plant
+                # resumes once it holds both; on the loop's path is then the command's hop alone,
+                # not the command's and then the grant's one behind it.
+                self._grant_pub.put(encode(Grant(self.robot, request.t_until, network.horizon,
+                                                 self.cmds_delivered)))
+                self.advances.popleft()
+            publisher.put(frame)
         self.blocked_since = None
 
     def _check_silence(self) -> None:

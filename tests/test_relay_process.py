@@ -393,7 +393,11 @@ def test_execute_publishes_each_direction_on_its_rx_key() -> None:
     runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0)), (keys.downlink_tx, command(0, 0, 0, 0.0))])
     relay = RelayProcess(runtime, {"uplink": ScriptedLink(UP), "downlink": ScriptedLink(DOWN)}, "lockstep", 0.01)
     relay.execute()
-    assert [k for k, _ in runtime.sent] == [keys.uplink_rx, keys.downlink_rx, keys.downlink_rx, keys.grant]
+    # The command comes twice (DOWN duplicates it): the first copy goes out as it is due, the second is
+    # the window's last delivery, so the grant, known by then, goes before it.
+    assert [k for k, _ in runtime.sent] == [keys.uplink_rx, keys.downlink_rx, keys.grant, keys.downlink_rx]
+    grant = decode(runtime.sent[2][1], Grant)
+    assert (grant.t_until, grant.cmds_delivered) == (0.01, 2)
 
 
 def test_the_relays_links_are_the_robots_own_for_the_seed() -> None:
