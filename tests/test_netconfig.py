@@ -226,7 +226,7 @@ def test_cli_network_flags_become_overrides():
     assert cfg.network.downlink == satellite.downlink.replace(**expect)
     assert build_config(None, None) == ScenarioConfig()
     # typed values, parsed once: never "key=value" text
-    assert network_overrides(delay="0.05", loss="2%") == [("network.delay", 0.05), ("network.loss", 0.02)]
+    assert network_overrides(delay="50ms", loss="2%") == [("network.delay", 0.05), ("network.loss", 0.02)]
     for kwargs, hint in (({"delay": "abc"}, "--delay"), ({"distribution": "cauchy"}, "--distribution"),
                          ({"rate": "fast"}, "--rate"), ({"loss": "200%"}, "--loss")):
         with pytest.raises(typer.BadParameter) as caught:
