@@ -625,12 +625,10 @@ def start(
                                  "(the relay's --listen), got none", param_hint="--connect")
     out = out or RUNS_ROOT / run_id
     check_writable_dir(out)
-    if (out / SUMMARY).exists() or (out / STATUS).exists():
-        if not force:
-            raise RunDirError(f"--out: expected a run directory not collected yet, got {str(out)!r}, which holds "
-                              f"the run {run_id_of_dir(out)!r} already (--force replaces its summary)")
-        for name in (SUMMARY, STATUS, "trace.csv"):
-            (out / name).unlink(missing_ok=True)
+    if ((out / SUMMARY).exists() or (out / STATUS).exists()) and not force:
+        # With --force, ncs start sets them aside, and puts them back if the run never starts.
+        raise RunDirError(f"--out: expected a run directory not collected yet, got {str(out)!r}, which holds "
+                          f"the run {run_id_of_dir(out)!r} already (--force replaces its summary)")
     fleet = scenario.fleet.robots > 1
     if fleet:
         fleet_request_ok(scenario, clock)

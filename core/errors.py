@@ -64,3 +64,7 @@ class Interrupted(ProcessFailure):
         self.detail = detail
         name = {2: "SIGINT, Ctrl-C", 15: "SIGTERM"}.get(signum, f"signal {signum}")
         super().__init__(f"interrupted by signal {signum} ({name})" + (f": {detail}" if detail else ""))
+
+
+class InterruptedBeforeStart(Interrupted):
+    """A signal ended a distributed run while it waited for its processes to be ready: it never started."""

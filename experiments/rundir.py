@@ -37,7 +37,15 @@ import numpy as np
 from ncs.config.loading import config_to_dict, dumps_toml, load_config
 from ncs.config.scenario import ScenarioConfig
 from ncs.controller.sliding import sliding_variable
-from ncs.core.errors import ConfigError, DivergenceError, Interrupted, NeverStarted, ProcessFailure, TestbedError
+from ncs.core.errors import (
+    ConfigError,
+    DivergenceError,
+    Interrupted,
+    InterruptedBeforeStart,
+    NeverStarted,
+    ProcessFailure,
+    TestbedError,
+)
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.loop.summary import DIRECTIONS, Receivers, SimulateSummary, dump, messages_of, now, run_identity
@@ -220,7 +228,8 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
             where = None  # said already (e.g. the sweep's own words)
         else:
             where = _where_unfinished(path, about)
-        interrupted = exc if where is None else Interrupted(
+        kind = type(exc) if isinstance(exc, Interrupted) else Interrupted  # kept: who ends it may ask
+        interrupted = exc if where is None else kind(
             signum, f"{where}; what it wrote is in {path} (ncs show {run_ref(path)})")
         write_status(path, "interrupted", str(interrupted), **about)
         raise interrupted from None
@@ -238,25 +247,45 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
     write_status(path, "finished", **about)
 
 
+#: What ``ncs start`` itself writes in its run directory (the processes it collects write the rest).
+_START_FILES = ("config.toml", "failure.json", STATUS, SUMMARY, "trace.csv")
+
+
 @contextlib.contextmanager
 def kept_only_if_started(path: Path, run_id: str) -> Iterator[None]:
-    """Around :func:`recording_status` of a run of hand-started processes: if the run never started (they
-    were not all ready in time), take away what the attempt wrote in ``path`` (and ``path``, if it made it),
-    so that the same ``ncs start`` can be given again once they are up."""
+    """Around a run of hand-started processes (``ncs start``): if it never started (they were not all
+    ready in time, or a signal came first), take back what the attempt wrote in ``path`` and put back
+    what it replaced (``--force``), so that the same command can be given again once they are up.
+
+    Only ``ncs start``'s own files are touched (:data:`_START_FILES`); ``path`` goes too if the attempt
+    made it and nothing else is in it. The files it replaces wait beside it meanwhile (``.NAME.kept.partial``).
+    """
     made = not path.exists()
-    before = set() if made else {entry.name for entry in path.iterdir()}
+    aside = {name: path / f".{name}.kept.partial" for name in _START_FILES if (path / name).is_file()}
+    for name, kept in aside.items():
+        os.replace(path / name, kept)
+    started = True
     try:
         yield
-    except NeverStarted as exc:
+    except (NeverStarted, InterruptedBeforeStart) as exc:
+        started = False
         with contextlib.suppress(OSError):
-            for entry in path.iterdir():
-                if entry.name not in before and entry.is_file():
-                    entry.unlink()
+            for name in _START_FILES:
+                (path / name).unlink(missing_ok=True)
+            for name, kept in aside.items():
+                os.replace(kept, path / name)
             if made:
-                path.rmdir()  # only if the attempt left it empty
+                path.rmdir()  # only if nothing else came into it
+        said = f"ncs start took back what it wrote in {path}"
+        if isinstance(exc, InterruptedBeforeStart):
+            raise Interrupted(exc.signum, f"before the run started; {said}") from None
         first = str(exc.__cause__ or exc).partition("\n")[0]
-        raise NeverStarted(f"{first}; the run never started, so nothing was kept in {path} (start every "
-                           f"process with --run-id {run_id}, then give the same command again)") from None
+        raise NeverStarted(f"{first}; the run never started, so {said} (start every process with "
+                           f"--run-id {run_id}, then give the same command again)") from None
+    finally:
+        if started:
+            for kept in aside.values():
+                kept.unlink(missing_ok=True)
 
 
 def _where_unfinished(path: Path, about: dict[str, Any]) -> str:
@@ -293,10 +322,14 @@ def trace_ends(path: Path) -> dict[str, Any]:
     """Where each trace file of a run directory ends: ``{file: {"t": last t (s), "k": last sample}}``."""
     ends: dict[str, Any] = {}
     for name, t_column in (("trace.csv", "t"), ("plant_trace.csv", "t"), ("controller_log.csv", "t_sim")):
-        row = last_row(path / name) if (path / name).is_file() else None
-        if (path / name).is_file():
+        if not (path / name).is_file():
+            continue
+        row = last_row(path / name)
+        try:
             ends[name] = None if row is None else {"t": float(row[t_column]),
                                                     "k": int(float(row["k"])) if "k" in row else None}
+        except (KeyError, ValueError, OverflowError):  # not a trace of ours (another header, a torn number)
+            ends[name] = None
     return ends
 
 

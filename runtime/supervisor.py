@@ -33,7 +33,7 @@ from typing import Any
 
 from ncs.config.loading import config_to_dict, dumps_toml
 from ncs.config.scenario import ScenarioConfig
-from ncs.core.errors import Interrupted, NeverStarted, ProcessFailure, WireError
+from ncs.core.errors import Interrupted, InterruptedBeforeStart, NeverStarted, ProcessFailure, WireError
 from ncs.loop.metrics import Metrics, compute_metrics
 from ncs.loop.summary import (
     DIRECTIONS,
@@ -411,8 +411,8 @@ class Orchestrator:
                 try:
                     self._wait(lambda: all(self.statuses.get(r) is not None for r in self.roles),
                                request.ready_timeout_s, "every process to be ready")
-                except Interrupted:
-                    raise
+                except Interrupted as exc:  # nothing has run
+                    raise InterruptedBeforeStart(exc.signum, exc.detail) from exc
                 except ProcessFailure as exc:  # a child died or never came: nothing has run
                     raise NeverStarted(str(exc)) from exc
                 start_ns = time.time_ns() + (200_000_000 if request.clock == "realtime" else 0)

@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -306,12 +307,54 @@ def test_a_start_whose_processes_never_come_keeps_nothing_and_can_be_given_again
         result = subprocess.run(command, capture_output=True, text=True, timeout=120)
         assert result.returncode == 1, result.stderr
         assert "error: timed out after 1 s waiting for every process to be ready" in result.stderr
-        assert f"the run never started, so nothing was kept in {out}" in result.stderr
+        assert f"the run never started, so ncs start took back what it wrote in {out}" in result.stderr
         assert "Traceback" not in result.stderr
         if existing:
             assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
         else:
             assert not out.exists()
+
+
+def _start_nobody(out: Path, *args: str, wait: str = "1") -> list[str]:
+    return [sys.executable, "-m", "ncs.cli.app", "start", "--run-id", "nobody", "--connect",
+            f"tcp/127.0.0.1:{free_port()}", "--wait", wait, "--out", str(out), *args]
+
+
+@pytest.mark.slow
+def test_a_start_that_never_starts_takes_back_only_its_own_files(tmp_path):
+    """What others write into the run directory meanwhile stays (a hand-started process's log, a user's
+    file); with --force, the collected run it would have replaced comes back as it was."""
+    out = tmp_path / "run"
+    out.mkdir()
+    collected = {"summary.json": b'{"old": 1}', "status.json": b'{"state": "finished"}', "trace.csv": b"t\r\n0.0\r\n",
+                 "config.toml": b"seed = 0\n", "controller_log.csv": b"meas_seq\r\n"}
+    for name, data in collected.items():
+        (out / name).write_bytes(data)
+    child = subprocess.Popen(_start_nobody(out, "--force", wait="4"), stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    time.sleep(2.5)  # meanwhile (before or after ncs start looks: kept either way)
+    log = b"a hand-started plant's log\n"
+    (out / "plant.log").write_bytes(log)
+    _, stderr = child.communicate(timeout=120)
+    assert child.returncode == 1, stderr
+    assert f"the run never started, so ncs start took back what it wrote in {out}" in stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == {**collected, "plant.log": log}
+
+
+@pytest.mark.slow
+def test_ctrl_c_before_the_start_keeps_nothing_and_exits_130(tmp_path):
+    out = tmp_path / "run"
+    child = subprocess.Popen(_start_nobody(out, wait="60"), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not out.exists() and time.monotonic() < deadline:  # it is waiting once its directory is there
+        time.sleep(0.05)
+    time.sleep(1.5)  # into its wait for the processes
+    child.send_signal(signal.SIGINT)
+    _, stderr = child.communicate(timeout=60)
+    assert child.returncode == 130, stderr
+    assert stderr.strip().splitlines()[-1] == ("error: interrupted by signal 2 (SIGINT, Ctrl-C): before the run "
+                                               f"started; ncs start took back what it wrote in {out}")
+    assert not out.exists()
 
 
 # -- through real processes ---------------------------------------------------------------------

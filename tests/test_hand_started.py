@@ -101,7 +101,7 @@ def test_a_lone_process_and_ncs_start_say_whom_they_wait_for(tmp_path: Path) -> 
     assert last.startswith("error: ") and "waiting for every process to be ready" in last
     assert "Traceback" not in start.stderr + relay_out
     # It never started: nothing is kept, so the same ncs start may be given again once the others are up.
-    assert "the run never started, so nothing was kept in runs/lone" in last
+    assert "the run never started, so ncs start took back what it wrote in runs/lone" in last
     assert not (tmp_path / "runs" / "lone").exists()
 
 
