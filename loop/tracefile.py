@@ -253,12 +253,14 @@ def join_traces(plant_path: Path, controller: dict[str, np.ndarray], config: Sce
     """Write the merged trace of the plant's trace file and the controller's updates to ``out_path``; return it.
 
     The same bytes and arrays as ``write_trace(out_path, merge_trace(pad_rows(read_csv(plant_path), n),
-    controller, config))`` (``n`` = ``n_samples``, default no padding), in a third of the time: the
+    controller, config))`` (``n`` = ``n_samples``, default no padding), in about half the time: the
     plant's numbers go into the merged lines as the plant wrote them (a float's repr read back is
     its own repr, so formatting them again would give the same text), only s, ‖Ŵ‖ and ϱ̂ are
     formatted, and the numbers are parsed by numpy's reader (Python's own string-to-double, so
-    every bit is float()'s). A file this does not recognise (another header, a field no float's
-    repr makes, no rows) is joined the plain way.
+    every bit is float()'s). A file not as the plant's :class:`IncrementalCsv` writes it (another
+    header, a bare integer where a float goes, a flag not True or False, a field numpy cannot
+    read, a line break inside a row, no rows) is joined the plain way; a number the plant's writer
+    never makes (``0.50`` for 0.5) would be kept as it is, where the plain way writes ``0.5``.
 
     Parameters
     ----------
@@ -293,7 +295,8 @@ def _plant_rows(path: Path) -> tuple[np.ndarray, list[str], list[str], list[str]
         text = handle.read()
     lines = text.split("\n")[:-1]  # whatever follows the last newline is torn or empty (as read_csv)
     body = [line for line in lines[1:] if line.count(",") == len(PLANT_COLUMNS) - 1]
-    if not body or lines[0] != ",".join(PLANT_COLUMNS) + "\r" or _BARE_INTEGER_FIELD.search(text) is not None:
+    if not body or lines[0] != ",".join(PLANT_COLUMNS) + "\r" or _BARE_INTEGER_FIELD.search(text) is not None \
+            or any("\r" in line[:-1] for line in lines):  # a break inside a row: csv's reader refuses it
         return None
     heads, middles, tails, sent = [], [], [], []
     for line in body:

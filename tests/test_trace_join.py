@@ -49,7 +49,13 @@ def _plain(plant: Path, out: Path, n: int | None):
 
 
 def _assert_same(tmp_path: Path, plant: Path, n: int | None = None) -> None:
-    expected = _plain(plant, tmp_path / "plain.csv", n)
+    """The same bytes and arrays as the plain join, or the same kind of error."""
+    try:
+        expected = _plain(plant, tmp_path / "plain.csv", n)
+    except Exception as exc:  # whatever the plain join raises, the fast one must raise too
+        with pytest.raises(type(exc)):
+            join_traces(plant, UPDATES, CONFIG, tmp_path / "fast.csv", n)
+        return
     got = join_traces(plant, UPDATES, CONFIG, tmp_path / "fast.csv", n)
     assert (tmp_path / "fast.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
     for name, array in expected.arrays().items():
@@ -85,6 +91,8 @@ def test_a_torn_last_line_is_dropped_as_read_csv_drops_it(tmp_path: Path) -> Non
     (lambda text: text.replace(",0.0,", ",0,", 1), "a bare integer where a float's repr has a point"),
     (lambda text: text.replace("k,t,", "k,time,", 1), "another header"),
     (lambda text: text.replace(",True,", ",yes,", 1), "a transmit flag that is not True or False"),
+    (lambda text: text.replace("\r\n", '\r\n"', 2).replace('\r\n"', "\r\n", 1), "a quote, which csv reads"),
+    (lambda text: text.replace("\r\n", "\r", 3).replace("\r", "\r\n", 2), "a line break inside a row"),
 ])
 def test_a_file_the_fast_join_does_not_recognise_is_joined_the_plain_way(tmp_path: Path, edit, why) -> None:
     rows = _rows(12)
@@ -94,10 +102,6 @@ def test_a_file_the_fast_join_does_not_recognise_is_joined_the_plain_way(tmp_pat
     edited = edit(text)
     assert edited != text, why
     plant.write_text(edited, newline="")
-    if "time" in edited:
-        with pytest.raises(KeyError):  # the plain join needs the plant's column names too
-            join_traces(plant, UPDATES, CONFIG, tmp_path / "t.csv")
-        return
     _assert_same(tmp_path, plant)
 
 
@@ -110,8 +114,7 @@ def test_a_number_nothing_can_read_fails_both_joins_alike(tmp_path: Path) -> Non
     plant.write_text("\r\n".join(lines), newline="")
     with pytest.raises(ValueError):
         _plain(plant, tmp_path / "plain.csv", None)
-    with pytest.raises(ValueError):
-        join_traces(plant, UPDATES, CONFIG, tmp_path / "fast.csv")
+    _assert_same(tmp_path, plant)
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
