@@ -174,6 +174,7 @@ class FleetPlantWorker:
         for robot in stopped:
             self._adv_pub.put(encode(Stopped(robot, self.diverged[robot][0])))
         if t_next is None:
+            self._write_held_rows()
             self.done.set()
             return
         sent = sum(shell.side.measurements_sent for shell in self.shells)
@@ -181,6 +182,12 @@ class FleetPlantWorker:
         self.advances += 1
         self._awaiting = t_next
         self._waiting_since = time.monotonic()
+        # The rows of this step are written while the relay and the controllers serve it.
+        self._write_held_rows()
+
+    def _write_held_rows(self) -> None:
+        for shell in self.shells:
+            shell.write_held_rows()
 
     def on_message(self, key: str, payload: bytes) -> None:
         with self.lock:
@@ -311,6 +318,7 @@ class FleetPlantWorker:
             with self.lock:
                 for shell, trace in zip(self.shells, traces, strict=True):
                     shell._start_body(trace)
+                    shell._held_rows = []
                 self._bodies = {shell.robot_id: stopping_at_divergence(shell.robot_id, shell.side, shell._body,
                                                                        self.diverged) for shell in self.shells}
                 try:
@@ -323,6 +331,7 @@ class FleetPlantWorker:
             finally:
                 with self.lock:  # no callback resumes the loop once the traces close
                     self.done.set()
+                    self._write_held_rows()
         if isinstance(self.failure, ProcessFailure):
             raise self.failure
         if self.failure is not None:

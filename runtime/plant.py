@@ -32,6 +32,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from ncs.config.build import make_plant
 from ncs.config.scenario import ScenarioConfig
@@ -47,6 +48,8 @@ from ncs.runtime.process import ProcessRuntime, drain
 from ncs.runtime.session import ZenohOptions
 
 PEERS = ("relay", "controller", "monitor")
+#: The most rows a lockstep plant holds back before writing them (a plant that needs no grant runs on).
+MAX_HELD_ROWS = 64
 PROGRESS_EVERY_S = 0.25
 #: A measurement-to-command latency beyond this (ms, or below 0) is impossible here: not counted.
 MAX_LATENCY_MS = 60_000.0
@@ -129,6 +132,8 @@ class PlantProcess:
         self.failure: BaseException | None = None
         # How the body waits (set by run_lockstep or run_realtime).
         self._trace: IncrementalCsv | None = None
+        #: Lockstep: rows made but not yet written, written once the step's puts are out (None: at once).
+        self._held_rows: list[tuple[list[Any], float]] | None = None
         self._body: Iterator[float] | None = None
         self._sent = False
         self._horizon = 0.0
@@ -152,13 +157,29 @@ class PlantProcess:
 
     def _record(self, q: tuple[float, float, float], outcome: SampleOutcome, u: tuple[float, float]) -> None:
         s, ref = outcome.sample, outcome.reference
-        self._trace.write([s.k, s.t, *q, ref.x, ref.y, ref.theta, *s.e, *u, outcome.lam, outcome.transmit,
-                           ref.v, ref.omega, self._faulty(s.k)], s.t)
+        row = [s.k, s.t, *q, ref.x, ref.y, ref.theta, *s.e, *u, outcome.lam, outcome.transmit, ref.v, ref.omega,
+               self._faulty(s.k)]
+        held = self._held_rows
+        if held is None:
+            self._trace.write(row, s.t)
+        else:
+            held.append((row, s.t))
+            if len(held) >= MAX_HELD_ROWS:
+                self.write_held_rows()
         now = time.monotonic()
         if now - self._last_progress >= PROGRESS_EVERY_S:
             self._last_progress = now
             self.run.status("running", report={"k": s.k, "n": self.config.n_samples,
                                                "sent": self.side.measurements_sent, "received": self.cmds_seen})
+
+    def write_held_rows(self) -> None:
+        """Write the rows held back in lockstep (formatting them is most of a row's cost, and off the
+        loop's path once the step's measurement or Advance is out)."""
+        held = self._held_rows
+        if held:
+            for row, t in held:
+                self._trace.write(row, t)
+            held.clear()
 
     def _faulty(self, k: int) -> int:
         """The ``fault`` flag of sample k's row: the loop seen silent at the end of its interval."""
@@ -251,6 +272,7 @@ class PlantProcess:
     def run_lockstep(self, trace: IncrementalCsv) -> None:
         with self.lock:
             self._start_body(trace)
+            self._held_rows = []
             self._last_progress = self._waiting_since = time.monotonic()
             self._guarded(self._resume)
         try:
@@ -260,6 +282,7 @@ class PlantProcess:
             # session close; one still running finishes first, since it holds the lock.
             with self.lock:
                 self.done.set()
+                self.write_held_rows()
         if isinstance(self.failure, ProcessFailure):
             raise self.failure
         if self.failure is not None:
@@ -281,7 +304,9 @@ class PlantProcess:
                 self._sent = False
                 self._awaiting = t_next
                 self._waiting_since = time.monotonic()
+                self.write_held_rows()
                 return
+        self.write_held_rows()
         self.done.set()
 
     def _watch(self) -> None:
