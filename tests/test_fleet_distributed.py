@@ -378,6 +378,8 @@ CASES = [
     (2, ['network.profile="wifi-fleet"', 'trigger.kind="event"', 'fleet.robot.r1.trigger="time"']),
     (3, ['network.profile="lossy-bursty"', 'trigger.kind="event"']),
     (2, ['network.profile="ideal"', 'trigger.kind="time"']),
+    (2, ['network.profile="ideal"', 'trigger.kind="event"']),
+    (1, ['network.delay="30ms"', 'network.jitter="10ms"', 'trigger.kind="event"']),
 ]
 
 
@@ -385,7 +387,7 @@ CASES = [
 @pytest.mark.lockstep
 @pytest.mark.parametrize(("per_process", "sets"), CASES,
                          ids=["K1-wifi-fleet-lambda", "K2-wifi-fleet-time", "K2-wifi-fleet-mixed", "K3-lossy-event",
-                              "K2-ideal-time"])
+                              "K2-ideal-time", "K2-ideal-event", "K1-delayed-event"])
 def test_a_lockstep_fleet_run_is_the_in_process_fleet_bit_for_bit(per_process, sets, tmp_path):
     config = fleet_config(3, *sets)
     _, digests = distributed_fleet(config, tmp_path / "run", per_process)
