@@ -50,7 +50,7 @@ from ncs.core.errors import ConfigError, ProcessFailure, WireError
 from ncs.core.grid import sample_time
 from ncs.core.stats import summary_stats
 from ncs.loop.clock import WallClock
-from ncs.loop.fleet import drive_together, stopping_at_divergence
+from ncs.loop.fleet import drive_together, finish_together, stopping_at_divergence
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.tracefile import (
     PLANT_COLUMNS,
@@ -62,6 +62,7 @@ from ncs.network.eventqueue import EventQueue
 from ncs.network.keys import RunKeys, role_of, worker_name
 from ncs.network.links import make_channels
 from ncs.network.wire import Ack, Advance, Grant, Stopped, decode, encode
+from ncs.plant.batch import BatchIntegrator
 from ncs.runtime.controller import ControllerProcess
 from ncs.runtime.plant import LOCKSTEP_SILENCE_S as PLANT_SILENCE_S
 from ncs.runtime.plant import FaultPolicy, PlantProcess
@@ -132,6 +133,10 @@ class FleetPlantWorker:
         self.diverged: dict[int, tuple[float, str]] = {}
         #: Lockstep: each robot's plant body, ended at a divergence (set once the run starts).
         self._bodies: dict[int, Iterator[float]] = {}
+        #: Lockstep: the robots' intervals integrated together where enough share a form (else None).
+        self._integrator: BatchIntegrator | None = None
+        self._sides = [shell.side for shell in self.shells]
+        self._rows = [shell._record for shell in self.shells]
         for shell in self.shells[1:]:
             shell._last_progress = math.inf  # one robot's progress says the worker's
         self.head = run.keys.robot(self.robots[0])
@@ -156,6 +161,8 @@ class FleetPlantWorker:
         """
         t_next = None
         stopped = []
+        if self._integrator is not None:
+            stopped = self._finish_together()
         for shell in self.shells:
             robot = shell.robot_id
             if robot in self.diverged:
@@ -188,6 +195,20 @@ class FleetPlantWorker:
     def _write_held_rows(self) -> None:
         for shell in self.shells:
             shell.write_held_rows()
+
+    def _finish_together(self) -> list[int]:
+        """Finish every running robot's interval as its body would, integrating them together (the
+        in-process fleet's :func:`~loop.fleet.finish_together`, the same floats); the robots that
+        diverged while their commands applied, stopped here."""
+        shells, diverged = self.shells, self.diverged
+        stopped = {i: diverged[shell.robot_id] for i, shell in enumerate(shells) if shell.robot_id in diverged}
+        before = set(stopped)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging robot's numbers, before it stops
+            finish_together(self._sides, self._rows, self._integrator, stopped)
+        now = [i for i in stopped if i not in before]
+        for i in now:
+            diverged[shells[i].robot_id] = stopped[i]
+        return [shells[i].robot_id for i in now]
 
     def on_message(self, key: str, payload: bytes) -> None:
         with self.lock:
@@ -319,6 +340,8 @@ class FleetPlantWorker:
                 for shell, trace in zip(self.shells, traces, strict=True):
                     shell._start_body(trace)
                     shell._held_rows = []
+                integrator = BatchIntegrator([shell.side.plant for shell in self.shells])
+                self._integrator = integrator if integrator.batches else None
                 self._bodies = {shell.robot_id: stopping_at_divergence(shell.robot_id, shell.side, shell._body,
                                                                        self.diverged) for shell in self.shells}
                 try:
@@ -344,6 +367,7 @@ class FleetPlantWorker:
             return {"diverged_at_s": t, "divergence": error}
 
         return {"clock": clock, "wall_s": time.perf_counter() - started, "advances": self.advances,
+                "batched_integration": self._integrator is not None,
                 "robots": {str(shell.robot_id): {**shell.report(), **self.extra.get(str(shell.robot_id), {}),
                                                  **diverged(shell.robot_id)}
                            for shell in self.shells}}

@@ -385,6 +385,18 @@ CASES = [
 
 @pytest.mark.integration
 @pytest.mark.lockstep
+def test_plant_workers_that_integrate_their_robots_together_are_the_in_process_fleet_bit_for_bit(tmp_path):
+    """25 robots a worker, as 50 have on 2 cores: enough of one form for the batched integration
+    (plant.batch.MIN_BATCH; robot 0 tracks the ellipse unplaced, the others share a form)."""
+    config = fleet_config(50, 'network.profile="lossy-bursty"', 'trigger.kind="event"', duration=0.5)
+    _, digests = distributed_fleet(config, tmp_path / "run", 25)
+    assert digests == in_process_digests(config)
+    reports = [json.loads(path.read_text()) for path in sorted((tmp_path / "run").glob("plant-w*_report.json"))]
+    assert [report["batched_integration"] for report in reports] == [True, True]
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
 @pytest.mark.parametrize(("per_process", "sets"), CASES,
                          ids=["K1-wifi-fleet-lambda", "K2-wifi-fleet-time", "K2-wifi-fleet-mixed", "K3-lossy-event",
                               "K2-ideal-time", "K2-ideal-event", "K1-delayed-event"])
