@@ -316,9 +316,7 @@ class RelayProcess:
                 return self._block(f"measurement {request.meas_sent - 1}")
             delivery = network.next_delivery(request.t_until)
             if delivery is None:
-                self._grant_pub.put(encode(Grant(self.robot, request.t_until, network.horizon,
-                                                 self.cmds_delivered)))
-                self.advances.popleft()
+                self._grant(request)
                 continue
             self.blocked_since = None
             publisher, frame = self._frame(delivery.direction, delivery.message, delivery.t_deliver,
@@ -333,11 +331,14 @@ class RelayProcess:
                 # The window's last delivery: its grant is known already, and goes first. The plant
                 # resumes once it holds both; on the loop's path is then the command's hop alone,
                 # not the command's and then the grant's one behind it.
-                self._grant_pub.put(encode(Grant(self.robot, request.t_until, network.horizon,
-                                                 self.cmds_delivered)))
-                self.advances.popleft()
+                self._grant(request)
             publisher.put(frame)
         self.blocked_since = None
+
+    def _grant(self, request: Advance) -> None:
+        """Grant ``request``'s window (everything due before its end is out) and take it off the queue."""
+        self._grant_pub.put(encode(Grant(self.robot, request.t_until, self.network.horizon, self.cmds_delivered)))
+        self.advances.popleft()
 
     def _check_silence(self) -> None:
         """Lockstep: fail the run, naming the peer, when one the loop waits for has gone silent."""
