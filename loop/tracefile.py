@@ -3,7 +3,8 @@
 A run directory holds ``config.toml`` (the resolved scenario), ``logs/<role>.log``,
 ``plant_trace.csv`` and ``controller_log.csv`` (written while the run goes, handed to the OS
 at least every 0.5 s of wall time and 1 s of simulated time, so that a killed process loses
-no more), ``trace.csv`` (the merged trace) and ``summary.json``; a run that failed has
+no more than that and, in lockstep, the plant's rows of the step under way), ``trace.csv`` (the
+merged trace) and ``summary.json``; a run that failed has
 ``failure.json`` in place of the summary (:func:`trace_extent` says where each trace ends).
 """
 
