@@ -16,6 +16,10 @@ class ConfigError(TestbedError, ValueError):
     """A configuration value is malformed, unknown or out of range."""
 
 
+class RunDirError(ConfigError):
+    """A path is not a run, compare or sweep directory, or one of its files is unreadable."""
+
+
 class ConstraintViolation(ConfigError):
     """A configuration breaks a design constraint of the paper (e.g. (19))."""
 

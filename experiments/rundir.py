@@ -25,7 +25,6 @@ import contextlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -44,8 +43,10 @@ from ncs.core.errors import (
     InterruptedBeforeStart,
     NeverStarted,
     ProcessFailure,
+    RunDirError,
     TestbedError,
 )
+from ncs.core.paths import check_writable_dir
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.loop.summary import DIRECTIONS, Receivers, SimulateSummary, dump, messages_of, now, run_identity
@@ -76,10 +77,6 @@ RUN_MARKS = ("trace.csv", "plant_trace.csv", "controller_log.csv", SUMMARY, STAT
 
 #: Told (simulated time s, events so far) after every sample.
 ProgressCallback = Callable[[float, int], None]
-
-
-class RunDirError(ConfigError):
-    """A path is not a run, compare or sweep directory, or one of its files is unreadable."""
 
 
 # -- ids ---------------------------------------------------------------------------------------
@@ -125,30 +122,6 @@ def new_run_dir(kind: str, root: Path = RUNS_ROOT) -> Path:
 
 
 # -- before a run: where it goes ---------------------------------------------------------------
-#: The longest name of one file or folder (bytes), as on Linux's file systems.
-NAME_MAX = 255
-
-
-def check_writable_dir(path: Path, option: str = "--out") -> None:
-    """Refuse a directory that cannot be created or written, without leaving anything behind."""
-    path = Path(path)
-    too_long = next((part for part in path.parts if len(os.fsencode(part)) > NAME_MAX), None)
-    if too_long is not None:
-        raise RunDirError(f"{option}: expected names of at most {NAME_MAX} bytes in the path, got one of "
-                          f"{len(os.fsencode(too_long))}: {too_long[:24]!r}…")
-    probe = path
-    while not probe.exists() and probe.parent != probe:
-        probe = probe.parent
-    if probe.exists() and not probe.is_dir():
-        raise RunDirError(f"{option}: expected a directory that can be created, got {str(path)!r} "
-                          f"({probe} is a file)")
-    try:
-        os.rmdir(tempfile.mkdtemp(prefix=".ncs-write-test-", dir=probe))
-    except OSError as exc:
-        raise RunDirError(f"{option}: expected a directory that can be written, got {str(path)!r} "
-                          f"(nothing can be created in {probe}: {exc.strerror or exc})") from None
-
-
 def holds_run(path: Path) -> bool:
     """Whether ``path`` holds (part of) a run already: a summary, a status, a trace or compare sides."""
     return path.is_dir() and (any((path / name).is_file() for name in RUN_MARKS)

@@ -48,7 +48,7 @@ from typing import Protocol
 from ncs.core.filemode import umask
 
 #: The module every child of a run runs: ``python -m CHILD_MODULE ROLE ...`` (the command line).
-CHILD_MODULE = "ncs.cli.app"
+CHILD_MODULE = "ncs.cli.process_app"
 #: ``NCS_LAUNCH=exec`` starts every child with ``subprocess`` (a fresh interpreter each).
 LAUNCH_ENV = "NCS_LAUNCH"
 #: How long a fork may take to be reported and to become its own session leader (it takes ms).
@@ -340,7 +340,7 @@ def serve() -> None:
     import setproctitle
 
     module, replies = sys.argv[1], int(sys.argv[2])
-    # `pkill -f ncs.cli.app` is for the children, not for the server that forks them.
+    # `pkill -f ncs.cli.process_app` is for the children, not for the server that forks them.
     setproctitle.setproctitle(f"ncs fork server of pid {os.getppid()}")
     for name in getattr(importlib.import_module(module), "FORK_PRELOAD", ()):
         # Only to save the children the import: one this Python lacks is theirs to miss (or not).

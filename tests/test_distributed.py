@@ -157,7 +157,7 @@ def test_killing_any_process_fails_fast_and_leaves_nothing(tmp_path: Path, victi
             time.sleep(0.05)
         else:
             pytest.fail("the run never started")
-        pids = subprocess.run(["pgrep", "-f", f"cli.app {victim} .*{out}"], capture_output=True,
+        pids = subprocess.run(["pgrep", "-f", f"cli.process_app {victim} .*{out}"], capture_output=True,
                               text=True).stdout.split()
         assert len(pids) == 1, pids
         os.kill(int(pids[0]), signal.SIGKILL)
