@@ -13,12 +13,12 @@ from typing import Annotated
 
 import typer
 
+from ncs.cli.process_commands import ProcessOptions
 from ncs.cli.scenario_options import SeedOption, scenario_options
 from ncs.cli.values import integer
 from ncs.cli.zenoh_options import ClockOption, RunIdOption, WaitOption, zenoh_command
 from ncs.config.scenario import ScenarioConfig
-from ncs.network.keys import RunKeys, worker_name
-from ncs.runtime.files import serving
+from ncs.network.keys import worker_name
 from ncs.runtime.fleet import (
     fleet_files,
     run_controller_worker,
@@ -28,7 +28,7 @@ from ncs.runtime.fleet import (
 )
 from ncs.runtime.monitor import run_monitor
 from ncs.runtime.plant import FaultPolicy
-from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
+from ncs.runtime.process import CONNECT_TIMEOUT_S
 from ncs.runtime.session import ZenohOptions
 
 OutOption = Annotated[Path, typer.Option("--out", metavar="DIR", help="The fleet's run directory.")]
@@ -50,17 +50,12 @@ ServeFilesOption = Annotated[bool, typer.Option(
                           "30 s).")]
 
 
-def _prepare(out: Path, wait: float) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    ProcessRuntime.connect_timeout_s = wait
-
-
 def _run(work: Callable[[], dict], serve_files: bool, run_id: str, role: str, zenoh: ZenohOptions, out: Path,
-         name: str, robots: Sequence[int] = ()) -> None:
-    """Do ``work``; with --serve-files, serve process ``name``'s files once it is done."""
-    if serve_files:
-        work = serving(work, RunKeys(run_id), role, zenoh, out, fleet_files(name, robots), name)
-    work()
+         wait: float, clock: str | None, name: str, robots: Sequence[int] = ()) -> None:
+    """Do ``work`` as a single robot's process does its own (ProcessOptions.run); with --serve-files, serve
+    process ``name``'s files once it is done."""
+    ProcessOptions(out, wait, None, clock, serve_files).run(role, run_id, zenoh, False, work,
+                                                            fleet_files(name, robots), name)
 
 
 @zenoh_command
@@ -75,9 +70,8 @@ def fleet_plant(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOpti
     """Run the plants of --robots of a fleet (writes robots/r<i>/plant_trace.csv into --out)."""
     faults = FaultPolicy(fault_deadline, failsafe, on_fault)
     group = _robots(robots)
-    _prepare(out, wait)
     _run(lambda: run_plant_worker(scenario, seed, run_id, zenoh, out, clock, group, worker, faults), serve_files,
-         run_id, "plant", zenoh, out, worker_name("plant", worker), group)
+         run_id, "plant", zenoh, out, wait, clock, worker_name("plant", worker), group)
 
 
 @zenoh_command
@@ -88,9 +82,8 @@ def fleet_controller(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunI
                      serve_files: ServeFilesOption = False) -> None:
     """Run the controllers of --robots of a fleet (writes robots/r<i>/controller_log.csv into --out)."""
     group = _robots(robots)
-    _prepare(out, wait)
     _run(lambda: run_controller_worker(scenario, run_id, zenoh, out, clock, group, worker), serve_files,
-         run_id, "controller", zenoh, out, worker_name("controller", worker), group)
+         run_id, "controller", zenoh, out, wait, clock, worker_name("controller", worker), group)
 
 
 @zenoh_command
@@ -101,9 +94,8 @@ def fleet_relay(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOpti
                 seed: SeedOption = 0, clock: ClockOption = "lockstep", out: OutOption = Path("."),
                 wait: WaitOption = CONNECT_TIMEOUT_S, serve_files: ServeFilesOption = False) -> None:
     """Run the relay of a whole fleet (writes relay_report.json into --out)."""
-    _prepare(out, wait)
     _run(lambda: run_fleet_relay(scenario, seed, run_id, zenoh, out, clock, robots_per_process), serve_files,
-         run_id, "relay", zenoh, out, "relay")
+         run_id, "relay", zenoh, out, wait, clock, "relay")
 
 
 @zenoh_command
@@ -113,10 +105,9 @@ def fleet_monitor(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOp
                   serve_files: ServeFilesOption = False) -> None:
     """Run the monitor of a fleet: count every robot's data-plane messages (monitor_report.json)."""
     del scenario  # validated like the others'; the monitor only counts
-    _prepare(out, wait)
     save, brief = to_report_file(out, "monitor")
     _run(lambda: run_monitor(run_id, zenoh, save=save, peers=("relay",), writers=None, brief=brief),
-         serve_files, run_id, "monitor", zenoh, out, "monitor")
+         serve_files, run_id, "monitor", zenoh, out, wait, None, "monitor")
 
 
 def register(app: typer.Typer) -> None:

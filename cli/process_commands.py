@@ -6,7 +6,7 @@ run these (:mod:`ncs.cli.process_app`), and their fork server imports no more th
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Annotated, Any, NamedTuple
 
@@ -54,15 +54,16 @@ class ProcessOptions(NamedTuple):
     serve_files: bool = False
     tx_cpus: str | None = None
 
-    def run(self, role: str, run_id: str, zenoh: ZenohOptions, as_json: bool, work: Callable[[], dict]) -> None:
+    def run(self, role: str, run_id: str, zenoh: ZenohOptions, as_json: bool, work: Callable[[], dict],
+            files: Sequence[str] | None = None, name: str | None = None) -> None:
         """Pin the process, make its folder, do ``work`` (with --serve-files, then serve its files to
-        ncs start), and print its report with --json."""
+        ncs start: ``files``, by default its role's, as process ``name``), and print its report with --json."""
         check_writable_dir(self.out)
         tx_cpus = parse_cpus(self.tx_cpus, "--tx-cpus")
         pin_cpus(self.cpus, lockstep=self.clock == "lockstep")
         self.out.mkdir(parents=True, exist_ok=True)
         if self.serve_files:
-            work = serving(work, RunKeys(run_id), role, zenoh, self.out)
+            work = serving(work, RunKeys(run_id), role, zenoh, self.out, files, name)
         # The process's settings, for this command only (a test may run several in one interpreter).
         previous = ProcessRuntime.connect_timeout_s, ProcessRuntime.tx_cpus
         ProcessRuntime.connect_timeout_s, ProcessRuntime.tx_cpus = self.wait, tx_cpus

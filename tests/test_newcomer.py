@@ -177,6 +177,10 @@ BAD = [
     (["plot", "made", "--format", "gif"], 2, r"--format: expected a comma-separated subset of png, svg, got 'gif'"),
     # network values
     (["simulate", "--delay", "abc"], 2, r'--delay: expected a duration like "20ms", got "abc"'),
+    (["fleet-plant", "--run-id", "x", "--robots", "0", "--out", "/proc/x"], 2,
+     r"^error: --out: expected a directory that can be written, got '/proc/x'"),
+    (["fleet-monitor", "--run-id", "x", "--out", "/proc/x"], 2,
+     r"^error: --out: expected a directory that can be written"),
     (["simulate", "--delay", "20"], 2, r"--delay: expected a time with its unit, e.g. 20ms or 0\.02s .*got '20'$"),
     (["run", "--jitter", "0.005"], 2, r"--jitter: expected a time with its unit, e.g. 20ms .*got '0\.005'$"),
     (["simulate", "--loss", "200%"], 2, r"--loss: expected a fraction"),
