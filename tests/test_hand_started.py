@@ -36,6 +36,7 @@ def on_loopback(line: str, port: int) -> str:
     return line.replace("HOST_A:7447", f"127.0.0.1:{port}").replace("0.0.0.0:7447", f"127.0.0.1:{port}")
 
 
+@pytest.mark.lockstep  # the recipe's run is lockstep: no wall clock bounds it, so it may run beside others
 def test_the_readme_recipe_runs_end_to_end_on_loopback(tmp_path: Path) -> None:
     lines = readme_recipe()
     roles = [next((r for r in ROLES if line.startswith(f"ncs {r} ")), None) for line in lines]

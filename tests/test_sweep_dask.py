@@ -62,7 +62,9 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
             client.wait_for_workers(2, timeout=180)
         yield address
     finally:
-        stop_all(processes)
+        # The workers first: a worker whose scheduler went first waits seconds to reconnect before it exits.
+        stop_all(processes[1:])
+        stop_all(processes[:1])
 
 
 def _run_dirs(directory: Path) -> dict[str, Path]:
@@ -180,7 +182,7 @@ def test_a_worker_killed_mid_point_costs_a_rerun_not_a_record(scheduler, tmp_pat
 @pytest.mark.lockstep
 def test_ctrl_c_leaves_finished_points_only_and_a_resume_runs_the_rest(scheduler, tmp_path):
     out = tmp_path / "sw"
-    sweep = _ncs("sweep", "alpha=0.1,0.3", "epsilon=0.3,0.5", "--duration", "300", "--scheduler", scheduler,
+    sweep = _ncs("sweep", "alpha=0.1,0.3", "epsilon=0.3,0.5", "--duration", "100", "--scheduler", scheduler,
                  "--out", out)
     try:
         _wait_for("a finished point", lambda: (out.is_dir() and _run_dirs(out)) or sweep.poll() is not None)

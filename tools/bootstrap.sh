@@ -17,8 +17,11 @@ if [ ! -f "$wanted" ] && { [ "${1:-}" = "test" ] || [ ! -f "$with_tests" ]; }; t
   echo "ncs: installing $what into $venv (once, a minute or two; log in $venv/install.log)" >&2
   [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
   log="$venv/install.log"
+  # --no-compile: pip would byte-compile every module of every package (numpy, scipy, matplotlib,
+  # Dask, …: about 30 of the 57 s of a fresh install measured here); Python compiles the modules a
+  # command imports the first time it imports them, and caches them as usual.
   if ! { "$venv/bin/python" -m pip install --quiet --upgrade pip \
-         && "$venv/bin/python" -m pip install --quiet -e "$target"; } >"$log" 2>&1; then
+         && "$venv/bin/python" -m pip install --quiet --no-compile -e "$target"; } >"$log" 2>&1; then
     cat "$log" >&2
     echo "ncs: the install failed (log above, and in $log)" >&2
     exit 1
