@@ -9,9 +9,10 @@ only frames whose MAC verifies for their key's writer are counted; anything else
 replayed, moved to another key) is counted apart in the report's ``rejected``. After the
 stop it counts on until every process that writes on the data plane has said "done" (each
 says so on its own session after its last frame, and a session's frames reach the monitor in
-order, so then all of theirs are in), or else until the authenticated traffic has been quiet
-for ``DRAIN_S``; never longer than ``DRAIN_MAX_S``, so that no trickle of junk can keep it
-from finishing.
+order, so then all of theirs are in); a monitor that does not know its writers (a fleet's)
+counts on until the authenticated traffic has been quiet for ``DRAIN_S``. Never longer than
+``DRAIN_MAX_S``, so that no trickle of junk, and no writer that died, can keep it from
+finishing.
 """
 
 from __future__ import annotations
@@ -67,13 +68,21 @@ class DataPlaneCounter:
 
 
 class WritersDone:
-    """Which of the data plane's writers have said "done" (``writers`` None: never all of them)."""
+    """Which of the data plane's writers have said "done", or are gone (``writers`` None: never all of them)."""
 
     def __init__(self, keys: RunKeys, writers: tuple[str, ...] | None, rejections: Any) -> None:
         self.keys = keys
         self.writers = writers
         self.rejections = rejections
         self.finished: set[str] = set()
+        #: Writers whose liveliness token vanished (a killed process's, once its connection drops):
+        #: nothing more comes from them, so the count need not wait for their "done".
+        self.gone: set[str] = set()
+
+    def on_peer(self, role: str, alive: bool) -> None:
+        """A peer's liveliness token appeared (``alive``) or vanished (:meth:`ProcessRuntime.watch_peers`)."""
+        if not alive and role in (self.writers or ()):
+            self.gone.add(role)
 
     def on_status(self, key: str, payload: bytes) -> None:
         """An admitted status frame (the edge checked its MAC): a "done" on its own role's key counts."""
@@ -88,6 +97,17 @@ class WritersDone:
     @property
     def all_in(self) -> bool:
         return self.writers is not None and self.finished.issuperset(self.writers)
+
+    def may_finish(self, quiet_s: float) -> bool:
+        """Whether the count after the stop is complete, the authenticated traffic quiet for ``quiet_s``.
+
+        With its writers known, only once each of them is done or gone: a writer held up (a busy CPU)
+        goes quiet for a while and then puts its last frames, so quiet is no sign of the end. Knowing none,
+        once quiet for :data:`DRAIN_S`. The caller bounds the wait by :data:`DRAIN_MAX_S` either way.
+        """
+        if self.writers is None:
+            return quiet_s >= DRAIN_S
+        return self.finished.union(self.gone).issuperset(self.writers)
 
 
 def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None] | None = None,
@@ -107,16 +127,18 @@ def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None]
         done = WritersDone(run.keys, writers, run.rejections)
         for writer in writers or ():
             run.subscribe(run.keys.status(writer), done.on_status)
+        if writers:
+            run.watch_peers(done.on_peer)
         run.announce()
 
         def count() -> dict:
             run.wait_for_start()
             while not run.stopped:
                 run.next_message(0.1)
-            # The stop may overtake data from other publishers: count on until every writer is done or
-            # the traffic is quiet (admitted frames only update last_ns), within a bound.
+            # The stop may overtake data from other publishers: count on until every writer is done (or,
+            # knowing none, the traffic is quiet: admitted frames only update last_ns), within a bound.
             give_up = time.monotonic() + DRAIN_MAX_S
-            while not done.all_in and (time.monotonic_ns() - counter.last_ns) / 1e9 < DRAIN_S \
+            while not done.may_finish((time.monotonic_ns() - counter.last_ns) / 1e9) \
                     and time.monotonic() < give_up:
                 time.sleep(FINISH_POLL_S)
             return {"keys": counter.report()}

@@ -35,7 +35,7 @@ from ncs.network.wire import (
 )
 from ncs.runtime.controller import ControllerProcess
 from ncs.runtime.edge import Edge, Rejections
-from ncs.runtime.monitor import PEERS, DataPlaneCounter, WritersDone
+from ncs.runtime.monitor import DRAIN_S, PEERS, DataPlaneCounter, WritersDone
 from ncs.runtime.plant import PlantProcess
 from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.relay import RelayProcess, build_links
@@ -260,6 +260,31 @@ def test_a_monitor_that_knows_no_writers_keeps_to_the_quiet_rule() -> None:
     for role in PEERS:
         done.on_status(KEYS.status(role), _done(role))
     assert not done.all_in
+    assert not done.may_finish(0.0) and not done.may_finish(0.9 * DRAIN_S)
+    assert done.may_finish(DRAIN_S) and done.may_finish(10.0)
+
+
+def test_a_monitor_that_knows_its_writers_waits_for_the_last_however_quiet_the_traffic() -> None:
+    """A writer held up by a busy CPU is quiet, then puts its last frames: they must still be counted."""
+    done = WritersDone(KEYS, PEERS, Rejections(KEYS))
+    for role in PEERS[:-1]:
+        done.on_status(KEYS.status(role), _done(role))
+    assert not done.may_finish(0.0) and not done.may_finish(10 * DRAIN_S)
+    done.on_status(KEYS.status(PEERS[-1]), _done(PEERS[-1]))
+    assert done.may_finish(0.0)
+
+
+def test_a_writer_that_is_gone_is_not_waited_for() -> None:
+    """A killed writer never says "done"; its liveliness token vanishes instead (a failing run's end)."""
+    done = WritersDone(KEYS, PEERS, Rejections(KEYS))
+    plant, *others = PEERS
+    for role in others:
+        done.on_status(KEYS.status(role), _done(role))
+    done.on_peer(plant, True)  # its token appearing says nothing about the end
+    done.on_peer("monitor", False)  # nor does a process that writes no data
+    assert not done.may_finish(10 * DRAIN_S)
+    done.on_peer(plant, False)
+    assert done.may_finish(0.0) and not done.all_in
 
 
 @pytest.mark.parametrize("key", sorted(VALID))
