@@ -9,7 +9,7 @@ only frames whose MAC verifies for their key's writer are counted; anything else
 replayed, moved to another key) is counted apart in the report's ``rejected``. After the
 stop it counts on until every process that writes on the data plane has said "done" (each
 says so on its own session after its last frame, and a session's frames reach the monitor in
-order, so then all of theirs are in); a monitor that does not know its writers (a fleet's)
+order, so then all of theirs are in) or is gone; a monitor that does not know its writers
 counts on until the authenticated traffic has been quiet for ``DRAIN_S``. Never longer than
 ``DRAIN_MAX_S``, so that no trickle of junk, and no writer that died, can keep it from
 finishing.
@@ -119,7 +119,7 @@ def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None]
     a fleet's counts outgrow a status frame); ``peers``: whom it waits for
     (a fleet's monitor, only for the relay, which waits for every worker); ``writers``: the
     processes that write on the data plane, whose "done" ends the count (None: the quiet rule
-    only, as for a fleet's monitor, which does not know its workers' names).
+    only).
     """
     counter = DataPlaneCounter()
     with ProcessRuntime("monitor", RunKeys(run_id), options, peers=peers) as run:

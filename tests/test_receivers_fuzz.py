@@ -274,6 +274,20 @@ def test_a_monitor_that_knows_its_writers_waits_for_the_last_however_quiet_the_t
     assert done.may_finish(0.0)
 
 
+def test_a_fleets_monitor_waits_for_every_worker_and_the_relay() -> None:
+    """``ncs fleet-monitor --robots-per-process K`` knows the workers by the names they say "done" under."""
+    from ncs.runtime.fleet import fleet_writers, robot_groups
+
+    writers = fleet_writers(len(robot_groups(5, 2)))
+    assert sorted(writers) == ["controller-w0", "controller-w1", "controller-w2", "plant-w0", "plant-w1", "plant-w2",
+                               "relay"]
+    done = WritersDone(KEYS, writers, Rejections(KEYS))
+    for name in writers:
+        assert not done.may_finish(10 * DRAIN_S)
+        done.on_status(KEYS.status(name), _done(name))
+    assert done.may_finish(0.0)
+
+
 def test_a_writer_that_is_gone_is_not_waited_for() -> None:
     """A killed writer never says "done"; its liveliness token vanishes instead (a failing run's end)."""
     done = WritersDone(KEYS, PEERS, Rejections(KEYS))
