@@ -18,11 +18,9 @@ from ncs.cli.scenario_options import SeedOption, scenario_options
 from ncs.cli.values import integer
 from ncs.cli.zenoh_options import ClockOption, RunIdOption, WaitOption, zenoh_command
 from ncs.config.scenario import ScenarioConfig
-from ncs.network.keys import worker_name
+from ncs.network.keys import is_worker_name, worker_name
 from ncs.runtime.fleet import (
     fleet_files,
-    fleet_writers,
-    robot_groups,
     run_controller_worker,
     run_fleet_relay,
     run_plant_worker,
@@ -103,16 +101,14 @@ def fleet_relay(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOpti
 @zenoh_command
 @scenario_options()
 def fleet_monitor(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOption,
-                  robots_per_process: Annotated[int, typer.Option(
-                      "--robots-per-process", metavar="K", parser=integer(1),
-                      help="Robots per worker, as given to ncs fleet-relay: after the stop the monitor counts "
-                           "until every worker has said done.")] = 1,
                   out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S,
                   serve_files: ServeFilesOption = False) -> None:
     """Run the monitor of a fleet: count every robot's data-plane messages (monitor_report.json)."""
-    writers = fleet_writers(len(robot_groups(scenario.fleet.robots, robots_per_process)))
+    del scenario  # validated like the others'; the monitor only counts
     save, brief = to_report_file(out, "monitor")
-    _run(lambda: run_monitor(run_id, zenoh, save=save, peers=("relay",), writers=writers, brief=brief),
+    # Its writers: the relay and every worker, found by their liveliness tokens (it is not told K).
+    _run(lambda: run_monitor(run_id, zenoh, save=save, peers=("relay",), writers=("relay",), brief=brief,
+                             discover=is_worker_name),
          serve_files, run_id, "monitor", zenoh, out, wait, None, "monitor")
 
 

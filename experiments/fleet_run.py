@@ -71,7 +71,7 @@ class FleetOrchestrator(Orchestrator):
         common = ["--run-id", self.keys.run_id, *options.as_args(), "--out", str(out),
                   "--config", str(out / "config.toml"), "--wait", repr(request.ready_timeout_s)]
         if role == "monitor":
-            command = ["fleet-monitor", *common, "--robots-per-process", str(self.per_process)]
+            command = ["fleet-monitor", *common]
         elif role == "relay":
             command = ["fleet-relay", *common, "--clock", request.clock, "--seed", str(request.seed),
                        "--robots-per-process", str(self.per_process)]

@@ -166,6 +166,12 @@ _ROBOT = re.compile(r"^r[0-9]{1,6}$")
 _WORKER = re.compile(r"^(plant|controller)-w(0|[1-9][0-9]{0,5})$")
 
 
+def is_worker_name(name: str) -> bool:
+    """Whether ``name`` is a fleet worker's process name (:func:`worker_name`)."""
+    role, _, number = name.partition("-w")
+    return role in ("plant", "controller") and number.isdigit() and number.isascii() and str(int(number)) == number
+
+
 def worker_name(role: str, worker: int) -> str:
     """The process name of worker ``worker`` of ``role`` in a fleet run (``plant-w0``, ``controller-w1``)."""
     if role not in ("plant", "controller") or worker < 0:

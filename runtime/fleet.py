@@ -739,11 +739,6 @@ def worker_peers(n_workers: int) -> tuple[str, ...]:
     return (*(worker_name(role, w) for role in ("plant", "controller") for w in range(n_workers)), "monitor")
 
 
-def fleet_writers(n_workers: int) -> tuple[str, ...]:
-    """Who writes on a fleet's data plane: every worker and the relay (the monitor counts until each is done)."""
-    return (*(worker_name(role, w) for role in ("plant", "controller") for w in range(n_workers)), "relay")
-
-
 def run_plant_worker(config: ScenarioConfig, seed: int, run_id: str, options: ZenohOptions, out_dir: Path,
                      clock: str, robots: Sequence[int], worker: int, faults: FaultPolicy | None = None) -> dict:
     """Entry point of ``ncs fleet-plant``: the plants of ``robots`` as plant worker ``worker``."""

@@ -9,10 +9,11 @@ only frames whose MAC verifies for their key's writer are counted; anything else
 replayed, moved to another key) is counted apart in the report's ``rejected``. After the
 stop it counts on until every process that writes on the data plane has said "done" (each
 says so on its own session after its last frame, and a session's frames reach the monitor in
-order, so then all of theirs are in) or is gone; a monitor that does not know its writers
-counts on until the authenticated traffic has been quiet for ``DRAIN_S``. Never longer than
-``DRAIN_MAX_S``, so that no trickle of junk, and no writer that died, can keep it from
-finishing.
+order, so then all of theirs are in); a fleet's monitor, not told its workers, finds them by
+their liveliness tokens. A writer that is gone (its token vanished) is waited for no more once
+the authenticated traffic has been quiet for ``DRAIN_S``. Never longer than ``DRAIN_MAX_S``,
+so that no trickle of junk, and no writer that died, can keep it from finishing
+(:class:`WritersDone`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from ncs.runtime.session import ZenohOptions
 PEERS = ("plant", "controller", "relay")
 DRAIN_S = 0.2
 DRAIN_MAX_S = 2.0
+#: At most this many writers that said no "done" are named in the report's ``drain``.
+MAX_NAMED_MISSING = 16
 #: How often the monitor looks whether it may finish, after the stop.
 FINISH_POLL_S = 0.005
 
@@ -68,21 +71,34 @@ class DataPlaneCounter:
 
 
 class WritersDone:
-    """Which of the data plane's writers have said "done", or are gone (``writers`` None: never all of them)."""
+    """Which of the data plane's writers have said "done", and which are gone.
 
-    def __init__(self, keys: RunKeys, writers: tuple[str, ...] | None, rejections: Any) -> None:
+    ``writers``: the processes known to write on the data plane. ``discover`` (a fleet's monitor,
+    which is not told its workers): a test of a process's name; every live process so named is a
+    writer too, as its liveliness token shows (:meth:`on_peer`). Neither: never all in (the quiet
+    rule of :meth:`may_finish`).
+    """
+
+    def __init__(self, keys: RunKeys, writers: tuple[str, ...] | None, rejections: Any,
+                 discover: Callable[[str], bool] | None = None) -> None:
         self.keys = keys
-        self.writers = writers
+        self.writers: set[str] | None = None if writers is None and discover is None else set(writers or ())
+        self.discover = discover
         self.rejections = rejections
         self.finished: set[str] = set()
-        #: Writers whose liveliness token vanished (a killed process's, once its connection drops):
-        #: nothing more comes from them, so the count need not wait for their "done".
+        #: Writers whose liveliness token vanished (a killed process's, once its connection drops).
         self.gone: set[str] = set()
 
-    def on_peer(self, role: str, alive: bool) -> None:
-        """A peer's liveliness token appeared (``alive``) or vanished (:meth:`ProcessRuntime.watch_peers`)."""
-        if not alive and role in (self.writers or ()):
-            self.gone.add(role)
+    def on_peer(self, name: str, alive: bool) -> None:
+        """A process's liveliness token appeared (``alive``) or vanished (:meth:`ProcessRuntime.watch_peers`)."""
+        if self.writers is None:
+            return
+        if alive:
+            if self.discover is not None and self.discover(name):
+                self.writers.add(name)
+            self.gone.discard(name)  # back (a client that reconnected)
+        elif name in self.writers:
+            self.gone.add(name)
 
     def on_status(self, key: str, payload: bytes) -> None:
         """An admitted status frame (the edge checked its MAC): a "done" on its own role's key counts."""
@@ -98,49 +114,67 @@ class WritersDone:
     def all_in(self) -> bool:
         return self.writers is not None and self.finished.issuperset(self.writers)
 
-    def may_finish(self, quiet_s: float) -> bool:
-        """Whether the count after the stop is complete, the authenticated traffic quiet for ``quiet_s``.
-
-        With its writers known, only once each of them is done or gone: a writer held up (a busy CPU)
-        goes quiet for a while and then puts its last frames, so quiet is no sign of the end. Knowing none,
-        once quiet for :data:`DRAIN_S`. The caller bounds the wait by :data:`DRAIN_MAX_S` either way.
+    def ending(self, quiet_s: float) -> str | None:
+        """How the count after the stop may end now, the authenticated traffic quiet for ``quiet_s``
+        (None: not yet): "done" once every writer said so; "gone" once those that did not are gone
+        and the traffic has been quiet for :data:`DRAIN_S` (a token's withdrawal may overtake its
+        process's last frames, and anyone may withdraw a token); "quiet" knowing no writers, after
+        :data:`DRAIN_S` of quiet. A writer held up (a busy CPU) goes quiet for a while and then puts
+        its last frames, so quiet alone ends no count whose writers are known. The caller bounds the
+        wait by :data:`DRAIN_MAX_S`.
         """
         if self.writers is None:
-            return quiet_s >= DRAIN_S
-        return self.finished.union(self.gone).issuperset(self.writers)
+            return "quiet" if quiet_s >= DRAIN_S else None
+        pending = self.writers - self.finished
+        if not pending:
+            return "done"
+        return "gone" if pending <= self.gone and quiet_s >= DRAIN_S else None
+
+    def may_finish(self, quiet_s: float) -> bool:
+        """Whether the count after the stop is complete (:meth:`ending`)."""
+        return self.ending(quiet_s) is not None
 
 
 def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None] | None = None,
                 peers: tuple[str, ...] = PEERS, writers: tuple[str, ...] | None = PEERS,
-                brief: Callable[[dict], dict] | None = None) -> dict:
+                brief: Callable[[dict], dict] | None = None, discover: Callable[[str], bool] | None = None) -> dict:
     """Entry point of ``ncs monitor``: count until the orchestrator says stop.
 
     ``save(report)`` runs before the monitor says it is done (with ``brief(report)`` only, if given:
     a fleet's counts outgrow a status frame); ``peers``: whom it waits for
-    (a fleet's monitor, only for the relay, which waits for every worker); ``writers``: the
-    processes that write on the data plane, whose "done" ends the count (None: the quiet rule
-    only).
+    (a fleet's monitor, only for the relay, which waits for every worker); ``writers`` and
+    ``discover``: the processes that write on the data plane, whose "done" ends the count
+    (:class:`WritersDone`). The report's ``drain`` says how the count ended and what it waited for.
     """
     counter = DataPlaneCounter()
     with ProcessRuntime("monitor", RunKeys(run_id), options, peers=peers) as run:
         run.subscribe_samples(run.keys.data_plane, counter.on_sample)
-        done = WritersDone(run.keys, writers, run.rejections)
-        for writer in writers or ():
-            run.subscribe(run.keys.status(writer), done.on_status)
-        if writers:
-            run.watch_peers(done.on_peer)
+        done = WritersDone(run.keys, writers, run.rejections, discover)
+        if discover is not None:
+            run.subscribe(run.keys.all_status, done.on_status)
+        else:
+            for writer in writers or ():
+                run.subscribe(run.keys.status(writer), done.on_status)
+        if done.writers is not None:
+            # With history: the tokens of processes that were up before this subscriber count too.
+            run.watch_peers(done.on_peer, history=True)
         run.announce()
 
         def count() -> dict:
             run.wait_for_start()
             while not run.stopped:
                 run.next_message(0.1)
-            # The stop may overtake data from other publishers: count on until every writer is done (or,
-            # knowing none, the traffic is quiet: admitted frames only update last_ns), within a bound.
-            give_up = time.monotonic() + DRAIN_MAX_S
-            while not done.may_finish((time.monotonic_ns() - counter.last_ns) / 1e9) \
+            # The stop may overtake data from other publishers: count on until every writer is done (or
+            # gone, or, knowing none, the traffic is quiet: admitted frames only update last_ns), within a bound.
+            began = time.monotonic()
+            give_up = began + DRAIN_MAX_S
+            while (ending := done.ending((time.monotonic_ns() - counter.last_ns) / 1e9)) is None \
                     and time.monotonic() < give_up:
                 time.sleep(FINISH_POLL_S)
-            return {"keys": counter.report()}
+            missing = sorted((done.writers or set()) - done.finished)
+            return {"keys": counter.report(),
+                    "drain": {"ended": ending or "cap", "waited_s": round(time.monotonic() - began, 3),
+                              "writers": sorted(done.writers) if done.writers is not None else None,
+                              "missing": missing[:MAX_NAMED_MISSING]}}
 
         return run.serve(count, save, brief)

@@ -141,9 +141,10 @@ class ProcessRuntime:
                 callback(sample)
         self._subscribers.append(self.session.declare_subscriber(key, direct_callback(admitted)))
 
-    def watch_peers(self, on_change: Callable[[str, bool], None]) -> None:
+    def watch_peers(self, on_change: Callable[[str, bool], None], history: bool = False) -> None:
         """Call ``on_change(role, alive)`` whenever a peer's liveliness token appears or vanishes
-        (a killed process's vanishes as soon as its connection drops)."""
+        (a killed process's vanishes as soon as its connection drops); with ``history``, for each
+        token already there too."""
         prefix = f"{self.keys.root}/alive/"
         put = self._zenoh.SampleKind.PUT
 
@@ -151,7 +152,8 @@ class ProcessRuntime:
             key = str(sample.key_expr)
             if key.startswith(prefix) and is_concrete(key):  # not an outsider's wildcard token
                 on_change(key[len(prefix):], sample.kind == put)
-        self._subscribers.append(self.session.liveliness().declare_subscriber(self.keys.all_alive, changed))
+        self._subscribers.append(self.session.liveliness().declare_subscriber(self.keys.all_alive, changed,
+                                                                              history=history))
 
     def _live_instances(self) -> list[str]:
         """The stamps of the live processes of this role in this run (liveliness tokens)."""

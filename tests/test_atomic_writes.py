@@ -126,6 +126,7 @@ while True:
 
 
 @pytest.mark.integration
+@pytest.mark.alone  # a busy writer and a busy wait: it would take the CPU of a realtime test beside it
 def test_a_writer_killed_at_random_points_never_leaves_a_torn_file(tmp_path: Path) -> None:
     path = tmp_path / "summary.json"
     rng = random.Random(14)

@@ -57,6 +57,7 @@ def rejected(summary: dict, role: str) -> dict:
     return summary["processes"][role]["rejected"]
 
 
+@pytest.mark.alone  # the flood takes a core
 def test_a_lockstep_run_under_attack_is_the_clean_run(tmp_path: Path) -> None:
     summary, put = attacked_run(tmp_path, "--trigger", "time", "--duration", "10", "--seed", "3",
                                 "--profile", "lossy-bursty", flood=10_000)
@@ -86,6 +87,7 @@ def test_a_lockstep_run_under_attack_is_the_clean_run(tmp_path: Path) -> None:
     assert rejected(summary, "monitor")["total"] >= 4 * 1_000
 
 
+@pytest.mark.alone  # beside another realtime run, its controller missed measurements the relay delivered
 def test_a_realtime_run_under_attack_applies_no_forged_frame(tmp_path: Path) -> None:
     summary, put = attacked_run(tmp_path, "--clock", "realtime", "--duration", "5", "--trigger", "event")
     assert put["put"]["forged"] > 0

@@ -490,9 +490,12 @@ def test_a_realtime_fleet_reports_each_robots_timing_and_the_worst(tmp_path):
         assert record["tick_lateness_ms"]["n"] == payload["n_samples"]
         assert record["latency_ms"]["n"] >= 1
         assert record["monitor"]["uplink"]["sent"] == record["uplink"]["sent"]
-        # The relay stops counting at the stop; the monitor, on quiet after it, may see one more
-        # command: the answer to a measurement sent at the last sample.
+        # The relay stops counting at the stop; the monitor, counting until every writer is done, may
+        # see one more command: the answer to a measurement sent at the last sample.
         assert 0 <= record["monitor"]["downlink"]["sent"] - record["downlink"]["sent"] <= 1
+    drain = json.loads((tmp_path / "rt" / "monitor_report.json").read_text())["drain"]
+    workers = len(robot_groups(3, default_per_process(3)))
+    assert drain["ended"] == "done" and len(drain["writers"]) == 2 * workers + 1
     timing = payload["fleet"]["timing"]
     worst = max(payload["robots"], key=lambda r: r["tick_lateness_ms"]["p99"])
     assert timing["tick_lateness_ms"]["robot"] == worst["robot"]

@@ -274,31 +274,46 @@ def test_a_monitor_that_knows_its_writers_waits_for_the_last_however_quiet_the_t
     assert done.may_finish(0.0)
 
 
-def test_a_fleets_monitor_waits_for_every_worker_and_the_relay() -> None:
-    """``ncs fleet-monitor --robots-per-process K`` knows the workers by the names they say "done" under."""
-    from ncs.runtime.fleet import fleet_writers, robot_groups
-
-    writers = fleet_writers(len(robot_groups(5, 2)))
-    assert sorted(writers) == ["controller-w0", "controller-w1", "controller-w2", "plant-w0", "plant-w1", "plant-w2",
-                               "relay"]
-    done = WritersDone(KEYS, writers, Rejections(KEYS))
-    for name in writers:
-        assert not done.may_finish(10 * DRAIN_S)
-        done.on_status(KEYS.status(name), _done(name))
-    assert done.may_finish(0.0)
-
-
-def test_a_writer_that_is_gone_is_not_waited_for() -> None:
-    """A killed writer never says "done"; its liveliness token vanishes instead (a failing run's end)."""
+def test_a_writer_that_is_gone_ends_the_count_only_once_the_traffic_is_quiet() -> None:
+    """A killed writer never says "done"; its token vanishes instead. But a token's withdrawal may
+    overtake its process's last frames (and anyone may withdraw a token): quiet must follow."""
     done = WritersDone(KEYS, PEERS, Rejections(KEYS))
     plant, *others = PEERS
     for role in others:
         done.on_status(KEYS.status(role), _done(role))
     done.on_peer(plant, True)  # its token appearing says nothing about the end
     done.on_peer("monitor", False)  # nor does a process that writes no data
-    assert not done.may_finish(10 * DRAIN_S)
+    assert done.ending(10 * DRAIN_S) is None
     done.on_peer(plant, False)
-    assert done.may_finish(0.0) and not done.all_in
+    assert done.ending(0.0) is None and done.ending(0.9 * DRAIN_S) is None
+    assert done.ending(DRAIN_S) == "gone" and not done.all_in
+    done.on_peer(plant, True)  # back (a client that reconnected): waited for again
+    assert done.ending(10 * DRAIN_S) is None
+    done.on_status(KEYS.status(plant), _done(plant))
+    assert done.ending(0.0) == "done"
+
+
+def test_every_writer_gone_and_none_done_still_waits_for_quiet() -> None:
+    done = WritersDone(KEYS, PEERS, Rejections(KEYS))
+    for role in PEERS:
+        done.on_peer(role, False)
+    assert done.ending(0.0) is None and done.ending(DRAIN_S) == "gone"
+
+
+def test_a_fleets_monitor_finds_its_workers_by_their_tokens() -> None:
+    """``ncs fleet-monitor`` is not told K: every live process named as a worker is waited for, and the relay."""
+    from ncs.network.keys import is_worker_name, worker_name
+
+    done = WritersDone(KEYS, ("relay",), Rejections(KEYS), discover=is_worker_name)
+    workers = [worker_name(side, w) for side in ("plant", "controller") for w in range(3)]
+    for name in [*workers, "monitor", "relay", "orchestrator"]:
+        done.on_peer(name, True)
+    assert done.writers == {*workers, "relay"}
+    for name in ["relay", *workers[:-1]]:
+        done.on_status(KEYS.status(name), _done(name))
+        assert done.ending(10 * DRAIN_S) is None
+    done.on_status(KEYS.status(workers[-1]), _done(workers[-1]))
+    assert done.ending(0.0) == "done"
 
 
 @pytest.mark.parametrize("key", sorted(VALID))
