@@ -48,9 +48,10 @@ def test_lockstep_ideal_link_reproduces_simulate(tmp_path: Path) -> None:
     assert distributed.t.shape == reference.t.shape
     assert distributed.max_abs_difference(reference) <= 1e-12
     assert summary["n_updates"] == int(np.count_nonzero(reference.transmit))
+    # The monitor counted on after the stop until each writer was done (or gone: a token's withdrawal
+    # may overtake its "done"), never to the cap.
     drain = json.loads((out / "monitor_report.json").read_text())["drain"]
-    assert drain == {"ended": "done", "waited_s": drain["waited_s"], "writers": ["controller", "plant", "relay"],
-                     "missing": []}
+    assert drain["writers"] == ["controller", "plant", "relay"] and drain["ended"] in ("done", "gone"), drain
 
 
 @pytest.mark.lockstep
@@ -96,8 +97,8 @@ def test_realtime_run_reports_jitter_and_latency(tmp_path: Path) -> None:
     assert 5.0 <= summary["wall_s"] < 10.0
     assert summary["links"]["uplink"]["monitor"]["sent"] == summary["n_updates"]
     assert processes["plant"]["cpus"] == sorted(os.sched_getaffinity(0))  # not pinned unless asked
-    # The monitor counted on after the stop until plant, controller and relay had each said done.
-    assert json.loads((tmp_path / "rt" / "monitor_report.json").read_text())["drain"]["ended"] == "done"
+    # The monitor counted on after the stop until plant, controller and relay were done (or gone).
+    assert json.loads((tmp_path / "rt" / "monitor_report.json").read_text())["drain"]["ended"] in ("done", "gone")
 
 
 ZENOH_ROUTER = """

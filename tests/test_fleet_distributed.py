@@ -495,7 +495,7 @@ def test_a_realtime_fleet_reports_each_robots_timing_and_the_worst(tmp_path):
         assert 0 <= record["monitor"]["downlink"]["sent"] - record["downlink"]["sent"] <= 1
     drain = json.loads((tmp_path / "rt" / "monitor_report.json").read_text())["drain"]
     workers = len(robot_groups(3, default_per_process(3)))
-    assert drain["ended"] == "done" and len(drain["writers"]) == 2 * workers + 1
+    assert drain["ended"] in ("done", "gone") and len(drain["writers"]) == 2 * workers + 1, drain
     timing = payload["fleet"]["timing"]
     worst = max(payload["robots"], key=lambda r: r["tick_lateness_ms"]["p99"])
     assert timing["tick_lateness_ms"]["robot"] == worst["robot"]

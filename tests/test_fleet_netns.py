@@ -159,10 +159,12 @@ def test_a_fleet_split_over_hosts_through_a_router_is_the_loopback_fleet(tmp_pat
             assert (collected / "robots" / f"r{robot}" / name).read_bytes() == served.read_bytes()
     assert (collected / "relay_report.json").read_bytes() == \
         (folders["C"] / "runs" / "fleet" / "relay_report.json").read_bytes()
-    # The monitor on host C, told no K, found every worker by its token and counted until each was done.
+    # The monitor on host C, told no K, found every worker by its token and counted until each was done
+    # or gone (a client's withdrawn token may overtake its "done" through the router; the count then
+    # ended on quiet): never on the cap, waiting for a writer that never was.
     drain = json.loads((collected / "monitor_report.json").read_text())["drain"]
-    assert drain["ended"] == "done" and drain["missing"] == []
-    assert drain["writers"] == ["controller-w0", "controller-w1", "plant-w0", "plant-w1", "relay"]
+    assert drain["writers"] == ["controller-w0", "controller-w1", "plant-w0", "plant-w1", "relay"], drain
+    assert drain["ended"] in ("done", "gone"), drain
 
     scenario = folders["any"] / "fleet.toml"
     loopback = _ncs("run", "--robots", "4", "--robots-per-process", "2", "--config", scenario, "--seed", "0",
