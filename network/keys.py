@@ -168,8 +168,7 @@ _WORKER = re.compile(r"^(plant|controller)-w(0|[1-9][0-9]{0,5})$")
 
 def is_worker_name(name: str) -> bool:
     """Whether ``name`` is a fleet worker's process name (:func:`worker_name`)."""
-    role, _, number = name.partition("-w")
-    return role in ("plant", "controller") and number.isdigit() and number.isascii() and str(int(number)) == number
+    return _WORKER.match(name) is not None
 
 
 def worker_name(role: str, worker: int) -> str:

@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from ncs.config.fleet import MAX_ROBOTS
 from ncs.core.errors import ConfigError, WireError
 from ncs.network.keys import RunKeys, parse_data_key
 from ncs.network.wire import Status, decode
@@ -34,6 +35,9 @@ DRAIN_S = 0.2
 DRAIN_MAX_S = 2.0
 #: At most this many writers that said no "done" are named in the report's ``drain``.
 MAX_NAMED_MISSING = 16
+#: At most this many writers are found by their tokens (a fleet's largest: two workers a robot, and
+#: the relay); tokens are not authenticated, so an outsider's are bounded too.
+MAX_WRITERS = 2 * MAX_ROBOTS + 1
 #: How often the monitor looks whether it may finish, after the stop.
 FINISH_POLL_S = 0.005
 
@@ -94,7 +98,7 @@ class WritersDone:
         if self.writers is None:
             return
         if alive:
-            if self.discover is not None and self.discover(name):
+            if self.discover is not None and self.discover(name) and len(self.writers) < MAX_WRITERS:
                 self.writers.add(name)
             self.gone.discard(name)  # back (a client that reconnected)
         elif name in self.writers:

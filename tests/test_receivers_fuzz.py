@@ -316,6 +316,18 @@ def test_a_fleets_monitor_finds_its_workers_by_their_tokens() -> None:
     assert done.ending(0.0) == "done"
 
 
+def test_an_outsiders_tokens_add_a_bounded_number_of_writers() -> None:
+    from ncs.network.keys import is_worker_name
+    from ncs.runtime.monitor import MAX_WRITERS
+
+    done = WritersDone(KEYS, ("relay",), Rejections(KEYS), discover=is_worker_name)
+    for w in range(MAX_WRITERS + 500):
+        done.on_peer(f"plant-w{w}", True)
+    for name in ("plant-w01", "plant-w", "relay-w0", "plant-w1234567"):  # not a worker's name
+        done.on_peer(name, True)
+    assert len(done.writers) == MAX_WRITERS and "plant-w0" in done.writers
+
+
 @pytest.mark.parametrize("key", sorted(VALID))
 def test_with_authentication_nothing_malformed_passes_the_edge(key: str) -> None:
     runtime = StandIn("relay", RunSecret.generate())
