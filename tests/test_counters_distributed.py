@@ -99,7 +99,9 @@ def hand_counts() -> dict:
     }
 
 
-@pytest.mark.parametrize("clock", [pytest.param("lockstep", marks=pytest.mark.lockstep), "realtime"])
+# Realtime: the scripted delays must fall as in the hand count, to the tens of ms, so it runs by itself.
+@pytest.mark.parametrize("clock", [pytest.param("lockstep", marks=pytest.mark.lockstep),
+                                   pytest.param("realtime", marks=pytest.mark.alone)])
 def test_every_counter_of_a_scripted_distributed_run_equals_the_hand_count(tmp_path: Path, clock: str) -> None:
     fates = tmp_path / "script.json"
     fates.write_text(json.dumps({"uplink": uplink(), "downlink": downlink()}))

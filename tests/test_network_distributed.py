@@ -102,6 +102,7 @@ def test_in_process_replay_matches_recorded_fates() -> None:
     assert original.trace.max_abs_difference(replayed.trace) == 0.0
 
 
+@pytest.mark.alone  # it measures the relay's timing to the ms: beside another test it read 1.16 ms
 def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     """A test process stamps what it sends through a realtime relay and what comes back: the uplink
     holds 20 ms ± 5 ms, the downlink nothing, so the downlink's copies, sent in between, measure the
