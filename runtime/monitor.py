@@ -80,7 +80,7 @@ class WritersDone:
     ``writers``: the processes known to write on the data plane. ``discover`` (a fleet's monitor,
     which is not told its workers): a test of a process's name; every live process so named is a
     writer too, as its liveliness token shows (:meth:`on_peer`). Neither: never all in (the quiet
-    rule of :meth:`may_finish`).
+    rule of :meth:`ending`).
     """
 
     def __init__(self, keys: RunKeys, writers: tuple[str, ...] | None, rejections: Any,
@@ -114,10 +114,6 @@ class WritersDone:
         if status.state == "done" and status.role in (self.writers or ()) and key == self.keys.status(status.role):
             self.finished.add(status.role)
 
-    @property
-    def all_in(self) -> bool:
-        return self.writers is not None and self.finished.issuperset(self.writers)
-
     def ending(self, quiet_s: float) -> str | None:
         """How the count after the stop may end now, the authenticated traffic quiet for ``quiet_s``
         (None: not yet): "done" once every writer said so; "gone" once those that did not are gone
@@ -133,10 +129,6 @@ class WritersDone:
         if not pending:
             return "done"
         return "gone" if pending <= self.gone and quiet_s >= DRAIN_S else None
-
-    def may_finish(self, quiet_s: float) -> bool:
-        """Whether the count after the stop is complete (:meth:`ending`)."""
-        return self.ending(quiet_s) is not None
 
 
 def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None] | None = None,

@@ -251,7 +251,7 @@ def test_the_monitor_ends_its_count_only_once_every_writer_said_done_on_its_own_
     done = WritersDone(KEYS, PEERS, rejections)
     for key, payload in statuses:
         done.on_status(key, payload)
-    assert done.all_in is all_in
+    assert (done.ending(0.0) == "done") is all_in
     assert rejections.total == sum(1 for _, payload in statuses if payload == b"\x00junk")
 
 
@@ -259,9 +259,9 @@ def test_a_monitor_that_knows_no_writers_keeps_to_the_quiet_rule() -> None:
     done = WritersDone(KEYS, None, Rejections(KEYS))
     for role in PEERS:
         done.on_status(KEYS.status(role), _done(role))
-    assert not done.all_in
-    assert not done.may_finish(0.0) and not done.may_finish(0.9 * DRAIN_S)
-    assert done.may_finish(DRAIN_S) and done.may_finish(10.0)
+    assert done.ending(0.0) is None
+    assert done.ending(0.0) is None and done.ending(0.9 * DRAIN_S) is None
+    assert done.ending(DRAIN_S) == done.ending(10.0) == "quiet"
 
 
 def test_a_monitor_that_knows_its_writers_waits_for_the_last_however_quiet_the_traffic() -> None:
@@ -269,9 +269,9 @@ def test_a_monitor_that_knows_its_writers_waits_for_the_last_however_quiet_the_t
     done = WritersDone(KEYS, PEERS, Rejections(KEYS))
     for role in PEERS[:-1]:
         done.on_status(KEYS.status(role), _done(role))
-    assert not done.may_finish(0.0) and not done.may_finish(10 * DRAIN_S)
+    assert done.ending(0.0) is None and done.ending(10 * DRAIN_S) is None
     done.on_status(KEYS.status(PEERS[-1]), _done(PEERS[-1]))
-    assert done.may_finish(0.0)
+    assert done.ending(0.0) == "done"
 
 
 def test_a_writer_that_is_gone_ends_the_count_only_once_the_traffic_is_quiet() -> None:
@@ -286,7 +286,7 @@ def test_a_writer_that_is_gone_ends_the_count_only_once_the_traffic_is_quiet() -
     assert done.ending(10 * DRAIN_S) is None
     done.on_peer(plant, False)
     assert done.ending(0.0) is None and done.ending(0.9 * DRAIN_S) is None
-    assert done.ending(DRAIN_S) == "gone" and not done.all_in
+    assert done.ending(DRAIN_S) == "gone"
     done.on_peer(plant, True)  # back (a client that reconnected): waited for again
     assert done.ending(10 * DRAIN_S) is None
     done.on_status(KEYS.status(plant), _done(plant))
