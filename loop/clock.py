@@ -38,9 +38,12 @@ class WallClock:
     """Simulated seconds as wall-clock time since ``t0_ns``, with absolute deadlines.
 
     Deadlines are absolute (t0 + t), so lateness never accumulates. While it waits the clock
-    calls ``take_in(timeout_s)`` to receive what arrives (``timeout_s`` 0 means: do not block);
-    it sleeps most of the way through ``take_in`` and spins the last stretch for a tight
-    deadline. Instants after ``t_last`` are not waited for (nothing is due there).
+    calls ``take_in(timeout_s)`` to receive what arrives (``timeout_s`` 0 means: do not block).
+    It sleeps in ``take_in`` until ``SPIN_S`` before the deadline, in naps of at most ``NAP_S``,
+    then spins the last stretch. Every wake-up costs CPU (about 0.1 ms on a small virtual
+    machine, measured with a bare 100-Hz sleep loop), and so does spinning, which also holds a
+    core the other processes of the loop need: a 10-ms sample period takes one nap and at most
+    ``SPIN_S`` of spinning. Instants after ``t_last`` are not waited for (nothing is due there).
 
     Parameters
     ----------
@@ -50,13 +53,19 @@ class WallClock:
         Receives messages for at most the given number of seconds.
     t_last
         The last instant worth waiting for, s (the last sample's).
+    now_ns
+        The wall clock, ns (``time.time_ns``; a test's fake clock).
     """
 
-    SPIN_S = 0.0015
-    NAP_S = 0.002
+    #: A sleep on such a machine wakes 0.05-0.4 ms late: the last half millisecond is spun.
+    SPIN_S = 0.0005
+    #: The longest sleep, so that the caller's watch (a silent peer, a dead parent) runs at least this often.
+    NAP_S = 0.01
 
-    def __init__(self, t0_ns: int, take_in: Callable[[float], None], t_last: float = float("inf")) -> None:
+    def __init__(self, t0_ns: int, take_in: Callable[[float], None], t_last: float = float("inf"),
+                 now_ns: Callable[[], int] = time.time_ns) -> None:
         self.t0_ns = t0_ns
+        self.now_ns = now_ns
         self.take_in = take_in
         self.t_last = t_last
         #: How late each wait returned, ms.
@@ -64,13 +73,14 @@ class WallClock:
 
     def now(self) -> float:
         """The current instant, in simulated seconds."""
-        return (time.time_ns() - self.t0_ns) / 1e9
+        return (self.now_ns() - self.t0_ns) / 1e9
 
     def wait_until(self, t: float) -> None:
         if t > self.t_last:
             return
         deadline_ns = self.t0_ns + round(t * 1e9)
-        while (remaining := (deadline_ns - time.time_ns()) / 1e9) > 0:
-            self.take_in(min(remaining, self.NAP_S) if remaining > self.SPIN_S else 0.0)
-        self.lateness_ms.append((time.time_ns() - deadline_ns) / 1e6)
+        now_ns = self.now_ns
+        while (remaining := (deadline_ns - now_ns()) / 1e9) > 0:
+            self.take_in(min(remaining - self.SPIN_S, self.NAP_S) if remaining > self.SPIN_S else 0.0)
+        self.lateness_ms.append((now_ns() - deadline_ns) / 1e6)
         self.take_in(0.0)

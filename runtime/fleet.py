@@ -38,6 +38,7 @@ import math
 import os
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -120,8 +121,8 @@ class FleetPlantWorker:
                  out_dir: Path, worker: int = 0, faults: FaultPolicy | None = None) -> None:
         self.robots = _parse_robots(robots, config)
         self.worker = worker
-        #: Realtime: each robot's uplink/rx key, to its shell (which names a silent relay by it).
-        self.forwarded: dict[str, PlantProcess] = {}
+        #: Realtime: the robots' commands as they came in, stamped on Zenoh's thread (``subscribe_stamped``).
+        self._arrivals: deque[tuple[str, bytes, int]] = deque()
         self.extra: dict[str, dict] = {}
         self._t0_ns = 0
         self.run = run
@@ -271,20 +272,12 @@ class FleetPlantWorker:
         for shell in self.shells:
             if shell.robot_id not in self.diverged:  # a stopped robot's loop is watched no more
                 shell._check_loop()
-        run = self.run
-        item = run.next_message(timeout)
-        while item is not None:
-            key, payload = item
-            shell = self.by_key.get(key)
-            if shell is not None:
-                arrival = time.time_ns()
-                # A command acts at its arrival, on the loop's simulated time axis.
-                shell._on_command(payload, arrival, (arrival - self._t0_ns) / 1e9)
-            elif key in self.forwarded:
-                self.forwarded[key]._on_forwarded(key, payload)
-            if run.stopped:
-                raise ProcessFailure("plant: stopped during the run")
-            item = run.next_message(0.0)
+        drain(self.run, "plant", timeout)
+        arrivals, by_key, t0_ns = self._arrivals, self.by_key, self._t0_ns
+        while arrivals:
+            key, payload, arrival = arrivals.popleft()
+            # A command acts at its arrival, on the loop's simulated time axis.
+            by_key[key]._on_command(payload, arrival, (arrival - t0_ns) / 1e9)
 
     def _on_peer(self, name: str, alive: bool) -> None:
         """The relay's or this group's controller worker's liveliness, as each robot's shell sees its peers'."""
@@ -312,17 +305,17 @@ class FleetPlantWorker:
     def execute(self, clock: str) -> dict:
         run = self.run
         lockstep = clock == "lockstep"
-        handler = self.on_message if lockstep else None
         for shell in self.shells:
             shell._meas_pub = run.declare_publisher(shell.keys.uplink_tx)
-            run.subscribe(shell.keys.downlink_rx, handler)
             shell.out_dir.mkdir(parents=True, exist_ok=True)
-            if not lockstep:
-                run.subscribe(shell.keys.uplink_rx)
-                self.forwarded[shell.keys.uplink_rx] = shell
+            if lockstep:
+                run.subscribe(shell.keys.downlink_rx, self.on_message)
+            else:
+                run.subscribe_stamped(shell.keys.downlink_rx, self._arrivals)
+                run.subscribe(shell.keys.uplink_rx, shell._on_forwarded)
         self._adv_pub = run.declare_publisher(self.head.advance)
         if lockstep:
-            run.subscribe(self.head.grant, handler)
+            run.subscribe(self.head.grant, self.on_message)
         else:
             run.watch_peers(self._on_peer)
         run.announce()

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -111,6 +112,8 @@ class PlantProcess:
         self._fault: dict | None = None
         self._unanswered: tuple[int, int] | None = None  # (seq, wall ns sent) of the oldest unanswered measurement
         self._forwarded = -1  # the newest measurement the relay forwarded (seen on uplink/rx)
+        #: Realtime: the commands as they came in, stamped on Zenoh's thread (``subscribe_stamped``).
+        self._arrivals: deque[tuple[str, bytes, int]] = deque()
         self._peer_lost: str | None = None
         self.robot_id = robot
         self.side = PlantSide(make_plant(config, seed, robot), config.n_samples)
@@ -384,16 +387,12 @@ class PlantProcess:
 
     def _drain_realtime(self, timeout: float) -> None:
         self._check_loop()
-        item = self.run.next_message(timeout)
-        while item is not None:
-            key, payload = item
-            if key == self.keys.downlink_rx:
-                arrival = time.time_ns()
-                # A command acts at its arrival, on the loop's simulated time axis.
-                self._on_command(payload, arrival, (arrival - self._t0_ns) / 1e9)
-            if self.run.stopped:
-                raise ProcessFailure("plant: stopped during the run")
-            item = self.run.next_message(0.0)
+        drain(self.run, "plant", timeout)
+        arrivals = self._arrivals
+        while arrivals:
+            _, payload, arrival = arrivals.popleft()
+            # A command acts at its arrival, on the loop's simulated time axis.
+            self._on_command(payload, arrival, (arrival - self._t0_ns) / 1e9)
 
     # -- entry ---------------------------------------------------------------------------
     def report(self) -> dict:
@@ -409,10 +408,11 @@ class PlantProcess:
         run = self.run
         self._meas_pub = run.declare_publisher(self.keys.uplink_tx)
         self._adv_pub = run.declare_publisher(self.keys.advance)
-        handler = self.on_message if clock == "lockstep" else None
-        run.subscribe(self.keys.downlink_rx, handler)
-        run.subscribe(self.keys.grant, handler)
-        if clock == "realtime":
+        if clock == "lockstep":
+            run.subscribe(self.keys.downlink_rx, self.on_message)
+            run.subscribe(self.keys.grant, self.on_message)
+        else:
+            run.subscribe_stamped(self.keys.downlink_rx, self._arrivals)
             run.subscribe(self.keys.uplink_rx, self._on_forwarded)
             run.watch_peers(self._on_peer)
         run.announce()

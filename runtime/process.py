@@ -4,9 +4,11 @@ By default a subscription puts ``(key, payload)`` on the process's own queue and
 thread decodes and acts. Where a thread hop would sit on the lockstep loop's critical path
 (relay, controller, monitor, and the plant in lockstep), a handler works in Zenoh's
 callback instead, on Zenoh's network thread (:mod:`runtime.callbacks`), under the
-process's lock and without ever waiting there. A process exits when the orchestrator says
-stop, when its parent dies (the parent-pid watchdog), or on its own error, always closing
-its session.
+process's lock and without ever waiting there. A realtime plant's commands are stamped
+there and wait, waking no one, until the plant next reads them
+(:meth:`ProcessRuntime.subscribe_stamped`). A process exits when the orchestrator says stop,
+when its parent dies (the parent-pid watchdog), or on its own error, always closing its
+session.
 
 Every sample passes the process's :class:`~runtime.edge.Edge` before anything else (size,
 MAC, writer, replay window) and every put is signed (:mod:`network.auth`); what is refused
@@ -130,6 +132,19 @@ class ProcessRuntime:
                 if item is not None:
                     handler(*item)
         self._subscribers.append(self.session.declare_subscriber(key, direct_callback(callback)))
+
+    def subscribe_stamped(self, key: str, arrivals: deque[tuple[str, bytes, int]]) -> None:
+        """Append ``(key, payload, arrival_ns)`` to ``arrivals`` for each admitted sample on ``key``, on Zenoh's thread.
+
+        Nothing wakes the main thread: it takes the samples when it next looks, each with the
+        wall-clock instant it came in. A realtime plant reads its commands so, at its deadlines,
+        and a command still acts at its arrival instant. A wake-up costs 0.07-0.1 ms of CPU on a
+        small virtual machine (``tools/wakeup_cost.py``); a fleet's plant worker would pay one
+        per robot per tick, and its robots' processes share the cores.
+        """
+        def stamp(key: str, payload: bytes) -> None:
+            arrivals.append((key, payload, time.time_ns()))
+        self.subscribe(key, stamp)
 
     def subscribe_samples(self, key: str, callback: Any) -> None:
         """Give Zenoh's admitted samples on ``key`` to ``callback(sample)`` as they come (it must not wait)."""
@@ -318,9 +333,10 @@ class ProcessRuntime:
         return self.started_at_ns
 
 
-def drain(run: Any, role: str) -> None:
-    """Handle whatever ``run``'s inbox holds now (start, stop); a stop during the run fails it, naming ``role``."""
-    while run.next_message(0.0) is not None:
-        pass
+def drain(run: Any, role: str, timeout: float = 0.0) -> None:
+    """Handle what ``run``'s inbox holds (start, stop), waiting up to ``timeout`` s for a first item;
+    a stop during the run fails it, naming ``role``."""
+    while run.next_message(timeout) is not None:
+        timeout = 0.0
     if run.stopped:
         raise ProcessFailure(f"{role}: stopped during the run")

@@ -128,6 +128,47 @@ def test_the_wall_clock_skips_instants_after_the_last_and_measures_lateness() ->
     assert taken == [0.0, 0.0, 0.0]
 
 
+class FakeWall:
+    """A wall clock for :class:`WallClock` that moves only when it is waited on: a sleep wakes
+    ``late_ns`` after its timeout, a spin round (``take_in(0)``) takes ``spin_ns``."""
+
+    def __init__(self, late_ns: int = 200_000, spin_ns: int = 10_000) -> None:
+        self.ns, self.late_ns, self.spin_ns = 0, late_ns, spin_ns
+        self.naps: list[float] = []
+        self.spins = 0
+
+    def take_in(self, timeout_s: float) -> None:
+        if timeout_s > 0:
+            self.naps.append(timeout_s)
+            self.ns += round(timeout_s * 1e9) + self.late_ns
+        else:
+            self.spins += 1
+            self.ns += self.spin_ns
+
+
+def test_the_wall_clock_naps_once_per_sample_and_spins_only_its_last_stretch() -> None:
+    # Each wake-up and each spun microsecond cost CPU that a fleet's processes share: a 10-ms
+    # period takes one nap, which ends SPIN_S before the deadline, and then spins to it.
+    wall = FakeWall()
+    clock = WallClock(0, wall.take_in, now_ns=lambda: wall.ns)
+    drive(iter([0.01 * k for k in range(1, 101)]), clock)
+    assert len(wall.naps) == 100
+    assert max(wall.naps) <= 0.01 - WallClock.SPIN_S + 1e-12
+    spun_s = wall.spins * wall.spin_ns / 1e9
+    assert spun_s <= 100 * (WallClock.SPIN_S - wall.late_ns / 1e9 + 2 * wall.spin_ns / 1e9)
+    assert max(clock.lateness_ms) < wall.spin_ns / 1e6  # within one spin round of every deadline
+    assert min(clock.lateness_ms) >= 0.0
+
+
+def test_the_wall_clock_naps_at_most_nap_s_so_its_caller_watches_a_long_period() -> None:
+    wall = FakeWall(late_ns=0)
+    clock = WallClock(0, wall.take_in, now_ns=lambda: wall.ns)
+    clock.wait_until(0.1)
+    assert max(wall.naps) <= WallClock.NAP_S
+    assert len(wall.naps) == math.ceil((0.1 - WallClock.SPIN_S) / WallClock.NAP_S)
+    assert sum(wall.naps) == pytest.approx(0.1 - WallClock.SPIN_S, abs=1e-9)
+
+
 def test_the_controller_measures_the_age_of_each_measurement_it_uses() -> None:
     side = ControllerSide(make_law(CONFIG))
     plant = make_plant(CONFIG, 0)

@@ -158,3 +158,21 @@ def test_a_row_is_faulty_when_its_interval_ends_with_the_fault_on(faults: list[d
     from ncs.runtime.plant import faulty_at
 
     assert faulty_at(faults, t) == flag
+
+
+def test_a_realtime_command_acts_at_its_arrival_however_late_the_plant_reads_it(tmp_path: Path) -> None:
+    """Zenoh's thread stamps each command as it comes (``subscribe_stamped``) and wakes no one; the plant
+    reads its commands once per tick, and each still takes effect at the instant it arrived."""
+    plant = plant_for(tmp_path, StandInRuntime())
+    plant._t0_ns = 5_000_000_000
+    with IncrementalCsv(tmp_path / "plant_trace.csv", PLANT_COLUMNS) as trace:
+        plant._start_body(trace)
+        assert next(plant._body) == pytest.approx(0.01)  # sampled t_0 and sent measurement 0
+    for seq, arrived_ms in enumerate((3, 7)):  # two answers to it, 3 and 7 ms after the start
+        command = Command(0, seq, 0, 0, 0.0, 0.0, 0, 0, (0.1 * (seq + 1), 0.0))
+        plant._arrivals.append((plant.keys.downlink_rx, encode(command), plant._t0_ns + arrived_ms * 1_000_000))
+    plant._drain_realtime(0.0)
+    assert not plant._arrivals
+    assert sorted(instant for instant, *_ in plant.side._pending) == [pytest.approx(0.003, abs=1e-12),
+                                                                      pytest.approx(0.007, abs=1e-12)]
+    assert plant.side.receiver["received"] == 2
