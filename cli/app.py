@@ -44,6 +44,7 @@ from ncs.cli.output import (
     notes,
     print_json,
     scenario_heading,
+    warn_if_behind,
 )
 from ncs.cli.process_commands import NO_FAULTS, fault_options
 from ncs.cli.progress import loop_progress
@@ -241,6 +242,7 @@ def table_command(
 @app.command()
 def keygen(
     path: Annotated[Path, typer.Argument(help="Where to write the key (a new file, mode 600).")],
+    as_json: JsonOption = False,
 ) -> None:
     """Make a run key for processes started by hand (pass it to each with --key-file FILE)."""
     try:
@@ -250,6 +252,9 @@ def keygen(
     except OSError as exc:
         raise typer.BadParameter(f"expected a new file in a folder that can be written, got {path} "
                                  f"({exc.strerror or exc})", param_hint="PATH") from None
+    if as_json:
+        print_json({"key_file": str(path.resolve()), "mode": f"{path.stat().st_mode & 0o777:o}"})
+        return
     console.print(f"wrote a run key to {escape(str(path))} (mode 600); copy it to each host over a secure channel")
 
 
@@ -384,11 +389,11 @@ def run(
     payload = {**summary, "out": str(out)}
     if as_json:
         print_json(payload)
-        return
-    if summary["kind"] == "fleet":
+    elif summary["kind"] == "fleet":
         print_fleet_run(payload, "ncs run", network_name(scenario))
-        return
-    _print_run(summary, scenario, choices.seed, choices.clock, out)
+    else:
+        _print_run(summary, scenario, choices.seed, choices.clock, out)
+    warn_if_behind(summary)
 
 
 START_HELP = (
@@ -449,8 +454,9 @@ def start(
         payload = {**summary, "out": str(out)}
         if as_json:
             print_json(payload)
-            return
-        print_fleet_run(payload, "ncs start", network_name(scenario))
+        else:
+            print_fleet_run(payload, "ncs start", network_name(scenario))
+        warn_if_behind(summary)
         return
     with kept_only_if_started(out, run_id), recording_status(out, kind="run", clock=clock, seed=seed):
         summary = _with_progress(request, as_json, f"{run_id} / {clock}",
@@ -458,8 +464,9 @@ def start(
                                                                say=lambda text: notes.print(text, style="dim")))
     if as_json:
         print_json({**summary, "out": str(out)})
-        return
-    _print_run(summary, scenario, seed, clock, out, "ncs start")
+    else:
+        _print_run(summary, scenario, seed, clock, out, "ncs start")
+    warn_if_behind(summary)
 
 
 @app.command()
@@ -488,6 +495,7 @@ def compare(
         for kind in ("event", "time"):
             side = scenario.replace(trigger=scenario.trigger.replace(kind=kind))
             runs[kind] = _run_once(side, choices, out / kind, zenoh, as_json)
+            warn_if_behind(runs[kind], f"the {kind}-triggered run")
         sent = {k: wire_messages(runs[k]) for k in runs}
         reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else None
         sides = {k: {**runs[k], "out": str(out / k)} for k in runs}

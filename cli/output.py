@@ -107,3 +107,22 @@ def print_grid(title: str, headers: list[str], rows: list[list[str]], numeric: s
         console.print(Padding(Columns(pairs, padding=(0, 2)), (0, 0, 0, 4)))
     if caption:
         console.print(caption, style="dim")
+
+
+def warn_if_behind(summary: dict[str, Any], name: str = "") -> str | None:
+    """Say on stderr, in one line, that a realtime run's machine did not keep the loop's pace
+    (the summary's ``kept_up`` false, for a fleet its latest robot's); the line, or None."""
+    if summary.get("kind") == "fleet":
+        timing = summary["fleet"].get("timing") or {}
+        late, behind = timing.get("tick_lateness_ms") or {}, timing.get("kept_up") is False
+        whose = f"robot {late.get('robot')}'s "
+    else:
+        late, behind, whose = summary.get("tick_lateness_ms") or {}, summary.get("kept_up") is False, "the plant's "
+    if not behind:
+        return None
+    line = (f"warning: {name + ': ' if name else ''}this machine did not keep the realtime loop's pace: {whose}tick "
+            f"lateness p99 {late['p99']:.1f} ms against a sample period of {summary['dt'] * 1e3:g} ms, so the run's "
+            f"latencies and tracking measure the machine's load, not the network (run fewer robots, or use "
+            f"--clock lockstep)")
+    notes.print(line, soft_wrap=True)
+    return line

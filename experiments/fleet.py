@@ -29,6 +29,7 @@ from ncs.loop.summary import (
     FleetSummary,
     Receivers,
     dump,
+    kept_up,
     messages_of,
     now,
     run_identity,
@@ -72,7 +73,7 @@ def robot_records(run: FleetRun, extras: list[dict[str, Any]] | None = None) -> 
     return records
 
 
-def fleet_block(records: list[dict[str, Any]]) -> dict[str, Any]:
+def fleet_block(records: list[dict[str, Any]], dt: float) -> dict[str, Any]:
     """The ``fleet`` block of a fleet summary from its ``robots`` records."""
     def per_direction(counter: str) -> dict[str, int]:
         return {d: sum(r[d][counter] for r in records) for d in DIRECTIONS}
@@ -94,12 +95,13 @@ def fleet_block(records: list[dict[str, Any]]) -> dict[str, Any]:
         "in_ultimate_set": inside,
         "all_in_ultimate_set": inside == len(records),
         "diverged": len(diverged),
-        **({"timing": worst_timing(records)} if records and records[0].get("tick_lateness_ms") else {}),
+        **({"timing": worst_timing(records, dt)} if records and records[0].get("tick_lateness_ms") else {}),
     }
 
 
-def worst_timing(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """A realtime fleet's worst robots: by p99 tick lateness, and by p99 measurement-to-command latency."""
+def worst_timing(records: list[dict[str, Any]], dt: float) -> dict[str, Any]:
+    """A realtime fleet's worst robots: by p99 tick lateness, and by p99 measurement-to-command latency;
+    and whether the latest robot kept the loop's pace (:func:`loop.summary.kept_up`, period ``dt`` s)."""
     def worst(key: str) -> dict[str, Any] | None:
         timed = [r for r in records if (r.get(key) or {}).get("p99") is not None]
         if not timed:
@@ -107,7 +109,8 @@ def worst_timing(records: list[dict[str, Any]]) -> dict[str, Any]:
         robot = max(timed, key=lambda r: r[key]["p99"])
         return {"robot": robot["robot"], "p50": robot[key]["p50"], "p99": robot[key]["p99"]}
 
-    return {"tick_lateness_ms": worst("tick_lateness_ms"), "latency_ms": worst("latency_ms")}
+    latest = worst("tick_lateness_ms")
+    return {"tick_lateness_ms": latest, "latency_ms": worst("latency_ms"), "kept_up": kept_up(latest, dt)}
 
 
 def fleet_summary(config: ScenarioConfig, seed: int, run: FleetRun, wall_s: float, run_id: str,
@@ -121,7 +124,7 @@ def fleet_summary(config: ScenarioConfig, seed: int, run: FleetRun, wall_s: floa
     return dump(FleetSummary(kind="fleet", clock=clock, run_id=run_id, **run_identity(config, seed),
                              created=now(),
                              wall_s=wall_s, n_samples=config.n_samples, robots=records,
-                             fleet=fleet_block(records), channel=run.channels, **distributed))
+                             fleet=fleet_block(records, config.dt), channel=run.channels, **distributed))
 
 
 def simulate_fleet_to_dir(config: ScenarioConfig, seed: int, out: Path | None,

@@ -240,6 +240,21 @@ class WorstRobot(_Record):
     diverged_at_s: OptionalFloat = Field(description="When it diverged (s), null when it did not.")
 
 
+KEPT_UP = ("Realtime: whether the machine kept the loop's pace, the plant's tick lateness p99 within one "
+           "sample period dt; false: its latencies and tracking measure the machine's load, not the network")
+
+
+def kept_up(tick_lateness_ms: Mapping[str, Any] | None, dt: float) -> bool | None:
+    """Whether a realtime loop kept its pace: at the 99th percentile its samples left within one
+    sample period ``dt`` (s) of their deadlines t0 + k·dt. None without lateness (lockstep, in process).
+
+    A plant a whole period late at p99 ran its samples when the machine let it, not at its rate:
+    what such a run says of latencies and tracking is about the machine's load, not the network.
+    """
+    p99 = (tick_lateness_ms or {}).get("p99")
+    return None if p99 is None else bool(p99 <= dt * 1e3)
+
+
 class WorstTiming(_Record):
     """The robot of a realtime fleet with the worst value of one timing statistic."""
 
@@ -254,6 +269,7 @@ class FleetTiming(_Record):
     tick_lateness_ms: WorstTiming = Field(description="The robot whose samples were latest (by p99).")
     latency_ms: WorstTiming | None = Field(
         description="The robot with the slowest measurement-to-command latency (by p99); null: no command came.")
+    kept_up: bool | None = Field(None, description=KEPT_UP + " (the latest robot's)")
 
 
 class FleetBlock(_Record):
@@ -346,6 +362,7 @@ class DistributedSummary(_RunSummary):
     links: DistributedLinks = Field(description="Per direction, the relay's and the monitor's counters.")
     latency_ms: Stats | None = Field(None, description="Measurement-to-command latency at the plant (ms, wall).")
     tick_lateness_ms: Stats | None = Field(None, description="Lateness of the plant's ticks (ms; realtime only).")
+    kept_up: bool | None = Field(None, description=KEPT_UP + "; null in lockstep")
     processes: dict[str, dict[str, Any]] | None = Field(
         None, description="Each process's own final report, by role (free-form).")
 

@@ -40,6 +40,7 @@ from ncs.loop.summary import (
     DistributedSummary,
     Receivers,
     dump,
+    kept_up,
     messages_of,
     now,
     run_identity,
@@ -481,7 +482,7 @@ def distributed_summary(run_id: str, config: ScenarioConfig, seed: int, clock: s
         messages=messages_of({d: links[d]["monitor"]["sent"] for d in DIRECTIONS}),
         links=links, receivers=receivers,
         latency_ms=reports["plant"].get("latency_ms"), tick_lateness_ms=reports["plant"].get("tick_lateness_ms"),
-        processes=reports)
+        kept_up=kept_up(reports["plant"].get("tick_lateness_ms"), config.dt), processes=reports)
 
 
 def run_distributed(request: RunRequest, progress: Any = None,

@@ -99,3 +99,34 @@ def test_a_file_with_an_unknown_key_exits_2(monkeypatch, capsys, tmp_path):
     path.write_text("[trigger]\nalfa = 0.2\n")
     code, err = _main(monkeypatch, capsys, "config", "show", "--config", str(path))
     assert code == 2 and "error: trigger.alfa: unknown key; did you mean alpha?" in err
+
+
+@pytest.mark.parametrize("args", [[], ["--profile", "wifi-fleet"], ["--set", "fleet.robots=3", "--trigger", "time"]],
+                         ids=lambda args: " ".join(args) or "defaults")
+def test_show_json_is_the_same_scenario_as_the_toml(args):
+    data = json.loads(invoke_ok("config", "show", "--json", *args).stdout)
+    expected = build_config(None, None) if not args else _build(args)
+    assert config_from_dict(data) == expected
+
+    def without_nulls(value):  # TOML has no null: it leaves such keys out, JSON says null
+        if isinstance(value, dict):
+            return {k: without_nulls(v) for k, v in value.items() if v is not None}
+        return value
+
+    assert without_nulls(data) == tomllib.loads(invoke_ok("config", "show", *args).stdout)
+    assert data["plant"]["v_limit"] is None
+
+
+def test_show_json_writes_a_non_finite_number_as_toml_does():
+    from ncs.cli.config_commands import json_numbers
+
+    value = {"a": [1.5, float("inf")], "b": {"c": float("-inf"), "d": float("nan")}, "e": "inf", "f": 2}
+    assert json_numbers(value) == {"a": [1.5, "inf"], "b": {"c": "-inf", "d": "nan"}, "e": "inf", "f": 2}
+    assert json.dumps(json_numbers(value), allow_nan=False)  # strict JSON
+
+
+def test_keygen_json_names_the_key_file_and_its_mode(tmp_path):
+    path = tmp_path / "run.key"
+    payload = json.loads(invoke_ok("keygen", str(path), "--json").stdout)
+    assert payload == {"key_file": str(path.resolve()), "mode": "600"}
+    assert len(path.read_text().strip()) == 64

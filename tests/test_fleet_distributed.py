@@ -500,6 +500,7 @@ def test_a_realtime_fleet_reports_each_robots_timing_and_the_worst(tmp_path):
     worst = max(payload["robots"], key=lambda r: r["tick_lateness_ms"]["p99"])
     assert timing["tick_lateness_ms"]["robot"] == worst["robot"]
     assert timing["tick_lateness_ms"]["p99"] == worst["tick_lateness_ms"]["p99"]
+    assert timing["kept_up"] is (worst["tick_lateness_ms"]["p99"] <= 1e3 * payload["dt"])
 
 
 @pytest.mark.integration

@@ -160,7 +160,7 @@ def test_lockstep_run_summary_and_json_validate_and_equal_the_in_process_counts(
     printed = _validated(_ncs("run", "--json", *NASTY_RUN, "--out", str(out)), DistributedSummary)
     written = _validated((out / "summary.json").read_text(), DistributedSummary)
     assert printed == {**written, "out": str(out)}
-    assert printed["clock"] == "lockstep" and printed["tick_lateness_ms"] is None
+    assert printed["clock"] == "lockstep" and printed["tick_lateness_ms"] is None and printed["kept_up"] is None
     assert printed["latency_ms"]["n"] > 0 and set(printed["processes"]) == {"plant", "controller", "relay", "monitor"}
     for direction in ("uplink", "downlink"):
         assert set(printed["links"][direction]) == {"relay", "monitor"}
@@ -180,6 +180,7 @@ def test_realtime_run_summary_validates(tmp_path: Path) -> None:
                          DistributedSummary)
     _validated((out / "summary.json").read_text(), DistributedSummary)
     assert printed["clock"] == "realtime" and printed["tick_lateness_ms"]["n"] == printed["n_samples"]
+    assert printed["kept_up"] is (printed["tick_lateness_ms"]["p99"] <= 1e3 * printed["dt"])
 
 
 @pytest.mark.integration
