@@ -495,13 +495,19 @@ def compare(
         for kind in ("event", "time"):
             side = scenario.replace(trigger=scenario.trigger.replace(kind=kind))
             runs[kind] = _run_once(side, choices, out / kind, zenoh, as_json)
-            warn_if_behind(runs[kind], f"the {kind}-triggered run")
         sent = {k: wire_messages(runs[k]) for k in runs}
         reduction = 1.0 - sent["event"] / sent["time"] if sent["time"] else None
         sides = {k: {**runs[k], "out": str(out / k)} for k in runs}
         payload = CompareSummary(schema_version=SCHEMA_VERSION, kind="compare", created=now(), reduction=reduction,
                                  **sides, out=str(out)).model_dump(mode="json")
         write_json_atomic(out / "compare.json", payload)
+    _print_compare(payload, runs, sent, reduction, scenario, seed, clock, out, as_json)
+    for kind, summary in runs.items():
+        warn_if_behind(summary, f"the {kind}-triggered run")
+
+
+def _print_compare(payload: dict, runs: dict[str, dict], sent: dict[str, int], reduction: float | None,
+                   scenario: ScenarioConfig, seed: int, clock: str, out: Path, as_json: bool) -> None:
     if as_json:
         print_json(payload)
         return

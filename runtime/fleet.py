@@ -269,10 +269,14 @@ class FleetPlantWorker:
             yield t_next
 
     def _drain_realtime(self, timeout: float) -> None:
+        self._take_arrivals()  # first: a command that came in time is no fault, however late it is read
         for shell in self.shells:
             if shell.robot_id not in self.diverged:  # a stopped robot's loop is watched no more
                 shell._check_loop()
         drain(self.run, "plant", timeout)
+        self._take_arrivals()
+
+    def _take_arrivals(self) -> None:
         arrivals, by_key, t0_ns = self._arrivals, self.by_key, self._t0_ns
         while arrivals:
             key, payload, arrival = arrivals.popleft()

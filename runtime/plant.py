@@ -204,27 +204,30 @@ class PlantProcess:
         if not self.side.accept_command(command.t_deliver if instant is None else instant, command):
             self.rejections.count(key, "range")
             return
-        self._answered(command.meas_seq, instant)
+        self._answered(command.meas_seq, instant, arrival_ns)
         sent_ns = self._sent_wall_ns.get(command.meas_seq)
         latency_ms = (arrival_ns - sent_ns) / 1e6 if sent_ns is not None else -1.0
         if 0.0 <= latency_ms <= MAX_LATENCY_MS:
             self.latencies_ms.append(latency_ms)
 
     # -- the fault watch (realtime) --------------------------------------------------------
-    def _answered(self, meas_seq: int, instant: float | None = None) -> None:
+    def _answered(self, meas_seq: int, instant: float | None = None, arrival_ns: int | None = None) -> None:
         """A command answered ``meas_seq``: the loop is alive; watch the next unanswered measurement.
 
-        A fault ends at ``instant``, where the command takes effect (None: now)."""
+        A fault ends at ``instant``, where the command takes effect (None: now), and never before
+        it began; the next deadline runs from ``arrival_ns``, when the command came (None: now)."""
         watch = self._unanswered
         if watch is not None and meas_seq >= watch[0]:
             nxt = meas_seq + 1
             # Its deadline runs from its sending or from this sign of life, whichever is later (after
             # an outage the backlog comes back in a burst, each answer a sign of life).
-            self._unanswered = (nxt, max(self._sent_wall_ns[nxt], time.time_ns())) \
-                if nxt in self._sent_wall_ns else None
+            alive_ns = time.time_ns() if arrival_ns is None else arrival_ns
+            self._unanswered = (nxt, max(self._sent_wall_ns[nxt], alive_ns)) if nxt in self._sent_wall_ns else None
         fault = self._fault
         if fault is not None and not self.side.latched:
-            fault["recovered_t"] = self._now_sim() if instant is None else instant
+            # A command stamped before the fault was declared still ends it only from then on: the
+            # failsafe took effect at the fault's instant, and the plant applies inputs in time order.
+            fault["recovered_t"] = self._now_sim() if instant is None else max(instant, fault["t"])
             self._fault = None
             print(f"plant: recovered from the {fault['peer']}'s fault at t = {fault['recovered_t']:.3f} s",
                   flush=True)
@@ -386,8 +389,12 @@ class PlantProcess:
         return {"tick_lateness_ms": summary_stats(clock.lateness_ms)}
 
     def _drain_realtime(self, timeout: float) -> None:
+        self._take_arrivals()  # first: a command that came in time is no fault, however late it is read
         self._check_loop()
         drain(self.run, "plant", timeout)
+        self._take_arrivals()
+
+    def _take_arrivals(self) -> None:
         arrivals = self._arrivals
         while arrivals:
             _, payload, arrival = arrivals.popleft()
@@ -414,6 +421,7 @@ class PlantProcess:
         else:
             run.subscribe_stamped(self.keys.downlink_rx, self._arrivals)
             run.subscribe(self.keys.uplink_rx, self._on_forwarded)
+            run.subscribe(self.keys.grant)  # none comes in realtime: what does is counted at the edge
             run.watch_peers(self._on_peer)
         run.announce()
         t0_ns = run.wait_for_start()

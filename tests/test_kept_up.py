@@ -45,3 +45,20 @@ def test_a_fleet_is_behind_when_its_latest_robot_is_and_the_warning_names_that_r
     assert worst_timing(records, 0.02)["kept_up"] is True
     line = warn_if_behind({"kind": "fleet", "dt": 0.01, "fleet": {"timing": timing}})
     assert line is not None and "robot 1's tick lateness p99 14.5 ms" in line
+
+
+def test_ncs_run_warns_on_stderr_after_its_json_when_the_machine_fell_behind(monkeypatch, tmp_path) -> None:
+    import json
+
+    import ncs.cli.app as cli
+    from tests.cli_helpers import RUNNER
+
+    behind = {**_single(27.25, False), "kind": "run", "clock": "realtime"}
+    monkeypatch.setattr(cli, "_run_once", lambda *args, **kwargs: behind)
+    result = RUNNER.invoke(cli.app, ["run", "--clock", "realtime", "--json", "--out", str(tmp_path / "rt")])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["kept_up"] is False  # stdout holds the JSON object alone
+    assert "this machine did not keep the realtime loop's pace" in result.stderr.replace("\n", " ")
+    monkeypatch.setattr(cli, "_run_once", lambda *args, **kwargs: {**behind, "kept_up": True})
+    result = RUNNER.invoke(cli.app, ["run", "--clock", "realtime", "--json", "--out", str(tmp_path / "rt2")])
+    assert result.exit_code == 0 and "pace" not in result.stderr

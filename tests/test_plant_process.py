@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ from ncs.network.auth import RunSecret
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Command, Grant, Measurement, decode, encode
 from ncs.runtime.edge import Edge, Rejections
-from ncs.runtime.plant import PlantProcess
+from ncs.runtime.plant import FaultPolicy, PlantProcess
 
 
 class Publisher:
@@ -176,3 +177,44 @@ def test_a_realtime_command_acts_at_its_arrival_however_late_the_plant_reads_it(
     assert sorted(instant for instant, *_ in plant.side._pending) == [pytest.approx(0.003, abs=1e-12),
                                                                       pytest.approx(0.007, abs=1e-12)]
     assert plant.side.receiver["received"] == 2
+
+
+def test_a_command_that_came_in_time_is_no_fault_however_late_the_plant_reads_it(tmp_path: Path) -> None:
+    """The fault watch runs after the stamped commands are taken: one answered within the deadline,
+    still waiting when the plant next looks, past the deadline, must not be called a silence."""
+    plant = plant_for(tmp_path, StandInRuntime(), duration=1.0)
+    plant.policy = FaultPolicy(deadline_s=0.5, failsafe="zero")
+    plant._t0_ns = time.time_ns() - 600_000_000  # the plant looks 0.6 s after the start
+    with IncrementalCsv(tmp_path / "plant_trace.csv", PLANT_COLUMNS) as trace:
+        plant._start_body(trace)
+        next(plant._body)  # measurement 0, sent at the start (below)
+        plant._sent_wall_ns[0] = plant._t0_ns
+        plant._unanswered = (0, plant._t0_ns)
+        command = Command(0, 0, 0, 0, 0.0, 0.0, 0, 0, (0.3, 0.0))
+        plant._arrivals.append((plant.keys.downlink_rx, encode(command), plant._t0_ns + 450_000_000))
+        plant._drain_realtime(0.0)
+    assert plant.faults == []
+    assert [(instant, type(c).__name__) for instant, _, _, c in plant.side._pending] == [
+        (pytest.approx(0.45, abs=1e-9), "Command")]
+
+
+def test_a_fleet_worker_takes_its_robots_stamped_commands_before_it_watches_their_loops(tmp_path: Path) -> None:
+    from ncs.runtime.fleet import FleetPlantWorker
+
+    config = load_config(None, ["duration=1.0", 'trigger.kind="time"', "fleet.robots=2"])
+    worker = FleetPlantWorker(config, 0, (0, 1), StandInRuntime(), tmp_path, faults=FaultPolicy(deadline_s=0.5))
+    worker._t0_ns = time.time_ns() - 600_000_000
+    with IncrementalCsv(tmp_path / "t0.csv", PLANT_COLUMNS) as t0, IncrementalCsv(tmp_path / "t1.csv",
+                                                                                 PLANT_COLUMNS) as t1:
+        for shell, trace in zip(worker.shells, (t0, t1), strict=True):
+            shell._meas_pub = worker.run.declare_publisher(shell.keys.uplink_tx)
+            shell._t0_ns = worker._t0_ns
+            shell._start_body(trace)
+            next(shell._body)
+            shell._sent_wall_ns[0] = worker._t0_ns
+            shell._unanswered = (0, worker._t0_ns)
+            command = Command(shell.robot_id, 0, 0, 0, 0.0, 0.0, 0, 0, (0.3, 0.0))
+            worker._arrivals.append((shell.keys.downlink_rx, encode(command), worker._t0_ns + 450_000_000))
+        worker._drain_realtime(0.0)
+    assert [shell.faults for shell in worker.shells] == [[], []]
+    assert [shell.side.receiver["received"] for shell in worker.shells] == [1, 1]
