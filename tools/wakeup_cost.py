@@ -1,6 +1,6 @@
 """What a wake-up and a message cost in CPU on this machine: why a realtime fleet falls behind.
 
-    .venv/bin/python tools/wakeup_cost.py [--rates 100,1000,10000] [--messages 1000]
+    .venv/bin/python tools/wakeup_cost.py [--rates 100,1000,10000] [--messages 1000] [--ticks 500]
 
 Prints
 
@@ -60,7 +60,10 @@ def publish(endpoint: str, rate: float, messages: int) -> None:
     with _session(endpoint, listen=True) as session:
         publisher = session.declare_publisher("wakeup/cost", congestion_control=zenoh.CongestionControl.BLOCK,
                                               express=True)
+        deadline = time.monotonic() + 30.0
         while not publisher.matching_status.matching:
+            if time.monotonic() > deadline:
+                raise SystemExit("wakeup_cost: no subscriber came within 30 s")
             time.sleep(0.01)
         time.sleep(0.2)
         before, start = cpu_s(), time.monotonic()
@@ -119,6 +122,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rates", default="100,1000,10000", help="message rates of the Zenoh pair, Hz")
     parser.add_argument("--messages", type=int, default=1000, help="messages per rate")
+    parser.add_argument("--ticks", type=int, default=500, help="ticks of the 100-Hz sleep loop")
     parser.add_argument("--role", choices=("pub", "sub"), help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
     parser.add_argument("--rate", type=float, default=100.0, help=argparse.SUPPRESS)
@@ -127,7 +131,7 @@ def main() -> None:
         return publish(args.endpoint, args.rate, args.messages)
     if args.role == "sub":
         return subscribe(args.endpoint, args.messages)
-    print(f"a bare 100-Hz sleep loop: {sleep_loop_us():.0f} us of CPU per tick")
+    print(f"a bare 100-Hz sleep loop: {sleep_loop_us(args.ticks):.0f} us of CPU per tick")
     for rate in (float(r) for r in args.rates.split(",")):
         put, take = pair_us(rate, args.messages)
         print(f"a bare Zenoh pair at {rate:g} Hz: {put:.0f} us of CPU per put, {take:.0f} us per message taken")
