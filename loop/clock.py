@@ -40,10 +40,10 @@ class WallClock:
     Deadlines are absolute (t0 + t), so lateness never accumulates. While it waits the clock
     calls ``take_in(timeout_s)`` to receive what arrives (``timeout_s`` 0 means: do not block).
     It sleeps in ``take_in`` until ``SPIN_S`` before the deadline, in naps of at most ``NAP_S``,
-    then spins the last stretch. Every wake-up costs CPU (about 0.1 ms on a small virtual
-    machine, measured with a bare 100-Hz sleep loop), and so does spinning, which also holds a
-    core the other processes of the loop need: a 10-ms sample period takes one nap and at most
-    ``SPIN_S`` of spinning. Instants after ``t_last`` are not waited for (nothing is due there).
+    then spins the last stretch. Every wake-up costs CPU (0.07-0.1 ms on a small virtual
+    machine: ``tools/wakeup_cost.py``), and so does spinning, which also holds a core the other
+    processes of the loop need: a 10-ms sample period takes one nap and at most ``SPIN_S`` of
+    spinning. Instants after ``t_last`` are not waited for (nothing is due there).
 
     Parameters
     ----------
@@ -57,7 +57,8 @@ class WallClock:
         The wall clock, ns (``time.time_ns``; a test's fake clock).
     """
 
-    #: A sleep on such a machine wakes 0.05-0.4 ms late: the last half millisecond is spun.
+    #: A sleep there wakes about 0.3 ms late (without spinning the plant's tick lateness was
+    #: 0.32-0.36 ms at p50), so the last half millisecond is spun.
     SPIN_S = 0.0005
     #: The longest sleep, so that the caller's watch (a silent peer, a dead parent) runs at least this often.
     NAP_S = 0.01

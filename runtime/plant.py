@@ -10,9 +10,10 @@ in Zenoh's callbacks, resumed once a grant and the commands it counts are in, so
 waits for a thread hop.
 
 Realtime (wall clock). Samples fall on a 100 Hz (1/dt) grid of absolute deadlines from
-the start instant, so lateness never accumulates. Commands are applied at the instant
-they arrive, mapped to simulated time, and the tick jitter and measurement-to-command
-latency are measured.
+the start instant, so lateness never accumulates. Commands are stamped on Zenoh's thread
+as they arrive and read at the deadlines, waking no one; each is applied at the instant it
+arrived, mapped to simulated time. The tick jitter and measurement-to-command latency are
+measured.
 
 Faults (realtime). The plant watches its loop (:class:`FaultPolicy`): a measurement with no
 command back within ``deadline_s``, or the liveliness token of the relay or the controller
