@@ -352,7 +352,7 @@ def _print_run(summary: dict, scenario: ScenarioConfig, seed: int, clock: str, o
     timing = _timing_table({scenario.trigger.kind: summary})
     if timing is not None:
         console.print(timing)
-    console.print(f"{_run_line(summary)}; run {run_id} in {out} (ncs show {run_ref(out)})")
+    console.print(f"{_run_line(summary)}; run {run_id} in {out} (ncs show {run_ref(out)})", soft_wrap=True)
 
 
 RunOutOption = Annotated[Path | None, typer.Option(
@@ -541,7 +541,8 @@ def _print_compare(payload: dict, runs: dict[str, dict], sent: dict[str, int], r
     paper = "the paper: 94.54 %" if papers else "the paper's 94.54 % is for its 50-s cl_smc run on an ideal network"
     console.print(f"[bold]Event-triggered puts {100 * reduction:.2f} % fewer messages on the wire[/] "
                   f"({sent['event']} against {sent['time']}; {paper}). Saved as compare {escape(compare_id)} in "
-                  f"{escape(str(out))} (ncs show {escape(run_ref(out))})", markup=True)
+                  f"{escape(str(out))} (ncs show {escape(run_ref(out))})", markup=True,
+                  soft_wrap=True)  # a command to copy: never folded into two lines
 
 
 # Results, figures, experiments and the configuration: their commands live in their own modules

@@ -78,6 +78,8 @@ def error_line(exc: BaseException) -> tuple[str, int]:
         message = _first_lower(exc.format_message()).rstrip(".")
         if message.startswith("got unexpected extra argument"):
             message += " (flags such as --json take no value)"
+        elif message.startswith("no such option") and getattr(exc, "ctx", None) is not None:
+            message += f"; expected one of the options that {exc.ctx.command_path} --help lists"
         return message, getattr(exc, "exit_code", EXIT_USAGE)
     if isinstance(exc, ProcessFailure | DivergenceError) and not isinstance(exc, ConfigError):
         # A process died or timed out, the loop diverged: not the input's fault.

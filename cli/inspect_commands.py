@@ -11,6 +11,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
+from ncs.cli.fleet_output import print_fleet_run
 from ncs.cli.output import (
     METRIC_UNITS_NOTE,
     UNITS,
@@ -108,6 +109,10 @@ def failure_text(payload: dict[str, Any]) -> str:
 
 def show_payload(path: Path) -> dict[str, Any]:
     """What ``ncs show --json`` prints for any kind of directory."""
+    fleet = path.parent.parent
+    if path.parent.name == "robots" and (fleet / SUMMARY).is_file() and not (path / SUMMARY).is_file():
+        raise RunDirError(f"RUN: expected a run, compare or sweep directory, got {path}, one robot of the fleet "
+                          f"run {fleet} (ncs show {fleet} shows every robot; ncs plot {path} plots this one)")
     kind = directory_kind(path)
     if kind == "compare":
         return compare_payload(path)
@@ -125,8 +130,9 @@ def show_payload(path: Path) -> dict[str, Any]:
     raise RunDirError(f"RUN: expected a run, compare or sweep directory, got {path}")
 
 
-def _metric_table(title: str, columns: list[str], rows: dict[str, list[Any]]) -> Table:
-    table = new_table(title, METRIC_UNITS_NOTE)
+def _metric_table(title: str, columns: list[str], rows: dict[str, list[Any]],
+                  caption: str | None = METRIC_UNITS_NOTE) -> Table:
+    table = new_table(title, caption)
     add_columns(table, ["field", "unit", *columns], set(columns))
     for key, values in rows.items():
         table.add_row(key, UNITS.get(key, ""), *(format_cell(v) for v in values))
@@ -167,8 +173,15 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
     elif "trace_ends" in payload:
         console.print(unfinished_text(path, "\n  "))
     else:
-        rows = {k: [v] for k, v in summary_rows(payload).items()}
-        console.print(_metric_table(f"{payload['kind']} {run_id_of_dir(path)}", ["value"], rows))
+        network = _network_of(path, payload)
+        rows = {("network" if k == "network_profile" else k): [network if k == "network_profile" else v]
+                for k, v in summary_rows(payload).items()}
+        fleet = payload.get("fleet") is not None and payload.get("robots") is not None
+        console.print(_metric_table(f"{payload['kind']} {run_id_of_dir(path)}", ["value"], rows,
+                                    None if fleet else METRIC_UNITS_NOTE))
+        if fleet:  # its results are per robot: the tables ncs run and ncs simulate print
+            print_fleet_run(payload, f"ncs show {run_id_of_dir(path)}", network or "custom")
+            console.print(METRIC_UNITS_NOTE, style="dim")
 
 
 def _network_of(path: Path, summary: dict[str, Any]) -> str | None:

@@ -122,7 +122,8 @@ def network_overrides(profile: str | None = None, delay: str | None = None, jitt
         if flag in ("delay", "jitter") and _bare_nonzero_number(text):
             # 20 is 20 s to Python, 20 µs to tc and most likely 20 ms to whoever typed it.
             raise typer.BadParameter(f"expected a time with its unit, e.g. 20ms or 0.02s (TOML and --set read a "
-                                     f"bare number as s, tc as µs), got {text!r}", param_hint=f"--{flag}")
+                                     f"bare number as seconds, Linux tc netem as microseconds), got {text!r}",
+                                     param_hint=f"--{flag}")
         try:
             out.append((f"network.{flag}", parse(text)))
         except ConfigError as exc:

@@ -689,6 +689,8 @@ class FleetRelay:
         scheduler.close()
         scheduler.join(timeout=2.0)
         with self.lock:
+            for relay in self.realtime:
+                relay.closed = True  # what comes after the report is not forwarded (RelayProcess.closed)
             return self.report()
 
     def execute(self) -> dict:

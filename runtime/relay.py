@@ -206,6 +206,9 @@ class RelayProcess:
         self.scheduler = Scheduler() if clock == "realtime" else None
         self.lock = threading.Lock()
         self.failure: BaseException | None = None
+        #: Set once the report is taken: what comes later (in flight at the stop) is neither
+        #: counted nor forwarded, so the report and what the monitor saw delivered agree.
+        self.closed = False
         self.blocked_since: float | None = None
         self.blocked_on = ""
         self.plant_heard = time.monotonic()  # the last valid frame from the plant (lockstep)
@@ -223,8 +226,8 @@ class RelayProcess:
     # -- receiving (Zenoh's threads) ------------------------------------------------------
     def on_message(self, key: str, payload: bytes) -> None:
         with self.lock:
-            if self.failure is not None:
-                return  # the run is failing; keep its first cause
+            if self.failure is not None or self.closed:
+                return  # the run is failing (keep its first cause), or its report is taken
             try:
                 self.dispatch(key, payload)
             except BaseException as exc:  # handed to the main thread, which fails the run
@@ -387,6 +390,7 @@ class RelayProcess:
             self.scheduler.close()
             self.scheduler.join(timeout=2.0)
         with self.lock:
+            self.closed = True
             return {"links": self.network.report(),
                     "models": {d: m.describe() for d, m in self.links.items()}}
 

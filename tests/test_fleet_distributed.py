@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -452,7 +453,9 @@ def test_a_fleet_runs_json_and_directory_are_the_in_process_fleets(tmp_path):
             assert payload["robots"][r][figure] == in_process["robots"][r][figure]
     assert payload["fleet"]["mean"] == in_process["fleet"]["mean"]
     shown = invoke_ok("show", str(out)).stdout
-    assert "fleet" in shown
+    # Its results are per robot: ncs show prints the robots' table and the fleet's line, as ncs run does.
+    assert f"fleet: N_up {payload['fleet']['total']['n_updates']} in all" in shown
+    assert all(f"│ r{r} " in shown for r in range(3)) and re.search(r"network\s*│\s*│\s*wifi-fleet", shown)
     listed = invoke_ok("ls", str(tmp_path)).stdout
     assert "fleet" in listed
 
@@ -493,6 +496,10 @@ def test_a_realtime_fleet_reports_each_robots_timing_and_the_worst(tmp_path):
         # The relay stops counting at the stop; the monitor, counting until every writer is done, may
         # see one more command: the answer to a measurement sent at the last sample.
         assert 0 <= record["monitor"]["downlink"]["sent"] - record["downlink"]["sent"] <= 1
+        # ... which the relay, its report taken, no longer forwards: what the monitor saw delivered,
+        # the relay counted.
+        for direction in ("uplink", "downlink"):
+            assert record["monitor"][direction]["delivered"] == record[direction]["delivered"], record
     drain = json.loads((tmp_path / "rt" / "monitor_report.json").read_text())["drain"]
     workers = len(robot_groups(3, default_per_process(3)))
     assert drain["ended"] in ("done", "gone") and len(drain["writers"]) == 2 * workers + 1, drain

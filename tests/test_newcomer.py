@@ -84,6 +84,8 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
     (tmp_path / "binary.key").chmod(0o600)
     (tmp_path / "seed0.json").write_text('{"seed": 0, "uplink": [], "downlink": []}')
     shutil.copytree(finished_run, tmp_path / "runs" / "made")
+    (tmp_path / "fl" / "robots" / "r1").mkdir(parents=True)  # a fleet run's robot folder (no summary of its own)
+    (tmp_path / "fl" / "summary.json").write_text("{}")
     return tmp_path
 
 
@@ -237,6 +239,9 @@ BAD = [
     (["show", "nothing"], 2, r"RUN: expected a run directory or an id listed by ncs ls, got 'nothing' "
                              r"\(no directory nothing, nor runs/nothing\)"),
     (["plot", "nothing"], 2, r"RUN: expected a run directory or an id listed by ncs ls"),
+    (["show", "fl/robots/r1"], 2, r"RUN: expected a run, compare or sweep directory, got fl/robots/r1, one robot "
+                                  r"of the fleet run fl \(ncs show fl shows every robot; ncs plot fl/robots/r1 "
+                                  r"plots this one\)$"),
     (["ls", "nowhere"], 2, r"DIR: expected a directory, got 'nowhere'"),
     (["simulate", "--duration", "1", "--out", "runs/made"], 2, r"--out: expected a new or empty run directory, "
                                                               r"got 'runs/made', which holds the run 'made' already "

@@ -247,6 +247,20 @@ def test_execute_in_realtime_runs_the_scheduler_and_closes_it() -> None:
     assert [decode(f, Measurement).seq for f in sent_on(relay, keys.uplink_rx)] == [0]
 
 
+def test_a_realtime_relay_forwards_nothing_after_its_report() -> None:
+    """A frame in flight at the stop, arriving after the report, is neither counted nor forwarded:
+    otherwise the monitor would see delivered what the relay's report never counted."""
+    keys = keys_of(StandInRuntime())
+    runtime = ScriptedRuntime([(keys.uplink_tx, measurement(0, 0))])
+    relay = RelayProcess(runtime, {"uplink": ScriptedLink([Fate(0, (0.0,)), Fate(1, (0.0,))]),
+                                   "downlink": ScriptedLink([])}, "realtime", 0.01)
+    report = relay.execute()
+    relay.on_message(keys.uplink_tx, measurement(1, 1))  # late: after the report
+    assert report["links"]["uplink"]["delivered"] == 1
+    assert [decode(f, Measurement).seq for f in sent_on(relay, keys.uplink_rx)] == [0]
+    assert relay.counters["uplink"].report()["sent"] == 1 and relay.failure is None
+
+
 def replay_of(uplink: list[Fate], downlink: list[Fate]) -> dict:
     from ncs.network.links import FateLog
 
