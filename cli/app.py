@@ -241,17 +241,17 @@ def table_command(
 
 @app.command()
 def keygen(
-    path: Annotated[Path, typer.Argument(help="Where to write the key (a new file, mode 600).")],
+    path: Annotated[Path, typer.Argument(metavar="FILE", help="Where to write the key (a new file, mode 600).")],
     as_json: JsonOption = False,
 ) -> None:
     """Make a run key for processes started by hand (pass it to each with --key-file FILE)."""
     try:
         RunSecret.generate().save(path)
     except FileExistsError:
-        raise typer.BadParameter(f"expected a new file, got an existing {path}", param_hint="PATH") from None
+        raise typer.BadParameter(f"expected a new file, got an existing '{path}'", param_hint="FILE") from None
     except OSError as exc:
-        raise typer.BadParameter(f"expected a new file in a folder that can be written, got {path} "
-                                 f"({exc.strerror or exc})", param_hint="PATH") from None
+        raise typer.BadParameter(f"expected a new file in a folder that can be written, got '{path}' "
+                                 f"({exc.strerror or exc})", param_hint="FILE") from None
     if as_json:
         print_json({"key_file": str(path.resolve()), "mode": f"{path.stat().st_mode & 0o777:o}"})
         return

@@ -196,7 +196,8 @@ BAD = [
     (["config", "show", "--config", "binary.toml"], 2, r"--config: expected a TOML file \(UTF-8 text\)"),
     (["compare", "--config", "folder.toml"], 2, r"--config: expected a TOML file, got 'folder\.toml', a directory"),
     (["run", "--key-file", "binary.key"], 2, r"--key-file: expected 64 hex digits in binary\.key"),
-    (["keygen", "/proc/x"], 2, r"PATH: expected a new file in a folder that can be written, got /proc/x"),
+    (["keygen", "/proc/x"], 2, r"FILE: expected a new file in a folder that can be written, got '/proc/x'"),
+    (["keygen", "a-file"], 2, r"FILE: expected a new file, got an existing 'a-file'$"),
     (["run", "--replay-fates", "nofile.json"], 2, r"--replay-fates: expected a fates\.json file, got nofile\.json "
                                                   r"\(No such file or directory\)$"),
     (["run", "--replay-fates", "binary.key"], 2, r"--replay-fates: expected a fates\.json file, got binary\.key "
