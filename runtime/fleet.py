@@ -38,7 +38,6 @@ import math
 import os
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -121,8 +120,6 @@ class FleetPlantWorker:
                  out_dir: Path, worker: int = 0, faults: FaultPolicy | None = None) -> None:
         self.robots = _parse_robots(robots, config)
         self.worker = worker
-        #: Realtime: the robots' commands as they came in, stamped on Zenoh's thread (``subscribe_stamped``).
-        self._arrivals: deque[tuple[str, bytes, int]] = deque()
         self.extra: dict[str, dict] = {}
         self._t0_ns = 0
         self.run = run
@@ -269,19 +266,13 @@ class FleetPlantWorker:
             yield t_next
 
     def _drain_realtime(self, timeout: float) -> None:
-        self._take_arrivals()  # first: a command that came in time is no fault, however late it is read
         for shell in self.shells:
+            shell._take_arrivals()  # first: a command that came in time is no fault, however late it is read
             if shell.robot_id not in self.diverged:  # a stopped robot's loop is watched no more
                 shell._check_loop()
         drain(self.run, "plant", timeout)
-        self._take_arrivals()
-
-    def _take_arrivals(self) -> None:
-        arrivals, by_key, t0_ns = self._arrivals, self.by_key, self._t0_ns
-        while arrivals:
-            key, payload, arrival = arrivals.popleft()
-            # A command acts at its arrival, on the loop's simulated time axis.
-            by_key[key]._on_command(payload, arrival, (arrival - t0_ns) / 1e9)
+        for shell in self.shells:
+            shell._take_arrivals()
 
     def _on_peer(self, name: str, alive: bool) -> None:
         """The relay's or this group's controller worker's liveliness, as each robot's shell sees its peers'."""
@@ -315,7 +306,7 @@ class FleetPlantWorker:
             if lockstep:
                 run.subscribe(shell.keys.downlink_rx, self.on_message)
             else:
-                run.subscribe_stamped(shell.keys.downlink_rx, self._arrivals)
+                run.subscribe_stamped(shell.keys.downlink_rx, shell._arrivals)
                 run.subscribe(shell.keys.uplink_rx, shell._on_forwarded)
         self._adv_pub = run.declare_publisher(self.head.advance)
         if lockstep:

@@ -214,7 +214,7 @@ def test_a_fleet_worker_takes_its_robots_stamped_commands_before_it_watches_thei
             shell._sent_wall_ns[0] = worker._t0_ns
             shell._unanswered = (0, worker._t0_ns)
             command = Command(shell.robot_id, 0, 0, 0, 0.0, 0.0, 0, 0, (0.3, 0.0))
-            worker._arrivals.append((shell.keys.downlink_rx, encode(command), worker._t0_ns + 450_000_000))
+            shell._arrivals.append((shell.keys.downlink_rx, encode(command), worker._t0_ns + 450_000_000))
         worker._drain_realtime(0.0)
     assert [shell.faults for shell in worker.shells] == [[], []]
     assert [shell.side.receiver["received"] for shell in worker.shells] == [1, 1]
