@@ -8,9 +8,11 @@ or off) as numpy arrays over the robots, one array operation where one robot too
 Every float is the one :func:`~plant.kinematics.integrate_zoh` computes for that robot: each
 array operation is the scalar operation, elementwise, in the scalar code's order (sums of
 tones column by column, never ``np.sum``; sin² as ``float_power``, which is the ``**`` of the
-scalar code, not ``x * x``). That needs numpy's elementwise sin, cos, arctan2, sqrt and
-float_power to return exactly what the math module returns; :func:`agrees` checks this on
-this machine, and without it nothing is batched. A robot whose result is not finite
+scalar code, not ``x * x``). That needs numpy's elementwise sin, cos, sqrt and float_power
+to return exactly what the math module returns; :func:`agrees` checks this on this machine,
+and without it nothing is batched. θ_r's atan2 is the math module's, robot by robot: numpy's
+arctan2 differs from it in the last bit on some CPUs (with AVX-512 here, 39 of the 512 probes
+of :func:`agrees`). A robot whose result is not finite
 is left to the scalar code, so that a diverging robot stops exactly where it would alone (its
 step raises, or its next sample does).
 """
@@ -41,17 +43,21 @@ def agrees() -> bool:
 
     Asked once, when the first fleet is built (not at import: every command imports this)."""
     probe = np.random.default_rng(0).uniform(-50.0, 50.0, 512)
-    other = probe[::-1].copy()
     values = probe.tolist()
-    pairs = zip(values, other.tolist(), strict=True)
     ok = np.sin(probe).tolist() == [math.sin(a) for a in values]
     ok &= np.cos(probe).tolist() == [math.cos(a) for a in values]
-    ok &= np.arctan2(probe, other).tolist() == [math.atan2(a, b) for a, b in pairs]
     ok &= np.sqrt(np.abs(probe)).tolist() == [math.sqrt(abs(a)) for a in values]
     # x ** 2 and x * x differ in about 0.09 % of values here: enough of them that a float_power
     # that squared would be found (11 differences with this probe).
     small = np.sin(np.random.default_rng(1).uniform(-50.0, 50.0, 16384))
     return ok and np.float_power(small, 2.0).tolist() == [a ** 2 for a in small.tolist()]
+
+
+def _atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``math.atan2`` elementwise over the broadcast of ``y`` and ``x`` (numpy's arctan2 is not always its float)."""
+    y, x = np.broadcast_arrays(y, x)
+    return np.fromiter(map(math.atan2, y.ravel().tolist(), x.ravel().tolist()), dtype=float,
+                       count=y.size).reshape(y.shape)
 
 
 def signature(plant: RobotPlant) -> tuple | None:
@@ -166,7 +172,7 @@ class _Family:
         x_r, y_r = c.l1 * cos_a, c.l2 * sin_a
         if self.placed:
             x_r, y_r = x_r + c.dx, y_r + c.dy
-        return v_total, w_total, c.gain * m, x_r, y_r, np.arctan2(c.l2_rate * cos_a, c.neg_l1_rate * sin_a)
+        return v_total, w_total, c.gain * m, x_r, y_r, _atan2(c.l2_rate * cos_a, c.neg_l1_rate * sin_a)
 
     def rates(self, c: _Constants, terms: tuple, stage: int, q: np.ndarray, out: np.ndarray) -> np.ndarray:
         """:meth:`~plant.kinematics._SplitRhs.rates` at stage ``stage`` of ``terms``, elementwise:
