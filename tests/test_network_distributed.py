@@ -179,7 +179,12 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
           f"{statistics.median(drawn_ms.values()):.3f}); downlink (no delay) {path:.3f} ms; held beyond the "
           f"draw and the path: median {statistics.median(late):.3f} ms, p90 {np.percentile(late, 90):.3f} ms")
     assert path < 5.0  # the downlink holds nothing
-    assert abs(statistics.median(late)) <= 1.0, f"median lateness {statistics.median(late):.2f} ms"
+    # At most 1 ms, or one more path where the path itself is slower than that: a held frame's delivery
+    # is one more wake-up (the scheduler's timer) than the path's, and on a VM whose wake-ups are slow
+    # both are (2–4.4 ms paths here on 21 December, their lateness 1.1–2.3 ms; 0.7–0.8 ms at ~2 ms).
+    bound = max(1.0, path)
+    assert abs(statistics.median(late)) <= bound, \
+        f"median lateness {statistics.median(late):.2f} ms, expected at most {bound:.2f} ms"
     assert np.std(one_way_ms["uplink"]) > 2.0  # the jitter is there
 
 
