@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import sys
 
-if __name__ == "__main__":  # python -m ncs.cli.app run …: the children's fork server imports while this does
-    from ncs.cli.launching import prestart_children
+if __name__ == "__main__":  # python -m ncs.cli.app run …: BLAS on one thread, so that this can fork
+    from ncs.cli.launching import prepare_children
 
-    prestart_children(sys.argv[1:])
+    prepare_children(sys.argv[1:])
 
 import functools
 from collections.abc import Callable
@@ -564,6 +564,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
+    from ncs.cli.launching import prestart_children
     from ncs.runtime.launch import end_as_main
 
+    prestart_children(sys.argv[1:])
     end_as_main(main)

@@ -12,7 +12,7 @@ import multiprocessing
 import signal
 import sys
 
-from ncs.cli.launching import prestart_children
+from ncs.cli.launching import prepare_children, prestart_children
 from ncs.runtime.launch import end_as_main
 
 if multiprocessing.parent_process() is not None:
@@ -23,9 +23,11 @@ if multiprocessing.parent_process() is not None:
 
 
 def main() -> None:
-    prestart_children(sys.argv[1:])
+    prepare_children(sys.argv[1:])
     try:
         from ncs.cli.app import main as run_command
+
+        prestart_children(sys.argv[1:])
     except KeyboardInterrupt:
         print("error: interrupted (Ctrl-C)", file=sys.stderr)
         sys.exit(128 + signal.SIGINT)

@@ -1,18 +1,37 @@
-"""Which commands start processes, and their fork server started early (kept light: no numpy, Zenoh or pydantic).
+"""Which commands start processes, and their fork server (kept light: no numpy, Zenoh or pydantic).
 
-``ncs run`` and ``ncs compare`` start the children's fork server (:mod:`ncs.runtime.launch`)
-before they import the application, so that its imports (about 0.9 s) overlap theirs.
+``ncs run`` and ``ncs compare`` fork the children's fork server (:mod:`ncs.runtime.launch`) from
+themselves once they have imported the application, which holds most of what the children import:
+the children's imports then cost nothing more. A process that cannot fork safely then (another
+thread is running) starts the server as a fresh interpreter instead, as every other command does.
 """
 
 from __future__ import annotations
 
+import os
+
 from ncs.runtime.launch import CHILD_MODULE, prestart
 
-#: Commands that start processes: their fork server (ncs.runtime.launch) imports while this one does.
+#: Commands that start processes: their fork server (ncs.runtime.launch) is forked from them.
 LAUNCHING_COMMANDS = frozenset({"run", "compare"})
 
 
+def launches(args: list[str]) -> bool:
+    """Whether the command line ``args`` starts processes."""
+    return bool(args) and args[0] in LAUNCHING_COMMANDS and "--help" not in args
+
+
+def prepare_children(args: list[str]) -> None:
+    """Before the application's imports: BLAS on one thread, for a command that starts processes.
+
+    numpy starts BLAS's threads at its import, and a process with threads does not fork its
+    server; the children run BLAS on one thread anyway, and this process's matrices are as small.
+    """
+    if launches(args):
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
 def prestart_children(args: list[str]) -> None:
-    """For a command that starts processes, start their fork server now: it imports while we do."""
-    if args and args[0] in LAUNCHING_COMMANDS and "--help" not in args:
-        prestart(CHILD_MODULE)
+    """After the application's imports: for a command that starts processes, its fork server."""
+    if launches(args):
+        prestart(CHILD_MODULE, here=True)

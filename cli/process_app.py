@@ -42,6 +42,11 @@ def click_command() -> Any:
     return typer.main.get_command(app)
 
 
+#: Called once by the fork server before it forks (ncs.runtime.launch): every child's command line
+#: then starts from the command tree built there.
+FORK_PREPARE = click_command
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every error ends as one line and an exit code (see :mod:`ncs.cli.errors`)."""
     click_command()(args=argv, prog_name="ncs", one_line_errors=True)

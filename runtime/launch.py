@@ -4,7 +4,13 @@ A child's command line is ``python -m MODULE ARGS``. Started with :mod:`subproce
 imports numpy, pydantic, Zenoh's bindings and the testbed again: about 0.75 s of CPU each, and a
 run has four children or more on two cores. Here the first launch starts a fork server: a fresh
 interpreter (exec'd, so it never holds a Zenoh session or another thread) that imports ``MODULE``
-once and then forks on request. Each child is such a fork: it takes the command line as its
+once and then forks on request. ``ncs run`` instead forks its server from itself, once it has
+imported the application and ``MODULE`` and before it opens a session (:func:`prestart` with
+``here``): its imports then serve the children too, where a fresh server would import the same
+again (0.4–0.5 s of CPU, which on two shared cores the command's own imports slowed to 1 s). It
+does so only while it runs one thread (:func:`forkable`: none of BLAS's, none of Zenoh's); the
+fork drops the caller's files and atexit handlers, as an exec'd server never had them. Each child
+is such a fork: it takes the command line as its
 process title (what ``ps`` and ``pgrep -f`` show), its own session (``setsid``), umask,
 environment, working folder and log file, as :class:`subprocess.Popen` would give it, and calls
 ``MODULE.main()`` with ``sys.argv = [MODULE, *ARGS]``, ending as ``python -m`` would but without
@@ -91,21 +97,29 @@ class ForkServer:
     whose launch gave up waiting (a timeout, a Ctrl-C) is killed when its reply comes.
     """
 
-    def __init__(self, module: str) -> None:
+    def __init__(self, module: str, here: bool = False) -> None:
         self.module = module
         self.owner = os.getpid()
         self.startup_env = _startup_env(os.environ)
         replies_r, replies_w = os.pipe()
-        # The children's matrices are small: BLAS threads (numpy starts them at its import, in the
-        # server) would only compete with the loop, and a process with threads should not fork.
-        env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+        if here:
+            # What the children import, imported here first: the caller has most of it already.
+            _preload(module)
         try:
-            self._process = subprocess.Popen(
-                [sys.executable, "-c", "from ncs.runtime.launch import serve; serve()", module, str(replies_w)],
-                stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, pass_fds=(replies_w,),
-                start_new_session=True)
+            if here and forkable():
+                self._process: subprocess.Popen | _ServerHere = _ServerHere(module, replies_w)
+            else:
+                # The children's matrices are small: BLAS threads (numpy starts them at its import, in
+                # the server) would only compete with the loop, and a process with threads should not fork.
+                env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+                self._process = subprocess.Popen(
+                    [sys.executable, "-c", "from ncs.runtime.launch import serve; serve()", module, str(replies_w)],
+                    stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, pass_fds=(replies_w,),
+                    start_new_session=True)
         finally:
             os.close(replies_w)
+        #: Whether the server is a fork of this process (else a fresh interpreter).
+        self.here = isinstance(self._process, _ServerHere)
         self._replies = os.fdopen(replies_r, "rb")
         self._changed = threading.Condition()
         self._ids = itertools.count()
@@ -201,6 +215,52 @@ class ForkServer:
                 os.close(stream.fileno())
 
 
+class _ServerHere:
+    """The fork server as a fork of this process, which has imported ``module`` already (what
+    :class:`ForkServer` needs of a :class:`subprocess.Popen`: ``pid``, ``stdin``, ``poll``, ``kill``)."""
+
+    def __init__(self, module: str, replies: int) -> None:
+        requests_r, requests_w = os.pipe()
+        for stream in (sys.stdout, sys.stderr):  # else the server and its children would print it again
+            with contextlib.suppress(Exception):
+                stream.flush()
+        pid = os.fork()
+        if pid == 0:
+            try:
+                os.close(requests_w)
+                _serve_here(module, requests_r, replies)
+            finally:
+                os._exit(0)
+        os.close(requests_r)
+        self.pid = pid
+        self.stdin = os.fdopen(requests_w, "wb")
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                self.returncode = UNKNOWN_EXIT
+            else:
+                if pid:
+                    self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def kill(self) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(self.pid, signal.SIGKILL)
+
+
+def forkable() -> bool:
+    """Whether this process may fork a server of its own: one thread only, native ones included
+    (BLAS's, Zenoh's: a process holding a Zenoh session has some), as far as /proc tells."""
+    try:
+        return len(os.listdir("/proc/self/task")) == 1
+    except OSError:
+        return False
+
+
 class ForkedChild:
     """A child forked by the server, with :class:`subprocess.Popen`'s ``pid``, ``poll`` and ``wait``."""
 
@@ -239,12 +299,13 @@ class Launcher:
         self._servers = {}
         self._lock = threading.Lock()
 
-    def server(self, module: str) -> ForkServer:
-        """This process's fork server for ``module``, started now if it is not running."""
+    def server(self, module: str, here: bool = False) -> ForkServer:
+        """This process's fork server for ``module``, started now if it is not running (``here``: as
+        a fork of this process, which then imports ``module``, if it is :func:`forkable`)."""
         with self._lock:
             server = self._servers.get(module)
             if server is None or server.owner != os.getpid() or not server.running:
-                server = self._servers[module] = ForkServer(module)
+                server = self._servers[module] = ForkServer(module, here)
             return server
 
     def launch(self, cmd: Sequence[str], log: Path, env: Mapping[str, str]) -> Child:
@@ -276,12 +337,11 @@ def launch(cmd: Sequence[str], log: Path, env: Mapping[str, str]) -> Child:
     return LAUNCHER.launch(cmd, log, env)
 
 
-def prestart(module: str) -> None:
-    """Start the fork server for ``module`` now; it imports while the caller goes on.
-
-    ``ncs run`` calls this first thing, so that the server's imports overlap its own.
+def prestart(module: str, here: bool = False) -> None:
+    """Start the fork server for ``module`` now: a fresh interpreter, which imports while the caller
+    goes on; ``here``: a fork of the caller, once it has imported what its children need.
     """
-    LAUNCHER.server(module)
+    LAUNCHER.server(module, here)
 
 
 def module_command(cmd: Sequence[str]) -> tuple[str, list[str]] | None:
@@ -335,18 +395,55 @@ def serve() -> None:
     """The fork server's main (``argv``: MODULE, the reply fd): import, then fork on each request line.
 
     Besides MODULE it imports the modules MODULE names in ``FORK_PRELOAD``: those its children
-    import only when they run (once in the server, rather than once in every child).
+    import only when they run (once in the server, rather than once in every child); then it
+    calls MODULE's ``FORK_PREPARE`` (work every child would do first, done once).
     """
     import setproctitle
 
     module, replies = sys.argv[1], int(sys.argv[2])
     # `pkill -f ncs.cli.process_app` is for the children, not for the server that forks them.
     setproctitle.setproctitle(f"ncs fork server of pid {os.getppid()}")
-    for name in getattr(importlib.import_module(module), "FORK_PRELOAD", ()):
+    _preload(module)
+    _serve_loop(module, sys.stdin.fileno(), replies)
+
+
+def _preload(module: str) -> None:
+    """Import ``module`` and what it names in ``FORK_PRELOAD``, then call its ``FORK_PREPARE``, if any."""
+    imported = importlib.import_module(module)
+    for name in getattr(imported, "FORK_PRELOAD", ()):
         # Only to save the children the import: one this Python lacks is theirs to miss (or not).
         with contextlib.suppress(ImportError):
             importlib.import_module(name)
-    requests = sys.stdin.fileno()
+    prepare = getattr(imported, "FORK_PREPARE", None)
+    if prepare is not None:
+        prepare()
+
+
+def _serve_here(module: str, requests: int, replies: int) -> None:
+    """In a fork of the launching process: become a server as :func:`serve`'s Popen would start it."""
+    import setproctitle
+
+    setproctitle.setproctitle(f"ncs fork server of pid {os.getppid()}")
+    os.setsid()
+    # What the launching process had registered to run at its exit is not the children's.
+    atexit._clear()
+    null = os.open(os.devnull, os.O_RDWR)
+    os.dup2(requests, 0)
+    os.dup2(null, 1)
+    # Only its stdin, stdout, stderr and the reply pipe, as subprocess's close_fds leaves a child.
+    for fd in (null, requests):
+        os.close(fd)
+    os.closerange(3, replies)
+    os.closerange(replies + 1, os.sysconf("SC_OPEN_MAX"))
+    # The signals' handlers a fresh interpreter has (SIGINT and SIGCHLD: the loop sets its own).
+    for number in (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
+        signal.signal(number, signal.SIG_DFL)
+    signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+    _serve_loop(module, 0, replies)
+
+
+def _serve_loop(module: str, requests: int, replies: int) -> None:
+    """Fork a child on each request line read from ``requests``; report on ``replies``."""
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_w, False)
     signal.set_wakeup_fd(wake_w)

@@ -25,6 +25,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -64,6 +65,8 @@ AGAIN_S = 1.0
 #: How long children may take to exit by themselves after stop (a run that worked, one that failed).
 EXIT_GRACE_S = 5.0
 FAILED_EXIT_GRACE_S = 1.0
+#: How often a wait looks whether a child has died, s.
+POLL_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -104,18 +107,31 @@ def _idle_ticks() -> dict[int, int]:
     return ticks
 
 
-def choose_cpus(sample_s: float = 0.05) -> tuple[int, int]:
+#: When this module was imported, and the CPUs' idle ticks then: :func:`choose_cpus`'s sample can
+#: start there (``ncs run`` imports it a few tenths of a second before it starts its processes).
+IDLE_AT_IMPORT = (time.monotonic(), _idle_ticks())
+#: The oldest look at the idle ticks that :func:`choose_cpus` takes as its sample's start, s.
+SAMPLE_MAX_S = 2.0
+
+
+def choose_cpus(sample_s: float = 0.05,
+                since: tuple[float, dict[int, int]] | None = None) -> tuple[int, int]:
     """CPUs for ``--pin-loop``: (the loop's, the monitor's), the two idlest allowed ones.
 
     A lockstep step passes plant → relay → controller → relay → plant one after the other,
     so nothing runs in parallel there; on one CPU each hand-over is a local wake-up instead
     of a cross-CPU one, which on a small VM is most of a hop. The CPUs are the ones that
     were idlest over ``sample_s`` seconds, so that runs started side by side tend to spread
-    out (the last two allowed CPUs if /proc/stat cannot be read).
+    out (the last two allowed CPUs if /proc/stat cannot be read). ``since``: an earlier look
+    (``time.monotonic()``, :func:`_idle_ticks`); if it is from ``sample_s`` to ``SAMPLE_MAX_S``
+    seconds old, the sample runs from it instead of sleeping.
     """
     allowed = sorted(os.sched_getaffinity(0))
-    before = _idle_ticks()
-    time.sleep(sample_s)
+    if since is not None and sample_s <= time.monotonic() - since[0] <= SAMPLE_MAX_S:
+        before = since[1]
+    else:
+        before = _idle_ticks()
+        time.sleep(sample_s)
     after = _idle_ticks()
     # Ties go to the higher-numbered CPU, away from CPU 0 where the system's own work tends to run.
     ranked = sorted(allowed, key=lambda cpu: (after.get(cpu, 0) - before.get(cpu, 0), cpu), reverse=True)
@@ -174,6 +190,8 @@ class Orchestrator:
         self.statuses: dict[str, Status] = {}
         self.reports: dict[str, dict] = {}
         self._inbox: list[tuple[str, bytes]] = []
+        #: Set by each status that arrives, so that a wait looks at once rather than at its next poll.
+        self._arrived = threading.Event()
         self._key_dir: str | None = None
         self._clean_exits: dict[str, float] = {}
         #: What ended a failed run: the process that died (role, pid, how), for failure.json.
@@ -192,7 +210,7 @@ class Orchestrator:
         logs = self.request.out_dir / "logs"
         logs.mkdir(parents=True, exist_ok=True)
         env = dict(os.environ)
-        cpus = choose_cpus() if self.request.pins_loop else None
+        cpus = choose_cpus(since=IDLE_AT_IMPORT) if self.request.pins_loop else None
         if cpus is not None:
             # numpy's BLAS starts its threads at import, before a child can pin itself; on one
             # CPU they would only compete with the loop.
@@ -274,6 +292,7 @@ class Orchestrator:
         item = self.edge.admit_sample(sample)
         if item is not None:
             self._inbox.append(item)
+            self._arrived.set()
 
     def _admit_status(self, key: str, payload: bytes) -> Status | None:
         """A status that its role's process sent, or None (counted)."""
@@ -313,6 +332,7 @@ class Orchestrator:
             if again is not None and time.monotonic() >= next_again:
                 again()
                 next_again = time.monotonic() + AGAIN_S
+            self._arrived.clear()  # before the drain: a status after it sets it again
             self._drain()
             if condition():
                 return
@@ -329,7 +349,8 @@ class Orchestrator:
                 missing = [role for role in self.roles if role not in self.reports]
                 raise ProcessFailure(f"timed out after {timeout:.0f} s waiting for {what}"
                                      + (f" (none yet from {', '.join(missing)})" if missing else ""))
-            time.sleep(0.01)
+            # Woken by a status; the poll is for the children's exits, which nothing signals here.
+            self._arrived.wait(POLL_S)
 
     def terminate(self, grace_s: float = 0.0) -> None:
         """Stop every child still running: let it exit for ``grace_s``, then SIGTERM, then SIGKILL.
@@ -338,8 +359,9 @@ class Orchestrator:
         reports and the fate log after they say "done"), so a successful run waits for them.
         """
         deadline = time.monotonic() + grace_s
-        while time.monotonic() < deadline and any(c.poll() is None for c in self.children.values()):
-            time.sleep(0.02)
+        for child in self.children.values():
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                child.wait(timeout=max(0.0, deadline - time.monotonic()))
         for child in self.children.values():
             if child.poll() is None:
                 with contextlib.suppress(ProcessLookupError):

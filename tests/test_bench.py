@@ -10,8 +10,10 @@ the in-process run measured in the same session.
 from __future__ import annotations
 
 import json
+import statistics
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -89,6 +91,39 @@ def test_bench_distributed_lockstep(benchmark, tmp_path: Path, trigger: str, pin
           f"(best of 3), in-process event run {base:.3f} s, ratio {best / base:.1f}x{like_for_like}")
     benchmark.extra_info["run_wall_s"] = best
     benchmark.extra_info["ratio_to_in_process"] = best / base
+
+
+def _whole_s(*args: str) -> float:
+    """Wall time of one whole ``ncs`` command, as a user waits for it: from its start to its exit."""
+    started = time.perf_counter()
+    result = subprocess.run([str(Path(sys.executable).with_name("ncs")), *args], cwd=ROOT, capture_output=True,
+                            text=True, timeout=300)
+    elapsed = time.perf_counter() - started
+    assert result.returncode == 0, result.stderr
+    return elapsed
+
+
+def test_bench_whole_event_triggered_run(benchmark, tmp_path: Path) -> None:
+    """Issue 13's target: a whole ``ncs run`` of the event-triggered scenario within 1.2 s.
+
+    Start-up, the loop, the summary and the exit, as a user waits for it. Each round also times
+    ``ncs --help`` (the command line's own start-up) and reads the run's ``wall_s`` (its loop).
+    """
+    wholes: list[float] = []
+    helps: list[float] = []
+    loops: list[float] = []
+
+    def once() -> None:
+        out = tmp_path / f"run{len(wholes)}"
+        wholes.append(_whole_s("run", "--out", str(out)))
+        loops.append(json.loads((out / "summary.json").read_text())["wall_s"])
+        helps.append(_whole_s("--help"))
+
+    benchmark.pedantic(once, rounds=7, iterations=1)
+    print(f"\nwhole ncs run, event-triggered, 50 s: best {min(wholes):.2f} s, median {statistics.median(wholes):.2f} s"
+          f" of {len(wholes)} (target 1.2 s); its loop median {statistics.median(loops):.2f} s; "
+          f"ncs --help median {statistics.median(helps):.2f} s")
+    benchmark.extra_info["whole_run_median_s"] = statistics.median(wholes)
 
 
 CHAIN_VARIANTS = {"default": "", "one-cpu": "on one CPU", "one-cpu-tx": "on one CPU, transmit threads off it"}

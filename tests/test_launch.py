@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -242,3 +243,67 @@ def test_output_lost_at_the_exit_gives_120_as_python_does(tmp_path: Path, monkey
     fresh = launch(cmd, Path("/dev/full"), {**os.environ, LAUNCH_ENV: "exec"})
     assert isinstance(forked, ForkedChild) and isinstance(fresh, subprocess.Popen)
     assert (forked.wait(WAIT_S), fresh.wait(WAIT_S)) == (120, 120)
+
+
+HERE_SCRIPT = '''
+import atexit, json, os, sys, threading
+from pathlib import Path
+from ncs.runtime import launch as launcher
+
+out, with_thread = Path(sys.argv[1]), sys.argv[2] == "thread"
+atexit.register(lambda: open(out / "atexit", "a").write(f"{os.getpid()} "))  # the launcher's own
+held = open(out / "held", "w")  # a file of the launcher's: not the server's
+stop = threading.Event()
+if with_thread:
+    threading.Thread(target=stop.wait, daemon=True).start()
+launcher.prestart(launcher.CHILD_MODULE, here=True)
+server = launcher.LAUNCHER.server(launcher.CHILD_MODULE)
+child = launcher.launch([sys.executable, "-m", launcher.CHILD_MODULE, "--help"], out / "child.log", dict(os.environ))
+code = child.wait(60)
+pid = server._process.pid
+fds = sorted(os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd"))
+threads = len(os.listdir(f"/proc/{pid}/task"))
+print("", server.here, type(child).__name__, code, os.getpid(), threads, json.dumps(fds), sep="|")
+stop.set()
+'''
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("thread", "here"), [("none", True), ("thread", False)])
+def test_a_server_forked_from_the_launcher_starts_children_as_a_fresh_one_does(tmp_path: Path, thread: str,
+                                                                                here: bool) -> None:
+    # BLAS on one thread, as ``ncs run`` has it: numpy's threads would make the launcher unfit to fork.
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, "-c", HERE_SCRIPT, str(tmp_path), thread], env=env, capture_output=True,
+                          text=True, timeout=WAIT_S)
+    assert done.returncode == 0, done.stderr
+    fields = done.stdout.rsplit("|", 6)
+    assert fields[1:4] == [str(here), "ForkedChild", "0"]
+    launcher_pid, threads, fds = fields[4], int(fields[5]), json.loads(fields[6])
+    assert threads == 1
+    # Its stdin (requests), stdout (/dev/null), stderr, the reply pipe and its own wake-up pipe's two ends:
+    # nothing of the launcher's.
+    assert len(fds) == 6 and fds.count("/dev/null") == 1 and str(tmp_path / "held") not in fds
+    log = (tmp_path / "child.log").read_text()
+    assert "Usage" in log
+    # The launcher's atexit handler ran in the launcher only, not in the server or the child.
+    assert (tmp_path / "atexit").read_text().split() == [launcher_pid]
+
+
+@pytest.mark.parametrize(("args", "env", "expected"), [
+    (["run"], {}, "1"),
+    (["compare", "--robots", "2"], {}, "1"),
+    (["run"], {"OPENBLAS_NUM_THREADS": "4"}, "4"),  # the user's choice stays (the server is then a fresh one)
+    (["run", "--help"], {}, None),
+    (["ls"], {}, None),
+    ([], {}, None),
+])
+def test_only_a_command_that_starts_processes_runs_blas_on_one_thread(monkeypatch, args: list[str], env: dict,
+                                                                      expected: str | None) -> None:
+    from ncs.cli.launching import prepare_children
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    prepare_children(args)
+    assert os.environ.get("OPENBLAS_NUM_THREADS") == expected
