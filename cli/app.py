@@ -10,6 +10,7 @@ if __name__ == "__main__":  # python -m ncs.cli.app run …: BLAS on one thread,
     prepare_children(sys.argv[1:])
 
 import functools
+import signal
 from collections.abc import Callable
 from importlib.metadata import version as package_version
 from pathlib import Path
@@ -560,7 +561,12 @@ def click_command() -> Any:
 
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: every error ends as one line and an exit code (see :mod:`ncs.cli.errors`)."""
-    click_command()(args=argv, prog_name="ncs", one_line_errors=True)
+    try:
+        command = click_command()
+    except KeyboardInterrupt:  # before the command's own handling of it (ncs.cli.errors)
+        print("error: interrupted (Ctrl-C)", file=sys.stderr)
+        sys.exit(128 + signal.SIGINT)
+    command(args=argv, prog_name="ncs", one_line_errors=True)
 
 
 if __name__ == "__main__":

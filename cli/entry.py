@@ -22,13 +22,24 @@ if multiprocessing.parent_process() is not None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _caused_by_ctrl_c(exc: BaseException | None) -> bool:
+    """Whether ``exc`` is a Ctrl-C, or an error one caused (an import it cut short may raise another)."""
+    while exc is not None:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def main() -> None:
     prepare_children(sys.argv[1:])
     try:
         from ncs.cli.app import main as run_command
 
         prestart_children(sys.argv[1:])
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if not _caused_by_ctrl_c(exc):
+            raise
         print("error: interrupted (Ctrl-C)", file=sys.stderr)
         sys.exit(128 + signal.SIGINT)
     # Exits as Python would, without its teardown (0.2-0.3 s at the end of every command).

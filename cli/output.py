@@ -26,9 +26,19 @@ from ncs.config.scenario import ScenarioConfig
 console = Console(markup=False)
 #: Progress notes that must not mix with a --json object on stdout.
 notes = Console(stderr=True, markup=False, highlight=False)
-if not console.is_terminal:
-    # A pipe or file has no width to respect; 80 columns would fold every id and header.
-    console.width = max(console.width, 200)
+
+
+def fit_consoles() -> None:
+    """Fit the consoles to this process's stdout and stderr (again, in a child forked from a command
+    that made them for a terminal: colours and width are set when a console is made)."""
+    console.__init__(markup=False)
+    notes.__init__(stderr=True, markup=False, highlight=False)
+    if not console.is_terminal:
+        # A pipe or file has no width to respect; 80 columns would fold every id and header.
+        console.width = max(console.width, 200)
+
+
+fit_consoles()
 
 #: Units of the summary fields that people read (docs/summary.md has them all).
 UNITS = {"duration_s": "s", "dt": "s", "wall_s": "s", "iae_ss": "‖e‖·s", "iac_ss": "‖u‖·s",

@@ -15,6 +15,7 @@ import typer.main
 
 from ncs.cli import fleet_commands, process_commands
 from ncs.cli.errors import OneLineErrors
+from ncs.cli.output import fit_consoles
 
 #: What every child of a run imports only once it runs (Zenoh's bindings; numpy's random and masked
 #: arrays, which numpy loads on first use): the fork server imports them once for all (ncs.runtime.launch).
@@ -49,6 +50,8 @@ FORK_PREPARE = click_command
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: every error ends as one line and an exit code (see :mod:`ncs.cli.errors`)."""
+    # A child forked from ncs run has the consoles ncs made for its own streams.
+    fit_consoles()
     click_command()(args=argv, prog_name="ncs", one_line_errors=True)
 
 

@@ -226,11 +226,17 @@ class _ServerHere:
                 stream.flush()
         pid = os.fork()
         if pid == 0:
+            code = 0
             try:
                 os.close(requests_w)
                 _serve_here(module, requests_r, replies)
+            except BaseException:  # as the exec'd server's would: its traceback on stderr, exit code 1
+                code = 1
+                with contextlib.suppress(Exception):
+                    traceback.print_exc()
+                    sys.stderr.flush()
             finally:
-                os._exit(0)
+                os._exit(code)
         os.close(requests_r)
         self.pid = pid
         self.stdin = os.fdopen(requests_w, "wb")
@@ -425,8 +431,11 @@ def _serve_here(module: str, requests: int, replies: int) -> None:
 
     setproctitle.setproctitle(f"ncs fork server of pid {os.getppid()}")
     os.setsid()
-    # What the launching process had registered to run at its exit is not the children's.
+    # What the launching process had registered to run at its exit is not the children's; logging's
+    # own handler (registered at its import, as in an exec'd server) stays.
     atexit._clear()
+    if "logging" in sys.modules:
+        atexit.register(sys.modules["logging"].shutdown)
     null = os.open(os.devnull, os.O_RDWR)
     os.dup2(requests, 0)
     os.dup2(null, 1)
@@ -435,10 +444,12 @@ def _serve_here(module: str, requests: int, replies: int) -> None:
         os.close(fd)
     os.closerange(3, replies)
     os.closerange(replies + 1, os.sysconf("SC_OPEN_MAX"))
-    # The signals' handlers a fresh interpreter has (SIGINT and SIGCHLD: the loop sets its own).
-    for number in (signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT):
-        signal.signal(number, signal.SIG_DFL)
-    signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+    # No handler of the launcher's (SIGINT and SIGCHLD: the loop sets its own); a signal ignored where
+    # it started (nohup) stays ignored, as an exec'd interpreter keeps it.
+    for number in signal.valid_signals() - {signal.SIGINT, signal.SIGCHLD, signal.SIGKILL, signal.SIGSTOP}:
+        with contextlib.suppress(OSError, ValueError):
+            if callable(signal.getsignal(number)):
+                signal.signal(number, signal.SIG_DFL)
     _serve_loop(module, 0, replies)
 
 
@@ -582,6 +593,10 @@ def _become_child(module: str, request: dict) -> None:
         os.dup2(fd, target)
     os.close(out)
     os.close(null)
+    # Line-buffered as a fresh interpreter's would be on its log (a server forked from a command run
+    # on a terminal has the terminal's).
+    with contextlib.suppress(Exception):
+        sys.stdout.reconfigure(line_buffering=os.isatty(1))
     os.environ.clear()
     os.environ.update(request["env"])
     sys.argv = [module, *request["args"]]

@@ -246,13 +246,15 @@ def test_output_lost_at_the_exit_gives_120_as_python_does(tmp_path: Path, monkey
 
 
 HERE_SCRIPT = '''
-import atexit, json, os, sys, threading
+import atexit, json, os, signal, sys, threading
 from pathlib import Path
 from ncs.runtime import launch as launcher
 
 out, with_thread = Path(sys.argv[1]), sys.argv[2] == "thread"
 atexit.register(lambda: open(out / "atexit", "a").write(f"{os.getpid()} "))  # the launcher's own
 held = open(out / "held", "w")  # a file of the launcher's: not the server's
+signal.signal(signal.SIGHUP, signal.SIG_IGN)  # as under nohup: stays ignored
+signal.signal(signal.SIGUSR1, lambda *_: None)  # a handler of the launcher's: not the server's
 stop = threading.Event()
 if with_thread:
     threading.Thread(target=stop.wait, daemon=True).start()
@@ -263,6 +265,10 @@ code = child.wait(60)
 pid = server._process.pid
 fds = sorted(os.readlink(f"/proc/{pid}/fd/{fd}") for fd in os.listdir(f"/proc/{pid}/fd"))
 threads = len(os.listdir(f"/proc/{pid}/task"))
+masks = {line.split(":")[0]: int(line.split()[1], 16) for line in open(f"/proc/{pid}/status")
+         if line.startswith(("SigIgn", "SigCgt"))}
+hup, usr1 = 1 << (signal.SIGHUP - 1), 1 << (signal.SIGUSR1 - 1)
+fds.append(f"hup ignored {bool(masks['SigIgn'] & hup)}, usr1 caught {bool(masks['SigCgt'] & usr1)}")
 print("", server.here, type(child).__name__, code, os.getpid(), threads, json.dumps(fds), sep="|")
 stop.set()
 '''
@@ -281,6 +287,7 @@ def test_a_server_forked_from_the_launcher_starts_children_as_a_fresh_one_does(t
     assert fields[1:4] == [str(here), "ForkedChild", "0"]
     launcher_pid, threads, fds = fields[4], int(fields[5]), json.loads(fields[6])
     assert threads == 1
+    assert fds.pop() == "hup ignored True, usr1 caught False"
     # Its stdin (requests), stdout (/dev/null), stderr, the reply pipe and its own wake-up pipe's two ends:
     # nothing of the launcher's.
     assert len(fds) == 6 and fds.count("/dev/null") == 1 and str(tmp_path / "held") not in fds
@@ -307,3 +314,56 @@ def test_only_a_command_that_starts_processes_runs_blas_on_one_thread(monkeypatc
         monkeypatch.setenv(name, value)
     prepare_children(args)
     assert os.environ.get("OPENBLAS_NUM_THREADS") == expected
+
+
+BROKEN_SERVER_SCRIPT = """
+import os, sys
+from ncs.runtime import launch as launcher
+
+launcher.prestart(launcher.CHILD_MODULE, here=True)
+server = launcher.LAUNCHER.server(launcher.CHILD_MODULE)
+server._process.stdin.write(b"not a request\\n")
+server._process.stdin.flush()
+_, status = os.waitpid(server._process.pid, 0)
+print(server.here, os.waitstatus_to_exitcode(status))
+"""
+
+
+@pytest.mark.slow
+def test_a_server_forked_from_the_launcher_that_fails_says_why_and_exits_1(tmp_path: Path) -> None:
+    done = subprocess.run([sys.executable, "-c", BROKEN_SERVER_SCRIPT], env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+                          capture_output=True, text=True, timeout=WAIT_S)
+    assert done.stdout.split() == ["True", "1"], done.stderr
+    assert "Traceback" in done.stderr and "JSONDecodeError" in done.stderr
+
+
+TERMINAL_SCRIPT = """
+import os, sys
+from pathlib import Path
+from ncs.runtime import launch as launcher
+
+launcher.prestart(launcher.CHILD_MODULE, here=True)
+assert sys.stdout.isatty() and launcher.LAUNCHER.server(launcher.CHILD_MODULE).here
+log = Path(sys.argv[1])
+child = launcher.launch([sys.executable, "-m", launcher.CHILD_MODULE, "relay", "--describe"], log, dict(os.environ))
+sys.exit(child.wait(60))
+"""
+
+
+@pytest.mark.slow
+def test_a_child_of_a_command_run_on_a_terminal_writes_its_log_as_a_file_not_a_terminal(tmp_path: Path) -> None:
+    import pty
+
+    primary, secondary = pty.openpty()
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "TERM": "xterm-256color"}
+    env.pop("NO_COLOR", None)
+    try:
+        done = subprocess.run([sys.executable, "-c", TERMINAL_SCRIPT, str(tmp_path / "relay.log")], env=env,
+                              stdin=subprocess.DEVNULL, stdout=secondary, stderr=subprocess.PIPE, timeout=WAIT_S)
+    finally:
+        os.close(secondary)
+        os.close(primary)
+    assert done.returncode == 0, done.stderr
+    log = (tmp_path / "relay.log").read_text()
+    # The table, not folded to the terminal's 80 columns, with no colour codes in it.
+    assert "effective model" in log and "\x1b[" not in log
