@@ -107,31 +107,19 @@ def _idle_ticks() -> dict[int, int]:
     return ticks
 
 
-#: When this module was imported, and the CPUs' idle ticks then: :func:`choose_cpus`'s sample can
-#: start there (``ncs run`` imports it a few tenths of a second before it starts its processes).
-IDLE_AT_IMPORT = (time.monotonic(), _idle_ticks())
-#: The oldest look at the idle ticks that :func:`choose_cpus` takes as its sample's start, s.
-SAMPLE_MAX_S = 2.0
-
-
-def choose_cpus(sample_s: float = 0.05,
-                since: tuple[float, dict[int, int]] | None = None) -> tuple[int, int]:
+def choose_cpus(sample_s: float = 0.05) -> tuple[int, int]:
     """CPUs for ``--pin-loop``: (the loop's, the monitor's), the two idlest allowed ones.
 
     A lockstep step passes plant → relay → controller → relay → plant one after the other,
     so nothing runs in parallel there; on one CPU each hand-over is a local wake-up instead
     of a cross-CPU one, which on a small VM is most of a hop. The CPUs are the ones that
     were idlest over ``sample_s`` seconds, so that runs started side by side tend to spread
-    out (the last two allowed CPUs if /proc/stat cannot be read). ``since``: an earlier look
-    (``time.monotonic()``, :func:`_idle_ticks`); if it is from ``sample_s`` to ``SAMPLE_MAX_S``
-    seconds old, the sample runs from it instead of sleeping.
+    out (the last two allowed CPUs if /proc/stat cannot be read). Nothing of the run's own
+    runs meanwhile (its fork server waits for its first request): only other work counts.
     """
     allowed = sorted(os.sched_getaffinity(0))
-    if since is not None and sample_s <= time.monotonic() - since[0] <= SAMPLE_MAX_S:
-        before = since[1]
-    else:
-        before = _idle_ticks()
-        time.sleep(sample_s)
+    before = _idle_ticks()
+    time.sleep(sample_s)
     after = _idle_ticks()
     # Ties go to the higher-numbered CPU, away from CPU 0 where the system's own work tends to run.
     ranked = sorted(allowed, key=lambda cpu: (after.get(cpu, 0) - before.get(cpu, 0), cpu), reverse=True)
@@ -210,7 +198,7 @@ class Orchestrator:
         logs = self.request.out_dir / "logs"
         logs.mkdir(parents=True, exist_ok=True)
         env = dict(os.environ)
-        cpus = choose_cpus(since=IDLE_AT_IMPORT) if self.request.pins_loop else None
+        cpus = choose_cpus() if self.request.pins_loop else None
         if cpus is not None:
             # numpy's BLAS starts its threads at import, before a child can pin itself; on one
             # CPU they would only compete with the loop.

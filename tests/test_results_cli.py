@@ -154,23 +154,6 @@ def test_cpus_for_the_loop_are_allowed_and_apart() -> None:
     assert (loop != monitor) == (len(allowed) > 1)
 
 
-@pytest.mark.parametrize(("age_s", "sleeps"), [(0.3, False), (0.01, True), (60.0, True)])
-def test_the_cpus_sample_runs_from_an_earlier_look_when_it_is_recent(monkeypatch, age_s: float, sleeps: bool) -> None:
-    from ncs.runtime import supervisor
-
-    slept: list[float] = []
-    # CPU 1 was idle for 45 ticks since the earlier look, CPU 0 for 5; the fresh look would rank them
-    # the other way (CPU 0 idle for 100, CPU 1 for 50, since the first fresh look).
-    looks = iter([{0: 100, 1: 100}, {0: 200, 1: 150}])
-    monkeypatch.setattr(supervisor, "_idle_ticks", lambda: next(looks) if sleeps else {0: 105, 1: 145})
-    monkeypatch.setattr(supervisor.time, "sleep", slept.append)
-    monkeypatch.setattr(supervisor.os, "sched_getaffinity", lambda _pid: {0, 1})
-    since = (supervisor.time.monotonic() - age_s, {0: 100, 1: 100})
-    loop, monitor = supervisor.choose_cpus(0.05, since=since)
-    assert slept == ([0.05] if sleeps else [])
-    assert (loop, monitor) == ((0, 1) if sleeps else (1, 0))
-
-
 @pytest.mark.parametrize(("clock", "pin_loop", "pins"), [("lockstep", None, True), ("realtime", None, False),
                                                           ("lockstep", False, False), ("realtime", True, True)])
 def test_the_loop_is_pinned_by_default_in_lockstep_only(clock: str, pin_loop: bool | None, pins: bool) -> None:
