@@ -530,8 +530,11 @@ def _finish_as_main(code: int, interrupted: bool) -> int:
     """What Python does after ``main``: atexit, the flush of stdout and stderr; the final exit code."""
     atexit._run_exitfuncs()
     for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        if stream is None:  # closed when the process started (ncs … >&-): Python has nothing to flush there
+            continue
         try:
-            getattr(sys, name).flush()
+            stream.flush()
         except Exception:  # as Python's exit: reported, and the exit code becomes 120
             with contextlib.suppress(Exception):
                 print(f"Exception ignored on flushing sys.{name}:", file=sys.__stderr__)

@@ -367,3 +367,16 @@ def test_a_child_of_a_command_run_on_a_terminal_writes_its_log_as_a_file_not_a_t
     log = (tmp_path / "relay.log").read_text()
     # The table, not folded to the terminal's 80 columns, with no colour codes in it.
     assert "effective model" in log and "\x1b[" not in log
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("closed", [1, 2])
+@pytest.mark.parametrize(("args", "code"), [(["--help"], 0), (["ls", "--no-such-flag"], 2)])
+def test_ncs_with_stdout_or_stderr_closed_ends_with_its_own_code_as_python_does(closed: int, args: list[str],
+                                                                               code: int) -> None:
+    # ncs … >&- (or 2>&-): Python starts with that stream None and has nothing to flush at the exit.
+    done = subprocess.run([sys.executable, "-m", "ncs.cli.app", *args], preexec_fn=lambda: os.close(closed),
+                          stdout=None if closed == 1 else subprocess.PIPE,
+                          stderr=None if closed == 2 else subprocess.PIPE, timeout=WAIT_S)
+    assert done.returncode == code
+    assert b"Traceback" not in (done.stdout or b"") + (done.stderr or b"")
