@@ -9,12 +9,12 @@ imported the application and ``MODULE`` and before it opens a session (:func:`pr
 ``here``): its imports then serve the children too, where a fresh server would import the same
 again (0.4–0.5 s of CPU, which on two shared cores the command's own imports slowed to 1 s). It
 does so only while it runs one thread (:func:`forkable`: none of BLAS's, none of Zenoh's); the
-fork drops the caller's files and atexit handlers, as an exec'd server never had them. Each child
-is such a fork: it takes the command line as its
-process title (what ``ps`` and ``pgrep -f`` show), its own session (``setsid``), umask,
-environment, working folder and log file, as :class:`subprocess.Popen` would give it, and calls
-``MODULE.main()`` with ``sys.argv = [MODULE, *ARGS]``, ending as ``python -m`` would but without
-the interpreter's teardown (:func:`end_as_main`). The server reaps its children and reports
+fork drops the caller's files, atexit and signal handlers, as an exec'd server never had them.
+Each child is such a fork: it takes the command line as its process title (what ``ps`` and
+``pgrep -f`` show), its own session (``setsid``), umask, environment, working folder and log
+file, as :class:`subprocess.Popen` would give it, and calls ``MODULE.main()`` with
+``sys.argv = [MODULE, *ARGS]``, ending as ``python -m`` would but without the interpreter's
+teardown (:func:`end_as_main`). The server reaps its children and reports
 each exit code, as ``Popen.wait`` does (−N: killed by signal N). It exits when the process that
 started it does; children still running go on, as ``Popen``'s would (and then end themselves:
 their parent, the server, is gone).
