@@ -9,8 +9,9 @@ Exit codes: 2 for bad input (a flag's value, a file, a directory: the testbed's 
 name what was wrong and what was expected), 1 for a failure that is not the input's fault,
 128 + the signal's number when a signal ended the command (130 for Ctrl-C).
 
-``--debug`` anywhere on the command line, or ``NCS_DEBUG=1`` in the environment, lets the
-traceback through instead, for a bug report.
+``--debug`` anywhere on the command line, or ``NCS_DEBUG=1`` in the environment, prints the
+traceback before that line, for a bug report; the exit code is the same (an option that click
+itself refuses has no traceback worth showing).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import errno
 import os
 import signal
 import sys
+import traceback
 from collections.abc import Sequence
 from typing import Any
 
@@ -145,9 +147,9 @@ class OneLineErrors(TyperGroup):
             if type(exc).__name__ == "NoArgsIsHelpError":
                 typer.echo(exc.format_message(), err=True)  # type: ignore[attr-defined]
                 sys.exit(EXIT_USAGE)
-            if debug and not isinstance(exc, typer.TyperException):
-                raise
             message, status = error_line(exc)
+            if debug and not isinstance(exc, typer.TyperException):
+                traceback.print_exception(exc, file=sys.stderr)  # for a bug report; the exit code stays
             print_error(message)
             sys.exit(status)
         sys.exit(code if isinstance(code, int) else 0)

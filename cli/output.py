@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from typing import Any
 
 from rich.columns import Columns
@@ -89,7 +88,9 @@ def _finite(value: Any) -> Any:
 def print_json(payload: dict[str, Any]) -> None:
     """Print one JSON object on stdout."""
     clean = json.loads(json.dumps(payload, default=_finite), parse_constant=lambda _: None)
-    sys.stdout.write(json.dumps(clean, indent=2, sort_keys=True) + "\n")
+    # print, not sys.stdout.write: with stdout closed (ncs … >&-) Python's stdout is None, and print
+    # then writes nothing, as every other command's output.
+    print(json.dumps(clean, indent=2, sort_keys=True))
 
 
 def print_grid(title: str, headers: list[str], rows: list[list[str]], numeric: set[str] | None = None,

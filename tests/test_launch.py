@@ -36,12 +36,12 @@ def test_a_forked_child_gets_its_log_environment_and_folder_and_its_exit_code(tm
     # A file named relative to the launcher's working folder (the fork server has another).
     (tmp_path / "scenario.toml").write_text("[controller]\nepsilon = 0.25\n")
     ok = launch([*CHILD, "config", "show", "--config", "scenario.toml"], tmp_path / "show.log", dict(os.environ))
-    # A bad value, with NCS_DEBUG set in the child's environment only: the traceback (and exit code 1
-    # instead of 2) show that it took effect.
+    # A bad value, with NCS_DEBUG set in the child's environment only: the traceback shows that it
+    # took effect (the exit code stays 2).
     bad = launch([*CHILD, "config", "show", "--set", "controller.epsilon=abc"], tmp_path / "bad.log",
                  {**os.environ, "NCS_DEBUG": "1"})
     assert isinstance(ok, ForkedChild) and isinstance(bad, ForkedChild)
-    assert (ok.wait(WAIT_S), bad.wait(WAIT_S)) == (0, 1)
+    assert (ok.wait(WAIT_S), bad.wait(WAIT_S)) == (0, 2)
     assert (ok.returncode, ok.poll()) == (0, 0)
     assert "epsilon = 0.25" in (tmp_path / "show.log").read_text()
     bad_log = (tmp_path / "bad.log").read_text()
@@ -371,7 +371,8 @@ def test_a_child_of_a_command_run_on_a_terminal_writes_its_log_as_a_file_not_a_t
 
 @pytest.mark.slow
 @pytest.mark.parametrize("closed", [1, 2])
-@pytest.mark.parametrize(("args", "code"), [(["--help"], 0), (["ls", "--no-such-flag"], 2)])
+@pytest.mark.parametrize(("args", "code"), [(["--help"], 0), (["relay", "--describe", "--json"], 0),
+                                            (["ls", "--no-such-flag"], 2)])
 def test_ncs_with_stdout_or_stderr_closed_ends_with_its_own_code_as_python_does(closed: int, args: list[str],
                                                                                code: int) -> None:
     # ncs … >&- (or 2>&-): Python starts with that stream None and has nothing to flush at the exit.

@@ -31,7 +31,6 @@ from ncs.core.errors import (
 from ncs.experiments.figure_data import RunData, fig4_panels, pareto_panel
 from ncs.experiments.plots import draw_panels
 from ncs.experiments.rundir import (
-    RunDirError,
     new_run_dir,
     read_status,
     recording_status,
@@ -296,13 +295,18 @@ def test_a_read_only_file_system_is_refused_as_one_line(tmp_path):
         f"(nothing can be created in {tmp_path}/ro: Read-only file system)"]
 
 
-def test_debug_and_ncs_debug_let_the_traceback_through(in_tmp, monkeypatch):
+@pytest.mark.parametrize(("args", "env"), [(["--debug"], {}), ([], {"NCS_DEBUG": "1"})])
+def test_debug_and_ncs_debug_print_the_traceback_and_keep_the_exit_code(in_tmp, monkeypatch, capsys, args: list[str],
+                                                                       env: dict[str, str]):
     monkeypatch.delenv("NCS_DEBUG", raising=False)
-    with pytest.raises(RunDirError, match="--out: expected a directory that can be written"):
-        main(["simulate", "--out", "/proc/x", "--debug"])
-    monkeypatch.setenv("NCS_DEBUG", "1")
-    with pytest.raises(RunDirError):
-        main(["simulate", "--out", "/proc/x"])
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+    with pytest.raises(SystemExit) as ended:
+        main(["simulate", "--out", "/proc/x", *args])
+    assert ended.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("Traceback (most recent call last):") and "RunDirError" in err
+    assert err.strip().splitlines()[-1].startswith("error: --out: expected a directory that can be written")
 
 
 def test_an_unexpected_error_is_one_line_saying_it_is_a_bug(in_tmp, monkeypatch, capsys):
