@@ -13,6 +13,7 @@ from ncs.cli.progress import simulation_progress
 from ncs.config.scenario import ScenarioConfig
 from ncs.experiments.fleet import simulate_fleet_to_dir
 from ncs.experiments.records import format_cell
+from ncs.experiments.rundir import run_ref
 
 
 def robots_table(summary: dict[str, Any], command: str, network: str) -> Table:
@@ -83,8 +84,9 @@ def simulate_fleet_command(scenario: ScenarioConfig, seed: int, as_json: bool, o
     print_fleet_run(payload, "ncs simulate", network_name(scenario))
 
 
-def print_fleet_run(payload: dict[str, Any], command: str, network: str) -> None:
-    """The tables and the closing line of a fleet run's summary (``payload["out"]``: its directory, if any)."""
+def print_fleet_run(payload: dict[str, Any], command: str, network: str, show_hint: bool = True) -> None:
+    """The tables and the closing line of a fleet run's summary (``payload["out"]``: its directory, if any;
+    ``show_hint``: the closing line says how to show it again, as a single run's does)."""
     out = payload.get("out")
     console.print(robots_table(payload, command, network))
     if payload["channel"]:
@@ -96,7 +98,8 @@ def print_fleet_run(payload: dict[str, Any], command: str, network: str) -> None
                   f"{format_cell(worst['iae_ss'])}; {fleet['in_ultimate_set']} of {fleet['robots']} in "
                   f"Proposition 1's set, {fleet['diverged']} diverged; messages {fleet['total']['sent']['total']}, "
                   f"dropped {fleet['total']['dropped']['total']}; wall {payload['wall_s']:.2f} s"
-                  + (f"; results in {out}" if out is not None else ""))
+                  + (f"; results in {out}" if out is not None else "")
+                  + (f" (ncs show {run_ref(Path(out))})" if out is not None and show_hint else ""), soft_wrap=True)
     timing = fleet.get("timing")
     if timing:
         late, latency = timing["tick_lateness_ms"], timing["latency_ms"]

@@ -180,7 +180,7 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
         console.print(_metric_table(f"{payload['kind']} {run_id_of_dir(path)}", ["value"], rows,
                                     None if fleet else METRIC_UNITS_NOTE))
         if fleet:  # its results are per robot: the tables ncs run and ncs simulate print
-            print_fleet_run(payload, f"ncs show {run_id_of_dir(path)}", network or "custom")
+            print_fleet_run(payload, f"ncs show {run_id_of_dir(path)}", network or "custom", show_hint=False)
             console.print(METRIC_UNITS_NOTE, style="dim")
 
 

@@ -265,7 +265,7 @@ def _where_unfinished(path: Path, about: dict[str, Any]) -> str:
     """Where an unfinished run got to, in words; for a compare, its side under way."""
     if about.get("kind") == "compare":
         side = next((side for side in reversed(COMPARE_SIDES) if (path / side).is_dir()), None)
-        return f"its {side} run: {where_it_stopped(path / side)}" if side else "it had run no side yet"
+        return f"in its {side} run, {where_it_stopped(path / side)}" if side else "it had run no side yet"
     return where_it_stopped(path)
 
 

@@ -327,3 +327,11 @@ def test_a_fleet_trace_written_as_it_went_is_completed_to_the_file_of_the_result
             (tmp_path / "whole.csv").read_bytes()
     if "diverging" in str(sets) and not run.diverged:
         pytest.fail("expected the satellite fleet to diverge within 20 s")
+
+
+def test_a_fleet_runs_closing_line_says_how_to_show_it_and_ncs_show_does_not_repeat_it(tmp_path):
+    out = tmp_path / "fleet"
+    ran = invoke_ok("simulate", "--robots", "2", "--duration", "1", "--out", str(out)).stdout
+    assert f"results in {out} (ncs show {out})" in " ".join(ran.split())
+    shown = invoke_ok("show", str(out)).stdout
+    assert "fleet: N_up" in shown and "(ncs show" not in shown

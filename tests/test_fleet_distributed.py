@@ -455,6 +455,7 @@ def test_a_fleet_runs_json_and_directory_are_the_in_process_fleets(tmp_path):
     shown = invoke_ok("show", str(out)).stdout
     # Its results are per robot: ncs show prints the robots' table and the fleet's line, as ncs run does.
     assert f"fleet: N_up {payload['fleet']['total']['n_updates']} in all" in shown
+    assert "(ncs show" not in shown  # it is what ncs show printed
     assert all(f"│ r{r} " in shown for r in range(3)) and re.search(r"network\s*│\s*│\s*wifi-fleet", shown)
     listed = invoke_ok("ls", str(tmp_path)).stdout
     assert "fleet" in listed

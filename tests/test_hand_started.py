@@ -152,7 +152,7 @@ def test_an_interrupted_compare_says_where_each_side_stopped(tmp_path: Path) -> 
     child.send_signal(signal.SIGINT)
     _, stderr = child.communicate(timeout=30)
     assert child.returncode == 130, stderr
-    assert re.fullmatch(r"error: interrupted by signal 2 \(SIGINT, Ctrl-C\): its time run: its trace ends at "
+    assert re.fullmatch(r"error: interrupted by signal 2 \(SIGINT, Ctrl-C\): in its time run, its trace ends at "
                         r"t = [\d.]+ s; what it wrote is in .+/runs/cut \(ncs show cut\)", stderr.strip()), stderr
     shown = subprocess.run([sys.executable, "-m", "ncs.cli.app", "show", str(out)], cwd=tmp_path,
                            env={**ncs_env(), "COLUMNS": "400"}, capture_output=True, text=True, timeout=60)
