@@ -27,17 +27,21 @@ console = Console(markup=False)
 notes = Console(stderr=True, markup=False, highlight=False)
 
 
-def fit_consoles() -> None:
-    """Fit the consoles to this process's stdout and stderr (again, in a child forked from a command
-    that made them for a terminal: colours and width are set when a console is made)."""
-    console.__init__(markup=False)
-    notes.__init__(stderr=True, markup=False, highlight=False)
+def _widen_off_a_terminal() -> None:
     if not console.is_terminal:
         # A pipe or file has no width to respect; 80 columns would fold every id and header.
         console.width = max(console.width, 200)
 
 
-fit_consoles()
+_widen_off_a_terminal()
+
+
+def fit_consoles() -> None:
+    """Make the consoles again for this process's stdout and stderr: a child forked from a command
+    run on a terminal has that command's, and colours and width are set when a console is made."""
+    console.__init__(markup=False)
+    notes.__init__(stderr=True, markup=False, highlight=False)
+    _widen_off_a_terminal()
 
 #: Units of the summary fields that people read (docs/summary.md has them all).
 UNITS = {"duration_s": "s", "dt": "s", "wall_s": "s", "iae_ss": "‖e‖·s", "iac_ss": "‖u‖·s",
