@@ -157,7 +157,7 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
                 console.print(escape(f"  {side}: finished, N_up {figures['n_updates']:g}, IAE_ss "
                                      + (f"{figures['iae_ss']:.4g} ‖e‖·s" if figures["iae_ss"] is not None else "–")))
     elif payload["kind"] == "compare":
-        sides = [summary_rows(payload[s]) for s in COMPARE_SIDES]
+        sides = [_with_network(summary_rows(payload[s]), _network_of(path / s, payload[s])) for s in COMPARE_SIDES]
         rows = {k: [side.get(k) for side in sides] for k in sides[0]}
         console.print(_metric_table(f"compare {run_id_of_dir(path)}", list(COMPARE_SIDES), rows))
         console.print(f"event triggering: {100 * payload['update_reduction']:.2f} % fewer control updates"
@@ -174,14 +174,19 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
         console.print(unfinished_text(path, "\n  "))
     else:
         network = _network_of(path, payload)
-        rows = {("network" if k == "network_profile" else k): [network if k == "network_profile" else v]
-                for k, v in summary_rows(payload).items()}
+        rows = {k: [v] for k, v in _with_network(summary_rows(payload), network).items()}
         fleet = payload.get("fleet") is not None and payload.get("robots") is not None
         console.print(_metric_table(f"{payload['kind']} {run_id_of_dir(path)}", ["value"], rows,
                                     None if fleet else METRIC_UNITS_NOTE))
         if fleet:  # its results are per robot: the tables ncs run and ncs simulate print
             print_fleet_run(payload, f"ncs show {run_id_of_dir(path)}", network or "custom", show_hint=False)
             console.print(METRIC_UNITS_NOTE, style="dim")
+
+
+def _with_network(rows: dict[str, Any], network: str | None) -> dict[str, Any]:
+    """A summary's rows with its ``network_profile`` row as ``network``: the profile, else ideal or custom."""
+    return {("network" if k == "network_profile" else k): (network if k == "network_profile" else v)
+            for k, v in rows.items()}
 
 
 def _network_of(path: Path, summary: dict[str, Any]) -> str | None:

@@ -75,6 +75,9 @@ def test_show_json_is_the_summary_and_ls_lists_every_kind(tmp_path):
     human = _invoke("ls", tmp_path).output
     assert "cmp/time" in human and "N_up" in human
     assert "iae_ss" in _invoke("show", tmp_path / "one").output
+    # A compare's table names the network as a run's does: the profile, else ideal or custom.
+    compared = _invoke("show", tmp_path / "cmp").output
+    assert re.search(r"network\s*│\s*│\s*ideal\s*│\s*ideal", compared) and "network_profile" not in compared
 
 
 def test_show_refuses_a_directory_that_is_no_run(tmp_path):
