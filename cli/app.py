@@ -10,7 +10,6 @@ if __name__ == "__main__":  # python -m ncs.cli.app run …: BLAS on one thread,
     prepare_children(sys.argv[1:])
 
 import functools
-import signal
 from collections.abc import Callable
 from importlib.metadata import version as package_version
 from pathlib import Path
@@ -31,7 +30,7 @@ from ncs.cli import (
     sweep_commands,
     values,
 )
-from ncs.cli.errors import OneLineErrors
+from ncs.cli.errors import OneLineErrors, error_line, print_error
 from ncs.cli.fleet_output import print_fleet_run, simulate_fleet_command, simulated_payload
 from ncs.cli.inspect_commands import summary_rows
 from ncs.cli.output import (
@@ -563,9 +562,10 @@ def main(argv: list[str] | None = None) -> None:
     """Console entry point: every error ends as one line and an exit code (see :mod:`ncs.cli.errors`)."""
     try:
         command = click_command()
-    except KeyboardInterrupt:  # before the command's own handling of it (ncs.cli.errors)
-        print("error: interrupted (Ctrl-C)", file=sys.stderr)
-        sys.exit(128 + signal.SIGINT)
+    except KeyboardInterrupt as exc:  # before the command's own handling of it: the same line
+        message, status = error_line(exc)
+        print_error(message)
+        sys.exit(status)
     command(args=argv, prog_name="ncs", one_line_errors=True)
 
 
