@@ -128,7 +128,7 @@ class FleetConfig(ConfigModel):
         ``columns`` per row, ``spacing`` apart.
         """
         if robot < 0:
-            raise FieldError("robot", f"expected a robot number >= 0, got {robot!r}")
+            raise FieldError("robot", f"expected a robot number ≥ 0, got {robot!r}")
         if robot == 0:
             return 0.0, 0.0, 0.0
         row, column = divmod(robot, self.columns)

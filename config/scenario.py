@@ -153,7 +153,7 @@ def check_design_constraints(config: ScenarioConfig) -> list[str]:
             value = getattr(trigger, name)
             # A relative slack absorbs the rounding of the paper's own c1 = 2.1 = 1 + 2.75·0.4.
             if value < bound * (1 - 1e-9):
-                found.append(f"(19) expected trigger.{name} >= {bound:.4g} (L = {L:g}, "
+                found.append(f"(19) expected trigger.{name} ≥ {bound:.4g} (L = {L:g}, "
                              f"v_M = {v_max:.4g}), got {value:g}")
     if surface.k2 <= v_max / math.pi:
         found.append(f"expected surface.k2 > v_M/π = {v_max / math.pi:.4g}, got {surface.k2:g}")
@@ -164,6 +164,6 @@ def check_design_constraints(config: ScenarioConfig) -> list[str]:
     if v_max <= sqrt_chi:
         found.append(f"Assumption 3 expected v_M = {v_max:.4g} > √χ = {sqrt_chi:.4g}")
     if not config.disturbance.assumption1_holds:
-        found.append(f"Assumption 1 expected disturbance.skid_gain <= 1, "
+        found.append(f"Assumption 1 expected disturbance.skid_gain ≤ 1, "
                      f"got {config.disturbance.skid_gain:g}")
     return found

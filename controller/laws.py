@@ -83,7 +83,7 @@ class ControllerConfig(ConfigModel):
         if not self.rbf_centres:
             raise FieldError("rbf_centres", "expected at least one centre, got []")
         if self.history_capacity < len(self.rbf_centres):
-            raise FieldError("history_capacity", f"expected >= r = {len(self.rbf_centres)}, "
+            raise FieldError("history_capacity", f"expected ≥ r = {len(self.rbf_centres)}, "
                                                  f"got {self.history_capacity!r}")
         return self
 

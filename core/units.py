@@ -79,7 +79,7 @@ def _non_negative_scaled(value: str | float | int, name: str, what: str, example
                          units: dict[str, float]) -> float:
     number, unit = _split(value, name, f"{what} like {example}", units)
     if number < 0:
-        raise ConfigError(f"{_label(name)}expected {what} >= 0 like {example}, got {show(value)}")
+        raise ConfigError(f"{_label(name)}expected {what} ≥ 0 like {example}, got {show(value)}")
     return number * units[unit]
 
 
@@ -118,7 +118,7 @@ def parse_size(value: str | float | int, name: str = "") -> int:
     number, unit = _split(value, name, what, SIZE_UNITS_BITS)
     bits = number * SIZE_UNITS_BITS[unit]
     if number < 0 or bits % 8 != 0:
-        raise ConfigError(f"{_label(name)}expected {what} of whole bytes >= 0, got {show(value)}")
+        raise ConfigError(f"{_label(name)}expected {what} of whole bytes ≥ 0, got {show(value)}")
     return int(bits // 8)
 
 

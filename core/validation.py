@@ -88,7 +88,8 @@ def unknown_key(key: str, valid: Iterable[str]) -> str:
     return f"unknown key; did you mean {close[0]}?" if close else f"unknown key; expected one of {', '.join(names)}"
 
 
-_TYPE_NAMES = {"float_type": "float", "int_type": "int", "bool_type": "bool", "string_type": "str"}
+_TYPE_NAMES = {"float_type": "a number", "int_type": "an integer", "bool_type": "true or false",
+               "string_type": "a string"}
 
 
 def _detail(error: Mapping[str, Any]) -> str:
@@ -227,7 +228,7 @@ def array(length: int | None = None) -> BeforeValidator:
 def _count(minimum: int) -> BeforeValidator:
     def validate(value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            raise ConfigError(f"expected int >= {minimum}, got {show(value)}")
+            raise ConfigError(f"expected an integer ≥ {minimum}, got {show(value)}")
         return value
 
     return BeforeValidator(validate)

@@ -104,7 +104,7 @@ def find_baseline(config: ScenarioConfig, seed: int, jobs: int = 1, max_period: 
         Optional; told how many periods have been scanned.
     """
     if max_period < 1 or patience < 1:
-        raise ConfigError(f"baseline: expected max_period >= 1 and patience >= 1, got {max_period} and {patience}")
+        raise ConfigError(f"baseline: expected max_period ≥ 1 and patience ≥ 1, got {max_period} and {patience}")
     event = metrics_of(with_trigger(config, "event"), seed)
     curve: list[PeriodPoint] = []
     worse_in_a_row = 0

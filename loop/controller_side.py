@@ -89,7 +89,7 @@ class ControllerSide:
         seq, k = message.seq, message.k
         sample = message.sample
         if not 0 <= seq <= k:
-            return f"measurement {seq} at sample {k}: expected 0 <= seq <= k"
+            return f"measurement {seq} at sample {k}: expected 0 ≤ seq ≤ k"
         grid = self.grid
         if grid is not None and (k >= grid.n_samples or sample.t != sample_time(k, grid.dt)):
             return f"sample {k} at t = {sample.t!r}: expected t = k·dt within the run"

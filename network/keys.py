@@ -174,7 +174,7 @@ def is_worker_name(name: str) -> bool:
 def worker_name(role: str, worker: int) -> str:
     """The process name of worker ``worker`` of ``role`` in a fleet run (``plant-w0``, ``controller-w1``)."""
     if role not in ("plant", "controller") or worker < 0:
-        raise ConfigError(f"worker: expected plant or controller and a number >= 0, got {role!r}, {worker!r}")
+        raise ConfigError(f"worker: expected plant or controller and a number ≥ 0, got {role!r}, {worker!r}")
     return f"{role}-w{worker}"
 
 

@@ -115,7 +115,7 @@ class LinkConfig(ConfigModel):
             if not (math.isfinite(end) and end > start):
                 raise FieldError(f"outages[{i}]", f"expected t_end > t_start, got {show([start, end])}")
             if self.outage_period != 0.0 and end - start > self.outage_period:
-                raise FieldError("outage_period", f"expected >= every window's length ({end - start:g} s), "
+                raise FieldError("outage_period", f"expected ≥ every window's length ({end - start:g} s), "
                                                   f"got {show(self.outage_period)}")
         return self
 
@@ -227,7 +227,7 @@ class ChannelConfig(ConfigModel):
             if not self.slot > 0:
                 raise FieldError("slot", f"expected a backoff slot > 0 s with access = \"csma\", got {show(self.slot)}")
             if self.cw_max < self.cw_min:
-                raise FieldError("cw_max", f"expected >= cw_min ({self.cw_min}), got {show(self.cw_max)}")
+                raise FieldError("cw_max", f"expected ≥ cw_min ({self.cw_min}), got {show(self.cw_max)}")
         if self.access == "aloha":
             if not self.aloha_slot > 0:
                 raise FieldError("aloha_slot", f"expected a slot > 0 s with access = \"aloha\", "

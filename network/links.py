@@ -456,7 +456,7 @@ class LinkEmulator:
             raise NetworkEmulationError(f"link {self.link}: offers must come in non-decreasing t_send, got "
                                         f"{t_send!r} after {self._last_t_send!r}")
         if size < 0:
-            raise NetworkEmulationError(f"link {self.link}: size: expected >= 0 bytes, got {size!r}")
+            raise NetworkEmulationError(f"link {self.link}: size: expected ≥ 0 bytes, got {size!r}")
         self._last_t_send = t_send
         index = self._count
         self._count += 1

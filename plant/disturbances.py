@@ -54,7 +54,7 @@ class DisturbanceConfig(ConfigModel):
     @model_validator(mode="after")
     def _band(self) -> DisturbanceConfig:
         if self.f_max < self.f_min:
-            raise FieldError("f_max", f"expected >= f_min ({self.f_min}), got {self.f_max!r}")
+            raise FieldError("f_max", f"expected ≥ f_min ({self.f_min}), got {self.f_max!r}")
         return self
 
     @property
@@ -141,7 +141,7 @@ def realise_disturbances(config: DisturbanceConfig, seed: int, robot: int = 0) -
     its number only, never on how many robots there are.
     """
     if robot < 0:
-        raise ValueError(f"robot: expected a robot number >= 0, got {robot!r}")
+        raise ValueError(f"robot: expected a robot number ≥ 0, got {robot!r}")
     return Disturbances(
         dv=_tones(config, config.dv_bias, config.dv_amplitude, seed, 0, robot),
         dw=_tones(config, config.dw_bias, config.dw_amplitude, seed, 1, robot),

@@ -116,7 +116,7 @@ class PeriodicTrigger:
 
     def __post_init__(self) -> None:
         if isinstance(self.period, bool) or not isinstance(self.period, int) or self.period < 1:
-            raise ConfigError(f"trigger.period: expected an int >= 1, got {self.period!r}")
+            raise ConfigError(f"trigger.period: expected an integer ≥ 1, got {self.period!r}")
 
     def should_transmit_at(self, k: int, e: Error, held: Error) -> bool:
         return k % self.period == 0

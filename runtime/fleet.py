@@ -74,7 +74,7 @@ from ncs.runtime.session import ZenohOptions
 def robot_groups(n_robots: int, per_process: int) -> list[tuple[int, ...]]:
     """The robots of each worker: consecutive groups of ``per_process``, in robot order."""
     if n_robots < 1 or per_process < 1:
-        raise ConfigError(f"--robots-per-process: expected robots >= 1 and K >= 1, got {n_robots} and {per_process}")
+        raise ConfigError(f"--robots-per-process: expected robots ≥ 1 and K ≥ 1, got {n_robots} and {per_process}")
     if per_process > n_robots:
         # Harmless (one worker would host them all), but a K above N is most likely a slip.
         raise ConfigError(f"--robots-per-process: expected at most {n_robots} (the fleet's robots), got {per_process}")

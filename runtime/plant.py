@@ -92,7 +92,7 @@ class FaultPolicy:
         if self.on_fault not in ("continue", "fail"):
             raise ConfigError(f"--on-fault: expected continue or fail, got {self.on_fault!r}")
         if not 0.0 < self.deadline_s <= 60.0:
-            raise ConfigError(f"--fault-deadline: expected 0 < s <= 60, got {self.deadline_s!r}")
+            raise ConfigError(f"--fault-deadline: expected 0 < s ≤ 60, got {self.deadline_s!r}")
 
 
 class PlantProcess:

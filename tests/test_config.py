@@ -76,14 +76,14 @@ def test_error_classes():
         (["controller.epsilom=0.3"], ConfigError, r"^controller\.epsilom: unknown key; did you mean epsilon\?$"),
         (["trigger.alfa=0.3"], ConfigError, r"^trigger\.alfa: unknown key; did you mean alpha\?$"),
         # wrong types name the key
-        (['dt="fast"'], ConfigError, r"^dt: expected float"),
+        (['dt="fast"'], ConfigError, r"^dt: expected a number"),
         (
             ["controller.history_capacity=2.5"],
             ConfigError,
-            r"controller\.history_capacity: expected int",
+            r"controller\.history_capacity: expected an integer",
         ),
-        (["disturbance.n_tones=true"], ConfigError, r"disturbance\.n_tones: expected int"),
-        (['allow_violations="yes"'], ConfigError, r"allow_violations: expected bool"),
+        (["disturbance.n_tones=true"], ConfigError, r"disturbance\.n_tones: expected an integer"),
+        (['allow_violations="yes"'], ConfigError, r"allow_violations: expected true or false"),
         (["trigger=3"], ConfigError, r"trigger: expected a table"),
         (
             ["plant.initial_error=[0.1, 0.2]"],
@@ -93,9 +93,9 @@ def test_error_classes():
         (
             ['controller.rbf_centres=[1.0, "a"]'],
             ConfigError,
-            r"controller\.rbf_centres\[1\]: expected float",
+            r"controller\.rbf_centres\[1\]: expected a number",
         ),
-        (['plant.v_limit="fast"'], ConfigError, r"plant\.v_limit: expected float"),
+        (['plant.v_limit="fast"'], ConfigError, r"plant\.v_limit: expected a number"),
         (["reference.kind=spiral"], ConfigError, r"reference\.kind: expected one of"),
         (["trigger.kind=sometimes"], ConfigError, r"trigger\.kind"),
         # range checks
@@ -106,9 +106,9 @@ def test_error_classes():
         (["=3"], ConfigError, r"expected a key"),
         (["dt=0.01", "dt.x=1"], ConfigError, r"--set dt.x: expected dt to be a table, got a value"),
         # (19) with the paper's L = 2.75
-        (["trigger.c1=1.0"], ConstraintViolation, r"\(19\) expected trigger\.c1 >= 2\.1"),
-        (["trigger.c3=1.05"], ConstraintViolation, r"\(19\) expected trigger\.c3 >= 1\.1"),
-        (["trigger.c2=0.9"], ConstraintViolation, r"\(19\) expected trigger\.c2 >= 1"),
+        (["trigger.c1=1.0"], ConstraintViolation, r"\(19\) expected trigger\.c1 ≥ 2\.1"),
+        (["trigger.c3=1.05"], ConstraintViolation, r"\(19\) expected trigger\.c3 ≥ 1\.1"),
+        (["trigger.c2=0.9"], ConstraintViolation, r"\(19\) expected trigger\.c2 ≥ 1"),
         (["lipschitz_L=142.0"], ConstraintViolation, r"\(19\).*L = 142"),
         # k2 > v_M/π (Theorem 1) and k2 > v_M (det B ≠ 0)
         (["surface.k2=0.1"], ConstraintViolation, r"k2 > v_M/π = 0\.1273"),
@@ -121,7 +121,7 @@ def test_error_classes():
         ),
         (["disturbance.chi=0.16"], ConstraintViolation, r"Assumption 3"),
         # Assumption 1: skid_gain ≤ 1
-        (["disturbance.skid_gain=1.5"], ConstraintViolation, r"skid_gain <= 1"),
+        (["disturbance.skid_gain=1.5"], ConstraintViolation, r"skid_gain ≤ 1"),
         # a whole number of dt steps
         (["duration=5.005"], ConfigError, r"duration: expected a whole number of dt"),
         (["dt=0.03"], ConfigError, r"duration: expected a whole number of dt = 0\.03"),
@@ -204,7 +204,7 @@ def test_load_from_toml_file_with_overrides(tmp_path):
     [
         ("[trigger]\nalpha = \n", r"expected valid TOML"),
         ("[trigger]\ngain = 2.0\n", r"^trigger\.gain: unknown key"),
-        ('[surface]\nk1 = "one"\n', r"surface\.k1: expected float"),
+        ('[surface]\nk1 = "one"\n', r"surface\.k1: expected a number"),
     ],
 )
 def test_load_from_bad_toml_file(tmp_path, text, match):
@@ -301,7 +301,7 @@ def test_typed_overrides_set_values_without_text():
     assert cfg.trigger.alpha == 0.2 and cfg.network.uplink.delay == cfg.network.downlink.delay == 0.02
     assert cfg.plant.initial_error == (0.0, 0.0, 0.0)
     assert cfg == load_config(overrides=["trigger.alpha=0.2", "network.delay=20ms", "plant.initial_error=[0, 0, 0]"])
-    with pytest.raises(ConfigError, match=r"^trigger\.alpha: expected float, got \"0.2\"$"):
+    with pytest.raises(ConfigError, match=r"^trigger\.alpha: expected a number, got \"0.2\"$"):
         load_config(overrides=[("trigger.alpha", "0.2")])  # a typed value is not read again
 
 
@@ -316,11 +316,11 @@ def test_sections_are_frozen_and_replace_validates():
 
 
 @pytest.mark.parametrize(("text", "overrides", "match"), [
-    ('duration = "five"\n', [("duration", 1.0)], r'^--config .*: duration: expected float, got "five" \(replaced on '
+    ('duration = "five"\n', [("duration", 1.0)], r'^--config .*: duration: expected a number, got "five" \(replaced on '
                                                  r"the command line, but a bad value all the same\)$"),
     ('[trigger]\nkind = "sometimes"\n', ['trigger.kind="time"'],
      r"--config .*: trigger\.kind: expected one of event"),
-    ('[fleet]\nrobots = 0\n', [("fleet.robots", 2)], r"--config .*: fleet\.robots: expected int >= 1, got 0"),
+    ('[fleet]\nrobots = 0\n', [("fleet.robots", 2)], r"--config .*: fleet\.robots: expected an integer ≥ 1, got 0"),
 ])
 def test_a_bad_value_in_the_file_is_refused_even_where_an_override_replaces_it(tmp_path, text, overrides, match):
     path = tmp_path / "scenario.toml"

@@ -268,8 +268,8 @@ def test_the_default_keeps_about_one_worker_per_core(n, cores, expected):
 
 
 @pytest.mark.parametrize(("args", "exc", "match"), [
-    ((0, 1), ConfigError, "expected robots >= 1 and K >= 1, got 0 and 1"),
-    ((3, 0), ConfigError, "expected robots >= 1 and K >= 1, got 3 and 0"),
+    ((0, 1), ConfigError, "expected robots ≥ 1 and K ≥ 1, got 0 and 1"),
+    ((3, 0), ConfigError, "expected robots ≥ 1 and K ≥ 1, got 3 and 0"),
     ((3, 7), ConfigError, r"expected at most 3 \(the fleet's robots\), got 7"),
 ])
 def test_bad_groups_are_refused(args, exc, match):

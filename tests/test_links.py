@@ -555,7 +555,7 @@ def test_a_link_of_one_bit_per_second_is_rate_limited():
     assert link.offer(0.0, 1).queue_delay == 8.0  # one byte at 1 bit/s
 
 
-@pytest.mark.parametrize(("size", "match"), [(-1, r"^link \(0, 0\): size: expected >= 0 bytes, got -1$")])
+@pytest.mark.parametrize(("size", "match"), [(-1, r"^link \(0, 0\): size: expected ≥ 0 bytes, got -1$")])
 def test_a_negative_size_is_refused(size: int, match: str):
     with pytest.raises(NetworkEmulationError, match=match):
         LinkEmulator(LinkConfig(loss=0.5), SEED, (0, 0)).offer(0.0, size)

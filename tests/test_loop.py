@@ -265,7 +265,7 @@ def _sample_at(k: int, t: float):
     (0, 10, 10 * 0.01, "sample 10 at t = 0.1: expected t = k·dt within the run"),  # past the run
     (0, 2, 0.025, "sample 2 at t = 0.025: expected t = k·dt within the run"),  # off the grid
     (2, 3, 3 * 0.01, None),  # the last one used again, at an earlier sample: not ahead (stale, later)
-    (9, 6, 6 * 0.01, "measurement 9 at sample 6: expected 0 <= seq <= k"),
+    (9, 6, 6 * 0.01, "measurement 9 at sample 6: expected 0 ≤ seq ≤ k"),
     (4, 6, 6 * 0.01, "measurement 4 at sample 6: ran ahead of the samples since 2"),  # 2 more seqs in 1 sample
 ])
 def test_the_controllers_plausibility_rule_on_a_grid(seq: int, k: int, t: float, why: str | None) -> None:

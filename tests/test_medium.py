@@ -193,7 +193,7 @@ def test_one_aloha_station_sends_at_the_next_slot_boundary_without_collisions():
 def test_a_channel_refuses_inconsistent_parameters():
     with pytest.raises(ConfigError, match=r"aloha_slot: expected a slot > 0 s"):
         ChannelConfig("a", 1e6, access="aloha")
-    with pytest.raises(ConfigError, match=r"cw_max: expected >= cw_min \(31\), got 15"):
+    with pytest.raises(ConfigError, match=r"cw_max: expected ≥ cw_min \(31\), got 15"):
         ChannelConfig("a", 1e6, access="csma", cw_max=15)
     with pytest.raises(ConfigError, match=r"expected access fifo for a SharedChannel"):
         SharedChannel(DCF)

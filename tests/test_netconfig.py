@@ -32,7 +32,7 @@ def test_gilbert_elliott_theory_properties():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"delay": -0.01}, r'^delay: expected a duration >= 0 like "20ms", got -0.01$'),
+    ({"delay": -0.01}, r'^delay: expected a duration ≥ 0 like "20ms", got -0.01$'),
     ({"jitter": float("inf")}, r'^jitter: expected a duration like "20ms", got inf'),
     ({"distribution": "cauchy"}, r"^distribution: expected one of uniform, normal, pareto, paretonormal, "
                                  r'got "cauchy"$'),
@@ -42,18 +42,18 @@ def test_gilbert_elliott_theory_properties():
     ({"ge_p": 0.1}, r"^ge_r: expected > 0 when ge_p > 0"),
     ({"duplicate": 2.0}, r"^duplicate: expected a fraction"),
     ({"corrupt": -1.0}, r"^corrupt: expected a fraction"),
-    ({"rate": -1.0}, r'^rate: expected a rate >= 0 like "64kbit"'),
-    ({"overhead": -1}, r"^overhead: expected a size .* of whole bytes >= 0"),
-    ({"queue_limit": 2.5}, r"^queue_limit: expected int >= 0, got 2.5$"),
+    ({"rate": -1.0}, r'^rate: expected a rate ≥ 0 like "64kbit"'),
+    ({"overhead": -1}, r"^overhead: expected a size .* of whole bytes ≥ 0"),
+    ({"queue_limit": 2.5}, r"^queue_limit: expected an integer ≥ 0, got 2.5$"),
     ({"preserve_order": True, "reorder": 0.1}, r"^reorder: expected 0 with preserve_order = true"),
-    ({"preserve_order": 1}, r"^preserve_order: expected bool, got 1$"),
+    ({"preserve_order": 1}, r"^preserve_order: expected true or false, got 1$"),
     ({"channel": "air", "rate": 1e6}, r'^rate: expected 0 on a link on channel "air"'),
     ({"outages": ((2.0, 1.0),)}, r"^outages\[0\]: expected t_end > t_start"),
-    ({"outages": ((-1.0, 1.0),)}, r"^outages\[0\]\[0\]: expected a duration >= 0"),
+    ({"outages": ((-1.0, 1.0),)}, r"^outages\[0\]\[0\]: expected a duration ≥ 0"),
     ({"outages": ((1.0, 2.0, 3.0),)}, r"^outages\[0\]: expected 2 values, got 3"),
     ({"bandwidth": 1e6}, r"^bandwidth: unknown key; expected one of .*rate"),
     ({"jiter": 0.1}, r"^jiter: unknown key; did you mean jitter\?$"),
-    ({"outages": ((0.0, 3.0),), "outage_period": 2.0}, r"^outage_period: expected >= every window's length"),
+    ({"outages": ((0.0, 3.0),), "outage_period": 2.0}, r"^outage_period: expected ≥ every window's length"),
 ])
 def test_link_config_refuses(kwargs, match):
     with pytest.raises(ConfigError, match=match):
@@ -63,7 +63,7 @@ def test_link_config_refuses(kwargs, match):
 @pytest.mark.parametrize("make, match", [
     (lambda: ChannelConfig("", 1e6), r"^name: expected a channel name"),
     (lambda: ChannelConfig("air", 0.0), r"^rate: expected a rate > 0"),
-    (lambda: ChannelConfig("air", 1e6, queue_limit=-1), r"^queue_limit: expected int >= 0"),
+    (lambda: ChannelConfig("air", 1e6, queue_limit=-1), r"^queue_limit: expected an integer ≥ 0"),
     (lambda: NetworkConfig(uplink=LinkConfig(channel="air")),
      r'^network.uplink.channel: expected one of the channels \(none defined\), got "air"$'),
     (lambda: NetworkConfig(channels=(ChannelConfig("a", 1e6), ChannelConfig("a", 2e6))),

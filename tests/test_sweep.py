@@ -272,7 +272,7 @@ def test_periodic_trigger_transmits_at_multiples_of_its_period():
     config = load_config(overrides=['trigger.kind="periodic"', "trigger.period=7", "duration=2.0"])
     trace = simulate(config, 0).trace
     np.testing.assert_array_equal(np.flatnonzero(trace.transmit), np.arange(0, 201, 7))
-    with pytest.raises(ConfigError, match=r"trigger\.period: expected int >= 1, got 0"):
+    with pytest.raises(ConfigError, match=r"trigger\.period: expected an integer ≥ 1, got 0"):
         load_config(overrides=["trigger.period=0"])
     with pytest.raises(ConfigError, match=r"trigger\.period"):
         PeriodicTrigger(0)

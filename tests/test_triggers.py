@@ -222,7 +222,7 @@ def test_an_unknown_trigger_name_is_refused_with_every_name_listed(name, match):
 
 @pytest.mark.parametrize("period", [True, 1.5, 0, -2])
 def test_a_periodic_trigger_needs_a_whole_period_of_at_least_one(period):
-    with pytest.raises(ConfigError, match=r"^trigger\.period: expected an int >= 1, got "):
+    with pytest.raises(ConfigError, match=r"^trigger\.period: expected an integer ≥ 1, got "):
         PeriodicTrigger(period)
 
 

@@ -58,7 +58,7 @@ def test_parse_size_follows_tc(text, size):
 @pytest.mark.parametrize("parse, value, match", [
     (parse_duration, "abc", r'^delay: expected a duration like "20ms", got "abc"$'),
     (parse_duration, "20 parsecs", r'expected a duration like "20ms" \(units .*ms.*\), got "20 parsecs"'),
-    (parse_duration, "-5ms", r"expected a duration >= 0"),
+    (parse_duration, "-5ms", r"expected a duration ≥ 0"),
     (parse_duration, float("nan"), r"expected a duration"),
     (parse_duration, True, r"expected a duration"),
     (parse_duration, [1], r'expected a duration like "20ms", got \[1\]'),
@@ -67,7 +67,7 @@ def test_parse_size_follows_tc(text, size):
     (parse_fraction, "-1%", r"in \[0, 1\]"),
     (parse_fraction, "2 percent", r"expected a fraction"),
     (parse_rate, "64kbits", r'expected a rate like "64kbit"'),
-    (parse_rate, "-1kbit", r"expected a rate >= 0"),
+    (parse_rate, "-1kbit", r"expected a rate ≥ 0"),
     (parse_rate, "fast", r'expected a rate like "64kbit", got "fast"'),
     (parse_size, "1.5b", r"whole bytes"),
     (parse_size, "3bit", r"whole bytes"),
