@@ -390,7 +390,7 @@ def run(
     if as_json:
         print_json(payload)
     elif summary["kind"] == "fleet":
-        print_fleet_run(payload, "ncs run", network_name(scenario))
+        print_fleet_run(payload, f"ncs run {run_id_of_dir(out)}", network_name(scenario))
     else:
         _print_run(summary, scenario, choices.seed, choices.clock, out)
     warn_if_behind(summary)
@@ -455,7 +455,7 @@ def start(
         if as_json:
             print_json(payload)
         else:
-            print_fleet_run(payload, "ncs start", network_name(scenario))
+            print_fleet_run(payload, f"ncs start {run_id}", network_name(scenario))
         warn_if_behind(summary)
         return
     with kept_only_if_started(out, run_id), recording_status(out, kind="run", clock=clock, seed=seed):

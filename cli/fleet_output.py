@@ -8,7 +8,7 @@ from typing import Any
 
 from rich.table import Table
 
-from ncs.cli.output import console, network_name, print_json
+from ncs.cli.output import UNITS, console, header, network_name, print_json
 from ncs.cli.progress import simulation_progress
 from ncs.config.scenario import ScenarioConfig
 from ncs.experiments.fleet import simulate_fleet_to_dir
@@ -19,12 +19,17 @@ from ncs.experiments.rundir import run_ref
 def robots_table(summary: dict[str, Any], command: str, network: str) -> Table:
     """One row per robot: its trigger, metrics and messages per direction (the relay's, in a distributed run).
 
-    ``network`` names the network in the heading (:func:`ncs.cli.output.network_name`)."""
-    table = Table(title=f"{command}: fleet of {summary['fleet']['robots']} robots ({summary['law']}, seed "
-                        f"{summary['seed']}, {summary['clock']}, network {network})")
+    ``network`` names the network in the heading (:func:`ncs.cli.output.network_name`); the heading
+    names what a single run's does (:func:`ncs.cli.output.scenario_heading`), in its order."""
+    triggers = sorted({r["trigger"] for r in summary["robots"]}) or [summary["trigger"]]
+    trigger = f"{triggers[0]} trigger" if len(triggers) == 1 else f"mixed triggers ({', '.join(triggers)})"
+    table = Table(title=f"{command}: fleet of {summary['fleet']['robots']} robots, {trigger}, {summary['law']}, "
+                        f"{summary['duration_s']:g} s, seed {summary['seed']}, {summary['clock']} clock, "
+                        f"network {network}", title_justify="left")
     wire = bool(summary["robots"]) and summary["robots"][0].get("monitor") is not None
     timed = bool(summary["robots"]) and summary["robots"][0].get("tick_lateness_ms") is not None
-    columns = ("robot", "trigger", "N_up", "IAE_ss", "IAC_ss", "in set", "up", "down",
+    columns = ("robot", "trigger", "N_up", header("IAE_ss", UNITS["iae_ss"]), header("IAC_ss", UNITS["iac_ss"]),
+               "in set", "up", "down",
                *(("wire up", "wire down") if wire else ()),
                *(("late p99 ms", "latency p50/p99 ms") if timed else ()), "diverged")
     for col in columns:

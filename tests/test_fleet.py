@@ -128,7 +128,7 @@ def test_per_robot_overrides_make_a_mixed_fleet():
     (["fleet.robots=2", "fleet.robot.r1.network.dealy=1"], r"^fleet\.robot\.r1\.network\.dealy: unknown key; did you"),
     (["fleet.robots=2", "fleet.robot.r1.network.channels=[]"], r"^fleet\.robot\.r1\.network\.channels: expected no"),
     (["fleet.robots=2", "fleet.robot.r1.trigger.c1=0.5"], r"^fleet\.robot\.r1: design constraints violated"),
-    (["fleet.robots=0"], r"^fleet\.robots: expected int >= 1, got 0"),
+    (["fleet.robots=0"], r"^fleet\.robots: expected an integer ≥ 1, got 0"),
 ])
 def test_bad_fleet_sections_are_refused_naming_the_key(sets, message):
     with pytest.raises(ConfigError, match=message):
@@ -227,11 +227,23 @@ def test_a_fleet_summarys_counters_are_each_robots_own_and_their_sums():
         assert total[name] == {**counts, "total": counts["uplink"] + counts["downlink"]}, name
 
 
+def _heading(*args: str) -> str:
+    """A table's title, which rich wraps to the table's width: the lines before its top border, joined."""
+    lines = invoke_ok("simulate", "--duration", "0.5", *args).stdout.splitlines()
+    return " ".join(line.strip() for line in lines[:next(i for i, line in enumerate(lines) if line.startswith("┏"))])
+
+
 @pytest.mark.parametrize("args, network", [((), "ideal"), (("--delay", "20ms"), "custom"),
                                            (("--profile", "wifi-fleet"), "wifi-fleet")])
-def test_a_fleets_table_names_its_network(args, network):
-    heading = invoke_ok("simulate", "--robots", "2", "--duration", "0.5", *args).stdout.splitlines()[0]
-    assert heading.strip().endswith(f"in-process, network {network})"), heading
+def test_a_fleets_heading_names_what_a_single_runs_does(args, network):
+    single, heading = _heading(*args), _heading("--robots", "2", *args)
+    assert single == f"ncs simulate: event trigger, cl_smc, 0.5 s, seed 0, in-process clock, network {network}"
+    assert heading == single.replace("ncs simulate: ", "ncs simulate: fleet of 2 robots, ")
+
+
+def test_a_mixed_fleets_heading_names_its_triggers():
+    heading = _heading("--robots", "3", "--set", 'fleet.robot.r1.trigger="time"')
+    assert heading.startswith("ncs simulate: fleet of 3 robots, mixed triggers (event, time), cl_smc, 0.5 s, "), heading
 
 
 def test_batched_and_robot_by_robot_fleets_are_identical_a_diverging_robot_included(monkeypatch):
