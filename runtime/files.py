@@ -24,7 +24,7 @@ from typing import Any
 from ncs.core.errors import ProcessFailure
 from ncs.loop.tracefile import write_bytes_atomic
 from ncs.network.keys import RunKeys
-from ncs.runtime.session import ZenohOptions
+from ncs.runtime.session import ZenohOptions, live_keys
 
 #: What each role serves (the files ``ncs start`` needs to merge the trace).
 SERVED_FILES = {"plant": ("plant_trace.csv",), "controller": ("controller_log.csv",)}
@@ -118,13 +118,8 @@ class FileServer:
 
 def serving_roles(session: Any, keys: RunKeys) -> set[str]:
     """The roles whose file server is up, from their liveliness tokens."""
-    roles = set()
-    for reply in session.liveliness().get(f"{keys.root}/alive/*"):
-        if reply.ok is not None:
-            chunk = str(reply.ok.key_expr).rsplit("/", 1)[-1]
-            if chunk.endswith(SERVER_SUFFIX):
-                roles.add(chunk[: -len(SERVER_SUFFIX)])
-    return roles
+    servers = live_keys(session, f"{keys.root}/alive/*", lambda key: key.endswith(SERVER_SUFFIX))
+    return {key.rsplit("/", 1)[-1][: -len(SERVER_SUFFIX)] for key in servers}
 
 
 def fetch_file(session: Any, keys: RunKeys, role: str, name: str, target: Path,

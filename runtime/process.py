@@ -34,7 +34,7 @@ from ncs.network.keys import INSTANCE_STAMP, RunKeys, is_concrete
 from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.callbacks import direct_callback
 from ncs.runtime.edge import Edge, Rejections
-from ncs.runtime.session import ZenohOptions
+from ncs.runtime.session import ZenohOptions, live_keys
 from ncs.runtime.threads import TX_PREFIX, move_threads
 
 #: How long a process waits for its peers before it gives up.
@@ -173,12 +173,11 @@ class ProcessRuntime:
     def _live_instances(self) -> list[str]:
         """The stamps of the live processes of this role in this run (liveliness tokens)."""
         prefix = self.keys.instance(self.name, "")
-        keys = (str(reply.ok.key_expr) for reply in self.session.liveliness().get(self.keys.instance(self.name))
-                if reply.ok is not None)
         # Only a token a process of ours would declare counts: one wildcard token (ncs/**) would
         # otherwise match every run's instance keys and keep every process from starting.
-        return sorted(key[len(prefix):] for key in keys if key.startswith(prefix)
-                      and INSTANCE_STAMP.fullmatch(key[len(prefix):]))
+        keys = live_keys(self.session, self.keys.instance(self.name),
+                         lambda key: key.startswith(prefix) and INSTANCE_STAMP.fullmatch(key[len(prefix):]) is not None)
+        return sorted(key[len(prefix):] for key in keys)
 
     def claim_role(self) -> None:
         """Refuse to start beside a live process of this role in this run (one run id, two sets of processes).
@@ -211,8 +210,7 @@ class ProcessRuntime:
         wanted = {self.keys.alive(role) for role in self.peers}
         announced = began
         while True:
-            seen = {str(reply.ok.key_expr) for reply in self.session.liveliness().get(self.keys.all_alive)
-                    if reply.ok is not None}
+            seen = live_keys(self.session, self.keys.all_alive, wanted.__contains__)
             if wanted <= seen:
                 return
             self.check_parent()

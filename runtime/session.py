@@ -21,6 +21,8 @@ import errno
 import json
 import re
 import socket
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -261,3 +263,40 @@ def open_session(options: ZenohOptions, role: str | None = None):
     import zenoh
 
     return zenoh.open(options.build(role))
+
+
+#: At most this many live tokens a query keeps (those its caller's filter accepts).
+MAX_LIVE_KEYS = 4096
+#: How long a liveliness query may take before its replies so far are taken as the answer.
+LIVE_QUERY_S = 5.0
+
+
+def live_keys(session: Any, key_expr: str, keep: Callable[[str], bool], limit: int = MAX_LIVE_KEYS,
+              timeout_s: float = LIVE_QUERY_S) -> set[str]:
+    """The key expressions of the live liveliness tokens matching ``key_expr`` that ``keep`` accepts.
+
+    Replies are taken by a callback, not zenoh's default channel: that channel holds 256 replies,
+    and a query with more (an outsider's tokens need no key) never returns. Tokens are not
+    authenticated, so only those ``keep`` accepts are kept, at most ``limit`` of them; a query
+    that has not ended after ``timeout_s`` gives what came so far.
+    """
+    import zenoh
+
+    found: set[str] = set()
+    lock = threading.Lock()
+    ended = threading.Event()
+
+    def on_reply(reply: Any) -> None:
+        ok = reply.ok
+        if ok is None:
+            return
+        key = str(ok.key_expr)
+        if keep(key):
+            with lock:
+                if len(found) < limit:
+                    found.add(key)
+
+    session.liveliness().get(key_expr, zenoh.handlers.Callback(on_reply, ended.set), timeout=timeout_s)
+    ended.wait(timeout_s + 1.0)
+    with lock:
+        return set(found)

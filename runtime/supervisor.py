@@ -53,7 +53,7 @@ from ncs.network.wire import Control, Status, decode, encode
 from ncs.runtime.edge import Edge
 from ncs.runtime.launch import CHILD_MODULE, Child, launch
 from ncs.runtime.plant import FaultPolicy
-from ncs.runtime.session import ZenohOptions, free_port, reachable
+from ncs.runtime.session import ZenohOptions, free_port, live_keys, reachable
 
 ROLES = ("relay", "controller", "monitor", "plant")
 READY_TIMEOUT_S = 40.0
@@ -270,8 +270,7 @@ class Orchestrator:
         """
         for _ in range(5):
             # A wildcard token (ncs/**) matches every id: only concrete tokens are live processes.
-            if not any(reply.ok is not None and is_concrete(str(reply.ok.key_expr))
-                       for reply in session.liveliness().get(f"{self.keys.root}/**")):
+            if not live_keys(session, f"{self.keys.root}/**", is_concrete, limit=1):
                 return
             self.keys = RunKeys(key_prefix(self.run_id))
         raise ProcessFailure("expected an unused run id, got live processes under five fresh ones")

@@ -151,6 +151,30 @@ def test_a_second_process_of_a_role_in_a_live_run_refuses_to_start(tmp_path: Pat
 
 
 @pytest.mark.lockstep
+def test_hundreds_of_liveliness_tokens_keep_no_run_from_starting(tmp_path: Path) -> None:
+    """zenoh's default reply channel holds 256 replies, and a liveliness query with more never
+    returned: 257 outsiders' tokens (which need no key) matching ``alive/*`` kept every run from
+    starting. 300 on every run's alive keys and 300 on its instance keys must not."""
+    import zenoh
+
+    port = free_port()
+    with zenoh.open(ZenohOptions("router", (), (f"tcp/127.0.0.1:{port}",)).build()) as router:
+        tokens = [router.liveliness().declare_token(key) for i in range(300)
+                  for key in (f"ncs/*/alive/z{i}", f"ncs/*/instance/*/{i}-1")]
+        client = tmp_path / "client.json5"
+        client.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+                                      "scouting": {"multicast": {"enabled": False}}}))
+        result = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--json", "--trigger", "time",
+                                 "--duration", "1", "--robots", "2", "--zenoh-config", str(client),
+                                 "--out", str(tmp_path / "run")],
+                                cwd=ROOT, capture_output=True, text=True, timeout=180)
+        for token in tokens:
+            token.undeclare()
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert json.loads(result.stdout)["fleet"]["total"]["n_updates"] == 2 * 101
+
+
+@pytest.mark.lockstep
 def test_a_wildcard_liveliness_token_keeps_no_run_from_starting(tmp_path: Path) -> None:
     """One token on ``ncs/**`` matches every run's instance and alive keys; a run must still start."""
     import zenoh
