@@ -18,7 +18,7 @@ from typing import Any
 
 from ncs.config.fleet import MAX_ROBOTS
 from ncs.core.errors import WireError
-from ncs.network.auth import RunSecret, Signer, Verifier
+from ncs.network.auth import ATTACHMENT_BYTES, RunSecret, Signer, Verifier
 from ncs.network.keys import RunKeys, writer_of
 from ncs.network.wire import MAX_FRAME_BYTES, MAX_SMALL_FRAME_BYTES
 
@@ -120,7 +120,9 @@ class Edge:
             else:
                 self._first_frame(key, body, tag)
         except WireError as exc:
-            return exc
+            # Without its traceback: the traceback's frames reach the caller's, which holds the error,
+            # a cycle that would keep every refused frame (up to Zenoh's largest) alive until a gc pass.
+            return exc.with_traceback(None)
         return None
 
     def _first_frame(self, key: str, body: bytes, tag: bytes | None) -> None:
@@ -148,6 +150,8 @@ class Edge:
             return WireError(f"expected at most {limit} bytes, got {size}", "size")
         if self.secret is None:
             return None
+        if attachment is not None and len(attachment) != ATTACHMENT_BYTES:  # before it is copied out of Zenoh
+            return WireError(f"expected an attachment of {ATTACHMENT_BYTES} bytes, got {len(attachment)}", "auth")
         body = payload if type(payload) is bytes else payload.to_bytes()
         tag = attachment if attachment is None or type(attachment) is bytes else attachment.to_bytes()
         return self._verify(key, body, tag)

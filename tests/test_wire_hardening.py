@@ -268,3 +268,47 @@ def test_the_verifier_table_holds_every_key_of_the_largest_fleet() -> None:
 
     per_robot = sum(len(robot_keys_written_by(role)) for role in ("plant", "controller", "relay"))
     assert per_robot * MAX_ROBOTS + len(("command", "status", "monitor")) * 8 <= MAX_VERIFIERS
+
+
+class _HugeAttachment:
+    """Zenoh's ZBytes as far as the edge sees it: a length, and a copy it must not make."""
+
+    def __len__(self) -> int:
+        return 16 << 20
+
+    def to_bytes(self) -> bytes:
+        raise AssertionError("the edge copied a 16 MiB attachment out of Zenoh")
+
+
+def test_an_attachment_of_the_wrong_length_is_refused_before_it_is_copied() -> None:
+    from ncs.runtime.edge import Edge
+
+    edge = Edge(RunSecret.generate(), KEYS, "monitor")
+    frame = encode(MEASUREMENT)
+    error = edge.check(ROBOT.uplink_tx, len(frame), frame, _HugeAttachment())
+    assert error is not None and error.cause == "auth"
+    assert str(error) == f"expected an attachment of {ATTACHMENT_BYTES} bytes, got {16 << 20}"
+
+
+def test_a_refused_frame_leaves_nothing_for_the_garbage_collector() -> None:
+    """A refusal must free the frame at once: a reference cycle (the error's traceback reaching the
+    frame that holds the error) kept every refused frame alive until a gc pass."""
+    import gc
+
+    from ncs.runtime.edge import Edge
+
+    secret = RunSecret.generate()
+    edge = Edge(secret, KEYS, "monitor")
+    frame = encode(MEASUREMENT)
+    forged = b"\x01" + bytes(ATTACHMENT_BYTES - 1)  # well formed, but not signed with the run's key
+    replayed = Signer(secret, ROBOT.uplink_tx, "plant", time.time_ns).sign(frame)
+    assert edge.admit(ROBOT.uplink_tx, len(frame), frame, replayed)
+    gc.collect()
+    gc.disable()
+    try:
+        for attachment in [forged, None, replayed] * 20:  # auth, auth, replay
+            assert not edge.admit(ROBOT.uplink_tx, len(frame), frame, attachment)
+        assert gc.collect() == 0
+    finally:
+        gc.enable()
+    assert {cause: n for cause, n in edge.rejections.by_cause.items() if n} == {"auth": 40, "replay": 20}
