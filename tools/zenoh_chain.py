@@ -7,7 +7,10 @@ thread waits on a queue), with ``--cpus``, its scheduling (SCHED_BATCH), and wit
 ``--tx-cpus``, Zenoh's transmit threads moved there once the chain answers, as ``ncs run
 --pin-loop`` moves the loop's (:mod:`ncs.runtime.threads`).
 ``python tools/zenoh_chain.py [--rounds N] [--cpus C] [--tx-cpus T]`` prints the mean time per
-round; ``tests/test_bench.py`` runs it beside the real loop.
+round; ``tests/test_bench.py`` runs it beside the real loop. With ``--every-ms P`` the rounds start
+P ms apart instead of back to back, and it prints their p50 and p99 as well: the floor of a
+realtime run's measurement-to-command latency, whose rounds come every sample period (10 ms,
+time-triggered) or every event (an event-triggered robot's measurements are about 0.2 s apart).
 """
 
 from __future__ import annotations
@@ -83,11 +86,13 @@ def serve(role: str, endpoint: str, seconds: float, tx_cpus: frozenset[int] | No
         time.sleep(seconds)
 
 
-def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None, tx_cpus: str | None = None) -> float:
-    """Start the chain, run ``rounds`` round trips, return the mean seconds per round.
+def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None, tx_cpus: str | None = None,
+          every_s: float = 0.0) -> list[float]:
+    """Start the chain, run ``rounds`` round trips, return each round's seconds.
 
     With ``monitor_cpus``, a passive subscriber to every key runs there, as ``ncs run``'s monitor;
-    with ``tx_cpus``, the transmit threads of driver, forwarder and echo move there.
+    with ``tx_cpus``, the transmit threads of driver, forwarder and echo move there; with
+    ``every_s``, round i starts ``i * every_s`` after the first (else each at once after the last).
     """
     from ncs.runtime.session import free_port
 
@@ -98,7 +103,7 @@ def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None, tx_cpu
     if cpus:
         os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
-    budget = 20.0 + rounds * 0.002
+    budget = 20.0 + rounds * (0.002 + every_s)
     roles = [r for r in ROLES if r != "monitor" or monitor_cpus]
     moves = ["--tx-cpus", tx_cpus] if tx_cpus else []
     children = [subprocess.Popen([*(["taskset", "-c", monitor_cpus] if role == "monitor" else pin), sys.executable,
@@ -128,11 +133,16 @@ def drive(rounds: int, cpus: str | None, monitor_cpus: str | None = None, tx_cpu
                 time.sleep(0.5)  # the others look for theirs every 0.1 s
             while not inbox.empty():
                 inbox.get_nowait()
-            started = time.perf_counter()
-            for _ in range(rounds):
+            times = []
+            first = time.perf_counter()
+            for i in range(rounds):
+                if every_s:
+                    time.sleep(max(0.0, first + i * every_s - time.perf_counter()))
+                started = time.perf_counter()
                 tx.put(payload)
                 inbox.get(timeout=5.0)
-            return (time.perf_counter() - started) / rounds
+                times.append(time.perf_counter() - started)
+            return times
     finally:
         for child in children:
             child.kill()
@@ -146,6 +156,8 @@ def main() -> None:
     parser.add_argument("--monitor-cpus", help="also run a passive subscriber to every key on these CPUs")
     parser.add_argument("--tx-cpus", type=lambda spec: ",".join(str(int(c)) for c in spec.split(",")),
                         help="move the transmit threads of the chain (not the monitor's) to these CPUs, e.g. 0")
+    parser.add_argument("--every-ms", type=float, default=0.0,
+                        help="start the rounds this many ms apart (default: back to back)")
     parser.add_argument("--serve", choices=ROLES, help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
     parser.add_argument("--seconds", type=float, default=60.0, help=argparse.SUPPRESS)
@@ -153,9 +165,13 @@ def main() -> None:
     if args.serve:
         serve(args.serve, args.endpoint, args.seconds, _tx_cpus(args.tx_cpus))
         return
-    mean = drive(args.rounds, args.cpus, args.monitor_cpus, args.tx_cpus)
+    times = drive(args.rounds, args.cpus, args.monitor_cpus, args.tx_cpus, args.every_ms / 1e3)
+    ordered = sorted(times)
+    spread = {"p50_round_ms": ordered[len(ordered) // 2] * 1e3,
+              "p99_round_ms": ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))] * 1e3} if args.every_ms else {}
     print(json.dumps({"rounds": args.rounds, "cpus": args.cpus, "monitor_cpus": args.monitor_cpus,
-                      "tx_cpus": args.tx_cpus, "mean_round_ms": mean * 1e3}))
+                      "tx_cpus": args.tx_cpus, "every_ms": args.every_ms or None,
+                      "mean_round_ms": sum(times) / len(times) * 1e3, **spread}))
 
 
 if __name__ == "__main__":
