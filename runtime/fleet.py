@@ -229,13 +229,18 @@ class FleetPlantWorker:
             except WireError as exc:
                 self.run.rejections.count(key, exc.cause)
                 return
-            if self._awaiting is None or self._grant is not None or grant.t_until != self._awaiting \
-                    or grant.robot != self.head.robot or grant.cmds_delivered < self.cmds_seen:
-                if not self.strict:
-                    self.run.rejections.count(key, "protocol")
-                    return
-                raise ProcessFailure(f"plant: expected a grant for t < {self._awaiting!r}, got one for "
-                                     f"t < {grant.t_until!r} (do the workers and the relay share the config?)")
+            out_of_place = self._awaiting is None or self._grant is not None or grant.t_until != self._awaiting \
+                or grant.robot != self.head.robot or grant.cmds_delivered < 0
+            if out_of_place and not self.strict:
+                # Unauthenticated, it may be anyone's: refuse it rather than end the run.
+                self.run.rejections.count(key, "protocol")
+                return
+            if self.strict and (out_of_place or grant.cmds_delivered < self.cmds_seen):
+                # Authenticated, more frames here than the relay delivered is a disagreement. Without
+                # authentication anyone may have put them (a single plant's grant goes through too).
+                raise ProcessFailure(f"plant: expected a grant for t < {self._awaiting!r} after "
+                                     f"{self.cmds_seen} commands, got one for t < {grant.t_until!r} after "
+                                     f"{grant.cmds_delivered} (do the workers and the relay share the config?)")
             self._grant = grant
         grant = self._grant
         if grant is not None and self.cmds_seen >= grant.cmds_delivered:

@@ -218,3 +218,30 @@ def test_a_fleet_worker_takes_its_robots_stamped_commands_before_it_watches_thei
         worker._drain_realtime(0.0)
     assert [shell.faults for shell in worker.shells] == [[], []]
     assert [shell.side.receiver["received"] for shell in worker.shells] == [1, 1]
+
+
+@pytest.mark.parametrize("strict", [False, True])
+def test_a_fleet_worker_takes_its_grant_after_junk_on_a_robots_downlink_as_a_single_plant_does(
+        tmp_path: Path, strict: bool) -> None:
+    """Without authentication anyone can put a frame on ``downlink/rx``; it is counted (``crc``)
+    and, as for a single plant, the grant still resumes the worker (it stalled the whole fleet).
+    With authentication only the relay's frames get there, so more than it delivered is a failure."""
+    from ncs.runtime.fleet import FleetPlantWorker
+
+    config = load_config(None, ["duration=0.05", "fleet.robots=2"])
+    runtime = StandInRuntime()
+    worker = FleetPlantWorker(config, 0, (0, 1), runtime, tmp_path)
+    worker.strict = strict
+    resumed: list[int] = []
+    worker._resume = lambda: resumed.append(worker.cmds_seen)
+    worker._awaiting = 0.01
+    worker.on_message(runtime.keys.robot(1).downlink_rx, bytes(7))
+    worker.on_message(runtime.keys.robot(0).grant, encode(Grant(0, 0.01, 0.01, 0)))
+    assert runtime.rejections.by_cause["crc"] == 1
+    if strict:
+        assert isinstance(worker.failure, ProcessFailure) and not resumed
+        assert str(worker.failure) == ("plant: expected a grant for t < 0.01 after 1 commands, got one for "
+                                       "t < 0.01 after 0 (do the workers and the relay share the config?)")
+    else:
+        assert worker.failure is None and resumed == [1]
+        assert runtime.rejections.by_cause["protocol"] == 0
