@@ -26,7 +26,7 @@ from typing import Any
 from ncs.config.fleet import MAX_ROBOTS
 from ncs.core.errors import ConfigError, WireError
 from ncs.network.keys import RunKeys, parse_data_key
-from ncs.network.wire import Status, decode
+from ncs.network.wire import Command, Measurement, Status, decode
 from ncs.runtime.process import ProcessRuntime
 from ncs.runtime.session import ZenohOptions
 
@@ -43,17 +43,32 @@ FINISH_POLL_S = 0.005
 
 
 class DataPlaneCounter:
-    """Messages and bytes per key expression, updated from Zenoh's callbacks."""
+    """Messages and bytes per key expression, updated from Zenoh's callbacks.
 
-    def __init__(self) -> None:
+    ``rejections`` (``--insecure``, where the edge checks sizes only): a frame on a tx key counts
+    only if it is a measurement (uplink) or a command (downlink), else it is counted there by
+    cause. Plants and controllers never send anything else; a frame on an rx key still counts
+    whatever it holds, since the relay delivers frames it corrupted on purpose.
+    """
+
+    def __init__(self, rejections: Any = None) -> None:
         self.messages: dict[str, int] = {}
         self.bytes: dict[str, int] = {}
         self.last_ns = time.monotonic_ns()
         self._lock = threading.Lock()
+        self._rejections = rejections
 
     def on_sample(self, sample: Any) -> None:
         key = str(sample.key_expr)
         size = len(sample.payload)
+        if self._rejections is not None and key.endswith("/tx"):
+            try:
+                payload = sample.payload
+                decode(payload if type(payload) is bytes else payload.to_bytes(),
+                       Measurement if "/uplink/" in key else Command)
+            except WireError as exc:
+                self._rejections.count(key, exc.cause)
+                return
         with self._lock:
             self.messages[key] = self.messages.get(key, 0) + 1
             self.bytes[key] = self.bytes.get(key, 0) + size
@@ -142,8 +157,8 @@ def run_monitor(run_id: str, options: ZenohOptions, save: Callable[[dict], None]
     ``discover``: the processes that write on the data plane, whose "done" ends the count
     (:class:`WritersDone`). The report's ``drain`` says how the count ended and what it waited for.
     """
-    counter = DataPlaneCounter()
     with ProcessRuntime("monitor", RunKeys(run_id), options, peers=peers) as run:
+        counter = DataPlaneCounter(None if run.edge.secure else run.rejections)
         run.subscribe_samples(run.keys.data_plane, counter.on_sample)
         done = WritersDone(run.keys, writers, run.rejections, discover)
         if discover is not None:

@@ -231,6 +231,25 @@ def test_the_monitor_counts_apart_whatever_is_not_authenticated() -> None:
     assert got["replay"] == 10 and got["key"] == 1 and got["auth"] + got["size"] == N
 
 
+def test_without_authentication_the_monitor_counts_on_tx_keys_only_what_decodes() -> None:
+    """--insecure: the edge checks sizes only, so the monitor's own check is all that keeps an
+    outsider's junk out of the plant's and the controller's sent counts."""
+    rejections = Rejections(KEYS)
+    counter = DataPlaneCounter(rejections)
+    measurement, command = encode(VALID[ROBOT.uplink_tx]), encode(VALID[ROBOT.downlink_tx])
+    junk = [bytes(7), measurement[:-1], measurement[:-4] + bytes(4), encode(VALID[ROBOT.ack]), b"\xff" * 40]
+    samples = [(ROBOT.uplink_tx, measurement)] * 50 + [(ROBOT.uplink_tx, frame) for frame in junk * 20]
+    samples += [(ROBOT.downlink_tx, measurement), (ROBOT.downlink_tx, command)]  # a measurement is no command
+    samples += [(ROBOT.downlink_rx, bytes(7))]  # delivered: the relay's corruption looks like this
+    for key, payload in samples:
+        counter.on_sample(SimpleNamespace(key_expr=key, payload=payload))
+    assert counter.report() == {"r0/uplink/tx": {"messages": 50, "bytes": 50 * len(measurement)},
+                                "r0/downlink/tx": {"messages": 1, "bytes": len(command)},
+                                "r0/downlink/rx": {"messages": 1, "bytes": 7}}
+    # Four of the five junk frames fail their checksum; an ack, and the measurement on the downlink, their kind.
+    assert {cause: n for cause, n in rejections.by_cause.items() if n} == {"crc": 80, "schema": 21}
+
+
 def _done(role: str, state: str = "done") -> bytes:
     return encode(Status(role, state, 4242, "", {}))
 
