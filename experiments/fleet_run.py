@@ -124,7 +124,7 @@ class FleetOrchestrator(Orchestrator):
                     if p.get("diverged_at_s") is not None}
         summary = fleet_summary(config, request.seed, FleetRun(runs, relay["channels"], scenarios,
                                                                dict(sorted(diverged.items()))), wall,
-                                self.run_id, clock=request.clock, extras=extras, processes=self.reports)
+                                self.run_id, clock=request.clock, extras=extras, processes=self.process_reports())
         write_json_atomic(out / "summary.json", summary)
         return summary
 

@@ -351,7 +351,8 @@ class FleetSummary(_Record):
     channel: dict[str, ChannelCounters] = Field(description="Each shared channel's counters, by name.")
     out: str | None = Field(None, description="The run directory (--json output only; null without --out).")
     processes: dict[str, dict[str, Any]] | None = Field(
-        None, description="A distributed run's: each process's final report, by name (plant-w0, relay, …).")
+        None, description="A distributed run's: each process's final report, by name (plant-w0, relay, …), "
+                          "and the orchestrator's (what it refused on the status keys, by cause).")
 
 
 class DistributedSummary(_RunSummary):
@@ -364,7 +365,8 @@ class DistributedSummary(_RunSummary):
     tick_lateness_ms: Stats | None = Field(None, description="Lateness of the plant's ticks (ms; realtime only).")
     kept_up: bool | None = Field(None, description=KEPT_UP + "; null in lockstep")
     processes: dict[str, dict[str, Any]] | None = Field(
-        None, description="Each process's own final report, by role (free-form).")
+        None, description="Each process's own final report, by role (free-form), and the orchestrator's "
+                          "(what it refused on the status keys, by cause).")
 
 
 class CompareSummary(_Record):

@@ -454,13 +454,17 @@ class Orchestrator:
             if child.returncode != 0:
                 raise ProcessFailure(self._exit_message(role, "did not exit cleanly after the run"))
 
+    def process_reports(self) -> dict[str, dict[str, Any]]:
+        """Every process's final report, by name, and this one's: what it refused on the status keys."""
+        return {**self.reports, "orchestrator": {"rejected": self.edge.rejections.report()}}
+
     def _summarise(self, wall: float) -> dict[str, Any]:
         request = self.request
         out = request.out_dir
         trace = join_traces(out / "plant_trace.csv", read_csv(out / "controller_log.csv"), request.config,
                             out / "trace.csv")
         summary = dump(distributed_summary(self.run_id, request.config, request.seed, request.clock, wall,
-                                           compute_metrics(trace, request.config), self.reports))
+                                           compute_metrics(trace, request.config), self.process_reports()))
         write_json_atomic(out / "summary.json", summary)
         return summary
 

@@ -76,7 +76,7 @@ def test_a_lockstep_run_under_attack_is_the_clean_run(tmp_path: Path) -> None:
         assert monitor["delivered"] == relay["delivered"]
     assert summary["receivers"] == clean.receivers
     # The attack was seen, counted apart, at every receiver.
-    for role in ("plant", "controller", "relay", "monitor"):
+    for role in ("plant", "controller", "relay", "monitor", "orchestrator"):
         assert rejected(summary, role)["total"] > 0, role
     # The flood stops when the plant is done, and the attacker's puts may be dropped by Zenoh under load
     # (its client uses the default congestion control): the unit fuzz tests put 10,000 to every handler;

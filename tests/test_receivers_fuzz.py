@@ -211,6 +211,11 @@ def test_the_orchestrator_survives_anything_on_the_status_keys(tmp_path: Path) -
     # Every malformed one refused; the rest are bit flips that left a valid status of the same role
     # and pid (unauthenticated, nothing tells them from the real one: they update its status).
     assert orchestrator.edge.rejections.total >= refused > 2 * N * 0.95
+    # What it refused goes into the summary's processes, beside the processes' own reports.
+    orchestrator.reports["relay"] = {"rejected": {"total": 0}}
+    reports = orchestrator.process_reports()
+    assert reports["relay"] == {"rejected": {"total": 0}}
+    assert reports["orchestrator"]["rejected"]["total"] == orchestrator.edge.rejections.total
 
 
 def test_the_monitor_counts_apart_whatever_is_not_authenticated() -> None:

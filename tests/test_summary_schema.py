@@ -161,7 +161,8 @@ def test_lockstep_run_summary_and_json_validate_and_equal_the_in_process_counts(
     written = _validated((out / "summary.json").read_text(), DistributedSummary)
     assert printed == {**written, "out": str(out)}
     assert printed["clock"] == "lockstep" and printed["tick_lateness_ms"] is None and printed["kept_up"] is None
-    assert printed["latency_ms"]["n"] > 0 and set(printed["processes"]) == {"plant", "controller", "relay", "monitor"}
+    assert printed["latency_ms"]["n"] > 0 and set(printed["processes"]) == {"plant", "controller", "relay", "monitor",
+                                                                                  "orchestrator"}
     for direction in ("uplink", "downlink"):
         assert set(printed["links"][direction]) == {"relay", "monitor"}
         assert printed["messages"][direction] == printed["links"][direction]["monitor"]["sent"]
