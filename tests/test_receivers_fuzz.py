@@ -317,6 +317,38 @@ def test_a_writer_that_is_gone_ends_the_count_only_once_the_traffic_is_quiet() -
     assert done.ending(0.0) == "done"
 
 
+def test_one_writer_gone_ends_no_count_while_another_has_not_said_done() -> None:
+    """"gone" ends the count only when every writer that did not say done is gone: the relay done
+    and the plant killed leave the controller, still running, to be counted."""
+    done = WritersDone(KEYS, ("plant", "controller", "relay"), Rejections(KEYS))
+    done.on_status(KEYS.status("relay"), _done("relay"))
+    done.on_peer("plant", False)
+    assert done.ending(10 * DRAIN_S) is None
+    done.on_peer("controller", False)
+    assert done.ending(DRAIN_S) == "gone"
+
+
+def test_a_bad_status_is_counted_by_its_own_cause() -> None:
+    rejections = Rejections(KEYS)
+    done = WritersDone(KEYS, ("plant",), rejections)
+    flipped = bytearray(_done("plant"))
+    flipped[-1] ^= 1  # in its checksum
+    done.on_status(KEYS.status("plant"), bytes(flipped))
+    done.on_status(KEYS.status("plant"), _done("plant")[:3])  # no longer than a checksum
+    assert {cause: n for cause, n in rejections.by_cause.items() if n} == {"crc": 1, "size": 1}
+    assert done.ending(0.0) is None
+
+
+def test_each_counted_frame_restarts_the_quiet(monkeypatch) -> None:
+    """The quiet rule reads the time of the last counted frame: each one must set it."""
+    import ncs.runtime.monitor as monitor
+
+    counter = DataPlaneCounter()
+    monkeypatch.setattr(monitor.time, "monotonic_ns", lambda: 123_456_789)
+    counter.on_sample(SimpleNamespace(key_expr=ROBOT.uplink_tx, payload=b"x" * 40))
+    assert counter.last_ns == 123_456_789
+
+
 def test_every_writer_gone_and_none_done_still_waits_for_quiet() -> None:
     done = WritersDone(KEYS, PEERS, Rejections(KEYS))
     for role in PEERS:

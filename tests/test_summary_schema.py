@@ -22,7 +22,7 @@ from ncs.loop.summary import (
     json_schema_text,
     parse_summary,
 )
-from ncs.runtime.supervisor import distributed_summary
+from ncs.runtime.supervisor import distributed_summary, monitor_counts
 from tests.cli_helpers import ROOT
 from tests.cli_helpers import invoke_ok as _invoke
 
@@ -121,6 +121,14 @@ def test_a_distributed_summary_maps_the_processes_counters() -> None:
     assert summary.links.uplink.monitor.dropped == 1 and summary.links.uplink.relay.drops_by_cause == {"loss": 1}
     assert summary.tick_lateness_ms is not None and summary.tick_lateness_ms.n == 4
     assert isinstance(parse_summary(summary.model_dump_json()), DistributedSummary)
+
+
+def test_the_monitors_dropped_is_sent_minus_delivered_even_below_zero() -> None:
+    """More delivered than sent (an outsider's frames on an rx key under --insecure) must show, not be hidden."""
+    counts = monitor_counts({"r0/uplink/tx": {"messages": 10, "bytes": 1400},
+                             "r0/uplink/rx": {"messages": 12, "bytes": 1700}}, "r0")
+    assert counts["uplink"] == {"sent": 10, "delivered": 12, "dropped": -2, "bytes": 1400, "bytes_delivered": 1700}
+    assert counts["downlink"] == {"sent": 0, "delivered": 0, "dropped": 0, "bytes": 0, "bytes_delivered": 0}
 
 
 def test_the_schema_refuses_what_it_does_not_document() -> None:

@@ -312,3 +312,37 @@ def test_a_refused_frame_leaves_nothing_for_the_garbage_collector() -> None:
     finally:
         gc.enable()
     assert {cause: n for cause, n in edge.rejections.by_cause.items() if n} == {"auth": 40, "replay": 20}
+
+
+@pytest.mark.parametrize("secret", [None, RunSecret.generate()], ids=["insecure", "authenticated"])
+@pytest.mark.parametrize(("key", "size", "refused"), [
+    (ROBOT.uplink_tx, 512, False), (ROBOT.uplink_tx, 513, True), (ROBOT.uplink_tx, 20_000, True),
+    (KEYS.status("plant"), 64 * 1024, False), (KEYS.status("plant"), 64 * 1024 + 1, True),
+])
+def test_the_edge_bounds_each_keys_frames_with_or_without_authentication(secret, key: str, size: int,
+                                                                          refused: bool) -> None:
+    """512 B for a data or lockstep frame, 64 KiB for a status report, the bound included; checked
+    before anything else, so a frame past it is refused for its size even when it is not signed."""
+    from ncs.runtime.edge import Edge
+
+    error = Edge(secret, KEYS, "monitor").check(key, size, bytes(size), None)
+    if refused:
+        assert error is not None and error.cause == "size"
+        assert str(error) == f"expected at most {512 if size < 30_000 else 64 * 1024} bytes, got {size}"
+    elif secret is None:
+        assert error is None
+    else:
+        assert error is not None and error.cause == "auth"  # within bounds: on to the MAC, which it lacks
+
+
+def test_rejections_name_256_keys_and_count_the_rest_as_other() -> None:
+    from ncs.runtime.edge import Rejections
+
+    rejections = Rejections(KEYS)
+    for robot in range(300):
+        rejections.count(KEYS.robot(robot).uplink_tx, "auth")
+    report = rejections.report()
+    named = {key: causes for key, causes in report["by_key"].items() if key != "other"}
+    assert len(named) == 256 and all(causes == {"auth": 1} for causes in named.values())
+    assert report["by_key"]["other"] == {"auth": 300 - 256}
+    assert report["auth"] == report["total"] == 300
