@@ -21,7 +21,7 @@ from ncs.config.fleet import GOLDEN_ANGLE, FleetConfig
 from ncs.config.loading import load_config
 from ncs.core.errors import ConfigError, DivergenceError
 from ncs.core.seeding import DISTURBANCE
-from ncs.experiments.fleet import headline, simulate_fleet_to_dir
+from ncs.experiments.fleet import fleet_block, headline, robot_records, simulate_fleet_to_dir
 from ncs.experiments.sweep import SweepSpec, parse_axis, run_sweep
 from ncs.loop.fleet import simulate_fleet
 from ncs.loop.simulation import Run, simulate
@@ -347,3 +347,90 @@ def test_a_fleet_runs_closing_line_says_how_to_show_it_and_ncs_show_does_not_rep
     assert f"results in {out} (ncs show {out})" in " ".join(ran.split())
     shown = invoke_ok("show", str(out)).stdout
     assert "fleet: N_up" in shown and "(ncs show" not in shown
+
+
+# -- aggregation: the fleet block and the headline, from hand-built records -----------------------------------------
+def _record(robot: int, iae_ss: float | None, n_updates: int, inside: bool, diverged_at_s: float | None = None,
+            sent: int = 10, delivered: int = 8) -> dict:
+    """A ``robots`` record as robot_records makes it: a diverged robot has no IAE_ss and is not in the set."""
+    link = {"sent": sent, "delivered": delivered, "dropped": sent - delivered, "drops_by_cause": {}}
+    return {"robot": robot, "iae_ss": iae_ss, "iac_ss": None if iae_ss is None else 2 * iae_ss,
+            "n_updates": n_updates, "in_ultimate_set": inside, "diverged_at_s": diverged_at_s,
+            "uplink": dict(link), "downlink": dict(link)}
+
+
+def test_without_a_divergence_the_fleets_worst_robot_has_the_largest_iae_ss():
+    records = [_record(0, 0.10, 100, True), _record(1, 0.30, 120, False), _record(2, 0.05, 90, True)]
+    block = fleet_block(records, 0.01)
+    assert block["worst"] == {"robot": 1, "iae_ss": 0.30, "in_ultimate_set": False, "diverged_at_s": None}
+    assert block["diverged"] == 0 and block["in_ultimate_set"] == 2 and block["all_in_ultimate_set"] is False
+
+
+def test_the_fleets_worst_robot_is_the_one_that_diverged_first_and_its_counts_cover_every_robot():
+    """Robots 1 (at 7.2 s) and 3 (at 5.0 s) diverge: the worst is robot 3; the two that finish are in the set, but
+    not every robot is; N_up's total and mean are over all four robots, IAE_ss's mean over the two that finished."""
+    records = [_record(0, 0.10, 100, True), _record(1, None, 80, False, 7.2), _record(2, 0.20, 120, True),
+               _record(3, None, 50, False, 5.0)]
+    block = fleet_block(records, 0.01)
+    assert block["worst"] == {"robot": 3, "iae_ss": None, "in_ultimate_set": False, "diverged_at_s": 5.0}
+    assert block["diverged"] == 2 and block["in_ultimate_set"] == 2 and block["all_in_ultimate_set"] is False
+    assert block["total"]["n_updates"] == 100 + 80 + 120 + 50
+    assert block["mean"]["n_updates"] == pytest.approx((100 + 80 + 120 + 50) / 4)
+    assert block["mean"]["iae_ss"] == pytest.approx((0.10 + 0.20) / 2)
+    assert block["mean"]["iac_ss"] == pytest.approx((0.20 + 0.40) / 2)
+    assert block["total"]["sent"].total == 4 * 2 * 10 and block["total"]["delivered"].total == 4 * 2 * 8
+
+
+def test_a_diverged_robots_record_has_no_figures_and_is_not_in_the_ultimate_set():
+    run = simulate_fleet(load_config(None, ["duration=0.5", "fleet.robots=3"]), SEED)
+    records = robot_records(run._replace(diverged={1: (0.25, "injected")}))
+    assert records[1]["in_ultimate_set"] is False and records[1]["diverged_at_s"] == 0.25
+    assert records[1]["iae_ss"] is None and records[1]["iac_ss"] is None
+    assert records[1]["ultimate_set_violation"] is None
+    assert records[0]["diverged_at_s"] is None and records[0]["iae_ss"] is not None
+    block = fleet_block(records, 0.01)
+    assert block["all_in_ultimate_set"] is False and block["diverged"] == 1 and block["worst"]["robot"] == 1
+    assert block["in_ultimate_set"] == sum(1 for r in (records[0], records[2]) if r["in_ultimate_set"])
+
+
+def _fleet_summary(worst_iae_ss: float | None, inside: int, robots: int = 3, diverged: int = 0,
+                   utilizations: tuple[float, ...] = (0.9, 0.2)) -> dict:
+    """A fleet summary as summary.json holds it, reduced to what headline reads."""
+    return {"kind": "fleet", "wall_s": 1.5,
+            "channel": {f"c{i}": {"utilization": u} for i, u in enumerate(utilizations)},
+            "fleet": {"robots": robots, "mean": {"n_updates": 100.0, "iae_ss": 0.2, "iac_ss": 0.4},
+                      "worst": {"robot": 0, "iae_ss": worst_iae_ss}, "in_ultimate_set": inside,
+                      "all_in_ultimate_set": inside == robots, "diverged": diverged,
+                      "total": {"sent": {"uplink": 30, "downlink": 30, "total": 60},
+                                "delivered": {"uplink": 25, "downlink": 27, "total": 52},
+                                "dropped": {"uplink": 5, "downlink": 3, "total": 8}}}}
+
+
+def test_a_fleets_headline_counts_what_was_sent_and_the_busiest_channel():
+    figures = headline(_fleet_summary(0.3, 3))
+    assert figures["messages"] == 60 and figures["dropped"] == 8  # sent (not the 52 delivered), both directions
+    assert figures["utilization"] == 0.9  # channels at 0.9 and 0.2: the busiest
+    assert headline(_fleet_summary(0.3, 3, utilizations=(0.2, 0.9)))["utilization"] == 0.9
+    assert figures["worst_iae_ss"] == 0.3 and figures["in_ultimate_set"] is True and figures["robots"] == 3
+
+
+def test_a_fleets_headline_is_in_the_set_only_if_every_robot_is_and_a_divergence_is_infinitely_worst():
+    assert headline(_fleet_summary(0.3, 2))["in_ultimate_set"] is False  # 2 of 3 robots in the set
+    assert headline(_fleet_summary(0.3, 0))["in_ultimate_set"] is False
+    diverged = headline(_fleet_summary(None, 2, diverged=1))
+    assert diverged["worst_iae_ss"] == math.inf and diverged["diverged"] == 1 and diverged["in_ultimate_set"] is False
+
+
+def test_a_distributed_single_runs_headline_counts_the_relays_drops_not_the_monitors():
+    """The monitor's dropped is sent − delivered as it saw them (in flight included): the relay's counters decide."""
+    def side(dropped: int) -> dict:
+        return {"sent": 50, "delivered": 50 - dropped, "dropped": dropped}
+
+    summary = {"kind": "run", "n_updates": 40, "iae_ss": 0.2, "iac_ss": 0.5, "wall_s": 2.0, "in_ultimate_set": True,
+               "messages": {"uplink": 50, "downlink": 50, "total": 100},
+               "links": {"uplink": {"relay": side(3), "monitor": side(4)},
+                         "downlink": {"relay": side(2), "monitor": side(7)}}}
+    figures = headline(summary)
+    assert figures["dropped"] == 3 + 2 and figures["messages"] == 100
+    assert figures["robots"] == 1 and figures["diverged"] == 0 and figures["worst_iae_ss"] == 0.2
+    assert figures["utilization"] is None  # no channel

@@ -23,7 +23,15 @@ from ncs.config.loading import load_config
 from ncs.core.errors import ConfigError
 from ncs.experiments.baseline import find_baseline, metrics_of, with_trigger
 from ncs.experiments.rundir import RunDirError
-from ncs.experiments.sweep import SweepError, SweepSpec, check_sweep_dir, parse_axis, parse_seeds, run_id_of
+from ncs.experiments.sweep import (
+    SweepError,
+    SweepResult,
+    SweepSpec,
+    check_sweep_dir,
+    parse_axis,
+    parse_seeds,
+    run_id_of,
+)
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.plant.triggers import PeriodicTrigger
@@ -132,6 +140,39 @@ def test_a_restarted_sweep_reruns_only_the_unfinished_run(tmp_path):
     for run_id, mtime in kept.items():
         assert (out / run_id / "summary.json").stat().st_mtime_ns == mtime
     assert [r["iae_ss"] for r in second["runs"]] == [r["iae_ss"] for r in first["runs"]]
+
+
+def _fleet_seed(worst_iae_ss: float | None, all_in: bool, diverged: int, utilization: float, sent: int) -> dict:
+    """One seed's fleet summary of three robots, reduced to what the sweep's headline reads."""
+    return {"kind": "fleet", "wall_s": 1.0, "channel": {"air": {"utilization": utilization}},
+            "fleet": {"robots": 3, "mean": {"n_updates": 50.0, "iae_ss": 0.1, "iac_ss": 0.2},
+                      "worst": {"robot": 0, "iae_ss": worst_iae_ss}, "in_ultimate_set": 3 if all_in else 1,
+                      "all_in_ultimate_set": all_in, "diverged": diverged,
+                      "total": {"sent": {"total": sent}, "dropped": {"total": sent // 10}}}}
+
+
+def test_a_fleet_points_row_takes_the_worst_seed_and_means_over_the_seeds():
+    """Seed 0 clean (worst IAE_ss 0.2, every robot in the set); seed 1 with a robot out of the set and one diverged:
+    the point's worst IAE_ss is inf, it is not in the set, one robot diverged (the most in a seed), and messages,
+    drops and utilization are the seeds' means."""
+    spec = SweepSpec((parse_axis("robots=3"),), ("event",), (0, 1), duration=1.0)
+    points = spec.points()
+    summaries = (_fleet_seed(0.2, True, 0, 0.4, 100), _fleet_seed(None, False, 1, 0.6, 200))
+    result = SweepResult(spec, Path("unused"), tuple(points), summaries, tuple(p.run_id for p in points), ())
+    [row] = result.fleet_rows()
+    assert row["n_seeds"] == 2 and row["robots"] == 3
+    assert row["worst_iae_ss"] == float("inf") and row["in_ultimate_set"] is False and row["diverged"] == 1
+    assert row["messages"] == pytest.approx((100 + 200) / 2) and row["dropped"] == pytest.approx((10 + 20) / 2)
+    assert row["utilization"] == pytest.approx((0.4 + 0.6) / 2)
+    # both seeds clean: the larger worst IAE_ss, and in the set
+    clean = SweepResult(spec, Path("unused"), tuple(points),
+                        (_fleet_seed(0.2, True, 0, 0.4, 100), _fleet_seed(0.5, True, 0, 0.6, 100)), (), ())
+    [row] = clean.fleet_rows()
+    assert row["worst_iae_ss"] == 0.5 and row["in_ultimate_set"] is True and row["diverged"] == 0
+    # two seeds that diverge: the most robots that diverged in one seed, not their sum
+    twice = SweepResult(spec, Path("unused"), tuple(points),
+                        (_fleet_seed(None, False, 1, 0.4, 100), _fleet_seed(None, False, 2, 0.6, 100)), (), ())
+    assert twice.fleet_rows()[0]["diverged"] == 2
 
 
 def _spec(*params: str) -> SweepSpec:
