@@ -255,6 +255,124 @@ def test_a_measurement_of_a_stopped_robot_is_refused_as_out_of_protocol():
     assert relay.queue.robot_report(0)["uplink"]["rejected"] == 1 and relay.held == {}
 
 
+# -- the relay's protocol checks, frame by frame ----------------------------------------------
+def two_workers(strict: bool = False) -> tuple[_Run, FleetRelay]:
+    """A relay over robots 0 and 1, a worker each (time trigger, ideal network), its puts recorded in ``run.sent``."""
+    run = _Run([])
+    run.edge.secure = strict
+    relay = FleetRelay(run, fleet_config(2, 'trigger.kind="time"', duration=0.5), SEED, [(0,), (1,)])
+    relay._up_pubs = [run.declare_publisher(k.uplink_rx) for k in relay.keys]
+    relay._down_pubs = [run.declare_publisher(k.downlink_rx) for k in relay.keys]
+    relay._grant_pubs = [run.declare_publisher(relay.keys[g[0]].grant) for g in relay.groups]
+    return run, relay
+
+
+def causes(run: _Run) -> dict[str, int]:
+    return {cause: n for cause, n in run.rejections.by_cause.items() if n}
+
+
+def measurement_0(relay: FleetRelay, robot: int, seq: int = 0) -> bytes:
+    """Robot ``robot``'s sample 0 as its plant puts it, numbered ``seq``."""
+    message = PlantSide(make_plant(relay.config.robot_scenario(robot), SEED, robot), relay.n_samples).sample()
+    return encode(Measurement.of(robot, seq, message.sample, message.sample.t, 0))
+
+
+def corrupted(frame: bytes) -> bytes:
+    return frame[:-1] + bytes([frame[-1] ^ 1])
+
+
+def test_the_fleet_relay_waits_for_the_measurements_an_advance_counts():
+    """Zenoh may hand the relay an Advance before the measurement it counts (another key): no grant until it comes."""
+    run, relay = two_workers()
+    relay.dispatch(relay.keys[0].advance, encode(Advance(0, 0, 0.01, 1)))
+    relay.dispatch(relay.keys[1].advance, encode(Advance(1, 0, 0.01, 0)))
+    assert run.sent == [] and relay.k == 0 and relay.blocked_on == "plant worker 0's measurement 0"
+    relay.dispatch(relay.keys[0].uplink_tx, measurement_0(relay, 0))
+    assert [key for key, _ in run.sent] == [relay.keys[0].uplink_rx]  # forwarded on the ideal link at once
+    assert relay.blocked_on == "robot 0's controller's answer"
+    relay.dispatch(relay.keys[0].ack, encode(Ack(0, 0, 0)))
+    assert [key for key, _ in run.sent[1:]] == [relay.keys[0].grant, relay.keys[1].grant] and relay.k == 1
+    assert causes(run) == {}
+
+
+@pytest.mark.parametrize("frames", [
+    [Advance(1, 0, 0.01, 0)],  # robot 1's on worker 0's key (its head is robot 0)
+    [Advance(0, 0, 0.01, 0), Advance(0, 0, 0.01, 1)],  # a second of step 0
+    [Advance(0, 0, 0.02, 0)],  # to t_2, not t_1
+    [Advance(0, 0, 0.01, -1)],
+    [Advance(0, 1, 0.02, 0)],  # of step 1, at step 0
+], ids=["another-robot", "twice", "wrong-t-until", "negative-meas-sent", "wrong-step"])
+@pytest.mark.parametrize("strict", [False, True], ids=["insecure", "authenticated"])
+def test_the_fleet_relay_refuses_an_advance_out_of_its_step(frames, strict):
+    """Counted as protocol and ignored (the step as it was); with authentication on, a failure."""
+    run, relay = two_workers(strict)
+    *taken, forged = frames
+    for advance in taken:
+        relay.dispatch(relay.keys[0].advance, encode(advance))
+    if strict:
+        with pytest.raises(ProcessFailure, match=r"^relay: expected worker 0's advance to t = 0\.01 \(robot 0\)"):
+            relay.dispatch(relay.keys[0].advance, encode(forged))
+    else:
+        relay.dispatch(relay.keys[0].advance, encode(forged))
+    assert causes(run) == {"protocol": 1}
+    assert relay.steps == [taken[0] if taken else None, None] and relay.k == 0
+
+
+@pytest.mark.parametrize(("t_sim", "taken"), [
+    (0.0, False), (0.005, False),  # before t_1: it would have been told at step 0 or 1
+    (0.01, True), (0.015, True), (0.02, True),  # finishing [t_1, t_2) or sampling t_2
+    (0.025, False),
+])
+def test_at_step_2_the_fleet_relay_takes_a_stop_only_within_t1_to_t2(t_sim, taken):
+    run, relay = two_workers()
+    for k in range(2):  # two empty steps (no measurement)
+        for w in range(2):
+            relay.dispatch(relay.keys[w].advance, encode(Advance(w, k, 0.01 * (k + 1), 0)))
+    assert relay.k == 2
+    relay.dispatch(relay.keys[0].advance, encode(Stopped(0, t_sim)))
+    assert relay.stopped == ({0: t_sim} if taken else {})
+    assert causes(run) == ({} if taken else {"protocol": 1})
+
+
+@pytest.mark.parametrize("seq", [0, 1], ids=["replayed", "renumbered"])
+def test_the_fleet_relay_refuses_a_second_measurement_of_a_robot_in_one_step(seq):
+    run, relay = two_workers()
+    first = measurement_0(relay, 0)
+    relay.dispatch(relay.keys[0].uplink_tx, first)
+    relay.dispatch(relay.keys[0].uplink_tx, measurement_0(relay, 0, seq))
+    assert causes(run) == {"protocol": 1}
+    assert relay.queue.robot_report(0)["uplink"]["rejected"] == 1
+    assert list(relay.held) == [0] and relay.held[0].frame == first
+
+
+
+def command(seq: int) -> bytes:
+    """Robot 1's controller's command ``seq``, answering measurement 0 at t = 0."""
+    return encode(Command(1, seq, 0, 0, 0.0, 0.0, 0, 0, (0.0, 0.0)))
+
+
+@pytest.mark.parametrize(("direction", "frame", "cause"), [
+    ("uplink", lambda relay: measurement_0(relay, 1, seq=5), "range"),  # measurement 0 is due
+    ("uplink", lambda relay: corrupted(measurement_0(relay, 1)), "crc"),
+    ("downlink", lambda relay: command(5), "range"),  # command 0 is due
+    ("downlink", lambda relay: corrupted(command(0)), "crc"),
+    ("downlink", lambda relay: command(0), "protocol"),  # no measurement of robot 1 delivered to answer
+], ids=["uplink-range", "uplink-crc", "downlink-range", "downlink-crc", "downlink-protocol"])
+@pytest.mark.parametrize("strict", [False, True], ids=["insecure", "authenticated"])
+def test_the_fleet_relay_counts_a_refused_frame_by_its_cause_and_on_its_link(direction, frame, cause, strict):
+    """With authentication on, a frame out of range or protocol is the robot's own sender out of step: a failure."""
+    run, relay = two_workers(strict)
+    key = relay.keys[1].uplink_tx if direction == "uplink" else relay.keys[1].downlink_tx
+    if strict and cause != "crc":
+        with pytest.raises(ProcessFailure, match=r"^relay: expected "):
+            relay.dispatch(key, frame(relay))
+    else:
+        relay.dispatch(key, frame(relay))
+    assert causes(run) == {cause: 1}
+    assert relay.queue.robot_report(1)[direction]["rejected"] == 1
+    assert relay.held == {} and run.sent == []
+
+
 @pytest.mark.parametrize(("n", "k", "expected"), [
     (5, 2, [(0, 1), (2, 3), (4,)]), (3, 1, [(0,), (1,), (2,)]), (3, 3, [(0, 1, 2)]),
 ])

@@ -245,3 +245,55 @@ def test_a_fleet_worker_takes_its_grant_after_junk_on_a_robots_downlink_as_a_sin
     else:
         assert worker.failure is None and resumed == [1]
         assert runtime.rejections.by_cause["protocol"] == 0
+
+
+#: (awaiting, grants): the worker awaits a grant for t < ``awaiting`` after no command; the last grant is out of place.
+GRANTS_OUT_OF_PLACE = [
+    (None, [Grant(0, 0.01, 0.01, 0)]),  # none awaited
+    (0.01, [Grant(0, 0.02, 0.02, 0)]),  # the wrong window
+    (0.01, [Grant(1, 0.01, 0.01, 0)]),  # another robot's (robot 0 heads this worker)
+    (0.01, [Grant(0, 0.01, 0.01, 1), Grant(0, 0.01, 0.01, 1)]),  # a second, while the first waits for its command
+    (0.01, [Grant(0, 0.01, 0.01, -1)]),
+]
+GRANT_IDS = ["unawaited", "wrong-window", "wrong-robot", "second-pending", "negative-count"]
+
+
+def fleet_worker(tmp_path: Path, strict: bool, awaiting: float | None):
+    """Plant worker 0 of robots 0 and 1, its resumption recorded rather than run."""
+    from ncs.runtime.fleet import FleetPlantWorker
+
+    runtime = StandInRuntime()
+    worker = FleetPlantWorker(load_config(None, ["duration=0.05", "fleet.robots=2"]), 0, (0, 1), runtime, tmp_path)
+    worker.strict = strict
+    resumed: list[int] = []
+    worker._resume = lambda: resumed.append(worker.cmds_seen)
+    worker._awaiting = awaiting
+    return worker, runtime, resumed
+
+
+@pytest.mark.parametrize(("awaiting", "grants"), GRANTS_OUT_OF_PLACE, ids=GRANT_IDS)
+def test_without_authentication_a_fleet_worker_refuses_a_grant_out_of_place(tmp_path: Path, awaiting, grants) -> None:
+    """Anyone may have put it: counted as protocol and ignored, the worker still waiting."""
+    worker, runtime, resumed = fleet_worker(tmp_path, False, awaiting)
+    for grant in grants:
+        worker.on_message(runtime.keys.robot(0).grant, encode(grant))
+    assert worker.failure is None and resumed == []
+    assert {cause: n for cause, n in runtime.rejections.by_cause.items() if n} == {"protocol": 1}
+    assert worker._awaiting == awaiting
+
+
+@pytest.mark.parametrize(("commands", "awaiting", "grants"), [
+    *((0, *case) for case in GRANTS_OUT_OF_PLACE),
+    (1, 0.01, [Grant(0, 0.01, 0.01, 0)]),  # one frame on a downlink, none delivered
+], ids=[*GRANT_IDS, "fewer-commands-than-seen"])
+def test_with_authentication_a_grant_out_of_place_fails_the_fleet_worker(tmp_path: Path, commands, awaiting,
+                                                                          grants) -> None:
+    """Only the relay's frames get here: a grant out of place, or counting fewer commands than came, is a
+    disagreement."""
+    worker, runtime, resumed = fleet_worker(tmp_path, True, awaiting)
+    for _ in range(commands):
+        worker.on_message(runtime.keys.robot(1).downlink_rx, bytes(7))
+    for grant in grants:
+        worker.on_message(runtime.keys.robot(0).grant, encode(grant))
+    assert isinstance(worker.failure, ProcessFailure) and resumed == []
+    assert str(worker.failure).startswith("plant: expected a grant for t < ")
