@@ -35,7 +35,7 @@ def test_the_controller_counts_each_implausible_measurement_once_and_answers_non
     side = ControllerSide(make_law(CONFIG), Grid(0.01, 10))
     for count in (1, 2):
         assert side.accept(0.0, Measurement(1, 0, _sample_at(0, 0.0))) is None   # seq 1 at sample 0
-        assert side.last_refusal == "measurement 1 at sample 0: expected 0 <= seq <= k"
+        assert side.last_refusal == "measurement 1 at sample 0: expected 0 ≤ seq ≤ k"
         assert side.receiver == {"received": 0, "used": 0, "stale": 0, "rejected": count}
     command = side.accept(0.002, Measurement(0, 0, _sample_at(0, 0.0)))
     assert side.last_refusal is None
