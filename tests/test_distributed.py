@@ -204,8 +204,10 @@ def test_no_pin_loop_leaves_the_processes_where_the_system_puts_them(tmp_path: P
     run_json("--trigger", "time", "--duration", "1", "--no-pin-loop", "--out", str(tmp_path / "run"))
     processes = json.loads((tmp_path / "run" / "summary.json").read_text())["processes"]
     allowed = sorted(os.sched_getaffinity(0))
-    assert all(processes[r]["cpus"] == allowed and processes[r]["policy"] == "other" for r in processes)
-    assert all(processes[r]["tx_cpus"] is None and processes[r]["tx_threads"] == {} for r in processes)
+    children = ("plant", "controller", "relay", "monitor")
+    assert set(processes) == {*children, "orchestrator"}
+    assert all(processes[r]["cpus"] == allowed and processes[r]["policy"] == "other" for r in children)
+    assert all(processes[r]["tx_cpus"] is None and processes[r]["tx_threads"] == {} for r in children)
 
 
 def test_a_process_that_fails_after_its_report_fails_the_run(tmp_path: Path) -> None:
