@@ -86,8 +86,11 @@ class ZenohOptions:
                 raise ConfigError(f"--listen: expected a port of its own (the run's processes connect to it), got "
                                   f"{endpoint!r}")
             _check_free(endpoint)
-        if self.mode == "client" and self.connect:
-            _check_reachable(self.connect)
+        peer = self.mode == "peer" or (self.mode is None and self.config_file is None)  # Zenoh's default mode
+        if (self.mode == "client" or peer) and self.connect:
+            # A run's processes meet only through these endpoints: none reachable, none would ever meet.
+            _check_reachable(self.connect, "a Zenoh router to connect to in client mode" if self.mode == "client"
+                             else "a Zenoh router or peer to connect to, where the run's processes meet")
 
     def with_key(self, key_file: str | None, insecure: bool) -> ZenohOptions:
         """These options with the run's key file (or ``--insecure``) in place of their own."""
@@ -208,8 +211,8 @@ def _check_free(endpoint: str) -> None:
                                   f"({exc.strerror})") from None
 
 
-def _check_reachable(endpoints: tuple[str, ...], timeout_s: float = 1.0) -> None:
-    """Refuse a client's --connect when none of its tcp endpoints takes a connection (a router down, a wrong port)."""
+def _check_reachable(endpoints: tuple[str, ...], expected: str, timeout_s: float = 1.0) -> None:
+    """Refuse --connect when none of its tcp endpoints takes a connection (a router down, a wrong port)."""
     reasons = []
     for endpoint in endpoints:
         found = _socket_address(endpoint)
@@ -223,8 +226,7 @@ def _check_reachable(endpoints: tuple[str, ...], timeout_s: float = 1.0) -> None
                 return
             except OSError as exc:
                 reasons.append(f"{endpoint}: {exc.strerror or 'no answer'}")
-    raise ConfigError(f"--connect: expected a Zenoh router to connect to in client mode, got none reachable "
-                      f"({'; '.join(reasons)})")
+    raise ConfigError(f"--connect: expected {expected}, got none reachable ({'; '.join(reasons)})")
 
 
 def _bad_ipv4(host: str) -> bool:

@@ -274,7 +274,11 @@ def test_an_endpoint_in_use_or_unreachable_is_refused_before_anything_starts(in_
                   r"\(Address already in use\)$"),
                  (["--mode", "client", "--connect", "tcp/127.0.0.1:1"],
                   r"^error: --connect: expected a Zenoh router to connect to in client mode, got none reachable "
-                  r"\(tcp/127\.0\.0\.1:1: Connection refused\)$")]
+                  r"\(tcp/127\.0\.0\.1:1: Connection refused\)$"),
+                 # In peer mode too: the run's processes would wait their 30 s for each other, then fail.
+                 (["--connect", "tcp/127.0.0.1:1"],
+                  r"^error: --connect: expected a Zenoh router or peer to connect to, where the run's processes "
+                  r"meet, got none reachable \(tcp/127\.0\.0\.1:1: Connection refused\)$")]
         for args, pattern in cases:
             before = _tree(in_tmp)
             status, _, err = _main(monkeypatch, capsys, command, "--duration", "1", *args)
