@@ -60,10 +60,10 @@ class DataPlaneCounter:
 
     def on_sample(self, sample: Any) -> None:
         key = str(sample.key_expr)
-        size = len(sample.payload)
+        payload = sample.payload
+        size = len(payload)
         if self._rejections is not None and key.endswith("/tx"):
             try:
-                payload = sample.payload
                 decode(payload if type(payload) is bytes else payload.to_bytes(),
                        Measurement if "/uplink/" in key else Command)
             except WireError as exc:

@@ -150,45 +150,38 @@ def test_a_second_process_of_a_role_in_a_live_run_refuses_to_start(tmp_path: Pat
         first.wait()
 
 
+def run_beside_tokens(tmp_path: Path, tokens: list[str], *args: str) -> dict:
+    """``ncs run --json ARGS…`` through a router on which an outsider holds liveliness ``tokens``; its summary."""
+    import zenoh
+
+    port = free_port()
+    with zenoh.open(ZenohOptions("router", (), (f"tcp/127.0.0.1:{port}",)).build()) as router:
+        declared = [router.liveliness().declare_token(key) for key in tokens]
+        client = tmp_path / "client.json5"
+        client.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+                                      "scouting": {"multicast": {"enabled": False}}}))
+        result = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--json", "--trigger", "time",
+                                 "--duration", "1", *args, "--zenoh-config", str(client),
+                                 "--out", str(tmp_path / "run")],
+                                cwd=ROOT, capture_output=True, text=True, timeout=180)
+        for token in declared:
+            token.undeclare()
+    assert result.returncode == 0, result.stderr[-3000:]
+    return json.loads(result.stdout)
+
+
 @pytest.mark.lockstep
 def test_hundreds_of_liveliness_tokens_keep_no_run_from_starting(tmp_path: Path) -> None:
     """zenoh's default reply channel holds 256 replies, and a liveliness query with more never
     returned: 257 outsiders' tokens (which need no key) matching ``alive/*`` kept every run from
     starting. 300 on every run's alive keys and 300 on its instance keys must not."""
-    import zenoh
-
-    port = free_port()
-    with zenoh.open(ZenohOptions("router", (), (f"tcp/127.0.0.1:{port}",)).build()) as router:
-        tokens = [router.liveliness().declare_token(key) for i in range(300)
-                  for key in (f"ncs/*/alive/z{i}", f"ncs/*/instance/*/{i}-1")]
-        client = tmp_path / "client.json5"
-        client.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
-                                      "scouting": {"multicast": {"enabled": False}}}))
-        result = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--json", "--trigger", "time",
-                                 "--duration", "1", "--robots", "2", "--zenoh-config", str(client),
-                                 "--out", str(tmp_path / "run")],
-                                cwd=ROOT, capture_output=True, text=True, timeout=180)
-        for token in tokens:
-            token.undeclare()
-    assert result.returncode == 0, result.stderr[-3000:]
-    assert json.loads(result.stdout)["fleet"]["total"]["n_updates"] == 2 * 101
+    tokens = [key for i in range(300) for key in (f"ncs/*/alive/z{i}", f"ncs/*/instance/*/{i}-1")]
+    summary = run_beside_tokens(tmp_path, tokens, "--robots", "2")
+    assert summary["fleet"]["total"]["n_updates"] == 2 * 101
 
 
 @pytest.mark.lockstep
 def test_a_wildcard_liveliness_token_keeps_no_run_from_starting(tmp_path: Path) -> None:
     """One token on ``ncs/**`` matches every run's instance and alive keys; a run must still start."""
-    import zenoh
-
-    port = free_port()
-    with zenoh.open(ZenohOptions("router", (), (f"tcp/127.0.0.1:{port}",)).build()) as router:
-        tokens = [router.liveliness().declare_token(key) for key in ("ncs/**", "ncs/*/instance/*/*", "ncs/*/alive/*")]
-        client = tmp_path / "client.json5"
-        client.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
-                                      "scouting": {"multicast": {"enabled": False}}}))
-        result = subprocess.run([sys.executable, "-m", "ncs.cli.app", "run", "--json", "--trigger", "time",
-                                 "--duration", "1", "--zenoh-config", str(client), "--out", str(tmp_path / "run")],
-                                cwd=ROOT, capture_output=True, text=True, timeout=180)
-        for token in tokens:
-            token.undeclare()
-    assert result.returncode == 0, result.stderr[-3000:]
-    assert json.loads(result.stdout)["n_updates"] == 101
+    summary = run_beside_tokens(tmp_path, ["ncs/**", "ncs/*/instance/*/*", "ncs/*/alive/*"])
+    assert summary["n_updates"] == 101
