@@ -500,14 +500,15 @@ def end_as_main(main: Callable[[], object]) -> None:
     ``os._exit``: the interpreter's own teardown, which frees every object of every module one
     by one, took 0.5–0.8 s of CPU in a run's child with numpy, pydantic and Zenoh loaded, and
     0.2–0.3 s at the end of ``ncs``, while nothing is left to it (sessions and files are closed
-    by ``with``), as :mod:`multiprocessing`'s forked children also skip it. With a thread still
-    running that is not a daemon, the normal exit is kept: Python waits for such threads before
-    its atexit handlers.
+    by ``with``), as :mod:`multiprocessing`'s forked children also skip it. A thread still
+    running that is not a daemon (zenoh-python runs a callback handler's in one) is waited for
+    first, as Python waits for such threads before its atexit handlers.
     """
     code, interrupted = _call_main(main)
-    if any(thread.is_alive() and not thread.daemon for thread in threading.enumerate()
-           if thread is not threading.main_thread()):
-        sys.exit(code)
+    while waiting := [thread for thread in threading.enumerate()
+                      if thread is not threading.main_thread() and not thread.daemon]:
+        for thread in waiting:  # again, until none is left: a thread may have started another
+            thread.join()
     os._exit(_finish_as_main(code, interrupted))
 
 

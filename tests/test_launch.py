@@ -179,6 +179,8 @@ def test_a_child_outliving_its_server_is_waited_for_and_reported_unknown(child_m
 ENDINGS_MODULE_TEXT = '''
 import atexit
 import sys
+import threading
+import time
 
 FORK_PRELOAD = ("no_such_module_to_preload",)  # the server skips what it cannot import
 
@@ -197,6 +199,8 @@ def main():
         sys.exit(300)  # as the system keeps it: 300 & 0xff
     if how == "huge":
         sys.exit(2 ** 70)  # beyond a C long: Python's exit makes it -1, so 255
+    if how == "thread":  # one not a daemon, still running: Python waits for it, then runs atexit
+        threading.Thread(target=lambda: (time.sleep(0.3), print("thread ended", flush=True))).start()
 
 
 if __name__ == "__main__":
@@ -212,11 +216,12 @@ if __name__ == "__main__":
     ("message", 1, ["a message instead of a code", "atexit ran"]),
     ("raise", 1, ["Traceback", "ValueError: boom", "atexit ran"]),
     ("interrupt", -signal.SIGINT, ["Traceback", "KeyboardInterrupt", "atexit ran"]),
+    ("thread", 0, ["unflushed output", "thread ended", "atexit ran"]),
 ])
 def test_a_forked_child_ends_as_a_fresh_interpreter_would(tmp_path: Path, monkeypatch, how: str, code: int,
                                                           logged: list[str]) -> None:
-    """The fork's exit skips the interpreter's teardown (os._exit): its code, output and atexit handlers
-    must still be what ``python -m`` gives."""
+    """The fork's exit skips the interpreter's teardown (os._exit): its code, output and atexit handlers,
+    in their order, must still be what ``python -m`` gives."""
     name = f"launch_endings_{tmp_path.name.replace('-', '_')}"
     (tmp_path / f"{name}.py").write_text(ENDINGS_MODULE_TEXT)
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
@@ -227,8 +232,49 @@ def test_a_forked_child_ends_as_a_fresh_interpreter_would(tmp_path: Path, monkey
     assert isinstance(forked, ForkedChild) and isinstance(fresh, subprocess.Popen)
     assert (forked.wait(WAIT_S), fresh.wait(WAIT_S)) == (code, code)
     for log in ("forked.log", "fresh.log"):
-        text = (tmp_path / log).read_text()
-        assert all(line in text for line in logged), (log, text)
+        assert_logged_in_order((tmp_path / log).read_text(), logged, log)
+
+
+def assert_logged_in_order(text: str, logged: list[str], log: str) -> None:
+    """Each of ``logged`` is in ``text``, in that order."""
+    places = [text.find(line) for line in logged]
+    assert -1 not in places and places == sorted(places), (log, text)
+
+
+SERVER_HERE_ENDING_SCRIPT = '''
+import os, sys
+from pathlib import Path
+from ncs.runtime import launch as launcher
+
+name, how, log = sys.argv[1], sys.argv[2], Path(sys.argv[3])
+launcher.prestart(name, here=True)
+child = launcher.launch([sys.executable, "-m", name, how], log, dict(os.environ))
+print(launcher.LAUNCHER.server(name).here, type(child).__name__, child.wait(60))
+'''
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("how", "code", "logged"), [
+    ("return", 0, ["unflushed output", "atexit ran"]),
+    ("message", 1, ["a message instead of a code", "atexit ran"]),
+    ("raise", 1, ["Traceback", "ValueError: boom", "atexit ran"]),
+    # A thread not a daemon still running at main's end: its SystemExit once reached the server's own
+    # handler, which printed it as a failure and gave 1 (what a liveliness query's thread did to a run).
+    ("thread", 0, ["unflushed output", "thread ended", "atexit ran"]),
+])
+def test_a_child_of_a_server_forked_from_the_launcher_ends_as_a_fresh_interpreter_would(
+        tmp_path: Path, how: str, code: int, logged: list[str]) -> None:
+    name = f"launch_here_endings_{tmp_path.name.replace('-', '_')}"
+    (tmp_path / f"{name}.py").write_text(ENDINGS_MODULE_TEXT)
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    env.pop("PYTHONUNBUFFERED", None)
+    done = subprocess.run([sys.executable, "-c", SERVER_HERE_ENDING_SCRIPT, name, how, str(tmp_path / "child.log")],
+                          env=env, capture_output=True, text=True, timeout=WAIT_S)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "ForkedChild", str(code)], done.stdout
+    text = (tmp_path / "child.log").read_text()
+    assert_logged_in_order(text, logged, "child.log")
+    assert "SystemExit" not in text, text
 
 
 @pytest.mark.slow
