@@ -110,10 +110,18 @@ class ProcessRuntime:
             self.inbox.put(item)
 
     def declare_publisher(self, key: str) -> Any:
-        """A publisher that blocks rather than drops under congestion, sent at once, signing every frame."""
+        """A publisher that blocks rather than drops under congestion, signing every frame.
+
+        Not express: a frame put while Zenoh's transmit thread is still writing the last ones
+        joins them in one batch. An express frame takes a batch of its own, and Zenoh keeps
+        two per priority, so the third put of a burst (a fleet worker's measurements, the
+        relay's grant and command) waited for the transmit thread: 1.2–1.8 ms against
+        3.0–3.5 ms median tick lateness in a realtime 20-robot fleet, measured in alternation.
+        A lone frame still goes at once (the transmit thread takes a batch as soon as it is told).
+        """
         z = self._zenoh
         publisher = self.session.declare_publisher(key, congestion_control=z.CongestionControl.BLOCK,
-                                                   reliability=z.Reliability.RELIABLE, express=True)
+                                                   reliability=z.Reliability.RELIABLE)
         return self.edge.wrap(publisher, key)
 
     def subscribe(self, key: str, handler: Any = None) -> None:

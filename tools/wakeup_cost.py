@@ -6,7 +6,7 @@ Prints
 
 - the CPU time of one tick of a bare 100-Hz sleep loop (a wake-up, and nothing else);
 - for each rate, the CPU time per message of a bare Zenoh pair in two processes: a publisher
-  that puts a 120-byte frame at that rate (congestion control BLOCK, express, as the testbed's
+  that puts a 120-byte frame at that rate (congestion control BLOCK, as the testbed's
   publishers) and a subscriber whose callback only counts.
 
 At low rates every message wakes both processes from sleep, and on a small virtual machine the
@@ -58,8 +58,7 @@ def publish(endpoint: str, rate: float, messages: int) -> None:
     import zenoh
 
     with _session(endpoint, listen=True) as session:
-        publisher = session.declare_publisher("wakeup/cost", congestion_control=zenoh.CongestionControl.BLOCK,
-                                              express=True)
+        publisher = session.declare_publisher("wakeup/cost", congestion_control=zenoh.CongestionControl.BLOCK)
         deadline = time.monotonic() + 30.0
         while not publisher.matching_status.matching:
             if time.monotonic() > deadline:

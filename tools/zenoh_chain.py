@@ -2,7 +2,7 @@
 
 ``driver`` → ``forwarder`` → ``echo`` → ``forwarder`` → ``driver``, like plant → relay →
 controller → relay → plant, with the testbed's publisher settings (BLOCK, reliable,
-express), its way of receiving (callbacks on Zenoh's network thread; the driver's main
+not express), its way of receiving (callbacks on Zenoh's network thread; the driver's main
 thread waits on a queue), with ``--cpus``, its scheduling (SCHED_BATCH), and with
 ``--tx-cpus``, Zenoh's transmit threads moved there once the chain answers, as ``ncs run
 --pin-loop`` moves the loop's (:mod:`ncs.runtime.threads`).
@@ -41,7 +41,7 @@ def _publisher(session, key: str):
     import zenoh
 
     return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                     reliability=zenoh.Reliability.RELIABLE, express=True)
+                                     reliability=zenoh.Reliability.RELIABLE)
 
 
 def _tx_cpus(spec: str | None) -> frozenset[int] | None:
