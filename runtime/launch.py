@@ -505,10 +505,15 @@ def end_as_main(main: Callable[[], object]) -> None:
     first, as Python waits for such threads before its atexit handlers.
     """
     code, interrupted = _call_main(main)
-    while waiting := [thread for thread in threading.enumerate()
-                      if thread is not threading.main_thread() and not thread.daemon]:
-        for thread in waiting:  # again, until none is left: a thread may have started another
-            thread.join()
+    try:
+        while waiting := [thread for thread in threading.enumerate()
+                          if thread is not threading.main_thread() and not thread.daemon]:
+            for thread in waiting:  # again, until none is left: a thread may have started another
+                thread.join()
+    except KeyboardInterrupt:  # a Ctrl-C while waiting for them: as Python's exit, reported, and the exit goes on
+        with contextlib.suppress(Exception):
+            print(f"Exception ignored in: {threading!r}", file=sys.stderr)
+            traceback.print_exc()
     os._exit(_finish_as_main(code, interrupted))
 
 

@@ -178,6 +178,8 @@ def test_a_child_outliving_its_server_is_waited_for_and_reported_unknown(child_m
 
 ENDINGS_MODULE_TEXT = '''
 import atexit
+import os
+import signal
 import sys
 import threading
 import time
@@ -201,6 +203,18 @@ def main():
         sys.exit(2 ** 70)  # beyond a C long: Python's exit makes it -1, so 255
     if how == "thread":  # one not a daemon, still running: Python waits for it, then runs atexit
         threading.Thread(target=lambda: (time.sleep(0.3), print("thread ended", flush=True))).start()
+    if how == "thread-interrupt":  # a Ctrl-C while Python waits for it: reported, and the exit goes on without it
+        returned = threading.Event()
+
+        def interrupt_the_wait():
+            returned.wait()
+            time.sleep(0.3)
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(30)
+            print("thread ended", flush=True)
+
+        threading.Thread(target=interrupt_the_wait).start()
+        returned.set()
 
 
 if __name__ == "__main__":
@@ -217,6 +231,9 @@ if __name__ == "__main__":
     ("raise", 1, ["Traceback", "ValueError: boom", "atexit ran"]),
     ("interrupt", -signal.SIGINT, ["Traceback", "KeyboardInterrupt", "atexit ran"]),
     ("thread", 0, ["unflushed output", "thread ended", "atexit ran"]),
+    # (stderr is not buffered: its report comes before the output the exit flushes)
+    ("thread-interrupt", 0, ["Exception ignored in: <module 'threading'", "KeyboardInterrupt", "unflushed output",
+                             "atexit ran"]),
 ])
 def test_a_forked_child_ends_as_a_fresh_interpreter_would(tmp_path: Path, monkeypatch, how: str, code: int,
                                                           logged: list[str]) -> None:
@@ -261,6 +278,8 @@ print(launcher.LAUNCHER.server(name).here, type(child).__name__, child.wait(60))
     # A thread not a daemon still running at main's end: its SystemExit once reached the server's own
     # handler, which printed it as a failure and gave 1 (what a liveliness query's thread did to a run).
     ("thread", 0, ["unflushed output", "thread ended", "atexit ran"]),
+    ("thread-interrupt", 0, ["Exception ignored in: <module 'threading'", "KeyboardInterrupt", "unflushed output",
+                             "atexit ran"]),
 ])
 def test_a_child_of_a_server_forked_from_the_launcher_ends_as_a_fresh_interpreter_would(
         tmp_path: Path, how: str, code: int, logged: list[str]) -> None:
