@@ -178,7 +178,10 @@ def test_realtime_delay_measured_from_outside_the_relay(tmp_path: Path) -> None:
     print(f"\nrealtime relay, uplink 20 ms ± 5 ms normal: median one-way {held:.3f} ms (drawn "
           f"{statistics.median(drawn_ms.values()):.3f}); downlink (no delay) {path:.3f} ms; held beyond the "
           f"draw and the path: median {statistics.median(late):.3f} ms, p90 {np.percentile(late, 90):.3f} ms")
-    assert path < 5.0  # the downlink holds nothing
+    # The downlink holds nothing: its path is well under the uplink's 20 ms. (Not an absolute bound: on
+    # this VM the path alone took 1.2–2.7 ms in one hour and 5.7–9.4 ms in another, the relay's code
+    # the same.)
+    assert path < held / 2, (path, held)
     # At most 1 ms, or one more path where the path itself is slower than that: a held frame's delivery
     # is one more wake-up (the scheduler's timer) than the path's, and on a VM whose wake-ups are slow
     # both are (2–4.4 ms paths here on 21 December, their lateness 1.1–2.3 ms; 0.7–0.8 ms at ~2 ms).
