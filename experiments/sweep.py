@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
+import difflib
 import hashlib
 import itertools
 import json
@@ -34,6 +35,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+from pydantic import BaseModel
 
 from ncs.config.loading import config_to_dict, load_config, parse_value, scenario_overrides
 from ncs.config.scenario import ScenarioConfig
@@ -71,6 +73,9 @@ ALIASES = {
     "jitter": "network.jitter",
     "robots": "fleet.robots",
 }
+#: The scenario's keys that take a value without a section (``duration=10,20``).
+_UNDOTTED_KEYS = tuple(name for name, field in ScenarioConfig.model_fields.items()
+                       if not (isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel)))
 BACKENDS = ("simulate", "distributed")
 SWEEP_TRIGGERS = {"event": ("event",), "time": ("time",), "both": ("event", "time")}
 RUN_METRICS = ("n_updates", "iae_ss", "iac_ss", "wall_s")
@@ -112,6 +117,12 @@ def parse_axis(text: str) -> SweepAxis:
     texts = tuple(v.strip() for v in raw.split(",") if v.strip())
     if not texts:
         raise SweepError(f"sweep parameter {name}: expected at least one value, got {raw!r}")
+    if "." not in name and name not in ALIASES and name not in _UNDOTTED_KEYS:
+        # Else the scenario's check would name its sections, not the aliases a sweep takes.
+        close = difflib.get_close_matches(name, [*ALIASES, *_UNDOTTED_KEYS], n=1)
+        raise SweepError(f"sweep parameter {name}: expected an alias ({', '.join(ALIASES)}), a top-level key "
+                         f"({', '.join(_UNDOTTED_KEYS)}) or a dotted key such as trigger.alpha, got {name!r}"
+                         + (f"; did you mean {close[0]}?" if close else ""))
     return SweepAxis(ALIASES.get(name, name), texts)
 
 

@@ -61,6 +61,26 @@ def test_axes_take_dotted_keys_and_aliases():
         parse_seeds("x")
 
 
+@pytest.mark.parametrize(("text", "match"), [
+    ("alpah=0.1,0.2", r"^sweep parameter alpah: expected an alias \(alpha, epsilon, K, .*robots\), a top-level key "
+                      r"\(dt, duration, lipschitz_L, allow_violations\) or a dotted key such as trigger\.alpha, got "
+                      r"'alpah'; did you mean alpha\?$"),
+    ("epsilom=0.1", r"did you mean epsilon\?$"),
+    ("durration=5", r"did you mean duration\?$"),
+    ("zzz=1", r"got 'zzz'$"),
+    ("controller=1", r"got 'controller'$"),  # a section, not a value
+])
+def test_an_axis_neither_alias_nor_key_is_refused_naming_the_aliases(text, match):
+    """Before: the scenario's check refused it, naming only its sections (controller, trigger, …)."""
+    with pytest.raises(SweepError, match=match):
+        parse_axis(text)
+
+
+def test_an_undotted_top_level_key_is_an_axis():
+    assert parse_axis("duration=1,2").key == "duration"
+    assert parse_axis("dt=0.01").key == "dt"
+
+
 @pytest.mark.parametrize(("params", "match"), [
     (("alpha=0.1", "alpha=0.2"), r"^sweep parameter trigger\.alpha \(alpha\): expected it once, .* got it 2 times: "
                                  r"trigger\.alpha=0\.1 and trigger\.alpha=0\.2$"),
