@@ -17,6 +17,7 @@ import os
 import re
 import secrets
 import shutil
+import socket
 import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path, PurePosixPath
@@ -63,6 +64,10 @@ def connect(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Any]
     A scheduler that does not answer within ``timeout_s`` is a :class:`ClusterError` naming it.
     """
     distributed = _distributed()
+    silent = _silent(address, timeout_s)
+    if silent is not None:  # Dask retries a refused port until its timeout, and waits on a silent one for ever
+        raise ClusterError(f"--scheduler: expected a Dask scheduler answering at {SCHEDULER_FORM} within "
+                           f"{timeout_s:g} s, got {address!r} ({silent})")
     # Its own log lines of a failed connection would repeat the one error line.
     quiet = logging.getLogger("distributed")
     level = quiet.level
@@ -79,6 +84,28 @@ def connect(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Any]
         yield client
     finally:
         client.close()
+
+
+def _silent(address: str, timeout_s: float) -> str | None:
+    """Why no Dask scheduler answers at ``address``, else None.
+
+    A scheduler speaks first: it sends its handshake as soon as it accepts a connection. So a
+    refused connection, or one accepted by something that says nothing for ``timeout_s``, is
+    no scheduler; a host that does not answer at all is left to Dask's own timeout.
+    """
+    match = _ADDRESS.fullmatch(address)
+    if match is None:
+        return None
+    try:
+        with socket.create_connection((match["host"].strip("[]"), int(match["port"])), timeout=timeout_s) as probe:
+            probe.settimeout(timeout_s)
+            return None if probe.recv(1) else "it closed the connection at once"
+    except ConnectionRefusedError as exc:
+        return exc.strerror or "Connection refused"
+    except TimeoutError:
+        return "no answer"
+    except OSError:
+        return None
 
 
 def cluster_map(client: Any, fn: Callable[..., R], arg_tuples: Sequence[tuple[Any, ...]], names: Sequence[str],

@@ -6,6 +6,7 @@ import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -211,11 +212,23 @@ def test_well_formed_scheduler_addresses_are_taken_as_given(text):
     assert parse_scheduler(text) == text
 
 
-def test_a_scheduler_that_does_not_answer_is_named_within_the_timeout():
+def test_a_scheduler_port_that_refuses_is_named_at_once():
+    """Before: Dask retried the refused port until its timeout (10 s by default), then said it timed out."""
     address = f"tcp://127.0.0.1:{free_port()}"
-    with pytest.raises(ClusterError, match=rf"expected a Dask scheduler answering at tcp://HOST:PORT within 1 s, "
-                                           rf"got '{address}'"), connect(address, timeout_s=1):
+    with pytest.raises(ClusterError, match=rf"expected a Dask scheduler answering at tcp://HOST:PORT within 30 s, "
+                                           rf"got '{address}' \(Connection refused\)$"), connect(address, timeout_s=30):
         pass
+
+
+def test_a_port_that_takes_the_connection_but_says_nothing_is_named_within_the_timeout():
+    """Before: Dask's client waited for the handshake for ever."""
+    with socket.socket() as silent:  # listens, never speaks Dask's protocol
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()
+        address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        with pytest.raises(ClusterError, match=rf"expected a Dask scheduler answering at tcp://HOST:PORT within 1 s, "
+                                               rf"got '{address}' \(no answer\)$"), connect(address, timeout_s=1):
+            pass
 
 
 def _main(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str]:
