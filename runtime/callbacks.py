@@ -27,8 +27,9 @@ def _keep_thread_state() -> None:
     _local.kept = True
 
 
-def direct_callback(function: Callable[[Any], None]) -> Any:
-    """``function(sample)`` as a Zenoh handler that runs on the network thread."""
+def direct_callback(function: Callable[[Any], None], drop: Callable[[], None] | None = None) -> Any:
+    """``function(sample)`` (or a query's reply) as a Zenoh handler that runs on the network thread;
+    ``drop()`` once the handler is done with (a query's end)."""
     import zenoh
 
     def call(sample: Any) -> None:
@@ -36,4 +37,4 @@ def direct_callback(function: Callable[[Any], None]) -> Any:
             _keep_thread_state()
         function(sample)
 
-    return zenoh.handlers.Callback(call, indirect=False)
+    return zenoh.handlers.Callback(call, drop, indirect=False)

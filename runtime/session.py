@@ -29,6 +29,7 @@ from typing import Any, Literal
 
 from ncs.core.errors import ConfigError
 from ncs.network.auth import RunSecret
+from ncs.runtime.callbacks import direct_callback
 
 Mode = Literal["peer", "client", "router"]
 #: In a --zenoh-config file name, the role of the process that opens it.
@@ -277,13 +278,12 @@ def live_keys(session: Any, key_expr: str, keep: Callable[[str], bool], limit: i
               timeout_s: float = LIVE_QUERY_S) -> set[str]:
     """The key expressions of the live liveliness tokens matching ``key_expr`` that ``keep`` accepts.
 
-    Replies are taken by a callback, not zenoh's default channel: that channel holds 256 replies,
-    and a query with more (an outsider's tokens need no key) never returns. Tokens are not
+    Replies are taken by a callback on Zenoh's network thread (:func:`~runtime.callbacks.direct_callback`,
+    no Python thread of its own to outlive the query), not zenoh's default channel: that channel
+    holds 256 replies, and a query with more (an outsider's tokens need no key) never returns. Tokens are not
     authenticated, so only those ``keep`` accepts are kept, at most ``limit`` of them; a query
     that has not ended after ``timeout_s`` gives what came so far.
     """
-    import zenoh
-
     found: set[str] = set()
     lock = threading.Lock()
     ended = threading.Event()
@@ -298,7 +298,7 @@ def live_keys(session: Any, key_expr: str, keep: Callable[[str], bool], limit: i
                 if len(found) < limit:
                     found.add(key)
 
-    session.liveliness().get(key_expr, zenoh.handlers.Callback(on_reply, ended.set), timeout=timeout_s)
+    session.liveliness().get(key_expr, direct_callback(on_reply, ended.set), timeout=timeout_s)
     ended.wait(timeout_s + 1.0)
     with lock:
         return set(found)
