@@ -209,9 +209,11 @@ def main():
         def interrupt_the_wait():
             returned.wait()
             time.sleep(0.3)
-            os.kill(os.getpid(), signal.SIGINT)
+            # To the main thread, as a terminal's Ctrl-C reaches it: a process-directed signal may be
+            # taken by this thread instead, and then the main thread's wait for it is not interrupted.
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
             time.sleep(30)
-            print("thread ended", flush=True)
+            print("thread ended", flush=True)  # never: the exit does not wait for it once interrupted
 
         threading.Thread(target=interrupt_the_wait).start()
         returned.set()
@@ -250,6 +252,8 @@ def test_a_forked_child_ends_as_a_fresh_interpreter_would(tmp_path: Path, monkey
     assert (forked.wait(WAIT_S), fresh.wait(WAIT_S)) == (code, code)
     for log in ("forked.log", "fresh.log"):
         assert_logged_in_order((tmp_path / log).read_text(), logged, log)
+        if how == "thread-interrupt":
+            assert "thread ended" not in (tmp_path / log).read_text(), log
 
 
 def assert_logged_in_order(text: str, logged: list[str], log: str) -> None:
@@ -294,6 +298,8 @@ def test_a_child_of_a_server_forked_from_the_launcher_ends_as_a_fresh_interprete
     text = (tmp_path / "child.log").read_text()
     assert_logged_in_order(text, logged, "child.log")
     assert "SystemExit" not in text, text
+    if how == "thread-interrupt":
+        assert "thread ended" not in text, text
 
 
 @pytest.mark.slow
