@@ -36,6 +36,7 @@ from ncs.experiments.rundir import (
     run_ref,
 )
 from ncs.experiments.sweep import (
+    ALIASES,
     BACKENDS,
     SWEEP_TRIGGERS,
     SweepError,
@@ -97,7 +98,7 @@ def sweep(
     params: Annotated[list[str] | None, typer.Argument(
         metavar="KEY=V1,V2,…",
         help="Per swept parameter: a dotted scenario key (trigger.alpha=0.05,0.1) or an alias "
-             "(alpha, epsilon, K, period, law, gamma, loss, delay, jitter).", show_default=False)] = None,
+             f"({', '.join(ALIASES)}).", show_default=False)] = None,
     trigger: Annotated[str, typer.Option("--trigger", metavar="KIND", parser=choice(tuple(SWEEP_TRIGGERS)),
                                          help="event, time or both.")] = "event",
     seeds: Annotated[str, typer.Option("--seeds", metavar="SEEDS",

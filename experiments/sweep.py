@@ -23,6 +23,7 @@ import itertools
 import json
 import multiprocessing
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -326,9 +327,6 @@ def execute_point(config: ScenarioConfig, seed: int, backend: str, run_dir: Path
         if config.fleet.robots > 1:
             return simulate_fleet_to_dir(config, seed, run_dir)[1]
         return simulate_to_dir(config, seed, run_dir)[1]
-    if config.fleet.robots > 1:
-        raise SweepError(f"--backend distributed: expected one robot (fleets run in process), got "
-                         f"fleet.robots = {config.fleet.robots}")
     write_config(run_dir, config)
     root = Path(__file__).resolve().parent.parent
     env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
@@ -375,7 +373,12 @@ def execute_point_packed(config: ScenarioConfig, seed: int, backend: str, run_id
     """:func:`execute_point` on a cluster's worker, into a temporary directory: its files, by relative path."""
     with tempfile.TemporaryDirectory(prefix="ncs-point-") as tmp:
         run_dir = Path(tmp) / run_id
-        execute_point(config, seed, backend, run_dir, side_by_side=True)
+        try:
+            execute_point(config, seed, backend, run_dir, side_by_side=True)
+        except ProcessFailure as exc:
+            # The run's words point at its directory, which is the worker's and goes with the point.
+            where = re.compile(r"; what it wrote is in " + re.escape(str(run_dir)) + r" \(ncs show [^)\n]*\)")
+            raise ProcessFailure(where.sub("; its files on the cluster's worker are removed", str(exc))) from None
         return pack_dir(run_dir)
 
 

@@ -54,6 +54,12 @@ def test_thresholds_take_the_largest_n_in_the_set_below_the_first_n_out():
     assert capacity.thresholds(never_out)["event"] == {"last_all_in_set": 5, "first_out_of_set": None}
 
 
+def test_the_table_names_no_n_out_of_the_set_as_none_up_to_the_largest_n_swept():
+    records = [{"trigger": t, "robots": n} for t in capacity.TRIGGERS for n in (1, 2, 3)]
+    assert capacity._first_out({"first_out_of_set": None}, records, "event") == "none up to N = 3"
+    assert capacity._first_out({"first_out_of_set": 2}, records, "time") == "2"
+
+
 def test_a_size_is_in_the_set_only_if_every_robot_of_every_seed_is():
     """N = 2, seed 0 both robots in the set, seed 1 robot 1 out: not all in the set, 3 of 4 robots in it."""
     rows = _rows(1, [_single(0.1, 0.2), _single(0.3, 0.2)])

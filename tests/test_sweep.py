@@ -35,6 +35,7 @@ from ncs.experiments.sweep import (
 from ncs.loop.metrics import compute_metrics
 from ncs.loop.simulation import simulate
 from ncs.plant.triggers import PeriodicTrigger
+from tests.cli_helpers import invoke_ok
 
 RUNNER = CliRunner()
 
@@ -450,3 +451,23 @@ def test_an_interrupted_distributed_point_is_told_and_given_the_time_to_record_i
         signal.signal(signal.SIGUSR1, previous)
     # Told once, with SIGINT, in a session of its own (a Ctrl-C at the terminal reaches the sweep only).
     assert (tmp_path / "said").read_text() == f"{int(signal.SIGINT)} True"
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
+def test_a_distributed_sweep_of_fleets_is_the_simulated_sweep(tmp_path):
+    """Each fleet point of ``--backend distributed`` runs the fleet's processes (as ``ncs run --robots N``),
+    and its results and every robot's trace equal the in-process backend's. (Before, such a point was refused.)"""
+    runs = {}
+    for backend in ("simulate", "distributed"):
+        payload = json.loads(invoke_ok("sweep", "robots=1,2", "--duration", "2", "--backend", backend, "--jobs", "1",
+                                       "--out", tmp_path / backend, "--json").stdout)
+        runs[backend] = payload["runs"]
+    key = ("fleet.robots", "n_updates", "iae_ss", "iac_ss")
+    assert [[r[k] for k in key] for r in runs["distributed"]] == [[r[k] for k in key] for r in runs["simulate"]]
+    fleet = {b: next(r["run_id"] for r in runs[b] if r["fleet.robots"] == 2) for b in runs}
+    for robot in ("r0", "r1"):
+        simulated, distributed = (tmp_path / b / fleet[b] / "robots" / robot / "trace.csv" for b in runs)
+        assert distributed.read_bytes() == simulated.read_bytes(), robot
+    assert json.loads((tmp_path / "distributed" / fleet["distributed"] / "summary.json").read_text())["clock"] \
+        == "lockstep"

@@ -139,16 +139,63 @@ def test_a_sweep_started_here_resumes_on_the_cluster_without_recomputing(schedul
     assert [r["iae_ss"] for r in again["runs"]] == [r["iae_ss"] for r in whole["runs"]]
 
 
+def _descendants(pid: int) -> list[int]:
+    """The processes below ``pid`` (children, theirs, …), from /proc."""
+    parents: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rpartition(")")[2].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            parents.setdefault(ppid, []).append(int(entry.name))
+    found, todo = [], [pid]
+    while todo:
+        for child in parents.get(todo.pop(), []):
+            found.append(child)
+            todo.append(child)
+    return found
+
+
+def _plants_below(pid: int) -> list[int]:
+    def is_plant(child: int) -> bool:
+        try:
+            # (a forked child's title is its command line, spaces and all; an exec'd one's has NULs)
+            title = Path(f"/proc/{child}/cmdline").read_bytes()
+            return re.search(rb"process_app[\0 ]fleet-plant[\0 ]", title) is not None
+        except OSError:
+            return False
+    return [child for child in _descendants(pid) if is_plant(child)]
+
+
 @pytest.mark.integration
 @pytest.mark.lockstep
 def test_a_point_that_fails_on_a_worker_writes_nothing_and_ends_the_sweep(scheduler, tmp_path):
+    """A fleet point of the distributed backend, its plant worker killed on the cluster's worker: the
+    point's ``ncs run`` fails, and the sweep ends with that failure, keeping none of the point's files."""
     out = tmp_path / "sw"
-    sweep = _ncs("sweep", "fleet.robots=2", "--backend", "distributed", "--duration", "1", "--scheduler", scheduler,
+    sweep = _ncs("sweep", "fleet.robots=2", "--backend", "distributed", "--duration", "400", "--scheduler", scheduler,
                  "--out", out)
-    _, err = sweep.communicate(timeout=120)
-    assert sweep.returncode == 2
+    try:
+        with distributed.Client(scheduler, timeout=30, set_as_default=False) as client:
+            workers = client.run(os.getpid)
+            victims: list[int] = []
+
+            def a_plant() -> bool:
+                victims[:] = [plant for pid in workers.values() for plant in _plants_below(pid)]
+                return bool(victims) or sweep.poll() is not None
+            _wait_for("the point's plant worker on a worker", a_plant)
+            for plant in victims:
+                os.kill(plant, signal.SIGKILL)
+        _, err = sweep.communicate(timeout=120)
+    finally:
+        stop_all([sweep])
+    assert victims, err
+    assert sweep.returncode == 1, err
     (line,) = err.strip().splitlines()
-    assert line.startswith("error: --backend distributed: expected one robot (fleets run in process), got "), line
+    assert line.startswith("error: run "), line
+    assert "expected exit code 0, got 1" in line and re.search(r"process 'plant-w[01]' \(pid \d+\) died", line), line
+    assert line.endswith("; its files on the cluster's worker are removed"), line  # not a folder that is gone
     assert [p.name for p in out.iterdir()] == ["sweep_spec.json"]
 
 

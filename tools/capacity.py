@@ -183,9 +183,16 @@ def write_table(records: list[dict], limits: dict[str, dict], out: Path) -> None
     lines += ["", "Every robot of every seed stays in Proposition 1's set up to N = "
               + "; ".join(f"{limits[t]['last_all_in_set']} ({t}-triggered)" for t in TRIGGERS)
               + ". The first N at which a robot leaves it: "
-              + "; ".join(f"{limits[t]['first_out_of_set']} ({t}-triggered)" for t in TRIGGERS)
+              + "; ".join(f"{_first_out(limits[t], records, t)} ({t}-triggered)" for t in TRIGGERS)
               + " (in bold: a robot outside the set)."]
     (out / "capacity.md").write_text("\n".join(lines) + "\n")
+
+
+def _first_out(limit: dict, records: list[dict], trigger: str) -> str:
+    """The first N swept at which a robot leaves the set, or that none does up to the largest N swept."""
+    if limit["first_out_of_set"] is not None:
+        return str(limit["first_out_of_set"])
+    return f"none up to N = {max(r['robots'] for r in records if r['trigger'] == trigger)}"
 
 
 def around_collapse(records: list[dict], trigger: str) -> list[int]:
