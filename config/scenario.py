@@ -44,6 +44,10 @@ __all__ = ["PAPER_LIPSCHITZ_L", "ControllerConfig", "DisturbanceConfig", "FleetC
 PAPER_LIPSCHITZ_L = 2.75
 
 
+#: The most sample intervals a scenario may have (memory bounds a run far below: :mod:`loop.limits`).
+MAX_STEPS = 10**12
+
+
 class ScenarioConfig(ConfigModel):
     """One closed-loop scenario: the paper's Section V unless overridden.
 
@@ -75,6 +79,11 @@ class ScenarioConfig(ConfigModel):
     @model_validator(mode="after")
     def _whole_steps_and_design_constraints(self) -> ScenarioConfig:
         steps = self.duration / self.dt
+        if not steps <= MAX_STEPS:  # (inf and NaN too, which round() cannot take)
+            raise FieldError("duration", f"expected at most {MAX_STEPS:.0e} steps of dt = {self.dt} s, "
+                                         f"got {self.duration!r}")
+        if round(steps) < 1:  # a whole number of no steps: one sample, and nothing to run
+            raise FieldError("duration", f"expected at least one step of dt = {self.dt} s, got {self.duration!r}")
         if abs(steps - round(steps)) >= 1e-9 * max(1.0, steps):
             raise FieldError("duration", f"expected a whole number of dt = {self.dt} steps, got {self.duration!r}")
         if not self.allow_violations:

@@ -225,10 +225,12 @@ def array(length: int | None = None) -> BeforeValidator:
     return BeforeValidator(validate)
 
 
-def _count(minimum: int) -> BeforeValidator:
+def _count(minimum: int, maximum: int | None = None) -> BeforeValidator:
     def validate(value: Any) -> Any:
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            raise ConfigError(f"expected an integer ≥ {minimum}, got {show(value)}")
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum or \
+                (maximum is not None and value > maximum):
+            bound = f"≥ {minimum}" if maximum is None else f"from {minimum} to {maximum}"
+            raise ConfigError(f"expected an integer {bound}, got {show(value)}")
         return value
 
     return BeforeValidator(validate)
@@ -243,4 +245,6 @@ NonNegative = Annotated[float, checked(lambda v: math.isfinite(v) and v >= 0, "a
                         WithJsonSchema({"type": "number", "minimum": 0})]
 Count = Annotated[int, _count(0), WithJsonSchema({"type": "integer", "minimum": 0})]
 PositiveCount = Annotated[int, _count(1), WithJsonSchema({"type": "integer", "minimum": 1})]
+#: A count of steps within one sample (RK4 substeps): more than a thousand only makes a run crawl.
+SubstepCount = Annotated[int, _count(1, 1000), WithJsonSchema({"type": "integer", "minimum": 1, "maximum": 1000})]
 

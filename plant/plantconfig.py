@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from ncs.core.validation import ConfigModel, Positive, PositiveCount, array
+from ncs.core.validation import ConfigModel, Positive, SubstepCount, array
 
 EstimatorKind = Literal["levant", "backward"]
 
@@ -20,7 +20,7 @@ class PlantConfig(ConfigModel):
 
     section = "plant"
 
-    substeps: PositiveCount = 2
+    substeps: SubstepCount = 2
     v_limit: Positive | None = None
     w_limit: Positive | None = None
     initial_error: Annotated[tuple[float, float, float], array(3)] = (0.2, 0.2, 0.2 * math.pi)

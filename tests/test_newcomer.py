@@ -136,7 +136,19 @@ BAD = [
     (["simulate", "--duration", "0"], 2, r"--duration: expected a number of seconds > 0.*got '0'"),
     (["simulate", "--duration", "nan"], 2, r"--duration: expected a number of seconds > 0.*got 'nan'"),
     (["simulate", "--duration", "inf"], 2, r"--duration: expected a number of seconds > 0.*got 'inf'"),
-    (["simulate", "--duration", "0.005"], 2, r"--duration \(duration\): expected a whole number of dt"),
+    (["simulate", "--duration", "0.005"], 2, r"--duration \(duration\): expected at least one step of dt = 0\.01 s, "
+                                             r"got 0\.005$"),
+    (["simulate", "--duration", "0.015"], 2, r"--duration \(duration\): expected a whole number of dt"),
+    # (before: an OverflowError reported as a bug, exit 1)
+    (["simulate", "--duration", "1e308"], 2, r"--duration \(duration\): expected at most 1e\+12 steps of dt = 0\.01 s, "
+                                             r"got 1e\+308$"),
+    (["config", "show", "--duration", "1e308"], 2, r"--duration \(duration\): expected at most 1e\+12 steps"),
+    # (before: accepted, a run of one sample whose summary said 50 s)
+    (["simulate", "--set", "dt=1e308"], 2, r"duration: expected at least one step of dt = 1e\+308 s, got 50\.0$"),
+    (["simulate", "--set", "dt=1e-300"], 2, r"duration: expected at most 1e\+12 steps of dt = 1e-300 s, got 50\.0$"),
+    # (before: accepted, a run that crawled for ever)
+    (["simulate", "--set", "plant.substeps=100000000"], 2,
+     r"plant\.substeps: expected an integer from 1 to 1000, got 100000000$"),
     # other counts
     (["sweep", "alpha=0.1", "--jobs", "-3"], 2, r"--jobs: expected an integer ≥ 0, got '-3'"),
     (["baseline", "--max-period", "0"], 2, r"--max-period: expected an integer ≥ 1, got '0'"),
