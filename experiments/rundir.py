@@ -22,6 +22,7 @@ A run's **id** is its directory's path under the runs directory (``runs/``), e.g
 from __future__ import annotations
 
 import contextlib
+import csv
 import json
 import os
 import shutil
@@ -591,4 +592,15 @@ def load_trace_columns(path: Path) -> dict[str, np.ndarray]:
     file = path / "trace.csv"
     if not file.is_file():
         raise RunDirError(f"expected {file}, got no such file")
-    return read_csv(file)
+    try:
+        columns = read_csv(file)
+    except (UnicodeDecodeError, ValueError, csv.Error) as exc:  # (a torn last line is dropped, not refused)
+        raise RunDirError(f"{file}: expected a trace as a run writes it (a header, then rows of numbers), "
+                          f"got unreadable text ({exc})") from None
+    missing = [name for name in TRACE_COLUMNS if name not in columns]
+    if missing:
+        raise RunDirError(f"{file}: expected the columns {', '.join(TRACE_COLUMNS)}, got none named "
+                          f"{', '.join(missing)}")
+    if columns["t"].size == 0:
+        raise RunDirError(f"{file}: expected at least one row of numbers, got none")
+    return columns

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from ncs.cli.app import app
+from ncs.cli.errors import error_line
 from ncs.cli.plot_commands import fig4_for, fig5_runs, plot_directory
 from ncs.cli.scenario_options import ScenarioRecipe
 from ncs.config.loading import load_config
@@ -128,6 +130,26 @@ def test_plot_refuses_an_unknown_format(compare_dir, tmp_path):
     result = RUNNER.invoke(app, ["plot", str(compare_dir), "--out", str(tmp_path), "--format", "gif"])
     assert result.exit_code != 0
     assert "expected a comma-separated subset of png, svg" in str(result.exception)
+
+
+@pytest.mark.parametrize(("damage", "match"), [
+    (lambda text: b"\x84\xff\x00garbage", r"expected a trace as a run writes it .*got unreadable text \('utf-8' codec"),
+    (lambda text: text.replace(b"\n0.01,", b"\nbanana,", 1), r"got unreadable text \(could not convert string to "
+                                                            r"float: 'banana'\)"),
+    (lambda text: text.split(b"\n", 1)[0] + b"\n", r"expected at least one row of numbers, got none$"),
+    (lambda text: text.replace(b",omega_r", b",omegar", 1), r"expected the columns t, x, .*got none named omega_r$"),
+])
+def test_plot_of_a_damaged_trace_is_one_line_and_draws_nothing(tmp_path, damage, match):
+    """Before: an unexpected UnicodeDecodeError or ValueError, reported as a bug (exit 1)."""
+    run = tmp_path / "run"
+    _invoke("simulate", "--duration", "1", "--out", run)
+    trace = run / "trace.csv"
+    trace.write_bytes(damage(trace.read_bytes()))
+    result = RUNNER.invoke(app, ["plot", str(run), "--out", str(tmp_path / "figs")])
+    line, status = error_line(result.exception)
+    assert status == 2 and "\n" not in line and line.startswith(str(trace)), line
+    assert re.search(match, line), line
+    assert not (tmp_path / "figs").exists()
 
 
 def test_the_core_and_the_cli_do_not_import_matplotlib():
