@@ -115,9 +115,12 @@ def parse_axis(text: str) -> SweepAxis:
     if "=" not in text:
         raise SweepError(f"sweep parameter: expected KEY=v1,v2,…, got {text!r}")
     name, raw = (part.strip() for part in text.split("=", 1))
-    texts = tuple(v.strip() for v in raw.split(",") if v.strip())
-    if not texts:
+    texts = tuple(v.strip() for v in raw.split(","))
+    if not any(texts):
         raise SweepError(f"sweep parameter {name}: expected at least one value, got {raw!r}")
+    if not all(texts):  # (it was dropped, and the sweep ran one point fewer than typed)
+        raise SweepError(f"sweep parameter {name}: expected values separated by single commas, got an empty one "
+                         f"in {raw!r}")
     if "." not in name and name not in ALIASES and name not in _UNDOTTED_KEYS:
         # Else the scenario's check would name its sections, not the aliases a sweep takes.
         close = difflib.get_close_matches(name, [*ALIASES, *_UNDOTTED_KEYS], n=1)

@@ -77,6 +77,17 @@ def test_an_axis_neither_alias_nor_key_is_refused_naming_the_aliases(text, match
         parse_axis(text)
 
 
+@pytest.mark.parametrize("text", ["alpha=0.1,,0.2", "alpha=0.1,", "alpha=,0.1", "alpha=0.1, ,0.2"])
+def test_an_empty_value_among_an_axis_values_is_refused(text):
+    """Before: it was dropped, and the sweep ran one point fewer than typed, saying nothing."""
+    raw = text.split("=", 1)[1]
+    with pytest.raises(SweepError, match=r"^sweep parameter alpha: expected values separated by single commas, got an "
+                                         r"empty one in " + re.escape(repr(raw)) + "$"):
+        parse_axis(text)
+    with pytest.raises(SweepError, match=r"^sweep parameter alpha: expected at least one value, got ''$"):
+        parse_axis("alpha=")
+
+
 def test_an_undotted_top_level_key_is_an_axis():
     assert parse_axis("duration=1,2").key == "duration"
     assert parse_axis("dt=0.01").key == "dt"
