@@ -26,6 +26,8 @@ import csv
 import json
 import os
 import shutil
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -185,6 +187,19 @@ def read_status(path: Path) -> dict[str, Any] | None:
     return status if isinstance(status, dict) else None
 
 
+def _interrupt_on_sigterm() -> Callable[[], None]:
+    """SIGTERM ends the block as Ctrl-C does (recorded as interrupted), where nothing else handles it: by
+    default it would kill the process and leave the status saying running. Returns what restores it."""
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        return lambda: None  # (a distributed run, a sweep's worker: they handle it themselves)
+
+    def interrupt(signum: int, _frame: Any) -> None:
+        raise Interrupted(signum)
+    signal.signal(signal.SIGTERM, interrupt)
+    return lambda: signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 @contextlib.contextmanager
 def recording_status(path: Path, **about: Any) -> Iterator[None]:
     """Mark ``path`` running, then finished, failed or interrupted, whatever ends the block.
@@ -192,6 +207,7 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
     Ctrl-C (KeyboardInterrupt) leaves the block as :class:`~ncs.core.errors.Interrupted`, so that
     the command exits with 130 and says so. ``about`` goes into every status (:func:`write_status`).
     """
+    restore = _interrupt_on_sigterm()
     try:
         # In the block: a signal that comes while "running" is written still ends as "interrupted".
         write_status(path, "running", **about)
@@ -218,6 +234,8 @@ def recording_status(path: Path, **about: Any) -> Iterator[None]:
         detail = str(exc) if isinstance(exc, TestbedError) else f"{type(exc).__name__}: {exc}"
         write_status(path, "failed", detail, **about)
         raise
+    finally:
+        restore()
     write_status(path, "finished", **about)
 
 

@@ -6,6 +6,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import socket
 import stat
 import subprocess
@@ -492,6 +493,24 @@ def test_recording_status_marks_ctrl_c_interrupted_and_errors_failed(tmp_path):
     with recording_status(tmp_path / "c", seed=3):
         pass
     assert read_status(tmp_path / "c")["state"] == "finished" and read_status(tmp_path / "c")["seed"] == 3
+
+
+def test_recording_status_ends_on_sigterm_as_on_ctrl_c_where_nothing_else_takes_it(tmp_path):
+    """Before: SIGTERM killed an in-process run (ncs simulate) and left its status saying running."""
+    previous = signal.signal(signal.SIGTERM, signal.SIG_DFL)  # as a command starts (a test runner may differ)
+    try:
+        with pytest.raises(Interrupted) as caught, recording_status(tmp_path / "a", kind="simulate"):
+            os.kill(os.getpid(), signal.SIGTERM)
+        assert caught.value.signum == signal.SIGTERM
+        assert read_status(tmp_path / "a")["state"] == "interrupted"
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # given back
+        mine = []
+        signal.signal(signal.SIGTERM, lambda signum, frame: mine.append(signum))
+        with recording_status(tmp_path / "b"):  # a handler of its own (a sweep's worker) is left alone
+            os.kill(os.getpid(), signal.SIGTERM)
+        assert mine == [signal.SIGTERM] and read_status(tmp_path / "b")["state"] == "finished"
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 @pytest.mark.parametrize(("mask", "mode"), [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
