@@ -21,6 +21,7 @@ from ncs.config.scenario import ScenarioConfig
 from ncs.network.keys import is_worker_name, worker_name
 from ncs.runtime.fleet import (
     fleet_files,
+    robot_group,
     run_controller_worker,
     run_fleet_relay,
     run_plant_worker,
@@ -35,12 +36,14 @@ OutOption = Annotated[Path, typer.Option("--out", metavar="DIR", help="The fleet
 WorkerOption = Annotated[int, typer.Option("--worker", metavar="I", parser=integer(0), help="The worker's number.")]
 
 
-def _robots(text: str) -> list[int]:
+def _robots(text: str, scenario: ScenarioConfig) -> tuple[int, ...]:
+    """The worker's group from ``--robots`` (checked before anything is written)."""
     try:
         robots = [int(part) for part in str(text).split(",")]
     except ValueError:
-        raise typer.BadParameter(f"expected robot numbers separated by commas (0,1,2), got {text!r}") from None
-    return robots
+        raise typer.BadParameter(f"expected robot numbers separated by commas (0,1,2), got {text!r}",
+                                 param_hint="--robots") from None
+    return robot_group(robots, scenario)
 
 
 RobotsOption = Annotated[str, typer.Option("--robots", metavar="I,J,…", help="The robots this worker hosts.")]
@@ -69,7 +72,7 @@ def fleet_plant(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOpti
                 serve_files: ServeFilesOption = False) -> None:
     """Run the plants of --robots of a fleet (writes robots/r<i>/plant_trace.csv into --out)."""
     faults = FaultPolicy(fault_deadline, failsafe, on_fault)
-    group = _robots(robots)
+    group = _robots(robots, scenario)
     _run(lambda: run_plant_worker(scenario, seed, run_id, zenoh, out, clock, group, worker, faults), serve_files,
          run_id, "plant", zenoh, out, wait, clock, worker_name("plant", worker), group)
 
@@ -81,7 +84,7 @@ def fleet_controller(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunI
                      out: OutOption = Path("."), wait: WaitOption = CONNECT_TIMEOUT_S,
                      serve_files: ServeFilesOption = False) -> None:
     """Run the controllers of --robots of a fleet (writes robots/r<i>/controller_log.csv into --out)."""
-    group = _robots(robots)
+    group = _robots(robots, scenario)
     _run(lambda: run_controller_worker(scenario, run_id, zenoh, out, clock, group, worker), serve_files,
          run_id, "controller", zenoh, out, wait, clock, worker_name("controller", worker), group)
 

@@ -61,6 +61,9 @@ def run_data(path: Path, name: str | None = None) -> RunData:
         if (path / "robots" / "r0").is_dir():  # a fleet: each robot is a run of its own
             raise RunDirError(f"RUN: expected a run to plot, got the fleet {run_id_of_dir(path)}; plot one robot: "
                               f"ncs plot {run_ref(path)}/robots/rI, I = 0 … {_robots(path) - 1}")
+        if (path / SUMMARY).is_file():  # finished, and its trace taken away since: say so, not "unfinished"
+            raise RunDirError(f"RUN: expected a run with its trace to plot, got {run_id_of_dir(path)}, whose "
+                              f"{SUMMARY} is there but not its trace.csv")
         raise RunDirError(f"RUN: expected a finished run to plot, got {run_id_of_dir(path)}, which has no "
                           f"trace.csv ({unfinished_text(path)})")
     config = load_config_of(path)

@@ -61,6 +61,9 @@ class ProcessOptions(NamedTuple):
         check_writable_dir(self.out)
         tx_cpus = parse_cpus(self.tx_cpus, "--tx-cpus")
         pin_cpus(self.cpus, lockstep=self.clock == "lockstep")
+        # What the session would refuse as it opens (the key file, the Zenoh configuration), before the folder.
+        zenoh.secret()
+        zenoh.build(role)
         self.out.mkdir(parents=True, exist_ok=True)
         if self.serve_files:
             work = serving(work, RunKeys(run_id), role, zenoh, self.out, files, name)

@@ -30,6 +30,7 @@ from ncs.experiments.rundir import (
     SWEEP_SPEC,
     SWEEP_SUMMARY,
     check_writable_dir,
+    directory_kind,
     read_json,
     resolve_run,
     run_id_of_dir,
@@ -139,6 +140,10 @@ def sweep(
             raise SweepError(f"--resume: expected no parameters besides it (the sweep's are in its "
                              f"{SWEEP_SPEC}), got {' '.join(params)}")
         directory = resolve_run(resume, option="--resume")
+        kind = directory_kind(directory)
+        if kind != "sweep":  # else "expected a file …/sweep_spec.json (is the run finished?)" of a finished run
+            raise SweepError(f"--resume: expected a sweep directory (one with {SWEEP_SPEC}), got {str(directory)!r}"
+                             + (f", a {kind} directory" if kind else ""))
         spec = SweepSpec.from_dict(read_json(directory / SWEEP_SPEC))
     else:
         if not params:

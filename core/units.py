@@ -97,11 +97,14 @@ def parse_duration(value: str | float | int, name: str = "") -> float:
 def parse_fraction(value: str | float | int, name: str = "") -> float:
     """A probability in [0, 1] from ``"2%"`` or a bare fraction ``0.02``."""
     what = 'a fraction like "2%" or 0.02'
-    if isinstance(value, str) and value.strip().endswith("%"):
-        number, _ = _split(value.strip()[:-1], name, what, {"": 1.0})
-        number /= 100.0
-    else:
-        number, _ = _split(value, name, what, {"": 1.0})
+    try:
+        if isinstance(value, str) and value.strip().endswith("%"):
+            number, _ = _split(value.strip()[:-1], name, what, {"": 1.0})
+            number /= 100.0
+        else:
+            number, _ = _split(value, name, what, {"": 1.0})
+    except ConfigError:  # as typed: "50%%" is no fraction, whatever the part before its last %
+        raise ConfigError(f"{_label(name)}expected {what}, got {show(value)}") from None
     if not 0.0 <= number <= 1.0:
         raise ConfigError(f"{_label(name)}expected {what} in [0, 1], got {show(value)}")
     return number

@@ -105,7 +105,8 @@ def fleet_files(name: str, robots: Sequence[int] = ()) -> tuple[str, ...]:
     return (report_file(Path(), name).as_posix(), *traces)
 
 
-def _parse_robots(robots: Sequence[int], config: ScenarioConfig) -> tuple[int, ...]:
+def robot_group(robots: Sequence[int], config: ScenarioConfig) -> tuple[int, ...]:
+    """``robots`` as a worker's group: distinct robots of the fleet, in order (else a ConfigError naming --robots)."""
     group = tuple(robots)
     if not group or any(not 0 <= r < config.fleet.robots for r in group) or list(group) != sorted(set(group)):
         raise ConfigError(f"--robots: expected distinct robots of the fleet (0 … {config.fleet.robots - 1}) in "
@@ -118,7 +119,7 @@ class FleetPlantWorker:
 
     def __init__(self, config: ScenarioConfig, seed: int, robots: Sequence[int], run: ProcessRuntime,
                  out_dir: Path, worker: int = 0, faults: FaultPolicy | None = None) -> None:
-        self.robots = _parse_robots(robots, config)
+        self.robots = robot_group(robots, config)
         self.worker = worker
         self.extra: dict[str, dict] = {}
         self._t0_ns = 0
@@ -371,7 +372,7 @@ class FleetControllerWorker:
 
     def __init__(self, config: ScenarioConfig, robots: Sequence[int], run: ProcessRuntime, clock: str,
                  out_dir: Path) -> None:
-        self.robots = _parse_robots(robots, config)
+        self.robots = robot_group(robots, config)
         self.run = run
         self.out_dir = out_dir
         self.shells = [ControllerProcess(config.robot_scenario(r), run, clock, r) for r in self.robots]

@@ -83,7 +83,10 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
     (tmp_path / "binary.key").write_bytes(b"\xff\x00\x13\x37\x99")
     (tmp_path / "binary.key").chmod(0o600)
     (tmp_path / "seed0.json").write_text('{"seed": 0, "uplink": [], "downlink": []}')
+    (tmp_path / "bad.json5").write_text("{bad")
     shutil.copytree(finished_run, tmp_path / "runs" / "made")
+    shutil.copytree(finished_run, tmp_path / "runs" / "untraced")
+    (tmp_path / "runs" / "untraced" / "trace.csv").unlink()
     (tmp_path / "fl" / "robots" / "r1").mkdir(parents=True)  # a fleet run's robot folder (no summary of its own)
     (tmp_path / "fl" / "summary.json").write_text("{}")
     return tmp_path
@@ -189,15 +192,33 @@ BAD = [
     (["sweep", "alpha=0.1", "--trigger", "sometimes"], 2, r"--trigger: expected one of event, time, both"),
     (["sweep", "alpha=0.1", "--backend", "cloud"], 2, r"--backend: expected one of simulate, distributed"),
     (["plot", "made", "--format", "gif"], 2, r"--format: expected a comma-separated subset of png, svg, got 'gif'"),
+    # (before: "finished, but its summary is missing", of a run whose trace is what is missing)
+    (["plot", "untraced"], 2, r"^error: RUN: expected a run with its trace to plot, got untraced, whose summary\.json "
+                              r"is there but not its trace\.csv$"),
     # network values
     (["simulate", "--delay", "abc"], 2, r'--delay: expected a duration like "20ms", got "abc"'),
     (["fleet-plant", "--run-id", "x", "--robots", "0", "--out", "/proc/x"], 2,
      r"^error: --out: expected a directory that can be written, got '/proc/x'"),
     (["fleet-monitor", "--run-id", "x", "--out", "/proc/x"], 2,
      r"^error: --out: expected a directory that can be written"),
+    # (before: each left its --out folder behind, made before the session refused its options)
+    (["plant", "--run-id", "x", "--out", "new"], 2, r"^error: --key-file: expected the run's key file"),
+    (["relay", "--run-id", "x", "--key-file", "nowhere.key", "--out", "new"], 2,
+     r"^error: --key-file: expected a readable key file, got nowhere\.key"),
+    (["controller", "--run-id", "x", "--insecure", "--zenoh-config", "bad.json5", "--out", "new"], 2,
+     r"^error: --zenoh-config: expected a Zenoh configuration file \(JSON5\), got 'bad\.json5'"),
+    (["fleet-plant", "--run-id", "x", "--robots=-1", "--insecure", "--out", "new"], 2,
+     r"^error: --robots: expected distinct robots of the fleet \(0 … 0\) in order, got \[-1\]$"),
+    (["fleet-controller", "--run-id", "x", "--robots", "0,0", "--insecure", "--out", "new"], 2,
+     r"^error: --robots: expected distinct robots of the fleet"),
+    # (before: named "value", not the option)
+    (["fleet-plant", "--run-id", "x", "--robots", "a,b", "--insecure", "--out", "new"], 2,
+     r"^error: --robots: expected robot numbers separated by commas \(0,1,2\), got 'a,b'$"),
     (["simulate", "--delay", "20"], 2, r"--delay: expected a time with its unit, e.g. 20ms or 0\.02s .*got '20'$"),
     (["run", "--jitter", "0.005"], 2, r"--jitter: expected a time with its unit, e.g. 20ms .*got '0\.005'$"),
     (["simulate", "--loss", "200%"], 2, r"--loss: expected a fraction"),
+    # (before: "(units ), got "50%"": no units, and not the value typed)
+    (["simulate", "--loss", "50%%"], 2, r'^error: --loss: expected a fraction like "2%" or 0\.02, got "50%%"$'),
     (["simulate", "--rate", "fast"], 2, r"--rate: expected a rate"),
     (["simulate", "--distribution", "cauchy"], 2, r"--distribution: expected one of uniform"),
     # files and keys
@@ -246,6 +267,9 @@ BAD = [
     (["start", "--run-id", "x"], 2, r"--connect: expected an endpoint to reach the processes"),
     (["sweep"], 2, r"expected at least one KEY=V1,V2,… \(or --resume SWEEP\), got none"),
     (["sweep", "alpha=0.1", "--resume", "made"], 2, r"--resume: expected no parameters besides it"),
+    # (before: "expected a file …/sweep_spec.json, got none (is the run finished?)" of a finished run)
+    (["sweep", "--resume", "made"], 2, r"^error: --resume: expected a sweep directory \(one with sweep_spec\.json\), "
+                                       r"got '.*made', a run directory$"),
     (["sweep", "--resume", "nothing"], 2, r"--resume: expected a run directory or an id listed by ncs ls, "
                                           r"got 'nothing'"),
     # run ids
