@@ -35,6 +35,7 @@ from ncs.experiments.rundir import (
     SWEEP_SUMMARY,
     RunDirError,
     directory_kind,
+    is_complete_run,
     load_config_of,
     load_run,
     read_json,
@@ -202,16 +203,22 @@ def _network_of(path: Path, summary: dict[str, Any]) -> str | None:
 def _entry(path: Path, kind: str | None = None) -> dict[str, Any]:
     """One run's row: its key figures and status (a run without a summary: its status only)."""
     status = read_status(path)
+    damage = None
     if (path / SUMMARY).is_file():
-        record = load_run(path)
-        entry = {**record.key_figures(), "duration_s": record.summary.get("duration_s"),
-                 "network": _network_of(path, record.summary), "state": status["state"] if status else "finished"}
-    else:
+        try:
+            record = load_run(path)
+            entry = {**record.key_figures(), "duration_s": record.summary.get("duration_s"),
+                     "network": _network_of(path, record.summary), "state": status["state"] if status else "finished"}
+        except (RunDirError, KeyError, TypeError, AttributeError) as exc:  # one damaged run must not end the list
+            damage = str(exc) if isinstance(exc, RunDirError) else f"{path / SUMMARY}: expected a run's summary, " \
+                f"got one without {exc}"
+    if not (path / SUMMARY).is_file() or damage is not None:
         unfinished = unfinished_payload(path)
         entry = {"id": str(path), "kind": unfinished["kind"], "trigger": None, "clock": unfinished["clock"],
                  "duration_s": None,
                  "network": None, "n_updates": None, "iae_ss": None, "iac_ss": None, "wall_s": None,
-                 "date": unfinished.get("updated"), "state": unfinished["state"], "detail": unfinished["detail"]}
+                 "date": unfinished.get("updated"), "state": "damaged" if damage else unfinished["state"],
+                 "detail": damage or unfinished["detail"]}
         with contextlib.suppress(ConfigError):
             config = load_config_of(path)
             entry.update(trigger=config.trigger.kind, duration_s=config.duration, network=network_name(config))
@@ -229,14 +236,20 @@ def list_entries(root: Path, include_unfinished: bool = False) -> list[dict[str,
     entries: list[dict[str, Any]] = []
     for path in candidates:
         kind = directory_kind(path)
-        if kind == "run" and (include_unfinished or (path / SUMMARY).is_file()):
+        if kind == "run" and (include_unfinished or is_complete_run(path)):
             entries.append(_entry(path))
         elif kind == "compare":
             for side in COMPARE_SIDES:
-                if (path / side / SUMMARY).is_file() or (include_unfinished and directory_kind(path / side)):
+                if is_complete_run(path / side) or (include_unfinished and directory_kind(path / side)):
                     entries.append(_entry(path / side, f"compare/{side}"))
         elif kind == "sweep":
-            payload = sweep_payload(path)
+            try:
+                payload = sweep_payload(path)
+            except RunDirError as exc:  # listed with --all, as a damaged run is; the others still are
+                if include_unfinished:
+                    entries.append({**dict.fromkeys(LS_COLUMNS), "id": str(path), "kind": "sweep (damaged)",
+                                    "state": "damaged", "detail": str(exc)})
+                continue
             runs = payload.get("runs", [])
             date = (path / SWEEP_SUMMARY) if (path / SWEEP_SUMMARY).is_file() else (path / SWEEP_SPEC)
             entries.append({"id": str(path), "kind": f"sweep ({len(runs)} runs)" if runs else "sweep (unfinished)",
@@ -284,7 +297,8 @@ def ls(
     if not show_all:
         hidden = len(list_entries(directory, True)) - len(entries)
         if hidden:
-            console.print(f"{hidden} run(s) without a summary (failed, interrupted or running) not shown: ncs ls --all")
+            console.print(f"{hidden} run(s) without a summary (failed, interrupted, running or damaged) not shown: "
+                          "ncs ls --all")
 
 
 def _short_date(value: Any) -> Any:

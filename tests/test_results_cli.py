@@ -6,6 +6,7 @@ import csv
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -78,6 +79,28 @@ def test_show_json_is_the_summary_and_ls_lists_every_kind(tmp_path):
     # A compare's table names the network as a run's does: the profile, else ideal or custom.
     compared = _invoke("show", tmp_path / "cmp").output
     assert re.search(r"network\s*│\s*│\s*ideal\s*│\s*ideal", compared) and "network_profile" not in compared
+
+
+def test_ls_lists_the_runs_around_a_damaged_one_and_shows_it_with_all(tmp_path):
+    """Before: the first damaged summary.json or sweep.json ended the whole listing, exit 2."""
+    _simulate_dir(tmp_path / "good", "--duration", "1")
+    shutil.copytree(tmp_path / "good", tmp_path / "empty")
+    (tmp_path / "empty" / "summary.json").write_text("")
+    shutil.copytree(tmp_path / "good", tmp_path / "listed")
+    (tmp_path / "listed" / "summary.json").write_text("[1, 2]")
+    (tmp_path / "sw").mkdir()
+    (tmp_path / "sw" / "sweep.json").write_text("{")
+    listing = json.loads(_invoke("ls", tmp_path, "--json").stdout)["runs"]
+    assert [r["id"] for r in listing] == ["good"]
+    assert "3 run(s) without a summary (failed, interrupted, running or damaged) not shown" in \
+        _invoke("ls", tmp_path).output
+    every = {r["id"]: r for r in json.loads(_invoke("ls", tmp_path, "--all", "--json").stdout)["runs"]}
+    assert sorted(every) == ["empty", "good", "listed", "sw"]
+    assert [every[name]["state"] for name in ("empty", "listed", "sw")] == ["damaged"] * 3
+    assert every["empty"]["detail"].endswith("empty/summary.json: expected JSON, got unreadable text (Expecting "
+                                             "value: line 1 column 1 (char 0))")
+    assert every["listed"]["detail"].endswith("listed/summary.json: expected a JSON object, got list")
+    assert "sw/sweep.json: expected JSON" in every["sw"]["detail"]
 
 
 def test_show_refuses_a_directory_that_is_no_run(tmp_path):
