@@ -76,6 +76,8 @@ def apply_overrides(data: Mapping[str, Any], overrides: Iterable[Override]) -> d
         key, value = parse_override(override) if isinstance(override, str) else override
         node = merged
         parts = key.split(".")
+        if not all(part.strip() for part in parts):  # else "trigger: unknown key", of a key never typed
+            raise ConfigError(f"--set {key}: expected a key or a dotted key such as trigger.alpha, got {key!r}")
         if parts[0] == "network" and len(parts) > 1:
             section = merged.setdefault("network", {})
             if not isinstance(section, dict):
@@ -98,7 +100,8 @@ def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
 def read_toml(path: str | Path) -> dict[str, Any]:
     """The plain data of a TOML file (``--config``), with one-line errors."""
     try:
-        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        # utf-8-sig: a byte-order mark, which some editors put first, is no TOML error
+        return tomllib.loads(Path(path).read_text(encoding="utf-8-sig"))
     except FileNotFoundError as exc:
         raise ConfigError(f"--config: expected an existing TOML file, got {str(path)!r}") from exc
     except IsADirectoryError as exc:

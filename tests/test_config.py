@@ -336,3 +336,10 @@ def test_a_file_value_that_only_its_override_makes_consistent_is_taken(tmp_path)
     with pytest.raises(ConfigError, match="history_capacity"):
         load_config(path)
     assert load_config(path, [("controller.history_capacity", 3)]).controller.history_capacity == 3
+
+
+def test_a_toml_file_with_a_byte_order_mark_is_read_as_without(tmp_path):
+    """Some editors write UTF-8 with a BOM first; before, it was "Invalid statement (at line 1, column 1)"."""
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf[trigger]\nalpha = 0.2\n")
+    assert load_config(path).trigger.alpha == 0.2

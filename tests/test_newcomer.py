@@ -148,6 +148,8 @@ BAD = [
                                              r"got 1e\+308$"),
     (["config", "show", "--duration", "1e308"], 2, r"--duration \(duration\): expected at most 1e\+12 steps"),
     # (before: accepted, a run of one sample whose summary said 50 s)
+    (["simulate", "--set", "trigger..alpha=1"], 2,  # (before: "trigger: unknown key", of a key never typed)
+     r"^error: --set trigger\.\.alpha: expected a key or a dotted key such as trigger\.alpha, got 'trigger\.\.alpha'$"),
     (["simulate", "--set", "dt=1e308"], 2, r"duration: expected at least one step of dt = 1e\+308 s, got 50\.0$"),
     (["simulate", "--set", "dt=1e-300"], 2, r"duration: expected at most 1e\+12 steps of dt = 1e-300 s, got 50\.0$"),
     # (before: accepted, a run that crawled for ever)
