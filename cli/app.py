@@ -49,7 +49,7 @@ from ncs.cli.output import (
 from ncs.cli.process_commands import NO_FAULTS, fault_options
 from ncs.cli.progress import loop_progress
 from ncs.cli.scenario_options import FLAGS, NETWORK_FLAGS, JsonOption, SeedOption, scenario_options, takes_options
-from ncs.cli.values import integer
+from ncs.cli.values import folder, integer
 from ncs.cli.zenoh_options import (
     ClockOption,
     NoPinLoopOption,
@@ -161,7 +161,7 @@ def simulate(
     seed: SeedOption = 0,
     as_json: JsonOption = False,
     out: Annotated[Path | None, typer.Option(
-        "--out", metavar="DIR", show_default="none: no files",
+        "--out", metavar="DIR", parser=folder, show_default="none: no files",
         help="Write a run directory (config.toml, trace.csv, summary.json, status.json).")] = None,
     force: ForceOption = False,
 ) -> None:
@@ -198,7 +198,7 @@ def table_command(
                                        help="Number of disturbance seeds (0 … N−1), at least 1.")] = 10,
     as_json: JsonOption = False,
     out: Annotated[Path | None, typer.Option(
-        "--out", metavar="DIR", show_default="none: no files",
+        "--out", metavar="DIR", parser=folder, show_default="none: no files",
         help="Also write table.csv, table.md and table_runs.csv (per seed) here.")] = None,
 ) -> None:
     """Reproduce Table I in simulation: N_up, IAE_ss, IAC_ss with and without concurrent learning."""
@@ -356,7 +356,7 @@ def _print_run(summary: dict, scenario: ScenarioConfig, seed: int, clock: str, o
 
 
 RunOutOption = Annotated[Path | None, typer.Option(
-    "--out", metavar="DIR", show_default="a new folder in runs/ named by date, time and trigger",
+    "--out", metavar="DIR", parser=folder, show_default="a new folder in runs/ named by date, time and trigger",
     help="Results directory; its path under runs/ is the run's id.")]
 
 
@@ -419,7 +419,7 @@ def start(
     seed: SeedOption = 0,
     clock: ClockOption = "lockstep",
     out: Annotated[Path | None, typer.Option(
-        "--out", metavar="DIR", show_default="runs/<ID>",
+        "--out", metavar="DIR", parser=folder, show_default="runs/<ID>",
         help="The run directory; the hand-started plant and controller write into it too unless they run "
              "elsewhere with --serve-files.")] = None,
     force: Annotated[bool, typer.Option(
@@ -478,7 +478,7 @@ def compare(
     zenoh: ZenohOptions,
     choices: RunChoices,
     out: Annotated[Path | None, typer.Option(
-        "--out", metavar="DIR", show_default="a new folder in runs/ named by date, time and compare",
+        "--out", metavar="DIR", parser=folder, show_default="a new folder in runs/ named by date, time and compare",
         help="Compare directory (its event/ and time/ runs, compare.json); its path under runs/ is its id.")]
     = None,
     force: ForceOption = False,

@@ -15,7 +15,7 @@ import typer
 
 from ncs.cli.process_commands import ProcessOptions
 from ncs.cli.scenario_options import SeedOption, scenario_options
-from ncs.cli.values import integer
+from ncs.cli.values import folder, integer
 from ncs.cli.zenoh_options import ClockOption, RunIdOption, WaitOption, zenoh_command
 from ncs.config.scenario import ScenarioConfig
 from ncs.network.keys import is_worker_name, worker_name
@@ -32,7 +32,7 @@ from ncs.runtime.plant import FaultPolicy
 from ncs.runtime.process import CONNECT_TIMEOUT_S
 from ncs.runtime.session import ZenohOptions
 
-OutOption = Annotated[Path, typer.Option("--out", metavar="DIR", help="The fleet's run directory.")]
+OutOption = Annotated[Path, typer.Option("--out", metavar="DIR", parser=folder, help="The fleet's run directory.")]
 WorkerOption = Annotated[int, typer.Option("--worker", metavar="I", parser=integer(0), help="The worker's number.")]
 
 

@@ -18,6 +18,7 @@ from ncs.cli.scenario_options import (
     SeedOption,
     scenario_recipe,
 )
+from ncs.cli.values import folder
 from ncs.experiments.figure_data import (
     Panel,
     RunData,
@@ -49,7 +50,8 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 FormatOption = Annotated[str, typer.Option("--format", metavar="LIST", help="Comma-separated: png, svg.")]
-FigOutOption = Annotated[Path | None, typer.Option("--out", metavar="DIR", show_default="the run's directory",
+FigOutOption = Annotated[Path | None, typer.Option("--out", metavar="DIR", parser=folder,
+                                                   show_default="the run's directory",
                                                    help="Directory for the figure files.")]
 TRIGGER_NAMES = {"event": "event-triggered", "time": "time-triggered", "periodic": "periodic",
                  "relative": "relative threshold"}
@@ -187,7 +189,8 @@ def fig5_runs(recipe: ScenarioRecipe, seed: int) -> tuple[list[RunData], float]:
 def plot_fig5(
     seed: SeedOption = 0,
     duration: DurationOption = None,
-    out: Annotated[Path, typer.Option("--out", metavar="DIR", help="Directory for fig5.png / fig5.svg.")]
+    out: Annotated[Path, typer.Option("--out", metavar="DIR", parser=folder,
+                                      help="Directory for fig5.png / fig5.svg.")]
     = Path("."),
     formats: FormatOption = "png,svg",
     *,

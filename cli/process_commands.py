@@ -37,7 +37,8 @@ from ncs.runtime.process import CONNECT_TIMEOUT_S, ProcessRuntime
 from ncs.runtime.relay import describe_links, run_relay
 from ncs.runtime.session import ZenohOptions
 
-OutOption = Annotated[Path, typer.Option("--out", metavar="DIR", help="Directory for this process's files.")]
+OutOption = Annotated[Path, typer.Option("--out", metavar="DIR", parser=values.folder,
+                                         help="Directory for this process's files.")]
 ServeFilesOption = Annotated[bool, typer.Option(
     "--serve-files", help="After the run, serve this process's trace file to ncs start over Zenoh (for an "
                           "ncs start on another host; it lingers until fetched, at most 30 s).")]

@@ -21,7 +21,7 @@ from ncs.cli.scenario_options import (
     SeedOption,
     scenario_recipe,
 )
-from ncs.cli.values import choice, integer
+from ncs.cli.values import choice, folder, integer
 from ncs.experiments.baseline import find_baseline
 from ncs.experiments.cluster import SCHEDULER_FORM, connect, parse_scheduler
 from ncs.experiments.plots import parse_formats
@@ -106,7 +106,8 @@ def sweep(
                                        help="N (seeds 0 … N−1), A-B or a,b,c.")] = "1",
     jobs: JobsOption = 0,
     out: Annotated[Path | None, typer.Option(
-        "--out", metavar="DIR", show_default="runs/sweep-<hash of the arguments>, so that a rerun resumes",
+        "--out", metavar="DIR", parser=folder,
+        show_default="runs/sweep-<hash of the arguments>, so that a rerun resumes",
         help="Sweep directory.")] = None,
     resume: Annotated[str | None, typer.Option(
         "--resume", metavar="SWEEP", show_default="none",
@@ -184,7 +185,7 @@ def baseline(
         "--patience", metavar="N", parser=integer(1),
         help="Stop after this many consecutive periods worse than event triggering.")] = 10,
     jobs: JobsOption = 0,
-    out: Annotated[Path | None, typer.Option("--out", metavar="DIR", show_default="none: no files",
+    out: Annotated[Path | None, typer.Option("--out", metavar="DIR", parser=folder, show_default="none: no files",
                                              help="Write baseline.json and baseline.csv here.")] = None,
     *,
     recipe: ScenarioRecipe,

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable
+from pathlib import Path
 from typing import get_args
 
 import typer
@@ -26,6 +27,18 @@ LAWS: tuple[str, ...] = get_args(LawKind)
 
 def _refuse(expected: str, text: object) -> typer.BadParameter:
     return typer.BadParameter(f"expected {expected}, got {str(text)!r}")
+
+
+def folder(text: str) -> Path:
+    """A folder to write (``--out``): not empty (``''`` would be the working folder) and without control
+    characters (a newline in a folder's name breaks every listing of it)."""
+    if isinstance(text, Path):
+        return text
+    if not str(text).strip():
+        raise _refuse("a folder's path", text)
+    if any(ord(c) < 32 or ord(c) == 127 for c in str(text)):
+        raise _refuse("a folder's path without control characters (a newline, a tab)", text)
+    return Path(text)
 
 
 def integer(minimum: int, what: str = "an integer") -> Callable[[str], int]:

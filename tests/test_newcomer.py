@@ -112,6 +112,12 @@ BAD = [
     (["compare", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
     (["table", "--seeds", "1", "--duration", "1", "--out", "/proc/x"], 2, r"--out: expected a directory that"),
     (["plot", "made", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
+    # (before: '' was the working folder, written into; a newline made a folder no listing shows plainly)
+    (["simulate", "--out", ""], 2, r"^error: --out: expected a folder's path, got ''$"),
+    (["sweep", "alpha=0.1", "--out", " "], 2, r"^error: --out: expected a folder's path, got ' '$"),
+    (["run", "--out", "new\nline"], 2,
+     r"^error: --out: expected a folder's path without control characters \(a newline, a tab\), got 'new\\nline'$"),
+    (["plant", "--run-id", "x", "--out", ""], 2, r"^error: --out: expected a folder's path, got ''$"),
     (["plot", "made", "--out", "a-file/x"], 2, r"--out: expected a directory that can be created"),
     (["plot-fig5", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
     (["sweep", "alpha=0.1", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
