@@ -104,6 +104,8 @@ def run_ref(path: Path, root: Path = RUNS_ROOT) -> str:
 
 def resolve_run(text: str | Path, root: Path = RUNS_ROOT, option: str = "RUN") -> Path:
     """The directory a run id or path names: the path itself if it exists, else ``root/text``."""
+    if isinstance(text, str) and not text.strip():  # (Path("") is the working folder)
+        raise RunDirError(f"{option}: expected a run directory or an id listed by ncs ls, got {text!r}")
     path = Path(text)
     if path.is_dir():
         return path

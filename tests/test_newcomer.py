@@ -118,6 +118,8 @@ BAD = [
     (["run", "--out", "new\nline"], 2,
      r"^error: --out: expected a folder's path without control characters \(a newline, a tab\), got 'new\\nline'$"),
     (["plant", "--run-id", "x", "--out", ""], 2, r"^error: --out: expected a folder's path, got ''$"),
+    (["show", ""], 2, r"^error: RUN: expected a run directory or an id listed by ncs ls, got ''$"),  # (was: got .)
+    (["plot", ""], 2, r"^error: RUN: expected a run directory or an id listed by ncs ls, got ''$"),
     (["plot", "made", "--out", "a-file/x"], 2, r"--out: expected a directory that can be created"),
     (["plot-fig5", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
     (["sweep", "alpha=0.1", "--out", "/proc/x"], 2, r"--out: expected a directory that can be written"),
