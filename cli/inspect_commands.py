@@ -210,8 +210,8 @@ def _entry(path: Path, kind: str | None = None) -> dict[str, Any]:
             entry = {**record.key_figures(), "duration_s": record.summary.get("duration_s"),
                      "network": _network_of(path, record.summary), "state": status["state"] if status else "finished"}
         except (RunDirError, KeyError, TypeError, AttributeError) as exc:  # one damaged run must not end the list
-            damage = str(exc) if isinstance(exc, RunDirError) else f"{path / SUMMARY}: expected a run's summary, " \
-                f"got one without {exc}"
+            damage = str(exc) if isinstance(exc, RunDirError) else \
+                f"{path / SUMMARY}: expected a run's summary, got one it cannot list ({type(exc).__name__}: {exc})"
     if not (path / SUMMARY).is_file() or damage is not None:
         unfinished = unfinished_payload(path)
         entry = {"id": str(path), "kind": unfinished["kind"], "trigger": None, "clock": unfinished["clock"],
