@@ -75,6 +75,7 @@ from ncs.experiments.rundir import (
     run_ref,
     simulate_to_dir,
 )
+from ncs.experiments.sweep import MAX_SEEDS
 from ncs.experiments.table import (
     LAW_LABELS,
     PAPER_TABLE_I,
@@ -194,7 +195,7 @@ def simulate(
 @scenario_options("duration", "allow_violations")
 def table_command(
     scenario: ScenarioConfig,
-    seeds: Annotated[int, typer.Option("--seeds", metavar="N", parser=integer(1),
+    seeds: Annotated[int, typer.Option("--seeds", metavar="N", parser=integer(1, maximum=MAX_SEEDS),
                                        help="Number of disturbance seeds (0 … N−1), at least 1.")] = 10,
     as_json: JsonOption = False,
     out: Annotated[Path | None, typer.Option(
@@ -426,7 +427,7 @@ def start(
         "--force", help="Collect into a run directory that holds a collected run already (replacing it).")]
     = False,
     wait: Annotated[float, typer.Option(
-        "--wait", metavar="SECONDS", parser=values.seconds,
+        "--wait", metavar="SECONDS", parser=values.wait_seconds,
         help="How long to wait for the processes (the four, or a fleet's) to be ready.")] = ATTACH_READY_TIMEOUT_S,
     per_process: StartPerProcessOption = 1,
     as_json: JsonOption = False,
@@ -437,6 +438,10 @@ def start(
                                  "(the relay's --listen), got none", param_hint="--connect")
     out = out or RUNS_ROOT / run_id
     check_writable_dir(out)
+    # Before anything is written: a bad key file or Zenoh configuration would leave a failed run here,
+    # which the corrected command would then refuse to collect into.
+    zenoh.secret()
+    zenoh.build("orchestrator")
     if ((out / SUMMARY).exists() or (out / STATUS).exists()) and not force:
         # With --force, ncs start sets them aside, and puts them back if the run never starts.
         raise RunDirError(f"--out: expected a run directory not collected yet, got {str(out)!r}, which holds "

@@ -16,6 +16,7 @@ itself refuses has no traceback worth showing).
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import signal
@@ -119,6 +120,16 @@ def quiet_flag_placeholders(command: Any) -> None:
         quiet_flag_placeholders(sub)
 
 
+def keep_unencodable() -> None:
+    """Output in an encoding without the tables' characters (PYTHONIOENCODING=ascii, a latin-1 terminal):
+    write those as escapes rather than fail the command on its first ‖ or –."""
+    for stream in (sys.stdout, sys.stderr):
+        encoding = (getattr(stream, "encoding", None) or "").lower().replace("-", "").replace("_", "")
+        if stream is not None and hasattr(stream, "reconfigure") and encoding not in ("utf8", "utf8sig"):
+            with contextlib.suppress(Exception):  # a stream that cannot be reconfigured stays as it is
+                stream.reconfigure(errors="backslashreplace")
+
+
 class OneLineErrors(TyperGroup):
     """The application's group: every error ends as one line and an exit code (see the module)."""
 
@@ -132,6 +143,7 @@ class OneLineErrors(TyperGroup):
              complete_var: str | None = None, standalone_mode: bool = True, one_line_errors: bool = False,
              **extra: Any) -> Any:
         argv = list(sys.argv[1:] if args is None else args)
+        keep_unencodable()
         debug = debug_enabled(argv)
         argv = [a for a in argv if a != DEBUG_FLAG]
         quiet_flag_placeholders(self)

@@ -41,9 +41,9 @@ def folder(text: str) -> Path:
     return Path(text)
 
 
-def integer(minimum: int, what: str = "an integer") -> Callable[[str], int]:
-    """A parser of whole numbers ≥ ``minimum``."""
-    expected = f"{what} ≥ {minimum}"
+def integer(minimum: int, what: str = "an integer", maximum: int | None = None) -> Callable[[str], int]:
+    """A parser of whole numbers ≥ ``minimum`` (and ≤ ``maximum`` if given)."""
+    expected = f"{what} ≥ {minimum}" if maximum is None else f"{what} from {minimum} to {maximum}"
 
     def parse(text: str) -> int:
         if isinstance(text, int):
@@ -53,7 +53,7 @@ def integer(minimum: int, what: str = "an integer") -> Callable[[str], int]:
                 value = int(str(text).strip())
             except ValueError:
                 raise _refuse(expected, text) from None
-        if value < minimum:
+        if value < minimum or (maximum is not None and value > maximum):
             raise _refuse(expected, text)
         return value
 
@@ -75,6 +75,18 @@ def seconds(text: str) -> float:
                 raise _refuse(expected, text) from None
     if not math.isfinite(value) or value <= 0:
         raise _refuse(expected, text)
+    return value
+
+
+#: The longest a process or ncs start waits for the others (a day: a longer wait is a typo, 1e300).
+MAX_WAIT_S = 86_400.0
+
+
+def wait_seconds(text: str) -> float:
+    """A wait (``--wait``): :func:`seconds`, at most :data:`MAX_WAIT_S`."""
+    value = seconds(text)
+    if value > MAX_WAIT_S:
+        raise _refuse(f"a number of seconds > 0 and at most {MAX_WAIT_S:g} (a day)", text)
     return value
 
 

@@ -60,7 +60,7 @@ TxCpusOption = Annotated[str | None, typer.Option(
     help="Move Zenoh's transmit threads to these CPUs once the run starts (Linux), e.g. 0 beside --cpus 1: "
          "ncs run --pin-loop gives the loop's processes the monitor's CPU, so that socket writes leave the loop's.")]
 WaitOption = Annotated[float, typer.Option(
-    "--wait", metavar="SECONDS", parser=values.seconds,
+    "--wait", metavar="SECONDS", parser=values.wait_seconds,
     help="How long to wait for the other processes, and then for the start (ncs run or ncs start).")]
 
 

@@ -28,11 +28,21 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import Field, model_validator
+from pydantic import Field, WithJsonSchema, model_validator
 
-from ncs.core.validation import ConfigModel, FieldError, Finite, NonNegative, PositiveCount, show
+from ncs.core.validation import ConfigModel, FieldError, PositiveCount, checked, show
+
+#: The farthest apart two neighbouring robots' references may be, m (a fleet's grid stays finite).
+MAX_SPACING_M = 1.0e6
+Spacing = Annotated[float, checked(lambda v: math.isfinite(v) and 0.0 <= v <= MAX_SPACING_M,
+                                   f"a distance in [0, {MAX_SPACING_M:g}] m"),
+                    WithJsonSchema({"type": "number", "minimum": 0, "maximum": MAX_SPACING_M})]
+#: A phase step beyond a whole turn is one within it (mod 2π); a huge one made robot·step overflow.
+PhaseStep = Annotated[float, checked(lambda v: math.isfinite(v) and abs(v) <= 2.0 * math.pi,
+                                     "an angle in [-2π, 2π] rad"),
+                      WithJsonSchema({"type": "number", "minimum": -2.0 * math.pi, "maximum": 2.0 * math.pi})]
 
 #: The most robots a fleet may have: each is a loop with its own keys, links and trace, and a
 #: distributed fleet's workers take their robots' numbers on their command lines.
@@ -100,9 +110,9 @@ class FleetConfig(ConfigModel):
     section = "fleet"
 
     robots: PositiveCount = 1
-    spacing: NonNegative = 2.0
+    spacing: Spacing = 2.0
     columns: PositiveCount = 10
-    phase_step: Finite = GOLDEN_ANGLE
+    phase_step: PhaseStep = GOLDEN_ANGLE
     robot: dict[str, RobotOverride] = Field(default_factory=dict)
 
     @model_validator(mode="after")

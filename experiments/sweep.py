@@ -235,19 +235,27 @@ def value_text(value: Any) -> str:
     return json.dumps(value)
 
 
+#: The most seeds a sweep or a table takes (each is a run of every point).
+MAX_SEEDS = 10_000
+
+
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``"0,1,2"``, ``"0-4"`` (inclusive) or ``"5"`` (seeds 0 … 4)."""
+    """``"0,1,2"``, ``"0-4"`` (inclusive) or ``"5"`` (seeds 0 … 4); at most :data:`MAX_SEEDS` of them."""
     expected = "N, A-B or a,b,c (N ≥ 1: seeds 0 … N−1; 0 ≤ A ≤ B; distinct seeds ≥ 0)"
+    listed: list[int] | None = None
     try:
         if "-" in text.strip("-") and "," not in text:
             first, last = (int(p) for p in text.split("-", 1))
-            seeds = tuple(range(first, last + 1))
         elif "," in text:
-            seeds = tuple(int(p) for p in text.split(",") if p.strip())
+            listed = [int(p) for p in text.split(",") if p.strip()]
         else:
-            seeds = tuple(range(int(text)))
+            first, last = 0, int(text) - 1
     except ValueError as exc:
         raise SweepError(f"--seeds: expected {expected}, got {text!r}") from exc
+    count = len(listed) if listed is not None else last + 1 - first
+    if count > MAX_SEEDS:  # (before making them: "10000000000" would fill the memory)
+        raise SweepError(f"--seeds: expected at most {MAX_SEEDS} seeds, got {count} from {text!r}")
+    seeds = tuple(listed) if listed is not None else tuple(range(first, last + 1))
     if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
         raise SweepError(f"--seeds: expected {expected}, got {text!r}")
     return seeds

@@ -125,6 +125,10 @@ class ZenohOptions:
         """The zenoh.Config of ``role``'s process: the file if given, then the loopback defaults, then the options."""
         import zenoh
 
+        if self.mode == "client" and not self.connect and self.config_file is None:
+            # (else Zenoh's own "No peer specified and multicast scouting deactivated!", once the session opens)
+            raise ConfigError("--connect: expected the endpoint of a router to connect to in client mode "
+                              "(--mode client), got none")
         config_file = self.config_of(role)
         if config_file is not None:
             try:

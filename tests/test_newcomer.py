@@ -118,6 +118,22 @@ BAD = [
     (["run", "--out", "new\nline"], 2,
      r"^error: --out: expected a folder's path without control characters \(a newline, a tab\), got 'new\\nline'$"),
     (["plant", "--run-id", "x", "--out", ""], 2, r"^error: --out: expected a folder's path, got ''$"),
+    # (before: the failed start was left in runs/demo, and the corrected command refused to collect into it)
+    (["start", "--run-id", "demo", "--key-file", "nowhere.key", "--connect", "tcp/127.0.0.1:7999"], 2,
+     r"^error: --key-file: expected a readable key file, got nowhere\.key"),
+    (["start", "--run-id", "demo", "--insecure", "--zenoh-config", "bad.json5", "--connect", "tcp/127.0.0.1:7999"], 2,
+     r"^error: --zenoh-config: expected a Zenoh configuration file \(JSON5\)"),
+    # (before: Zenoh's "No peer specified and multicast scouting deactivated!", exit 1, after the run's start)
+    (["run", "--mode", "client"], 2, r"^error: --connect: expected the endpoint of a router to connect to in client "
+                                     r"mode \(--mode client\), got none$"),
+    (["plant", "--run-id", "x", "--insecure", "--mode", "client", "--out", "new"], 2,
+     r"^error: --connect: expected the endpoint of a router"),
+    (["table", "--seeds", "100000000000000000000"], 2,  # (before: an OverflowError reported as a bug)
+     r"^error: --seeds: expected an integer from 1 to 10000, got '100000000000000000000'$"),
+    (["sweep", "alpha=0.1", "--seeds", "10000000000"], 2,  # (before: the seeds were made first, filling the memory)
+     r"^error: --seeds: expected at most 10000 seeds, got 10000000000 from '10000000000'$"),
+    (["start", "--run-id", "demo", "--insecure", "--connect", "tcp/127.0.0.1:7999", "--wait", "1e300"], 2,
+     r"^error: --wait: expected a number of seconds > 0 and at most 86400 \(a day\), got '1e300'$"),
     (["show", ""], 2, r"^error: RUN: expected a run directory or an id listed by ncs ls, got ''$"),  # (was: got .)
     (["plot", ""], 2, r"^error: RUN: expected a run directory or an id listed by ncs ls, got ''$"),
     (["plot", "made", "--out", "a-file/x"], 2, r"--out: expected a directory that can be created"),
@@ -131,8 +147,8 @@ BAD = [
     (["compare", "--seed", "-1"], 2, r"--seed: expected an integer ≥ 0, got '-1'"),
     (["plant", "--run-id", "x", "--seed", "-1"], 2, r"--seed: expected an integer ≥ 0, got '-1'"),
     (["simulate", "--seed", "abc"], 2, r"--seed: expected an integer ≥ 0, got 'abc'"),
-    (["table", "--seeds", "0"], 2, r"--seeds: expected an integer ≥ 1, got '0'"),
-    (["table", "--seeds", "-2"], 2, r"--seeds: expected an integer ≥ 1, got '-2'"),
+    (["table", "--seeds", "0"], 2, r"--seeds: expected an integer from 1 to 10000, got '0'"),
+    (["table", "--seeds", "-2"], 2, r"--seeds: expected an integer from 1 to 10000, got '-2'"),
     (["sweep", "alpha=0.1", "--seeds", "0"], 2, r"--seeds: expected N, A-B or a,b,c .*got '0'"),
     (["sweep", "alpha=0.1", "--seeds", "-1,2"], 2, r"--seeds: expected N, A-B or a,b,c .*got '-1,2'"),
     # durations and the memory limit
@@ -160,6 +176,11 @@ BAD = [
      r"^error: --set trigger\.\.alpha: expected a key or a dotted key such as trigger\.alpha, got 'trigger\.\.alpha'$"),
     (["simulate", "--set", "dt=1e308"], 2, r"duration: expected at least one step of dt = 1e\+308 s, got 50\.0$"),
     (["simulate", "--set", "dt=1e-300"], 2, r"duration: expected at most 1e\+12 steps of dt = 1e-300 s, got 50\.0$"),
+    # (before: "unexpected ValueError: math domain error", exit 1, and the run's files left; a robot at infinity)
+    (["simulate", "--set", "fleet.robots=3", "--set", "fleet.phase_step=1e308"], 2,
+     r"^error: fleet\.phase_step: expected an angle in \[-2π, 2π\] rad, got 1e\+308$"),
+    (["simulate", "--set", "fleet.robots=3", "--set", "fleet.spacing=1e308"], 2,
+     r"^error: fleet\.spacing: expected a distance in \[0, 1e\+06\] m, got 1e\+308$"),
     # (before: accepted, a run that crawled for ever)
     (["simulate", "--set", "plant.substeps=100000000"], 2,
      r"plant\.substeps: expected an integer from 1 to 1000, got 100000000$"),
@@ -660,3 +681,12 @@ def test_pareto_figure_draws_its_front_labels_inside_and_plain_ticks():
 def test_relay_describe_calls_the_ideal_link_ideal():
     assert "Links (network ideal, seed 0)" in _invoke("relay", "--describe").output
     assert "network custom" in _invoke("relay", "--describe", "--delay", "5ms").output
+
+
+@pytest.mark.parametrize("encoding", ["ascii", "latin-1"])
+def test_output_in_an_encoding_without_the_tables_characters_still_ends_the_command_well(tmp_path, encoding):
+    """Before: ``unexpected UnicodeEncodeError … (this is a bug)``, exit 1, at the first ‖ or – of the table."""
+    done = subprocess.run([sys.executable, "-m", "ncs.cli.app", "simulate", "--duration", "1", "--robots", "2"],
+                          cwd=tmp_path, capture_output=True, env={**os.environ, "PYTHONIOENCODING": encoding})
+    assert done.returncode == 0, done.stderr
+    assert b"IAE_ss" in done.stdout and b"Traceback" not in done.stderr
