@@ -438,10 +438,6 @@ def start(
                                  "(the relay's --listen), got none", param_hint="--connect")
     out = out or RUNS_ROOT / run_id
     check_writable_dir(out)
-    # Before anything is written: a bad key file or Zenoh configuration would leave a failed run here,
-    # which the corrected command would then refuse to collect into.
-    zenoh.secret()
-    zenoh.build("orchestrator")
     if ((out / SUMMARY).exists() or (out / STATUS).exists()) and not force:
         # With --force, ncs start sets them aside, and puts them back if the run never starts.
         raise RunDirError(f"--out: expected a run directory not collected yet, got {str(out)!r}, which holds "
@@ -449,6 +445,11 @@ def start(
     fleet = scenario.fleet.robots > 1
     if fleet:
         fleet_request_ok(scenario, clock)
+    # Before anything is written: a bad key file or Zenoh configuration would leave a failed run here,
+    # which the corrected command would then refuse to collect into. (The processes need the run's key
+    # file: a key of ncs start's own, as ncs run makes, would never let them in.)
+    zenoh.secret()
+    zenoh.build("orchestrator")
     timeout = _run_timeout(scenario, clock) * scenario.fleet.robots + wait
     request = RunRequest(scenario, seed, clock, out, zenoh, timeout_s=timeout, run_id=run_id_of_dir(out),
                          ready_timeout_s=wait)

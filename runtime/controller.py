@@ -80,9 +80,9 @@ class ControllerProcess:
         started = time.perf_counter()
         command = side.accept(meas.t_deliver, meas)
         if command is None:
-            if side.last_refusal is not None:
+            if side.last_refusal is not None:  # read, and refused (a stale copy, an implausible value)
                 self.rejections.count(key, "range")
-                return self._ack(-1)
+            # Answered by its number, read or refused: -1 stays for a frame that could not be read at all.
             return self._ack(meas.seq)
         self.compute_us.append((time.perf_counter() - started) * 1e6)
         age_ms = (arrival_ns - meas.t_wall_ns) / 1e6

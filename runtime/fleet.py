@@ -602,7 +602,7 @@ class FleetRelay:
             self._up_pubs[robot].put(frame)
             self.awaiting.append(robot)
             self.batch_t = delivery.t_deliver
-            self.gates[robot].answering = (delivery.message.seq, delivery.t_deliver)
+            self.gates[robot].answering = (delivery.message.seq, delivery.t_deliver, bool(delivery.fate.corrupt_bits))
         else:
             self._down_pubs[robot].put(frame)
             self.cmds_delivered[self.worker_of[robot]] += 1

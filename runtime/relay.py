@@ -118,8 +118,8 @@ class WireGate:
         #: The next sequence number due from each sender.
         self.next_seq = dict.fromkeys(DIRECTIONS, 0)
         self.last_k = -1
-        #: Lockstep: (seq, t_deliver) of the measurement delivered whose answer the relay awaits.
-        self.answering: tuple[int, float] | None = None
+        #: Lockstep: (seq, t_deliver, corrupted) of the measurement delivered whose answer the relay awaits.
+        self.answering: tuple[int, float, bool] | None = None
 
     def check_measurement(self, message: Measurement) -> None:
         seq, k = message.seq, message.k
@@ -148,7 +148,10 @@ class WireGate:
         answering = self.answering
         if ack.robot != self.robot:
             raise WireError(f"expected robot {self.robot}, got {ack.robot}", "key")
-        if answering is None or ack.meas_seq not in (-1, answering[0]):
+        # -1: the controller could not read what came (CRC, decoding), which the relay's own frame is only if
+        # it corrupted it; for a frame it delivered intact, an Ack of -1 answers an outsider's bytes
+        # (--insecure), and taking it would let the loop step on without the controller's real answer.
+        if answering is None or not (ack.meas_seq == answering[0] or (ack.meas_seq == -1 and answering[2])):
             raise WireError(f"expected an answer to the measurement delivered ({answering}), got an Ack of "
                             f"{ack.meas_seq}", "protocol")
 
@@ -327,7 +330,7 @@ class RelayProcess:
             if delivery.direction == "uplink":
                 publisher.put(frame)
                 self.awaiting_answer = True
-                self.gate.answering = (delivery.message.seq, delivery.t_deliver)
+                self.gate.answering = (delivery.message.seq, delivery.t_deliver, bool(delivery.fate.corrupt_bits))
                 continue
             self.cmds_delivered += 1
             if network.idle_before(request.t_until):

@@ -420,7 +420,7 @@ def test_a_start_whose_processes_never_come_keeps_nothing_and_can_be_given_again
     if existing:
         out.mkdir()
         (out / "notes.txt").write_text("mine\n")
-    command = [sys.executable, "-m", "ncs.cli.app", "start", "--run-id", "nobody", "--connect",
+    command = [sys.executable, "-m", "ncs.cli.app", "start", "--run-id", "nobody", "--insecure", "--connect",
                f"tcp/127.0.0.1:{free_port()}", "--wait", "1", "--out", str(out), *fleet]
     for _ in range(2):
         result = subprocess.run(command, capture_output=True, text=True, timeout=120)
@@ -435,7 +435,7 @@ def test_a_start_whose_processes_never_come_keeps_nothing_and_can_be_given_again
 
 
 def _start_nobody(out: Path, *args: str, wait: str = "1") -> list[str]:
-    return [sys.executable, "-m", "ncs.cli.app", "start", "--run-id", "nobody", "--connect",
+    return [sys.executable, "-m", "ncs.cli.app", "start", "--run-id", "nobody", "--insecure", "--connect",
             f"tcp/127.0.0.1:{free_port()}", "--wait", wait, "--out", str(out), *args]
 
 

@@ -121,6 +121,9 @@ BAD = [
     # (before: the failed start was left in runs/demo, and the corrected command refused to collect into it)
     (["start", "--run-id", "demo", "--key-file", "nowhere.key", "--connect", "tcp/127.0.0.1:7999"], 2,
      r"^error: --key-file: expected a readable key file, got nowhere\.key"),
+    # (before: it waited --wait for processes that could never join: its key was its own)
+    (["start", "--run-id", "demo", "--connect", "tcp/127.0.0.1:7999"], 2,
+     r"^error: --key-file: expected the run's key file .*or --insecure"),
     (["start", "--run-id", "demo", "--insecure", "--zenoh-config", "bad.json5", "--connect", "tcp/127.0.0.1:7999"], 2,
      r"^error: --zenoh-config: expected a Zenoh configuration file \(JSON5\)"),
     # (before: Zenoh's "No peer specified and multicast scouting deactivated!", exit 1, after the run's start)

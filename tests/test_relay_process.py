@@ -709,19 +709,23 @@ GRID = "expected an advance of robot 0 to the next sample on the grid, got one t
 
 
 @pytest.mark.parametrize(("check", "message", "answering", "next_seq", "match", "cause"), [
-    ("command", cmd(robot=1), (0, 0.0), 0, r"^expected robot 0, got 1$", "key"),
-    ("command", cmd(seq=1), (0, 0.0), 0, r"^expected command 0, got 1$", "range"),
-    ("command", cmd(seq=1), (0, 0.0), 2, r"^expected command 2, got 1$", "replay"),
-    ("command", cmd(seq=2, meas_seq=1), (0, 0.0), 2, r"^expected an answer to the measurement delivered "
-     r"\(\(0, 0\.0\)\), got one to 1 at t = 0\.0$", "protocol"),
-    ("command", cmd(seq=2, t=0.01), (0, 0.0), 2, r"^expected an answer to the measurement delivered "
-     r"\(\(0, 0\.0\)\), got one to 0 at t = 0\.01$", "protocol"),
-    ("command", cmd(seq=2), (0, 0.0), 2, None, None),
-    ("answer", Ack(1, 0, 0), (0, 0.0), 0, r"^expected robot 0, got 1$", "key"),
-    ("answer", Ack(0, 1, 0), (0, 0.0), 0, r"^expected an answer to the measurement delivered \(\(0, 0\.0\)\), "
-     r"got an Ack of 1$", "protocol"),
-    ("answer", Ack(0, 0, 0), (0, 0.0), 0, None, None),
-    ("answer", Ack(0, -1, 0), (0, 0.0), 0, None, None),  # -1: an Ack that answers no measurement in particular
+    ("command", cmd(robot=1), (0, 0.0, False), 0, r"^expected robot 0, got 1$", "key"),
+    ("command", cmd(seq=1), (0, 0.0, False), 0, r"^expected command 0, got 1$", "range"),
+    ("command", cmd(seq=1), (0, 0.0, False), 2, r"^expected command 2, got 1$", "replay"),
+    ("command", cmd(seq=2, meas_seq=1), (0, 0.0, False), 2, r"^expected an answer to the measurement delivered "
+     r"\(\(0, 0\.0, False\)\), got one to 1 at t = 0\.0$", "protocol"),
+    ("command", cmd(seq=2, t=0.01), (0, 0.0, False), 2, r"^expected an answer to the measurement delivered "
+     r"\(\(0, 0\.0, False\)\), got one to 0 at t = 0\.01$", "protocol"),
+    ("command", cmd(seq=2), (0, 0.0, False), 2, None, None),
+    ("answer", Ack(1, 0, 0), (0, 0.0, False), 0, r"^expected robot 0, got 1$", "key"),
+    ("answer", Ack(0, 1, 0), (0, 0.0, False), 0, r"^expected an answer to the measurement delivered "
+     r"\(\(0, 0\.0, False\)\), got an Ack of 1$", "protocol"),
+    ("answer", Ack(0, 0, 0), (0, 0.0, False), 0, None, None),
+    # -1: the controller could not read the frame, which the relay's own is only if it corrupted it; an Ack of
+    # -1 for a frame delivered intact answers an outsider's bytes (--insecure), and must not step the loop on
+    ("answer", Ack(0, -1, 0), (0, 0.0, True), 0, None, None),
+    ("answer", Ack(0, -1, 0), (0, 0.0, False), 0, r"^expected an answer to the measurement delivered "
+     r"\(\(0, 0\.0, False\)\), got an Ack of -1$", "protocol"),
     ("advance", Advance(1, 1, 0.02, 1), None, 0, "^" + re.escape(GRID.format(0.02, 1)) + "$", "protocol"),
     ("advance", Advance(0, 1, 0.02, -1), None, 0, "^" + re.escape(GRID.format(0.02, 1)) + "$", "protocol"),
     ("advance", Advance(0, 1, 0.02, 3), None, 0, "^" + re.escape(GRID.format(0.02, 1)) + "$", "protocol"),
