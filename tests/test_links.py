@@ -14,6 +14,7 @@ from scipy import stats
 
 from ncs.config.build import make_links
 from ncs.core.errors import ConfigError, NetworkEmulationError, WireError
+from ncs.loop.tracefile import read_fates
 from ncs.network.linkconfig import ChannelConfig, LinkConfig, NetworkConfig
 from ncs.network.links import (
     BLOCK,
@@ -584,3 +585,31 @@ def test_a_duplicated_reordered_message_has_two_copies():
     limited = LinkEmulator(LinkConfig(duplicate=1.0, reorder=1.0, rate=8000.0), SEED, (0, 1))
     np.testing.assert_allclose(limited.offer(0.0, 100).delays, [0.1, 0.2], rtol=1e-12, atol=0)
     assert limited.offer(0.0, 100).queue_delay == pytest.approx(0.3, abs=1e-12)  # the pair took two slots
+
+
+GOOD_FATE = {"index": 0, "size": 140, "delays": [0.01], "cause": "", "corrupt_bits": [], "queue_delay": 0.0,
+             "duplicated": False, "reordered": False}
+
+
+@pytest.mark.parametrize(("change", "problem"), [
+    ({"corrupt_bits": [10**9]}, r"corrupt_bits: bit positions within the frame's size"),  # (was an IndexError mid-run)
+    ({"delays": [float("nan")]}, r"delays: at most two finite delays ≥ 0 s"),  # (was a stall, blamed on the relay)
+    ({"delays": [-5.0]}, r"delays: at most two finite delays ≥ 0 s"),  # (was accepted)
+    ({"delays": "x"}, r"delays: at most two finite delays ≥ 0 s"),
+    ({"cause": "meteor", "delays": []}, r"cause: \"\" with delays, or one of loss"),  # (was accepted)
+    ({"cause": "loss"}, r"cause: \"\" with delays"),  # dropped, yet delivered
+    ({"size": 999}, r"size: a whole number of bytes from 1 to 512"),
+    ({"index": -1}, r"index: a whole number above the record before's"),
+    ({"queue_delay": float("inf")}, r"queue_delay: a finite delay ≥ 0 s"),
+    ({"duplicated": "yes"}, r"duplicated and reordered: true or false"),
+    ({"extra": 1}, r"the keys cause, corrupt_bits, delays"),
+])
+def test_a_fate_log_with_a_record_no_relay_writes_is_refused_before_the_run(tmp_path, change, problem):
+    path = tmp_path / "fates.json"
+    path.write_text(json.dumps({"seed": 0, "uplink": [GOOD_FATE, {**GOOD_FATE, "index": 1, **change}],
+                                       "downlink": []}))
+    with pytest.raises(ConfigError, match=r"^--replay-fates: expected fate records as ncs relay --record-fates "
+                                          r"writes them \(" + problem + r".*\), got uplink record 1 of "):
+        read_fates(path, 0)
+    path.write_text(json.dumps({"seed": 0, "uplink": [GOOD_FATE], "downlink": [GOOD_FATE]}))
+    assert read_fates(path, 0)["downlink"] == [GOOD_FATE]
