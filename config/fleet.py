@@ -30,8 +30,9 @@ import math
 import re
 from typing import Annotated, Any
 
-from pydantic import Field, WithJsonSchema, model_validator
+from pydantic import BeforeValidator, Field, WithJsonSchema, model_validator
 
+from ncs.core.errors import ConfigError
 from ncs.core.validation import ConfigModel, FieldError, PositiveCount, checked, show
 
 #: The farthest apart two neighbouring robots' references may be, m (a fleet's grid stays finite).
@@ -58,6 +59,16 @@ _ROBOT_KEY = re.compile(r"^r(0|[1-9][0-9]*)$")
 Table = dict[str, Any]
 
 
+def _kind_or_table(value: Any) -> Any:
+    """A trigger kind or a table of trigger keys (else pydantic names its union's members: ``trigger.str``)."""
+    if value is not None and not isinstance(value, str | dict):
+        raise ConfigError(f"expected a trigger kind such as \"time\" or a table of trigger keys, got {show(value)}")
+    return value
+
+
+KindOrTable = Annotated[str | Table | None, BeforeValidator(_kind_or_table)]
+
+
 class RobotOverride(ConfigModel):
     """``[fleet.robot.rN]``: what robot N changes of the scenario (nothing by default).
 
@@ -66,7 +77,7 @@ class RobotOverride(ConfigModel):
     link keys. Values are checked when the robot's scenario is built, as the scenario's own.
     """
 
-    trigger: str | Table | None = None
+    trigger: KindOrTable = None
     law: str | None = None
     controller: Table | None = None
     plant: Table | None = None

@@ -53,6 +53,10 @@ class ZenohOptions:
         for flag, endpoints in (("--connect", self.connect), ("--listen", self.listen)):
             for endpoint in endpoints:
                 check_endpoint(flag, endpoint)
+            twice = sorted({e for e in endpoints if endpoints.count(e) > 1})
+            if twice:  # (else Zenoh's "Can not create a new TCP listener", after the start)
+                raise ConfigError(f"{flag}: expected each endpoint once, got {twice[0]!r} {endpoints.count(twice[0])} "
+                                  "times")
         if self.config_file is not None and ROLE_FIELD not in self.config_file:
             _check_file(self.config_file)
         elif self.config_file is not None and not _template_folder_may_exist(self.config_file):
@@ -140,6 +144,8 @@ class ZenohOptions:
             conf = zenoh.Config()
             conf.insert_json5("mode", json.dumps(self.mode or "peer"))
             conf.insert_json5("scouting/multicast/enabled", "false")
+        if config_file is not None:
+            _check_file_endpoints(conf, config_file)
         if self.mode is not None:
             conf.insert_json5("mode", json.dumps(self.mode))
         if self.connect:
@@ -147,6 +153,26 @@ class ZenohOptions:
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         return conf
+
+
+def _check_file_endpoints(conf: Any, config_file: str) -> None:
+    """The endpoints a Zenoh configuration file lists, checked as --connect and --listen are (else Zenoh's own
+    "invalid port value", naming nothing, once the session opens after the start)."""
+    for section in ("connect", "listen"):
+        try:
+            listed = json.loads(conf.get_json(f"{section}/endpoints"))
+        except Exception:  # (no such key, or a form this check does not know: Zenoh judges it)
+            continue
+        # A list, or one per mode ({"router": [...], "peer": [...]}).
+        groups = listed.values() if isinstance(listed, dict) else [listed]
+        for group in groups:
+            for endpoint in group if isinstance(group, list) else []:
+                if isinstance(endpoint, str):
+                    try:
+                        check_endpoint(f"--{section}", endpoint)
+                    except ConfigError as exc:
+                        raise ConfigError(f"--zenoh-config {config_file}: {section}/endpoints: "
+                                          f"{str(exc).split(': ', 1)[1]}") from None
 
 
 #: Zenoh's link protocols whose address is HOST:PORT.

@@ -84,6 +84,8 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
     (tmp_path / "binary.key").chmod(0o600)
     (tmp_path / "seed0.json").write_text('{"seed": 0, "uplink": [], "downlink": []}')
     (tmp_path / "bad.json5").write_text("{bad")
+    (tmp_path / "port.json5").write_text('{listen: {endpoints: ["tcp/127.0.0.1:99999"]}}')
+    (tmp_path / "override.toml").write_text("[fleet]\nrobots = 3\n[fleet.robot.r1]\ntrigger = 5\n")
     shutil.copytree(finished_run, tmp_path / "runs" / "made")
     shutil.copytree(finished_run, tmp_path / "runs" / "untraced")
     (tmp_path / "runs" / "untraced" / "trace.csv").unlink()
@@ -137,6 +139,14 @@ BAD = [
      r"^error: --seeds: expected at most 10000 seeds, got 10000000000 from '10000000000'$"),
     (["start", "--run-id", "demo", "--insecure", "--connect", "tcp/127.0.0.1:7999", "--wait", "1e300"], 2,
      r"^error: --wait: expected a number of seconds > 0 and at most 86400 \(a day\), got '1e300'$"),
+    # (before: Zenoh's "invalid port value", exit 1, after the start; "Can not create a new TCP listener")
+    (["run", "--zenoh-config", "port.json5"], 2, r"^error: --zenoh-config port\.json5: listen/endpoints: expected "
+                                                 r"<proto>/<host>:<port>.*got 'tcp/127\.0\.0\.1:99999'$"),
+    (["run", "--listen", "tcp/127.0.0.1:7447", "--listen", "tcp/127.0.0.1:7447"], 2,
+     r"^error: --listen: expected each endpoint once, got 'tcp/127\.0\.0\.1:7447' 2 times$"),
+    # (before: "fleet.robot.r1.trigger.str: expected a string", a name of pydantic's)
+    (["simulate", "--config", "override.toml"], 2, r"^error: fleet\.robot\.r1\.trigger: expected a trigger kind such "
+                                                   r"as \"time\" or a table of trigger keys, got 5$"),
     (["show", ""], 2, r"^error: RUN: expected a run directory or an id listed by ncs ls, got ''$"),  # (was: got .)
     (["plot", ""], 2, r"^error: RUN: expected a run directory or an id listed by ncs ls, got ''$"),
     (["plot", "made", "--out", "a-file/x"], 2, r"--out: expected a directory that can be created"),
