@@ -29,7 +29,7 @@ from ncs.controller.sliding import sliding_variable
 from ncs.core.errors import ConfigError
 from ncs.core.filemode import umask
 from ncs.loop.trace import Trace, forward_fill
-from ncs.network.wire import MAX_SMALL_FRAME_BYTES
+from ncs.network.links import FateLog
 
 #: ``fault`` is 1 for a sample whose interval ended with the plant's fault watch seeing its loop silent
 #: (realtime; its input v, ω is then the failsafe's), else 0.
@@ -338,44 +338,12 @@ def read_fates(path: Path, seed: int | None = None) -> dict[str, list[dict[str, 
     for direction in ("uplink", "downlink"):
         last = -1
         for n, record in enumerate(payload[direction]):
-            problem = _fate_record_problem(record, last)
+            problem = FateLog.record_problem(record, last)
             if problem is not None:  # else the relay met it mid-run: an IndexError, a NaN delay, a stall
                 raise ConfigError(f"--replay-fates: expected fate records as ncs relay --record-fates writes them "
                                   f"({problem}), got {direction} record {n} of {path}: {json.dumps(record)[:200]}")
             last = record["index"]
     return {d: payload[d] for d in ("uplink", "downlink")}
-
-
-#: The keys of a fate record (``network.links.FateLog.to_record``) and the causes it may give.
-FATE_RECORD_KEYS = frozenset({"index", "size", "delays", "cause", "corrupt_bits", "queue_delay", "duplicated",
-                              "reordered"})
-FATE_CAUSES = ("", "loss", "queue", "outage", "collision")
-
-
-def _is_seconds(value: Any) -> bool:
-    return type(value) in (int, float) and math.isfinite(value) and value >= 0
-
-
-def _fate_record_problem(record: Any, last_index: int) -> str | None:
-    """What is wrong with one fate record (None: nothing), the one before it having index ``last_index``."""
-    if not isinstance(record, dict) or set(record) != FATE_RECORD_KEYS:
-        return f"the keys {', '.join(sorted(FATE_RECORD_KEYS))}"
-    index, size, delays, bits = record["index"], record["size"], record["delays"], record["corrupt_bits"]
-    if type(index) is not int or index <= last_index:
-        return "index: a whole number above the record before's"
-    if type(size) is not int or not 1 <= size <= MAX_SMALL_FRAME_BYTES:
-        return f"size: a whole number of bytes from 1 to {MAX_SMALL_FRAME_BYTES}"
-    if not isinstance(delays, list) or len(delays) > 2 or not all(_is_seconds(d) for d in delays):
-        return "delays: at most two finite delays ≥ 0 s"
-    if record["cause"] not in FATE_CAUSES or (record["cause"] == "") != bool(delays):
-        return "cause: \"\" with delays, or one of loss, queue, outage, collision without"
-    if not isinstance(bits, list) or not all(type(b) is int and 0 <= b < 8 * size for b in bits):
-        return "corrupt_bits: bit positions within the frame's size"
-    if not _is_seconds(record["queue_delay"]):
-        return "queue_delay: a finite delay ≥ 0 s"
-    if type(record["duplicated"]) is not bool or type(record["reordered"]) is not bool:
-        return "duplicated and reordered: true or false"
-    return None
 
 
 def trace_extent(path: Path) -> dict[str, Any] | None:

@@ -56,6 +56,7 @@ from ncs.core.seeding import NETWORK, stream
 from ncs.core.units import format_duration, format_fraction, format_rate
 from ncs.network.linkconfig import ChannelConfig, LinkConfig, NetworkConfig
 from ncs.network.medium import AlohaChannel, ChannelStats, CsmaChannel, make_medium, station_of
+from ncs.network.wire import MAX_SMALL_FRAME_BYTES
 
 
 def ndtr(x: Any) -> Any:
@@ -555,6 +556,16 @@ DIRECTION_IDS = {"uplink": 0, "downlink": 1}
 
 
 # -- record and replay ----------------------------------------------------------------------------
+#: The keys of a fate record (:meth:`FateLog.to_record`) and the causes a fate may give.
+FATE_RECORD_KEYS = frozenset({"index", "size", "delays", "cause", "corrupt_bits", "queue_delay", "duplicated",
+                              "reordered"})
+FATE_CAUSES = ("", "loss", "queue", "outage", "collision")
+
+
+def _is_seconds(value: Any) -> bool:
+    return type(value) in (int, float) and math.isfinite(value) and value >= 0
+
+
 class FateLog:
     """Offered sizes and fates of one link, as plain JSON-able records (floats survive JSON exactly).
 
@@ -578,6 +589,29 @@ class FateLog:
         return {"index": fate.index, "size": size, "delays": list(fate.delays), "cause": fate.cause,
                 "corrupt_bits": list(fate.corrupt_bits), "queue_delay": fate.queue_delay,
                 "duplicated": fate.duplicated, "reordered": fate.reordered}
+
+    @staticmethod
+    def record_problem(record: Any, last_index: int = -1) -> str | None:
+        """What is wrong with a record that :meth:`to_record` did not write (None: nothing), the one
+        before it having index ``last_index``: a replayed log is checked so before its run starts."""
+        if not isinstance(record, dict) or set(record) != FATE_RECORD_KEYS:
+            return f"the keys {', '.join(sorted(FATE_RECORD_KEYS))}"
+        index, size, delays, bits = record["index"], record["size"], record["delays"], record["corrupt_bits"]
+        if type(index) is not int or index <= last_index:
+            return "index: a whole number above the record before's"
+        if type(size) is not int or not 1 <= size <= MAX_SMALL_FRAME_BYTES:
+            return f"size: a whole number of bytes from 1 to {MAX_SMALL_FRAME_BYTES}"
+        if not isinstance(delays, list) or len(delays) > 2 or not all(_is_seconds(d) for d in delays):
+            return "delays: at most two finite delays ≥ 0 s"
+        if record["cause"] not in FATE_CAUSES or (record["cause"] == "") != bool(delays):
+            return "cause: \"\" with delays, or one of loss, queue, outage, collision without"
+        if not isinstance(bits, list) or not all(type(b) is int and 0 <= b < 8 * size for b in bits):
+            return "corrupt_bits: bit positions within the frame's size"
+        if not _is_seconds(record["queue_delay"]):
+            return "queue_delay: a finite delay ≥ 0 s"
+        if type(record["duplicated"]) is not bool or type(record["reordered"]) is not bool:
+            return "duplicated and reordered: true or false"
+        return None
 
     @staticmethod
     def from_record(record: Mapping[str, Any]) -> tuple[Fate, int]:
