@@ -49,14 +49,15 @@ class IncrementalCsv:
     :meth:`flush_if_due`, called by the process's main loop, flushes rows older than
     ``flush_s`` of wall time when no row came since. A flush hands the rows to the OS (what
     survives SIGKILL); they are also fsynced to disk at most every ``fsync_s`` seconds and at
-    close. Floats are written as ``str`` gives them, which is ``repr``: it round-trips every bit.
+    close. A row holds numbers and flags only (int, float, bool, numpy's scalars): no field that
+    csv would quote. It is written as :class:`csv.writer` writes it, floats as ``str`` gives them,
+    which is ``repr``: it round-trips every bit.
     """
 
     def __init__(self, path: Path, columns: Sequence[str], flush_s: float = 0.5, flush_sim_s: float = 1.0,
                  fsync_s: float = 2.0) -> None:
         self._file = open(path, "w", newline="")  # noqa: SIM115 - closed in close()
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(columns)
+        csv.writer(self._file).writerow(columns)
         self._flush_s = flush_s
         self._flush_sim_s = flush_sim_s
         self._fsync_s = fsync_s
@@ -65,7 +66,17 @@ class IncrementalCsv:
         self._dirty = False
 
     def write(self, row: Sequence[Any], t: float | None = None) -> None:
-        self._writer.writerow(row)
+        """One row, of simulated instant ``t`` (None: flushed by wall time only)."""
+        self.write_rows((row,), t)
+
+    def write_rows(self, rows: Sequence[Sequence[Any]], t: float | None = None) -> None:
+        """Rows in one write, ``t`` the last one's simulated instant.
+
+        Joined here, not by csv's writer: the same text (no field needs quoting, ``str`` of each
+        field, ``\r\n``) at about half its cost a row, which was 40 % of an event-triggered
+        plant's time and is 250,000 rows of a 50-robot fleet's 50-s run.
+        """
+        self._file.write("".join([",".join(map(str, row)) + "\r\n" for row in rows]))
         self._dirty = True
         if t is not None and t - self._last_t >= self._flush_sim_s:
             self._last_t = t

@@ -181,8 +181,7 @@ class PlantProcess:
         loop's path once the step's measurement or Advance is out)."""
         held = self._held_rows
         if held:
-            for row, t in held:
-                self._trace.write(row, t)
+            self._trace.write_rows([row for row, _ in held], held[-1][1])
             held.clear()
 
     def _faulty(self, k: int) -> int:

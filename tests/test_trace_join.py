@@ -124,3 +124,32 @@ def test_a_number_nothing_can_read_fails_both_joins_alike(tmp_path: Path) -> Non
 def test_any_floats_join_to_the_plain_joins_bytes(tmp_path: Path, values: list[list[float]], sent: list[bool]) -> None:
     rows = [_row(k, row, sent[k]) for k, row in enumerate(values)]
     _assert_same(tmp_path, _write_plant(tmp_path / "plant.csv", rows), n=len(rows) + 2)
+
+
+_FIELD = st.one_of(st.integers(-10**20, 10**20), st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True),
+                   st.booleans(), st.floats(allow_nan=True).map(np.float64),
+                   st.integers(-2**63, 2**63 - 1).map(np.int64), st.booleans().map(np.bool_))
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.lists(_FIELD, min_size=1, max_size=18), min_size=1, max_size=10), st.integers(1, 4))
+def test_the_trace_writer_writes_what_csv_writes(tmp_path: Path, rows: list[list], batch: int) -> None:
+    """IncrementalCsv joins a row's fields itself (csv's writer cost twice as much): the same text, field
+    for field, numpy's scalars included, whether rows come one at a time or several in one write."""
+    import csv
+    import io
+
+    expected = io.StringIO(newline="")
+    writer = csv.writer(expected)
+    writer.writerow(PLANT_COLUMNS)
+    for row in rows:
+        writer.writerow(row)
+    path = tmp_path / "rows.csv"
+    with IncrementalCsv(path, PLANT_COLUMNS) as out:
+        for start in range(0, len(rows), batch):
+            chunk = rows[start:start + batch]
+            if len(chunk) == 1:
+                out.write(chunk[0], float(start))
+            else:
+                out.write_rows(chunk, float(start))
+    assert path.read_bytes().decode() == expected.getvalue()
