@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import uuid
 from pathlib import Path
 
 import pytest
@@ -96,8 +97,12 @@ def main():
 
 @pytest.fixture
 def child_module(tmp_path: Path, monkeypatch) -> str:
-    """A module of its own (so a fork server of its own) that prints at import, sleeps, then exits."""
-    name = f"launch_child_{tmp_path.name.replace('-', '_')}"
+    """A module of its own (so a fork server of its own) that prints at import, sleeps, then exits.
+
+    Named uniquely in the process, not after tmp_path: a second pytest session in one process (as
+    mutmut runs them) gives the same tmp_path names, and would find the first's server, started with
+    another PYTHONPATH."""
+    name = f"launch_child_{uuid.uuid4().hex}"
     (tmp_path / f"{name}.py").write_text(CHILD_MODULE_TEXT)
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
     return name
@@ -241,7 +246,7 @@ def test_a_forked_child_ends_as_a_fresh_interpreter_would(tmp_path: Path, monkey
                                                           logged: list[str]) -> None:
     """The fork's exit skips the interpreter's teardown (os._exit): its code, output and atexit handlers,
     in their order, must still be what ``python -m`` gives."""
-    name = f"launch_endings_{tmp_path.name.replace('-', '_')}"
+    name = f"launch_endings_{uuid.uuid4().hex}"
     (tmp_path / f"{name}.py").write_text(ENDINGS_MODULE_TEXT)
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
     monkeypatch.delenv("PYTHONUNBUFFERED", raising=False)  # so that output waits in a buffer for the exit
@@ -287,7 +292,7 @@ print(launcher.LAUNCHER.server(name).here, type(child).__name__, child.wait(60))
 ])
 def test_a_child_of_a_server_forked_from_the_launcher_ends_as_a_fresh_interpreter_would(
         tmp_path: Path, how: str, code: int, logged: list[str]) -> None:
-    name = f"launch_here_endings_{tmp_path.name.replace('-', '_')}"
+    name = f"launch_here_endings_{uuid.uuid4().hex}"
     (tmp_path / f"{name}.py").write_text(ENDINGS_MODULE_TEXT)
     env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     env.pop("PYTHONUNBUFFERED", None)
@@ -305,7 +310,7 @@ def test_a_child_of_a_server_forked_from_the_launcher_ends_as_a_fresh_interprete
 @pytest.mark.slow
 def test_output_lost_at_the_exit_gives_120_as_python_does(tmp_path: Path, monkeypatch) -> None:
     """stdout on a full device: the flush at the exit fails, which Python reports with exit code 120."""
-    name = f"launch_full_{tmp_path.name.replace('-', '_')}"
+    name = f"launch_full_{uuid.uuid4().hex}"
     (tmp_path / f"{name}.py").write_text(ENDINGS_MODULE_TEXT)
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
     monkeypatch.delenv("PYTHONUNBUFFERED", raising=False)

@@ -603,6 +603,16 @@ GOOD_FATE = {"index": 0, "size": 140, "delays": [0.01], "cause": "", "corrupt_bi
     ({"queue_delay": float("inf")}, r"queue_delay: a finite delay ≥ 0 s"),
     ({"duplicated": "yes"}, r"duplicated and reordered: true or false"),
     ({"extra": 1}, r"the keys cause, corrupt_bits, delays"),
+    # The edges of each rule (mutation testing found them untested):
+    ({"index": 0}, r"index: a whole number above the record before's"),  # the same index again
+    ({"size": 0}, r"size: a whole number of bytes from 1 to 512"),
+    ({"size": 513}, r"size: a whole number of bytes from 1 to 512"),
+    ({"delays": [0.1, 0.2, 0.3], "duplicated": True}, r"delays: at most two finite delays ≥ 0 s"),
+    ({"delays": {}, "cause": "loss"}, r"delays: at most two finite delays ≥ 0 s"),  # not a list, yet empty
+    ({"delays": 5, "cause": "loss"}, r"delays: at most two finite delays ≥ 0 s"),
+    ({"size": 1, "corrupt_bits": [8]}, r"corrupt_bits: bit positions within the frame's size"),  # one past the last
+    ({"corrupt_bits": [-1]}, r"corrupt_bits: bit positions within the frame's size"),
+    ({"corrupt_bits": [True]}, r"corrupt_bits: bit positions within the frame's size"),
 ])
 def test_a_fate_log_with_a_record_no_relay_writes_is_refused_before_the_run(tmp_path, change, problem):
     path = tmp_path / "fates.json"
@@ -613,3 +623,16 @@ def test_a_fate_log_with_a_record_no_relay_writes_is_refused_before_the_run(tmp_
         read_fates(path, 0)
     path.write_text(json.dumps({"seed": 0, "uplink": [GOOD_FATE], "downlink": [GOOD_FATE]}))
     assert read_fates(path, 0)["downlink"] == [GOOD_FATE]
+
+
+@pytest.mark.parametrize("change", [
+    {"size": 1, "corrupt_bits": [0, 7]},  # the first and the last bit of the smallest frame
+    {"size": 512, "corrupt_bits": [4095]},  # the largest frame's last bit
+    {"delays": [0.0, 0.5], "duplicated": True},  # two copies
+    {"delays": [], "cause": "collision"},
+])
+def test_a_fate_record_at_the_edge_of_each_rule_is_replayed(tmp_path, change):
+    record = {**GOOD_FATE, "index": 1, **change}
+    path = tmp_path / "fates.json"
+    path.write_text(json.dumps({"seed": 0, "uplink": [GOOD_FATE, record], "downlink": []}))
+    assert read_fates(path, 0)["uplink"] == [GOOD_FATE, record]
