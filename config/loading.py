@@ -164,8 +164,16 @@ def _check_replaced_values(data: Mapping[str, Any], overrides: list[Override], p
 
 
 def config_from_dict(data: Mapping[str, Any]) -> ScenarioConfig:
-    """Build a scenario from its nested plain-data form (as :func:`config_to_dict` gives, or TOML)."""
-    return ScenarioConfig.model_validate(data)
+    """Build a scenario from its nested plain-data form (as :func:`config_to_dict` gives, or TOML).
+
+    One robot is the single-robot scenario: its ``[fleet.robot.r0]`` is folded into the scenario's
+    own sections, so that every command runs and names the scenario that runs (``simulate`` applied
+    it, ``run`` ignored it, and both named the scenario's own trigger and network).
+    """
+    scenario = ScenarioConfig.model_validate(data)
+    if scenario.fleet.robots == 1 and scenario.fleet.robot:
+        return scenario.robot_scenario(0)
+    return scenario
 
 
 def _plain(value: Any) -> Any:

@@ -122,6 +122,16 @@ def test_per_robot_overrides_make_a_mixed_fleet():
     assert identical(fleet.robots[1], simulate(scenario, SEED, robot=1))
 
 
+def test_a_single_robots_override_is_its_scenario():
+    """One robot is the single-robot scenario: its [fleet.robot.r0] is that scenario's own (simulate once
+    applied it under a header naming the event trigger and an ideal network, and run ignored it)."""
+    folded = config('fleet.robot.r0.trigger="time"', "fleet.robot.r0.network.loss=0.5")
+    plain = config('trigger.kind="time"', "network.loss=0.5")
+    assert folded.trigger.kind == "time" and folded.network.uplink.loss == folded.network.downlink.loss == 0.5
+    assert folded.fleet.robot == {} and folded == plain
+    assert config("fleet.robots=2", 'fleet.robot.r0.trigger="time"').trigger.kind == "event"  # a fleet keeps it
+
+
 @pytest.mark.parametrize(("sets", "message"), [
     (["fleet.robots=2", 'fleet.robot.r2.trigger="time"'], r"^fleet\.robot\.r2: expected a robot of the fleet, r0 … r1"),
     (["fleet.robots=2", "fleet.robot.r1.trigger.alpha=-1"], r"^fleet\.robot\.r1\.trigger\.alpha: expected a finite"),

@@ -530,6 +530,23 @@ def test_a_lockstep_fleet_run_is_the_in_process_fleet_bit_for_bit(per_process, s
 
 @pytest.mark.integration
 @pytest.mark.lockstep
+def test_run_and_simulate_run_a_single_robots_override_alike(tmp_path):
+    """[fleet.robot.r0] of a one-robot scenario file: run ignored it, simulate applied it, both named the
+    scenario's own trigger (found by a careless-input helper)."""
+    toml = tmp_path / "r0.toml"
+    toml.write_text('duration = 1.0\n[fleet.robot.r0]\ntrigger = "time"\n[fleet.robot.r0.network]\nloss = 0.5\n')
+    runs = {command: json.loads(invoke_ok(command, "--config", toml, "--json", "--out", tmp_path / command).stdout)
+            for command in ("simulate", "run")}
+    uplinks = [runs["simulate"]["links"]["uplink"]["emulator"], runs["run"]["links"]["uplink"]["relay"]]
+    for summary, uplink in zip(runs.values(), uplinks, strict=True):
+        assert summary["trigger"] == "time" and summary["n_updates"] == 101  # every sample of 1 s
+        assert 0 < uplink["dropped"] < 101  # about half of them lost, as the override says
+    assert [(u["sent"], u["delivered"], u["dropped"]) for u in uplinks] == [(101, uplinks[0]["delivered"],
+                                                                             uplinks[0]["dropped"])] * 2
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
 def test_a_fleet_too_large_for_one_status_frame_runs_and_is_counted_per_robot(tmp_path):
     """500 robots: the monitor's counts (about 150 B a robot) outgrow a 64-KiB status frame, and the
     relay and the monitor more than 256 keys each (both once ended the run)."""
