@@ -69,8 +69,11 @@ def compare_payload(path: Path) -> dict[str, Any]:
     if not all((path / side / SUMMARY).is_file() for side in COMPARE_SIDES):
         # Interrupted or failed: what its status says, and each side's summary or where it stopped.
         status = read_status(path) or {}
-        return {"path": str(path), "kind": "compare", "finished": False, "state": status.get("state", "unknown"),
-                "detail": status.get("detail", ""),
+        state, detail = status.get("state", "unknown"), status.get("detail", "")
+        if state == "finished":  # it did finish: a side's files went since
+            gone = [f"{side}/{SUMMARY}" for side in COMPARE_SIDES if not (path / side / SUMMARY).is_file()]
+            state, detail = "damaged", f"it finished, but {' and '.join(gone)} is gone"
+        return {"path": str(path), "kind": "compare", "finished": False, "state": state, "detail": detail,
                 **{side: load_run(path / side).summary if (path / side / SUMMARY).is_file()
                    else unfinished_payload(path / side) for side in COMPARE_SIDES}}
     sides = {side: load_run(path / side).summary for side in COMPARE_SIDES}
@@ -151,7 +154,9 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
         console.print(escape(f"compare {run_id_of_dir(path)} {payload['state']}, unfinished"
                              + (f": {payload['detail']}" if payload["detail"] else "")))
         for side in COMPARE_SIDES:
-            if "trace_ends" in payload[side]:
+            if not (path / side).is_dir():
+                console.print(escape(f"  {side}: no folder {path / side}"))
+            elif "trace_ends" in payload[side]:
                 console.print(escape(f"  {side}: " + unfinished_text(path / side, "\n    ")))
             else:
                 figures = headline(payload[side])
@@ -234,11 +239,15 @@ def list_entries(root: Path, include_unfinished: bool = False) -> list[dict[str,
     """
     candidates = [root, *sorted(p for p in root.iterdir() if p.is_dir())] if root.is_dir() else []
     entries: list[dict[str, Any]] = []
+    sides: set[Path] = set()  # listed as a compare's sides already (ncs ls COMPARE listed them twice)
     for path in candidates:
+        if path in sides:
+            continue
         kind = directory_kind(path)
         if kind == "run" and (include_unfinished or is_complete_run(path)):
             entries.append(_entry(path))
         elif kind == "compare":
+            sides.update(path / side for side in COMPARE_SIDES)
             for side in COMPARE_SIDES:
                 if is_complete_run(path / side) or (include_unfinished and directory_kind(path / side)):
                     entries.append(_entry(path / side, f"compare/{side}"))

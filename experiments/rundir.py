@@ -547,7 +547,9 @@ def directory_kind(path: Path) -> str | None:
         return None
     if (path / SWEEP_SUMMARY).is_file() or (path / SWEEP_SPEC).is_file():
         return "sweep"
-    if all((path / side).is_dir() for side in COMPARE_SIDES):
+    # Either side, or the compare's own record: a compare with a side gone is still a compare (it was
+    # taken for a run, which ncs show then failed on with "unexpected KeyError").
+    if any((path / side).is_dir() for side in COMPARE_SIDES) or (path / "compare.json").is_file():
         return "compare"
     if any((path / name).is_file() for name in (SUMMARY, STATUS, "trace.csv", "plant_trace.csv")):
         return "run"

@@ -103,6 +103,21 @@ def test_ls_lists_the_runs_around_a_damaged_one_and_shows_it_with_all(tmp_path):
     assert "sw/sweep.json: expected JSON" in every["sw"]["detail"]
 
 
+def test_a_compare_is_listed_once_and_shown_with_a_side_gone(tmp_path):
+    """ncs ls COMPARE listed each side twice (as its side and as a run); with a side's folder removed, the
+    compare was taken for a run, and ncs show failed with "unexpected KeyError" (a careless-input helper)."""
+    for trigger in ("event", "time"):
+        _simulate_dir(tmp_path / "cmp" / trigger, "--duration", "1", "--trigger", trigger)
+    listing = json.loads(_invoke("ls", tmp_path / "cmp", "--json").stdout)["runs"]
+    assert sorted((entry["id"], entry["kind"]) for entry in listing) == [("event", "compare/event"),
+                                                                          ("time", "compare/time")]
+    shutil.rmtree(tmp_path / "cmp" / "time")
+    shown = json.loads(_invoke("show", tmp_path / "cmp", "--json").stdout)
+    assert shown["kind"] == "compare" and shown["finished"] is False and shown["event"]["n_updates"] == 11
+    assert f"time: no folder {tmp_path / 'cmp' / 'time'}" in _invoke("show", tmp_path / "cmp").output
+    assert [entry["id"] for entry in json.loads(_invoke("ls", tmp_path, "--json").stdout)["runs"]] == ["cmp/event"]
+
+
 def test_show_refuses_a_directory_that_is_no_run(tmp_path):
     result = RUNNER.invoke(app, ["show", str(tmp_path)])
     assert result.exit_code != 0
