@@ -79,7 +79,9 @@ from ncs.experiments.sweep import MAX_SEEDS
 from ncs.experiments.table import (
     LAW_LABELS,
     PAPER_TABLE_I,
+    TABLE_LAWS,
     TABLE_METRICS,
+    check_table_law,
     improvement_verdicts,
     paired_differences,
     table_one,
@@ -203,6 +205,7 @@ def table_command(
         help="Also write table.csv, table.md and table_runs.csv (per seed) here.")] = None,
 ) -> None:
     """Reproduce Table I in simulation: N_up, IAE_ss, IAC_ss with and without concurrent learning."""
+    check_table_law(scenario)
     if out is not None:
         check_writable_dir(out)
     # Table I is the paper's event-triggered loop, whatever the file says.
@@ -221,7 +224,10 @@ def table_command(
         })
         return
     spread = "mean ± sample std" if seeds > 1 else "one seed, no spread"
-    table = new_table(f"Table I in simulation: {scenario_heading(scenario, 0, 'in-process')} "
+    # Its rows are both laws, whatever the scenario's own (it said "kanayama" over smc and cl_smc figures).
+    heading = scenario_heading(scenario, 0, "in-process").replace(f", {scenario.controller.law},",
+                                                                  f", {' and '.join(TABLE_LAWS)},", 1)
+    table = new_table(f"Table I in simulation: {heading} "
                       f"(seeds 0–{seeds - 1}), {spread}; the paper's 50-s hardware value in brackets",
                       METRIC_UNITS_NOTE)
     add_columns(table, ["RBFNN weight update", "N_up", header("IAE_ss", UNITS["iae_ss"]),
@@ -443,6 +449,7 @@ def start(
         raise RunDirError(f"--out: expected a run directory not collected yet, got {str(out)!r}, which holds "
                           f"the run {run_id_of_dir(out)!r} already (--force replaces its summary)")
     fleet = scenario.fleet.robots > 1
+    check_per_process(scenario, per_process)  # before status.json: a refusal left a "failed" run here
     if fleet:
         fleet_request_ok(scenario, clock)
     # Before anything is written: a bad key file or Zenoh configuration would leave a failed run here,

@@ -20,6 +20,7 @@ from ncs.cli.zenoh_options import ClockOption, RunIdOption, WaitOption, zenoh_co
 from ncs.config.scenario import ScenarioConfig
 from ncs.network.keys import is_worker_name, worker_name
 from ncs.runtime.fleet import (
+    check_worker,
     fleet_files,
     robot_group,
     run_controller_worker,
@@ -73,6 +74,7 @@ def fleet_plant(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunIdOpti
     """Run the plants of --robots of a fleet (writes robots/r<i>/plant_trace.csv into --out)."""
     faults = FaultPolicy(fault_deadline, failsafe, on_fault)
     group = _robots(robots, scenario)
+    check_worker(group, worker, scenario.fleet.robots)
     _run(lambda: run_plant_worker(scenario, seed, run_id, zenoh, out, clock, group, worker, faults), serve_files,
          run_id, "plant", zenoh, out, wait, clock, worker_name("plant", worker), group)
 
@@ -85,6 +87,7 @@ def fleet_controller(scenario: ScenarioConfig, zenoh: ZenohOptions, run_id: RunI
                      serve_files: ServeFilesOption = False) -> None:
     """Run the controllers of --robots of a fleet (writes robots/r<i>/controller_log.csv into --out)."""
     group = _robots(robots, scenario)
+    check_worker(group, worker, scenario.fleet.robots)
     _run(lambda: run_controller_worker(scenario, run_id, zenoh, out, clock, group, worker), serve_files,
          run_id, "controller", zenoh, out, wait, clock, worker_name("controller", worker), group)
 

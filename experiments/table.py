@@ -8,6 +8,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ncs.config.scenario import ScenarioConfig
+from ncs.core.validation import FieldError
 from ncs.loop.metrics import Metrics, compute_metrics
 from ncs.loop.simulation import simulate
 
@@ -40,10 +41,26 @@ class TableRow:
         return float(np.std(values, ddof=1)) if values.size > 1 else 0.0
 
 
+#: Table I's rows: the RBFNN weight update without and with concurrent learning.
+TABLE_LAWS = ("smc", "cl_smc")
+
+
+def check_table_law(config: ScenarioConfig) -> None:
+    """Refuse a scenario whose law is none of Table I's rows (one without the RBFNN)."""
+    if config.controller.law not in TABLE_LAWS:
+        raise FieldError("controller.law", f"expected {' or '.join(TABLE_LAWS)} for Table I (its rows are both), "
+                                           f"got {config.controller.law!r}")
+
+
 def table_one(config: ScenarioConfig, seeds: list[int]) -> list[TableRow]:
-    """Run the λ-triggered scenario without and with concurrent learning over ``seeds``."""
+    """Run the λ-triggered scenario without and with concurrent learning over ``seeds``.
+
+    Its rows are :data:`TABLE_LAWS`, whatever ``config``'s own law; another law (one without the
+    RBFNN) has no place in the table and is refused.
+    """
+    check_table_law(config)
     rows = []
-    for law in ("smc", "cl_smc"):
+    for law in TABLE_LAWS:
         law_config = config.replace(controller=config.controller.replace(law=law))
         runs = tuple(compute_metrics(simulate(law_config, seed).trace, law_config) for seed in seeds)
         rows.append(TableRow(law, tuple(seeds), runs))

@@ -105,6 +105,19 @@ def fleet_files(name: str, robots: Sequence[int] = ()) -> tuple[str, ...]:
     return (report_file(Path(), name).as_posix(), *traces)
 
 
+def check_worker(group: Sequence[int], worker: int, n_robots: int) -> None:
+    """Refuse a ``--worker`` that hosts another group for every K: the relay would wait for it in vain.
+
+    Worker i of ``--robots-per-process K`` hosts :func:`robot_groups` (N, K)[i]."""
+    workers = sorted({index for k in range(len(group), n_robots + 1)
+                      for index, hosted in enumerate(robot_groups(n_robots, k)) if hosted == tuple(group)})
+    if worker not in workers:
+        expected = (f"worker {' or '.join(map(str, workers))} for robots {list(group)}" if workers else
+                    f"robots {list(group)} of one worker: consecutive, starting at a multiple of their number")
+        raise ConfigError(f"--worker: expected {expected} (worker i of --robots-per-process K hosts robots i·K … "
+                          f"i·K + K − 1), got {worker}")
+
+
 def robot_group(robots: Sequence[int], config: ScenarioConfig) -> tuple[int, ...]:
     """``robots`` as a worker's group: distinct robots of the fleet, in order (else a ConfigError naming --robots)."""
     group = tuple(robots)

@@ -96,6 +96,19 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
 
 # (args, exit code, message pattern): every bad value ends as one line, exit 2, nothing started or written.
 BAD = [
+    # Found by a careless-input helper (round 3): each wrote a file, ran, or waited before.
+    (["table", "--seeds", "1", "--duration", "1", "--set", "controller.law=kanayama", "--out", "t"], 2,
+     r"^error: controller\.law: expected smc or cl_smc for Table I \(its rows are both\), got 'kanayama'$"),
+    (["start", "--run-id", "x", "--insecure", "--connect", "tcp/127.0.0.1:1", "--robots", "2",
+      "--robots-per-process", "3", "--out", "s"], 2,
+     r"^error: --robots-per-process: expected at most 2 \(the fleet's robots\), got 3$"),
+    (["start", "--run-id", "x", "--insecure", "--connect", "tcp/127.0.0.1:1", "--robots-per-process", "2",
+      "--out", "s"], 2, r"^error: --robots-per-process: expected at most 1 \(the fleet's robots\), got 2$"),
+    (["fleet-plant", "--run-id", "x", "--insecure", "--connect", "tcp/127.0.0.1:1", "--robots", "0,1", "--worker",
+      "5", "--set", "fleet.robots=4", "--out", "w"], 2, r"^error: --worker: expected worker 0 for robots \[0, 1\]"),
+    (["fleet-controller", "--run-id", "x", "--insecure", "--connect", "tcp/127.0.0.1:1", "--robots", "2,3",
+      "--worker", "0", "--set", "fleet.robots=4", "--out", "w"], 2,
+     r"^error: --worker: expected worker 1 for robots \[2, 3\]"),
     # --out where nothing can be written
     (["simulate", "--out", "/proc/x", "--duration", "1"], 2, r"--out: expected a directory that can be written, "
                                                              r"got '/proc/x'"),
