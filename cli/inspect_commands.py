@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import shlex
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -42,6 +43,7 @@ from ncs.experiments.rundir import (
     read_status,
     resolve_run,
     run_id_of_dir,
+    run_ref,
     unfinished_payload,
     unfinished_text,
 )
@@ -174,8 +176,9 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
     elif payload["kind"] == "sweep":
         print_points(payload.get("points", []), f"sweep {run_id_of_dir(path)}")
         if payload.get("finished") is False:
-            console.print(f"this sweep has not finished; ncs sweep --resume {run_id_of_dir(path)} runs what is "
-                          "missing")
+            # Its path where it is not under runs/ (its id alone was then no --resume could find).
+            console.print(escape(f"this sweep has not finished; ncs sweep --resume {shlex.quote(run_ref(path))} "
+                                 "runs what is missing"))
     elif "trace_ends" in payload:
         console.print(unfinished_text(path, "\n  "))
     else:

@@ -140,6 +140,16 @@ def sweep(
         if params:
             raise SweepError(f"--resume: expected no parameters besides it (the sweep's are in its "
                              f"{SWEEP_SPEC}), got {' '.join(params)}")
+        # What the sweep is, is its spec's: these were ignored in silence (how it runs may change).
+        given = [name for name, changed in (
+            ("--trigger", trigger != "event"), ("--seeds", seeds != "1"), ("--out", out is not None),
+            ("--backend", backend != "simulate"), ("--force", force), ("--config", recipe.config is not None),
+            ("--set", bool(recipe.sets)), ("--duration", recipe.duration is not None),
+            ("--allow-violations", recipe.allow_violations)) if changed]
+        if given:
+            raise SweepError(f"--resume: expected no scenario options besides it (the sweep's are in its "
+                             f"{SWEEP_SPEC}; --jobs, --scheduler, --plot and --format may change), got "
+                             f"{', '.join(given)}")
         directory = resolve_run(resume, option="--resume")
         kind = directory_kind(directory)
         if kind != "sweep":  # else "expected a file …/sweep_spec.json (is the run finished?)" of a finished run

@@ -73,7 +73,7 @@ COMPARE_SIDES = ("event", "time")
 RUNS_ROOT = Path("runs")
 #: What a run writes (``ncs run --force`` removes them before it starts; config.toml is rewritten).
 RUN_FILES = ("trace.csv", "plant_trace.csv", "controller_log.csv", SUMMARY, STATUS, "fates.json",
-             "relay_report.json", "monitor_report.json", "compare.json")
+             "relay_report.json", "monitor_report.json", "compare.json", "failure.json")
 RUN_SUBDIRS = ("logs", "robots", *COMPARE_SIDES)
 #: What marks a directory as holding a run already (the files a run writes first, and its end).
 RUN_MARKS = ("trace.csv", "plant_trace.csv", "controller_log.csv", SUMMARY, STATUS, "compare.json")

@@ -324,6 +324,11 @@ BAD = [
     (["start", "--run-id", "x"], 2, r"--connect: expected an endpoint to reach the processes"),
     (["sweep"], 2, r"expected at least one KEY=V1,V2,… \(or --resume SWEEP\), got none"),
     (["sweep", "alpha=0.1", "--resume", "made"], 2, r"--resume: expected no parameters besides it"),
+    (["sweep", "--resume", "made", "--seeds", "3", "--duration", "2"], 2,  # (were ignored in silence)
+     r"--resume: expected no scenario options besides it \(the sweep's are in its sweep_spec\.json; --jobs, "
+     r"--scheduler, --plot and --format may change\), got --seeds, --duration$"),
+    (["sweep", "--resume", "made", "--trigger", "time"], 2,
+     r"expected no scenario options besides it .*got --trigger$"),
     # (before: "expected a file …/sweep_spec.json, got none (is the run finished?)" of a finished run)
     (["sweep", "--resume", "made"], 2, r"^error: --resume: expected a sweep directory \(one with sweep_spec\.json\), "
                                        r"got '.*made', a run directory$"),

@@ -118,6 +118,25 @@ def test_a_compare_is_listed_once_and_shown_with_a_side_gone(tmp_path):
     assert [entry["id"] for entry in json.loads(_invoke("ls", tmp_path, "--json").stdout)["runs"]] == ["cmp/event"]
 
 
+def test_force_takes_an_earlier_runs_failure_record_too(tmp_path):
+    """A failed or interrupted run's failure.json stayed beside the new run's files after --force, and
+    ncs show then read the finished run as the failure (found by a careless-input helper)."""
+    _simulate_dir(tmp_path / "d", "--duration", "1")
+    (tmp_path / "d" / "failure.json").write_text(json.dumps({"error": "interrupted by signal 2"}))
+    _simulate_dir(tmp_path / "d", "--duration", "1", "--force")
+    assert not (tmp_path / "d" / "failure.json").exists()
+    assert json.loads(_invoke("show", tmp_path / "d", "--json").stdout)["state"] == "finished"
+
+
+def test_an_unfinished_sweep_outside_runs_is_resumed_by_its_path(tmp_path):
+    """ncs show's hint said ncs sweep --resume NAME, which looks under runs/ only (a careless-input helper)."""
+    _invoke("sweep", "alpha=0.1", "--duration", "0.5", "--out", tmp_path / "done", "--json")
+    (tmp_path / "cut").mkdir()
+    shutil.copy(tmp_path / "done" / "sweep_spec.json", tmp_path / "cut")
+    assert f"ncs sweep --resume {tmp_path / 'cut'} runs what is missing" in " ".join(
+        _invoke("show", tmp_path / "cut").output.split())
+
+
 def test_show_refuses_a_directory_that_is_no_run(tmp_path):
     result = RUNNER.invoke(app, ["show", str(tmp_path)])
     assert result.exit_code != 0
