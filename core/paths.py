@@ -21,6 +21,9 @@ def check_writable_dir(path: Path, option: str = "--out") -> None:
                           f"{len(os.fsencode(too_long))}: {too_long[:24]!r}…")
     probe = path
     while not probe.exists() and probe.parent != probe:
+        if probe.is_symlink():  # a link that leads nowhere: mkdir would fail after the checks, exit 1
+            raise RunDirError(f"{option}: expected a directory that can be created, got {str(path)!r} ({probe} is "
+                              "a symbolic link that leads nowhere: a loop, or a missing target)")
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
         raise RunDirError(f"{option}: expected a directory that can be created, got {str(path)!r} "

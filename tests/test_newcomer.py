@@ -86,6 +86,8 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
     (tmp_path / "bad.json5").write_text("{bad")
     (tmp_path / "port.json5").write_text('{listen: {endpoints: ["tcp/127.0.0.1:99999"]}}')
     (tmp_path / "override.toml").write_text("[fleet]\nrobots = 3\n[fleet.robot.r1]\ntrigger = 5\n")
+    (tmp_path / "loop").symlink_to(tmp_path / "loop")  # links that lead nowhere
+    (tmp_path / "dangling").symlink_to(tmp_path / "no-such-target")
     shutil.copytree(finished_run, tmp_path / "runs" / "made")
     shutil.copytree(finished_run, tmp_path / "runs" / "untraced")
     (tmp_path / "runs" / "untraced" / "trace.csv").unlink()
@@ -97,6 +99,12 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
 # (args, exit code, message pattern): every bad value ends as one line, exit 2, nothing started or written.
 BAD = [
     # Found by a careless-input helper (round 3): each wrote a file, ran, or waited before.
+    (["simulate", "--duration", "1", "--out", "loop/x"], 2, r"^error: --out: expected a directory that can be "
+     r"created, got 'loop/x' \(loop is a symbolic link that leads nowhere: a loop, or a missing target\)$"),
+    (["run", "--duration", "1", "--out", "dangling"], 2, r"--out: expected a directory that can be created, got "
+     r"'dangling' \(dangling is a symbolic link that leads nowhere"),
+    (["compare", "--duration", "1", "--out", "loop"], 2, r"--out: expected a directory that can be created, got "
+     r"'loop' \(loop is a symbolic link"),
     (["table", "--seeds", "1", "--duration", "1", "--set", "controller.law=kanayama", "--out", "t"], 2,
      r"^error: controller\.law: expected smc or cl_smc for Table I \(its rows are both\), got 'kanayama'$"),
     (["start", "--run-id", "x", "--insecure", "--connect", "tcp/127.0.0.1:1", "--robots", "2",
