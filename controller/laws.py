@@ -13,7 +13,7 @@ from functools import cached_property
 from typing import Annotated, Literal, NamedTuple, Protocol
 
 import numpy as np
-from pydantic import model_validator
+from pydantic import WithJsonSchema, model_validator
 
 from ncs.controller.adaptive import gradient_step, robust_gain_step
 from ncs.controller.history import HistoryStack
@@ -21,7 +21,7 @@ from ncs.controller.rbfnn import RBFNetwork
 from ncs.controller.sliding import SurfaceConfig, sliding_at
 from ncs.core.errors import DivergenceError
 from ncs.core.signals import SensorSample
-from ncs.core.validation import Array, ConfigModel, FieldError, NonNegative, Positive
+from ncs.core.validation import Array, ConfigModel, FieldError, NonNegative, Positive, checked
 
 try:
     # LAPACK's dgesv as np.linalg.solve calls it, without the wrapper's type checks and error
@@ -35,6 +35,13 @@ except ImportError:  # pragma: no cover - a numpy without the private module: th
 _WELL_POSED_DET = 1e-100
 
 LawKind = Literal["cl_smc", "smc", "kanayama"]
+
+
+#: ε ≥ 1e-12: narrower, tanh(s/ε) is sgn(s) to the last bit for any |s| above 1e-11 anyway, and a
+#: subnormal one overflowed s/ε (numpy's RuntimeWarning on stderr, mid-run).
+MIN_EPSILON = 1e-12
+Width = Annotated[float, checked(lambda v: math.isfinite(v) and v >= MIN_EPSILON, f"a finite width >= {MIN_EPSILON:g}"),
+                  WithJsonSchema({"type": "number", "minimum": MIN_EPSILON})]
 
 
 class ControllerConfig(ConfigModel):
@@ -51,8 +58,8 @@ class ControllerConfig(ConfigModel):
     """cl_smc: (17) with (20) and (26); smc: (17) with (15) and (26); kanayama: Kanayama et al. (1990)."""
     K: Positive = 2.5
     """K of (17), the switching gain (m/s and rad/s per unit of tanh)."""
-    epsilon: Positive = 0.18
-    """ε, the boundary-layer width of tanh(s/ε) replacing sgn(s) in (17) (units of s)."""
+    epsilon: Width = 0.18
+    """ε, the boundary-layer width of tanh(s/ε) replacing sgn(s) in (17) (units of s), ≥ 1e-12."""
     gamma: NonNegative = 0.15
     """γ of (26), the adaptation rate of ϱ̂ (1/s)."""
     gamma1: Positive = 0.8
