@@ -9,8 +9,9 @@ thread is running) starts the server as a fresh interpreter instead, as every ot
 from __future__ import annotations
 
 import os
+import sys
 
-from ncs.runtime.launch import CHILD_MODULE, prestart
+from ncs.runtime.launch import CHILD_MODULE, LAUNCH_ENV, LAUNCH_MODES, prestart
 
 #: Commands that start processes: their fork server (ncs.runtime.launch) is forked from them.
 LAUNCHING_COMMANDS = frozenset({"run", "compare"})
@@ -28,6 +29,11 @@ def prepare_children(args: list[str]) -> None:
     server; the children run BLAS on one thread anyway, and this process's matrices are as small.
     """
     if launches(args):
+        mode = os.environ.get(LAUNCH_ENV)
+        if mode not in (None, *LAUNCH_MODES):  # (any other value was the default, in silence)
+            print(f"error: {LAUNCH_ENV}: expected {' or '.join(LAUNCH_MODES)} (or unset: fork), got {mode!r}",
+                  file=sys.stderr)
+            sys.exit(2)
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 

@@ -57,6 +57,8 @@ from ncs.core.filemode import umask
 CHILD_MODULE = "ncs.cli.process_app"
 #: ``NCS_LAUNCH=exec`` starts every child with ``subprocess`` (a fresh interpreter each).
 LAUNCH_ENV = "NCS_LAUNCH"
+#: What it may say (unset: fork).
+LAUNCH_MODES = ("fork", "exec")
 #: How long a fork may take to be reported and to become its own session leader (it takes ms).
 FORK_WAIT_S = 30.0
 #: The exit code of a child whose server died before reporting it (its code is lost with it).

@@ -457,3 +457,13 @@ def test_ncs_with_stdout_or_stderr_closed_ends_with_its_own_code_as_python_does(
                           stderr=None if closed == 2 else subprocess.PIPE, timeout=WAIT_S)
     assert done.returncode == code
     assert b"Traceback" not in (done.stdout or b"") + (done.stderr or b"")
+
+
+def test_a_launch_mode_that_is_neither_fork_nor_exec_is_refused_before_anything(tmp_path: Path) -> None:
+    """NCS_LAUNCH=bogus was taken for the default, in silence (found by a careless-input helper)."""
+    ncs = Path(sys.executable).with_name("ncs")
+    done = subprocess.run([str(ncs), "run", "--duration", "1", "--out", str(tmp_path / "run")], capture_output=True,
+                          text=True, timeout=60, env={**os.environ, LAUNCH_ENV: "bogus"})
+    assert (done.returncode, done.stderr) == (2, "error: NCS_LAUNCH: expected fork or exec (or unset: fork), "
+                                                 "got 'bogus'\n")
+    assert not (tmp_path / "run").exists()
