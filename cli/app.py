@@ -354,7 +354,11 @@ def _run_line(summary: dict) -> str:
 def _print_run(summary: dict, scenario: ScenarioConfig, seed: int, clock: str, out: Path,
                command: str = "ncs run") -> None:
     run_id = run_id_of_dir(out)
-    console.print(_links_table(f"{command} {run_id}: {scenario_heading(scenario, seed, clock)}",
+    heading = scenario_heading(scenario, seed, clock)
+    if summary.get("replayed_fates"):  # the log's fates, not the network the scenario names
+        heading = heading.replace(f"network {network_name(scenario)}",
+                                  f"fates replayed from {Path(summary['replayed_fates']).name}")
+    console.print(_links_table(f"{command} {run_id}: {heading}",
                                {scenario.trigger.kind: summary}))
     timing = _timing_table({scenario.trigger.kind: summary})
     if timing is not None:

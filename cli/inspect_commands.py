@@ -199,7 +199,9 @@ def _with_network(rows: dict[str, Any], network: str | None) -> dict[str, Any]:
 
 
 def _network_of(path: Path, summary: dict[str, Any]) -> str | None:
-    """The profile a run named, else ideal or custom from its config.toml."""
+    """The profile a run named, else ideal or custom from its config.toml; a replayed log's fates say more."""
+    if summary.get("replayed_fates"):
+        return f"fates replayed from {Path(summary['replayed_fates']).name}"
     if summary.get("network_profile"):
         return str(summary["network_profile"])
     try:

@@ -364,6 +364,9 @@ class DistributedSummary(_RunSummary):
     latency_ms: Stats | None = Field(None, description="Measurement-to-command latency at the plant (ms, wall).")
     tick_lateness_ms: Stats | None = Field(None, description="Lateness of the plant's ticks (ms; realtime only).")
     kept_up: bool | None = Field(None, description=KEPT_UP + "; null in lockstep")
+    replayed_fates: str | None = Field(
+        None, description="The fate log the relay replayed (--replay-fates), null for none: every message's fate "
+                          "was then the log's, whatever network_profile and config.toml say.")
     processes: dict[str, dict[str, Any]] | None = Field(
         None, description="Each process's own final report, by role (free-form), and the orchestrator's "
                           "(what it refused on the status keys, by cause).")

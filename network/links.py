@@ -679,7 +679,9 @@ class ReplayLink:
     def offer(self, t_send: float, size: int) -> Fate:
         index = self._count
         if index >= len(self._entries):
-            raise NetworkEmulationError(f"replay: the log holds {len(self._entries)} fates, offered message {index}")
+            raise NetworkEmulationError(f"replay: expected at most {len(self._entries)} messages, as many as the log "
+                                        f"holds fates, got message {index + 1} (a log of a shorter run, or of "
+                                        "another scenario?)")
         fate, recorded_size = self._entries[index]
         if fate.index != index:
             raise NetworkEmulationError(f"replay: record {index} is for message {fate.index}")

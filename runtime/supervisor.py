@@ -464,7 +464,8 @@ class Orchestrator:
         trace = join_traces(out / "plant_trace.csv", read_csv(out / "controller_log.csv"), request.config,
                             out / "trace.csv")
         summary = dump(distributed_summary(self.run_id, request.config, request.seed, request.clock, wall,
-                                           compute_metrics(trace, request.config), self.process_reports()))
+                                           compute_metrics(trace, request.config), self.process_reports(),
+                                           request.replay_fates))
         write_json_atomic(out / "summary.json", summary)
         return summary
 
@@ -482,7 +483,8 @@ def monitor_counts(monitor_keys: dict[str, dict[str, int]], robot: str) -> dict[
 
 
 def distributed_summary(run_id: str, config: ScenarioConfig, seed: int, clock: str, wall_s: float,
-                        metrics: Metrics, reports: dict[str, dict[str, Any]]) -> DistributedSummary:
+                        metrics: Metrics, reports: dict[str, dict[str, Any]],
+                        replayed_fates: Path | None = None) -> DistributedSummary:
     """The summary of a distributed run from the processes' final reports (by role)."""
     relay_links = reports["relay"]["links"]
     monitor = monitor_counts(reports["monitor"]["keys"], "r0")
@@ -495,7 +497,8 @@ def distributed_summary(run_id: str, config: ScenarioConfig, seed: int, clock: s
         messages=messages_of({d: links[d]["monitor"]["sent"] for d in DIRECTIONS}),
         links=links, receivers=receivers,
         latency_ms=reports["plant"].get("latency_ms"), tick_lateness_ms=reports["plant"].get("tick_lateness_ms"),
-        kept_up=kept_up(reports["plant"].get("tick_lateness_ms"), config.dt), processes=reports)
+        kept_up=kept_up(reports["plant"].get("tick_lateness_ms"), config.dt),
+        replayed_fates=None if replayed_fates is None else str(Path(replayed_fates).resolve()), processes=reports)
 
 
 def run_distributed(request: RunRequest, progress: Any = None,

@@ -384,7 +384,8 @@ def test_replay_reproduces_a_recorded_log_exactly_through_json():
     replay = ReplayLink(json.loads(text))
     assert [replay.offer(i * 0.01, int(s)) for i, s in enumerate(sizes)] == recorded
     assert "5000" in replay.describe()
-    with pytest.raises(NetworkEmulationError, match="holds 5000 fates, offered message 5000"):
+    with pytest.raises(NetworkEmulationError, match=r"expected at most 5000 messages, as many as the log holds fates, "
+                                                    r"got message 5001 \(a log of a shorter run"):
         replay.offer(100.0, 10)
 
 

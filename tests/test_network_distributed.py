@@ -80,10 +80,12 @@ def test_event_and_time_triggered_runs_meet_the_same_fates(tmp_path: Path) -> No
 @pytest.mark.lockstep
 def test_replaying_a_fate_log_reproduces_the_run_bit_for_bit(tmp_path: Path) -> None:
     first, second = tmp_path / "first", tmp_path / "second"
-    run_json("--trigger", "event", "--duration", "5", "--seed", "5", *IMPAIRED, "--out", str(first))
+    recorded = run_json("--trigger", "event", "--duration", "5", "--seed", "5", *IMPAIRED, "--out", str(first))
     # Another seed would draw other fates; the replayed log must win over them.
-    run_json("--trigger", "event", "--duration", "5", "--seed", "5", "--replay-fates", str(first / "fates.json"),
-             "--out", str(second))
+    replayed = run_json("--trigger", "event", "--duration", "5", "--seed", "5", "--replay-fates",
+                        str(first / "fates.json"), "--out", str(second))
+    # The summary says whose fates they were (it said only the scenario's network, found by a helper).
+    assert (recorded["replayed_fates"], replayed["replayed_fates"]) == (None, str((first / "fates.json").resolve()))
     _, a = distributed_trace(first)
     _, b = distributed_trace(second)
     assert a.max_abs_difference(b) == 0.0
