@@ -153,6 +153,13 @@ def build_config(config: Path | None, sets: list[str] | None, trigger: str | Non
                  *([("fleet.robots", robots)] if robots is not None else [])]
     given = {"trigger.kind": trigger, "controller.law": law, "duration": duration, "network.profile": profile,
              "fleet.robots": robots}
+    for text in sets or []:
+        # A flag and --set of its key: one of them would win in silence (--profile lost to --set, the
+        # others won), so neither does.
+        key = str(text).partition("=")[0].strip()
+        if key in FLAG_KEYS and given[key] is not None:
+            raise ConfigError(f"{FLAG_KEYS[key]} and --set {key}: expected one of them, got both "
+                              f"({FLAG_KEYS[key]} {given[key]}, --set {text})")
     try:
         scenario = load_config(config, overrides)
     except ConfigError as exc:

@@ -99,6 +99,11 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
 # (args, exit code, message pattern): every bad value ends as one line, exit 2, nothing started or written.
 BAD = [
     # Found by a careless-input helper (round 3): each wrote a file, ran, or waited before.
+    (["simulate", "--duration", "1", "--profile", "wifi-good", "--set", "network.profile=lte"], 2,  # (--set won)
+     r"^error: --profile and --set network\.profile: expected one of them, got both \(--profile wifi-good, "
+     r"--set network\.profile=lte\)$"),
+    (["run", "--trigger", "time", "--set", "trigger.kind=event", "--out", "r"], 2,  # (--trigger won)
+     r"^error: --trigger and --set trigger\.kind: expected one of them, got both"),
     (["simulate", "--duration", "1", "--set", "controller.epsilon=1e-320"], 2,  # (numpy's overflow warning mid-run)
      r"^error: controller\.epsilon: expected a finite width >= 1e-12, got 1e-320$"),
     (["simulate", "--duration", "1", "--out", "loop/x"], 2, r"^error: --out: expected a directory that can be "
