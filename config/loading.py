@@ -48,7 +48,11 @@ def parse_override(text: str) -> tuple[str, Any]:
     key, raw = (part.strip() for part in text.split("=", 1))
     if not key:
         raise ConfigError(f"--set: expected a key before '=', got {text!r}")
-    return key, parse_value(raw)
+    value = parse_value(raw)
+    if isinstance(value, float) and math.isinf(value) and "inf" not in raw.lower():
+        # TOML reads 1e400 as inf: the error would name inf, not what was typed.
+        raise ConfigError(f"{key}: expected a number within ±1.8e308, got {raw}")
+    return key, value
 
 
 def scenario_overrides(trigger: str | None = None, law: str | None = None, duration: float | None = None,

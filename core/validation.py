@@ -16,6 +16,7 @@ relative to the model; the path of the model is put in front.
 
 from __future__ import annotations
 
+import datetime
 import difflib
 import json
 import math
@@ -63,6 +64,8 @@ def show(value: Any) -> str:
         return "[" + ", ".join(show(v) for v in value) + "]"
     if isinstance(value, Mapping):
         return "{" + ", ".join(f"{k} = {show(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, datetime.date | datetime.time):  # TOML's dates and times, as TOML writes them
+        return value.isoformat()
     return repr(value)
 
 

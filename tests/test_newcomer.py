@@ -86,6 +86,7 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
     (tmp_path / "bad.json5").write_text("{bad")
     (tmp_path / "port.json5").write_text('{listen: {endpoints: ["tcp/127.0.0.1:99999"]}}')
     (tmp_path / "override.toml").write_text("[fleet]\nrobots = 3\n[fleet.robot.r1]\ntrigger = 5\n")
+    (tmp_path / "date.toml").write_text("duration = 1979-05-27\n")
     (tmp_path / "loop").symlink_to(tmp_path / "loop")  # links that lead nowhere
     (tmp_path / "dangling").symlink_to(tmp_path / "no-such-target")
     shutil.copytree(finished_run, tmp_path / "runs" / "made")
@@ -99,6 +100,8 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
 # (args, exit code, message pattern): every bad value ends as one line, exit 2, nothing started or written.
 BAD = [
     # Found by a careless-input helper (round 3): each wrote a file, ran, or waited before.
+    (["simulate", "--config", "date.toml"], 2, r"^error: duration: expected a number, got 1979-05-27$"),  # (as TOML)
+    (["simulate", "--set", "dt=1e400"], 2, r"^error: dt: expected a number within ±1\.8e308, got 1e400$"),  # (inf)
     (["simulate", "--duration", "1", "--profile", "wifi-good", "--set", "network.profile=lte"], 2,  # (--set won)
      r"^error: --profile and --set network\.profile: expected one of them, got both \(--profile wifi-good, "
      r"--set network\.profile=lte\)$"),
