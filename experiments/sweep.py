@@ -612,10 +612,13 @@ def run_sweep(spec: SweepSpec, directory: Path, jobs: int,
         cluster, and ignore ``jobs``; None: in worker processes here.
     """
     points = spec.points()
-    ids = [p.run_id for p in points]
-    if len(set(ids)) != len(ids):
-        raise SweepError("sweep: expected distinct runs, got the same configuration twice "
-                         "(a repeated value, or a parameter that changes nothing)")
+    first: dict[str, SweepPoint] = {}
+    for point in points:
+        twin = first.setdefault(point.run_id, point)
+        if twin is not point:  # name both, as typed: the line named neither key nor value
+            raise SweepError(f"sweep: expected distinct runs, got the same configuration twice: {twin.label} and "
+                             f"{point.label}, seed {point.seed} (a repeated value, a parameter that changes "
+                             "nothing, or an option that overrides an axis)")
     directory.mkdir(parents=True, exist_ok=True)
     write_json_atomic(directory / SWEEP_SPEC, spec.as_dict())
     pending = [p for p in points if not is_complete_run(directory / p.run_id)]

@@ -102,6 +102,9 @@ BAD = [
     # Found by a careless-input helper (round 3): each wrote a file, ran, or waited before.
     (["simulate", "--config", "date.toml"], 2, r"^error: duration: expected a number, got 1979-05-27$"),  # (as TOML)
     (["simulate", "--set", "dt=1e400"], 2, r"^error: dt: expected a number within ±1\.8e308, got 1e400$"),  # (inf)
+    (["sweep", "duration=1,2", "--duration", "2", "--out", "sw2"], 2,  # (named neither key nor value)
+     r"^error: sweep: expected distinct runs, got the same configuration twice: duration=1 event and duration=2 "
+     r"event, seed 0 \(a repeated value, a parameter that changes nothing, or an option that overrides an axis\)$"),
     (["simulate", "--duration", "1", "--profile", "wifi-good", "--set", "network.profile=lte"], 2,  # (--set won)
      r"^error: --profile and --set network\.profile: expected one of them, got both \(--profile wifi-good, "
      r"--set network\.profile=lte\)$"),
