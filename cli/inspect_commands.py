@@ -47,6 +47,7 @@ from ncs.experiments.rundir import (
     unfinished_payload,
     unfinished_text,
 )
+from ncs.experiments.sweep import finished_part
 
 LS_COLUMNS = {"id": "id", "kind": "kind", "trigger": "trigger", "clock": "clock", "duration_s": "T [s]",
               "network": "network", "n_updates": "N_up", "iae_ss": "IAE_ss [‖e‖·s]", "iac_ss": "IAC_ss [‖u‖·s]",
@@ -92,7 +93,13 @@ def sweep_payload(path: Path) -> dict[str, Any]:
     """``sweep.json``, or only the specification of a sweep that has not finished."""
     if (path / SWEEP_SUMMARY).is_file():
         return {"path": str(path), "kind": "sweep", **read_json(path / SWEEP_SUMMARY)}
-    return {"path": str(path), "kind": "sweep", "finished": False, **read_json(path / SWEEP_SPEC)}
+    payload = {"path": str(path), "kind": "sweep", "finished": False, **read_json(path / SWEEP_SPEC)}
+    try:  # the points that did finish (ncs show listed none of an interrupted sweep's)
+        part = finished_part(path)
+    except (ConfigError, RunDirError):
+        return payload
+    total = len(part.spec.points())
+    return {**payload, "runs_total": total, "runs": part.run_rows(), "points": part.point_rows()}
 
 
 FAILURE = "failure.json"
@@ -174,7 +181,9 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
     elif payload["kind"] == "failed":
         console.print(failure_text(payload))
     elif payload["kind"] == "sweep":
-        print_points(payload.get("points", []), f"sweep {run_id_of_dir(path)}")
+        finished_runs = f", {len(payload['runs'])} of {payload['runs_total']} runs finished" \
+            if "runs_total" in payload else ""
+        print_points(payload.get("points", []), f"sweep {run_id_of_dir(path)}{finished_runs}")
         if payload.get("finished") is False:
             # Its path where it is not under runs/ (its id alone was then no --resume could find).
             console.print(escape(f"this sweep has not finished; ncs sweep --resume {shlex.quote(run_ref(path))} "
@@ -265,14 +274,18 @@ def list_entries(root: Path, include_unfinished: bool = False) -> list[dict[str,
                                     "state": "damaged", "detail": str(exc)})
                 continue
             runs = payload.get("runs", [])
+            finished = payload.get("finished") is not False
             date = (path / SWEEP_SUMMARY) if (path / SWEEP_SUMMARY).is_file() else (path / SWEEP_SPEC)
-            entries.append({"id": str(path), "kind": f"sweep ({len(runs)} runs)" if runs else "sweep (unfinished)",
+            kind = (f"sweep ({len(runs)} runs)" if finished else
+                    f"sweep ({len(runs)} of {payload['runs_total']} runs)" if "runs_total" in payload else
+                    "sweep (unfinished)")
+            entries.append({"id": str(path), "kind": kind,
                             "trigger": ",".join(payload.get("triggers", [])), "clock": payload.get("backend"),
                             "duration_s": payload.get("duration"), "network": None,
                             "n_updates": None, "iae_ss": None, "iac_ss": None,
                             "wall_s": sum(r.get("wall_s") or 0.0 for r in runs) if runs else None,
                             "date": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(date.stat().st_mtime)),
-                            "state": "finished" if runs else "unfinished"})
+                            "state": "finished" if finished else "unfinished"})
     for entry in entries:
         # Ids relative to the listed directory: what ncs show, ncs plot and ncs sweep --resume accept.
         entry["id"] = str(Path(entry["id"]).relative_to(root)) if Path(entry["id"]) != root else "."

@@ -137,6 +137,22 @@ def test_an_unfinished_sweep_outside_runs_is_resumed_by_its_path(tmp_path):
         _invoke("show", tmp_path / "cut").output.split())
 
 
+def test_an_interrupted_sweep_shows_and_lists_the_points_it_finished(tmp_path):
+    """ncs show of an interrupted sweep printed an empty table (a careless-input helper)."""
+    done = json.loads(_invoke("sweep", "alpha=0.1,0.2", "--duration", "0.5", "--out", tmp_path / "sw",
+                              "--json").stdout)
+    (tmp_path / "sw" / "sweep.json").unlink()  # as a sweep stopped after its first point leaves it
+    second = next(run for run in done["runs"] if run["trigger.alpha"] == 0.2)
+    shutil.rmtree(tmp_path / "sw" / second["run_id"])
+    shown = json.loads(_invoke("show", tmp_path / "sw", "--json").stdout)
+    assert shown["finished"] is False and shown["runs_total"] == 2
+    first = next(point for point in done["points"] if point["trigger.alpha"] == 0.1)
+    assert shown["points"] == [first]
+    assert "1 of 2 runs finished" in _invoke("show", tmp_path / "sw").output
+    [entry] = json.loads(_invoke("ls", tmp_path, "--json").stdout)["runs"]
+    assert (entry["kind"], entry["state"]) == ("sweep (1 of 2 runs)", "unfinished")
+
+
 def test_show_refuses_a_directory_that_is_no_run(tmp_path):
     result = RUNNER.invoke(app, ["show", str(tmp_path)])
     assert result.exit_code != 0
