@@ -95,10 +95,9 @@ def sweep_payload(path: Path) -> dict[str, Any]:
         return {"path": str(path), "kind": "sweep", **read_json(path / SWEEP_SUMMARY)}
     payload = {"path": str(path), "kind": "sweep", "finished": False, **read_json(path / SWEEP_SPEC)}
     try:  # the points that did finish (ncs show listed none of an interrupted sweep's)
-        part = finished_part(path)
+        part, total = finished_part(path)
     except (ConfigError, RunDirError):
         return payload
-    total = len(part.spec.points())
     return {**payload, "runs_total": total, "runs": part.run_rows(), "points": part.point_rows()}
 
 

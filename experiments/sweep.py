@@ -661,14 +661,16 @@ def stopped_text(directory: Path, finished: int, total: int) -> str:
             f"(ncs sweep --resume {shlex.quote(run_ref(directory))} runs the rest)")
 
 
-def finished_part(directory: Path) -> SweepResult:
-    """What an unfinished sweep under ``directory`` has finished: its complete points only.
+def finished_part(directory: Path) -> tuple[SweepResult, int]:
+    """What an unfinished sweep under ``directory`` has finished (its complete points only), and
+    how many points it has.
 
     Raises :class:`ConfigError` (or :class:`RunDirError`) when its spec no longer builds its points
     (a config file moved since) or a finished point's summary cannot be read."""
     spec = SweepSpec.from_dict(read_json(directory / SWEEP_SPEC))
-    done = [point for point in spec.points() if is_complete_run(directory / point.run_id)]
-    return _result(spec, directory, done, [], tuple(point.run_id for point in done))
+    points = spec.points()
+    done = [point for point in points if is_complete_run(directory / point.run_id)]
+    return _result(spec, directory, done, [], tuple(point.run_id for point in done)), len(points)
 
 
 def _result(spec: SweepSpec, directory: Path, points: list[SweepPoint], pending: list[SweepPoint],
