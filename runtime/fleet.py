@@ -109,8 +109,12 @@ def check_worker(group: Sequence[int], worker: int, n_robots: int) -> None:
     """Refuse a ``--worker`` that hosts another group for every K: the relay would wait for it in vain.
 
     Worker i of ``--robots-per-process K`` hosts :func:`robot_groups` (N, K)[i]."""
-    workers = sorted({index for k in range(len(group), n_robots + 1)
-                      for index, hosted in enumerate(robot_groups(n_robots, k)) if hosted == tuple(group)})
+    start, size = group[0], len(group)
+    consecutive = tuple(group) == tuple(range(start, start + size))
+    # Worker start // K, for each K that starts a group at ``start`` and ends it where this one ends (K = size,
+    # or a larger K whose last group is cut short by the fleet's end).
+    workers = sorted({start // k for k in range(size, n_robots + 1)
+                      if consecutive and start % k == 0 and (k == size or start + size == n_robots)})
     if worker not in workers:
         expected = (f"worker {' or '.join(map(str, workers))} for robots {list(group)}" if workers else
                     f"robots {list(group)} of one worker: consecutive, starting at a multiple of their number")

@@ -32,7 +32,7 @@ from ncs.loop.tracefile import merge_trace, read_csv
 from ncs.network.keys import RunKeys
 from ncs.network.wire import Ack, Advance, Command, Grant, Measurement, Stopped, decode, encode
 from ncs.runtime.edge import Rejections
-from ncs.runtime.fleet import FleetRelay, default_per_process, robot_dir, robot_groups
+from ncs.runtime.fleet import FleetRelay, check_worker, default_per_process, robot_dir, robot_groups
 from ncs.runtime.session import ZenohOptions, free_port
 from ncs.runtime.supervisor import RunRequest, run_distributed
 from tests.cli_helpers import invoke_ok
@@ -526,6 +526,27 @@ def test_a_lockstep_fleet_run_is_the_in_process_fleet_bit_for_bit(per_process, s
     reference = simulate_fleet(config, SEED)
     relay = json.loads((tmp_path / "run" / "relay_report.json").read_text())
     assert relay["channels"] == json.loads(json.dumps(reference.channels))
+
+
+def test_a_worker_number_is_taken_exactly_when_some_k_gives_it_that_group():
+    """check_worker against its definition: worker i of K hosts robot_groups(N, K)[i] (every group of
+    every fleet up to 8 robots, every worker number)."""
+    import itertools
+
+    for n in range(1, 9):
+        hosts: dict[tuple[int, ...], set[int]] = {}
+        for k in range(1, n + 1):
+            for worker, group in enumerate(robot_groups(n, k)):
+                hosts.setdefault(group, set()).add(worker)
+        for size in range(1, n + 1):
+            for group in itertools.combinations(range(n), size):
+                for worker in range(n + 1):
+                    try:
+                        check_worker(group, worker, n)
+                        taken = True
+                    except ConfigError:
+                        taken = False
+                    assert taken == (worker in hosts.get(group, set())), (n, group, worker)
 
 
 @pytest.mark.integration
