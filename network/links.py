@@ -403,6 +403,11 @@ class LinkEmulator:
         self._count = 0
         # Every draw of an ideal link meets a zero probability or a zero scale.
         self._ideal = config.is_ideal
+        if not self._ideal:
+            # The first block now, not at the first offer: with normal or Pareto-normal jitter it imports
+            # scipy.special (0.18-0.4 s), which stalled a realtime run's relay mid-run (a latency max of
+            # 454 ms against 33 ms with uniform jitter; found by a new-user helper). Later blocks take ~2 ms.
+            self.draws.block(0)
         self._bad = False  # Gilbert–Elliott state of the next message; the chain starts in good
         self._last_t_send = -math.inf
         self._last_departure = -math.inf

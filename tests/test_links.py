@@ -637,3 +637,25 @@ def test_a_fate_record_at_the_edge_of_each_rule_is_replayed(tmp_path, change):
     path = tmp_path / "fates.json"
     path.write_text(json.dumps({"seed": 0, "uplink": [GOOD_FATE, record], "downlink": []}))
     assert read_fates(path, 0)["uplink"] == [GOOD_FATE, record]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("distribution", ["normal", "paretonormal", "uniform"])
+def test_a_link_imports_nothing_at_its_first_offer(distribution):
+    """A link model is ready once built: its first offer imports nothing. With normal or Pareto-normal
+    jitter the first offer imported scipy.special (0.2-0.4 s), which stalled a realtime relay mid-run
+    (latency max 454 ms against 33 ms; found by a new-user helper)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from ncs.network.linkconfig import LinkConfig\n"
+            "from ncs.network.links import LinkEmulator\n"
+            f"link = LinkEmulator(LinkConfig(delay=0.01, jitter=0.003, distribution={distribution!r}, loss=0.1), 0, "
+            "(0, 0))\n"
+            "before = set(sys.modules)\n"
+            "link.offer(0.0, 100)\n"
+            "print(sorted(set(sys.modules) - before))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
