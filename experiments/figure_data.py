@@ -90,7 +90,8 @@ class RunData:
 def inter_event_series(columns: Columns) -> tuple[np.ndarray, np.ndarray]:
     """(t of each transmission after the first, Δt since the previous one) in s."""
     times = columns["t"][columns["transmit"]]
-    return times[1:], np.diff(times)
+    # To the ns: samples lie on the grid k·dt, whose float rounding (1e-16 s) would read as changes of Δt.
+    return times[1:], np.round(np.diff(times), 9)
 
 
 def cumulative_updates(columns: Columns) -> np.ndarray:

@@ -6,6 +6,8 @@ inside its functions: the numerical core and the process commands never pay for 
 
 from __future__ import annotations
 
+import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -159,6 +161,12 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
             right.tick_params(axis="y", colors=color)
     if panel.log_y:
         ax.set_yscale("log")
+        low, high = ax.get_ylim()
+        if 0 < low < high < 10 * low:
+            # Less than a decade (a time-triggered run's Δt is dt throughout): a decade around it, else
+            # every tick of the axis read 10⁻² and rounding noise looked like steps.
+            middle = math.sqrt(low * high)
+            ax.set_ylim(middle / math.sqrt(10), middle * math.sqrt(10))
     if panel.log_x:
         ax.set_xscale("log")
         _plain_ticks(ax.xaxis)
@@ -226,7 +234,9 @@ def draw_panels(panels: Sequence[Panel], title: str, ncols: int = 2, panel_size:
         draw_panel(ax, panel)
     for ax in flat[len(panels):]:
         ax.set_visible(False)
-    fig.suptitle(title, fontsize=12)
+    # Wrapped to the figure's width (about 10 characters an inch at this size): a compare's long title was
+    # cut at both ends.
+    fig.suptitle("\n".join(textwrap.wrap(title, width=int(10 * panel_size[0] * ncols))), fontsize=12)
     return fig
 
 

@@ -52,7 +52,7 @@ def test_fig4_panels_hold_the_trace_columns(compare_dir):
     events = columns["t"][columns["transmit"]]
     gaps = panels["g"].find("Δt")
     np.testing.assert_allclose(gaps.x, events[1:], rtol=0, atol=0)
-    np.testing.assert_allclose(gaps.y, np.diff(events), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(gaps.y, np.diff(events), rtol=0, atol=5e-10)  # to the ns
     updates = panels["h"].find("N_up").y
     assert updates[-1] == np.count_nonzero(columns["transmit"])
     np.testing.assert_array_equal(np.diff(updates) > 0, columns["transmit"][1:])
@@ -90,6 +90,29 @@ def test_plot_of_a_compare_directory_overlays_both_and_states_the_reduction(comp
     assert f"reduction {100 * reduction:.2f} %" in h.note
     payload = json.loads(_invoke("plot", compare_dir, "--out", tmp_path, "--format", "png", "--json").stdout)
     assert payload["files"] == [str(tmp_path / "fig4.png")]
+
+
+def test_a_time_triggered_runs_inter_event_panel_is_dt_on_a_decade_and_a_long_title_wraps(compare_dir):
+    """Δt of a time-triggered run was drawn with its float noise (1e-16 s) as steps, on a log axis whose
+    every tick read 10⁻²; a compare's long title was cut at both ends (found by a new-user helper)."""
+    from ncs.experiments.plots import draw_panels
+
+    columns = read_csv(compare_dir / "time" / "trace.csv")
+    gaps = next(p for p in fig4_panels([RunData("time", columns, 0.15)]) if p.key == "g")
+    assert set(gaps.find("Δt").y.tolist()) == {0.01}
+    title = "Fig. 4: event- vs time-triggered (50 s, seed 0, lockstep, network wifi-congested): " * 2
+    figure = draw_panels([gaps], title, ncols=1)
+    low, high = figure.axes[0].get_ylim()
+    assert low < 0.01 < high and high / low >= 10 ** 0.999  # at least a decade, around dt
+    from ncs.experiments.figure_data import Panel, Series
+
+    narrow = Panel("x", "a narrow range", "t [s]", "v [m/s] (log)",
+                   (Series("v", np.arange(5.0), np.array([0.5, 0.5001, 0.5, 0.4999, 0.5])),), log_y=True)
+    low, high = draw_panels([narrow], "narrow", ncols=1).axes[0].get_ylim()
+    assert low < 0.4999 and high > 0.5001 and high / low >= 10 ** 0.999
+    lines = figure._suptitle.get_text().split("\n")
+    assert len(lines) >= 3 and all(len(line) <= 52 for line in lines)  # 10 characters an inch, 5.2 in wide
+    assert " ".join(lines) == title.strip()
 
 
 def test_amplitude_spectrum_recovers_a_sinusoid():
