@@ -225,8 +225,7 @@ def table_command(
         return
     spread = "mean ± sample std" if seeds > 1 else "one seed, no spread"
     # Its rows are both laws, whatever the scenario's own (it said "kanayama" over smc and cl_smc figures).
-    heading = scenario_heading(scenario, 0, "in-process").replace(f", {scenario.controller.law},",
-                                                                  f", {' and '.join(TABLE_LAWS)},", 1)
+    heading = scenario_heading(scenario, 0, "in-process", law=" and ".join(TABLE_LAWS))
     table = new_table(f"Table I in simulation: {heading} "
                       f"(seeds 0–{seeds - 1}), {spread}; the paper's 50-s hardware value in brackets",
                       METRIC_UNITS_NOTE)
@@ -354,10 +353,9 @@ def _run_line(summary: dict) -> str:
 def _print_run(summary: dict, scenario: ScenarioConfig, seed: int, clock: str, out: Path,
                command: str = "ncs run") -> None:
     run_id = run_id_of_dir(out)
-    heading = scenario_heading(scenario, seed, clock)
-    if summary.get("replayed_fates"):  # the log's fates, not the network the scenario names
-        heading = heading.replace(f"network {network_name(scenario)}",
-                                  f"fates replayed from {Path(summary['replayed_fates']).name}")
+    replayed = summary.get("replayed_fates")  # the log's fates, not the network the scenario names
+    heading = scenario_heading(scenario, seed, clock,
+                               network=f"fates replayed from {Path(replayed).name}" if replayed else None)
     console.print(_links_table(f"{command} {run_id}: {heading}",
                                {scenario.trigger.kind: summary}))
     timing = _timing_table({scenario.trigger.kind: summary})

@@ -64,10 +64,12 @@ def network_name(config: ScenarioConfig) -> str:
     return config.network.profile or ("ideal" if config.network.is_ideal else "custom")
 
 
-def scenario_heading(config: ScenarioConfig, seed: int, clock: str) -> str:
-    """``event trigger, cl_smc, 50 s, seed 0, lockstep clock, network ideal``."""
-    return (f"{config.trigger.kind} trigger, {config.controller.law}, {config.duration:g} s, seed {seed}, "
-            f"{clock} clock, network {network_name(config)}")
+def scenario_heading(config: ScenarioConfig, seed: int, clock: str, law: str | None = None,
+                     network: str | None = None) -> str:
+    """``event trigger, cl_smc, 50 s, seed 0, lockstep clock, network ideal``; ``law`` and ``network``
+    in place of the scenario's own law and ``network …`` (what ran, where that was not the scenario's)."""
+    return (f"{config.trigger.kind} trigger, {law or config.controller.law}, {config.duration:g} s, seed {seed}, "
+            f"{clock} clock, {network or f'network {network_name(config)}'}")
 
 
 def new_table(title: str, caption: str | None = None) -> Table:

@@ -153,6 +153,12 @@ def test_an_interrupted_sweep_shows_and_lists_the_points_it_finished(tmp_path):
     assert (entry["kind"], entry["state"]) == ("sweep (1 of 2 runs)", "unfinished")
 
 
+def test_the_tables_heading_names_both_of_its_laws_whatever_the_scenarios():
+    """Its rows are smc and cl_smc; the heading named the scenario's own law (kanayama was run as both)."""
+    text = " ".join(_invoke("table", "--seeds", "1", "--duration", "0.5", "--set", "controller.law=smc").output.split())
+    assert text.startswith("Table I in simulation: event trigger, smc and cl_smc, 0.5 s, seed 0,")
+
+
 def test_show_refuses_a_directory_that_is_no_run(tmp_path):
     result = RUNNER.invoke(app, ["show", str(tmp_path)])
     assert result.exit_code != 0
