@@ -6,6 +6,7 @@ run these (:mod:`ncs.cli.process_app`), and their fork server imports no more th
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Annotated, Any, NamedTuple
@@ -65,6 +66,7 @@ class ProcessOptions(NamedTuple):
         # What the session would refuse as it opens (the key file, the Zenoh configuration), before the folder.
         zenoh.secret()
         zenoh.build(role)
+        made = not self.out.exists()
         self.out.mkdir(parents=True, exist_ok=True)
         if self.serve_files:
             work = serving(work, RunKeys(run_id), role, zenoh, self.out, files, name)
@@ -73,10 +75,23 @@ class ProcessOptions(NamedTuple):
         ProcessRuntime.connect_timeout_s, ProcessRuntime.tx_cpus = self.wait, tx_cpus
         try:
             report = work()
+        except BaseException:
+            if made:
+                _remove_empty(self.out)  # a process that never started left its folders (files stay)
+            raise
         finally:
             ProcessRuntime.connect_timeout_s, ProcessRuntime.tx_cpus = previous
         if as_json:
             print_json(report)
+
+
+def _remove_empty(folder: Path) -> None:
+    """Remove ``folder`` and the folders under it that hold nothing (what holds a file stays)."""
+    for path in sorted((p for p in folder.rglob("*") if p.is_dir() and not p.is_symlink()), reverse=True):
+        with contextlib.suppress(OSError):  # not empty
+            path.rmdir()
+    with contextlib.suppress(OSError):
+        folder.rmdir()
 
 
 PROCESS_OPTIONS = {"clock": (ClockOption, "lockstep"), "out": (OutOption, Path(".")),

@@ -41,6 +41,7 @@ from ncs.experiments.rundir import (
 )
 from ncs.loop.limits import BYTES_PER_SAMPLE, check_run_size, max_samples
 from ncs.loop.tracefile import read_csv
+from ncs.runtime.session import free_port
 from tests.cli_helpers import RUNNER
 from tests.cli_helpers import invoke_ok as _invoke
 
@@ -742,3 +743,22 @@ def test_output_in_an_encoding_without_the_tables_characters_still_ends_the_comm
                           cwd=tmp_path, capture_output=True, env={**os.environ, "PYTHONIOENCODING": encoding})
     assert done.returncode == 0, done.stderr
     assert b"IAE_ss" in done.stdout and b"Traceback" not in done.stderr
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize(("command", "extra", "left"), [
+    ("plant", [], []),
+    ("fleet-plant", ["--robots", "0,1", "--set", "fleet.robots=4"], []),  # its robots/r0, robots/r1 too
+    ("controller", [], ["controller_log.csv"]),  # a file it wrote stays (it may be a run's)
+])
+def test_a_hand_started_process_whose_peers_never_come_leaves_no_empty_folder(tmp_path, command, extra, left):
+    """Its --out was left behind, empty (found by a careless-input helper)."""
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-m", "ncs.cli.app", command, "--run-id", "x", "--insecure", "--connect",
+                           f"tcp/127.0.0.1:{free_port()}", "--wait", "1", "--out", str(out), *extra],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1 and "within 1 s, got none" in done.stderr, done.stderr
+    if left:
+        assert sorted(p.name for p in out.iterdir()) == left
+    else:
+        assert not out.exists()
