@@ -30,20 +30,16 @@ import math
 import re
 from typing import Annotated, Any
 
-from pydantic import BeforeValidator, Field, WithJsonSchema, model_validator
+from pydantic import BeforeValidator, Field, model_validator
 
 from ncs.core.errors import ConfigError
-from ncs.core.validation import ConfigModel, FieldError, PositiveCount, checked, show
+from ncs.core.validation import ConfigModel, FieldError, PositiveCount, finite_within, show
 
 #: The farthest apart two neighbouring robots' references may be, m (a fleet's grid stays finite).
 MAX_SPACING_M = 1.0e6
-Spacing = Annotated[float, checked(lambda v: math.isfinite(v) and 0.0 <= v <= MAX_SPACING_M,
-                                   f"a distance in [0, {MAX_SPACING_M:g}] m"),
-                    WithJsonSchema({"type": "number", "minimum": 0, "maximum": MAX_SPACING_M})]
+Spacing = finite_within(0.0, MAX_SPACING_M, f"a distance in [0, {MAX_SPACING_M:g}] m")
 #: A phase step beyond a whole turn is one within it (mod 2π); a huge one made robot·step overflow.
-PhaseStep = Annotated[float, checked(lambda v: math.isfinite(v) and abs(v) <= 2.0 * math.pi,
-                                     "an angle in [-2π, 2π] rad"),
-                      WithJsonSchema({"type": "number", "minimum": -2.0 * math.pi, "maximum": 2.0 * math.pi})]
+PhaseStep = finite_within(-2.0 * math.pi, 2.0 * math.pi, "an angle in [-2π, 2π] rad")
 
 #: The most robots a fleet may have: each is a loop with its own keys, links and trace, and a
 #: distributed fleet's workers take their robots' numbers on their command lines.

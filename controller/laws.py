@@ -13,7 +13,7 @@ from functools import cached_property
 from typing import Annotated, Literal, NamedTuple, Protocol
 
 import numpy as np
-from pydantic import WithJsonSchema, model_validator
+from pydantic import model_validator
 
 from ncs.controller.adaptive import gradient_step, robust_gain_step
 from ncs.controller.history import HistoryStack
@@ -21,7 +21,7 @@ from ncs.controller.rbfnn import RBFNetwork
 from ncs.controller.sliding import SurfaceConfig, sliding_at
 from ncs.core.errors import DivergenceError
 from ncs.core.signals import SensorSample
-from ncs.core.validation import Array, ConfigModel, FieldError, NonNegative, Positive, checked
+from ncs.core.validation import Array, ConfigModel, FieldError, NonNegative, Positive, finite_within
 
 try:
     # LAPACK's dgesv as np.linalg.solve calls it, without the wrapper's type checks and error
@@ -40,8 +40,7 @@ LawKind = Literal["cl_smc", "smc", "kanayama"]
 #: ε ≥ 1e-12: narrower, tanh(s/ε) is sgn(s) to the last bit for any |s| above 1e-11 anyway, and a
 #: subnormal one overflowed s/ε (numpy's RuntimeWarning on stderr, mid-run).
 MIN_EPSILON = 1e-12
-Width = Annotated[float, checked(lambda v: math.isfinite(v) and v >= MIN_EPSILON, f"a finite width >= {MIN_EPSILON:g}"),
-                  WithJsonSchema({"type": "number", "minimum": MIN_EPSILON})]
+Width = finite_within(MIN_EPSILON, math.inf, f"a finite width >= {MIN_EPSILON:g}")
 
 
 class ControllerConfig(ConfigModel):

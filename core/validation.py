@@ -217,6 +217,18 @@ def checked(test: Callable[[Any], bool], expected: str) -> AfterValidator:
     return AfterValidator(validate)
 
 
+def finite_within(minimum: float, maximum: float, expected: str) -> Any:
+    """``float`` with a validator refusing what is not finite or lies outside [minimum, maximum]
+    (``expected {expected}, got …``), and the JSON Schema of that range (infinite bounds left out)."""
+    schema: dict[str, Any] = {"type": "number"}
+    if math.isfinite(minimum):
+        schema["minimum"] = minimum
+    if math.isfinite(maximum):
+        schema["maximum"] = maximum
+    return Annotated[float, checked(lambda v: math.isfinite(v) and minimum <= v <= maximum, expected),
+                     WithJsonSchema(schema)]
+
+
 def array(length: int | None = None) -> BeforeValidator:
     """Marks a tuple field that TOML's arrays (lists) may fill, of ``length`` values if given."""
 
