@@ -677,7 +677,7 @@ class FleetRelay:
         if self.queue.media:
             raise ConfigError("network.channels: expected no contention channel (csma, aloha) in a realtime fleet, "
                               f"got {', '.join(medium.name for medium in self.queue.media)}")
-        scheduler = Scheduler()
+        scheduler = Scheduler(self.lock)
         self.realtime = []
         for robot, ports in self.queue.robots.items():
             relay = RelayProcess(run, {d: port.link for d, port in ports.items()}, "realtime", self.dt, robot,

@@ -70,19 +70,34 @@ class Offered(NamedTuple):
 
 
 class Scheduler(threading.Thread):
-    """Publishes frames at their wall-clock due time (realtime clock)."""
+    """Publishes frames at their wall-clock due time (realtime clock) and counts each delivery.
 
-    def __init__(self) -> None:
+    Parameters
+    ----------
+    lock : threading.Lock
+        The relay's lock, which guards the link counters: taken once for every batch of frames
+        due together, not once a frame, since taking it against the receiving thread costs a
+        thread switch.
+    """
+
+    def __init__(self, lock: threading.Lock) -> None:
         super().__init__(daemon=True, name="relay-scheduler")
-        self._heap: list[tuple[int, int, Callable[[], None]]] = []
+        self.lock = lock
+        self._heap: list[tuple[int, int, Any, bytes, LinkCounters, int]] = []
         self._order = itertools.count()
         self._cv = threading.Condition()
         self._closed = False
 
-    def schedule(self, due_ns: int, action: Callable[[], None]) -> None:
+    def schedule(self, due_ns: int, publisher: Any, frame: bytes, counters: LinkCounters, seq: int) -> None:
+        """Put ``frame`` on ``publisher`` at ``due_ns`` (``time.time_ns``), then count message ``seq`` delivered."""
         with self._cv:
-            heapq.heappush(self._heap, (due_ns, next(self._order), action))
-            self._cv.notify()
+            heap = self._heap
+            order = next(self._order)
+            heapq.heappush(heap, (due_ns, order, publisher, frame, counters, seq))
+            if heap[0][1] == order:
+                # Only a new earliest frame changes the wait: a later one is due after the
+                # wait's end anyway, and waking the thread for it costs a switch per frame.
+                self._cv.notify()
 
     def close(self) -> None:
         with self._cv:
@@ -90,15 +105,25 @@ class Scheduler(threading.Thread):
             self._cv.notify()
 
     def run(self) -> None:
+        heap, cv = self._heap, self._cv
         while True:
-            with self._cv:
-                while not self._closed and (not self._heap or self._heap[0][0] > time.time_ns()):
-                    timeout = None if not self._heap else max(0.0, (self._heap[0][0] - time.time_ns()) / 1e9)
-                    self._cv.wait(timeout)
-                if self._closed and (not self._heap or self._heap[0][0] > time.time_ns()):
+            with cv:
+                now = time.time_ns()
+                while not self._closed and (not heap or heap[0][0] > now):
+                    cv.wait(None if not heap else (heap[0][0] - now) / 1e9)
+                    now = time.time_ns()
+                if self._closed and (not heap or heap[0][0] > now):
                     return
-                _, _, action = heapq.heappop(self._heap)
-            action()
+                # Every frame due by now, in due order, at one wake: under load they come
+                # faster than a thread switch.
+                due = []
+                while heap and heap[0][0] <= now:
+                    due.append(heapq.heappop(heap))
+            for entry in due:
+                entry[2].put(entry[3])
+            with self.lock:
+                for _, _, _, frame, counters, seq in due:
+                    counters.count_delivery(seq, len(frame))
 
 
 class WireGate:
@@ -206,8 +231,8 @@ class RelayProcess:
         self.t0_ns: int | None = None  # realtime origin, once the start has come
         self._last_t_send = 0.0
         self.cmds_delivered = 0
-        self.scheduler = Scheduler() if clock == "realtime" else None
         self.lock = threading.Lock()
+        self.scheduler = Scheduler(self.lock) if clock == "realtime" else None
         self.failure: BaseException | None = None
         #: Set once the report is taken: what comes later (in flight at the stop) is neither
         #: counted nor forwarded, so the report and what the monitor saw delivered agree.
@@ -297,17 +322,11 @@ class RelayProcess:
         counters.count_offer(size, fate)
         for delay in fate.delays:
             publisher, frame = self._frame(direction, offered, message.t_sim + delay, fate)
-
-            def deliver(publisher: Any = publisher, frame: bytes = frame, seq: int = message.seq) -> None:
-                publisher.put(frame)
-                with self.lock:
-                    counters.count_delivery(seq, len(frame))
-
             if delay <= 0.0:
                 publisher.put(frame)
                 counters.count_delivery(message.seq, len(frame))
             else:
-                self.scheduler.schedule(time.time_ns() + round(delay * 1e9), deliver)
+                self.scheduler.schedule(time.time_ns() + round(delay * 1e9), publisher, frame, counters, message.seq)
 
     # -- lockstep -------------------------------------------------------------------------
     def _serve(self) -> None:

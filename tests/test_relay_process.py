@@ -38,14 +38,15 @@ class StandInScheduler:
     """Keeps what the realtime relay schedules, to be run by the test in due order."""
 
     def __init__(self) -> None:
-        self.due: list[tuple[int, object]] = []
+        self.due: list[tuple[int, object, bytes, object, int]] = []
 
-    def schedule(self, due_ns: int, action) -> None:
-        self.due.append((due_ns, action))
+    def schedule(self, due_ns: int, publisher, frame: bytes, counters, seq: int) -> None:
+        self.due.append((due_ns, publisher, frame, counters, seq))
 
     def run_all(self) -> None:
-        for _, action in sorted(self.due, key=lambda item: item[0]):
-            action()
+        for _, publisher, frame, counters, seq in sorted(self.due, key=lambda item: item[0]):
+            publisher.put(frame)
+            counters.count_delivery(seq, len(frame))
         self.due.clear()
 
 
@@ -285,26 +286,66 @@ def test_build_links_records_the_scenarios_links_or_a_replay() -> None:
         build_links(config, 1, replay={"uplink": []})
 
 
-def test_the_scheduler_runs_what_is_due_in_due_order_and_ends_when_closed() -> None:
+class Recorder:
+    """A publisher that records what it is given (and runs ``then`` after each put)."""
+
+    def __init__(self, ran: list, then=None) -> None:
+        self.ran, self.then = ran, then
+
+    def put(self, frame: bytes) -> None:
+        self.ran.append(frame)
+        if self.then is not None:
+            self.then()
+
+
+def test_the_scheduler_sends_what_is_due_in_due_order_counts_it_and_ends_when_closed() -> None:
     import threading
     import time
 
+    from ncs.network.eventqueue import LinkCounters
     from ncs.runtime.relay import Scheduler
 
-    scheduler = Scheduler()
+    scheduler = Scheduler(threading.Lock())
     assert scheduler.daemon and scheduler.name == "relay-scheduler"
-    ran: list[int] = []
+    ran: list[bytes] = []
+    counters = LinkCounters()
     first = threading.Event()
     scheduler.start()
-    scheduler.schedule(5, lambda: (ran.append(0), first.set()))  # wakes the waiting thread
+    scheduler.schedule(5, Recorder(ran, first.set), b"0", counters, 0)  # wakes the waiting thread
     assert first.wait(10.0)
     for due in (3, 1, 2):  # already due, scheduled out of order
-        scheduler.schedule(due, lambda due=due: ran.append(due))
-    scheduler.schedule(time.time_ns() + 3_600_000_000_000, lambda: ran.append(-1))  # an hour from now
+        scheduler.schedule(due, Recorder(ran), b"%d" % due * due, counters, due)
+    scheduler.schedule(time.time_ns() + 3_600_000_000_000, Recorder(ran), b"-1", counters, 9)  # an hour from now
     scheduler.close()
     scheduler.join(10.0)
     assert not scheduler.is_alive()
-    assert ran == [0, 1, 2, 3]
+    assert ran == [b"0", b"1", b"22", b"333"]
+    assert (counters.delivered, counters.bytes_delivered, counters.reordered) == (4, 7, 0)
+
+
+def test_the_scheduler_counts_deliveries_under_the_relays_lock() -> None:
+    import threading
+
+    from ncs.network.eventqueue import LinkCounters
+    from ncs.runtime.relay import Scheduler
+
+    lock = threading.Lock()
+    held: list[bool] = []
+
+    class Watched(LinkCounters):
+        def count_delivery(self, seq: int, size: int) -> None:
+            held.append(lock.locked())
+            super().count_delivery(seq, size)
+
+    scheduler = Scheduler(lock)
+    counters = Watched()
+    sent: list[bytes] = []
+    for seq in range(3):
+        scheduler.schedule(seq, Recorder(sent, lambda: held.append(lock.locked())), b"f", counters, seq)
+    scheduler.schedule(3, Recorder(sent, scheduler.close), b"f", counters, 3)
+    scheduler.run()  # on this thread: everything is due at once, then it is closed
+    # The puts go out without the lock (the receiving thread may need it meanwhile); the counts take it.
+    assert held == [False, False, False, True, True, True, True] and counters.delivered == 4
 
 
 class TimedLink(ScriptedLink):
@@ -371,23 +412,51 @@ class FakeClockCondition:
 
 
 def test_the_scheduler_waits_exactly_until_each_due_time(monkeypatch) -> None:
+    import threading
     import types
 
     import ncs.runtime.relay as relay_module
+    from ncs.network.eventqueue import LinkCounters
     from ncs.runtime.relay import Scheduler
 
     now = [WALL]
     monkeypatch.setattr(relay_module, "time", types.SimpleNamespace(time_ns=lambda: now[0], monotonic=lambda: 0.0))
-    scheduler = Scheduler()
+    scheduler = Scheduler(threading.Lock())
     scheduler._cv = FakeClockCondition(now)
-    ran: list[tuple[str, int]] = []
-    scheduler.schedule(WALL + 400_000_000, lambda: (ran.append(("b", now[0])), scheduler.close()))
-    scheduler.schedule(WALL + 250_000_000, lambda: ran.append(("a", now[0])))
-    scheduler.schedule(WALL + 400_000_000, lambda: ran.append(("c", now[0])))  # due as b closes: still sent
-    scheduler.schedule(WALL + 900_000_000, lambda: ran.append(("never", now[0])))  # due after the close
+    ran: list[tuple[bytes, int]] = []
+    counters = LinkCounters()
+
+    class Stamped(Recorder):
+        def put(self, frame: bytes) -> None:
+            super().put((frame, now[0]))
+
+    scheduler.schedule(WALL + 400_000_000, Stamped(ran, scheduler.close), b"b", counters, 1)
+    scheduler.schedule(WALL + 250_000_000, Stamped(ran), b"a", counters, 0)
+    scheduler.schedule(WALL + 400_000_000, Stamped(ran), b"c", counters, 2)  # due as b closes: still sent
+    scheduler.schedule(WALL + 900_000_000, Stamped(ran), b"never", counters, 3)  # due after the close
     scheduler.run()  # on this thread: it returns once closed with nothing left due
-    assert ran == [("a", WALL + 250_000_000), ("b", WALL + 400_000_000), ("c", WALL + 400_000_000)]
+    assert ran == [(b"a", WALL + 250_000_000), (b"b", WALL + 400_000_000), (b"c", WALL + 400_000_000)]
     assert scheduler._cv.waits == [0.25, 0.15]
+    assert counters.delivered == 3
+
+
+def test_the_scheduler_is_woken_only_by_a_new_earliest_frame() -> None:
+    import threading
+
+    from ncs.network.eventqueue import LinkCounters
+    from ncs.runtime.relay import Scheduler
+
+    notified: list[int] = []
+    scheduler = Scheduler(threading.Lock())
+    condition = FakeClockCondition([WALL])
+    condition.notify = lambda: notified.append(len(scheduler._heap))
+    scheduler._cv = condition
+    for due in (WALL + 5, WALL + 9, WALL + 7, WALL + 2, WALL + 2):
+        scheduler.schedule(due, Recorder([]), b"f", LinkCounters(), 0)
+    # The first, then the one due before it; a frame due at or after the earliest waits its turn unwoken.
+    assert notified == [1, 4]
+    scheduler.close()
+    assert notified == [1, 4, 5]
 
 
 def test_execute_turns_any_other_error_into_a_relay_failure() -> None:
@@ -442,7 +511,7 @@ def test_a_long_delay_is_scheduled_to_the_nanosecond(monkeypatch) -> None:
     relay.scheduler = StandInScheduler()
     relay.on_message(relay.keys.uplink_tx, measurement(0, 0))
     relay.on_message(relay.keys.uplink_tx, measurement(1, 1))
-    assert [due for due, _ in relay.scheduler.due] == [WALL + 3_000_000_000, WALL + 123_456_789_000]
+    assert [entry[0] for entry in relay.scheduler.due] == [WALL + 3_000_000_000, WALL + 123_456_789_000]
 
 
 @pytest.mark.parametrize(("key", "payload", "direction"), [
@@ -549,7 +618,7 @@ def test_realtime_offers_at_the_seconds_since_the_start_never_backwards(monkeypa
         relay.on_message(keys.uplink_tx, measurement(seq, seq))
     assert uplink.sent_at == [0.0, 2.5, 2.5, 3.0]  # the clock went back for m2: its send time did not
     # Each copy is due its delay after it came in, on the wall clock.
-    assert [due for due, _ in relay.scheduler.due] == [20_000_000, WALL + 2_520_000_000, WALL + 1_020_000_000,
+    assert [entry[0] for entry in relay.scheduler.due] == [20_000_000, WALL + 2_520_000_000, WALL + 1_020_000_000,
                                                        WALL + 3_020_000_000]
 
 

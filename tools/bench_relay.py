@@ -15,6 +15,11 @@ its uplink as fast as they come, prints two figures per round, best of the round
   handled in Zenoh's callback); a sender session puts the measurements (congestion control BLOCK)
   and a receiver session counts what arrives on the rx key. Sender, relay and receiver share this
   process and its two cores, so this is a floor for three separate processes.
+- ``relay process``: the same, with the relay in a child process of its own (a Python process
+  and its GIL, as ``ncs relay`` runs), the sender and the receiver in this one.
+- ``validating forwarder``: that child doing only what any relay of this testbed must do per
+  frame (the edge's admission with its MAC check, decoding and validating the frame, a signed
+  put), with no link model: the floor of a relay written in Python.
 - ``bare forwarder`` and ``bare forwarder, hand-off``: Zenoh's own floor in the same three
   sessions, with the relay replaced by a callback that puts each payload on the rx key at once
   (no checks, no link model), or hands it to a thread that puts it (as the relay's scheduler
@@ -31,7 +36,9 @@ import argparse
 import socket
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from ncs.config.build import make_links
 from ncs.config.loading import load_config
@@ -160,6 +167,35 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
+def send_and_count(sender: Any, receiver: Any, keys: RunKeys, secret: RunSecret, count: int,
+                   before_start: Callable[[], None] = lambda: None) -> tuple[float, int]:
+    """Put ``count`` signed measurements from ``sender`` on the uplink's tx key and count what ``receiver``
+    gets on its rx key: (seconds from the first put to the last arrival, frames arrived)."""
+    import zenoh
+
+    arrived, last = [0], [time.perf_counter()]
+
+    def count_one(sample) -> None:
+        arrived[0] += 1
+        last[0] = time.perf_counter()
+
+    subscriber = receiver.declare_subscriber(keys.robot(0).uplink_rx, count_one)
+    publisher = sender.declare_publisher(keys.robot(0).uplink_tx, congestion_control=zenoh.CongestionControl.BLOCK,
+                                         reliability=zenoh.Reliability.RELIABLE)
+    time.sleep(1.0)  # the three sessions find each other
+    sign = Signer(secret, keys.robot(0).uplink_tx, "plant", time.time_ns).sign
+    frames = [(frame, sign(frame)) for frame in measurements(count, time.time_ns())]
+    before_start()
+    start = time.perf_counter()
+    for frame, tag in frames:
+        publisher.put(frame, attachment=tag)
+    # Wait until nothing more arrives for 0.5 s (losses mean fewer arrive than were sent).
+    while time.perf_counter() - max(last[0], start) < 0.5:
+        time.sleep(0.05)
+    subscriber.undeclare()
+    return last[0] - start, arrived[0]
+
+
 def through_zenoh(count: int, profile: str, delay_scale: float) -> tuple[float, dict]:
     import zenoh
 
@@ -178,39 +214,104 @@ def through_zenoh(count: int, profile: str, delay_scale: float) -> tuple[float, 
             relay._up_pub = run.declare_publisher(keys.robot(0).uplink_rx)
             relay._down_pub = run.declare_publisher(keys.robot(0).downlink_rx)
             run.subscribe(keys.robot(0).uplink_tx, relay.on_message)
-            arrived = [0]
-            last = [time.perf_counter()]
 
-            def count_one(sample) -> None:
-                arrived[0] += 1
-                last[0] = time.perf_counter()
+            def start_relay() -> None:
+                relay.scheduler.start()
+                relay.t0_ns = time.time_ns()
 
-            subscriber = receiver.declare_subscriber(keys.robot(0).uplink_rx, count_one)
-            publisher = sender.declare_publisher(keys.robot(0).uplink_tx,
-                                                 congestion_control=zenoh.CongestionControl.BLOCK,
-                                                 reliability=zenoh.Reliability.RELIABLE)
-            time.sleep(1.0)  # the three sessions find each other
-            sign = Signer(secret, keys.robot(0).uplink_tx, "plant", time.time_ns).sign
-            frames = [(frame, sign(frame)) for frame in measurements(count, time.time_ns())]
-            relay.scheduler.start()
-            relay.t0_ns = time.time_ns()
-            start = time.perf_counter()
-            for frame, tag in frames:
-                publisher.put(frame, attachment=tag)
-            # Wait until nothing more arrives for 0.5 s (losses mean fewer arrive than were sent).
-            while time.perf_counter() - max(last[0], start) < 0.5:
-                time.sleep(0.05)
-            elapsed = last[0] - start
+            elapsed, arrived = send_and_count(sender, receiver, keys, secret, count, start_relay)
             relay.scheduler.close()
             relay.scheduler.join(timeout=2)
-            subscriber.undeclare()
             with relay.lock:
                 counters = relay.counters["uplink"].report()
             assert relay.failure is None, relay.failure
             received = counters["sent"]
-            return received / elapsed, {"arrived": arrived[0], "rejected": run.rejections.total,
+            return received / elapsed, {"arrived": arrived, "rejected": run.rejections.total,
                                         **{k: v for k, v in counters.items()
                                            if k in ("sent", "delivered", "dropped", "duplicated", "corrupted")}}
+
+
+def serve_relay(port: int, key_file: str, profile: str, delay_scale: float, forward_only: bool) -> None:
+    """The child of :func:`relay_process`: a relay listening on ``port`` until its standard input ends, or
+    (``forward_only``) the least a validating relay does: admit, decode, and put each frame signed as it came."""
+    import json
+    import sys
+
+    from ncs.network.eventqueue import LinkCounters
+    from ncs.network.wire import decode
+
+    keys = RunKeys("bench")
+    links, _ = links_of(profile, delay_scale)
+    with ProcessRuntime("relay", keys, ZenohOptions(listen=(f"tcp/127.0.0.1:{port}",), key_file=key_file)) as run:
+        relay = RelayProcess(run, links, "realtime", DT)
+        if forward_only:
+            counters = LinkCounters()
+            out = run.declare_publisher(keys.robot(0).uplink_rx)
+
+            def forward(key: str, payload: bytes) -> None:
+                message = decode(payload, Measurement)
+                out.put(payload)
+                counters.offered += 1
+                counters.count_delivery(message.seq, len(payload))
+
+            run.subscribe(keys.robot(0).uplink_tx, forward)
+        else:
+            relay._up_pub = run.declare_publisher(keys.robot(0).uplink_rx)
+            relay._down_pub = run.declare_publisher(keys.robot(0).downlink_rx)
+            run.subscribe(keys.robot(0).uplink_tx, relay.on_message)
+            relay.scheduler.start()
+            counters = relay.counters["uplink"]
+        relay.t0_ns = time.time_ns()
+        print("ready", flush=True)
+        sys.stdin.read()
+        if not forward_only:
+            relay.scheduler.close()
+            relay.scheduler.join(timeout=2)
+        with relay.lock:
+            report = counters.report()
+        print(json.dumps({"failure": repr(relay.failure) if relay.failure else None,
+                          "rejected": run.rejections.total, **report}), flush=True)
+
+
+def relay_process(count: int, profile: str, delay_scale: float, forward_only: bool = False) -> tuple[float, dict]:
+    """As :func:`through_zenoh`, with the relay in a process of its own (as ``ncs relay`` runs), the sender
+    and the receiver in this one: the relay has a core and its GIL to itself."""
+    import json
+    import subprocess
+    import sys
+
+    import zenoh
+
+    keys = RunKeys("bench")
+    with tempfile.TemporaryDirectory() as folder:
+        key_file = Path(folder) / "run.key"
+        secret = RunSecret.generate()
+        secret.save(key_file)
+        port = free_port()
+        child = subprocess.Popen([sys.executable, __file__, "--serve-relay", str(port), str(key_file),
+                                  "--profile", profile, "--delay-scale", str(delay_scale),
+                                  *(["--forward-only"] if forward_only else [])],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        try:
+            assert child.stdout.readline().strip() == "ready", "the relay did not start"
+            peer_options = ZenohOptions(connect=(f"tcp/127.0.0.1:{port}",), insecure=True)
+            with zenoh.open(peer_options.build()) as sender, zenoh.open(peer_options.build()) as receiver:
+                elapsed, arrived = send_and_count(sender, receiver, keys, secret, count)
+            out, _ = child.communicate(timeout=30)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait()
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report["failure"] is None, report["failure"]
+    assert report["sent"] == count and report["delivered"] == arrived, (report, arrived)
+    return count / elapsed, {"arrived": arrived, **{k: report[k] for k in ("rejected", "sent", "delivered",
+                                                                             "dropped", "duplicated", "corrupted")}}
+
+
+def validating_forwarder(count: int, profile: str, delay_scale: float) -> tuple[float, dict]:
+    """:func:`relay_process` with only the checks every relay must make (no link model, no re-timing)."""
+    return relay_process(count, profile, delay_scale, forward_only=True)
 
 
 def bare_forwarder(count: int, hand_off: bool) -> float:
@@ -273,7 +374,13 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--lockstep", action="store_true",
                         help="instead: the lockstep relay's own work per time-triggered step, without Zenoh")
+    parser.add_argument("--serve-relay", nargs=2, metavar=("PORT", "KEY_FILE"), help=argparse.SUPPRESS)
+    parser.add_argument("--forward-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.serve_relay:
+        serve_relay(int(args.serve_relay[0]), args.serve_relay[1], args.profile, args.delay_scale,
+                    args.forward_only)
+        return
     if args.lockstep:
         best = min(lockstep_step_us(5001) for _ in range(args.rounds))
         print(f"lockstep relay code: {best:.1f} us per time-triggered step (measurement, command, grant), "
@@ -281,7 +388,8 @@ def main() -> None:
         return
     _, link = links_of(args.profile, args.delay_scale)
     print(f"uplink of {args.profile}, delay and jitter x{args.delay_scale:g}: {link}")
-    for name, bench in (("relay code", relay_code), ("through Zenoh", through_zenoh)):
+    for name, bench in (("relay code", relay_code), ("through Zenoh", through_zenoh),
+                        ("relay process", relay_process), ("validating forwarder", validating_forwarder)):
         rates = []
         for _ in range(args.rounds):
             rate, counts = bench(args.messages, args.profile, args.delay_scale)
