@@ -25,7 +25,7 @@ from ncs.cli.values import choice, folder, integer
 from ncs.experiments.baseline import find_baseline
 from ncs.experiments.cluster import SCHEDULER_FORM, connect, parse_scheduler
 from ncs.experiments.plots import parse_formats
-from ncs.experiments.records import format_cell, records_markdown, write_records_csv
+from ncs.experiments.records import format_cell, records_markdown, write_records_csv, write_text_atomic
 from ncs.experiments.rundir import (
     SWEEP_SPEC,
     SWEEP_SUMMARY,
@@ -85,7 +85,7 @@ def write_sweep_outputs(result: SweepResult, plot: bool, formats: tuple[str, ...
     runs = result.run_rows()
     run_columns = [*[c for c in columns if c not in ("trigger", *POINT_METRICS)], "run_id", *RUN_COLUMNS_TAIL]
     write_records_csv(directory / "sweep.csv", columns, points)
-    (directory / "sweep.md").write_text(records_markdown(columns, points, numeric=POINT_METRICS))
+    write_text_atomic(directory / "sweep.md", records_markdown(columns, points, numeric=POINT_METRICS))
     write_records_csv(directory / "sweep_runs.csv", run_columns, runs)
     write_json_atomic(directory / SWEEP_SUMMARY, result.as_dict())
     files = [directory / n for n in ("sweep.csv", "sweep.md", "sweep_runs.csv", SWEEP_SUMMARY)]

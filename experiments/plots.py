@@ -241,15 +241,27 @@ def draw_panels(panels: Sequence[Panel], title: str, ncols: int = 2, panel_size:
 
 
 def save_figure(fig: Figure, out_dir: Path, stem: str, formats: Sequence[str] = FORMATS) -> list[Path]:
-    """Write ``fig`` as ``out_dir/stem.<format>`` for each format, close it, return the paths."""
+    """Write ``fig`` as ``out_dir/stem.<format>`` for each format, close it, return the paths.
+
+    Each file is replaced whole (:func:`~loop.tracefile.write_bytes_atomic`): a failed or killed
+    write leaves the figure before, never a truncated image.
+    """
+    import io
+
+    from ncs.loop.tracefile import write_bytes_atomic
+
     plt = _pyplot()
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    for fmt in formats:
-        path = out_dir / f"{stem}.{fmt}"
-        fig.savefig(path, dpi=DPI, format=fmt)
-        paths.append(path)
-    plt.close(fig)
+    try:
+        for fmt in formats:
+            path = out_dir / f"{stem}.{fmt}"
+            image = io.BytesIO()
+            fig.savefig(image, dpi=DPI, format=fmt)
+            write_bytes_atomic(path, image.getvalue())
+            paths.append(path)
+    finally:
+        plt.close(fig)
     return paths
 
 

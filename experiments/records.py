@@ -3,21 +3,31 @@
 from __future__ import annotations
 
 import csv
+import io
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from ncs.loop.tracefile import write_bytes_atomic
 
 #: Significant digits of floats in Markdown tables.
 MD_DIGITS = 4
 
 
 def write_records_csv(path: Path, columns: Sequence[str], records: Sequence[dict[str, Any]]) -> None:
-    """One row per record; floats as ``repr``, which round-trips every bit."""
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(columns), extrasaction="ignore")
-        writer.writeheader()
-        for record in records:
-            writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in record.items()})
+    """One row per record; floats as ``repr``, which round-trips every bit. The file is replaced
+    whole (:func:`~loop.tracefile.write_bytes_atomic`): a failed or killed write leaves the one before."""
+    handle = io.StringIO(newline="")
+    writer = csv.DictWriter(handle, fieldnames=list(columns), extrasaction="ignore")
+    writer.writeheader()
+    for record in records:
+        writer.writerow({k: repr(v) if isinstance(v, float) else v for k, v in record.items()})
+    write_bytes_atomic(Path(path), handle.getvalue().encode())
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """``path.write_text(text)``, replacing the file whole (see :func:`write_records_csv`)."""
+    write_bytes_atomic(Path(path), text.encode())
 
 
 def format_cell(value: Any, digits: int = MD_DIGITS) -> str:

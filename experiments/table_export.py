@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ncs.experiments.records import write_records_csv
+from ncs.experiments.records import write_records_csv, write_text_atomic
 from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, TableRow
 
 METRIC_HEADERS = {"n_updates": "N_up", "iae_ss": "IAE_ss", "iac_ss": "IAC_ss"}
@@ -48,6 +48,6 @@ def write_table_files(out: Path, rows: list[TableRow]) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "table.csv", out / "table.md", out / "table_runs.csv"]
     write_records_csv(paths[0], TABLE_CSV_COLUMNS, table_records(rows))
-    paths[1].write_text(render_markdown(rows))
+    write_text_atomic(paths[1], render_markdown(rows))
     write_records_csv(paths[2], RUNS_CSV_COLUMNS, run_records(rows))
     return paths

@@ -1,4 +1,5 @@
-"""A summary is written whole or not at all: write_json_atomic under injected faults and SIGKILL, and reruns."""
+"""A summary is written whole or not at all: write_json_atomic under injected faults and SIGKILL, and reruns;
+so are the tables' records and the figures."""
 
 from __future__ import annotations
 
@@ -204,3 +205,45 @@ def test_a_trace_join_that_dies_leaves_the_previous_trace(tmp_path: Path, monkey
     assert path.read_text() == "the previous run's trace\n"
     assert [p.name for p in tmp_path.iterdir() if p.name != "trace.csv"] == [".trace.csv.partial"]
     assert rundir._a_runs_leftover(".trace.csv.partial")
+
+
+def test_a_figure_that_fails_to_save_leaves_the_file_before_whole(tmp_path: Path, monkeypatch) -> None:
+    import matplotlib.figure
+
+    from ncs.experiments.plots import save_figure
+
+    (tmp_path / "fig.svg").write_text("the figure before")
+    real = matplotlib.figure.Figure.savefig
+
+    def half_then_fail(self, target, **kwargs):
+        if kwargs.get("format") == "svg":
+            target.write(b"<svg half")
+            raise OSError("disk full")
+        return real(self, target, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", half_then_fail)
+    fig = matplotlib.figure.Figure()
+    fig.add_subplot().plot([0, 1], [0, 1])
+    with pytest.raises(OSError, match="disk full"):
+        save_figure(fig, tmp_path, "fig", ("png", "svg"))
+    assert (tmp_path / "fig.svg").read_text() == "the figure before"
+    assert (tmp_path / "fig.png").read_bytes().startswith(b"\x89PNG")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig.png", "fig.svg"]  # no temporary file left
+
+
+def test_a_record_file_that_fails_to_write_leaves_the_file_before_whole(tmp_path: Path) -> None:
+    from ncs.experiments.records import write_records_csv
+
+    class Unprintable(float):
+        def __repr__(self) -> str:
+            raise ValueError("cannot print")
+
+    path = tmp_path / "table.csv"
+    path.write_text("a,b\n1,2\n")
+    records = [{"a": 1.0, "b": 2.0}] * 100 + [{"a": Unprintable(3.0), "b": 4.0}]
+    with pytest.raises(ValueError, match="cannot print"):
+        write_records_csv(path, ("a", "b"), records)
+    assert path.read_text() == "a,b\n1,2\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["table.csv"]
+    write_records_csv(path, ("a", "b"), records[:2])
+    assert path.read_bytes() == b"a,b\r\n1.0,2.0\r\n1.0,2.0\r\n"
