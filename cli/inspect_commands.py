@@ -291,6 +291,16 @@ def list_entries(root: Path, include_unfinished: bool = False) -> list[dict[str,
     return entries
 
 
+def _ls_cell(entry: dict[str, Any], column: str) -> Any:
+    """What ``ncs ls`` shows of ``entry`` in ``column``: a short date, a fleet's kind with its size."""
+    value = entry.get(column)
+    if column == "date":
+        return _short_date(value)
+    if column == "kind" and (entry.get("robots") or 1) > 1:
+        return f"{value} ({entry['robots']} robots)"
+    return value
+
+
 def ls(
     directory: Annotated[Path, typer.Argument(metavar="DIR", help="Where the run directories are.")] = RUNS_ROOT,
     show_all: Annotated[bool, typer.Option(
@@ -315,11 +325,11 @@ def ls(
     columns = dict(LS_COLUMNS)
     if show_all:
         columns["state"] = "status"
-    rows = [[format_cell(_short_date(entry.get(k)) if k == "date" else entry.get(k)) for k in columns]
-            for entry in entries]
+    rows = [[format_cell(_ls_cell(entry, k)) for k in columns] for entry in entries]
+    fleets = any((entry.get("robots") or 1) > 1 for entry in entries)
     print_grid(f"runs in {directory}/ (ncs show ID)", list(columns.values()), rows,
                {columns[k] for k in LS_NUMERIC}, "N_up: control updates; T: simulated duration; wall: wall-clock "
-               "time of the loop")
+               "time of the loop" + ("; a fleet's N_up, IAE_ss and IAC_ss: means over its robots" if fleets else ""))
     if not show_all:
         hidden = len(list_entries(directory, True)) - len(entries)
         if hidden:

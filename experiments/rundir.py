@@ -588,10 +588,12 @@ class RunRecord:
         return time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime((self.path / SUMMARY).stat().st_mtime))
 
     def key_figures(self) -> dict[str, Any]:
-        """The figures ``ncs ls`` shows."""
+        """The figures ``ncs ls`` shows (a fleet's: the means over its ``robots``)."""
         s = self.summary
-        metrics = s["fleet"]["mean"] if self.kind == "fleet" else s  # a fleet: the means over its robots
-        return {"id": str(self.path), "kind": self.kind, "trigger": s.get("trigger"), "clock": s.get("clock"),
+        fleet = self.kind == "fleet"
+        metrics = s["fleet"]["mean"] if fleet else s
+        return {"id": str(self.path), "kind": self.kind, "robots": s["fleet"]["robots"] if fleet else 1,
+                "trigger": s.get("trigger"), "clock": s.get("clock"),
                 "n_updates": metrics.get("n_updates"), "iae_ss": metrics.get("iae_ss"),
                 "iac_ss": metrics.get("iac_ss"), "wall_s": s.get("wall_s"), "date": self.created}
 

@@ -81,6 +81,18 @@ def test_show_json_is_the_summary_and_ls_lists_every_kind(tmp_path):
     assert re.search(r"network\s*│\s*│\s*ideal\s*│\s*ideal", compared) and "network_profile" not in compared
 
 
+def test_ls_marks_a_fleets_figures_as_means_over_its_robots(tmp_path):
+    fleet = _simulate_dir(tmp_path / "fleet", "--duration", "1", "--robots", "3")
+    _simulate_dir(tmp_path / "one", "--duration", "1")
+    by_id = {entry["id"]: entry for entry in json.loads(_invoke("ls", tmp_path, "--json").stdout)["runs"]}
+    assert (by_id["fleet"]["robots"], by_id["one"]["robots"]) == (3, 1)
+    assert by_id["fleet"]["n_updates"] == fleet["fleet"]["mean"]["n_updates"]
+    human = " ".join(_invoke("ls", tmp_path).output.split())
+    assert "fleet (3 robots)" in human and "a fleet's N_up, IAE_ss and IAC_ss: means over its robots" in human
+    alone = " ".join(_invoke("ls", tmp_path / "one").output.split())
+    assert "robots" not in alone  # one robot: no note
+
+
 def test_ls_lists_the_runs_around_a_damaged_one_and_shows_it_with_all(tmp_path):
     """Before: the first damaged summary.json or sweep.json ended the whole listing, exit 2."""
     _simulate_dir(tmp_path / "good", "--duration", "1")
