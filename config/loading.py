@@ -101,11 +101,36 @@ def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
 
 
+class _Overflowed:
+    """A TOML float too large for a double (``1e400``), kept as written: tomllib would read it as inf."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+
+
+def _toml_float(text: str) -> float | _Overflowed:
+    value = float(text)
+    return _Overflowed(text) if math.isinf(value) and "inf" not in text.lower() else value
+
+
+def _first_overflow(data: Any, where: str = "") -> tuple[str, str] | None:
+    """(dotted key, text) of the first float in ``data`` that overflowed, if any."""
+    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
+    for key, value in items:
+        at = f"{where}[{key}]" if isinstance(key, int) else f"{where}.{key}" if where else str(key)
+        if isinstance(value, _Overflowed):
+            return at, value.text
+        found = _first_overflow(value, at)
+        if found is not None:
+            return found
+    return None
+
+
 def read_toml(path: str | Path) -> dict[str, Any]:
     """The plain data of a TOML file (``--config``), with one-line errors."""
     try:
         # utf-8-sig: a byte-order mark, which some editors put first, is no TOML error
-        return tomllib.loads(Path(path).read_text(encoding="utf-8-sig"))
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8-sig"), parse_float=_toml_float)
     except FileNotFoundError as exc:
         raise ConfigError(f"--config: expected an existing TOML file, got {str(path)!r}") from exc
     except IsADirectoryError as exc:
@@ -118,6 +143,11 @@ def read_toml(path: str | Path) -> dict[str, Any]:
                           f"({exc.strerror or exc})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"--config {path}: expected valid TOML, got an error: {exc}") from exc
+    overflow = _first_overflow(data)
+    if overflow is not None:
+        # Named as written: the scenario's checks would otherwise say "got inf" of a 1e400.
+        raise ConfigError(f"--config {path}: {overflow[0]}: expected a number within ±1.8e308, got {overflow[1]}")
+    return data
 
 
 def load_config(path: str | Path | None = None, overrides: Iterable[Override] = ()) -> ScenarioConfig:

@@ -88,6 +88,7 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
     (tmp_path / "port.json5").write_text('{listen: {endpoints: ["tcp/127.0.0.1:99999"]}}')
     (tmp_path / "override.toml").write_text("[fleet]\nrobots = 3\n[fleet.robot.r1]\ntrigger = 5\n")
     (tmp_path / "date.toml").write_text("duration = 1979-05-27\n")
+    (tmp_path / "huge.toml").write_text("[fleet]\nrobots = 2\n[fleet.robot.r1.controller]\nepsilon = -1e400\n")
     (tmp_path / "loop").symlink_to(tmp_path / "loop")  # links that lead nowhere
     (tmp_path / "dangling").symlink_to(tmp_path / "no-such-target")
     shutil.copytree(finished_run, tmp_path / "runs" / "made")
@@ -103,6 +104,9 @@ BAD = [
     # Found by a careless-input helper (round 3): each wrote a file, ran, or waited before.
     (["simulate", "--config", "date.toml"], 2, r"^error: duration: expected a number, got 1979-05-27$"),  # (as TOML)
     (["simulate", "--set", "dt=1e400"], 2, r"^error: dt: expected a number within ±1\.8e308, got 1e400$"),  # (inf)
+    (["simulate", "--config", "huge.toml"], 2,  # named inf by the scenario's checks before
+     r"^error: --config huge\.toml: fleet\.robot\.r1\.controller\.epsilon: expected a number within ±1\.8e308, "
+     r"got -1e400$"),
     (["sweep", "duration=1,2", "--duration", "2", "--out", "sw2"], 2,  # (named neither key nor value)
      r"^error: sweep: expected distinct runs, got the same configuration twice: duration=1 event and duration=2 "
      r"event, seed 0 \(a repeated value, a parameter that changes nothing, or an option that overrides an axis\)$"),
