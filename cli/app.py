@@ -334,9 +334,14 @@ def _timing_table(runs: dict[str, dict]) -> Table | None:
                 rows.append((name, label, stats))
     if not rows:
         return None
-    lateness = any(label == "tick lateness" for _, label, _ in rows)  # realtime only
-    table = new_table("Timing (wall clock, at the plant)", "tick lateness: how late each sample's deadline "
-                      "t0 + k·dt was met" if lateness else None)
+    notes = []
+    if any(label == "tick lateness" for _, label, _ in rows):  # realtime only
+        notes.append("tick lateness: how late each sample's deadline t0 + k·dt was met")
+    if any(runs[name].get("clock") == "lockstep" for name, _, _ in rows):
+        notes.append("lockstep latency: the wall-clock time a measurement's command took through the relay and "
+                     "the controller, the testbed's own cost per update (the loop's simulated delays are the link "
+                     "model's, not these)")
+    table = new_table("Timing (wall clock, at the plant)", "; ".join(notes) or None)
     add_columns(table, ["run", "what", "n", "p50 [ms]", "p99 [ms]", "max [ms]"], {"n", "p50 [ms]", "p99 [ms]",
                                                                                  "max [ms]"})
     for name, label, stats in rows:

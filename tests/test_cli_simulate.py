@@ -123,3 +123,20 @@ def test_human_readable_output(args):
     result = _invoke(*args)
     assert result.exit_code == 0, result.output
     assert "n_updates" in result.output or "N_up" in result.output
+
+
+@pytest.mark.parametrize(("clocks", "notes"), [
+    (("lockstep",), ["lockstep latency"]),
+    (("realtime",), ["tick lateness"]),
+    (("lockstep", "realtime"), ["tick lateness", "lockstep latency"]),
+])
+def test_the_timing_table_says_what_its_wall_clock_figures_are(clocks, notes) -> None:
+    from ncs.cli.app import _timing_table
+
+    stats = {"n": 3, "p50": 1.0, "p99": 2.0, "max": 3.0}
+    runs = {clock: {"clock": clock, "latency_ms": stats, **({"tick_lateness_ms": stats} if clock == "realtime" else {})}
+            for clock in clocks}
+    caption = _timing_table(runs).caption
+    assert [note.split(":")[0] for note in caption.split("; ")] == notes
+    if "lockstep latency" in notes:
+        assert "not these" in caption  # the simulated delays are the link model's
