@@ -44,6 +44,7 @@ from ncs.experiments.rundir import (
     run_ref,
     unfinished_text,
 )
+from ncs.experiments.sweep import condition_of
 from ncs.loop.simulation import simulate
 
 if TYPE_CHECKING:
@@ -82,9 +83,15 @@ def _scenario_of(path: Path) -> str:
     run = path / COMPARE_SIDES[0] if directory_kind(path) == "compare" else path
     config = load_config_of(run)
     summary = read_json(run / SUMMARY) if (run / SUMMARY).is_file() else {}
+    fleet = path.parent.parent
+    robot = ""
+    if not summary and path.parent.name == "robots" and (fleet / SUMMARY).is_file():
+        # One robot of a fleet (robots/r2): its fleet's summary says the seed, the clock and the size.
+        summary = read_json(fleet / SUMMARY)
+        robot = f"robot {path.name} of {summary.get('fleet', {}).get('robots', '?')}, "
     seed = f", seed {summary['seed']}" if "seed" in summary else ""
     clock = f", {summary['clock']}" if "clock" in summary else ""
-    return f"{config.duration:g} s{seed}{clock}, network {network_name(config)}"
+    return f"{robot}{config.duration:g} s{seed}{clock}, network {network_name(config)}"
 
 
 def fig4_for(path: Path) -> tuple[list[Panel], str]:
@@ -118,11 +125,13 @@ def short_label(point: dict[str, Any], with_trigger: bool = True) -> str:
 
 def sweep_figure_panel(path: Path) -> Panel:
     """The Pareto panel of a finished sweep directory (means over seeds per point)."""
-    points = read_json(path / SWEEP_SUMMARY)["points"]
-    # The trigger is the point's colour, not part of its label.
+    sweep = read_json(path / SWEEP_SUMMARY)
+    points, keys = sweep["points"], [axis["key"] for axis in sweep.get("axes", [])]
+    # The trigger is the point's colour, not part of its label; a front is one condition's.
     return pareto_panel([short_label(p, with_trigger=False) for p in points],
                         np.array([p["n_updates"] for p in points], dtype=float),
-                        np.array([p["iae_ss"] for p in points], dtype=float), [p["trigger"] for p in points])
+                        np.array([p["iae_ss"] for p in points], dtype=float), [p["trigger"] for p in points],
+                        [condition_of({key: p.get(key) for key in keys}) for p in points])
 
 
 def sweep_title(sweep: dict[str, Any], path: Path) -> str:

@@ -73,7 +73,8 @@ def print_points(points: list[dict[str, Any]], title: str) -> None:
     headers = [POINT_HEADERS.get(c, c) for c in columns]
     rows = [[format_cell(point.get(c)) for c in columns] for point in points]
     print_grid(title, headers, rows, {POINT_HEADERS.get(c, c) for c in POINT_METRICS},
-               "N_up: control updates, means over the seeds",
+               "N_up: control updates, means over the seeds; Pareto: no point of the same network, fleet and plant "
+               "has both fewer updates and a lower IAE_ss",
                ["bold" if point.get("pareto") else None for point in points])
 
 

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ncs.core.errors import ConfigError
-from ncs.experiments.figure_data import GridMap, Panel, Series, axis_label
+from ncs.experiments.figure_data import GridMap, Panel, Series, axis_label, split_unit
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -53,7 +53,8 @@ GROUP_COLOURS = ("C0", "C3", "C2", "C4")
 def _draw_series(ax: Axes, series: Series, color: str, linestyle: str) -> None:
     label = series.label
     if series.style == "line":
-        ax.plot(series.x, series.y, color=color, linestyle=linestyle, linewidth=1.0, label=label)
+        ax.plot(series.x, series.y, color=color, linestyle=linestyle, linewidth=1.0, label=label,
+                zorder=2.5 if series.on_top else None)
     elif series.style == "step":
         ax.step(series.x, series.y, where="post", color=color, linestyle=linestyle, linewidth=1.0, label=label)
     elif series.style == "stem":
@@ -63,13 +64,15 @@ def _draw_series(ax: Axes, series: Series, color: str, linestyle: str) -> None:
         ax.plot(series.x, series.y, marker="o", markersize=5, linestyle="none", color=color, alpha=0.85,
                 label=label)
     elif series.style == "front":
-        # The front's points ringed and joined, so that even a front of one point shows.
-        ax.step(series.x, series.y, where="post", color="C1", linewidth=1.2, label=label, marker="o",
-                markersize=9, markerfacecolor="none", markeredgewidth=1.2, zorder=1)
+        # The front's points ringed and joined, so that even a front of one point shows; a
+        # condition's front (one per network, fleet …) keeps the colour and takes its own line style.
+        ax.step(series.x, series.y, where="post", color="C1", linestyle=linestyle, linewidth=1.2, label=label,
+                marker="o", markersize=9, markerfacecolor="none", markeredgewidth=1.2, zorder=1)
     elif series.style == "hline":
         ax.plot(series.x, series.y, color="black", linestyle="--", linewidth=0.9, label=label)
     elif series.style == "dashed":
-        ax.plot(series.x, series.y, color="0.4", linestyle="--", linewidth=1.0, label=label)
+        # Dotted black: a run's own dashed line (time-triggered) must not look like the reference.
+        ax.plot(series.x, series.y, color="black", linestyle=":", linewidth=1.1, label=label)
     else:  # pragma: no cover - Literal guards it
         raise ConfigError(f"series style: expected one of line, step, stem, scatter, front, hline, dashed, "
                           f"got {series.style!r}")
@@ -116,11 +119,13 @@ def _annotate_points(ax: Axes, panel: Panel, fontsize: float = 7.0) -> None:
                         annotation_clip=True)
 
 
-def _plain_ticks(axis: object) -> None:
-    """Tick labels as plain numbers (20, 50, 100), not 2×10¹, on a logarithmic axis too."""
+def _plain_ticks(axis: object, decades: float = 2.0) -> None:
+    """Tick labels as plain numbers (20, 50, 100), not 2×10¹, on a logarithmic axis too; 1-2-5 ticks
+    over up to three ``decades``, one a decade beyond (twelve labels would crowd a short axis)."""
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-    axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))  # type: ignore[attr-defined]
+    subs = (1.0, 2.0, 5.0) if decades <= 3 else (1.0,)
+    axis.set_major_locator(LogLocator(base=10, subs=subs))  # type: ignore[attr-defined]
     axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))  # type: ignore[attr-defined]
     axis.set_minor_formatter(NullFormatter())  # type: ignore[attr-defined]
 
@@ -139,10 +144,13 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
     variables = list(dict.fromkeys(s.variable for s in panel.series if s.group and s.variable))
     by_variable = len(variables) > 1
     right = ax.twinx() if any(s.axis == "right" for s in panel.series) else None
+    fronts = [id(s) for s in panel.series if s.style == "front"]  # by identity: a Series holds arrays
     for series in panel.series:
         target = right if (series.axis == "right" and right is not None) else ax
         group_index = groups.index(series.group) if series.group in groups else 0
         linestyle = GROUP_LINESTYLES[group_index % len(GROUP_LINESTYLES)]
+        if series.style == "front":
+            linestyle = GROUP_LINESTYLES[fronts.index(id(series)) % len(GROUP_LINESTYLES)]
         if by_variable and series.variable in variables:
             color = f"C{variables.index(series.variable) % 10}"
         else:
@@ -167,11 +175,18 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
             # every tick of the axis read 10⁻² and rounding noise looked like steps.
             middle = math.sqrt(low * high)
             ax.set_ylim(middle / math.sqrt(10), middle * math.sqrt(10))
+        low, high = ax.get_ylim()
+        if 0 < low < high:  # room around the extreme points, which autoscaling put on the frame
+            low, high = low / 1.3, high * 1.3
+            ax.set_ylim(low, high)
+        _plain_ticks(ax.yaxis, math.log10(high / low) if 0 < low < high else 2.0)
     if panel.log_x:
         ax.set_xscale("log")
         _plain_ticks(ax.xaxis)
     if panel.xlim is not None:
         ax.set_xlim(*panel.xlim)
+    if panel.ylim is not None:
+        ax.set_ylim(*panel.ylim)
     if any(series.point_labels for series in panel.series):
         ax.margins(x=0.08, y=0.1)
         _annotate_points(ax, panel)
@@ -180,7 +195,8 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
 
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     if panel.equal_aspect:
-        ax.set_aspect("equal", adjustable="datalim")
+        # The box, not the data's range, takes the aspect: a stretched x range left most of it empty.
+        ax.set_aspect("equal", adjustable="box")
     if panel.note:
         ax.text(0.02, 0.97, panel.note, transform=ax.transAxes, fontsize=8, va="top",
                 bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
@@ -234,10 +250,21 @@ def draw_panels(panels: Sequence[Panel], title: str, ncols: int = 2, panel_size:
         draw_panel(ax, panel)
     for ax in flat[len(panels):]:
         ax.set_visible(False)
-    # Wrapped to the figure's width (about 10 characters an inch at this size): a compare's long title was
-    # cut at both ends.
-    fig.suptitle("\n".join(textwrap.wrap(title, width=int(10 * panel_size[0] * ncols))), fontsize=12)
+    _fit_title(fig, title)
     return fig
+
+
+def _fit_title(fig: Figure, title: str, fontsize: float = 12.0) -> None:
+    """``title`` on as few lines as fit the figure's width, measured as drawn: a compare's long title
+    was cut at both ends, and a count of characters an inch wrapped titles that fitted on one line."""
+    renderer = fig.canvas.get_renderer()
+    width = len(title)
+    while True:
+        lines = textwrap.wrap(title, width=width, break_on_hyphens=False)
+        text = fig.suptitle("\n".join(lines) or title, fontsize=fontsize)
+        if width <= 20 or text.get_window_extent(renderer).width <= 0.96 * fig.bbox.width:
+            return
+        width = int(width * 0.9)
 
 
 def save_figure(fig: Figure, out_dir: Path, stem: str, formats: Sequence[str] = FORMATS) -> list[Path]:
@@ -285,10 +312,12 @@ def draw_grid_maps(maps: Sequence[GridMap], title: str, ncols: int = 2) -> Figur
     for ax, grid in zip(flat, maps, strict=False):
         norm = norms[grid.metric]
         image = ax.imshow(grid.values, cmap="viridis", aspect="auto", origin="lower", norm=norm)
-        ax.set_xticks(range(len(grid.columns)), grid.columns)
-        ax.set_yticks(range(len(grid.rows)), grid.rows)
-        ax.set_xlabel(axis_label(grid.column_key))
-        ax.set_ylabel(axis_label(grid.row_key))
+        # Numbers on the ticks and their unit on the label (0, 25, 50 … [ms], not 0, 25ms, 50ms …).
+        (columns, column_unit), (rows, row_unit) = split_unit(grid.columns), split_unit(grid.rows)
+        ax.set_xticks(range(len(columns)), columns)
+        ax.set_yticks(range(len(rows)), rows)
+        ax.set_xlabel(axis_label(grid.column_key) + (f" [{column_unit}]" if column_unit else ""))
+        ax.set_ylabel(axis_label(grid.row_key) + (f" [{row_unit}]" if row_unit else ""))
         ax.set_title(grid.title, fontsize=10)
         for (i, j), value in np.ndenumerate(grid.values):
             if np.isfinite(value):

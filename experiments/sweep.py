@@ -86,6 +86,22 @@ FLEET_METRICS = ("robots", "worst_iae_ss", "in_ultimate_set", "diverged", "messa
 R = TypeVar("R")
 
 
+#: The scenario's sections (and top-level keys) that are the conditions a design is tried under, not
+#: the design: a sweep's Pareto front is one per combination of their swept values.
+CONDITION_SECTIONS = ("duration", "reference", "disturbance", "plant", "network", "fleet")
+
+
+def is_condition(key: str) -> bool:
+    """Whether a swept dotted key is a condition (``network.delay``, ``fleet.robots``), not a design choice."""
+    return key.split(".", 1)[0] in CONDITION_SECTIONS
+
+
+def condition_of(point: dict[str, Any]) -> str:
+    """``delay=25ms loss=0``: the conditions among a point's swept ``{key: value}`` (the keys' last parts),
+    "" for none."""
+    return " ".join(f"{key.rsplit('.', 1)[-1]}={value}" for key, value in point.items() if is_condition(key))
+
+
 class SweepError(ConfigError):
     """A sweep specification is malformed."""
 
@@ -570,7 +586,8 @@ class SweepResult:
         return rows
 
     def point_rows(self) -> list[dict[str, Any]]:
-        """One row per parameter combination and trigger: means over the seeds, and the Pareto flag."""
+        """One row per parameter combination and trigger: means over the seeds, and the Pareto flag
+        (on the front of the points of its own conditions: :func:`condition_of`)."""
         rows = []
         for row, figures in self._seed_groups():
             for metric in ("n_updates", "iae_ss", "iac_ss"):
@@ -580,7 +597,8 @@ class SweepResult:
             rows.append(row)
         if rows:
             iae = np.array([r["iae_ss"] for r in rows])
-            front = pareto_front(np.array([r["n_updates"] for r in rows]), iae) & np.isfinite(iae)
+            conditions = [condition_of({axis.key: r[axis.key] for axis in self.spec.axes}) for r in rows]
+            front = pareto_front(np.array([r["n_updates"] for r in rows]), iae, conditions) & np.isfinite(iae)
             for row, on in zip(rows, front, strict=True):
                 row["pareto"] = bool(on)
         return rows

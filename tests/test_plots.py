@@ -35,6 +35,20 @@ def compare_dir(tmp_path_factory) -> Path:
     return root
 
 
+def test_fig4s_lambda_panel_leaves_the_initial_sample_off_scale_and_says_so() -> None:
+    t = np.arange(0.0, 5.0, 0.01)
+    lam = 0.1 * (1 + np.sin(t))
+    lam[0] = 1.3
+    columns = {"t": t, "lam": lam, "transmit": lam > 0.19, **{k: np.zeros_like(t) for k in (
+        "x_e", "y_e", "theta_e", "s1", "s2", "x", "y", "w_norm", "rho", "v", "omega", "x_r", "y_r")}}
+    panel = next(p for p in fig4_panels([RunData("event", columns, 0.15)]) if p.key == "f")
+    assert panel.note == "λ(0) = 1.3, off scale"
+    np.testing.assert_allclose(panel.ylim, (0.0, 1.05 * 1.5 * 0.15), rtol=1e-12)  # 1.5 α: above λ after 1 s
+    columns["lam"] = np.minimum(lam, 0.2)
+    panel = next(p for p in fig4_panels([RunData("event", columns, 0.15)]) if p.key == "f")
+    assert panel.ylim is None and panel.note == ""  # nothing off scale: the data's own range
+
+
 def test_fig4_panels_hold_the_trace_columns(compare_dir):
     columns = read_csv(compare_dir / "event" / "trace.csv")
     panels = {p.key: p for p in fig4_panels([RunData("event", columns, 0.15)])}
@@ -99,7 +113,9 @@ def test_a_time_triggered_runs_inter_event_panel_is_dt_on_a_decade_and_a_long_ti
 
     columns = read_csv(compare_dir / "time" / "trace.csv")
     gaps = next(p for p in fig4_panels([RunData("time", columns, 0.15)]) if p.key == "g")
-    assert set(gaps.find("Δt").y.tolist()) == {0.01}
+    # One line at dt, not a stem a sample, which hid the event-triggered run's short intervals.
+    line = gaps.find("Δt = 0.01 s")
+    assert (line.style, line.y.tolist(), line.x.tolist()) == ("line", [0.01, 0.01], [0.0, 2.0])
     title = "Fig. 4: event- vs time-triggered (50 s, seed 0, lockstep, network wifi-congested): " * 2
     figure = draw_panels([gaps], title, ncols=1)
     low, high = figure.axes[0].get_ylim()
@@ -111,8 +127,12 @@ def test_a_time_triggered_runs_inter_event_panel_is_dt_on_a_decade_and_a_long_ti
     low, high = draw_panels([narrow], "narrow", ncols=1).axes[0].get_ylim()
     assert low < 0.4999 and high > 0.5001 and high / low >= 10 ** 0.999
     lines = figure._suptitle.get_text().split("\n")
-    assert len(lines) >= 3 and all(len(line) <= 52 for line in lines)  # 10 characters an inch, 5.2 in wide
-    assert " ".join(lines) == title.strip()
+    assert len(lines) >= 3 and " ".join(lines) == title.strip()
+    renderer = figure.canvas.get_renderer()
+    assert figure._suptitle.get_window_extent(renderer).width <= figure.bbox.width  # as drawn, within the figure
+    one_line = "Sweep of network.loss × network.delay (1 seed, means, 50 s): N_up against IAE_ss"
+    wide = draw_panels([narrow], one_line, ncols=1, panel_size=(7.5, 5.0))
+    assert wide._suptitle.get_text() == one_line  # it fits: not wrapped (it was, at 10 characters an inch)
 
 
 def test_amplitude_spectrum_recovers_a_sinusoid():
@@ -131,6 +151,47 @@ def test_pareto_front_keeps_only_undominated_points():
     n_up = np.array([10.0, 20.0, 15.0, 100.0, 100.0])
     iae = np.array([0.5, 0.3, 0.6, 0.2, 0.25])
     np.testing.assert_array_equal(pareto_front(n_up, iae), [True, True, False, True, False])
+    # Within conditions: the point of a better network dominates nothing of a worse one's.
+    conditions = ["delay=0", "delay=0", "delay=50ms", "delay=0", "delay=50ms"]
+    np.testing.assert_array_equal(pareto_front(n_up, iae, conditions), [True, True, True, True, True])
+    np.testing.assert_array_equal(pareto_front(n_up, iae + np.array([0, 0, 0, 0.2, 0]), conditions),
+                                  [True, True, True, False, True])
+    with pytest.raises(ConfigError, match=r"expected one condition per point \(5\), got 2"):
+        pareto_front(n_up, iae, ["a", "b"])
+
+
+def test_a_sweeps_pareto_flag_and_figure_are_per_network_condition(tmp_path):
+    from ncs.cli.plot_commands import sweep_figure_panel
+    from ncs.experiments.sweep import condition_of, is_condition
+
+    assert [is_condition(k) for k in ("network.delay", "fleet.robots", "duration", "trigger.alpha", "dt",
+                                      "controller.epsilon")] == [True, True, True, False, False, False]
+    assert condition_of({"trigger.alpha": 0.1, "network.delay": "25ms", "network.loss": "10%"}) == \
+        "delay=25ms loss=10%"
+    _invoke("sweep", "alpha=0.1,0.3", "delay=0,50ms", "--duration", "4", "--out", tmp_path / "s")
+    points = json.loads((tmp_path / "s" / "sweep.json").read_text())["points"]
+    for delay in ("0", "50ms"):
+        mine = [p for p in points if str(p["network.delay"]) == delay]
+        others = [p for p in points if str(p["network.delay"]) != delay]
+        for p in mine:  # flagged exactly when no point of its own delay beats it in both costs
+            beaten = any(q["n_updates"] <= p["n_updates"] and q["iae_ss"] <= p["iae_ss"] and
+                         (q["n_updates"] < p["n_updates"] or q["iae_ss"] < p["iae_ss"]) for q in mine)
+            assert p["pareto"] == (not beaten), (p, others)
+    panel = sweep_figure_panel(tmp_path / "s")
+    fronts = [s for s in panel.series if s.style == "front"]
+    assert [s.label for s in fronts] == ["Pareto front, delay=0", "Pareto front, delay=50ms"]
+    assert sum(s.x.size for s in fronts) == sum(p["pareto"] for p in points)
+
+
+def test_a_pareto_figure_of_many_conditions_draws_no_front_and_says_where_they_are():
+    from ncs.experiments.figure_data import MAX_FRONTS, pareto_panel
+
+    n = MAX_FRONTS + 1
+    panel = pareto_panel([f"p{i}" for i in range(2 * n)], np.arange(1.0, 2 * n + 1), np.linspace(0.1, 30.0, 2 * n),
+                         ["event", "time"] * n, [f"delay={i}" for i in range(n) for _ in range(2)])
+    assert not [s for s in panel.series if s.style == "front"]
+    assert panel.note == f"{n} conditions, a Pareto front each: the Pareto column of sweep.md"
+    assert panel.log_y and panel.ylabel.endswith("(log)")  # 0.1 … 30 spans decades
 
 
 def test_fig5_panels_hold_rho_and_steady_state_spectra(tmp_path):
@@ -140,6 +201,13 @@ def test_fig5_panels_hold_rho_and_steady_state_spectra(tmp_path):
         config = load_config(overrides=[f'controller.law="{law}"', "duration=2.0"])
         np.testing.assert_allclose(run.columns["rho"], simulate(config, 1).trace.rho, rtol=0, atol=0)
     panels = {p.key: p for p in fig5_panels(runs, dt)}
+    # ϱ̂ settles within a second: a log time axis from dt; spectra from 0 Hz to Nyquist, the window named,
+    # the run with CL drawn above the one without (which hid it where they agree).
+    assert panels["rho"].log_x and panels["rho"].xlim == (dt, 2.0)
+    assert panels["rho"].find(f"with CL: {RHO_HAT}").x[0] == dt
+    assert panels["rho"].note.startswith(f"final {RHO_HAT}: with CL ")
+    assert panels["v"].xlim == panels["omega"].xlim == (0.0, 50.0) and "steady state 1–2 s" in panels["v"].title
+    assert [s.on_top for s in panels["omega"].series] == [True, False]
     steady = runs[0].columns["v"][runs[0].columns["t"] >= 1.0 - 1e-9]
     f, a = amplitude_spectrum(steady, dt)
     np.testing.assert_allclose(panels["v"].find("with CL: |V(f)|").y, a[1:], rtol=0, atol=0)
@@ -200,3 +268,39 @@ def test_grid_maps_place_every_sweep_point_in_its_cell() -> None:
     np.testing.assert_allclose(maps["N_up, event-triggered"].values, [[7, 14, 21], [14, 28, 42]], rtol=0, atol=0)
     with pytest.raises(ConfigError, match="expected a sweep of two parameters, got 1"):
         grid_maps(points, axes[:1])
+
+
+@pytest.mark.parametrize(("texts", "expected"), [
+    (("0", "25ms", "100ms"), (("0", "25", "100"), "ms")),
+    (("0", "10%", "30%"), (("0", "10", "30"), "%")),
+    (("0.05", "0.1"), (("0.05", "0.1"), "")),  # no unit: as they are
+    (("1ms", "2s"), (("1ms", "2s"), "")),  # two units
+    (("0.01", "25ms"), (("0.01", "25ms"), "")),  # 0.01 is in seconds, not ms
+    (("wifi-good", "lte"), (("wifi-good", "lte"), "")),
+])
+def test_a_grids_ticks_are_numbers_and_its_unit_goes_on_the_label(texts, expected) -> None:
+    from ncs.experiments.figure_data import split_unit
+
+    assert split_unit(texts) == expected
+
+
+def test_the_grid_figure_labels_its_axes_with_the_unit_and_its_cells_with_three_digits() -> None:
+    from ncs.experiments.figure_data import grid_maps
+    from ncs.experiments.plots import draw_grid_maps
+
+    axes = [{"key": "network.loss", "values": ["0", "10%"]}, {"key": "network.delay", "values": ["0", "25ms"]}]
+    cells = [("0", "0", 35.96), ("0", "25ms", 35.4), ("10%", "0", 0.1351), ("10%", "25ms", 1.592)]
+    points = [{"network.loss": loss, "network.delay": delay, "trigger": "event", "n_updates": 100.0 + i,
+               "iae_ss": value} for i, (loss, delay, value) in enumerate(cells)]
+    ax = draw_grid_maps(grid_maps(points, axes), "grid").axes[0]
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("one-way delay, both links [ms]", "random loss, both links [%]")
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["0", "25"]
+    assert sorted(t.get_text() for t in ax.texts) == ["0.135", "1.59", "35.4", "36.0"]
+
+
+def test_a_fleet_robots_figure_says_which_robot_of_how_many(tmp_path) -> None:
+    from ncs.cli.plot_commands import fig4_for
+
+    _invoke("simulate", "--json", "--robots", "3", "--duration", "1", "--seed", "4", "--out", tmp_path / "fleet")
+    _, title = fig4_for(tmp_path / "fleet" / "robots" / "r2")
+    assert "(robot r2 of 3, 1 s, seed 4, in-process, network ideal)" in title
