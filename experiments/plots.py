@@ -197,6 +197,8 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
     if panel.equal_aspect:
         # The box, not the data's range, takes the aspect: a stretched x range left most of it empty.
         ax.set_aspect("equal", adjustable="box")
+    if right is not None:
+        _align_zeros(ax, right)
     if panel.note:
         ax.text(0.02, 0.97, panel.note, transform=ax.transAxes, fontsize=8, va="top",
                 bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
@@ -212,6 +214,26 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
         handles = ax.get_legend_handles_labels()[0] + (right.get_legend_handles_labels()[0] if right else [])
     legend_ax.legend(handles=handles, fontsize=7, framealpha=0.85, ncol=2 if len(handles) > 4 else 1,
                      loc=_emptiest_corner(ax, right, panel) if right is not None else "best")
+
+
+def _align_zeros(left: Axes, right: Axes) -> None:
+    """Put the two y axes' zeros level (the grid follows the left one), so that x_e beside θ_e and v
+    beside ω read against one zero line: the axis that needs the smaller widening is widened."""
+    limits = [left.get_ylim(), right.get_ylim()]
+    if left.get_yscale() != "linear" or right.get_yscale() != "linear" or \
+            not all(low < 0 < high for low, high in limits):
+        return
+    below = [-low / (high - low) for low, high in limits]  # each axis's share below its zero
+
+    def widened(i: int) -> tuple[float, float]:  # axis i's limits with its zero at the other's height
+        low, high = limits[i]
+        share = below[1 - i]
+        span = max(-low / share, high / (1 - share))
+        return -share * span, (1 - share) * span
+
+    growth = [(widened(i)[1] - widened(i)[0]) / (limits[i][1] - limits[i][0]) for i in (0, 1)]
+    i = 0 if growth[0] < growth[1] else 1
+    (left, right)[i].set_ylim(*widened(i))
 
 
 #: Where a legend may go, and the part of the axes (x0, y0, x1, y1 in axes fractions) it would cover.

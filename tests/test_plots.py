@@ -304,3 +304,17 @@ def test_a_fleet_robots_figure_says_which_robot_of_how_many(tmp_path) -> None:
     _invoke("simulate", "--json", "--robots", "3", "--duration", "1", "--seed", "4", "--out", tmp_path / "fleet")
     _, title = fig4_for(tmp_path / "fleet" / "robots" / "r2")
     assert "(robot r2 of 3, 1 s, seed 4, in-process, network ideal)" in title
+
+
+def test_a_panel_with_two_y_axes_puts_their_zeros_level() -> None:
+    from ncs.experiments.figure_data import Panel, Series
+    from ncs.experiments.plots import draw_panels
+
+    t = np.linspace(0.0, 1.0, 50)
+    panel = Panel("a", "two units", "t [s]", "x [m]", (Series("x", t, 0.2 * np.sin(6 * t) + 0.05),
+                                                      Series("θ", t, 0.6 * np.cos(6 * t) - 0.1, axis="right")),
+                  ylabel_right="θ [rad]")
+    left, right = draw_panels([panel], "zeros", ncols=1).axes[:2]
+    fraction = [-low / (high - low) for low, high in (left.get_ylim(), right.get_ylim())]
+    np.testing.assert_allclose(fraction[1], fraction[0], rtol=1e-12)
+    assert right.get_ylim()[0] <= -0.7 and right.get_ylim()[1] >= 0.5  # the data still inside
