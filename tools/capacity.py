@@ -39,7 +39,8 @@ ROOT = Path(__file__).resolve().parent.parent
 ROBOTS = (1, 2, 3, 5, 8, 10, 12, 15, 20, 30, 50)
 TRIGGERS = ("event", "time")
 LABELS = {"event": "event-triggered (λ trigger)", "time": "time-triggered (every 10 ms)"}
-COLORS = {"event": "C3", "time": "C0"}
+#: As in every other figure of the project (Fig. 4, the Pareto figures): event-triggered blue, time-triggered red.
+COLORS = {"event": "C0", "time": "C3"}
 PROFILE = "wifi-fleet"
 
 
@@ -210,7 +211,7 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import FixedLocator, NullFormatter, PercentFormatter, ScalarFormatter
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter, PercentFormatter, ScalarFormatter
 
     fig = plt.figure(figsize=(15.5, 12.4), layout="constrained")
     grid = fig.add_gridspec(3, 3)
@@ -231,8 +232,10 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
             ax.plot(n, scale * others, color=COLORS[t], **other_style)
 
     ax = axes[0, 0]
-    top = 700.0
+    # A strip above the data for each trigger's "diverged" marks: on one row, one trigger's hid the other's.
+    tops = {"event": 1500.0, "time": 700.0}
     for t in TRIGGERS:
+        top = tops[t]
         n, mean = series(t, "iae_ss_mean")
         _, worst = series(t, "iae_ss_worst")
         ax.plot(n, mean, color=COLORS[t], marker="o", markersize=4, label=f"{LABELS[t]}: mean")
@@ -242,7 +245,7 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
         ax.plot(n[gone], np.full(gone.sum(), top), color=COLORS[t], marker="x", markersize=7, linestyle="none",
                 label="worst robot diverged")
     ax.set_yscale("log")
-    ax.set_ylim(0.1, top * 1.6)
+    ax.set_ylim(0.012, max(tops.values()) * 1.6)  # the decade below 0.1 is the legend's (every error is above 0.3)
     ax.set_ylabel(r"$\mathrm{IAE}_\mathrm{ss}$ = ∫ ‖e‖ dt over 25–50 s" "\n[s × ‖e‖, e in (m, m, rad)]")
     ax.set_title("(a) tracking error (mean over robots that did not diverge; worst robot)", fontsize=9.5)
 
@@ -256,8 +259,14 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
         if first is not None:
             ax.axvline(first, color=COLORS[t], linewidth=0.9, alpha=0.7, linestyle="-.",
                        label=f"{t}-triggered: first robot out, N = {first}")
+        # The strict exit can be a graze (2.8e-5 rad at N = 5, event-triggered); the first divergence is
+        # where the fleet collapses, as the README's table says.
+        diverged = next((r["robots"] for r in by[t] if r["diverged_share"] > 0), None)
+        if diverged is not None:
+            ax.axvline(diverged, color=COLORS[t], linewidth=1.1, alpha=0.7, linestyle=(0, (1, 1.5)),
+                       label=f"{t}-triggered: first robot diverged, N = {diverged}")
     ax.yaxis.set_major_formatter(PercentFormatter(1.0))
-    ax.set_ylim(-0.03, 1.42)
+    ax.set_ylim(-0.03, 1.6)  # room above 100 % for the legend's four rows
     ax.set_yticks([0, 0.2, 0.4, 0.6, 0.8, 1.0])
     ax.set_ylabel(f"share of all robots of {n_seeds} seeds")
     ax.set_title("(b) robots inside Proposition 1's set over 25–50 s, and diverged", fontsize=9.5)
@@ -295,6 +304,8 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
 
     swept = sorted({r["robots"] for r in records})
     labelled = [n for n in (1, 2, 3, 5, 10, 20, 50) if n in swept]
+    # (a): two columns, three rows, under the data (every loop's error is above 0.5 to the right of N = 3);
+    # (b): above the shares, which end at 100 %.
     places = {(0, 0): "lower right", (0, 1): "upper center"}
     for (i, j), a in np.ndenumerate(axes):
         a.set_xscale("log")
@@ -303,7 +314,8 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
         a.xaxis.set_major_formatter(ScalarFormatter())
         a.xaxis.set_minor_formatter(NullFormatter())
         a.grid(True, alpha=0.3, which="both")
-        a.legend(fontsize=7, loc=places.get((i, j), "best"), framealpha=0.85, ncol=2 if (i, j) == (0, 1) else 1)
+        a.legend(fontsize=6.5 if (i, j) in places else 7, loc=places.get((i, j), "best"), framealpha=0.85,
+                 ncol=2 if (i, j) in places else 1)
         a.set_xlabel("robots N on the channel (log scale; a tick per N swept)")
 
     # Bottom row: the channel over time, seed 0, on both sides of each trigger's collapse.
@@ -339,6 +351,8 @@ def draw(records: list[dict], limits: dict[str, dict], out: Path, formats: tuple
         ax_nup.plot(n, nup, color=COLORS[t], marker="o", markersize=4, label=LABELS[t])
     ax_nup.set_xscale("log")
     ax_nup.set_yscale("log")
+    ax_nup.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))  # 300, not 3×10²
+    ax_nup.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}" if str(v)[0] in "25" else ""))
     ax_nup.xaxis.set_major_locator(FixedLocator(labelled))
     ax_nup.xaxis.set_minor_locator(FixedLocator([n for n in swept if n not in labelled]))
     ax_nup.xaxis.set_major_formatter(ScalarFormatter())

@@ -41,7 +41,8 @@ MATH = {"n_updates": r"$N_\mathrm{up}$", "iae_ss": r"$\mathrm{IAE}_\mathrm{ss}$"
 PAPER = {"smc": {"n_updates": 316, "iae_ss": 2.11, "iac_ss": 22.49},
          "cl_smc": {"n_updates": 273, "iae_ss": 1.38, "iac_ss": 18.72}}
 TIME_TRIGGERED_UPDATES = 5001
-COLORS = {"smc": "C0", "cl_smc": "C3"}
+#: As in Fig. 5 (ncs plot-fig5): with concurrent learning blue, without red.
+COLORS = {"cl_smc": "C0", "smc": "C3"}
 
 
 def default_epsilon() -> float:
@@ -146,7 +147,7 @@ def draw(records: list[dict], out: Path, chosen: float, formats: tuple[str, ...]
         else:
             ax.plot([], [], " ", label="paper: 2.11 without CL, 1.38 with CL\n(hardware; off this scale)")
         if metric == "n_updates":
-            ax.axhspan(0.85 * 273, 1.15 * 273, color="C3", alpha=0.08, label="273 ± 15 %")
+            ax.axhspan(0.85 * 273, 1.15 * 273, color=COLORS["cl_smc"], alpha=0.08, label="273 ± 15 %")
             ax.set_yscale("log")
             ax.yaxis.set_major_locator(FixedLocator([50, 100, 200, 300, 500, 1000]))
             ax.yaxis.set_minor_locator(NullLocator())
