@@ -39,7 +39,7 @@ class Series:
     variable: str = ""
     #: Which y axis: the panel's left one, or a right one of its own unit (``Panel.ylabel_right``).
     axis: Literal["left", "right"] = "left"
-    #: Drawn above the series without it (a line that another would hide); None: in panel order.
+    #: Drawn above the series without it (a line that another would hide); False: in panel order.
     on_top: bool = False
 
     def __post_init__(self) -> None:
@@ -157,8 +157,11 @@ def fig4_panels(runs: list[RunData]) -> list[Panel]:
     # range set by it left the sawtooth a flat band at the bottom.
     lam_top = max(1.5 * max(alphas), *(float(np.max(r.columns["lam"][r.columns["t"] >= 1.0], initial=0.0))
                                         for r in runs))
-    lam_max = max(float(np.max(r.columns["lam"])) for r in runs)
-    lam_note = f"λ(0) = {lam_max:.3g}, off scale" if lam_max > lam_top * 1.05 else ""
+    peak_run = max(runs, key=lambda r: float(np.max(r.columns["lam"])))
+    peak = int(np.argmax(peak_run.columns["lam"]))
+    lam_max, t_peak = float(peak_run.columns["lam"][peak]), float(peak_run.columns["t"][peak])
+    where = "λ(0)" if t_peak == 0 else f"λ({t_peak:g} s)"
+    lam_note = f"{where} = {lam_max:.3g}, off scale" if lam_max > lam_top * 1.05 else ""
     lam_ylim = (0.0, lam_top * 1.05) if lam_note else None
     return [
         Panel("a", "(a) tracking error", "t [s]", "x_e, y_e [m]", tuple(panels["a"]), ylabel_right="θ_e [rad]",

@@ -89,11 +89,13 @@ R = TypeVar("R")
 #: The scenario's sections (and top-level keys) that are the conditions a design is tried under, not
 #: the design: a sweep's Pareto front is one per combination of their swept values.
 CONDITION_SECTIONS = ("duration", "reference", "disturbance", "plant", "network", "fleet")
+#: Keys of those sections that are the design's all the same: how the controller estimates ė.
+DESIGN_KEYS = frozenset({"plant.derivative_estimator", "plant.levant_lipschitz"})
 
 
 def is_condition(key: str) -> bool:
     """Whether a swept dotted key is a condition (``network.delay``, ``fleet.robots``), not a design choice."""
-    return key.split(".", 1)[0] in CONDITION_SECTIONS
+    return key.split(".", 1)[0] in CONDITION_SECTIONS and key not in DESIGN_KEYS
 
 
 def condition_of(point: dict[str, Any]) -> str:

@@ -44,6 +44,9 @@ def test_fig4s_lambda_panel_leaves_the_initial_sample_off_scale_and_says_so() ->
     panel = next(p for p in fig4_panels([RunData("event", columns, 0.15)]) if p.key == "f")
     assert panel.note == "λ(0) = 1.3, off scale"
     np.testing.assert_allclose(panel.ylim, (0.0, 1.05 * 1.5 * 0.15), rtol=1e-12)  # 1.5 α: above λ after 1 s
+    lam[[0, 50]] = 0.2, 1.3  # a peak later in the first second is named at its instant
+    panel = next(p for p in fig4_panels([RunData("event", columns, 0.15)]) if p.key == "f")
+    assert panel.note == "λ(0.5 s) = 1.3, off scale"
     columns["lam"] = np.minimum(lam, 0.2)
     panel = next(p for p in fig4_panels([RunData("event", columns, 0.15)]) if p.key == "f")
     assert panel.ylim is None and panel.note == ""  # nothing off scale: the data's own range
@@ -164,8 +167,9 @@ def test_a_sweeps_pareto_flag_and_figure_are_per_network_condition(tmp_path):
     from ncs.cli.plot_commands import sweep_figure_panel
     from ncs.experiments.sweep import condition_of, is_condition
 
-    assert [is_condition(k) for k in ("network.delay", "fleet.robots", "duration", "trigger.alpha", "dt",
-                                      "controller.epsilon")] == [True, True, True, False, False, False]
+    assert [is_condition(k) for k in ("network.delay", "fleet.robots", "duration", "plant.initial_error",
+                                      "trigger.alpha", "dt", "controller.epsilon", "plant.derivative_estimator")] == \
+        [True, True, True, True, False, False, False, False]
     assert condition_of({"trigger.alpha": 0.1, "network.delay": "25ms", "network.loss": "10%"}) == \
         "delay=25ms loss=10%"
     _invoke("sweep", "alpha=0.1,0.3", "delay=0,50ms", "--duration", "4", "--out", tmp_path / "s")
