@@ -33,12 +33,48 @@ from ncs.plant.triggers import canonical_trigger_kind
 Override = str | tuple[str, Any]
 
 
-def parse_value(raw: str) -> Any:
-    """``raw`` read as a TOML value (``0.5``, ``true``, ``[1, 2]``, ``"x"``), else as the string itself."""
+class _Overflowed:
+    """A TOML float too large for a double (``1e400``), kept as written: tomllib would read it as inf."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+
+
+def _toml_float(text: str) -> float | _Overflowed:
+    value = float(text)
+    return _Overflowed(text) if math.isinf(value) and "inf" not in text.lower() else value
+
+
+def _first_overflow(data: Any, where: str = "") -> tuple[str, str] | None:
+    """(dotted key, text) of the first float in ``data`` that overflowed, if any."""
+    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
+    for key, value in items:
+        at = f"{where}[{key}]" if isinstance(key, int) else f"{where}.{key}" if where else str(key)
+        if isinstance(value, _Overflowed):
+            return at, value.text
+        found = _first_overflow(value, at)
+        if found is not None:
+            return found
+    return None
+
+
+def parse_value(raw: str, name: str | None = None) -> Any:
+    """``raw`` read as a TOML value (``0.5``, ``true``, ``[1, 2]``, ``"x"``), else as the string itself.
+
+    With ``name`` (what the value is for), a number too large for a double anywhere in it (``1e400``,
+    ``[0, 1e400]``), which TOML reads as inf, is refused as written; without, it is inf.
+    """
     try:
-        return tomllib.loads(f"v = {raw}")["v"]
+        value = tomllib.loads(f"v = {raw}", parse_float=_toml_float)["v"]
     except tomllib.TOMLDecodeError:
         return raw
+    overflow = ("", value.text) if isinstance(value, _Overflowed) else _first_overflow(value)
+    if overflow is None:
+        return value
+    if name is not None:
+        where = overflow[0] if overflow[0][:1] in ("", "[") else f".{overflow[0]}"
+        raise ConfigError(f"{name}{where}: expected a number within ±1.8e308, got {overflow[1]}")
+    return tomllib.loads(f"v = {raw}")["v"]
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -48,11 +84,8 @@ def parse_override(text: str) -> tuple[str, Any]:
     key, raw = (part.strip() for part in text.split("=", 1))
     if not key:
         raise ConfigError(f"--set: expected a key before '=', got {text!r}")
-    value = parse_value(raw)
-    if isinstance(value, float) and math.isinf(value) and "inf" not in raw.lower():
-        # TOML reads 1e400 as inf: the error would name inf, not what was typed.
-        raise ConfigError(f"{key}: expected a number within ±1.8e308, got {raw}")
-    return key, value
+    # TOML reads 1e400 as inf: parse_value names what was typed, where the scenario's checks would say inf.
+    return key, parse_value(raw, key)
 
 
 def scenario_overrides(trigger: str | None = None, law: str | None = None, duration: float | None = None,
@@ -99,31 +132,6 @@ def apply_overrides(data: Mapping[str, Any], overrides: Iterable[Override]) -> d
 
 def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
-
-
-class _Overflowed:
-    """A TOML float too large for a double (``1e400``), kept as written: tomllib would read it as inf."""
-
-    def __init__(self, text: str) -> None:
-        self.text = text
-
-
-def _toml_float(text: str) -> float | _Overflowed:
-    value = float(text)
-    return _Overflowed(text) if math.isinf(value) and "inf" not in text.lower() else value
-
-
-def _first_overflow(data: Any, where: str = "") -> tuple[str, str] | None:
-    """(dotted key, text) of the first float in ``data`` that overflowed, if any."""
-    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
-    for key, value in items:
-        at = f"{where}[{key}]" if isinstance(key, int) else f"{where}.{key}" if where else str(key)
-        if isinstance(value, _Overflowed):
-            return at, value.text
-        found = _first_overflow(value, at)
-        if found is not None:
-            return found
-    return None
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -21,7 +21,7 @@ from ncs.controller.rbfnn import RBFNetwork
 from ncs.controller.sliding import SurfaceConfig, sliding_at
 from ncs.core.errors import DivergenceError
 from ncs.core.signals import SensorSample
-from ncs.core.validation import Array, ConfigModel, FieldError, NonNegative, Positive, finite_within
+from ncs.core.validation import Array, ConfigModel, FieldError, Finite, NonNegative, Positive, finite_within
 
 try:
     # LAPACK's dgesv as np.linalg.solve calls it, without the wrapper's type checks and error
@@ -65,7 +65,7 @@ class ControllerConfig(ConfigModel):
     """Γ1 = gamma1·I of (15) and (20), the weight adaptation rate."""
     sigma: NonNegative = 0.01
     """σ of (20), the σ-modification while the history stack is not full rank."""
-    rbf_centres: Annotated[tuple[float, ...], Array] = (-2.0, -1.0, 0.0, 1.0, 2.0)
+    rbf_centres: Annotated[tuple[Finite, ...], Array] = (-2.0, -1.0, 0.0, 1.0, 2.0)
     """The centres m_i of the r Gaussians, each the vector m_i·1 in R⁵."""
     rbf_variance: Positive = 1.0
     """The Gaussians' variance."""

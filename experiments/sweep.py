@@ -125,7 +125,7 @@ class SweepAxis:
 
     @property
     def values(self) -> tuple[Any, ...]:
-        return tuple(parse_value(text) for text in self.texts)
+        return tuple(parse_value(text, f"sweep parameter {self.key}") for text in self.texts)
 
 
 def parse_axis(text: str) -> SweepAxis:
@@ -145,7 +145,9 @@ def parse_axis(text: str) -> SweepAxis:
         raise SweepError(f"sweep parameter {name}: expected an alias ({', '.join(ALIASES)}), a top-level key "
                          f"({', '.join(_UNDOTTED_KEYS)}) or a dotted key such as trigger.alpha, got {name!r}"
                          + (f"; did you mean {close[0]}?" if close else ""))
-    return SweepAxis(ALIASES.get(name, name), texts)
+    axis = SweepAxis(ALIASES.get(name, name), texts)
+    axis.values  # noqa: B018 - read now: a value TOML cannot hold (1e400) is refused before anything runs
+    return axis
 
 
 def run_id_of(config: ScenarioConfig, seed: int, backend: str) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from ncs.core.validation import ConfigModel, Positive, SubstepCount, array
+from ncs.core.validation import ConfigModel, Finite, Positive, SubstepCount, array
 
 EstimatorKind = Literal["levant", "backward"]
 
@@ -23,6 +23,6 @@ class PlantConfig(ConfigModel):
     substeps: SubstepCount = 2
     v_limit: Positive | None = None
     w_limit: Positive | None = None
-    initial_error: Annotated[tuple[float, float, float], array(3)] = (0.2, 0.2, 0.2 * math.pi)
+    initial_error: Annotated[tuple[Finite, Finite, Finite], array(3)] = (0.2, 0.2, 0.2 * math.pi)
     derivative_estimator: EstimatorKind = "backward"
     levant_lipschitz: Positive = 2.0

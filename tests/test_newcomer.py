@@ -89,6 +89,7 @@ def in_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, finished_run: Path) 
     (tmp_path / "override.toml").write_text("[fleet]\nrobots = 3\n[fleet.robot.r1]\ntrigger = 5\n")
     (tmp_path / "date.toml").write_text("duration = 1979-05-27\n")
     (tmp_path / "huge.toml").write_text("[fleet]\nrobots = 2\n[fleet.robot.r1.controller]\nepsilon = -1e400\n")
+    (tmp_path / "infarr.toml").write_text("[plant]\ninitial_error = [0.2, 0.2, inf]\n")
     (tmp_path / "loop").symlink_to(tmp_path / "loop")  # links that lead nowhere
     (tmp_path / "dangling").symlink_to(tmp_path / "no-such-target")
     shutil.copytree(finished_run, tmp_path / "runs" / "made")
@@ -104,6 +105,22 @@ BAD = [
     # Found by a careless-input helper (round 3): each wrote a file, ran, or waited before.
     (["simulate", "--config", "date.toml"], 2, r"^error: duration: expected a number, got 1979-05-27$"),  # (as TOML)
     (["simulate", "--set", "dt=1e400"], 2, r"^error: dt: expected a number within ±1\.8e308, got 1e400$"),  # (inf)
+    # Found by a careless-input helper (round 4): non-finite numbers inside arrays ran, crashed (table,
+    # plot-fig5: exit 1) or left folders behind; 1e400 in an array, an inline table or a sweep read as inf.
+    (["config", "show", "--config", "infarr.toml"], 2,
+     r"^error: plant\.initial_error\[2\]: expected a finite value, got inf$"),
+    (["table", "--seeds", "1", "--duration", "1", "--set", "plant.initial_error=[0,0,inf]", "--out", "t7"], 2,
+     r"^error: plant\.initial_error\[2\]: expected a finite value, got inf$"),
+    (["plot-fig5", "--duration", "1", "--set", "plant.initial_error=[0,0,nan]", "--out", "f8"], 2,
+     r"^error: plant\.initial_error\[2\]: expected a finite value, got nan$"),
+    (["sweep", "alpha=0.1,0.2", "--duration", "1", "--set", "controller.rbf_centres=[inf]", "--out", "sw1"], 2,
+     r"^error: controller\.rbf_centres\[0\]: expected a finite value, got inf$"),
+    (["simulate", "--set", "plant.initial_error=[1e400,0,0]"], 2,
+     r"^error: plant\.initial_error\[0\]: expected a number within ±1\.8e308, got 1e400$"),
+    (["simulate", "--set", "network.uplink={delay=1e400}"], 2,
+     r"^error: network\.uplink\.delay: expected a number within ±1\.8e308, got 1e400$"),
+    (["sweep", "alpha=0.1,1e400", "--duration", "1", "--out", "sw2"], 2,
+     r"^error: sweep parameter trigger\.alpha: expected a number within ±1\.8e308, got 1e400$"),
     (["simulate", "--config", "huge.toml"], 2,  # named inf by the scenario's checks before
      r"^error: --config huge\.toml: fleet\.robot\.r1\.controller\.epsilon: expected a number within ±1\.8e308, "
      r"got -1e400$"),
