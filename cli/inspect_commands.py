@@ -185,8 +185,13 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
         print_points(payload.get("points", []), f"sweep {run_id_of_dir(path)}{finished_runs}")
         if payload.get("finished") is False:
             # Its path where it is not under runs/ (its id alone was then no --resume could find).
-            console.print(escape(f"this sweep has not finished; ncs sweep --resume {shlex.quote(run_ref(path))} "
-                                 "runs what is missing"))
+            resume = f"ncs sweep --resume {shlex.quote(run_ref(path))}"
+            if "runs_total" in payload and len(payload["runs"]) == payload["runs_total"]:
+                # Every run is there, the tables are not (sweep.json deleted, or the sweep stopped as it wrote them).
+                console.print(escape(f"every run of this sweep finished but its tables ({SWEEP_SUMMARY}) are missing; "
+                                     f"{resume} writes them, running nothing"))
+            else:
+                console.print(escape(f"this sweep has not finished; {resume} runs what is missing"))
     elif "trace_ends" in payload:
         console.print(unfinished_text(path, "\n  "))
     else:

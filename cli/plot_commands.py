@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import shlex
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -147,6 +148,10 @@ def sweep_title(sweep: dict[str, Any], path: Path) -> str:
 def plot_directory(path: Path, out: Path, formats: tuple[str, ...]) -> tuple[Figure, list[Path]]:
     """Draw and save the figure a directory calls for; return the (closed) figure and the files."""
     if directory_kind(path) == "sweep":
+        if not (path / SWEEP_SUMMARY).is_file():
+            raise RunDirError(f"RUN: expected a finished sweep, got {path}, which has no {SWEEP_SUMMARY} "
+                              f"(ncs show {shlex.quote(run_ref(path))} says what it holds; ncs sweep --resume "
+                              f"{shlex.quote(run_ref(path))} finishes it)")
         sweep = read_json(path / SWEEP_SUMMARY)
         fig = draw_panels([sweep_figure_panel(path)], f"{sweep_title(sweep, path)}: N_up against IAE_ss", ncols=1,
                           panel_size=(7.5, 5.0))

@@ -153,6 +153,11 @@ def sweep(
                              f"{', '.join(given)}")
         directory = resolve_run(resume, option="--resume")
         kind = directory_kind(directory)
+        if kind == "sweep" and not (directory / SWEEP_SPEC).is_file():
+            where = shlex.quote(run_ref(directory))
+            raise SweepError(f"--resume: expected a sweep directory with its {SWEEP_SPEC}, got {str(directory)!r}, "
+                             f"whose {SWEEP_SPEC} is gone (what it ran: ncs show {where}; the same ncs sweep with "
+                             f"--out {where} --force keeps the runs it shares)")
         if kind != "sweep":  # else "expected a file …/sweep_spec.json (is the run finished?)" of a finished run
             raise SweepError(f"--resume: expected a sweep directory (one with {SWEEP_SPEC}), got {str(directory)!r}"
                              + (f", a {kind} directory" if kind else ""))

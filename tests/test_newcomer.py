@@ -783,3 +783,25 @@ def test_a_hand_started_process_whose_peers_never_come_leaves_no_empty_folder(tm
         assert sorted(p.name for p in out.iterdir()) == left
     else:
         assert not out.exists()
+
+
+def test_a_sweep_missing_its_tables_or_its_spec_says_what_to_run(tmp_path, monkeypatch, capsys):
+    """Found by a careless-input helper: with sweep.json gone, show said "has not finished" of a sweep
+    whose every run had, and plot "is the run finished?"; with sweep_spec.json gone, --resume said the same."""
+    monkeypatch.chdir(tmp_path)
+    assert _main(monkeypatch, capsys, "sweep", "alpha=0.1,0.2", "--duration", "1", "--out", "s")[0] == 0
+    (tmp_path / "s" / "sweep.json").unlink()
+    status, out, _ = _main(monkeypatch, capsys, "show", "s")
+    assert status == 0 and "every run of this sweep finished but its tables (sweep.json) are missing; ncs sweep " \
+        "--resume s writes them, running nothing" in " ".join(out.split())
+    status, _, err = _main(monkeypatch, capsys, "plot", "s")
+    assert status == 2 and err.strip() == ("error: RUN: expected a finished sweep, got s, which has no sweep.json "
+                                           "(ncs show s says what it holds; ncs sweep --resume s finishes it)")
+    assert _main(monkeypatch, capsys, "sweep", "--resume", "s")[0] == 0 and (tmp_path / "s" / "sweep.json").is_file()
+    (tmp_path / "s" / "sweep_spec.json").unlink()
+    status, _, err = _main(monkeypatch, capsys, "sweep", "--resume", "s")
+    assert status == 2 and err.strip() == (
+        "error: --resume: expected a sweep directory with its sweep_spec.json, got 's', whose sweep_spec.json is gone "
+        "(what it ran: ncs show s; the same ncs sweep with --out s --force keeps the runs it shares)")
+    status, out, _ = _main(monkeypatch, capsys, "sweep", "alpha=0.1,0.2", "--duration", "1", "--out", "s", "--force")
+    assert status == 0 and "ran 0, kept 2 finished run(s)" in out
