@@ -49,7 +49,7 @@ from ncs.cli.output import (
 from ncs.cli.process_commands import NO_FAULTS, fault_options
 from ncs.cli.progress import loop_progress
 from ncs.cli.scenario_options import FLAGS, NETWORK_FLAGS, JsonOption, SeedOption, scenario_options, takes_options
-from ncs.cli.values import folder, integer
+from ncs.cli.values import folder, input_file, integer, path_argument
 from ncs.cli.zenoh_options import (
     ClockOption,
     NoPinLoopOption,
@@ -247,7 +247,8 @@ def table_command(
 
 @app.command()
 def keygen(
-    path: Annotated[Path, typer.Argument(metavar="FILE", help="Where to write the key (a new file, mode 600).")],
+    path: Annotated[Path, typer.Argument(metavar="FILE", parser=path_argument("FILE", "a file's path"),
+                                         help="Where to write the key (a new file, mode 600).")],
     as_json: JsonOption = False,
 ) -> None:
     """Make a run key for processes started by hand (pass it to each with --key-file FILE)."""
@@ -386,7 +387,7 @@ def run(
     out: RunOutOption = None,
     force: ForceOption = False,
     replay_fates: Annotated[Path | None, typer.Option(
-        "--replay-fates", metavar="FILE", show_default="none",
+        "--replay-fates", metavar="FILE", show_default="none", parser=input_file,
         help="Replay a fates.json of an earlier run instead of drawing fates.")] = None,
     faults: FaultPolicy = NO_FAULTS,
     as_json: JsonOption = False,

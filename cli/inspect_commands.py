@@ -25,6 +25,7 @@ from ncs.cli.output import (
 )
 from ncs.cli.scenario_options import JsonOption, RunArgument
 from ncs.cli.sweep_commands import print_points
+from ncs.cli.values import path_argument
 from ncs.core.errors import ConfigError
 from ncs.experiments.fleet import headline
 from ncs.experiments.records import format_cell
@@ -307,7 +308,8 @@ def _ls_cell(entry: dict[str, Any], column: str) -> Any:
 
 
 def ls(
-    directory: Annotated[Path, typer.Argument(metavar="DIR", help="Where the run directories are.")] = RUNS_ROOT,
+    directory: Annotated[Path, typer.Argument(metavar="DIR", parser=path_argument("DIR", "a folder's path"),
+                                              help="Where the run directories are.")] = RUNS_ROOT,
     show_all: Annotated[bool, typer.Option(
         "--all", help="Also list runs without a summary (failed, interrupted, running), with their status.")]
     = False,

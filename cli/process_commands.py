@@ -182,7 +182,7 @@ def relay(
         "--record-fates", metavar="FILE", show_default="none", help="Write every message's fate here (JSON).")]
     = None,
     replay_fates: Annotated[Path | None, typer.Option(
-        "--replay-fates", metavar="FILE", show_default="none",
+        "--replay-fates", metavar="FILE", show_default="none", parser=values.input_file,
         help="Replay a fate log written by --record-fates instead of drawing fates.")] = None,
     out: OutOption = Path("."),
     wait: WaitOption = CONNECT_TIMEOUT_S,

@@ -29,7 +29,7 @@ _DEFAULTS = ScenarioConfig()
 
 ConfigOption = Annotated[Path | None, typer.Option(
     "--config", metavar="FILE.toml", show_default="none: the built-in scenario, as ncs config show prints it",
-    help="Scenario TOML file, e.g. written by ncs config show > scenario.toml.")]
+    parser=values.input_file, help="Scenario TOML file, e.g. written by ncs config show > scenario.toml.")]
 SetOption = Annotated[list[str] | None, typer.Option(
     "--set", metavar="KEY=VALUE", show_default="none",
     help="Override a key, e.g. --set controller.epsilon=0.3 (repeatable).")]

@@ -41,6 +41,25 @@ def folder(text: str) -> Path:
     return Path(text)
 
 
+def input_file(text: str) -> Path:
+    """A file to read (``--config``): not empty, which ``Path`` would read as the working folder."""
+    if isinstance(text, Path):
+        return text
+    if not str(text).strip():
+        raise _refuse("a file's path", text)
+    return Path(text)
+
+
+def path_argument(metavar: str, what: str) -> Callable[[str], Path]:
+    """:func:`input_file` for an argument, whose errors are named by its ``metavar`` (``DIR``, ``FILE``)."""
+    def parse(text: str) -> Path:
+        if not isinstance(text, Path) and not str(text).strip():
+            raise typer.BadParameter(f"expected {what}, got {str(text)!r}", param_hint=metavar)
+        return Path(text)
+
+    return parse
+
+
 def integer(minimum: int, what: str = "an integer", maximum: int | None = None) -> Callable[[str], int]:
     """A parser of whole numbers ≥ ``minimum`` (and ≤ ``maximum`` if given)."""
     expected = f"{what} ≥ {minimum}" if maximum is None else f"{what} from {minimum} to {maximum}"

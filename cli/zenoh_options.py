@@ -23,11 +23,11 @@ ListenOption = Annotated[list[str] | None, typer.Option(
     "--listen", metavar="ENDPOINT", show_default="none", help="Endpoint to listen on, e.g. tcp/0.0.0.0:7447 "
     "(repeatable).")]
 ZenohConfigOption = Annotated[Path | None, typer.Option(
-    "--zenoh-config", metavar="FILE.json5", show_default="none",
+    "--zenoh-config", metavar="FILE.json5", show_default="none", parser=values.input_file,
     help="Zenoh configuration file (JSON5); explicit options win over it. {role} in the name is replaced by each "
          "process's role (ncs run --zenoh-config 'secure/{role}.json5', from ncs secure-config).")]
 KeyFileOption = Annotated[Path | None, typer.Option(
-    "--key-file", metavar="FILE", show_default="none",
+    "--key-file", metavar="FILE", show_default="none", parser=values.input_file,
     help="The run's secret key (mode 600; ncs keygen FILE makes one). Every frame is authenticated with it; "
          "ncs run makes a fresh one per run unless given one.")]
 InsecureOption = Annotated[bool, typer.Option(

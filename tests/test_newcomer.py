@@ -121,6 +121,13 @@ BAD = [
      r"^error: network\.uplink\.delay: expected a number within ±1\.8e308, got 1e400$"),
     (["sweep", "alpha=0.1,1e400", "--duration", "1", "--out", "sw2"], 2,
      r"^error: sweep parameter trigger\.alpha: expected a number within ±1\.8e308, got 1e400$"),
+    # An empty path was read as the working folder: "got '.', a directory" of what was typed as ''.
+    (["simulate", "--config", ""], 2, r"^error: --config: expected a file's path, got ''$"),
+    (["run", "--key-file", "", "--out", "k1"], 2, r"^error: --key-file: expected a file's path, got ''$"),
+    (["run", "--replay-fates", " ", "--out", "k2"], 2, r"^error: --replay-fates: expected a file's path, got ' '$"),
+    (["relay", "--zenoh-config", ""], 2, r"^error: --zenoh-config: expected a file's path, got ''$"),
+    (["keygen", ""], 2, r"^error: FILE: expected a file's path, got ''$"),
+    (["ls", ""], 2, r"^error: DIR: expected a folder's path, got ''$"),
     (["simulate", "--config", "huge.toml"], 2,  # named inf by the scenario's checks before
      r"^error: --config huge\.toml: fleet\.robot\.r1\.controller\.epsilon: expected a number within ±1\.8e308, "
      r"got -1e400$"),
