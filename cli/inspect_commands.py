@@ -275,21 +275,23 @@ def list_entries(root: Path, include_unfinished: bool = False) -> list[dict[str,
                 payload = sweep_payload(path)
             except RunDirError as exc:  # listed with --all, as a damaged run is; the others still are
                 if include_unfinished:
-                    entries.append({**dict.fromkeys(LS_COLUMNS), "id": str(path), "kind": "sweep (damaged)",
+                    entries.append({**dict.fromkeys(LS_COLUMNS), "id": str(path), "kind": "sweep",
                                     "state": "damaged", "detail": str(exc)})
                 continue
             runs = payload.get("runs", [])
             finished = payload.get("finished") is not False
             date = (path / SWEEP_SUMMARY) if (path / SWEEP_SUMMARY).is_file() else (path / SWEEP_SPEC)
-            kind = (f"sweep ({len(runs)} runs)" if finished else
-                    f"sweep ({len(runs)} of {payload['runs_total']} runs)" if "runs_total" in payload else
-                    "sweep (unfinished)")
-            entries.append({"id": str(path), "kind": kind,
-                            "trigger": ",".join(payload.get("triggers", [])), "clock": payload.get("backend"),
+            backend = payload.get("backend")
+            # As a run's entry: its kind, the clock its runs ran on (the backend is a field of its own),
+            # the date in UTC; how many of its runs finished in runs and runs_total.
+            entries.append({"id": str(path), "kind": "sweep", "robots": None,
+                            "runs": len(runs), "runs_total": len(runs) if finished else payload.get("runs_total"),
+                            "trigger": ",".join(payload.get("triggers", [])), "backend": backend,
+                            "clock": SWEEP_CLOCKS.get(backend, backend),
                             "duration_s": payload.get("duration"), "network": None,
                             "n_updates": None, "iae_ss": None, "iac_ss": None,
                             "wall_s": sum(r.get("wall_s") or 0.0 for r in runs) if runs else None,
-                            "date": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(date.stat().st_mtime)),
+                            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(date.stat().st_mtime)),
                             "state": "finished" if finished else "unfinished"})
     for entry in entries:
         # Ids relative to the listed directory: what ncs show, ncs plot and ncs sweep --resume accept.
@@ -297,13 +299,23 @@ def list_entries(root: Path, include_unfinished: bool = False) -> list[dict[str,
     return entries
 
 
+#: The clock of a sweep's runs, by its backend.
+SWEEP_CLOCKS = {"simulate": "in-process", "distributed": "lockstep"}
+
+
 def _ls_cell(entry: dict[str, Any], column: str) -> Any:
-    """What ``ncs ls`` shows of ``entry`` in ``column``: a short date, a fleet's kind with its size."""
+    """What ``ncs ls`` shows of ``entry`` in ``column``: a short date, a fleet's kind with its size, a
+    sweep's with how many of its runs finished."""
     value = entry.get(column)
     if column == "date":
         return _short_date(value)
     if column == "kind" and (entry.get("robots") or 1) > 1:
         return f"{value} ({entry['robots']} robots)"
+    if column == "kind" and value == "sweep":
+        runs, total = entry.get("runs"), entry.get("runs_total")
+        if entry.get("state") == "damaged" or runs is None:
+            return f"sweep ({entry.get('state') or 'unfinished'})"
+        return f"sweep ({runs} runs)" if runs == total else f"sweep ({runs} of {total if total else '?'} runs)"
     return value
 
 

@@ -162,7 +162,10 @@ def test_an_interrupted_sweep_shows_and_lists_the_points_it_finished(tmp_path):
     assert shown["points"] == [first]
     assert "1 of 2 runs finished" in _invoke("show", tmp_path / "sw").output
     [entry] = json.loads(_invoke("ls", tmp_path, "--json").stdout)["runs"]
-    assert (entry["kind"], entry["state"]) == ("sweep (1 of 2 runs)", "unfinished")
+    assert (entry["kind"], entry["runs"], entry["runs_total"], entry["state"]) == ("sweep", 1, 2, "unfinished")
+    assert (entry["clock"], entry["backend"], entry["robots"]) == ("in-process", "simulate", None)
+    assert entry["date"].endswith("Z")  # UTC, as a run's
+    assert "sweep (1 of 2 runs)" in _invoke("ls", tmp_path).output
 
 
 def test_the_tables_heading_names_both_of_its_laws_whatever_the_scenarios():
