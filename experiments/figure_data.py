@@ -70,6 +70,8 @@ class Panel:
     xlim: tuple[float, float] | None = None
     #: The y range drawn, or None for the data's own.
     ylim: tuple[float, float] | None = None
+    #: A line of text at the end of the legend (where ``note``'s box would cover data).
+    legend_note: str = ""
 
     def find(self, label: str) -> Series:
         """The series called ``label``."""
@@ -332,7 +334,7 @@ def pareto_panel(labels: list[str], n_updates: np.ndarray, iae: np.ndarray,
             series.append(Series(f"Pareto front, {condition}" if condition else "Pareto front", x[on][order],
                                  y[on][order], "front"))
     else:
-        note = f"{len(distinct)} conditions, a Pareto front each: the Pareto column of sweep.md"
+        note = f"{len(distinct)} conditions, a Pareto front each:\nthe Pareto column of sweep.md"
     def spans_a_decade(values: np.ndarray) -> bool:
         positive = values[np.isfinite(values) & (values > 0)]
         return bool(positive.size > 0 and positive.max() / positive.min() >= 10)
@@ -342,7 +344,7 @@ def pareto_panel(labels: list[str], n_updates: np.ndarray, iae: np.ndarray,
     log_x, log_y = spans_a_decade(x), spans_a_decade(y)
     return Panel("pareto", "Transmissions against tracking error (lower left is better)",
                  "N_up [control updates]" + (" (log)" if log_x else ""), "IAE_ss [‖e‖·s]" + (" (log)" if log_y else ""),
-                 tuple(series), log_x=log_x, log_y=log_y, note=note)
+                 tuple(series), log_x=log_x, log_y=log_y, legend_note=note)
 
 
 @dataclass(frozen=True)

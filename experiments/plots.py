@@ -48,6 +48,8 @@ def _pyplot():
 
 #: Colours of the runs of a panel with one quantity per run (event, time, …).
 GROUP_COLOURS = ("C0", "C3", "C2", "C4")
+#: Colours of a Pareto figure's fronts, one per condition (none of the triggers' colours).
+FRONT_COLOURS = ("C1", "C2", "C4", "C5")
 
 
 def _draw_series(ax: Axes, series: Series, color: str, linestyle: str) -> None:
@@ -66,7 +68,7 @@ def _draw_series(ax: Axes, series: Series, color: str, linestyle: str) -> None:
     elif series.style == "front":
         # The front's points ringed and joined, so that even a front of one point shows; a
         # condition's front (one per network, fleet …) keeps the colour and takes its own line style.
-        ax.step(series.x, series.y, where="post", color="C1", linestyle=linestyle, linewidth=1.2, label=label,
+        ax.step(series.x, series.y, where="post", color=color, linestyle=linestyle, linewidth=1.2, label=label,
                 marker="o", markersize=9, markerfacecolor="none", markeredgewidth=1.2, zorder=1)
     elif series.style == "hline":
         ax.plot(series.x, series.y, color="black", linestyle="--", linewidth=0.9, label=label)
@@ -149,12 +151,15 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
         target = right if (series.axis == "right" and right is not None) else ax
         group_index = groups.index(series.group) if series.group in groups else 0
         linestyle = GROUP_LINESTYLES[group_index % len(GROUP_LINESTYLES)]
-        if series.style == "front":
-            linestyle = GROUP_LINESTYLES[fronts.index(id(series)) % len(GROUP_LINESTYLES)]
         if by_variable and series.variable in variables:
             color = f"C{variables.index(series.variable) % 10}"
         else:
             color = GROUP_COLOURS[group_index % len(GROUP_COLOURS)]
+        if series.style == "front":
+            # One colour and line style per condition's front (a front of one point shows no line).
+            index = fronts.index(id(series))
+            linestyle = GROUP_LINESTYLES[index % len(GROUP_LINESTYLES)]
+            color = FRONT_COLOURS[index % len(FRONT_COLOURS)]
         _draw_series(target, series, color, linestyle)
     ax.set_title(panel.title, fontsize=10)
     ax.set_xlabel(panel.xlabel)
@@ -212,6 +217,13 @@ def draw_panel(ax: Axes, panel: Panel) -> None:
                     {s.label for s in panel.series if not s.group}]
     else:
         handles = ax.get_legend_handles_labels()[0] + (right.get_legend_handles_labels()[0] if right else [])
+    if panel.legend_note:  # a line of text in the legend, which finds room where a note box may not
+        handles.append(Line2D([], [], linestyle="none", label=panel.legend_note))
+    if panel.equal_aspect:
+        # Beside the box, in the room its aspect leaves: inside, it covered the trajectory.
+        legend_ax.legend(handles=handles, fontsize=7, framealpha=0.85, loc="upper left", bbox_to_anchor=(1.02, 1.0),
+                         borderaxespad=0.0)
+        return
     legend_ax.legend(handles=handles, fontsize=7, framealpha=0.85, ncol=2 if len(handles) > 4 else 1,
                      loc=_emptiest_corner(ax, right, panel) if right is not None else "best")
 

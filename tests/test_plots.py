@@ -194,7 +194,7 @@ def test_a_pareto_figure_of_many_conditions_draws_no_front_and_says_where_they_a
     panel = pareto_panel([f"p{i}" for i in range(2 * n)], np.arange(1.0, 2 * n + 1), np.linspace(0.1, 30.0, 2 * n),
                          ["event", "time"] * n, [f"delay={i}" for i in range(n) for _ in range(2)])
     assert not [s for s in panel.series if s.style == "front"]
-    assert panel.note == f"{n} conditions, a Pareto front each: the Pareto column of sweep.md"
+    assert panel.legend_note == f"{n} conditions, a Pareto front each:\nthe Pareto column of sweep.md"
     assert panel.log_y and panel.ylabel.endswith("(log)")  # 0.1 … 30 spans decades
 
 
