@@ -24,7 +24,7 @@ from ncs.cli.output import (
     print_json,
 )
 from ncs.cli.scenario_options import JsonOption, RunArgument
-from ncs.cli.sweep_commands import print_points
+from ncs.cli.sweep_commands import points_title, print_points
 from ncs.cli.values import path_argument
 from ncs.core.errors import ConfigError
 from ncs.experiments.fleet import headline
@@ -183,7 +183,9 @@ def show(run: RunArgument, as_json: JsonOption = False) -> None:
     elif payload["kind"] == "sweep":
         finished_runs = f", {len(payload['runs'])} of {payload['runs_total']} runs finished" \
             if "runs_total" in payload else ""
-        print_points(payload.get("points", []), f"sweep {run_id_of_dir(path)}{finished_runs}")
+        print_points(payload.get("points", []),
+                     points_title(f"sweep {run_id_of_dir(path)}{finished_runs}", len(payload.get("seeds", [])) or 1),
+                     [axis["key"] for axis in payload.get("axes", [])])
         if payload.get("finished") is False:
             # Its path where it is not under runs/ (its id alone was then no --resume could find).
             resume = f"ncs sweep --resume {shlex.quote(run_ref(path))}"

@@ -46,7 +46,7 @@ def fit_consoles() -> None:
 #: Units of the summary fields that people read (docs/summary.md has them all).
 UNITS = {"duration_s": "s", "dt": "s", "wall_s": "s", "iae_ss": "‖e‖·s", "iac_ss": "‖u‖·s",
          "min_inter_event_s": "s", "mean_inter_event_s": "s", "ultimate_set_violation": "‖e‖",
-         "n_updates": "samples", "n_samples": "samples", "messages": "messages", "reduction": "fraction",
+         "n_updates": "control updates", "n_samples": "samples", "messages": "messages", "reduction": "fraction",
          "seed": "", "created": "",
          "p50": "ms", "p99": "ms", "max": "ms"}
 #: What the units of the tracking metrics stand for, for a table's caption.

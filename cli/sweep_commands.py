@@ -60,16 +60,24 @@ JobsOption = Annotated[int, typer.Option("--jobs", metavar="N", parser=integer(0
                                          help="Worker processes.")]
 
 
-def point_columns(points: list[dict[str, Any]]) -> list[str]:
-    """Parameter columns (in the order swept), then trigger and the metrics."""
+def point_columns(points: list[dict[str, Any]], keys: list[str] | None = None) -> list[str]:
+    """Parameter columns (in the order swept: ``keys``, the axes' keys, where the points' own order
+    is lost, as in a sweep.json written with sorted keys), then trigger and the metrics."""
     fixed = {"label", "trigger", *POINT_METRICS}
     params = [k for k in (points[0] if points else {}) if k not in fixed]
+    if keys is not None:
+        params = [k for k in keys if k in params] + [k for k in params if k not in keys]
     return [*params, "trigger", *POINT_METRICS]
 
 
-def print_points(points: list[dict[str, Any]], title: str) -> None:
-    """The sweep's points as a table, Pareto-optimal ones in bold."""
-    columns = point_columns(points)
+def points_title(name: str, seeds: int) -> str:
+    """The heading of a sweep's table of points."""
+    return f"{name} (means over {seeds} seed(s); bold: Pareto front of N_up and IAE_ss)"
+
+
+def print_points(points: list[dict[str, Any]], title: str, keys: list[str] | None = None) -> None:
+    """The sweep's points as a table (parameters in the order of ``keys``), Pareto-optimal ones in bold."""
+    columns = point_columns(points, keys)
     headers = [POINT_HEADERS.get(c, c) for c in columns]
     rows = [[format_cell(point.get(c)) for c in columns] for point in points]
     print_grid(title, headers, rows, {POINT_HEADERS.get(c, c) for c in POINT_METRICS},
@@ -184,8 +192,7 @@ def sweep(
     if as_json:
         print_json({**result.as_dict(), "files": [str(f) for f in files]})
         return
-    print_points(result.point_rows(), f"sweep {run_id_of_dir(directory)} (means over {len(spec.seeds)} "
-                                      "seed(s); bold: Pareto front of N_up and IAE_ss)")
+    print_points(result.point_rows(), points_title(f"sweep {run_id_of_dir(directory)}", len(spec.seeds)))
     console.print(f"ran {len(result.ran)}, kept {len(result.skipped)} finished run(s); results in {directory} "
                   f"(ncs show {shlex.quote(run_ref(directory))})")
 

@@ -259,3 +259,16 @@ def test_the_loop_is_pinned_by_default_in_lockstep_only(clock: str, pin_loop: bo
     from ncs.runtime.supervisor import RunRequest
 
     assert RunRequest(ScenarioConfig(), 0, clock, Path("out"), ZenohOptions(), pin_loop=pin_loop).pins_loop is pins
+
+
+def test_show_of_a_sweep_keeps_the_order_swept_and_its_heading(tmp_path):
+    """sweep.json is written with sorted keys: show put network.delay before trigger.alpha, which the sweep's
+    own table, sweep.csv and sweep.md have the other way round, and it had no heading (a careless-input helper)."""
+    printed = _invoke("sweep", "alpha=0.1", "delay=0,25ms", "--duration", "0.5", "--out", tmp_path / "s").output
+    shown = _invoke("show", tmp_path / "s").output
+    for text in (printed, shown):
+        header = next(line for line in text.splitlines() if "trigger.alpha" in line)
+        assert header.index("trigger.alpha") < header.index("network.delay"), header
+        assert "(means over 1 seed(s); bold: Pareto front of N_up and IAE_ss)" in " ".join(text.split())
+    assert re.search(r"n_updates\s*│\s*control updates", _invoke("show", tmp_path / "s" / next(
+        p.name for p in (tmp_path / "s").iterdir() if p.is_dir())).output)
