@@ -63,7 +63,7 @@ def run_data(path: Path, name: str | None = None) -> RunData:
     """A run directory's trace and α (from its ``config.toml``)."""
     if not (path / "trace.csv").is_file():
         if (path / "robots" / "r0").is_dir():  # a fleet: each robot is a run of its own
-            raise RunDirError(f"RUN: expected a run to plot, got the fleet {run_id_of_dir(path)}; plot one robot: "
+            raise RunDirError(f"RUN: expected a run to plot, got the fleet {run_ref(path)}; plot one robot: "
                               f"ncs plot {run_ref(path)}/robots/rI, I = 0 … {_robots(path) - 1}")
         if (path / SUMMARY).is_file():  # finished, and its trace taken away since: say so, not "unfinished"
             raise RunDirError(f"RUN: expected a run with its trace to plot, got {run_id_of_dir(path)}, whose "

@@ -142,6 +142,9 @@ def sweep(
 ) -> None:
     """Run the Cartesian product of parameter values (× triggers × seeds) in parallel; finished runs are kept."""
     figure_formats = parse_formats(formats)
+    if formats != "png,svg" and not plot:  # else ignored: the figures it names are drawn with --plot only
+        raise typer.BadParameter(f"expected it with --plot, which draws the figures it names, got {formats!r} "
+                                 "without --plot", param_hint="--format")
     address = None if scheduler is None else parse_scheduler(scheduler)
     if address is not None and jobs != 0:
         raise SweepError(f"--jobs: expected none with --scheduler (the cluster's workers run the points), got {jobs}")

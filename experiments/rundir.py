@@ -112,6 +112,9 @@ def resolve_run(text: str | Path, root: Path = RUNS_ROOT, option: str = "RUN") -
     under = root / path
     if not path.is_absolute() and under.is_dir():
         return under
+    if path.exists():  # (a file: "no directory" read as if it were not there)
+        raise RunDirError(f"{option}: expected a run directory or an id listed by ncs ls, got {str(text)!r}, "
+                          "a file, not a directory")
     raise RunDirError(f"{option}: expected a run directory or an id listed by ncs ls, got {str(text)!r} "
                       f"(no directory {path}" + ("" if path.is_absolute() else f", nor {under}") + ")")
 

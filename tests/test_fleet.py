@@ -331,7 +331,8 @@ def test_plotting_a_fleet_names_its_robots_and_an_unfinished_one_says_where_robo
     simulate_fleet_to_dir(config("fleet.robots=3", "duration=1.0"), 0, out)
     refused = RUNNER.invoke(app, ["plot", str(out)])
     assert refused.exit_code != 0
-    assert str(refused.exception) == (f"RUN: expected a run to plot, got the fleet fleet; plot one robot: ncs plot "
+    # Named by its path, which ncs plot takes (its folder's name alone said "the fleet event" of a compare's side).
+    assert str(refused.exception) == (f"RUN: expected a run to plot, got the fleet {out}; plot one robot: ncs plot "
                                       f"{out}/robots/rI, I = 0 … 2")
     (out / "summary.json").unlink()
     (out / "robots" / "r0" / "trace.csv").rename(out / "robots" / "r0" / "plant_trace.csv")

@@ -128,6 +128,10 @@ BAD = [
     (["relay", "--zenoh-config", ""], 2, r"^error: --zenoh-config: expected a file's path, got ''$"),
     (["keygen", ""], 2, r"^error: FILE: expected a file's path, got ''$"),
     (["ls", ""], 2, r"^error: DIR: expected a folder's path, got ''$"),
+    (["sweep", "alpha=0.1", "--format", "svg", "--out", "sw3"], 2,
+     r"^error: --format: expected it with --plot, which draws the figures it names, got 'svg' without --plot$"),
+    (["plot", "a-file"], 2, r"^error: RUN: expected a run directory or an id listed by ncs ls, got 'a-file', a file, "
+                            r"not a directory$"),
     (["simulate", "--config", "huge.toml"], 2,  # named inf by the scenario's checks before
      r"^error: --config huge\.toml: fleet\.robot\.r1\.controller\.epsilon: expected a number within ±1\.8e308, "
      r"got -1e400$"),
