@@ -82,7 +82,7 @@ def print_points(points: list[dict[str, Any]], title: str, keys: list[str] | Non
     rows = [[format_cell(point.get(c)) for c in columns] for point in points]
     print_grid(title, headers, rows, {POINT_HEADERS.get(c, c) for c in POINT_METRICS},
                "N_up: control updates, means over the seeds; Pareto: no point of the same network, fleet and plant "
-               "has both fewer updates and a lower IAE_ss",
+               "does as well in N_up and IAE_ss and better in one",
                ["bold" if point.get("pareto") else None for point in points])
 
 

@@ -43,15 +43,12 @@ def folder(text: str) -> Path:
 
 def input_file(text: str) -> Path:
     """A file to read (``--config``): not empty, which ``Path`` would read as the working folder."""
-    if isinstance(text, Path):
-        return text
-    if not str(text).strip():
-        raise _refuse("a file's path", text)
-    return Path(text)
+    return path_argument(None, "a file's path")(text)
 
 
-def path_argument(metavar: str, what: str) -> Callable[[str], Path]:
-    """:func:`input_file` for an argument, whose errors are named by its ``metavar`` (``DIR``, ``FILE``)."""
+def path_argument(metavar: str | None, what: str) -> Callable[[str], Path]:
+    """:func:`input_file` for an argument, whose errors are named by its ``metavar`` (``DIR``, ``FILE``;
+    None: by the option's name), expecting ``what``."""
     def parse(text: str) -> Path:
         if not isinstance(text, Path) and not str(text).strip():
             raise typer.BadParameter(f"expected {what}, got {str(text)!r}", param_hint=metavar)
