@@ -192,7 +192,11 @@ def test_a_point_that_fails_on_a_worker_writes_nothing_and_ends_the_sweep(schedu
         stop_all([sweep])
     assert victims, err
     assert sweep.returncode == 1, err
-    (line,) = err.strip().splitlines()
+    # One error line, then the tail of the dead process's log, which holds lines once it got as far as
+    # logging them (on a loaded machine it says "ready" before it is killed; CI failed on that line).
+    line, *tail = err.strip().splitlines()
+    dead = re.search(r"process '(plant-w[01])'", line)
+    assert dead and all(extra.startswith(f"  {dead.group(1)}: ") for extra in tail), err
     assert line.startswith("error: run "), line
     assert "expected exit code 0, got 1" in line and re.search(r"process 'plant-w[01]' \(pid \d+\) died", line), line
     assert line.endswith("; its files on the cluster's worker are removed"), line  # not a folder that is gone
