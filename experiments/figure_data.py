@@ -123,13 +123,16 @@ def fig4_panels(runs: list[RunData]) -> list[Panel]:
         raise ConfigError("fig4: expected at least one run, got none")
     overlay = len(runs) > 1
     panels: dict[str, list[Series]] = {k: [] for k in "abcdefgh"}
-    for run in runs:
+    for index, run in enumerate(runs):
         c, p, g = run.columns, _prefix(run, overlay), run.name
         t = c["t"]
+        # The overlaid runs after the first (time-triggered, dashed) are drawn above it: under the
+        # event-triggered run's chattering their traces were hidden.
+        top = index > 0
 
         def series(name: str, x: np.ndarray, y: np.ndarray, style: SeriesStyle = "line",
-                   axis: Literal["left", "right"] = "left", p: str = p, g: str = g) -> Series:
-            return Series(f"{p}{name}", x, y, style, group=g, variable=name, axis=axis)
+                   axis: Literal["left", "right"] = "left", p: str = p, g: str = g, top: bool = top) -> Series:
+            return Series(f"{p}{name}", x, y, style, group=g, variable=name, axis=axis, on_top=top)
 
         panels["a"] += [series("x_e", t, c["x_e"]), series("y_e", t, c["y_e"]),
                         series("θ_e", t, c["theta_e"], axis="right")]

@@ -58,7 +58,8 @@ def _draw_series(ax: Axes, series: Series, color: str, linestyle: str) -> None:
         ax.plot(series.x, series.y, color=color, linestyle=linestyle, linewidth=1.0, label=label,
                 zorder=2.5 if series.on_top else None)
     elif series.style == "step":
-        ax.step(series.x, series.y, where="post", color=color, linestyle=linestyle, linewidth=1.0, label=label)
+        ax.step(series.x, series.y, where="post", color=color, linestyle=linestyle, linewidth=1.0, label=label,
+                zorder=2.5 if series.on_top else None)
     elif series.style == "stem":
         ax.vlines(series.x, 0.0, series.y, color=color, linewidth=0.6, alpha=0.7)
         ax.plot(series.x, series.y, marker="o", markersize=2.5, linestyle="none", color=color, label=label)

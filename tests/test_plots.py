@@ -322,3 +322,16 @@ def test_a_panel_with_two_y_axes_puts_their_zeros_level() -> None:
     fraction = [-low / (high - low) for low, high in (left.get_ylim(), right.get_ylim())]
     np.testing.assert_allclose(fraction[1], fraction[0], rtol=1e-12)
     assert right.get_ylim()[0] <= -0.7 and right.get_ylim()[1] >= 0.5  # the data still inside
+
+
+def test_an_overlays_later_runs_are_drawn_above_the_first(compare_dir) -> None:
+    """The dashed time-triggered traces were drawn under the event-triggered run's chattering."""
+    from ncs.experiments.plots import draw_panels
+
+    runs = [RunData(side, read_csv(compare_dir / side / "trace.csv"), 0.15) for side in ("event", "time")]
+    panel = next(p for p in fig4_panels(runs) if p.key == "e")
+    assert [(s.label, s.on_top) for s in panel.series] == [("event: v", False), ("event: ω", False),
+                                                           ("time: v", True), ("time: ω", True)]
+    ax = draw_panels([panel], "e", ncols=1).axes[0]
+    orders = {line.get_label(): line.get_zorder() for line in ax.get_lines()}
+    assert orders["time: v"] > orders["event: v"]
