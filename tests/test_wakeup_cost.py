@@ -24,3 +24,23 @@ def test_wakeup_cost_prints_the_sleep_loop_and_each_rate_of_the_zenoh_pair() -> 
     for line, rate in zip(lines[1:], ("200", "2000"), strict=True):
         assert re.fullmatch(rf"a bare Zenoh pair at {rate} Hz: \d+ us of CPU per put, \d+ us per message taken",
                             line), lines
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
+def test_the_zenoh_pair_tries_another_port_when_its_port_is_taken_meanwhile(monkeypatch) -> None:
+    """CI failed once: the port found free was taken by a test beside it before the publisher listened."""
+    import importlib.util
+    import socket
+
+    spec = importlib.util.spec_from_file_location("wakeup_cost", ROOT / "tools" / "wakeup_cost.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        ports = iter([taken.getsockname()[1]])
+        real = tool.free_port
+        monkeypatch.setattr(tool, "free_port", lambda: next(ports, None) or real())
+        put, take = tool.pair_us(200.0, 20)
+    assert put > 0 and take > 0

@@ -99,22 +99,34 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
-def pair_us(rate: float, messages: int) -> tuple[float, float]:
-    """(CPU per put, CPU per message taken) of a bare Zenoh pair at ``rate`` Hz, µs."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+def pair_us(rate: float, messages: int, attempts: int = 3) -> tuple[float, float]:
+    """(CPU per put, CPU per message taken) of a bare Zenoh pair at ``rate`` Hz, µs.
+
+    The publisher listens on a port found free a moment before; another process may take it in
+    between (tests run side by side), and then the pair is tried again on another port.
+    """
     me = [sys.executable, __file__]
-    sub = subprocess.Popen([*me, "--role", "sub", "--endpoint", endpoint, "--messages", str(messages)],
-                           stdout=subprocess.PIPE, text=True)
-    try:
-        pub = subprocess.Popen([*me, "--role", "pub", "--endpoint", endpoint, "--messages", str(messages),
-                                "--rate", str(rate)], stdout=subprocess.PIPE, text=True)
-        put = json.loads(pub.communicate(timeout=300)[0].strip().splitlines()[-1])["put_us"]
-        taken = json.loads(sub.communicate(timeout=300)[0].strip().splitlines()[-1])
-    finally:
-        sub.kill()
-    if taken["taken"] < messages:
-        raise SystemExit(f"the subscriber took {taken['taken']} of {messages} messages")
-    return put, taken["take_us"]
+    for attempt in range(attempts):
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        sub = subprocess.Popen([*me, "--role", "sub", "--endpoint", endpoint, "--messages", str(messages)],
+                               stdout=subprocess.PIPE, text=True)
+        try:
+            pub = subprocess.Popen([*me, "--role", "pub", "--endpoint", endpoint, "--messages", str(messages),
+                                    "--rate", str(rate)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            out, err = pub.communicate(timeout=300)
+            if pub.returncode != 0:
+                if "Address already in use" in err and attempt + 1 < attempts:
+                    continue
+                raise SystemExit(f"the publisher failed (exit code {pub.returncode}):\n{err}")
+            put = json.loads(out.strip().splitlines()[-1])["put_us"]
+            taken = json.loads(sub.communicate(timeout=300)[0].strip().splitlines()[-1])
+        finally:
+            sub.kill()
+            sub.wait()
+        if taken["taken"] < messages:
+            raise SystemExit(f"the subscriber took {taken['taken']} of {messages} messages")
+        return put, taken["take_us"]
+    raise AssertionError("unreachable: the last attempt returns or raises")
 
 
 def main() -> None:
