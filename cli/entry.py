@@ -1,7 +1,7 @@
 """The ``ncs`` console script: imports the application, so that a Ctrl-C while it loads ends quietly.
 
 The command line pulls in numpy, pydantic, rich and Zenoh's bindings, which take a moment (more on a
-loaded machine); a Ctrl-C then ends it as one after: ``error: interrupted (Ctrl-C)`` and 130, no
+loaded machine); a Ctrl-C then ends it as one after: ``error: interrupted by signal 2 (SIGINT, Ctrl-C)`` and 130, no
 traceback. Kept free of heavy imports: worker processes spawned by ``ncs sweep`` re-run the
 console script as their main module, and this keeps that cheap.
 """
@@ -40,7 +40,9 @@ def main() -> None:
     except BaseException as exc:
         if not _caused_by_ctrl_c(exc):
             raise
-        print("error: interrupted (Ctrl-C)", file=sys.stderr)
+        from ncs.core.errors import interrupted_text
+
+        print(f"error: {interrupted_text(signal.SIGINT)}", file=sys.stderr)
         sys.exit(128 + signal.SIGINT)
     # Exits as Python would, without its teardown (0.2-0.3 s at the end of every command).
     end_as_main(run_command)

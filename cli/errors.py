@@ -30,7 +30,7 @@ from rich.console import Console
 from rich.markup import escape
 from typer.core import TyperGroup
 
-from ncs.core.errors import ConfigError, DivergenceError, Interrupted, ProcessFailure, TestbedError
+from ncs.core.errors import ConfigError, DivergenceError, Interrupted, ProcessFailure, TestbedError, interrupted_text
 from ncs.runtime.session import zenoh_error_text
 
 DEBUG_ENV = "NCS_DEBUG"
@@ -68,8 +68,8 @@ def error_line(exc: BaseException) -> tuple[str, int]:
     """The one line (without ``error: ``) and the exit code that ``exc`` ends the command with."""
     if isinstance(exc, Interrupted):
         return str(exc), 128 + exc.signum
-    if isinstance(exc, KeyboardInterrupt):
-        return "interrupted (Ctrl-C)", 128 + signal.SIGINT
+    if isinstance(exc, KeyboardInterrupt):  # worded as a run that the signal ended: one text for one Ctrl-C
+        return interrupted_text(signal.SIGINT), 128 + signal.SIGINT
     if isinstance(exc, typer.BadParameter):
         name = _option_name(exc)
         message = exc.message

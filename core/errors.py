@@ -60,14 +60,19 @@ class RunIdInUse(ProcessFailure, ConfigError):
     """A process was given a run id that live processes of its role already use (bad input: exit code 2)."""
 
 
+def interrupted_text(signum: int) -> str:
+    """``interrupted by signal 2 (SIGINT, Ctrl-C)``: how every command a signal ends says so."""
+    name = {2: "SIGINT, Ctrl-C", 15: "SIGTERM"}.get(signum, f"signal {signum}")
+    return f"interrupted by signal {signum} ({name})"
+
+
 class Interrupted(ProcessFailure):
     """A signal (SIGINT, SIGTERM) ended a run before it finished; ``signum`` says which."""
 
     def __init__(self, signum: int, detail: str = "") -> None:
         self.signum = signum
         self.detail = detail
-        name = {2: "SIGINT, Ctrl-C", 15: "SIGTERM"}.get(signum, f"signal {signum}")
-        super().__init__(f"interrupted by signal {signum} ({name})" + (f": {detail}" if detail else ""))
+        super().__init__(interrupted_text(signum) + (f": {detail}" if detail else ""))
 
 
 class InterruptedBeforeStart(Interrupted):

@@ -41,4 +41,4 @@ def test_a_ctrl_c_while_the_command_tree_is_built_is_one_line(monkeypatch, capsy
     with pytest.raises(SystemExit) as ended:
         app.main(["ls"])
     assert ended.value.code == 130
-    assert capsys.readouterr().err == "error: interrupted (Ctrl-C)\n"
+    assert capsys.readouterr().err == "error: interrupted by signal 2 (SIGINT, Ctrl-C)\n"

@@ -480,7 +480,8 @@ def test_an_unexpected_error_is_one_line_saying_it_is_a_bug(in_tmp, monkeypatch,
 def test_error_lines_of_signals_memory_and_files():
     assert error_line(Interrupted(2)) == ("interrupted by signal 2 (SIGINT, Ctrl-C)", 130)
     assert error_line(Interrupted(15))[1] == 143
-    assert error_line(KeyboardInterrupt())[1] == 130
+    # One text for one Ctrl-C, whether it cut the command short or ended a run (it said "interrupted (Ctrl-C)").
+    assert error_line(KeyboardInterrupt()) == error_line(Interrupted(2))
     assert error_line(MemoryError())[1] == 1
     assert error_line(PermissionError(13, "Permission denied", "/x/y")) == ("/x/y: permission denied", 1)
     assert error_line(ConfigError("a.b: expected c, got d")) == ("a.b: expected c, got d", 2)
