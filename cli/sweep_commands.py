@@ -25,7 +25,7 @@ from ncs.cli.values import choice, folder, integer
 from ncs.experiments.baseline import find_baseline
 from ncs.experiments.cluster import SCHEDULER_FORM, connect, parse_scheduler
 from ncs.experiments.plots import parse_formats
-from ncs.experiments.records import format_cell, records_markdown, write_records_csv, write_text_atomic
+from ncs.experiments.records import format_cell, records_markdown, write_records_csv
 from ncs.experiments.rundir import (
     SWEEP_SPEC,
     SWEEP_SUMMARY,
@@ -50,7 +50,7 @@ from ncs.experiments.sweep import (
     run_sweep,
 )
 from ncs.loop.limits import check_run_size
-from ncs.loop.tracefile import write_json_atomic
+from ncs.loop.tracefile import write_json_atomic, write_text_atomic
 
 POINT_METRICS = ("n_seeds", "n_updates", "iae_ss", "iac_ss", "pareto")
 POINT_HEADERS = {"n_seeds": "seeds", "n_updates": "N_up", "iae_ss": "IAE_ss [‖e‖·s]", "iac_ss": "IAC_ss [‖u‖·s]",

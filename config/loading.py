@@ -68,12 +68,11 @@ def parse_value(raw: str, name: str | None = None) -> Any:
         value = tomllib.loads(f"v = {raw}", parse_float=_toml_float)["v"]
     except tomllib.TOMLDecodeError:
         return raw
-    overflow = ("", value.text) if isinstance(value, _Overflowed) else _first_overflow(value)
+    overflow = _first_overflow({name or "": value})  # its place named from ``name``: dt, plant.x[0], a.b.c
     if overflow is None:
         return value
     if name is not None:
-        where = overflow[0] if overflow[0][:1] in ("", "[") else f".{overflow[0]}"
-        raise ConfigError(f"{name}{where}: expected a number within ±1.8e308, got {overflow[1]}")
+        raise ConfigError(f"{overflow[0]}: expected a number within ±1.8e308, got {overflow[1]}")
     return tomllib.loads(f"v = {raw}")["v"]
 
 

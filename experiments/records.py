@@ -25,11 +25,6 @@ def write_records_csv(path: Path, columns: Sequence[str], records: Sequence[dict
     write_bytes_atomic(Path(path), handle.getvalue().encode())
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """``path.write_text(text)``, replacing the file whole (see :func:`write_records_csv`)."""
-    write_bytes_atomic(Path(path), text.encode())
-
-
 def format_cell(value: Any, digits: int = MD_DIGITS) -> str:
     """A value for a human: floats to ``digits`` significant digits, None as a dash."""
     if value is None:

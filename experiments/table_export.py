@@ -5,8 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ncs.experiments.records import write_records_csv, write_text_atomic
+from ncs.experiments.records import write_records_csv
 from ncs.experiments.table import LAW_LABELS, PAPER_TABLE_I, TABLE_METRICS, TableRow
+from ncs.loop.tracefile import write_text_atomic
 
 METRIC_HEADERS = {"n_updates": "N_up", "iae_ss": "IAE_ss", "iac_ss": "IAC_ss"}
 TABLE_CSV_COLUMNS = ("law", "label", "metric", "mean", "std", "n_seeds", "paper")

@@ -164,6 +164,11 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
         raise
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """``path.write_text(text)``, replacing the file whole (see :func:`write_bytes_atomic`)."""
+    write_bytes_atomic(Path(path), text.encode())
+
+
 def write_json_atomic(path: Path, payload: dict[str, Any], indent: int | None = 2) -> None:
     """Write JSON atomically (see :func:`write_bytes_atomic`); ``indent`` None writes it on one line,
     for a large file (json's indenting encoder is pure Python, four times slower than its compact one)."""
